@@ -1,0 +1,344 @@
+//! Small dense linear algebra on fixed-size matrices, generic over the size.
+//!
+//! nalgebra's decompositions need trait bounds (`DimMin`, `DimSub`) that do not hold for a
+//! generic `Const<N>`; these few routines work for any `N` without bounds, never allocate,
+//! and are what the hot paths use: an LU factorization with partial pivoting (for `J_x`),
+//! a Cholesky solve (for mass matrices) and a cyclic Jacobi eigen-solver for symmetric
+//! matrices (for singular values and condition numbers).
+
+use nalgebra::{SMatrix, SVector};
+
+/// LU factorization `P A = L U` of an `N × N` matrix with partial pivoting.
+#[derive(Clone, Copy, Debug)]
+pub struct Lu<const N: usize> {
+    lu: SMatrix<f64, N, N>,
+    perm: [usize; N],
+    /// Smallest |pivot| met, a cheap singularity indicator.
+    pub min_pivot: f64,
+    /// Largest |pivot| met.
+    pub max_pivot: f64,
+    sign: f64,
+}
+
+impl<const N: usize> Lu<N> {
+    /// Factorizes `a`. Never fails: a zero pivot is kept, and [`Lu::is_singular`] reports it.
+    #[inline]
+    pub fn new(a: &SMatrix<f64, N, N>) -> Self {
+        let mut lu = *a;
+        let mut perm = [0usize; N];
+        for (i, p) in perm.iter_mut().enumerate() {
+            *p = i;
+        }
+        let mut sign = 1.0;
+        let mut min_pivot = f64::INFINITY;
+        let mut max_pivot: f64 = 0.0;
+        for k in 0..N {
+            let mut p = k;
+            let mut best = lu[(k, k)].abs();
+            for r in (k + 1)..N {
+                let v = lu[(r, k)].abs();
+                if v > best {
+                    best = v;
+                    p = r;
+                }
+            }
+            if p != k {
+                lu.swap_rows(p, k);
+                perm.swap(p, k);
+                sign = -sign;
+            }
+            let piv = lu[(k, k)];
+            min_pivot = min_pivot.min(piv.abs());
+            max_pivot = max_pivot.max(piv.abs());
+            if piv == 0.0 {
+                continue;
+            }
+            let inv = 1.0 / piv;
+            for r in (k + 1)..N {
+                let f = lu[(r, k)] * inv;
+                lu[(r, k)] = f;
+                if f != 0.0 {
+                    for c in (k + 1)..N {
+                        lu[(r, c)] -= f * lu[(k, c)];
+                    }
+                }
+            }
+        }
+        Self {
+            lu,
+            perm,
+            min_pivot,
+            max_pivot,
+            sign,
+        }
+    }
+
+    /// True when a pivot is zero or not finite.
+    #[inline]
+    pub fn is_singular(&self) -> bool {
+        !(self.min_pivot > 0.0 && self.min_pivot.is_finite() && self.max_pivot.is_finite())
+    }
+
+    /// Determinant of the factorized matrix.
+    #[inline]
+    pub fn determinant(&self) -> f64 {
+        let mut d = self.sign;
+        for k in 0..N {
+            d *= self.lu[(k, k)];
+        }
+        d
+    }
+
+    /// Solves `A x = b`.
+    #[inline]
+    pub fn solve(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
+        let mut x = SVector::<f64, N>::zeros();
+        for i in 0..N {
+            let mut s = b[self.perm[i]];
+            for j in 0..i {
+                s -= self.lu[(i, j)] * x[j];
+            }
+            x[i] = s;
+        }
+        for i in (0..N).rev() {
+            let mut s = x[i];
+            for j in (i + 1)..N {
+                s -= self.lu[(i, j)] * x[j];
+            }
+            x[i] = s / self.lu[(i, i)];
+        }
+        x
+    }
+
+    /// Solves `A X = B` column by column.
+    #[inline]
+    pub fn solve_matrix<const C: usize>(&self, b: &SMatrix<f64, N, C>) -> SMatrix<f64, N, C> {
+        let mut out = SMatrix::<f64, N, C>::zeros();
+        for c in 0..C {
+            let col = self.solve(&b.column(c).into_owned());
+            out.set_column(c, &col);
+        }
+        out
+    }
+
+    /// Solves `Aᵀ x = b`.
+    #[inline]
+    pub fn solve_transpose(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
+        // Aᵀ = Uᵀ Lᵀ P: solve Uᵀ y = b, Lᵀ z = y, x = Pᵀ z.
+        let mut y = SVector::<f64, N>::zeros();
+        for i in 0..N {
+            let mut s = b[i];
+            for j in 0..i {
+                s -= self.lu[(j, i)] * y[j];
+            }
+            y[i] = s / self.lu[(i, i)];
+        }
+        for i in (0..N).rev() {
+            let mut s = y[i];
+            for j in (i + 1)..N {
+                s -= self.lu[(j, i)] * y[j];
+            }
+            y[i] = s;
+        }
+        let mut x = SVector::<f64, N>::zeros();
+        for i in 0..N {
+            x[self.perm[i]] = y[i];
+        }
+        x
+    }
+}
+
+/// Cholesky factor `A = L Lᵀ` of a symmetric positive definite matrix.
+#[derive(Clone, Copy, Debug)]
+pub struct Cholesky<const N: usize> {
+    l: SMatrix<f64, N, N>,
+}
+
+impl<const N: usize> Cholesky<N> {
+    /// Factorizes `a`; `None` when `a` is not (numerically) positive definite.
+    #[inline]
+    pub fn new(a: &SMatrix<f64, N, N>) -> Option<Self> {
+        let mut l = SMatrix::<f64, N, N>::zeros();
+        for j in 0..N {
+            let mut d = a[(j, j)];
+            for k in 0..j {
+                d -= l[(j, k)] * l[(j, k)];
+            }
+            if !(d > 0.0) || !d.is_finite() {
+                return None;
+            }
+            let djj = d.sqrt();
+            l[(j, j)] = djj;
+            let inv = 1.0 / djj;
+            for i in (j + 1)..N {
+                let mut s = a[(i, j)];
+                for k in 0..j {
+                    s -= l[(i, k)] * l[(j, k)];
+                }
+                l[(i, j)] = s * inv;
+            }
+        }
+        Some(Self { l })
+    }
+
+    /// Solves `A x = b`.
+    #[inline]
+    pub fn solve(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
+        let mut y = *b;
+        for i in 0..N {
+            let mut s = y[i];
+            for k in 0..i {
+                s -= self.l[(i, k)] * y[k];
+            }
+            y[i] = s / self.l[(i, i)];
+        }
+        for i in (0..N).rev() {
+            let mut s = y[i];
+            for k in (i + 1)..N {
+                s -= self.l[(k, i)] * y[k];
+            }
+            y[i] = s / self.l[(i, i)];
+        }
+        y
+    }
+}
+
+/// Eigenvalues of a symmetric matrix by cyclic Jacobi rotations, in ascending order.
+///
+/// Only the lower triangle's symmetric part is used. Allocation-free; converges to machine
+/// precision in a handful of sweeps for the small sizes used here.
+pub fn symmetric_eigenvalues<const N: usize>(a: &SMatrix<f64, N, N>) -> SVector<f64, N> {
+    let mut m = (a + a.transpose()) * 0.5;
+    for _sweep in 0..64 {
+        let mut off = 0.0;
+        for p in 0..N {
+            for q in (p + 1)..N {
+                off += m[(p, q)] * m[(p, q)];
+            }
+        }
+        let scale = m.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+        if off.sqrt() <= 1e-15 * scale.max(f64::MIN_POSITIVE) {
+            break;
+        }
+        for p in 0..N {
+            for q in (p + 1)..N {
+                let apq = m[(p, q)];
+                if apq == 0.0 {
+                    continue;
+                }
+                let theta = (m[(q, q)] - m[(p, p)]) / (2.0 * apq);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..N {
+                    let mkp = m[(k, p)];
+                    let mkq = m[(k, q)];
+                    m[(k, p)] = c * mkp - s * mkq;
+                    m[(k, q)] = s * mkp + c * mkq;
+                }
+                for k in 0..N {
+                    let mpk = m[(p, k)];
+                    let mqk = m[(q, k)];
+                    m[(p, k)] = c * mpk - s * mqk;
+                    m[(q, k)] = s * mpk + c * mqk;
+                }
+            }
+        }
+    }
+    let mut ev = SVector::<f64, N>::zeros();
+    for i in 0..N {
+        ev[i] = m[(i, i)];
+    }
+    // insertion sort, ascending
+    for i in 1..N {
+        let mut j = i;
+        while j > 0 && ev[j - 1] > ev[j] {
+            ev.swap_rows(j - 1, j);
+            j -= 1;
+        }
+    }
+    ev
+}
+
+/// Singular values of a square matrix, ascending (square roots of the eigenvalues of `AᵀA`).
+pub fn singular_values<const N: usize>(a: &SMatrix<f64, N, N>) -> SVector<f64, N> {
+    let ata = a.transpose() * a;
+    symmetric_eigenvalues(&ata).map(|v| v.max(0.0).sqrt())
+}
+
+/// 2-norm condition number `σ_max / σ_min` (infinite for a singular matrix).
+pub fn condition_number<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
+    let sv = singular_values(a);
+    let smin = sv[0];
+    let smax = sv[N - 1];
+    if smin <= 0.0 || !smin.is_finite() {
+        f64::INFINITY
+    } else {
+        smax / smin
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix4, Vector4};
+
+    fn sample() -> Matrix4<f64> {
+        Matrix4::new(
+            0.0, 2.0, 1.0, -1.0, 3.0, 1.0, 0.5, 2.0, -2.0, 0.3, 4.0, 1.0, 1.0, 1.0, 1.0, 5.0,
+        )
+    }
+
+    #[test]
+    fn lu_solves_and_matches_nalgebra_inverse() {
+        let a = sample();
+        let b = Vector4::new(1.0, -2.0, 0.5, 3.0);
+        let lu = Lu::new(&a);
+        let x = lu.solve(&b);
+        assert!((a * x - b).norm() < 1e-12);
+        let xt = lu.solve_transpose(&b);
+        assert!((a.transpose() * xt - b).norm() < 1e-12);
+        let det_ref = a.determinant();
+        assert!((lu.determinant() - det_ref).abs() < 1e-10 * det_ref.abs());
+        let inv = lu.solve_matrix(&Matrix4::identity());
+        assert!((inv * a - Matrix4::identity()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn lu_flags_singular() {
+        let mut a = sample();
+        let r0 = a.row(0).into_owned();
+        a.set_row(3, &(r0 * 2.0));
+        let lu = Lu::new(&a);
+        assert!(lu.min_pivot < 1e-12 * lu.max_pivot);
+    }
+
+    #[test]
+    fn cholesky_solves_spd_and_rejects_indefinite() {
+        let a = sample();
+        let spd = a.transpose() * a + Matrix4::identity();
+        let b = Vector4::new(1.0, 2.0, 3.0, 4.0);
+        let x = Cholesky::new(&spd).expect("spd").solve(&b);
+        assert!((spd * x - b).norm() < 1e-11);
+        let mut ind = spd;
+        ind[(2, 2)] = -1.0;
+        assert!(Cholesky::new(&ind).is_none());
+    }
+
+    #[test]
+    fn jacobi_eigenvalues_match_nalgebra() {
+        let a = sample();
+        let s = a.transpose() * a;
+        let ours = symmetric_eigenvalues(&s);
+        let mut theirs: Vec<f64> = s.symmetric_eigenvalues().iter().copied().collect();
+        theirs.sort_by(|x, y| x.partial_cmp(y).unwrap());
+        for i in 0..4 {
+            assert!((ours[i] - theirs[i]).abs() < 1e-10 * theirs[3]);
+        }
+        let cond = condition_number(&a);
+        let svd = a.svd(false, false).singular_values;
+        let cref = svd.max() / svd.min();
+        assert!((cond - cref).abs() < 1e-8 * cref);
+    }
+}

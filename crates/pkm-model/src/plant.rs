@@ -1,0 +1,472 @@
+//! The high-fidelity plant: the simulated robot's dynamics (spec §4).
+//!
+//! Deliberately richer than the controllers' model:
+//!
+//! * rear arms: `I_act + I_ra` about the actuator axis, centre of mass at `r_ra`;
+//! * forearms: uniform slender rods of mass `m_fa` from `B_i` to `C_i` with their exact
+//!   rotational inertia. With `v_B = A_B q̇`, `v_C = A_C q̇`, the rod's generalized inertial
+//!   force is `m_fa [A_Bᵀ (a_B/3 + a_C/6) + A_Cᵀ (a_B/6 + a_C/3)]`, its weight acts at its
+//!   midpoint;
+//! * plate part A (plus the payload) at `P`, part B at `P + (h0 + kα) e_z`, the tool shaft
+//!   (plus the payload's inertia) rotating with α;
+//! * actuator friction `Γ_f = f_v q̇ + f_c tanh(q̇ / v_s)`, an additive disturbance `Γ_d`, and
+//!   every inertial parameter scaled or offset from the nominal one.
+//!
+//! Since `A_B` has one non-zero column (`∂B_i/∂q_i`, in column `i`) and `A_C = E_i J` with the
+//! constant `E_i = [1₃ | σ_i k e_z]`, the rod terms fold into a constant task-space mass matrix
+//! plus a rank-two coupling per leg:
+//!
+//! ```text
+//! M_t = diag(I_act + I_ra + m_fa l²/3) + Jᵀ M_X J + (m_fa/6) Σ_i (e_i w_iᵀ + w_i e_iᵀ),
+//!   w_i = Jᵀ E_iᵀ ∂B_i/∂q_i,
+//! M_X = (m_A + m_pl) diag(1,1,1,0) + m_B E_Bᵀ E_B + (I_p + I_pl) e₄e₄ᵀ + (m_fa/3) Σ_i E_iᵀ E_i,
+//! h_t = Jᵀ M_X J̇q̇ + (m_fa/6) Σ_i [e_i (∂B_i·E_i J̇q̇) + Jᵀ E_iᵀ ∂²B_i q̇_i²] + ∂V/∂q,
+//! ```
+//!
+//! where `∂V/∂q_i = −(m_ra r_ra + m_fa l/2) g cos q_i + [Jᵀ ∂V/∂X]_i`. The equations of motion
+//! are `M_t q̈ + h_t = Γ − Γ_f + Γ_d`.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::error::KinematicsError;
+use crate::kinematics::KinState;
+use crate::linalg::Cholesky;
+use crate::robot::{Inertia, Robot, GRAVITY};
+use crate::{Matrix, Vector};
+
+/// `value = nominal · scale + offset`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Adjust {
+    /// Multiplicative factor (1 = nominal).
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// Additive offset, in the parameter's unit.
+    #[serde(default)]
+    pub offset: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl Default for Adjust {
+    fn default() -> Self {
+        Self {
+            scale: 1.0,
+            offset: 0.0,
+        }
+    }
+}
+
+impl Adjust {
+    fn apply(&self, v: f64) -> f64 {
+        v * self.scale + self.offset
+    }
+}
+
+/// Deviations of the plant's inertial parameters from the robot description.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InertiaAdjust {
+    /// Rotor inertia.
+    pub actuator_inertia: Adjust,
+    /// Rear-arm mass.
+    pub rear_arm_mass: Adjust,
+    /// Rear-arm centre-of-mass distance.
+    pub rear_arm_com: Adjust,
+    /// Rear-arm inertia.
+    pub rear_arm_inertia: Adjust,
+    /// Forearm mass.
+    pub forearm_mass: Adjust,
+    /// Plate part A mass.
+    pub plate_a_mass: Adjust,
+    /// Plate part B mass.
+    pub plate_b_mass: Adjust,
+    /// Tool-shaft inertia.
+    pub tool_inertia: Adjust,
+}
+
+/// A payload fixed to the tool, riding on plate part A.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Payload {
+    /// Mass (kg).
+    pub mass: f64,
+    /// Inertia about the tool axis (kg·m²); 0 for a point mass on the axis.
+    pub inertia: f64,
+}
+
+/// Actuator friction `Γ_f,i = f_v q̇_i + f_c tanh(q̇_i / v_s)`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Friction {
+    /// Viscous coefficient `f_v` (N·m·s/rad); default 0.05.
+    pub viscous: f64,
+    /// Coulomb level `f_c` (N·m); default 0.10.
+    pub coulomb: f64,
+    /// Smoothing velocity `v_s` of the tanh (rad/s); default 1e-3.
+    pub smoothing_velocity: f64,
+}
+
+impl Default for Friction {
+    fn default() -> Self {
+        Self {
+            viscous: 0.05,
+            coulomb: 0.10,
+            smoothing_velocity: 1e-3,
+        }
+    }
+}
+
+impl Friction {
+    /// No friction at all.
+    pub const NONE: Self = Self {
+        viscous: 0.0,
+        coulomb: 0.0,
+        smoothing_velocity: 1e-3,
+    };
+}
+
+/// What makes the plant differ from the description.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantConfig {
+    /// Inertial parameter deviations.
+    pub mismatch: InertiaAdjust,
+    /// Payload on the tool.
+    pub payload: Payload,
+    /// Actuator friction.
+    pub friction: Friction,
+}
+
+impl PlantConfig {
+    /// The exact model: no mismatch, no payload, no friction.
+    pub fn ideal() -> Self {
+        Self {
+            mismatch: InertiaAdjust::default(),
+            payload: Payload::default(),
+            friction: Friction::NONE,
+        }
+    }
+}
+
+/// Plant evaluation failures.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    /// A kinematic failure (forward model, singularity).
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+    /// The mass matrix lost positive definiteness (degenerate configuration).
+    #[error("plant mass matrix is not positive definite")]
+    MassMatrix,
+    /// Non-finite state or input.
+    #[error("non-finite {what}")]
+    NonFinite {
+        /// Which quantity.
+        what: &'static str,
+    },
+}
+
+/// The simulated robot's dynamics, precomputed for one configuration of deviations.
+#[derive(Clone, Debug)]
+pub struct Plant<const N: usize> {
+    /// The robot (geometry shared with the controllers).
+    pub robot: Robot<N>,
+    /// The plant's inertial parameters after the mismatch.
+    pub inertia: Inertia,
+    /// Payload.
+    pub payload: Payload,
+    /// Friction.
+    pub friction: Friction,
+    arm_inertia: f64,
+    arm_gravity: f64,
+    mx: Matrix<N>,
+    gx: Vector<N>,
+    rod: f64,
+}
+
+/// The plant's terms at one state.
+#[derive(Clone, Copy, Debug)]
+pub struct PlantTerms<const N: usize> {
+    /// Mass matrix `M_t(q)`.
+    pub m: Matrix<N>,
+    /// Bias `h_t(q, q̇)` (velocity products and gravity).
+    pub h: Vector<N>,
+}
+
+impl<const N: usize> Plant<N> {
+    /// Builds the plant; deviations that make a mass or inertia negative are rejected.
+    pub fn new(robot: &Robot<N>, config: &PlantConfig) -> Result<Self, crate::ModelError> {
+        let a = &config.mismatch;
+        let n = &robot.inertia;
+        let inertia = Inertia {
+            actuator_inertia: a.actuator_inertia.apply(n.actuator_inertia),
+            rear_arm_mass: a.rear_arm_mass.apply(n.rear_arm_mass),
+            rear_arm_com: a.rear_arm_com.apply(n.rear_arm_com),
+            rear_arm_inertia: a.rear_arm_inertia.apply(n.rear_arm_inertia),
+            forearm_mass: a.forearm_mass.apply(n.forearm_mass),
+            plate_a_mass: a.plate_a_mass.apply(n.plate_a_mass),
+            plate_b_mass: a.plate_b_mass.apply(n.plate_b_mass),
+            tool_inertia: a.tool_inertia.apply(n.tool_inertia),
+        };
+        let checks = [
+            ("mismatch.actuator_inertia", inertia.actuator_inertia),
+            ("mismatch.rear_arm_mass", inertia.rear_arm_mass),
+            ("mismatch.rear_arm_com", inertia.rear_arm_com),
+            ("mismatch.rear_arm_inertia", inertia.rear_arm_inertia),
+            ("mismatch.forearm_mass", inertia.forearm_mass),
+            ("mismatch.plate_a_mass", inertia.plate_a_mass),
+            ("mismatch.plate_b_mass", inertia.plate_b_mass),
+            ("mismatch.tool_inertia", inertia.tool_inertia),
+            ("payload.mass", config.payload.mass),
+            ("payload.inertia", config.payload.inertia),
+            ("friction.viscous", config.friction.viscous),
+            ("friction.coulomb", config.friction.coulomb),
+        ];
+        for (field, v) in checks {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(crate::ModelError::invalid(
+                    field,
+                    v,
+                    "a finite value ≥ 0 after scaling and offset",
+                ));
+            }
+        }
+        let vs = config.friction.smoothing_velocity;
+        if !(vs.is_finite() && vs > 0.0) {
+            return Err(crate::ModelError::invalid(
+                "friction.smoothing_velocity",
+                vs,
+                "a finite value > 0 (rad/s)",
+            ));
+        }
+        if inertia.actuator_inertia + inertia.rear_arm_inertia + inertia.forearm_mass <= 0.0 {
+            return Err(crate::ModelError::invalid(
+                "mismatch.actuator_inertia",
+                inertia.actuator_inertia,
+                "arms with some inertia",
+            ));
+        }
+        let k = robot.k;
+        let m_fa = inertia.forearm_mass;
+        let m_a = inertia.plate_a_mass + config.payload.mass;
+        let m_b = inertia.plate_b_mass;
+        let mut mx = Matrix::<N>::zeros();
+        for c in 0..3 {
+            mx[(c, c)] = m_a + m_b;
+        }
+        let mut gx = Vector::<N>::zeros();
+        gx[2] = GRAVITY * (m_a + m_b + N as f64 * m_fa / 2.0);
+        if N == 4 {
+            // part B: E_Bᵀ E_B = [[1₃, k e_z], [k e_zᵀ, k²]]
+            mx[(2, 3)] += m_b * k;
+            mx[(3, 2)] += m_b * k;
+            mx[(3, 3)] += m_b * k * k + inertia.tool_inertia + config.payload.inertia;
+            gx[3] = GRAVITY * m_b * k;
+        }
+        for leg in &robot.legs {
+            let w = m_fa / 3.0;
+            for c in 0..3 {
+                mx[(c, c)] += w;
+            }
+            if N == 4 && leg.sigma != 0.0 {
+                mx[(2, 3)] += w * k;
+                mx[(3, 2)] += w * k;
+                mx[(3, 3)] += w * k * k;
+                gx[3] += GRAVITY * m_fa / 2.0 * k;
+            }
+        }
+        let l = robot.l;
+        Ok(Self {
+            robot: robot.clone(),
+            arm_inertia: inertia.actuator_inertia + inertia.rear_arm_inertia + m_fa * l * l / 3.0,
+            arm_gravity: (inertia.rear_arm_mass * inertia.rear_arm_com + m_fa * l / 2.0) * GRAVITY,
+            mx,
+            gx,
+            rod: m_fa,
+            inertia,
+            payload: config.payload,
+            friction: config.friction,
+        })
+    }
+
+    /// `E_iᵀ v` for a 3-vector `v`.
+    #[inline(always)]
+    fn e_t(&self, i: usize, v: &Vector3<f64>) -> Vector<N> {
+        let mut out = Vector::<N>::zeros();
+        out[0] = v.x;
+        out[1] = v.y;
+        out[2] = v.z;
+        if N == 4 {
+            out[3] = self.robot.legs[i].sigma * self.robot.k * v.z;
+        }
+        out
+    }
+
+    /// `E_i u` for a pose-space vector `u`.
+    #[inline(always)]
+    fn e_mul(&self, i: usize, u: &Vector<N>) -> Vector3<f64> {
+        let a = if N == 4 { u[3] } else { 0.0 };
+        Vector3::new(
+            u[0],
+            u[1],
+            u[2] + self.robot.legs[i].sigma * self.robot.k * a,
+        )
+    }
+
+    /// `M_t(q)` and `h_t(q, q̇)`, given the kinematic state and `J̇ q̇`.
+    #[inline]
+    pub fn terms_with(
+        &self,
+        kin: &KinState<N>,
+        qd: &Vector<N>,
+        jdot_qd: &Vector<N>,
+    ) -> PlantTerms<N> {
+        let r = &self.robot;
+        let mut m = kin.j.tr_mul(&(self.mx * kin.j));
+        let mut h = kin.j.tr_mul(&(self.mx * jdot_qd + self.gx));
+        let c6 = self.rod / 6.0;
+        for i in 0..N {
+            m[(i, i)] += self.arm_inertia;
+            h[i] -= self.arm_gravity * kin.cos_q[i];
+            if self.rod == 0.0 {
+                continue;
+            }
+            let db = kin.db[i];
+            let w = kin.j.tr_mul(&self.e_t(i, &db)) * c6;
+            for c in 0..N {
+                m[(i, c)] += w[c];
+                m[(c, i)] += w[c];
+            }
+            let leg = &r.legs[i];
+            let ddb = -r.l
+                * Vector3::new(
+                    kin.cos_q[i] * leg.dir.x,
+                    kin.cos_q[i] * leg.dir.y,
+                    -kin.sin_q[i],
+                );
+            h[i] += c6 * db.dot(&self.e_mul(i, jdot_qd));
+            h += kin.j.tr_mul(&self.e_t(i, &ddb)) * (c6 * qd[i] * qd[i]);
+        }
+        PlantTerms { m, h }
+    }
+
+    /// `M_t(q)` and `h_t(q, q̇)`.
+    #[inline]
+    pub fn terms(&self, kin: &KinState<N>, qd: &Vector<N>) -> PlantTerms<N> {
+        let jdqd = self.robot.jdot_qd(kin, qd);
+        self.terms_with(kin, qd, &jdqd)
+    }
+
+    /// Friction torque `Γ_f(q̇)`.
+    #[inline]
+    pub fn friction_torque(&self, qd: &Vector<N>) -> Vector<N> {
+        let f = &self.friction;
+        if f.viscous == 0.0 && f.coulomb == 0.0 {
+            return Vector::<N>::zeros();
+        }
+        qd.map(|v| f.viscous * v + f.coulomb * (v / f.smoothing_velocity).tanh())
+    }
+
+    /// Inverse dynamics of the plant: `M_t q̈ + h_t + Γ_f(q̇)`, the torque that produces `q̈`.
+    pub fn inverse_dynamics(
+        &self,
+        kin: &KinState<N>,
+        qd: &Vector<N>,
+        qdd: &Vector<N>,
+    ) -> Vector<N> {
+        let t = self.terms(kin, qd);
+        t.m * qdd + t.h + self.friction_torque(qd)
+    }
+
+    /// Forward dynamics `q̈ = M_t⁻¹ (Γ − Γ_f + Γ_d − h_t)` at a known kinematic state.
+    #[inline]
+    pub fn acceleration(
+        &self,
+        kin: &KinState<N>,
+        qd: &Vector<N>,
+        torque: &Vector<N>,
+        disturbance: &Vector<N>,
+    ) -> Result<Vector<N>, PlantError> {
+        let t = self.terms(kin, qd);
+        let rhs = torque - self.friction_torque(qd) + disturbance - t.h;
+        let ch = Cholesky::new(&t.m).ok_or(PlantError::MassMatrix)?;
+        let qdd = ch.solve(&rhs);
+        if !qdd.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::NonFinite {
+                what: "joint acceleration",
+            });
+        }
+        Ok(qdd)
+    }
+
+    /// Forward dynamics from `(q, q̇)`, solving the forward geometric model from `x_guess`.
+    /// Returns `(q̈, X)`.
+    #[inline]
+    pub fn forward_dynamics(
+        &self,
+        q: &Vector<N>,
+        qd: &Vector<N>,
+        x_guess: &Vector<N>,
+        torque: &Vector<N>,
+        disturbance: &Vector<N>,
+    ) -> Result<(Vector<N>, Vector<N>), PlantError> {
+        if !qd.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::NonFinite {
+                what: "joint velocity",
+            });
+        }
+        if !torque.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::NonFinite { what: "torque" });
+        }
+        let kin = self.robot.fk_kinematics(q, x_guess)?;
+        let qdd = self.acceleration(&kin, qd, torque, disturbance)?;
+        Ok((qdd, kin.x))
+    }
+
+    /// Kinetic energy `½ q̇ᵀ M_t q̇` (J).
+    pub fn kinetic_energy(&self, kin: &KinState<N>, qd: &Vector<N>) -> f64 {
+        let t = self.terms_with(kin, qd, &Vector::<N>::zeros());
+        0.5 * qd.dot(&(t.m * qd))
+    }
+
+    /// Potential energy (J), zero with every mass at z = 0.
+    pub fn potential_energy(&self, kin: &KinState<N>) -> f64 {
+        let r = &self.robot;
+        let mut v = 0.0;
+        for i in 0..N {
+            let az = r.legs[i].pivot.z;
+            v += self.inertia.rear_arm_mass
+                * GRAVITY
+                * (az - self.inertia.rear_arm_com * kin.sin_q[i]);
+            let bz = az - r.l * kin.sin_q[i];
+            let cz = r.plate_point(i, &kin.x).z;
+            v += self.rod * GRAVITY * 0.5 * (bz + cz);
+        }
+        let z = kin.x[2];
+        let alpha = Robot::<N>::alpha(&kin.x);
+        v += GRAVITY * (self.inertia.plate_a_mass + self.payload.mass) * z;
+        v += GRAVITY * self.inertia.plate_b_mass * (z + r.h0 + r.k * alpha);
+        v
+    }
+
+    /// The plant's parameters expressed as the nominal model's Θ (what an ideal estimator
+    /// would converge to if the plant had the nominal structure): the translating mass with
+    /// half-forearms, tool inertia, arm inertia with half-forearms, arm first moment.
+    pub fn equivalent_theta(&self) -> crate::Theta {
+        let i = &self.inertia;
+        let l = self.robot.l;
+        crate::Theta::new(
+            i.plate_a_mass + i.plate_b_mass + self.payload.mass + N as f64 * i.forearm_mass / 2.0,
+            if N == 4 {
+                i.tool_inertia + self.payload.inertia
+            } else {
+                0.0
+            },
+            i.actuator_inertia + i.rear_arm_inertia + i.forearm_mass / 2.0 * l * l,
+            i.rear_arm_mass * i.rear_arm_com + i.forearm_mass / 2.0 * l,
+        )
+    }
+}
