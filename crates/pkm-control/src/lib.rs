@@ -1,1 +1,361 @@
-//! placeholder
+//! # pkm-control
+//!
+//! Joint-space controllers for Delta-like parallel robots, written for a sampled loop at
+//! 10 kHz: every [`Controller::step`] works on fixed-size values and allocates nothing.
+//!
+//! The paper's family (`shared/spec/veloce.md` §5):
+//!
+//! | name in configs | law | module |
+//! |---|---|---|
+//! | `standard-tsm` | standard terminal sliding mode, eq 14-16 | [`tsm`] |
+//! | `tsm` | non-singular continuous TSM, eq 17-20 (the experiments' "TSM") | [`ntsm`] |
+//! | `adaptive-tsm` | adaptive TSM on the desired trajectory, eq 21-22 | [`adaptive_tsm`] |
+//!
+//! and the baselines: `pd`, `pid` ([`pd`], [`pid`]), `computed-torque`
+//! ([`computed_torque`]), `augmented-pd` ([`augmented_pd`]), `slotine-li` ([`slotine_li`]).
+//!
+//! A [`ControllerConfig`] (serde, `controller = "adaptive-tsm"` plus its gains) feeds the
+//! factory [`build`]; the [`Controller`] trait is public for users' own laws.
+//!
+//! ```
+//! use pkm_control::{build, Controller, ControllerConfig, JointState, Reference};
+//! use pkm_model::{Robot, RobotDescription, Vector};
+//!
+//! let robot = Robot::<4>::new(RobotDescription::veloce()).unwrap();
+//! let mut ctrl = build(&ControllerConfig::default_for("adaptive-tsm").unwrap(), &robot, 1e-4).unwrap();
+//! let x_d = robot.home;
+//! let q_d = robot.ik(&x_d).unwrap();
+//! let reference = Reference::at_rest(q_d, x_d);
+//! let measured = JointState { q: q_d + Vector::<4>::repeat(1e-3), qd: Vector::<4>::zeros() };
+//! let mut torque = Vector::<4>::zeros();
+//! ctrl.step(0.0, &measured, &reference, &mut torque).unwrap();
+//! assert!(torque.iter().all(|t| t.is_finite()));
+//! ```
+#![deny(missing_docs)]
+
+pub mod adaptive_tsm;
+pub mod augmented_pd;
+pub mod computed_torque;
+pub mod gains;
+mod measured;
+pub mod ntsm;
+pub mod pd;
+pub mod pid;
+pub mod slotine_li;
+pub mod tsm;
+
+use pkm_model::{KinematicsError, Regressor, Robot, Theta, Vector};
+use serde::{Deserialize, Serialize};
+
+pub use adaptive_tsm::{AdaptiveTsm, AdaptiveTsmGains};
+pub use augmented_pd::{AugmentedPd, AugmentedPdGains};
+pub use computed_torque::{ComputedTorque, ComputedTorqueGains};
+pub use gains::{Diag, ParamMap};
+pub use ntsm::{NonsingularTsm, TsmGains};
+pub use pd::{Pd, PdGains};
+pub use pid::{Pid, PidGains};
+pub use slotine_li::{SlotineLi, SlotineLiGains};
+pub use tsm::{StandardTsm, StandardTsmGains};
+
+/// The measured joint state handed to a controller.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointState<const N: usize> {
+    /// Measured joint positions (rad).
+    pub q: Vector<N>,
+    /// Estimated joint velocities (rad/s).
+    pub qd: Vector<N>,
+}
+
+/// One sample of the reference trajectory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reference<const N: usize> {
+    /// Desired joint positions `q_d` (rad).
+    pub q: Vector<N>,
+    /// Desired joint velocities `q̇_d` (rad/s).
+    pub qd: Vector<N>,
+    /// Desired joint accelerations `q̈_d` (rad/s²).
+    pub qdd: Vector<N>,
+    /// Desired pose `X_d` (consistent with `q_d`), used by laws that evaluate the model on
+    /// the desired trajectory and as the first guess of the forward model.
+    pub x: Vector<N>,
+    /// `Y(q_d, q̇_d, q̈_d)` precomputed off-line, if available (adaptive TSM uses it).
+    pub yd: Option<Regressor<N>>,
+}
+
+impl<const N: usize> Reference<N> {
+    /// A reference holding still at `(q_d, X_d)`.
+    pub fn at_rest(q: Vector<N>, x: Vector<N>) -> Self {
+        Self {
+            q,
+            qd: Vector::<N>::zeros(),
+            qdd: Vector::<N>::zeros(),
+            x,
+            yd: None,
+        }
+    }
+}
+
+/// Errors of a control step. `Copy`, so a real-time loop can carry it without allocating.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// An input was NaN or infinite.
+    #[error("non-finite input: {what}")]
+    NonFiniteInput {
+        /// Which input.
+        what: &'static str,
+    },
+    /// The law produced a non-finite torque (the command was not written).
+    #[error("non-finite torque computed by {law}")]
+    NonFiniteOutput {
+        /// The law.
+        law: &'static str,
+    },
+    /// The model could not be evaluated at the measured state (forward model failure).
+    #[error("model evaluation failed: {0}")]
+    Kinematics(#[from] KinematicsError),
+    /// A snapshot from another law was given to `restore`.
+    #[error("snapshot of `{found}` cannot be restored into `{expected}`")]
+    WrongSnapshot {
+        /// This controller's law.
+        expected: &'static str,
+        /// The snapshot's law.
+        found: &'static str,
+    },
+}
+
+/// A configuration error: names the field, the value and what is allowed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A gain is outside its allowed range.
+    #[error("invalid value for `{field}`: {value} (allowed: {allowed})")]
+    Invalid {
+        /// Field name (dotted for nested values, `[i]` for a joint).
+        field: String,
+        /// The value.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+    /// An unknown controller name.
+    #[error("unknown controller `{name}` (allowed: {allowed})")]
+    UnknownLaw {
+        /// The name given.
+        name: String,
+        /// Known names.
+        allowed: &'static str,
+    },
+}
+
+/// The internal state of a controller, for pause / inspect / resume.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Snapshot<const N: usize> {
+    /// The law that produced it.
+    pub law: &'static str,
+    /// Steps taken since the last reset.
+    pub steps: u64,
+    /// Integrator state (PID), zero otherwise.
+    pub integral: Vector<N>,
+    /// Adaptive estimates Θ̂ (adaptive laws), the fixed Θ otherwise.
+    pub theta: Theta,
+    /// Last forward-model solution at the measured state (warm start), if any.
+    pub x_guess: Option<Vector<N>>,
+}
+
+/// A joint-space control law for a sampled loop.
+///
+/// The runner owns time, I/O and safety; a controller only maps a measurement and a reference
+/// to a torque. Implementations must not allocate in [`Controller::step`].
+pub trait Controller<const N: usize>: Send {
+    /// The law's configuration name (`"adaptive-tsm"`, …).
+    fn law(&self) -> &'static str;
+
+    /// Computes the torque command for sample time `t` (s). On error `torque` is left as it
+    /// was and the caller decides (the simulator and the real-time runner stop safely).
+    fn step(
+        &mut self,
+        t: f64,
+        measured: &JointState<N>,
+        reference: &Reference<N>,
+        torque: &mut Vector<N>,
+    ) -> Result<(), ControlError>;
+
+    /// Back to the initial state (integrators cleared, estimates at their initial values).
+    fn reset(&mut self);
+
+    /// The internal state.
+    fn snapshot(&self) -> Snapshot<N>;
+
+    /// Restores a state taken by [`Controller::snapshot`] of the same law.
+    fn restore(&mut self, snapshot: &Snapshot<N>) -> Result<(), ControlError>;
+
+    /// Current parameter estimates, for adaptive laws.
+    fn estimates(&self) -> Option<Theta> {
+        None
+    }
+
+    /// The last sliding variable `s`, for laws that have one.
+    fn sliding_variable(&self) -> Option<Vector<N>> {
+        None
+    }
+}
+
+/// All laws with their gains; the serde form used in scenario files:
+/// `controller = "adaptive-tsm"` followed by the law's gain fields (all optional, defaults
+/// from the paper's Table II where it applies).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "controller", rename_all = "kebab-case")]
+pub enum ControllerConfig {
+    /// Proportional-derivative.
+    Pd(PdGains),
+    /// PID with anti-windup.
+    Pid(PidGains),
+    /// Computed torque (inverse dynamics at the measured state).
+    ComputedTorque(ComputedTorqueGains),
+    /// Augmented PD (feed-forward on the desired trajectory, model at the measured state).
+    AugmentedPd(AugmentedPdGains),
+    /// Slotine-Li adaptive.
+    SlotineLi(SlotineLiGains),
+    /// Standard TSM, eq 14-16.
+    StandardTsm(StandardTsmGains),
+    /// Non-singular continuous TSM, eq 17-20 (the experiments' "TSM").
+    Tsm(TsmGains),
+    /// Adaptive TSM, eq 21-22.
+    AdaptiveTsm(AdaptiveTsmGains),
+}
+
+/// The configuration names of the laws, in a fixed order.
+pub const LAW_NAMES: [&str; 8] = [
+    "pd",
+    "pid",
+    "computed-torque",
+    "augmented-pd",
+    "slotine-li",
+    "standard-tsm",
+    "tsm",
+    "adaptive-tsm",
+];
+
+const LAW_LIST: &str =
+    "pd, pid, computed-torque, augmented-pd, slotine-li, standard-tsm, tsm, adaptive-tsm";
+
+impl ControllerConfig {
+    /// The law's configuration name.
+    pub fn law(&self) -> &'static str {
+        match self {
+            Self::Pd(_) => "pd",
+            Self::Pid(_) => "pid",
+            Self::ComputedTorque(_) => "computed-torque",
+            Self::AugmentedPd(_) => "augmented-pd",
+            Self::SlotineLi(_) => "slotine-li",
+            Self::StandardTsm(_) => "standard-tsm",
+            Self::Tsm(_) => "tsm",
+            Self::AdaptiveTsm(_) => "adaptive-tsm",
+        }
+    }
+
+    /// The default gains of a law, by configuration name.
+    pub fn default_for(name: &str) -> Result<Self, ConfigError> {
+        Ok(match name {
+            "pd" => Self::Pd(PdGains::default()),
+            "pid" => Self::Pid(PidGains::default()),
+            "computed-torque" => Self::ComputedTorque(ComputedTorqueGains::default()),
+            "augmented-pd" => Self::AugmentedPd(AugmentedPdGains::default()),
+            "slotine-li" => Self::SlotineLi(SlotineLiGains::default()),
+            "standard-tsm" => Self::StandardTsm(StandardTsmGains::default()),
+            "tsm" => Self::Tsm(TsmGains::default()),
+            "adaptive-tsm" => Self::AdaptiveTsm(AdaptiveTsmGains::default()),
+            other => {
+                return Err(ConfigError::UnknownLaw {
+                    name: other.to_string(),
+                    allowed: LAW_LIST,
+                })
+            }
+        })
+    }
+
+    /// Validates the gains for an `N`-joint robot (what [`build`] checks first).
+    pub fn validate<const N: usize>(&self, robot: &Robot<N>) -> Result<(), ConfigError> {
+        build(self, robot, 1e-4).map(|_| ())
+    }
+}
+
+fn check_ts(ts: f64) -> Result<(), ConfigError> {
+    gains::check("sample_time", ts, gains::Bound::Positive).map(|_| ())
+}
+
+/// The factory: a boxed controller for `robot`, sampled every `ts` seconds.
+pub fn build<const N: usize>(
+    config: &ControllerConfig,
+    robot: &Robot<N>,
+    ts: f64,
+) -> Result<Box<dyn Controller<N>>, ConfigError> {
+    check_ts(ts)?;
+    Ok(match config {
+        ControllerConfig::Pd(g) => Box::new(Pd::new(robot, g)?),
+        ControllerConfig::Pid(g) => Box::new(Pid::new(robot, g, ts)?),
+        ControllerConfig::ComputedTorque(g) => Box::new(ComputedTorque::new(robot, g)?),
+        ControllerConfig::AugmentedPd(g) => Box::new(AugmentedPd::new(robot, g)?),
+        ControllerConfig::SlotineLi(g) => Box::new(SlotineLi::new(robot, g, ts)?),
+        ControllerConfig::StandardTsm(g) => Box::new(StandardTsm::new(robot, g)?),
+        ControllerConfig::Tsm(g) => Box::new(NonsingularTsm::new(robot, g)?),
+        ControllerConfig::AdaptiveTsm(g) => Box::new(AdaptiveTsm::new(robot, g, ts)?),
+    })
+}
+
+/// Checks that every entry of the inputs is finite.
+#[inline(always)]
+pub(crate) fn check_inputs<const N: usize>(
+    m: &JointState<N>,
+    r: &Reference<N>,
+) -> Result<(), ControlError> {
+    let fin = |v: &Vector<N>| v.iter().all(|x| x.is_finite());
+    if !fin(&m.q) {
+        return Err(ControlError::NonFiniteInput { what: "measured q" });
+    }
+    if !fin(&m.qd) {
+        return Err(ControlError::NonFiniteInput {
+            what: "measured q̇"
+        });
+    }
+    if !fin(&r.q) || !fin(&r.qd) || !fin(&r.qdd) || !fin(&r.x) {
+        return Err(ControlError::NonFiniteInput { what: "reference" });
+    }
+    if let Some(y) = &r.yd {
+        if !y.iter().all(|x| x.is_finite()) {
+            return Err(ControlError::NonFiniteInput {
+                what: "reference regressor Y_d",
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Writes `tau` into `out` if finite.
+#[inline(always)]
+pub(crate) fn emit<const N: usize>(
+    law: &'static str,
+    tau: Vector<N>,
+    out: &mut Vector<N>,
+) -> Result<(), ControlError> {
+    if tau.iter().all(|x| x.is_finite()) {
+        *out = tau;
+        Ok(())
+    } else {
+        Err(ControlError::NonFiniteOutput { law })
+    }
+}
+
+/// Checks that a snapshot belongs to `law`.
+pub(crate) fn check_snapshot<const N: usize>(
+    law: &'static str,
+    s: &Snapshot<N>,
+) -> Result<(), ControlError> {
+    if s.law == law {
+        Ok(())
+    } else {
+        Err(ControlError::WrongSnapshot {
+            expected: law,
+            found: s.law,
+        })
+    }
+}

@@ -291,6 +291,33 @@ impl<const N: usize> Robot<N> {
         -kin.lu.solve_matrix(&(jxd * kin.j + jqd))
     }
 
+    /// `J̇(q, q̇) v` for any joint-space vector `v`, without forming `J̇`
+    /// (`= −J_x⁻¹ (J̇_x J v + J̇_q v)`); with `v = q̇` it is [`Robot::jdot_qd`]. Used by the
+    /// Coriolis term `C(q, q̇) v` of augmented PD and Slotine-Li.
+    #[inline]
+    pub fn jdot_mul(&self, kin: &KinState<N>, qd: &Vector<N>, v: &Vector<N>) -> Vector<N> {
+        let xd = kin.j * qd;
+        let xv = kin.j * v;
+        let ad = Self::alpha(&xd);
+        let av = Self::alpha(&xv);
+        let mut rhs = Vector::<N>::zeros();
+        for i in 0..N {
+            let leg = &self.legs[i];
+            let cdot = Vector3::new(xd[0], xd[1], xd[2] + leg.sigma * self.k * ad);
+            let cv = Vector3::new(xv[0], xv[1], xv[2] + leg.sigma * self.k * av);
+            let dd = cdot - kin.db[i] * qd[i];
+            let ddb = -self.l
+                * Vector3::new(
+                    kin.cos_q[i] * leg.dir.x,
+                    kin.cos_q[i] * leg.dir.y,
+                    -kin.sin_q[i],
+                );
+            let jqd = -(dd.dot(&kin.db[i]) + kin.d[i].dot(&ddb) * qd[i]);
+            rhs[i] = dd.dot(&cv) + jqd * v[i];
+        }
+        -kin.lu.solve(&rhs)
+    }
+
     /// Forward acceleration model `Ẍ = J q̈ + J̇ q̇`.
     #[inline]
     pub fn pose_acceleration(

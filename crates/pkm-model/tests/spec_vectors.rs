@@ -195,3 +195,17 @@ fn delta_closed_form_fk_matches_newton_and_ik() {
         assert!((nw.x - xv).norm() < 1e-12);
     }
 }
+
+#[test]
+fn jdot_mul_matches_full_jdot_matrix() {
+    let r = veloce();
+    let x = Vector::<4>::new(0.05, -0.08, -0.55, 0.7);
+    let q = r.ik(&x).unwrap();
+    let kin = r.kinematics(&q, &x);
+    let qd = Vector::<4>::from(QD);
+    let v = Vector::<4>::new(-0.4, 0.9, 0.2, -0.7);
+    let full = r.jdot(&kin, &qd) * v;
+    let fast = r.jdot_mul(&kin, &qd, &v);
+    assert!((full - fast).norm() < 1e-13 * (1.0 + full.norm()));
+    assert!((r.jdot_mul(&kin, &qd, &qd) - r.jdot_qd(&kin, &qd)).norm() < 1e-14);
+}

@@ -1,0 +1,259 @@
+//! Gain types shared by the laws: scalar-or-per-joint diagonal gains, per-parameter maps, and
+//! the validation helpers that turn them into fixed-size vectors with typed errors.
+
+use pkm_model::{Theta, Vector, PARAM_NAMES};
+use serde::{Deserialize, Serialize};
+
+use crate::ConfigError;
+
+/// A diagonal gain: one value for every joint, or one per joint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Diag {
+    /// The same value on every joint.
+    Scalar(f64),
+    /// One value per joint (length must equal the number of joints).
+    PerJoint(Vec<f64>),
+}
+
+impl From<f64> for Diag {
+    fn from(v: f64) -> Self {
+        Self::Scalar(v)
+    }
+}
+
+/// What a gain may be.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Bound {
+    /// `> 0`.
+    Positive,
+    /// `≥ 0`.
+    NonNegative,
+    /// In the open interval `(lo, hi)`.
+    Open(f64, f64),
+}
+
+impl Bound {
+    fn ok(&self, v: f64) -> bool {
+        v.is_finite()
+            && match *self {
+                Bound::Positive => v > 0.0,
+                Bound::NonNegative => v >= 0.0,
+                Bound::Open(lo, hi) => v > lo && v < hi,
+            }
+    }
+
+    fn describe(&self) -> String {
+        match *self {
+            Bound::Positive => "a finite value > 0".into(),
+            Bound::NonNegative => "a finite value ≥ 0".into(),
+            Bound::Open(lo, hi) => format!("a value in the open interval ({lo}, {hi})"),
+        }
+    }
+}
+
+/// Checks a scalar gain.
+pub fn check(field: &str, v: f64, bound: Bound) -> Result<f64, ConfigError> {
+    if bound.ok(v) {
+        Ok(v)
+    } else {
+        Err(ConfigError::Invalid {
+            field: field.to_string(),
+            value: format!("{v}"),
+            allowed: bound.describe(),
+        })
+    }
+}
+
+impl Diag {
+    /// The gain as an `N`-vector, every entry checked against `bound`.
+    pub fn to_vector<const N: usize>(
+        &self,
+        field: &str,
+        bound: Bound,
+    ) -> Result<Vector<N>, ConfigError> {
+        let v = match self {
+            Diag::Scalar(s) => Vector::<N>::repeat(*s),
+            Diag::PerJoint(vals) => {
+                if vals.len() != N {
+                    return Err(ConfigError::Invalid {
+                        field: field.to_string(),
+                        value: format!("{vals:?} ({} values)", vals.len()),
+                        allowed: format!("one value, or {N} values (one per joint)"),
+                    });
+                }
+                Vector::<N>::from_column_slice(vals)
+            }
+        };
+        for i in 0..N {
+            if !bound.ok(v[i]) {
+                let f = match self {
+                    Diag::Scalar(_) => field.to_string(),
+                    Diag::PerJoint(_) => format!("{field}[{i}]"),
+                };
+                return Err(ConfigError::Invalid {
+                    field: f,
+                    value: format!("{}", v[i]),
+                    allowed: bound.describe(),
+                });
+            }
+        }
+        Ok(v)
+    }
+}
+
+/// Values per dynamic parameter, by name (`m_p`, `I_p`, `I_a`, `m_a_r_Ga`); absent = not set.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParamMap<T> {
+    /// Translating plate mass (kg).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub m_p: Option<T>,
+    /// Tool-shaft inertia (kg·m²).
+    #[serde(default, rename = "I_p", skip_serializing_if = "Option::is_none")]
+    pub i_p: Option<T>,
+    /// Arm inertia (kg·m²).
+    #[serde(default, rename = "I_a", skip_serializing_if = "Option::is_none")]
+    pub i_a: Option<T>,
+    /// Arm first moment (kg·m).
+    #[serde(default, rename = "m_a_r_Ga", skip_serializing_if = "Option::is_none")]
+    pub ma_rga: Option<T>,
+}
+
+impl<T: Clone> ParamMap<T> {
+    /// Entries in Θ order.
+    pub fn as_array(&self) -> [Option<T>; 4] {
+        [
+            self.m_p.clone(),
+            self.i_p.clone(),
+            self.i_a.clone(),
+            self.ma_rga.clone(),
+        ]
+    }
+}
+
+/// Adaptation set-up shared by the adaptive laws: which parameters adapt, how fast, from where,
+/// and within which bounds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Adaptation {
+    /// Adaptation gain per parameter (`Ξ` or `Γ_a` diagonal); 0 = not adapted.
+    pub rate: Theta,
+    /// Initial estimate.
+    pub initial: Theta,
+    /// Lower bound of the projection (−∞ = none).
+    pub lower: Theta,
+    /// Upper bound of the projection (+∞ = none).
+    pub upper: Theta,
+}
+
+impl Adaptation {
+    /// Builds and validates from the configuration maps. Parameters without a rate keep their
+    /// nominal value; adapted ones start at `initial` (default 0, as in the paper).
+    pub fn from_maps(
+        prefix: &str,
+        rate: &ParamMap<f64>,
+        initial: &ParamMap<f64>,
+        bounds: &ParamMap<[f64; 2]>,
+        nominal: &Theta,
+    ) -> Result<Self, ConfigError> {
+        let r = rate.as_array();
+        let i0 = initial.as_array();
+        let b = bounds.as_array();
+        let mut out = Self {
+            rate: Theta::zeros(),
+            initial: *nominal,
+            lower: Theta::repeat(f64::NEG_INFINITY),
+            upper: Theta::repeat(f64::INFINITY),
+        };
+        let mut any = false;
+        for j in 0..4 {
+            if let Some(v) = r[j] {
+                out.rate[j] = check(
+                    &format!("{prefix}.{}.{}", "xi", PARAM_NAMES[j]),
+                    v,
+                    Bound::NonNegative,
+                )?;
+                if v > 0.0 {
+                    any = true;
+                    out.initial[j] = 0.0;
+                }
+            }
+            if let Some(v) = i0[j] {
+                if !v.is_finite() {
+                    return Err(ConfigError::Invalid {
+                        field: format!("{prefix}.initial.{}", PARAM_NAMES[j]),
+                        value: format!("{v}"),
+                        allowed: "a finite value".into(),
+                    });
+                }
+                out.initial[j] = v;
+            }
+            if let Some([lo, hi]) = b[j] {
+                if lo.is_nan() || hi.is_nan() || lo > hi {
+                    return Err(ConfigError::Invalid {
+                        field: format!("{prefix}.bounds.{}", PARAM_NAMES[j]),
+                        value: format!("[{lo}, {hi}]"),
+                        allowed: "[lower, upper] with lower ≤ upper".into(),
+                    });
+                }
+                out.lower[j] = lo;
+                out.upper[j] = hi;
+                if out.initial[j] < lo || out.initial[j] > hi {
+                    return Err(ConfigError::Invalid {
+                        field: format!("{prefix}.initial.{}", PARAM_NAMES[j]),
+                        value: format!("{}", out.initial[j]),
+                        allowed: format!("within bounds [{lo}, {hi}]"),
+                    });
+                }
+            }
+        }
+        if !any {
+            return Err(ConfigError::Invalid {
+                field: format!("{prefix}.xi"),
+                value: "no parameter with a positive rate".into(),
+                allowed: "at least one of m_p, I_p, I_a, m_a_r_Ga with a rate > 0".into(),
+            });
+        }
+        Ok(out)
+    }
+
+    /// `Θ̂ + Δ` on the adapted entries, projected onto the bounds.
+    #[inline(always)]
+    pub fn update(&self, theta: &mut Theta, delta: &Theta) {
+        for j in 0..4 {
+            if self.rate[j] != 0.0 {
+                theta[j] = (theta[j] + delta[j]).clamp(self.lower[j], self.upper[j]);
+            }
+        }
+    }
+}
+
+/// `sig(x)^a = |x|^a sign(x)`, element-wise (0 at 0, never NaN for finite x).
+#[inline(always)]
+pub fn sig<const N: usize>(x: &Vector<N>, a: f64) -> Vector<N> {
+    x.map(|v| sig1(v, a))
+}
+
+/// Scalar `sig(x)^a`.
+#[inline(always)]
+pub fn sig1(x: f64, a: f64) -> f64 {
+    if x == 0.0 {
+        0.0
+    } else {
+        x.abs().powf(a).copysign(x)
+    }
+}
+
+/// Element-wise sign with `sign(0) = 0`.
+#[inline(always)]
+pub fn sign<const N: usize>(x: &Vector<N>) -> Vector<N> {
+    x.map(|v| {
+        if v > 0.0 {
+            1.0
+        } else if v < 0.0 {
+            -1.0
+        } else {
+            0.0
+        }
+    })
+}

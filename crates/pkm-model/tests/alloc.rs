@@ -1,0 +1,203 @@
+//! The evaluations a real-time loop calls never allocate.
+//!
+//! A counting global allocator wraps the system one. Counting is per thread (a
+//! `const`-initialized thread-local, which needs no allocation and no destructor), and only
+//! while this thread has switched it on, so the test harness and other threads cannot
+//! disturb the count. Everything measured runs in one `#[test]`.
+
+// A global allocator is `unsafe` by nature: this test file is the one place it is allowed.
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::hint::black_box;
+
+use pkm_model::{Friction, Plant, PlantConfig, Robot, RobotDescription, Vector};
+
+struct Counting;
+
+thread_local! {
+    static ENABLED: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<usize> = const { Cell::new(0) };
+}
+
+fn note() {
+    // `try_with`: the allocator may run while thread-locals are being torn down.
+    let _ = ENABLED.try_with(|e| {
+        if e.get() {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        }
+    });
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Number of allocations made by this thread while running `f`.
+fn allocations(f: impl FnOnce()) -> usize {
+    COUNT.with(|c| c.set(0));
+    ENABLED.with(|e| e.set(true));
+    f();
+    ENABLED.with(|e| e.set(false));
+    COUNT.with(|c| c.get())
+}
+
+const CALLS: usize = 1000;
+
+/// Poses along a small circle in the box, so that every call sees a new state and the
+/// warm-started forward model has work to do.
+fn pose(i: usize) -> Vector<4> {
+    let t = i as f64 * 1e-3;
+    Vector::<4>::new(
+        0.1 * t.cos(),
+        0.1 * t.sin(),
+        -0.55 + 0.02 * (2.0 * t).sin(),
+        0.8 * t.sin(),
+    )
+}
+
+#[test]
+fn real_time_evaluations_do_not_allocate() {
+    // The counter itself works: a Vec allocates.
+    assert!(allocations(|| drop(black_box(vec![1u8; 16]))) >= 1);
+
+    // Set-up (allowed to allocate): robots, plants, inputs.
+    let r = Robot::<4>::new(RobotDescription::veloce()).unwrap();
+    let d = Robot::<3>::new(RobotDescription::delta()).unwrap();
+    let mut cfg = PlantConfig::ideal();
+    cfg.friction = Friction::default();
+    cfg.payload.mass = 0.5;
+    let plant = Plant::new(&r, &cfg).unwrap();
+    let plant_d = Plant::new(&d, &PlantConfig::ideal()).unwrap();
+    let qd = Vector::<4>::new(0.3, -0.2, 0.5, 0.1);
+    let qdd = Vector::<4>::new(10.0, -5.0, 3.0, 2.0);
+    let tau = Vector::<4>::new(-1.3, -1.1, -1.3, -1.1);
+    let dist = Vector::<4>::new(0.01, 0.0, -0.01, 0.0);
+    let theta = r.theta_nominal;
+    let unreachable = Vector::<4>::new(0.0, 0.0, -2.0, 0.0);
+
+    let mut x_prev = pose(0);
+    let mut sink = 0.0;
+    let mut measure = |name: &str, f: &mut dyn FnMut(usize) -> f64| {
+        f(0); // warm-up outside the count
+        let n = allocations(|| {
+            for i in 1..=CALLS {
+                sink += black_box(f(i));
+            }
+        });
+        assert_eq!(n, 0, "{name} allocated {n} times in {CALLS} calls");
+    };
+
+    measure("ik", &mut |i| r.ik(black_box(&pose(i))).unwrap()[0]);
+    measure("ik (unreachable: the error path)", &mut |_| {
+        r.ik(black_box(&unreachable)).is_err() as u8 as f64
+    });
+    measure("fk (warm)", &mut |i| {
+        let q = r.ik(&pose(i)).unwrap();
+        let x = r.fk(black_box(&q), &x_prev).unwrap().x;
+        x_prev = x;
+        x[0]
+    });
+    measure("kinematics", &mut |i| {
+        let x = pose(i);
+        let q = r.ik(&x).unwrap();
+        r.kinematics(black_box(&q), black_box(&x)).j[(3, 0)]
+    });
+    measure("jdot_qd", &mut |i| {
+        let x = pose(i);
+        let kin = r.kinematics(&r.ik(&x).unwrap(), &x);
+        r.jdot_qd(black_box(&kin), black_box(&qd))[3]
+    });
+    measure("regressor", &mut |i| {
+        let x = pose(i);
+        let kin = r.kinematics(&r.ik(&x).unwrap(), &x);
+        r.regressor(black_box(&kin), &qd, &qdd)[(0, 0)]
+    });
+    measure("nominal_terms", &mut |i| {
+        let x = pose(i);
+        let kin = r.kinematics(&r.ik(&x).unwrap(), &x);
+        let t = r.nominal_terms(black_box(&kin), &qd, &qdd, &theta);
+        t.m[(0, 0)] + t.c_qd[0] + t.g[0] + t.y[(0, 0)]
+    });
+    measure("inverse_dynamics_with", &mut |i| {
+        let x = pose(i);
+        let kin = r.kinematics(&r.ik(&x).unwrap(), &x);
+        let jdqd = r.jdot_qd(&kin, &qd);
+        r.inverse_dynamics_with(black_box(&kin), &jdqd, &qdd, &theta)[0]
+    });
+    measure("inverse_models", &mut |i| {
+        let (kin, a, b) = r.inverse_models(&pose(i), &qd, &qdd).unwrap();
+        kin.j[(0, 0)] + a[0] + b[0]
+    });
+    measure("singularity_measures", &mut |i| {
+        let x = pose(i);
+        let kin = r.kinematics(&r.ik(&x).unwrap(), &x);
+        r.singularity_measures(black_box(&kin)).parallel
+    });
+    measure("plant.terms", &mut |i| {
+        let x = pose(i);
+        let kin = r.kinematics(&r.ik(&x).unwrap(), &x);
+        plant.terms(black_box(&kin), &qd).h[0]
+    });
+    measure("plant.acceleration", &mut |i| {
+        let x = pose(i);
+        let kin = r.kinematics(&r.ik(&x).unwrap(), &x);
+        plant
+            .acceleration(black_box(&kin), &qd, &tau, &dist)
+            .unwrap()[0]
+    });
+    let mut x_guess = pose(0);
+    measure("plant.forward_dynamics", &mut |i| {
+        let q = r.ik(&pose(i)).unwrap();
+        let (a, x) = plant
+            .forward_dynamics(black_box(&q), &qd, &x_guess, &tau, &dist)
+            .unwrap();
+        x_guess = x;
+        a[0]
+    });
+
+    // Delta (3 legs, closed-form cold start) too
+    let dx = |i: usize| {
+        let t = i as f64 * 1e-3;
+        Vector::<3>::new(0.03 * t.cos(), 0.03 * t.sin(), -0.25)
+    };
+    let qd3 = Vector::<3>::new(0.3, -0.2, 0.5);
+    let qdd3 = Vector::<3>::new(10.0, -5.0, 3.0);
+    let mut xd_prev = dx(0);
+    measure("delta: ik + fk (warm) + fk_closed_form", &mut |i| {
+        let q = d.ik(&dx(i)).unwrap();
+        let x = d.fk(black_box(&q), &xd_prev).unwrap().x;
+        xd_prev = x;
+        x[0] + d.fk_closed_form(&q).unwrap()[1]
+    });
+    measure("delta: nominal_terms + plant.forward_dynamics", &mut |i| {
+        let x = dx(i);
+        let q = d.ik(&x).unwrap();
+        let kin = d.kinematics(&q, &x);
+        let t = d.nominal_terms(&kin, &qd3, &qdd3, &d.theta_nominal);
+        let (a, _) = plant_d
+            .forward_dynamics(&q, &qd3, &x, &Vector::<3>::zeros(), &Vector::<3>::zeros())
+            .unwrap();
+        t.m[(0, 0)] + a[0]
+    });
+
+    assert!(sink.is_finite());
+}

@@ -1,0 +1,389 @@
+//! The simulated robot: the high-fidelity plant behind the sensors and actuators of spec §4.
+//!
+//! Per control period `T_s` (sample `k` at `t_k = k T_s`):
+//!
+//! 1. [`SimRobot::measure`]: encoder quantization of the true `q(t_k)` (plus optional seeded
+//!    Gaussian noise), velocity from a backward difference of the measured positions through a
+//!    first-order low-pass filter;
+//! 2. the controller computes a command from that measurement;
+//! 3. [`SimRobot::command`]: saturation, then the computation delay: the command of sample
+//!    `k` is applied from `t_{k+d}` (`d = 1` by default), held constant (zero-order hold);
+//!    an optional first-order current-loop lag sits between the held command and the joint;
+//! 4. [`SimRobot::advance`]: fixed-step RK4 over `[t_k, t_{k+1}]` with `substeps` substeps,
+//!    the forward geometric model warm-started at each stage.
+
+use pkm_control::JointState;
+use pkm_model::{Plant, PlantError, Vector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+/// Sensor models.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorConfig {
+    /// Quantize positions to encoder counts; default true.
+    pub quantize: bool,
+    /// Encoder counts per revolution; default 1,280,000 (5000 periods × 256, reconstructed).
+    pub counts_per_rev: f64,
+    /// Cut-off of the velocity low-pass filter (Hz); 0 = no filter. Default 1000.
+    pub velocity_cutoff_hz: f64,
+    /// Standard deviation of Gaussian position noise (rad), added before quantization;
+    /// default 0 (off).
+    pub noise_std: f64,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        Self {
+            quantize: true,
+            counts_per_rev: 1_280_000.0,
+            velocity_cutoff_hz: 1000.0,
+            noise_std: 0.0,
+        }
+    }
+}
+
+/// Actuator models.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActuatorConfig {
+    /// Saturate commands at ±`torque_limit`; default true.
+    pub saturate: bool,
+    /// Peak torque (N·m); default 127 (ETEL TMB0140-100-3RBS).
+    pub torque_limit: f64,
+    /// Speed limit (rpm), reported when exceeded; default 550.
+    pub speed_limit_rpm: f64,
+    /// Computation delay in samples; default 1 (the real target's).
+    pub delay_samples: usize,
+    /// Time constant of a first-order current-loop lag (s); default 0 (off).
+    pub current_lag: f64,
+}
+
+impl Default for ActuatorConfig {
+    fn default() -> Self {
+        Self {
+            saturate: true,
+            torque_limit: 127.0,
+            speed_limit_rpm: 550.0,
+            delay_samples: 1,
+            current_lag: 0.0,
+        }
+    }
+}
+
+/// An additive joint disturbance `Γ_d(t) = constant + amplitude · sin(2π f t)`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DisturbanceConfig {
+    /// Constant part per joint (N·m); empty = 0.
+    pub constant: Vec<f64>,
+    /// Sinusoid amplitude per joint (N·m); empty = 0.
+    pub amplitude: Vec<f64>,
+    /// Sinusoid frequency (Hz).
+    pub frequency_hz: f64,
+}
+
+/// Integration settings.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IntegratorConfig {
+    /// RK4 substeps per control period; default 1.
+    pub substeps: usize,
+}
+
+impl Default for IntegratorConfig {
+    fn default() -> Self {
+        Self { substeps: 1 }
+    }
+}
+
+/// Quantizes to a step (round to nearest count).
+#[inline(always)]
+pub fn quantize(v: f64, step: f64) -> f64 {
+    (v / step).round() * step
+}
+
+/// Backward difference plus first-order low-pass filter.
+#[derive(Clone, Copy, Debug)]
+pub struct VelocityEstimator<const N: usize> {
+    prev: Vector<N>,
+    y: Vector<N>,
+    gain: f64,
+    ts: f64,
+}
+
+impl<const N: usize> VelocityEstimator<N> {
+    /// Filter for period `ts` and cut-off `fc` (Hz, 0 = none), starting at rest at `q0`.
+    pub fn new(q0: Vector<N>, ts: f64, fc: f64) -> Self {
+        let gain = if fc > 0.0 {
+            1.0 - (-2.0 * std::f64::consts::PI * fc * ts).exp()
+        } else {
+            1.0
+        };
+        Self {
+            prev: q0,
+            y: Vector::<N>::zeros(),
+            gain,
+            ts,
+        }
+    }
+
+    /// Feeds a new position, returns the velocity estimate.
+    #[inline(always)]
+    pub fn update(&mut self, q: &Vector<N>) -> Vector<N> {
+        let raw = (q - self.prev) / self.ts;
+        self.prev = *q;
+        self.y += (raw - self.y) * self.gain;
+        self.y
+    }
+
+    /// The filter's discrete gain `1 − exp(−2π f_c T_s)`.
+    pub fn gain(&self) -> f64 {
+        self.gain
+    }
+}
+
+/// The simulated robot.
+#[derive(Clone, Debug)]
+pub struct SimRobot<const N: usize> {
+    plant: Plant<N>,
+    plant_unloaded: Option<Plant<N>>,
+    /// True joint positions.
+    pub q: Vector<N>,
+    /// True joint velocities.
+    pub qd: Vector<N>,
+    /// True pose (forward model of `q`).
+    pub x: Vector<N>,
+    ts: f64,
+    sensors: SensorConfig,
+    actuators: ActuatorConfig,
+    substeps: usize,
+    step_q: f64,
+    vel: VelocityEstimator<N>,
+    queue: [Vector<N>; 8],
+    queue_len: usize,
+    queue_head: usize,
+    held: Vector<N>,
+    lagged: Vector<N>,
+    rng: ChaCha8Rng,
+    noise: Option<Normal<f64>>,
+    dist_const: Vector<N>,
+    dist_amp: Vector<N>,
+    dist_freq: f64,
+    carrying: bool,
+    /// Samples at which a joint exceeded the speed limit.
+    pub speed_violations: u64,
+    /// First time the speed limit was exceeded.
+    pub first_speed_violation: Option<f64>,
+    speed_limit: f64,
+}
+
+/// Maximum computation delay in samples.
+pub const MAX_DELAY: usize = 8;
+
+impl<const N: usize> SimRobot<N> {
+    /// A robot at rest at `q0` (pose `x0`). `plant_unloaded` is the plant without the payload,
+    /// used when a pick-and-place trajectory says the payload is not carried.
+    pub fn new(
+        plant: Plant<N>,
+        plant_unloaded: Option<Plant<N>>,
+        q0: Vector<N>,
+        x0: Vector<N>,
+        ts: f64,
+        sensors: SensorConfig,
+        actuators: ActuatorConfig,
+        integrator: IntegratorConfig,
+        disturbance: &DisturbanceConfig,
+        seed: u64,
+    ) -> Self {
+        let vec = |v: &Vec<f64>| {
+            let mut out = Vector::<N>::zeros();
+            for i in 0..N.min(v.len()) {
+                out[i] = v[i];
+            }
+            out
+        };
+        let step_q = 2.0 * std::f64::consts::PI / sensors.counts_per_rev;
+        let noise = if sensors.noise_std > 0.0 {
+            Normal::new(0.0, sensors.noise_std).ok()
+        } else {
+            None
+        };
+        let mut s = Self {
+            plant,
+            plant_unloaded,
+            q: q0,
+            qd: Vector::<N>::zeros(),
+            x: x0,
+            ts,
+            sensors,
+            actuators,
+            substeps: integrator.substeps.max(1),
+            step_q,
+            vel: VelocityEstimator::new(q0, ts, sensors.velocity_cutoff_hz),
+            queue: [Vector::<N>::zeros(); MAX_DELAY],
+            queue_len: actuators.delay_samples.min(MAX_DELAY),
+            queue_head: 0,
+            held: Vector::<N>::zeros(),
+            lagged: Vector::<N>::zeros(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            noise,
+            dist_const: vec(&disturbance.constant),
+            dist_amp: vec(&disturbance.amplitude),
+            dist_freq: disturbance.frequency_hz,
+            carrying: true,
+            speed_violations: 0,
+            first_speed_violation: None,
+            speed_limit: actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0,
+        };
+        let q_meas = s.measure_positions();
+        s.vel = VelocityEstimator::new(q_meas, ts, sensors.velocity_cutoff_hz);
+        s
+    }
+
+    fn measure_positions(&mut self) -> Vector<N> {
+        let mut q = self.q;
+        if let Some(n) = self.noise {
+            for i in 0..N {
+                q[i] += n.sample(&mut self.rng);
+            }
+        }
+        if self.sensors.quantize {
+            q = q.map(|v| quantize(v, self.step_q));
+        }
+        q
+    }
+
+    /// The measurement at the current sample (positions and estimated velocities).
+    #[inline]
+    pub fn measure(&mut self) -> JointState<N> {
+        let q = self.measure_positions();
+        let qd = self.vel.update(&q);
+        JointState { q, qd }
+    }
+
+    /// Sets whether the payload is carried (pick-and-place).
+    pub fn set_carrying(&mut self, on: bool) {
+        self.carrying = on;
+    }
+
+    /// Hands a command over; returns the saturated command. It is applied after the delay.
+    #[inline]
+    pub fn command(&mut self, cmd: &Vector<N>) -> Vector<N> {
+        let c = if self.actuators.saturate {
+            let l = self.actuators.torque_limit;
+            cmd.map(|v| v.clamp(-l, l))
+        } else {
+            *cmd
+        };
+        if self.queue_len == 0 {
+            self.held = c;
+        } else {
+            self.held = self.queue[self.queue_head];
+            self.queue[self.queue_head] = c;
+            self.queue_head = (self.queue_head + 1) % self.queue_len;
+        }
+        c
+    }
+
+    /// The torque held over the current period (before the optional current-loop lag).
+    pub fn held_torque(&self) -> Vector<N> {
+        self.held
+    }
+
+    /// The disturbance at time `t`.
+    #[inline(always)]
+    fn disturbance(&self, t: f64) -> Vector<N> {
+        if self.dist_freq != 0.0 {
+            self.dist_const
+                + self.dist_amp * (2.0 * std::f64::consts::PI * self.dist_freq * t).sin()
+        } else {
+            self.dist_const + self.dist_amp
+        }
+    }
+
+    #[inline(always)]
+    fn torque_at(&self, tau0: &Vector<N>, dt: f64) -> Vector<N> {
+        let tc = self.actuators.current_lag;
+        if tc > 0.0 {
+            self.held + (tau0 - self.held) * (-dt / tc).exp()
+        } else {
+            self.held
+        }
+    }
+
+    #[inline(always)]
+    fn deriv(
+        &mut self,
+        q: &Vector<N>,
+        qd: &Vector<N>,
+        tau: &Vector<N>,
+        dist: &Vector<N>,
+    ) -> Result<Vector<N>, PlantError> {
+        let plant = match (&self.plant_unloaded, self.carrying) {
+            (Some(p), false) => p,
+            _ => &self.plant,
+        };
+        let (qdd, x) = plant.forward_dynamics(q, qd, &self.x, tau, dist)?;
+        self.x = x;
+        Ok(qdd)
+    }
+
+    /// Integrates one control period from time `t`.
+    pub fn advance(&mut self, t: f64) -> Result<(), PlantError> {
+        let h = self.ts / self.substeps as f64;
+        let tau0 = self.lagged;
+        for sub in 0..self.substeps {
+            let t0 = t + sub as f64 * h;
+            let off = sub as f64 * h;
+            let (q, qd) = (self.q, self.qd);
+            let tau_a = self.torque_at(&tau0, off);
+            let tau_m = self.torque_at(&tau0, off + 0.5 * h);
+            let tau_b = self.torque_at(&tau0, off + h);
+            let d_a = self.disturbance(t0);
+            let d_m = self.disturbance(t0 + 0.5 * h);
+            let d_b = self.disturbance(t0 + h);
+            let k1v = qd;
+            let k1a = self.deriv(&q, &qd, &tau_a, &d_a)?;
+            let q2 = q + k1v * (0.5 * h);
+            let v2 = qd + k1a * (0.5 * h);
+            let k2a = self.deriv(&q2, &v2, &tau_m, &d_m)?;
+            let q3 = q + v2 * (0.5 * h);
+            let v3 = qd + k2a * (0.5 * h);
+            let k3a = self.deriv(&q3, &v3, &tau_m, &d_m)?;
+            let q4 = q + v3 * h;
+            let v4 = qd + k3a * h;
+            let k4a = self.deriv(&q4, &v4, &tau_b, &d_b)?;
+            self.q = q + (k1v + (v2 + v3) * 2.0 + v4) * (h / 6.0);
+            self.qd = qd + (k1a + (k2a + k3a) * 2.0 + k4a) * (h / 6.0);
+        }
+        self.lagged = self.torque_at(&tau0, self.ts);
+        // the pose at the end of the period, warm-started from the last stage
+        let sol = self
+            .plant
+            .robot
+            .fk(&self.q, &self.x)
+            .map_err(PlantError::from)?;
+        self.x = sol.x;
+        if !self.q.iter().chain(self.qd.iter()).all(|v| v.is_finite()) {
+            return Err(PlantError::NonFinite { what: "state" });
+        }
+        for i in 0..N {
+            if self.qd[i].abs() > self.speed_limit {
+                self.speed_violations += 1;
+                if self.first_speed_violation.is_none() {
+                    self.first_speed_violation = Some(t + self.ts);
+                }
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant<N> {
+        &self.plant
+    }
+}
