@@ -61,14 +61,11 @@ fn parse_vec<const N: usize>(name: &str, s: &str) -> Result<Vector<N>, CliError>
     }
     let mut v = Vector::<N>::zeros();
     for (i, p) in parts.iter().enumerate() {
-        let x: f64 = p.parse().map_err(|_| {
-            CliError::Input(format!("--{name}: `{p}` (entry {}) is not a number", i + 1))
-        })?;
+        let x: f64 = p
+            .parse()
+            .map_err(|_| CliError::Input(format!("--{name}: `{p}` (entry {}) is not a number", i + 1)))?;
         if !x.is_finite() {
-            return Err(CliError::Input(format!(
-                "--{name}: entry {} is not finite",
-                i + 1
-            )));
+            return Err(CliError::Input(format!("--{name}: entry {} is not finite", i + 1)));
         }
         v[i] = x;
     }
@@ -94,10 +91,7 @@ fn finite_or_null(v: f64) -> Value {
 }
 
 /// Pose and joints from `--pose` or `--joints`.
-fn configuration<const N: usize>(
-    robot: &Robot<N>,
-    c: &Common,
-) -> Result<(Vector<N>, Vector<N>), CliError> {
+fn configuration<const N: usize>(robot: &Robot<N>, c: &Common) -> Result<(Vector<N>, Vector<N>), CliError> {
     match (&c.pose, &c.joints) {
         (Some(p), None) => {
             let x = parse_vec::<N>("pose", p)?;
@@ -106,9 +100,7 @@ fn configuration<const N: usize>(
         }
         (None, Some(j)) => {
             let q = parse_vec::<N>("joints", j)?;
-            let sol = robot
-                .fk_cold(&q)
-                .map_err(|e| CliError::Input(e.to_string()))?;
+            let sol = robot.fk_cold(&q).map_err(|e| CliError::Input(e.to_string()))?;
             Ok((q, sol.x))
         }
         (Some(_), Some(_)) => Err(CliError::Input("give --pose or --joints, not both".into())),
@@ -118,10 +110,7 @@ fn configuration<const N: usize>(
     }
 }
 
-fn run_n<const N: usize>(
-    robot: &Robot<N>,
-    cmd: &ModelCmd,
-) -> Result<(Map<String, Value>, bool), CliError> {
+fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String, Value>, bool), CliError> {
     let mut out = Map::new();
     let (c, which) = match cmd {
         ModelCmd::Ik(c) => (c, 0),
@@ -147,9 +136,7 @@ fn run_n<const N: usize>(
                 .as_ref()
                 .ok_or_else(|| CliError::Input("fk needs --joints q1,q2,...".into()))?;
             let q = parse_vec::<N>("joints", j)?;
-            let sol = robot
-                .fk_cold(&q)
-                .map_err(|e| CliError::Input(e.to_string()))?;
+            let sol = robot.fk_cold(&q).map_err(|e| CliError::Input(e.to_string()))?;
             out.insert("q".into(), vj(&q));
             out.insert("X".into(), vj(&sol.x));
             out.insert("iterations".into(), json!(sol.iterations));

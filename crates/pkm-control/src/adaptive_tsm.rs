@@ -29,8 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::gains::{Adaptation, Bound, Diag, ParamMap};
 use crate::ntsm::Surface;
 use crate::{
-    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState,
-    Reference, Snapshot,
+    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
 
 /// Gains of the adaptive TSM (defaults: the paper's Table II).
@@ -99,13 +98,7 @@ impl<const N: usize> AdaptiveTsm<N> {
     /// Validates the gains and builds the law for sample time `ts` (s).
     pub fn new(robot: &Robot<N>, g: &AdaptiveTsmGains, ts: f64) -> Result<Self, ConfigError> {
         let surf = Surface::new(&g.beta, g.gamma, g.rho, &g.k1, &g.k2)?;
-        let adapt = Adaptation::from_maps(
-            "adaptive-tsm",
-            &g.xi,
-            &g.initial,
-            &g.bounds,
-            &robot.theta_nominal,
-        )?;
+        let adapt = Adaptation::from_maps("adaptive-tsm", &g.xi, &g.initial, &g.bounds, &robot.theta_nominal)?;
         Ok(Self {
             robot: robot.clone(),
             surf,
@@ -151,8 +144,7 @@ impl<const N: usize> Controller<N> for AdaptiveTsm<N> {
         let ed = m.qd - r.qd;
         let s = self.surf.s(&e, &ed);
         let ss = self.surf.sig_s(&s);
-        let tau =
-            yd * self.theta - self.surf.k1.component_mul(&s) - self.surf.k2.component_mul(&ss);
+        let tau = yd * self.theta - self.surf.k1.component_mul(&s) - self.surf.k2.component_mul(&ss);
         emit("adaptive-tsm", tau, torque)?;
         let w = self.k3.component_mul(&s) + self.k4.component_mul(&ss);
         let delta = -(yd.tr_mul(&w)).component_mul(&self.adapt.rate) * self.ts;
@@ -175,6 +167,7 @@ impl<const N: usize> Controller<N> for AdaptiveTsm<N> {
             integral: Vector::<N>::zeros(),
             theta: self.theta,
             x_guess: None,
+            warm_start: None,
         }
     }
 

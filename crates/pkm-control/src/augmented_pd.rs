@@ -14,8 +14,7 @@ use crate::computed_torque::theta_or_nominal;
 use crate::gains::{Bound, Diag};
 use crate::measured::MeasuredPose;
 use crate::{
-    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState,
-    Reference, Snapshot,
+    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
 
 /// Augmented-PD gains.
@@ -83,9 +82,7 @@ impl<const N: usize> Controller<N> for AugmentedPd<N> {
         let ed = m.qd - r.qd;
         let kin = self.pose.kinematics(&self.robot, &m.q, &r.x)?;
         let jd_qdd = self.robot.jdot_mul(&kin, &m.qd, &r.qd);
-        let ff = self
-            .robot
-            .inverse_dynamics_with(&kin, &jd_qdd, &r.qdd, &self.theta);
+        let ff = self.robot.inverse_dynamics_with(&kin, &jd_qdd, &r.qdd, &self.theta);
         let tau = ff - self.kp.component_mul(&e) - self.kd.component_mul(&ed);
         self.steps += 1;
         emit("augmented-pd", tau, torque)
@@ -103,13 +100,14 @@ impl<const N: usize> Controller<N> for AugmentedPd<N> {
             integral: Vector::<N>::zeros(),
             theta: self.theta,
             x_guess: self.pose.guess,
+            warm_start: self.pose.last,
         }
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
         check_snapshot("augmented-pd", s)?;
         self.steps = s.steps;
-        self.pose.guess = s.x_guess;
+        self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);
         Ok(())
     }
 }

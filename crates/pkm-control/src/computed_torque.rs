@@ -13,8 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::gains::{Bound, Diag};
 use crate::measured::MeasuredPose;
 use crate::{
-    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState,
-    Reference, Snapshot,
+    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
 
 /// Computed-torque gains (the outer loop's, in acceleration units).
@@ -40,10 +39,7 @@ impl Default for ComputedTorqueGains {
     }
 }
 
-pub(crate) fn theta_or_nominal<const N: usize>(
-    t: &Option<[f64; 4]>,
-    robot: &Robot<N>,
-) -> Result<Theta, ConfigError> {
+pub(crate) fn theta_or_nominal<const N: usize>(t: &Option<[f64; 4]>, robot: &Robot<N>) -> Result<Theta, ConfigError> {
     match t {
         None => Ok(robot.theta_nominal),
         Some(v) => {
@@ -105,9 +101,7 @@ impl<const N: usize> Controller<N> for ComputedTorque<N> {
         let kin = self.pose.kinematics(&self.robot, &m.q, &r.x)?;
         let a = r.qdd - self.kd.component_mul(&ed) - self.kp.component_mul(&e);
         let jdqd = self.robot.jdot_qd(&kin, &m.qd);
-        let tau = self
-            .robot
-            .inverse_dynamics_with(&kin, &jdqd, &a, &self.theta);
+        let tau = self.robot.inverse_dynamics_with(&kin, &jdqd, &a, &self.theta);
         self.steps += 1;
         emit("computed-torque", tau, torque)
     }
@@ -124,13 +118,14 @@ impl<const N: usize> Controller<N> for ComputedTorque<N> {
             integral: Vector::<N>::zeros(),
             theta: self.theta,
             x_guess: self.pose.guess,
+            warm_start: self.pose.last,
         }
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
         check_snapshot("computed-torque", s)?;
         self.steps = s.steps;
-        self.pose.guess = s.x_guess;
+        self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);
         Ok(())
     }
 }

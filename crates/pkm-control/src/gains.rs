@@ -67,11 +67,7 @@ pub fn check(field: &str, v: f64, bound: Bound) -> Result<f64, ConfigError> {
 
 impl Diag {
     /// The gain as an `N`-vector, every entry checked against `bound`.
-    pub fn to_vector<const N: usize>(
-        &self,
-        field: &str,
-        bound: Bound,
-    ) -> Result<Vector<N>, ConfigError> {
+    pub fn to_vector<const N: usize>(&self, field: &str, bound: Bound) -> Result<Vector<N>, ConfigError> {
         let v = match self {
             Diag::Scalar(s) => Vector::<N>::repeat(*s),
             Diag::PerJoint(vals) => {
@@ -168,11 +164,7 @@ impl Adaptation {
         let mut any = false;
         for j in 0..4 {
             if let Some(v) = r[j] {
-                out.rate[j] = check(
-                    &format!("{prefix}.{}.{}", "xi", PARAM_NAMES[j]),
-                    v,
-                    Bound::NonNegative,
-                )?;
+                out.rate[j] = check(&format!("{prefix}.{}.{}", "xi", PARAM_NAMES[j]), v, Bound::NonNegative)?;
                 if v > 0.0 {
                     any = true;
                     out.initial[j] = 0.0;

@@ -159,6 +159,8 @@ pub struct Snapshot<const N: usize> {
     pub theta: Theta,
     /// Last forward-model solution at the measured state (warm start), if any.
     pub x_guess: Option<Vector<N>>,
+    /// The full kinematic state behind the warm start (so a restored run is bit-identical).
+    pub warm_start: Option<pkm_model::KinState<N>>,
 }
 
 /// A joint-space control law for a sampled loop.
@@ -235,8 +237,7 @@ pub const LAW_NAMES: [&str; 8] = [
     "adaptive-tsm",
 ];
 
-const LAW_LIST: &str =
-    "pd, pid, computed-torque, augmented-pd, slotine-li, standard-tsm, tsm, adaptive-tsm";
+const LAW_LIST: &str = "pd, pid, computed-torque, augmented-pd, slotine-li, standard-tsm, tsm, adaptive-tsm";
 
 impl ControllerConfig {
     /// The law's configuration name.
@@ -304,18 +305,13 @@ pub fn build<const N: usize>(
 
 /// Checks that every entry of the inputs is finite.
 #[inline(always)]
-pub(crate) fn check_inputs<const N: usize>(
-    m: &JointState<N>,
-    r: &Reference<N>,
-) -> Result<(), ControlError> {
+pub(crate) fn check_inputs<const N: usize>(m: &JointState<N>, r: &Reference<N>) -> Result<(), ControlError> {
     let fin = |v: &Vector<N>| v.iter().all(|x| x.is_finite());
     if !fin(&m.q) {
         return Err(ControlError::NonFiniteInput { what: "measured q" });
     }
     if !fin(&m.qd) {
-        return Err(ControlError::NonFiniteInput {
-            what: "measured q̇"
-        });
+        return Err(ControlError::NonFiniteInput { what: "measured q̇" });
     }
     if !fin(&r.q) || !fin(&r.qd) || !fin(&r.qdd) || !fin(&r.x) {
         return Err(ControlError::NonFiniteInput { what: "reference" });
@@ -332,11 +328,7 @@ pub(crate) fn check_inputs<const N: usize>(
 
 /// Writes `tau` into `out` if finite.
 #[inline(always)]
-pub(crate) fn emit<const N: usize>(
-    law: &'static str,
-    tau: Vector<N>,
-    out: &mut Vector<N>,
-) -> Result<(), ControlError> {
+pub(crate) fn emit<const N: usize>(law: &'static str, tau: Vector<N>, out: &mut Vector<N>) -> Result<(), ControlError> {
     if tau.iter().all(|x| x.is_finite()) {
         *out = tau;
         Ok(())
@@ -346,10 +338,7 @@ pub(crate) fn emit<const N: usize>(
 }
 
 /// Checks that a snapshot belongs to `law`.
-pub(crate) fn check_snapshot<const N: usize>(
-    law: &'static str,
-    s: &Snapshot<N>,
-) -> Result<(), ControlError> {
+pub(crate) fn check_snapshot<const N: usize>(law: &'static str, s: &Snapshot<N>) -> Result<(), ControlError> {
     if s.law == law {
         Ok(())
     } else {

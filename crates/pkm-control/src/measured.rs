@@ -1,5 +1,6 @@
 //! Evaluation of the model at the measured state: the forward geometric model warm-started
-//! from the previous sample's solution (a real-time loop always has it).
+//! from a first-order prediction off the previous sample's solution (a real-time loop always
+//! has it), which converges in one Newton step at 10 kHz.
 
 use pkm_model::{KinState, Robot, Vector};
 
@@ -9,11 +10,18 @@ use crate::ControlError;
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct MeasuredPose<const N: usize> {
     pub guess: Option<Vector<N>>,
+    pub last: Option<KinState<N>>,
 }
 
 impl<const N: usize> MeasuredPose<N> {
+    /// Restores the warm-start memory of a snapshot.
+    pub fn restored(guess: Option<Vector<N>>, last: Option<KinState<N>>) -> Self {
+        Self { guess, last }
+    }
+
     /// Kinematic state at the measured `q`; the first call starts from `hint` (the desired
-    /// pose), later ones from the last solution; a failed warm start retries cold.
+    /// pose), later ones from a prediction off the last solution; a failed warm start retries
+    /// cold.
     #[inline]
     pub fn kinematics(
         &mut self,
@@ -21,12 +29,20 @@ impl<const N: usize> MeasuredPose<N> {
         q: &Vector<N>,
         hint: &Vector<N>,
     ) -> Result<KinState<N>, ControlError> {
-        let start = self.guess.unwrap_or(*hint);
-        let sol = match robot.fk(q, &start) {
-            Ok(s) => s,
-            Err(_) => robot.fk_cold(q)?,
+        let start = match (&self.last, &self.guess) {
+            (Some(k), _) => robot.predict_pose(k, q),
+            (None, Some(g)) => *g,
+            (None, None) => *hint,
         };
-        self.guess = Some(sol.x);
-        Ok(robot.kinematics(q, &sol.x))
+        let kin = match robot.fk_kinematics(q, &start) {
+            Ok(k) => k,
+            Err(_) => {
+                let sol = robot.fk_cold(q)?;
+                robot.kinematics(q, &sol.x)
+            }
+        };
+        self.guess = Some(kin.x);
+        self.last = Some(kin);
+        Ok(kin)
     }
 }

@@ -23,8 +23,7 @@ use crate::computed_torque::theta_or_nominal;
 use crate::gains::{check, sig, Bound, Diag};
 use crate::measured::MeasuredPose;
 use crate::{
-    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState,
-    Reference, Snapshot,
+    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
 
 /// Gains of the non-singular TSM (defaults: the paper's Table II).
@@ -70,13 +69,7 @@ pub(crate) struct Surface<const N: usize> {
 }
 
 impl<const N: usize> Surface<N> {
-    pub fn new(
-        beta: &Diag,
-        gamma: f64,
-        rho: f64,
-        k1: &Diag,
-        k2: &Diag,
-    ) -> Result<Self, ConfigError> {
+    pub fn new(beta: &Diag, gamma: f64, rho: f64, k1: &Diag, k2: &Diag) -> Result<Self, ConfigError> {
         Ok(Self {
             beta: beta.to_vector("beta", Bound::Positive)?,
             gamma: check("gamma", gamma, Bound::Open(1.0, 2.0))?,
@@ -158,12 +151,8 @@ impl<const N: usize> Controller<N> for NonsingularTsm<N> {
         let v = r.qdd - self.inv_bg.component_mul(&sig(&ed, 2.0 - self.surf.gamma));
         let kin = self.pose.kinematics(&self.robot, &m.q, &r.x)?;
         let jdqd = self.robot.jdot_qd(&kin, &m.qd);
-        let model = self
-            .robot
-            .inverse_dynamics_with(&kin, &jdqd, &v, &self.theta);
-        let tau = model
-            - self.surf.k1.component_mul(&s)
-            - self.surf.k2.component_mul(&self.surf.sig_s(&s));
+        let model = self.robot.inverse_dynamics_with(&kin, &jdqd, &v, &self.theta);
+        let tau = model - self.surf.k1.component_mul(&s) - self.surf.k2.component_mul(&self.surf.sig_s(&s));
         self.s = s;
         self.steps += 1;
         emit("tsm", tau, torque)
@@ -182,13 +171,14 @@ impl<const N: usize> Controller<N> for NonsingularTsm<N> {
             integral: Vector::<N>::zeros(),
             theta: self.theta,
             x_guess: self.pose.guess,
+            warm_start: self.pose.last,
         }
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
         check_snapshot("tsm", s)?;
         self.steps = s.steps;
-        self.pose.guess = s.x_guess;
+        self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);
         Ok(())
     }
 

@@ -12,8 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::gains::{Bound, Diag};
 use crate::{
-    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState,
-    Reference, Snapshot,
+    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
 
 /// PD gains.
@@ -97,6 +96,7 @@ impl<const N: usize> Controller<N> for Pd<N> {
             integral: Vector::<N>::zeros(),
             theta: Theta::zeros(),
             x_guess: None,
+            warm_start: None,
         }
     }
 

@@ -14,8 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::gains::{check, Bound, Diag};
 use crate::{
-    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState,
-    Reference, Snapshot,
+    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
 
 /// PID gains.
@@ -66,9 +65,7 @@ impl<const N: usize> Pid<N> {
             kp: g.kp.to_vector("kp", Bound::NonNegative)?,
             ki: g.ki.to_vector("ki", Bound::NonNegative)?,
             kd: g.kd.to_vector("kd", Bound::NonNegative)?,
-            ilim: g
-                .integral_limit
-                .to_vector("integral_limit", Bound::NonNegative)?,
+            ilim: g.integral_limit.to_vector("integral_limit", Bound::NonNegative)?,
             tlim: check("torque_limit", g.torque_limit, Bound::Positive)?,
             ts,
             z: Vector::<N>::zeros(),
@@ -132,6 +129,7 @@ impl<const N: usize> Controller<N> for Pid<N> {
             integral: self.z,
             theta: Theta::zeros(),
             x_guess: None,
+            warm_start: None,
         }
     }
 

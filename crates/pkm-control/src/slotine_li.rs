@@ -18,8 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::gains::{Adaptation, Bound, Diag, ParamMap};
 use crate::measured::MeasuredPose;
 use crate::{
-    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState,
-    Reference, Snapshot,
+    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
 
 /// Slotine-Li gains.
@@ -72,13 +71,7 @@ pub struct SlotineLi<const N: usize> {
 impl<const N: usize> SlotineLi<N> {
     /// Validates the gains and builds the law for sample time `ts` (s).
     pub fn new(robot: &Robot<N>, g: &SlotineLiGains, ts: f64) -> Result<Self, ConfigError> {
-        let adapt = Adaptation::from_maps(
-            "slotine-li",
-            &g.xi,
-            &g.initial,
-            &g.bounds,
-            &robot.theta_nominal,
-        )?;
+        let adapt = Adaptation::from_maps("slotine-li", &g.xi, &g.initial, &g.bounds, &robot.theta_nominal)?;
         Ok(Self {
             robot: robot.clone(),
             lambda: g.lambda.to_vector("lambda", Bound::Positive)?,
@@ -138,6 +131,7 @@ impl<const N: usize> Controller<N> for SlotineLi<N> {
             integral: Vector::<N>::zeros(),
             theta: self.theta,
             x_guess: self.pose.guess,
+            warm_start: self.pose.last,
         }
     }
 
@@ -145,7 +139,7 @@ impl<const N: usize> Controller<N> for SlotineLi<N> {
         check_snapshot("slotine-li", s)?;
         self.theta = s.theta;
         self.steps = s.steps;
-        self.pose.guess = s.x_guess;
+        self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);
         Ok(())
     }
 

@@ -24,8 +24,7 @@ use crate::computed_torque::theta_or_nominal;
 use crate::gains::{check, sig, sign, Bound, Diag};
 use crate::measured::MeasuredPose;
 use crate::{
-    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState,
-    Reference, Snapshot,
+    check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
 
 /// Standard-TSM gains.
@@ -110,14 +109,11 @@ impl<const N: usize> Controller<N> for StandardTsm<N> {
         let ed = m.qd - r.qd;
         let s = ed + self.beta.component_mul(&sig(&e, self.r));
         let gain = e.map(|v| v.abs().max(self.e_floor).powf(self.r - 1.0));
-        let v = r.qdd
-            - (self.beta * self.r).component_mul(&gain).component_mul(&ed)
-            - self.switch.component_mul(&sign(&s));
+        let v =
+            r.qdd - (self.beta * self.r).component_mul(&gain).component_mul(&ed) - self.switch.component_mul(&sign(&s));
         let kin = self.pose.kinematics(&self.robot, &m.q, &r.x)?;
         let jdqd = self.robot.jdot_qd(&kin, &m.qd);
-        let tau = self
-            .robot
-            .inverse_dynamics_with(&kin, &jdqd, &v, &self.theta);
+        let tau = self.robot.inverse_dynamics_with(&kin, &jdqd, &v, &self.theta);
         self.s = s;
         self.steps += 1;
         emit("standard-tsm", tau, torque)
@@ -136,13 +132,14 @@ impl<const N: usize> Controller<N> for StandardTsm<N> {
             integral: Vector::<N>::zeros(),
             theta: self.theta,
             x_guess: self.pose.guess,
+            warm_start: self.pose.last,
         }
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
         check_snapshot("standard-tsm", s)?;
         self.steps = s.steps;
-        self.pose.guess = s.x_guess;
+        self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);
         Ok(())
     }
 

@@ -113,11 +113,7 @@ fn adaptive_tsm_with_table_ii_gains_moves_its_estimates_towards_the_true_values(
         "no overshoot of m_p yet"
     );
     let (first, last) = (run.max_e[0], *run.max_e.last().unwrap());
-    assert!(
-        last < 0.8 * first && last < 1e-3,
-        "max |e| per 0.5 s: {:?}",
-        run.max_e
-    );
+    assert!(last < 0.8 * first && last < 1e-3, "max |e| per 0.5 s: {:?}", run.max_e);
 }
 
 #[test]
@@ -127,16 +123,8 @@ fn adaptive_tsm_converges_to_the_true_parameters_and_zero_error_with_faster_adap
     assert_moved_towards_truth("adaptive-tsm ×100", &run);
     let truth = theta_true();
     let last = run.theta.last().unwrap();
-    assert!(
-        (last[0] - truth[0]).abs() < 1e-2 * truth[0],
-        "m̂_p = {}",
-        last[0]
-    );
-    assert!(
-        (last[2] - truth[2]).abs() < 2e-2 * truth[2],
-        "Î_a = {}",
-        last[2]
-    );
+    assert!((last[0] - truth[0]).abs() < 1e-2 * truth[0], "m̂_p = {}", last[0]);
+    assert!((last[2] - truth[2]).abs() < 2e-2 * truth[2], "Î_a = {}", last[2]);
     let end = *run.max_e.last().unwrap();
     assert!(
         end < 1e-6 && end < 1e-3 * run.max_e[0],
@@ -167,16 +155,8 @@ fn slotine_li_converges_with_faster_adaptation() {
     assert_moved_towards_truth("slotine-li ×5", &run);
     let truth = theta_true();
     let last = run.theta.last().unwrap();
-    assert!(
-        (last[0] - truth[0]).abs() < 3e-2 * truth[0],
-        "m̂_p = {}",
-        last[0]
-    );
-    assert!(
-        (last[2] - truth[2]).abs() < 0.15 * truth[2],
-        "Î_a = {}",
-        last[2]
-    );
+    assert!((last[0] - truth[0]).abs() < 3e-2 * truth[0], "m̂_p = {}", last[0]);
+    assert!((last[2] - truth[2]).abs() < 0.15 * truth[2], "Î_a = {}", last[2]);
     let end = *run.max_e.last().unwrap();
     assert!(
         end < 3e-5 && end < 0.03 * run.max_e[0],

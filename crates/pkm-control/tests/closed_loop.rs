@@ -67,11 +67,7 @@ fn stabilizes(name: &str, end_bound: f64) {
         "{name}: max |e| over the last 0.5 s = {} rad (bound {end_bound})",
         o.max_e_end
     );
-    assert!(
-        o.max_torque < 127.0,
-        "{name}: max |Γ| = {} N·m",
-        o.max_torque
-    );
+    assert!(o.max_torque < 127.0, "{name}: max |Γ| = {} N·m", o.max_torque);
 }
 
 macro_rules! law_test {
@@ -88,28 +84,12 @@ macro_rules! law_test {
 // (the adaptive laws start from m̂_p = Î_a = 0 and are still learning).
 law_test!(pd_stabilizes_the_ideal_plant, "pd", 2e-3);
 law_test!(pid_stabilizes_the_ideal_plant, "pid", 5e-4);
-law_test!(
-    computed_torque_stabilizes_the_ideal_plant,
-    "computed-torque",
-    5e-5
-);
-law_test!(
-    augmented_pd_stabilizes_the_ideal_plant,
-    "augmented-pd",
-    2e-5
-);
+law_test!(computed_torque_stabilizes_the_ideal_plant, "computed-torque", 5e-5);
+law_test!(augmented_pd_stabilizes_the_ideal_plant, "augmented-pd", 2e-5);
 law_test!(slotine_li_stabilizes_the_ideal_plant, "slotine-li", 2e-3);
-law_test!(
-    standard_tsm_stabilizes_the_ideal_plant,
-    "standard-tsm",
-    2e-6
-);
+law_test!(standard_tsm_stabilizes_the_ideal_plant, "standard-tsm", 2e-6);
 law_test!(tsm_stabilizes_the_ideal_plant, "tsm", 2e-5);
-law_test!(
-    adaptive_tsm_stabilizes_the_ideal_plant,
-    "adaptive-tsm",
-    2e-3
-);
+law_test!(adaptive_tsm_stabilizes_the_ideal_plant, "adaptive-tsm", 2e-3);
 
 #[test]
 fn every_law_is_covered() {

@@ -14,8 +14,8 @@ use approx::assert_relative_eq;
 use common::*;
 use pkm_control::gains::ParamMap;
 use pkm_control::{
-    build, AdaptiveTsmGains, AugmentedPdGains, ComputedTorqueGains, Controller, ControllerConfig,
-    Diag, JointState, PdGains, PidGains, Reference, SlotineLiGains, StandardTsmGains, TsmGains,
+    build, AdaptiveTsmGains, AugmentedPdGains, ComputedTorqueGains, Controller, ControllerConfig, Diag, JointState,
+    PdGains, PidGains, Reference, SlotineLiGains, StandardTsmGains, TsmGains,
 };
 use pkm_model::{Robot, Theta, Vector};
 
@@ -127,20 +127,11 @@ fn pid_integrates_the_error_after_the_output_with_anti_windup() {
     let zmax = ilim / ki;
     let (mut c, _) = step(&robot, &cfg(ilim), &m, &r);
     c.step(TS, &m, &r, &mut tau1).unwrap();
-    let want = Vector::<4>::from_fn(|i, _| {
-        -kp * e[i] - (ki * (TS * e[i]).clamp(-zmax, zmax)).clamp(-ilim, ilim) - kd * ed[i]
-    });
+    let want =
+        Vector::<4>::from_fn(|i, _| -kp * e[i] - (ki * (TS * e[i]).clamp(-zmax, zmax)).clamp(-ilim, ilim) - kd * ed[i]);
     assert_torque(&tau1, &want);
-    assert_relative_eq!(
-        tau1[0],
-        -kp * e[0] - ilim - kd * ed[0],
-        max_relative = 1e-12
-    );
-    assert_relative_eq!(
-        tau1[3],
-        -kp * e[3] + ilim - kd * ed[3],
-        max_relative = 1e-12
-    );
+    assert_relative_eq!(tau1[0], -kp * e[0] - ilim - kd * ed[0], max_relative = 1e-12);
+    assert_relative_eq!(tau1[3], -kp * e[3] + ilim - kd * ed[3], max_relative = 1e-12);
     let z = c.snapshot().integral;
     for i in 0..4 {
         assert_relative_eq!(
@@ -298,9 +289,7 @@ fn standard_tsm_output_and_its_guarded_singular_term() {
     // v_1 with the floored gain, written out: |e|^{r−1} → 1e-5^{−2/7} ≈ 26.8.
     assert_relative_eq!(
         v[1],
-        r.qdd[1]
-            - beta[1] * rr * 1e-5f64.powf(rr - 1.0) * ed[1]
-            - (rho_s[1] + eta[1]) * ed[1].signum(),
+        r.qdd[1] - beta[1] * rr * 1e-5f64.powf(rr - 1.0) * ed[1] - (rho_s[1] + eta[1]) * ed[1].signum(),
         max_relative = 1e-14
     );
     let x = measured_pose(&robot, &m, &r);
@@ -315,12 +304,7 @@ fn nonsingular_tsm_output_with_table_ii_gains() {
     let r = check_reference(&robot);
     let m = measured(&r);
     let (beta, gamma, rho, k1, k2) = (0.004, 1.25, 0.75, 1000.0, 35.0);
-    let (_, tau) = step(
-        &robot,
-        &ControllerConfig::default_for("tsm").unwrap(),
-        &m,
-        &r,
-    );
+    let (_, tau) = step(&robot, &ControllerConfig::default_for("tsm").unwrap(), &m, &r);
     let (e, ed) = (m.q - r.q, m.qd - r.qd);
     // s = e + β sig(ė)^γ;  v = q̈_d − (1/(βγ)) sig(ė)^{2−γ};  Γ = M v + C q̇ + G − K1 s − K2 sig(s)^ρ
     let s = Vector::<4>::from_fn(|i, _| e[i] + beta * sig(ed[i], gamma));
@@ -380,12 +364,7 @@ fn adaptive_tsm_output_and_one_step_adaptation_with_table_ii_gains() {
     let nom = robot.theta_nominal;
     let theta0 = Theta::new(0.0, nom[1], 0.0, nom[3]);
 
-    let mut c = build(
-        &ControllerConfig::default_for("adaptive-tsm").unwrap(),
-        &robot,
-        TS,
-    )
-    .unwrap();
+    let mut c = build(&ControllerConfig::default_for("adaptive-tsm").unwrap(), &robot, TS).unwrap();
     assert_eq!(
         c.estimates().unwrap(),
         theta0,
@@ -474,10 +453,7 @@ fn adaptive_tsm_custom_adapted_set_initial_values_and_projection() {
         ..Default::default()
     };
     let mut c = build(&ControllerConfig::AdaptiveTsm(g), &robot, TS).unwrap();
-    assert_eq!(
-        c.estimates().unwrap(),
-        Theta::new(1.0, 1e-4, nom[2], nom[3])
-    );
+    assert_eq!(c.estimates().unwrap(), Theta::new(1.0, 1e-4, nom[2], nom[3]));
     let mut tau = Vector::<4>::zeros();
     c.step(0.0, &m, &r, &mut tau).unwrap();
     let x = atsm_expect(&robot, &m, &r);

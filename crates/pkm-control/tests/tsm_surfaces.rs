@@ -16,9 +16,7 @@
 mod common;
 
 use common::*;
-use pkm_control::{
-    build, Controller, ControllerConfig, NonsingularTsm, Reference, StandardTsmGains, TsmGains,
-};
+use pkm_control::{build, Controller, ControllerConfig, NonsingularTsm, Reference, StandardTsmGains, TsmGains};
 use pkm_model::Vector;
 
 /// A logged run: time, error and sliding variable per sample.
@@ -61,13 +59,7 @@ fn at_rest() -> (pkm_model::Robot<4>, Reference<4>) {
 }
 
 /// Runs `ctrl` on the exact nominal plant from `(q_d + e0, ė0)`.
-fn run_exact(
-    ctrl: &mut dyn Controller<4>,
-    r: &Reference<4>,
-    e0: Vector<4>,
-    ed0: Vector<4>,
-    seconds: f64,
-) -> Log {
+fn run_exact(ctrl: &mut dyn Controller<4>, r: &Reference<4>, e0: Vector<4>, ed0: Vector<4>, seconds: f64) -> Log {
     let robot = veloce();
     let mut plant = NominalPlant::new(&robot);
     plant.x = r.x;
@@ -102,10 +94,7 @@ fn eq18_bound_matches_its_formula() {
     // t_r = γ β^{1/γ} |e0|^{(γ−1)/γ} / (γ − 1) with β = 0.004, γ = 1.25: 5 · 0.004^0.8 · |e0|^0.2.
     for e0 in [1e-3, -2e-2, 0.3] {
         let want = 5.0 * 0.004f64.powf(0.8) * f64::abs(e0).powf(0.2);
-        assert!(
-            (law.convergence_time_bound(0, e0) - want).abs() < 1e-15,
-            "{e0}"
-        );
+        assert!((law.convergence_time_bound(0, e0) - want).abs() < 1e-15, "{e0}");
     }
     assert_eq!(law.convergence_time_bound(2, 0.0), 0.0);
 }
@@ -121,11 +110,7 @@ fn nonsingular_tsm_on_its_surface_reaches_zero_error_within_the_eq18_bound() {
     let ed0 = e0.map(|e| -sig(e / beta, 1.0 / gamma));
     let mut ctrl = build(&ControllerConfig::Tsm(g), &robot, TS).unwrap();
     let log = run_exact(&mut *ctrl, &r, e0, ed0, 0.3);
-    assert!(
-        log.s[0].amax() < 1e-15,
-        "starts on the surface: s(0) = {}",
-        log.s[0]
-    );
+    assert!(log.s[0].amax() < 1e-15, "starts on the surface: s(0) = {}", log.s[0]);
     for j in 0..4 {
         let t_r = law.convergence_time_bound(j, e0[j]);
         // Within the bound the error has dropped by two orders of magnitude and stays there
@@ -141,10 +126,7 @@ fn nonsingular_tsm_on_its_surface_reaches_zero_error_within_the_eq18_bound() {
         let k = (0.5 * t_r / TS).round() as usize;
         let p = (gamma - 1.0) / gamma;
         let ratio = log.e[k][j].abs().powf(p) / e0[j].abs().powf(p);
-        assert!(
-            (ratio - 0.5).abs() < 0.03,
-            "joint {j}: |e|^p ratio {ratio} at t_r/2"
-        );
+        assert!((ratio - 0.5).abs() < 0.03, "joint {j}: |e|^p ratio {ratio} at t_r/2");
         // The state stays near the surface all along.
         let smax = log.s.iter().map(|s| s[j].abs()).fold(0.0, f64::max);
         assert!(smax < 1e-2 * e0[j].abs(), "joint {j}: max |s| = {smax}");
@@ -182,10 +164,7 @@ fn nonsingular_tsm_reaches_its_surface_in_finite_time_when_rho_is_below_two_minu
     );
     // And the error with it.
     for j in 0..4 {
-        assert!(
-            log.e_settles(j, 1e-9).is_some_and(|t| t < 0.12),
-            "joint {j}"
-        );
+        assert!(log.e_settles(j, 1e-9).is_some_and(|t| t < 0.12), "joint {j}");
     }
 }
 

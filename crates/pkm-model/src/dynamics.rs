@@ -78,12 +78,7 @@ impl<const N: usize> Robot<N> {
     /// This is the form to use on a desired trajectory, where `Ẍ_d` is known exactly:
     /// `Y(q_d, q̇_d, q̈_d)` with `Ẍ_d = J q̈_d + J̇ q̇_d`.
     #[inline]
-    pub fn regressor_task(
-        &self,
-        kin: &KinState<N>,
-        xdd: &Vector<N>,
-        qdd: &Vector<N>,
-    ) -> Regressor<N> {
+    pub fn regressor_task(&self, kin: &KinState<N>, xdd: &Vector<N>, qdd: &Vector<N>) -> Regressor<N> {
         let mut a = *xdd;
         a[2] += GRAVITY;
         let col_mp = kin.j.tr_mul(&self.plate_shape_mul(&a));
@@ -99,12 +94,7 @@ impl<const N: usize> Robot<N> {
 
     /// Regressor `Y(q, q̇, q̈)` given `J̇ q̇` (from [`Robot::jdot_qd`]).
     #[inline]
-    pub fn regressor_with(
-        &self,
-        kin: &KinState<N>,
-        jdot_qd: &Vector<N>,
-        qdd: &Vector<N>,
-    ) -> Regressor<N> {
+    pub fn regressor_with(&self, kin: &KinState<N>, jdot_qd: &Vector<N>, qdd: &Vector<N>) -> Regressor<N> {
         let xdd = kin.j * qdd + jdot_qd;
         self.regressor_task(kin, &xdd, qdd)
     }
@@ -180,13 +170,7 @@ impl<const N: usize> Robot<N> {
 
     /// All nominal terms at once: `M`, `C q̇`, `G`, `Y` (the set `pkm model dynamics` prints).
     #[inline]
-    pub fn nominal_terms(
-        &self,
-        kin: &KinState<N>,
-        qd: &Vector<N>,
-        qdd: &Vector<N>,
-        theta: &Theta,
-    ) -> NominalTerms<N> {
+    pub fn nominal_terms(&self, kin: &KinState<N>, qd: &Vector<N>, qdd: &Vector<N>, theta: &Theta) -> NominalTerms<N> {
         let jdot_qd = self.jdot_qd(kin, qd);
         NominalTerms {
             m: self.mass_matrix(kin, theta),

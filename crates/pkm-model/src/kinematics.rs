@@ -24,7 +24,7 @@ use crate::{Matrix, Vector};
 pub const FK_TOLERANCE: f64 = 1e-12;
 
 /// Kinematic quantities at one configuration `(q, X)`, reused by dynamics.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct KinState<const N: usize> {
     /// Joint positions (rad).
     pub q: Vector<N>,
@@ -95,11 +95,7 @@ impl<const N: usize> Robot<N> {
     pub fn plate_point(&self, i: usize, x: &Vector<N>) -> Vector3<f64> {
         let leg = &self.legs[i];
         let lift = leg.sigma * (self.h0 + self.k * Self::alpha(x));
-        Vector3::new(
-            x[0] + leg.attach.x,
-            x[1] + leg.attach.y,
-            x[2] + leg.attach.z + lift,
-        )
+        Vector3::new(x[0] + leg.attach.x, x[1] + leg.attach.y, x[2] + leg.attach.z + lift)
     }
 
     /// Loop-closure residuals `f_i = ‖B_i − C_i‖² − L²` (m²).
@@ -155,13 +151,7 @@ impl<const N: usize> Robot<N> {
     }
 
     #[inline(always)]
-    fn kinematics_cs(
-        &self,
-        q: &Vector<N>,
-        x: &Vector<N>,
-        cos_q: &Vector<N>,
-        sin_q: &Vector<N>,
-    ) -> KinState<N> {
+    fn kinematics_cs(&self, q: &Vector<N>, x: &Vector<N>, cos_q: &Vector<N>, sin_q: &Vector<N>) -> KinState<N> {
         let mut d = [Vector3::zeros(); N];
         let mut db = [Vector3::zeros(); N];
         let mut jx = Matrix::<N>::zeros();
@@ -223,12 +213,7 @@ impl<const N: usize> Robot<N> {
 
     /// The two velocity-product vectors `J̇_x Ẋ` and `J̇_q q̇` (per leg).
     #[inline(always)]
-    fn velocity_products(
-        &self,
-        kin: &KinState<N>,
-        xd: &Vector<N>,
-        qd: &Vector<N>,
-    ) -> (Vector<N>, Vector<N>) {
+    fn velocity_products(&self, kin: &KinState<N>, xd: &Vector<N>, qd: &Vector<N>) -> (Vector<N>, Vector<N>) {
         let ad = Self::alpha(xd);
         let mut jxd_xd = Vector::<N>::zeros();
         let mut jqd_qd = Vector::<N>::zeros();
@@ -237,12 +222,7 @@ impl<const N: usize> Robot<N> {
             let cdot = Vector3::new(xd[0], xd[1], xd[2] + leg.sigma * self.k * ad);
             let dd = cdot - kin.db[i] * qd[i];
             // ∂²B/∂q² = −l (cos q e_i − sin q e_z)
-            let ddb = -self.l
-                * Vector3::new(
-                    kin.cos_q[i] * leg.dir.x,
-                    kin.cos_q[i] * leg.dir.y,
-                    -kin.sin_q[i],
-                );
+            let ddb = -self.l * Vector3::new(kin.cos_q[i] * leg.dir.x, kin.cos_q[i] * leg.dir.y, -kin.sin_q[i]);
             jxd_xd[i] = dd.dot(&cdot);
             let jqd = -(dd.dot(&kin.db[i]) + kin.d[i].dot(&ddb) * qd[i]);
             jqd_qd[i] = jqd * qd[i];
@@ -274,12 +254,7 @@ impl<const N: usize> Robot<N> {
             let leg = &self.legs[i];
             let cdot = Vector3::new(xd[0], xd[1], xd[2] + leg.sigma * self.k * ad);
             let dd = cdot - kin.db[i] * qd[i];
-            let ddb = -self.l
-                * Vector3::new(
-                    kin.cos_q[i] * leg.dir.x,
-                    kin.cos_q[i] * leg.dir.y,
-                    -kin.sin_q[i],
-                );
+            let ddb = -self.l * Vector3::new(kin.cos_q[i] * leg.dir.x, kin.cos_q[i] * leg.dir.y, -kin.sin_q[i]);
             jxd[(i, 0)] = dd.x;
             jxd[(i, 1)] = dd.y;
             jxd[(i, 2)] = dd.z;
@@ -306,12 +281,7 @@ impl<const N: usize> Robot<N> {
             let cdot = Vector3::new(xd[0], xd[1], xd[2] + leg.sigma * self.k * ad);
             let cv = Vector3::new(xv[0], xv[1], xv[2] + leg.sigma * self.k * av);
             let dd = cdot - kin.db[i] * qd[i];
-            let ddb = -self.l
-                * Vector3::new(
-                    kin.cos_q[i] * leg.dir.x,
-                    kin.cos_q[i] * leg.dir.y,
-                    -kin.sin_q[i],
-                );
+            let ddb = -self.l * Vector3::new(kin.cos_q[i] * leg.dir.x, kin.cos_q[i] * leg.dir.y, -kin.sin_q[i]);
             let jqd = -(dd.dot(&kin.db[i]) + kin.d[i].dot(&ddb) * qd[i]);
             rhs[i] = dd.dot(&cv) + jqd * v[i];
         }
@@ -320,24 +290,13 @@ impl<const N: usize> Robot<N> {
 
     /// Forward acceleration model `Ẍ = J q̈ + J̇ q̇`.
     #[inline]
-    pub fn pose_acceleration(
-        &self,
-        kin: &KinState<N>,
-        qd: &Vector<N>,
-        qdd: &Vector<N>,
-    ) -> Vector<N> {
+    pub fn pose_acceleration(&self, kin: &KinState<N>, qd: &Vector<N>, qdd: &Vector<N>) -> Vector<N> {
         kin.j * qdd + self.jdot_qd(kin, qd)
     }
 
     /// Inverse acceleration model `q̈ = −J_q⁻¹ (J_x Ẍ + J̇_x Ẋ + J̇_q q̇)`.
     #[inline]
-    pub fn joint_acceleration(
-        &self,
-        kin: &KinState<N>,
-        xd: &Vector<N>,
-        xdd: &Vector<N>,
-        qd: &Vector<N>,
-    ) -> Vector<N> {
+    pub fn joint_acceleration(&self, kin: &KinState<N>, xd: &Vector<N>, xdd: &Vector<N>, qd: &Vector<N>) -> Vector<N> {
         let (a, b) = self.velocity_products(kin, xd, qd);
         let t = kin.jx * xdd + a + b;
         let mut qdd = Vector::<N>::zeros();
@@ -479,15 +438,28 @@ impl<const N: usize> Robot<N> {
                 what: "joint positions q",
             });
         }
+        let mut b = [Vector3::zeros(); N];
+        for i in 0..N {
+            b[i] = self.elbow(i, q[i]);
+        }
+        self.fk_newton_b(q, &b, guess, max_iter, damped)
+    }
+
+    #[inline]
+    fn fk_newton_b(
+        &self,
+        q: &Vector<N>,
+        b: &[Vector3<f64>; N],
+        guess: &Vector<N>,
+        max_iter: usize,
+        damped: bool,
+    ) -> Result<FkSolution<N>, KinematicsError> {
         if !guess.iter().all(|v| v.is_finite()) {
             return Err(KinematicsError::NonFinite {
                 what: "forward-model guess",
             });
         }
-        let mut b = [Vector3::zeros(); N];
-        for i in 0..N {
-            b[i] = self.elbow(i, q[i]);
-        }
+        let b = *b;
         let mut x = *guess;
         let (mut res, mut leg, mut f) = self.residual_with(&b, &x);
         let mut it = 0;
@@ -557,15 +529,33 @@ impl<const N: usize> Robot<N> {
         })
     }
 
-    /// Forward model and kinematic state in one call, warm-started from `guess`.
+    /// Forward model and kinematic state in one call, warm-started from `guess` (the joint
+    /// angles' sines and cosines are computed once for both).
     #[inline]
-    pub fn fk_kinematics(
-        &self,
-        q: &Vector<N>,
-        guess: &Vector<N>,
-    ) -> Result<KinState<N>, KinematicsError> {
-        let sol = self.fk(q, guess)?;
-        Ok(self.kinematics(q, &sol.x))
+    pub fn fk_kinematics(&self, q: &Vector<N>, guess: &Vector<N>) -> Result<KinState<N>, KinematicsError> {
+        if !q.iter().all(|v| v.is_finite()) {
+            return Err(KinematicsError::NonFinite {
+                what: "joint positions q",
+            });
+        }
+        let mut cos_q = Vector::<N>::zeros();
+        let mut sin_q = Vector::<N>::zeros();
+        let mut b = [Vector3::zeros(); N];
+        for i in 0..N {
+            let (s, c) = q[i].sin_cos();
+            cos_q[i] = c;
+            sin_q[i] = s;
+            b[i] = self.elbow_cs(i, c, s);
+        }
+        let sol = self.fk_newton_b(q, &b, guess, 12, false)?;
+        Ok(self.kinematics_cs(q, &sol.x, &cos_q, &sin_q))
+    }
+
+    /// A first-order prediction of the pose at `q` from a known state: `X + J (q − q_known)`,
+    /// the warm start that lets the forward model converge in one Newton step at 10 kHz.
+    #[inline]
+    pub fn predict_pose(&self, known: &KinState<N>, q: &Vector<N>) -> Vector<N> {
+        known.x + known.j * (q - known.q)
     }
 
     /// Closed-form forward model of a 3-leg robot with a rigid plate: `P` is the lower
@@ -666,9 +656,7 @@ mod tests {
             other => panic!("unexpected {other:?}"),
         }
         assert!(format!("{e}").contains("did not converge"));
-        let e = r
-            .fk(&Vector4::new(f64::NAN, 0.0, 0.0, 0.0), &r.home)
-            .unwrap_err();
+        let e = r.fk(&Vector4::new(f64::NAN, 0.0, 0.0, 0.0), &r.home).unwrap_err();
         assert!(matches!(e, KinematicsError::NonFinite { .. }));
     }
 }

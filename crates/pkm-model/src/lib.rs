@@ -46,12 +46,8 @@ pub mod robot;
 pub use dynamics::{NominalTerms, PARAM_NAMES, PARAM_UNITS};
 pub use error::{KinematicsError, ModelError, SingularityKind};
 pub use kinematics::{FkSolution, KinState, SingularityMeasures, FK_TOLERANCE};
-pub use plant::{
-    Adjust, Friction, InertiaAdjust, Payload, Plant, PlantConfig, PlantError, PlantTerms,
-};
-pub use robot::{
-    AnyRobot, Inertia, Leg, PlateDescription, PlatePart, Robot, RobotDescription, GRAVITY,
-};
+pub use plant::{Adjust, Friction, InertiaAdjust, Payload, Plant, PlantConfig, PlantError, PlantTerms};
+pub use robot::{AnyRobot, Inertia, Leg, PlateDescription, PlatePart, Robot, RobotDescription, GRAVITY};
 
 /// A column vector of `N` reals (joint or pose space).
 pub type Vector<const N: usize> = nalgebra::SVector<f64, N>;

@@ -9,7 +9,7 @@
 use nalgebra::{SMatrix, SVector};
 
 /// LU factorization `P A = L U` of an `N × N` matrix with partial pivoting.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Lu<const N: usize> {
     lu: SMatrix<f64, N, N>,
     perm: [usize; N],

@@ -309,21 +309,12 @@ impl<const N: usize> Plant<N> {
     #[inline(always)]
     fn e_mul(&self, i: usize, u: &Vector<N>) -> Vector3<f64> {
         let a = if N == 4 { u[3] } else { 0.0 };
-        Vector3::new(
-            u[0],
-            u[1],
-            u[2] + self.robot.legs[i].sigma * self.robot.k * a,
-        )
+        Vector3::new(u[0], u[1], u[2] + self.robot.legs[i].sigma * self.robot.k * a)
     }
 
     /// `M_t(q)` and `h_t(q, q̇)`, given the kinematic state and `J̇ q̇`.
     #[inline]
-    pub fn terms_with(
-        &self,
-        kin: &KinState<N>,
-        qd: &Vector<N>,
-        jdot_qd: &Vector<N>,
-    ) -> PlantTerms<N> {
+    pub fn terms_with(&self, kin: &KinState<N>, qd: &Vector<N>, jdot_qd: &Vector<N>) -> PlantTerms<N> {
         let r = &self.robot;
         let mut m = kin.j.tr_mul(&(self.mx * kin.j));
         let mut h = kin.j.tr_mul(&(self.mx * jdot_qd + self.gx));
@@ -341,12 +332,7 @@ impl<const N: usize> Plant<N> {
                 m[(c, i)] += w[c];
             }
             let leg = &r.legs[i];
-            let ddb = -r.l
-                * Vector3::new(
-                    kin.cos_q[i] * leg.dir.x,
-                    kin.cos_q[i] * leg.dir.y,
-                    -kin.sin_q[i],
-                );
+            let ddb = -r.l * Vector3::new(kin.cos_q[i] * leg.dir.x, kin.cos_q[i] * leg.dir.y, -kin.sin_q[i]);
             h[i] += c6 * db.dot(&self.e_mul(i, jdot_qd));
             h += kin.j.tr_mul(&self.e_t(i, &ddb)) * (c6 * qd[i] * qd[i]);
         }
@@ -371,12 +357,7 @@ impl<const N: usize> Plant<N> {
     }
 
     /// Inverse dynamics of the plant: `M_t q̈ + h_t + Γ_f(q̇)`, the torque that produces `q̈`.
-    pub fn inverse_dynamics(
-        &self,
-        kin: &KinState<N>,
-        qd: &Vector<N>,
-        qdd: &Vector<N>,
-    ) -> Vector<N> {
+    pub fn inverse_dynamics(&self, kin: &KinState<N>, qd: &Vector<N>, qdd: &Vector<N>) -> Vector<N> {
         let t = self.terms(kin, qd);
         t.m * qdd + t.h + self.friction_torque(qd)
     }
@@ -414,9 +395,7 @@ impl<const N: usize> Plant<N> {
         disturbance: &Vector<N>,
     ) -> Result<(Vector<N>, Vector<N>), PlantError> {
         if !qd.iter().all(|v| v.is_finite()) {
-            return Err(PlantError::NonFinite {
-                what: "joint velocity",
-            });
+            return Err(PlantError::NonFinite { what: "joint velocity" });
         }
         if !torque.iter().all(|v| v.is_finite()) {
             return Err(PlantError::NonFinite { what: "torque" });
@@ -424,6 +403,28 @@ impl<const N: usize> Plant<N> {
         let kin = self.robot.fk_kinematics(q, x_guess)?;
         let qdd = self.acceleration(&kin, qd, torque, disturbance)?;
         Ok((qdd, kin.x))
+    }
+
+    /// Forward dynamics from `(q, q̇)` returning `q̈` and the kinematic state (for the next
+    /// warm start, see [`Robot::predict_pose`]).
+    #[inline]
+    pub fn forward_dynamics_kin(
+        &self,
+        q: &Vector<N>,
+        qd: &Vector<N>,
+        x_guess: &Vector<N>,
+        torque: &Vector<N>,
+        disturbance: &Vector<N>,
+    ) -> Result<(Vector<N>, KinState<N>), PlantError> {
+        if !qd.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::NonFinite { what: "joint velocity" });
+        }
+        if !torque.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::NonFinite { what: "torque" });
+        }
+        let kin = self.robot.fk_kinematics(q, x_guess)?;
+        let qdd = self.acceleration(&kin, qd, torque, disturbance)?;
+        Ok((qdd, kin))
     }
 
     /// Kinetic energy `½ q̇ᵀ M_t q̇` (J).
@@ -438,9 +439,7 @@ impl<const N: usize> Plant<N> {
         let mut v = 0.0;
         for i in 0..N {
             let az = r.legs[i].pivot.z;
-            v += self.inertia.rear_arm_mass
-                * GRAVITY
-                * (az - self.inertia.rear_arm_com * kin.sin_q[i]);
+            v += self.inertia.rear_arm_mass * GRAVITY * (az - self.inertia.rear_arm_com * kin.sin_q[i]);
             let bz = az - r.l * kin.sin_q[i];
             let cz = r.plate_point(i, &kin.x).z;
             v += self.rod * GRAVITY * 0.5 * (bz + cz);

@@ -128,11 +128,7 @@ impl RobotDescription {
                     pivot: [rb * b.cos(), rb * b.sin(), 0.0],
                     azimuth_deg: 90.0 * i as f64,
                     attach: [rp * b.cos(), rp * b.sin(), 0.0],
-                    part: if i % 2 == 0 {
-                        PlatePart::A
-                    } else {
-                        PlatePart::B
-                    },
+                    part: if i % 2 == 0 { PlatePart::A } else { PlatePart::B },
                 }
             })
             .collect();
@@ -142,10 +138,7 @@ impl RobotDescription {
             name: "veloce".into(),
             rear_arm: l,
             forearm: 0.53,
-            plate: PlateDescription::Screw {
-                lead: 0.10,
-                h0: 0.04,
-            },
+            plate: PlateDescription::Screw { lead: 0.10, h0: 0.04 },
             home: vec![0.0, 0.0, -0.55, 0.0],
             workspace_min: vec![-0.1525, -0.1525, -0.6, -std::f64::consts::FRAC_PI_2],
             workspace_max: vec![0.1525, 0.1525, -0.5, std::f64::consts::FRAC_PI_2],
@@ -375,7 +368,11 @@ impl<const N: usize> Robot<N> {
             (PlateDescription::Screw { lead, h0 }, 4) => {
                 finite("plate.lead", *lead)?;
                 if *lead == 0.0 {
-                    return Err(ModelError::invalid("plate.lead", *lead, "a non-zero finite lead (m/rev)"));
+                    return Err(ModelError::invalid(
+                        "plate.lead",
+                        *lead,
+                        "a non-zero finite lead (m/rev)",
+                    ));
                 }
                 finite("plate.h0", *h0)?;
                 (lead / (2.0 * std::f64::consts::PI), *h0)
@@ -561,8 +558,7 @@ impl<const N: usize> Robot<N> {
 
     /// Whether a pose lies in the working box.
     pub fn in_workspace(&self, x: &Vector<N>) -> bool {
-        (0..N)
-            .all(|i| x[i] >= self.workspace_min[i] - 1e-12 && x[i] <= self.workspace_max[i] + 1e-12)
+        (0..N).all(|i| x[i] >= self.workspace_min[i] - 1e-12 && x[i] <= self.workspace_max[i] + 1e-12)
     }
 
     /// Total translating mass of the physical robot (plate parts + forearms), kg.

@@ -160,9 +160,7 @@ fn real_time_evaluations_do_not_allocate() {
     measure("plant.acceleration", &mut |i| {
         let x = pose(i);
         let kin = r.kinematics(&r.ik(&x).unwrap(), &x);
-        plant
-            .acceleration(black_box(&kin), &qd, &tau, &dist)
-            .unwrap()[0]
+        plant.acceleration(black_box(&kin), &qd, &tau, &dist).unwrap()[0]
     });
     let mut x_guess = pose(0);
     measure("plant.forward_dynamics", &mut |i| {

@@ -12,8 +12,8 @@ use std::sync::OnceLock;
 
 use nalgebra::Vector3;
 use pkm_model::{
-    AnyRobot, Friction, KinState, ModelError, Payload, Plant, PlantConfig, PlateDescription, Robot,
-    RobotDescription, Theta, Vector, GRAVITY,
+    AnyRobot, Friction, KinState, ModelError, Payload, Plant, PlantConfig, PlateDescription, Robot, RobotDescription,
+    Theta, Vector, GRAVITY,
 };
 use proptest::prelude::*;
 use proptest::test_runner::FileFailurePersistence;
@@ -37,18 +37,14 @@ fn delta() -> &'static Robot<3> {
 fn config() -> ProptestConfig {
     ProptestConfig {
         // regressions next to this file: tests/properties.proptest-regressions
-        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource(
-            "proptest-regressions",
-        ))),
+        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource("proptest-regressions"))),
         ..ProptestConfig::with_cases(200)
     }
 }
 
 /// A point of the robot's working box from coordinates in [0, 1].
 fn in_box<const N: usize>(r: &Robot<N>, u: [f64; N]) -> Vector<N> {
-    Vector::<N>::from_fn(|i, _| {
-        r.workspace_min[i] + u[i] * (r.workspace_max[i] - r.workspace_min[i])
-    })
+    Vector::<N>::from_fn(|i, _| r.workspace_min[i] + u[i] * (r.workspace_max[i] - r.workspace_min[i]))
 }
 
 fn unit<const N: usize>() -> impl Strategy<Value = [f64; N]> {
@@ -94,13 +90,7 @@ fn assert_rows_close<const R: usize, const C: usize>(
 }
 
 /// `‖a − b‖ ≤ tol · max(‖a‖, floor)`.
-fn assert_vec_close<const N: usize>(
-    a: &Vector<N>,
-    b: &Vector<N>,
-    tol: f64,
-    floor: f64,
-    what: &str,
-) {
+fn assert_vec_close<const N: usize>(a: &Vector<N>, b: &Vector<N>, tol: f64, floor: f64, what: &str) {
     let err = (a - b).norm();
     let scale = a.norm().max(floor);
     assert!(
@@ -226,13 +216,7 @@ fn check_jdot<const N: usize>(r: &Robot<N>, x: &Vector<N>, qd: &Vector<N>) {
             1e-6 * scale
         );
     }
-    assert_vec_close(
-        &jdqd,
-        &(full * qd),
-        1e-13,
-        1e-12,
-        "J̇ (full matrix) q̇ vs jdot_qd",
-    );
+    assert_vec_close(&jdqd, &(full * qd), 1e-13, 1e-12, "J̇ (full matrix) q̇ vs jdot_qd");
 }
 
 proptest! {
@@ -333,37 +317,19 @@ fn theta_strategy() -> impl Strategy<Value = Theta> {
 /// gradient is `G`.
 fn nominal_potential<const N: usize>(r: &Robot<N>, kin: &KinState<N>, th: &Theta) -> f64 {
     let alpha = if N == 4 { kin.x[3] } else { 0.0 };
-    let lift = if N == 4 {
-        r.rho * (r.h0 + r.k * alpha)
-    } else {
-        0.0
-    };
-    th[0] * GRAVITY * (kin.x[2] + lift)
-        - th[3] * GRAVITY * kin.q.iter().map(|q| q.sin()).sum::<f64>()
+    let lift = if N == 4 { r.rho * (r.h0 + r.k * alpha) } else { 0.0 };
+    th[0] * GRAVITY * (kin.x[2] + lift) - th[3] * GRAVITY * kin.q.iter().map(|q| q.sin()).sum::<f64>()
 }
 
-fn check_nominal<const N: usize>(
-    r: &Robot<N>,
-    x: &Vector<N>,
-    qd: &Vector<N>,
-    qdd: &Vector<N>,
-    th: &Theta,
-) {
+fn check_nominal<const N: usize>(r: &Robot<N>, x: &Vector<N>, qd: &Vector<N>, qdd: &Vector<N>, th: &Theta) {
     let q = r.ik(x).unwrap();
     let kin = r.kinematics(&q, x);
     let m = r.mass_matrix(&kin, th);
 
     // M symmetric positive definite, and M ≥ I_a 1 (Jᵀ M_p J is positive semi-definite)
-    assert!(
-        (m - m.transpose()).amax() <= 1e-15 * m.amax(),
-        "M not symmetric: {m}"
-    );
+    assert!((m - m.transpose()).amax() <= 1e-15 * m.amax(), "M not symmetric: {m}");
     let shifted = m - nalgebra::SMatrix::<f64, N, N>::identity() * (th[2] * (1.0 - 1e-9));
-    assert!(
-        shifted.cholesky().is_some(),
-        "λ_min(M) < I_a = {}: {m}",
-        th[2]
-    );
+    assert!(shifted.cholesky().is_some(), "λ_min(M) < I_a = {}: {m}", th[2]);
 
     // Ṁ − 2C skew-symmetric, Ṁ by central differences along q̇
     let c = r.coriolis_matrix(&kin, qd, th);
@@ -388,13 +354,7 @@ fn check_nominal<const N: usize>(
     let y = r.regressor(&kin, qd, qdd);
     assert_vec_close(&(y * th), &tau, 1e-12, 1e-12, "Y Θ vs M q̈ + C q̇ + G");
     let direct = r.inverse_dynamics_with(&kin, &jdqd, qdd, th);
-    assert_vec_close(
-        &direct,
-        &tau,
-        1e-12,
-        1e-12,
-        "inverse_dynamics_with vs M q̈ + C q̇ + G",
-    );
+    assert_vec_close(&direct, &tau, 1e-12, 1e-12, "inverse_dynamics_with vs M q̈ + C q̇ + G");
     let xdd = r.pose_acceleration(&kin, qd, qdd);
     let yt = r.regressor_task(&kin, &xdd, qdd);
     assert_vec_close(&(yt * th), &tau, 1e-12, 1e-12, "regressor_task Θ");
@@ -459,13 +419,7 @@ fn regressor_columns_are_the_documented_ones() {
         th[c] = 1.0;
         let t = r.nominal_terms(&kin, &qd, &qdd, &th);
         let tau = t.m * qdd + t.c_qd + t.g;
-        assert_vec_close(
-            &tau,
-            &y.column(c).into_owned(),
-            1e-12,
-            1e-12,
-            &format!("column {c}"),
-        );
+        assert_vec_close(&tau, &y.column(c).into_owned(), 1e-12, 1e-12, &format!("column {c}"));
     }
     // column I_a is q̈ and column m_a r_Ga is −g cos q
     for i in 0..4 {
@@ -493,11 +447,7 @@ fn regressor_columns_are_the_documented_ones() {
 /// of `Plant`: rotors and rear arms about their axes, forearms as uniform rods
 /// (`m/6 (v_B² + v_B·v_C + v_C²)`), parts A (with the payload) and B as point masses, and the
 /// tool shaft (with the payload's inertia) rotating with α.
-fn kinetic_first_principles<const N: usize>(
-    p: &Plant<N>,
-    kin: &KinState<N>,
-    qd: &Vector<N>,
-) -> f64 {
+fn kinetic_first_principles<const N: usize>(p: &Plant<N>, kin: &KinState<N>, qd: &Vector<N>) -> f64 {
     let r = &p.robot;
     let m = &p.inertia;
     let xd = kin.j * qd;
@@ -563,12 +513,7 @@ fn polarize<const N: usize>(t: impl Fn(&Vector<N>) -> f64) -> nalgebra::SMatrix<
 /// Checks `M_t` and `M_t q̈ + h_t` against the Lagrangian `d/dt ∂T/∂q̇ − ∂T/∂q + ∂V/∂q` of the
 /// first-principles energies, all derivatives by central differences (step 1e-5: error
 /// `O(h²) + O(ε/h)` ≈ 1e-10 relative; tolerance 1e-7).
-fn check_plant_lagrangian<const N: usize>(
-    p: &Plant<N>,
-    x: &Vector<N>,
-    qd: &Vector<N>,
-    qdd: &Vector<N>,
-) {
+fn check_plant_lagrangian<const N: usize>(p: &Plant<N>, x: &Vector<N>, qd: &Vector<N>, qdd: &Vector<N>) {
     let r = &p.robot;
     let q = r.ik(x).unwrap();
     let kin = r.kinematics(&q, x);
@@ -576,10 +521,7 @@ fn check_plant_lagrangian<const N: usize>(
 
     // M_t: symmetric positive definite, equal to the first-principles one
     let m = terms.m;
-    assert!(
-        (m - m.transpose()).amax() <= 1e-15 * m.amax(),
-        "M_t not symmetric"
-    );
+    assert!((m - m.transpose()).amax() <= 1e-15 * m.amax(), "M_t not symmetric");
     assert!(m.cholesky().is_some(), "M_t not positive definite: {m}");
     let mfp = polarize(|v| kinetic_first_principles(p, &kin, v));
     assert!(
@@ -607,22 +549,14 @@ fn check_plant_lagrangian<const N: usize>(
         e[i] = h;
         let kp = solve(r, &(q + e), x);
         let km = solve(r, &(q - e), x);
-        dt_dq[i] = (kinetic_first_principles(p, &kp, qd) - kinetic_first_principles(p, &km, qd))
-            / (2.0 * h);
-        dv_dq[i] =
-            (potential_first_principles(p, &kp) - potential_first_principles(p, &km)) / (2.0 * h);
+        dt_dq[i] = (kinetic_first_principles(p, &kp, qd) - kinetic_first_principles(p, &km, qd)) / (2.0 * h);
+        dv_dq[i] = (potential_first_principles(p, &kp) - potential_first_principles(p, &km)) / (2.0 * h);
     }
     let lagrange = dp_dt - dt_dq + dv_dq;
     let tau = m * qdd + terms.h;
     assert_vec_close(&tau, &lagrange, 1e-7, 1e-3, "M_t q̈ + h_t vs Lagrangian");
     let inv = p.inverse_dynamics(&kin, qd, qdd);
-    assert_vec_close(
-        &inv,
-        &(tau + p.friction_torque(qd)),
-        1e-14,
-        1e-14,
-        "inverse_dynamics",
-    );
+    assert_vec_close(&inv, &(tau + p.friction_torque(qd)), 1e-14, 1e-14, "inverse_dynamics");
 }
 
 fn payload_plant<const N: usize>(r: &Robot<N>) -> Plant<N> {
@@ -760,8 +694,7 @@ impl EnergyRun {
 }
 
 /// Joint accelerations `(q̈, X)` from `(q, q̇, X guess)`.
-type Accel<'a, const N: usize> =
-    dyn Fn(&Vector<N>, &Vector<N>, &Vector<N>) -> (Vector<N>, Vector<N>) + 'a;
+type Accel<'a, const N: usize> = dyn Fn(&Vector<N>, &Vector<N>, &Vector<N>) -> (Vector<N>, Vector<N>) + 'a;
 
 /// Fixed-step RK4 at `dt` on the state (q, q̇) under the constant torque `tau`, each stage
 /// solving the forward model warm-started from the previous stage's pose (as the simulator
@@ -858,14 +791,7 @@ const ENERGY_TOL: f64 = 1e-6;
 /// there (stays in the box); (2) zero torque, falling from home for 0.2 s (the plate drops
 /// 17 cm, T reaches 3.3 J; after that the motion nears a parallel singularity); (3) zero torque
 /// around the hanging equilibrium (every leg nearly stretched, outside the box).
-fn energy_scenarios() -> [(
-    &'static str,
-    Vector<4>,
-    Vector<4>,
-    Vector<4>,
-    Vector<4>,
-    usize,
-); 3] {
+fn energy_scenarios() -> [(&'static str, Vector<4>, Vector<4>, Vector<4>, Vector<4>, usize); 3] {
     let r = veloce();
     let q_home = r.ik(&r.home).unwrap();
     let hold = r.gravity(&r.kinematics(&q_home, &r.home), &r.theta_nominal);
@@ -917,16 +843,7 @@ fn energy_test_catches_a_wrong_velocity_term() {
     for (name, q0, x0, qd0, tau, steps) in energy_scenarios().into_iter().take(2) {
         for drop_rod in [false, true] {
             let steps = steps.min(10_000);
-            let run = free_motion(
-                p,
-                &q0,
-                &x0,
-                &qd0,
-                &tau,
-                1e-4,
-                steps,
-                &*broken_accel(p, tau, drop_rod),
-            );
+            let run = free_motion(p, &q0, &x0, &qd0, &tau, 1e-4, steps, &*broken_accel(p, tau, drop_rod));
             eprintln!(
                 "{name}, {}: relative drift {:.3e}",
                 if drop_rod {
@@ -951,16 +868,7 @@ fn friction_only_dissipates() {
     cfg.friction = Friction::default();
     let p = Plant::new(veloce(), &cfg).unwrap();
     let [(_, q0, x0, qd0, tau, _), ..] = energy_scenarios();
-    let run = free_motion(
-        &p,
-        &q0,
-        &x0,
-        &(qd0 * 5.0),
-        &tau,
-        1e-4,
-        5_000,
-        &*plant_accel(&p, tau),
-    );
+    let run = free_motion(&p, &q0, &x0, &(qd0 * 5.0), &tau, 1e-4, 5_000, &*plant_accel(&p, tau));
     assert!(
         run.max_rise <= 1e-12,
         "energy rose by {:.3e} J in one step",
@@ -998,10 +906,7 @@ fn friction_torque_follows_the_formula() {
     assert!((tf[0] - (0.07 * 0.5 + 0.3)).abs() < 1e-12);
     // the defaults of the spec
     let d = Friction::default();
-    assert_eq!(
-        (d.viscous, d.coulomb, d.smoothing_velocity),
-        (0.05, 0.10, 1e-3)
-    );
+    assert_eq!((d.viscous, d.coulomb, d.smoothing_velocity), (0.05, 0.10, 1e-3));
     assert_eq!(ideal_veloce().friction_torque(&qd), Vector::<4>::zeros());
     // friction enters the plant as −Γ_f
     let x = Vector::<4>::new(0.05, -0.08, -0.55, 0.7);
@@ -1068,9 +973,7 @@ fn payload_changes_the_plant_at_rest_by_its_weight() {
     let kin = r.kinematics(&q, &x);
     let zero = Vector::<4>::zeros();
     let diff = p.terms(&kin, &zero).h - ideal_veloce().terms(&kin, &zero).h;
-    let want = kin
-        .j
-        .tr_mul(&Vector::<4>::new(0.0, 0.0, 0.5 * GRAVITY, 0.0));
+    let want = kin.j.tr_mul(&Vector::<4>::new(0.0, 0.0, 0.5 * GRAVITY, 0.0));
     assert_vec_close(&diff, &want, 1e-12, 1e-12, "payload weight");
 }
 
@@ -1166,10 +1069,7 @@ fn invalid_descriptions_name_the_field() {
     expect_invalid(Robot::<3>::new(d), "plate.kind");
 
     let mut d = RobotDescription::veloce();
-    d.plate = PlateDescription::Screw {
-        lead: 0.0,
-        h0: 0.04,
-    };
+    d.plate = PlateDescription::Screw { lead: 0.0, h0: 0.04 };
     expect_invalid(Robot::<4>::new(d), "plate.lead");
 
     let mut d = RobotDescription::veloce();

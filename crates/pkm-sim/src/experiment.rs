@@ -105,7 +105,11 @@ impl ScenarioReport {
                 "| {} (`{}`) | {} | {:.4} | {:.4} | {:.4} | {:.4e} | {:.4} | {:.4} | {:.3} | {:.4e} |\n",
                 r.label,
                 r.law,
-                if r.status.is_completed() { "completed".to_string() } else { r.status.describe() },
+                if r.status.is_completed() {
+                    "completed".to_string()
+                } else {
+                    r.status.describe()
+                },
                 m.rmse_c_mm,
                 m.rmse_r_deg,
                 m.rmse_q_deg,
@@ -168,10 +172,7 @@ pub fn run_scenario(
         duration: None,
         quiet,
     };
-    let mut v = run_scenarios(
-        &[(sc.clone(), base.map(|b| b.to_path_buf()), out.to_path_buf())],
-        &opts,
-    )?;
+    let mut v = run_scenarios(&[(sc.clone(), base.map(|b| b.to_path_buf()), out.to_path_buf())], &opts)?;
     Ok(v.remove(0))
 }
 
@@ -186,18 +187,13 @@ pub fn run_scenarios(
         let mut sc = sc.clone();
         if let Some(d) = opts.duration {
             sc.duration = d;
-            sc.validate().map_err(|e| {
-                SimError::Other(format!("--duration: {} (allowed: {})", e.value, e.allowed))
-            })?;
+            sc.validate()
+                .map_err(|e| SimError::Other(format!("--duration: {} (allowed: {})", e.value, e.allowed)))?;
         }
         if !opts.controllers.is_empty() {
             let wanted: Vec<&String> = opts.controllers.iter().collect();
             for w in &wanted {
-                if !sc
-                    .controllers
-                    .iter()
-                    .any(|(l, c)| l == *w || c.law() == w.as_str())
-                {
+                if !sc.controllers.iter().any(|(l, c)| l == *w || c.law() == w.as_str()) {
                     let known: Vec<String> = sc
                         .controllers
                         .iter()
@@ -222,11 +218,9 @@ pub fn run_scenarios(
     } else {
         ProgressDrawTarget::stderr()
     });
-    let style = ProgressStyle::with_template(
-        "{prefix:<34} [{bar:30}] {percent:>3}% {elapsed_precise} ETA {eta}",
-    )
-    .expect("template")
-    .progress_chars("=> ");
+    let style = ProgressStyle::with_template("{prefix:<34} [{bar:30}] {percent:>3}% {elapsed_precise} ETA {eta}")
+        .expect("template")
+        .progress_chars("=> ");
     let mut jobs = Vec::new();
     for (si, (sc, _, dir, _)) in prepared.iter().enumerate() {
         for (label, c) in &sc.controllers {

@@ -107,14 +107,7 @@ impl<const N: usize> MetricsAccumulator<N> {
     }
 
     /// A recorded sample: pose errors (measured and true, `X − X_d`), joint errors, torque.
-    pub fn record(
-        &mut self,
-        t: f64,
-        ex_meas: &Vector<N>,
-        ex_true: &Vector<N>,
-        eq: &Vector<N>,
-        tau: &Vector<N>,
-    ) {
+    pub fn record(&mut self, t: f64, ex_meas: &Vector<N>, ex_true: &Vector<N>, eq: &Vector<N>, tau: &Vector<N>) {
         if !self.inside(t) {
             return;
         }

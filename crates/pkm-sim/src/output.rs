@@ -38,14 +38,12 @@ pub fn slug(label: &str) -> String {
 /// Creates a fresh run directory; refuses one that exists and is not empty.
 pub fn create_run_dir(dir: &Path) -> Result<(), SimError> {
     if dir.exists() {
-        let non_empty = std::fs::read_dir(dir)
-            .map_err(|e| io(dir, e))?
-            .next()
-            .is_some();
+        let non_empty = std::fs::read_dir(dir).map_err(|e| io(dir, e))?.next().is_some();
         if non_empty {
             return Err(SimError::Io {
                 path: dir.display().to_string(),
-                message: "the run directory exists and is not empty; choose another --out (runs are never overwritten)".into(),
+                message: "the run directory exists and is not empty; choose another --out (runs are never overwritten)"
+                    .into(),
             });
         }
     }
@@ -95,15 +93,11 @@ pub fn summary_json(rep: &ScenarioReport) -> serde_json::Value {
 /// Writes summary, tables, plots and report of a scenario into its directory.
 pub fn write_scenario_outputs(rep: &ScenarioReport) -> Result<(), SimError> {
     let dir = &rep.dir;
-    let summary = serde_json::to_string_pretty(&summary_json(rep))
-        .map_err(|e| SimError::Other(e.to_string()))?;
+    let summary = serde_json::to_string_pretty(&summary_json(rep)).map_err(|e| SimError::Other(e.to_string()))?;
     write_atomic(&dir.join("summary.json"), summary.as_bytes())?;
     let tables = rep.tables_markdown();
     write_atomic(&dir.join("tables.md"), tables.as_bytes())?;
-    write_atomic(
-        &dir.join("scenario.toml"),
-        rep.scenario.to_toml().as_bytes(),
-    )?;
+    write_atomic(&dir.join("scenario.toml"), rep.scenario.to_toml().as_bytes())?;
     let figures = if rep.scenario.outputs.plots {
         plots::draw_all(rep)?
     } else {

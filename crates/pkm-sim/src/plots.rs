@@ -72,19 +72,14 @@ where
 {
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let root = if text {
-        root.titled(title, ("sans-serif", 22))
-            .map_err(|e| e.to_string())?
+        root.titled(title, ("sans-serif", 22)).map_err(|e| e.to_string())?
     } else {
         root
     };
     let areas = root.split_evenly((panels.len(), 1));
     for (pi, (area, panel)) in areas.iter().zip(panels.iter()).enumerate() {
-        let (mut xmin, mut xmax, mut ymin, mut ymax) = (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        );
+        let (mut xmin, mut xmax, mut ymin, mut ymax) =
+            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         for (_, t, y) in &panel.series {
             for (a, b) in t.iter().zip(y.iter()) {
                 xmin = xmin.min(*a);
@@ -132,9 +127,8 @@ where
                 ))
                 .map_err(|e| e.to_string())?;
             if text && pi == 0 {
-                s.label(*name).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-                });
+                s.label(*name)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
             }
         }
         if text && pi == 0 {
@@ -163,8 +157,7 @@ fn save(
     let tmp = dir.join(format!("{stem}.tmp.png"));
     {
         let root = BitMapBackend::new(&tmp, (900, h)).into_drawing_area();
-        draw_panels(root, title, panels, text)
-            .map_err(|e| SimError::Other(format!("plot {stem}: {e}")))?;
+        draw_panels(root, title, panels, text).map_err(|e| SimError::Other(format!("plot {stem}: {e}")))?;
     }
     std::fs::rename(&tmp, &png).map_err(|e| SimError::Io {
         path: png.display().to_string(),
@@ -173,8 +166,7 @@ fn save(
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, h)).into_drawing_area();
-        draw_panels(root, title, panels, text)
-            .map_err(|e| SimError::Other(format!("plot {stem}: {e}")))?;
+        draw_panels(root, title, panels, text).map_err(|e| SimError::Other(format!("plot {stem}: {e}")))?;
     }
     write_atomic(&dir.join(format!("{stem}.svg")), svg.as_bytes())?;
     out.push((title.to_string(), format!("{stem}.png")));
@@ -242,22 +234,14 @@ pub fn draw_all(rep: &ScenarioReport) -> Result<Vec<(String, String)>, SimError>
         &tau_panels,
         &mut out,
     )?;
-    for r in rep
-        .results
-        .iter()
-        .filter(|r| !r.plots.slow_theta.is_empty())
-    {
+    for r in rep.results.iter().filter(|r| !r.plots.slow_theta.is_empty()) {
         let panels: Vec<Panel> = (0..4)
             .filter(|j| {
                 let first = r.plots.slow_theta.first().map(|v| v[*j]);
                 r.plots.slow_theta.iter().any(|v| Some(v[*j]) != first)
             })
             .map(|j| Panel {
-                ylabel: format!(
-                    "{} [{}]",
-                    pkm_model::PARAM_NAMES[j],
-                    pkm_model::PARAM_UNITS[j]
-                ),
+                ylabel: format!("{} [{}]", pkm_model::PARAM_NAMES[j], pkm_model::PARAM_UNITS[j]),
                 series: vec![(
                     r.label.as_str(),
                     r.plots.slow_t.as_slice(),

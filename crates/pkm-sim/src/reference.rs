@@ -186,11 +186,7 @@ impl<const N: usize> ReferenceTable<N> {
         if checks.workspace {
             for i in 0..N {
                 if x[i] < robot.workspace_min[i] - 1e-9 || x[i] > robot.workspace_max[i] + 1e-9 {
-                    return Err(ReferenceError::OutsideWorkspace {
-                        t,
-                        x: xs(),
-                        coord: i,
-                    });
+                    return Err(ReferenceError::OutsideWorkspace { t, x: xs(), coord: i });
                 }
             }
         }

@@ -154,8 +154,8 @@ pub struct SimRobot<const N: usize> {
     pub q: Vector<N>,
     /// True joint velocities.
     pub qd: Vector<N>,
-    /// True pose (forward model of `q`).
-    pub x: Vector<N>,
+    /// Last computed true pose (see [`SimRobot::true_pose`]).
+    x: Vector<N>,
     ts: f64,
     sensors: SensorConfig,
     actuators: ActuatorConfig,
@@ -173,6 +173,7 @@ pub struct SimRobot<const N: usize> {
     dist_amp: Vector<N>,
     dist_freq: f64,
     carrying: bool,
+    last: Option<pkm_model::KinState<N>>,
     /// Samples at which a joint exceeded the speed limit.
     pub speed_violations: u64,
     /// First time the speed limit was exceeded.
@@ -234,6 +235,7 @@ impl<const N: usize> SimRobot<N> {
             dist_amp: vec(&disturbance.amplitude),
             dist_freq: disturbance.frequency_hz,
             carrying: true,
+            last: None,
             speed_violations: 0,
             first_speed_violation: None,
             speed_limit: actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0,
@@ -297,8 +299,7 @@ impl<const N: usize> SimRobot<N> {
     #[inline(always)]
     fn disturbance(&self, t: f64) -> Vector<N> {
         if self.dist_freq != 0.0 {
-            self.dist_const
-                + self.dist_amp * (2.0 * std::f64::consts::PI * self.dist_freq * t).sin()
+            self.dist_const + self.dist_amp * (2.0 * std::f64::consts::PI * self.dist_freq * t).sin()
         } else {
             self.dist_const + self.dist_amp
         }
@@ -326,9 +327,24 @@ impl<const N: usize> SimRobot<N> {
             (Some(p), false) => p,
             _ => &self.plant,
         };
-        let (qdd, x) = plant.forward_dynamics(q, qd, &self.x, tau, dist)?;
-        self.x = x;
+        let guess = match &self.last {
+            Some(k) => plant.robot.predict_pose(k, q),
+            None => self.x,
+        };
+        let (qdd, kin) = plant.forward_dynamics_kin(q, qd, &guess, tau, dist)?;
+        self.last = Some(kin);
         Ok(qdd)
+    }
+
+    /// The true pose at the current state (forward model, warm-started).
+    pub fn true_pose(&mut self) -> Result<Vector<N>, PlantError> {
+        let guess = match &self.last {
+            Some(k) => self.plant.robot.predict_pose(k, &self.q),
+            None => self.x,
+        };
+        let sol = self.plant.robot.fk(&self.q, &guess)?;
+        self.x = sol.x;
+        Ok(sol.x)
     }
 
     /// Integrates one control period from time `t`.
@@ -360,13 +376,6 @@ impl<const N: usize> SimRobot<N> {
             self.qd = qd + (k1a + (k2a + k3a) * 2.0 + k4a) * (h / 6.0);
         }
         self.lagged = self.torque_at(&tau0, self.ts);
-        // the pose at the end of the period, warm-started from the last stage
-        let sol = self
-            .plant
-            .robot
-            .fk(&self.q, &self.x)
-            .map_err(PlantError::from)?;
-        self.x = sol.x;
         if !self.q.iter().chain(self.qd.iter()).all(|v| v.is_finite()) {
             return Err(PlantError::NonFinite { what: "state" });
         }

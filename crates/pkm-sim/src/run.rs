@@ -173,10 +173,7 @@ pub fn load_robot(sc: &Scenario, base: Option<&Path>) -> Result<AnyRobot, SimErr
     Ok(AnyRobot::load(&spec)?)
 }
 
-fn build_trajectory<const N: usize>(
-    sc: &Scenario,
-    base: Option<&Path>,
-) -> Result<Box<dyn Trajectory<N>>, SimError> {
+fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Result<Box<dyn Trajectory<N>>, SimError> {
     Ok(match &sc.trajectory {
         TrajectoryConfig::T2 {
             a,
@@ -222,10 +219,7 @@ fn build_trajectory<const N: usize>(
                 }
                 ps.push(Vector::<N>::from_column_slice(p));
             }
-            Box::new(
-                Waypoints::new(times.clone(), ps)
-                    .map_err(|e| SimError::Trajectory(e.to_string()))?,
-            )
+            Box::new(Waypoints::new(times.clone(), ps).map_err(|e| SimError::Trajectory(e.to_string()))?)
         }
         TrajectoryConfig::Csv { path } => {
             let p = resolve(base, path);
@@ -233,10 +227,7 @@ fn build_trajectory<const N: usize>(
                 path: p.display().to_string(),
                 message: e.to_string(),
             })?;
-            Box::new(
-                parse_csv::<N>(&text, &p.display().to_string())
-                    .map_err(|e| SimError::Trajectory(e.to_string()))?,
-            )
+            Box::new(parse_csv::<N>(&text, &p.display().to_string()).map_err(|e| SimError::Trajectory(e.to_string()))?)
         }
     })
 }
@@ -303,11 +294,7 @@ impl<const N: usize> Prepared<N> {
             &sc.plant.disturbance,
             sc.seed,
         );
-        let window = sc
-            .metrics
-            .window
-            .map(|[a, b]| (a, b))
-            .unwrap_or((0.0, sc.duration));
+        let window = sc.metrics.window.map(|[a, b]| (a, b)).unwrap_or((0.0, sc.duration));
         let mut acc = MetricsAccumulator::<N>::new(window);
         let rec_every = ((sc.control_rate / sc.metrics.record_rate).round() as usize).max(1);
         let slow_every = ((sc.control_rate / 100.0).round() as usize).max(1);
@@ -362,11 +349,7 @@ impl<const N: usize> Prepared<N> {
                 let j = eq_true.iamax();
                 status = RunStatus::Diverged {
                     t,
-                    cause: format!(
-                        "joint {} error {:.4} rad exceeds {div} rad",
-                        j + 1,
-                        eq_true[j]
-                    ),
+                    cause: format!("joint {} error {:.4} rad exceeds {div} rad", j + 1, eq_true[j]),
                 };
                 break;
             }
@@ -385,7 +368,17 @@ impl<const N: usize> Prepared<N> {
                 };
                 x_meas_guess = xm;
                 let ex = xm - rs.x;
-                let ext = sim.x - rs.x;
+                let xt = match sim.true_pose() {
+                    Ok(x) => x,
+                    Err(e) => {
+                        status = RunStatus::PlantFailure {
+                            t,
+                            cause: e.to_string(),
+                        };
+                        break;
+                    }
+                };
+                let ext = xt - rs.x;
                 let eq = meas.q - rs.q;
                 if record {
                     acc.record(t, &ex, &ext, &eq, &applied);
@@ -393,13 +386,7 @@ impl<const N: usize> Prepared<N> {
                         plots.zoom_t.push(t);
                         plots.zoom_ex.push(
                             (0..N)
-                                .map(|i| {
-                                    if i < 3 {
-                                        ex[i] * 1e3
-                                    } else {
-                                        ex[i].to_degrees()
-                                    }
-                                })
+                                .map(|i| if i < 3 { ex[i] * 1e3 } else { ex[i].to_degrees() })
                                 .collect(),
                         );
                         plots.zoom_tau.push(applied.iter().copied().collect());
@@ -411,9 +398,7 @@ impl<const N: usize> Prepared<N> {
                 }
                 if k % slow_every == 0 {
                     plots.slow_t.push(t);
-                    plots
-                        .slow_eq
-                        .push(eq.iter().map(|v| v.to_degrees()).collect());
+                    plots.slow_eq.push(eq.iter().map(|v| v.to_degrees()).collect());
                     if let Some(th) = ctrl.estimates() {
                         plots.slow_theta.push(th.iter().copied().collect());
                     }

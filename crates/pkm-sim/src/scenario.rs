@@ -18,10 +18,7 @@ use crate::robot::{ActuatorConfig, DisturbanceConfig, IntegratorConfig, SensorCo
 pub const BUILTIN: [(&str, &str); 3] = [
     ("paper-s1", include_str!("../../../scenarios/paper-s1.toml")),
     ("paper-s2", include_str!("../../../scenarios/paper-s2.toml")),
-    (
-        "pick-and-place",
-        include_str!("../../../scenarios/pick-and-place.toml"),
-    ),
+    ("pick-and-place", include_str!("../../../scenarios/pick-and-place.toml")),
 ];
 
 /// Trajectory choice.
@@ -327,10 +324,7 @@ impl Scenario {
             ));
         }
         pos("sensors.counts_per_rev", self.sensors.counts_per_rev)?;
-        nonneg(
-            "sensors.velocity_cutoff_hz",
-            self.sensors.velocity_cutoff_hz,
-        )?;
+        nonneg("sensors.velocity_cutoff_hz", self.sensors.velocity_cutoff_hz)?;
         nonneg("sensors.noise_std", self.sensors.noise_std)?;
         pos("actuators.torque_limit", self.actuators.torque_limit)?;
         pos("actuators.speed_limit_rpm", self.actuators.speed_limit_rpm)?;
@@ -343,11 +337,7 @@ impl Scenario {
             ));
         }
         if self.integrator.substeps == 0 || self.integrator.substeps > 1000 {
-            return Err(inv(
-                "integrator.substeps",
-                self.integrator.substeps,
-                "1 to 1000",
-            ));
+            return Err(inv("integrator.substeps", self.integrator.substeps, "1 to 1000"));
         }
         pos("metrics.record_rate", self.metrics.record_rate)?;
         if self.metrics.record_rate > self.control_rate {
@@ -357,10 +347,7 @@ impl Scenario {
                 "at most control_rate",
             ));
         }
-        pos(
-            "metrics.divergence_joint_error",
-            self.metrics.divergence_joint_error,
-        )?;
+        pos("metrics.divergence_joint_error", self.metrics.divergence_joint_error)?;
         if let Some([a, b]) = self.metrics.window {
             if !(a.is_finite() && b.is_finite() && a >= 0.0 && b > a) {
                 return Err(inv(
@@ -387,33 +374,19 @@ impl Scenario {
             self.plant.friction.smoothing_velocity,
         )?;
         for (k, v) in [
-            (
-                "plant.disturbance.constant",
-                &self.plant.disturbance.constant,
-            ),
-            (
-                "plant.disturbance.amplitude",
-                &self.plant.disturbance.amplitude,
-            ),
+            ("plant.disturbance.constant", &self.plant.disturbance.constant),
+            ("plant.disturbance.amplitude", &self.plant.disturbance.amplitude),
         ] {
             if v.iter().any(|x| !x.is_finite()) {
-                return Err(inv(
-                    k,
-                    format!("{v:?}"),
-                    "finite values (N·m), one per joint",
-                ));
+                return Err(inv(k, format!("{v:?}"), "finite values (N·m), one per joint"));
             }
         }
         match &self.trajectory {
-            TrajectoryConfig::T2 {
-                frequency_hz, ramp, ..
-            } => {
+            TrajectoryConfig::T2 { frequency_hz, ramp, .. } => {
                 pos("trajectory.frequency_hz", *frequency_hz)?;
                 nonneg("trajectory.ramp", *ramp)?;
             }
-            TrajectoryConfig::PickAndPlace {
-                travel_time, dwell, ..
-            } => {
+            TrajectoryConfig::PickAndPlace { travel_time, dwell, .. } => {
                 pos("trajectory.travel_time", *travel_time)?;
                 nonneg("trajectory.dwell", *dwell)?;
             }
@@ -429,19 +402,11 @@ impl Scenario {
             TrajectoryConfig::Csv { .. } => {}
         }
         if self.controllers.is_empty() {
-            return Err(inv(
-                "controllers",
-                "none",
-                "at least one [controllers.LABEL] table",
-            ));
+            return Err(inv("controllers", "none", "at least one [controllers.LABEL] table"));
         }
         for (label, c) in &self.controllers {
             if label.is_empty() || label.contains(['/', '\\']) {
-                return Err(inv(
-                    "controllers",
-                    format!("`{label}`"),
-                    "labels without '/' or '\\'",
-                ));
+                return Err(inv("controllers", format!("`{label}`"), "labels without '/' or '\\'"));
             }
             let _ = c;
         }
@@ -505,11 +470,7 @@ pub fn builtin_text(name: &str) -> Option<&'static str> {
 
 /// Names of the built-ins.
 pub fn builtin_names() -> String {
-    BUILTIN
-        .iter()
-        .map(|(n, _)| *n)
-        .collect::<Vec<_>>()
-        .join(", ")
+    BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
 }
 
 /// Loads a built-in by name or a file by path; returns the scenario and its directory (for
@@ -519,8 +480,7 @@ pub fn load(spec: &str) -> Result<(Scenario, Option<std::path::PathBuf>), Scenar
         return Ok((load_str(t, &format!("builtin:{spec}"))?, None));
     }
     let p = std::path::Path::new(spec);
-    let text = std::fs::read_to_string(p)
-        .map_err(|_| ScenarioError::NotFound(spec.into(), builtin_names()))?;
+    let text = std::fs::read_to_string(p).map_err(|_| ScenarioError::NotFound(spec.into(), builtin_names()))?;
     let sc = load_str(&text, spec)?;
     Ok((sc, p.parent().map(|d| d.to_path_buf())))
 }

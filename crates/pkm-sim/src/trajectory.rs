@@ -194,10 +194,7 @@ impl PickAndPlace {
         } else {
             (1.0, 0.0, 0.0)
         };
-        (
-            (u, ud * inv, udd * inv * inv),
-            (w, wd * inv, wdd * inv * inv),
-        )
+        ((u, ud * inv, udd * inv * inv), (w, wd * inv, wdd * inv * inv))
     }
 }
 
@@ -369,11 +366,7 @@ impl<const N: usize> Spline<N> {
         for i in (0..n - 1).rev() {
             second[i] = dprime[i] - second[i + 1] * cprime[i];
         }
-        Ok(Self {
-            times,
-            values,
-            second,
-        })
+        Ok(Self { times, values, second })
     }
 
     /// Duration covered by the samples (s).

@@ -45,9 +45,7 @@ pub fn check_reference(robot: &Robot<4>) -> Reference<4> {
     let x = x_check();
     let xd = Vector::<4>::new(0.2, -0.1, 0.05, 1.0);
     let xdd = Vector::<4>::new(3.0, 2.0, -1.0, 5.0);
-    let (kin, qd, qdd) = robot
-        .inverse_models(&x, &xd, &xdd)
-        .expect("check pose is reachable");
+    let (kin, qd, qdd) = robot.inverse_models(&x, &xd, &xdd).expect("check pose is reachable");
     Reference {
         q: kin.q,
         qd,
@@ -167,12 +165,7 @@ impl Trajectory {
         let w = self.omega;
         let (s1, c1) = (w * t).sin_cos();
         let (s2, c2) = (2.0 * w * t).sin_cos();
-        let f = Vector::<4>::new(
-            self.a * s1,
-            self.a * c1 - self.a,
-            self.c * s2,
-            self.alpha * s1,
-        );
+        let f = Vector::<4>::new(self.a * s1, self.a * c1 - self.a, self.c * s2, self.alpha * s1);
         let fd = Vector::<4>::new(
             self.a * w * c1,
             -self.a * w * s1,
@@ -195,19 +188,13 @@ impl Trajectory {
                 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (self.ramp * self.ramp),
             )
         };
-        (
-            self.home + f * r,
-            fd * r + f * rd,
-            fdd * r + fd * (2.0 * rd) + f * rdd,
-        )
+        (self.home + f * r, fd * r + f * rd, fdd * r + fd * (2.0 * rd) + f * rdd)
     }
 
     /// The joint reference at time `t` (inverse models of `X_d(t)`).
     pub fn reference(&self, robot: &Robot<4>, t: f64) -> Reference<4> {
         let (x, xd, xdd) = self.pose(t);
-        let (kin, qd, qdd) = robot
-            .inverse_models(&x, &xd, &xdd)
-            .expect("trajectory is reachable");
+        let (kin, qd, qdd) = robot.inverse_models(&x, &xd, &xdd).expect("trajectory is reachable");
         Reference {
             q: kin.q,
             qd,
@@ -221,12 +208,7 @@ impl Trajectory {
 /// Something that maps `(q, q̇, Γ)` to `q̈`.
 pub trait Dynamics {
     /// Joint accelerations under torque `torque`.
-    fn accel(
-        &mut self,
-        q: &Vector<4>,
-        qd: &Vector<4>,
-        torque: &Vector<4>,
-    ) -> Result<Vector<4>, String>;
+    fn accel(&mut self, q: &Vector<4>, qd: &Vector<4>, torque: &Vector<4>) -> Result<Vector<4>, String>;
 }
 
 /// The high-fidelity plant, forward model warm-started from its last solution.
@@ -248,12 +230,7 @@ impl HiFi {
 }
 
 impl Dynamics for HiFi {
-    fn accel(
-        &mut self,
-        q: &Vector<4>,
-        qd: &Vector<4>,
-        torque: &Vector<4>,
-    ) -> Result<Vector<4>, String> {
+    fn accel(&mut self, q: &Vector<4>, qd: &Vector<4>, torque: &Vector<4>) -> Result<Vector<4>, String> {
         let (qdd, x) = self
             .plant
             .forward_dynamics(q, qd, &self.x, torque, &Vector::<4>::zeros())
@@ -286,22 +263,12 @@ impl NominalPlant {
 }
 
 impl Dynamics for NominalPlant {
-    fn accel(
-        &mut self,
-        q: &Vector<4>,
-        qd: &Vector<4>,
-        torque: &Vector<4>,
-    ) -> Result<Vector<4>, String> {
-        let kin = self
-            .robot
-            .fk_kinematics(q, &self.x)
-            .map_err(|e| e.to_string())?;
+    fn accel(&mut self, q: &Vector<4>, qd: &Vector<4>, torque: &Vector<4>) -> Result<Vector<4>, String> {
+        let kin = self.robot.fk_kinematics(q, &self.x).map_err(|e| e.to_string())?;
         self.x = kin.x;
         let m: Matrix<4> = self.robot.mass_matrix(&kin, &self.theta);
         let jdqd = self.robot.jdot_qd(&kin, qd);
-        let rhs = torque
-            - self.robot.coriolis_qd(&kin, &jdqd, &self.theta)
-            - self.robot.gravity(&kin, &self.theta);
+        let rhs = torque - self.robot.coriolis_qd(&kin, &jdqd, &self.theta) - self.robot.gravity(&kin, &self.theta);
         let qdd = m.lu().solve(&rhs).ok_or("singular mass matrix")?;
         if qdd.iter().all(|v| v.is_finite()) {
             Ok(qdd)
@@ -374,8 +341,7 @@ pub fn run<D: Dynamics>(
             },
             &*ctrl,
         );
-        let next =
-            rk4_step(plant, &q, &qd, &torque, dt).map_err(|e| format!("plant at t = {t}: {e}"))?;
+        let next = rk4_step(plant, &q, &qd, &torque, dt).map_err(|e| format!("plant at t = {t}: {e}"))?;
         q = next.0;
         qd = next.1;
     }
