@@ -209,12 +209,17 @@ impl Adaptation {
         Ok(out)
     }
 
-    /// `Θ̂ + Δ` on the adapted entries, projected onto the bounds.
+    /// `Θ̂ + Δ` on the adapted entries, projected onto the bounds. An entry whose projected
+    /// update is not finite (an overflow of `Δ` on absurd but finite inputs) keeps its value,
+    /// so that the estimates can never become NaN or infinite.
     #[inline(always)]
     pub fn update(&self, theta: &mut Theta, delta: &Theta) {
         for j in 0..4 {
             if self.rate[j] != 0.0 {
-                theta[j] = (theta[j] + delta[j]).clamp(self.lower[j], self.upper[j]);
+                let next = (theta[j] + delta[j]).clamp(self.lower[j], self.upper[j]);
+                if next.is_finite() {
+                    theta[j] = next;
+                }
             }
         }
     }

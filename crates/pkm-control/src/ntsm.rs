@@ -8,8 +8,11 @@
 //! ```
 //!
 //! With the exact model, `ṡ = ė + βγ|ė|^{γ−1} ë` and the law gives
-//! `ṡ = βγ |ė|^{γ−1} M⁻¹ (−K1 s − K2 sig(s)^ρ)`: the surface is reached in finite time, and on
-//! it `e` reaches zero within `t_r ≤ γ β^{1/γ} |e(0)|^{(γ−1)/γ} / (γ−1)` (eq 18).
+//! `ṡ = βγ |ė|^{γ−1} M⁻¹ (−K1 s − K2 sig(s)^ρ)`; on the surface `s = 0`, `e` reaches zero
+//! within `t_r ≤ γ β^{1/γ} |e(0)|^{(γ−1)/γ} / (γ−1)` (eq 18). The reaching phase is
+//! finite-time only when the factor `|ė|^{γ−1}` does not cancel the `sig(s)^ρ` term, i.e. for
+//! `ρ < 2 − γ`: with Table II's `ρ = 0.75 = 2 − γ` the last approach to `s = 0` is only
+//! exponential (measured in `tests/tsm_surfaces.rs`), with `ρ = 0.5` it is finite-time.
 //!
 //! Eq 17 as printed multiplies by `sign(e)`; the surface of reference \[21\] and the derivative
 //! the paper states both need `sign(ė)`, which is what is implemented (spec §5). All fractional

@@ -35,7 +35,8 @@ pub struct StandardTsmGains {
     pub beta: Diag,
     /// `r = q/p ∈ (0, 1)`; default 5/7.
     pub r: f64,
-    /// `ρ_s` (rad/s²): bound on the uncertainty in acceleration units; default 2.
+    /// `ρ_s` (rad/s²): bound on the uncertainty in acceleration units; default 20 (2 lost
+    /// tracking on the friction plant with a 0.5 kg payload; see `docs/controllers.md`).
     pub rho_s: Diag,
     /// `η > 0` (rad/s²): reaching margin; default 3.
     pub eta: Diag,
@@ -50,7 +51,7 @@ impl Default for StandardTsmGains {
         Self {
             beta: Diag::Scalar(10.0),
             r: 5.0 / 7.0,
-            rho_s: Diag::Scalar(2.0),
+            rho_s: Diag::Scalar(20.0),
             eta: Diag::Scalar(3.0),
             e_floor: 1e-5,
             theta: None,

@@ -14,6 +14,9 @@ use common::{build_default, veloce, Trajectory, TS};
 use pkm_control::{Controller, ControllerConfig, JointState, PdGains, Reference, LAW_NAMES};
 use pkm_model::Vector;
 
+/// One sample of inputs: measured state and reference.
+type Sample = (JointState<4>, Reference<4>);
+
 struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
@@ -49,7 +52,7 @@ fn step_allocates_nothing_for_any_law() {
     let traj = Trajectory::standard(&robot);
     // Inputs: a varying measurement around a moving reference, prepared up front; once with
     // and once without a precomputed Y_d.
-    let samples: Vec<(JointState<4>, Reference<4>)> = (0..200)
+    let samples: Vec<Sample> = (0..200)
         .map(|k| {
             let r = traj.reference(&robot, 0.2 + k as f64 * TS);
             let off = Vector::<4>::from_fn(|j, _| 1e-3 * (0.3 * k as f64 + j as f64).sin());
@@ -62,7 +65,7 @@ fn step_allocates_nothing_for_any_law() {
             )
         })
         .collect();
-    let with_yd: Vec<(JointState<4>, Reference<4>)> = samples
+    let with_yd: Vec<Sample> = samples
         .iter()
         .map(|(m, r)| {
             let kin = robot.kinematics(&r.q, &r.x);
@@ -70,7 +73,7 @@ fn step_allocates_nothing_for_any_law() {
             (*m, Reference { yd: Some(yd), ..*r })
         })
         .collect();
-    let mut laws: Vec<(String, Box<dyn Controller<4>>, &[(JointState<4>, Reference<4>)])> = vec![];
+    let mut laws: Vec<(String, Box<dyn Controller<4>>, &[Sample])> = vec![];
     for name in LAW_NAMES {
         laws.push((name.to_string(), build_default(&robot, name), &samples));
     }
@@ -88,7 +91,14 @@ fn step_allocates_nothing_for_any_law() {
         pkm_control::build(&pd_g, &robot, TS).unwrap(),
         &samples,
     ));
-    let mut failures = Vec::new();
+    // The counter works: an allocation inside a window is seen.
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    std::hint::black_box(vec![0u8; 16]);
+    assert!(
+        ALLOCATIONS.load(Ordering::SeqCst) > before,
+        "the counting allocator is installed"
+    );
+    let mut failures = Vec::with_capacity(laws.len());
     for (label, ctrl, inputs) in laws.iter_mut() {
         let mut tau = Vector::<4>::zeros();
         let mut errors = 0usize;

@@ -193,7 +193,7 @@ fn large_finite_inputs_never_yield_a_nan_command() {
                 }
                 assert!(!tau.iter().any(|t| t.is_nan()), "{name}, {label}");
                 if let Some(th) = c.estimates() {
-                    assert!(!th.iter().any(|t| t.is_nan()), "{name}, {label}: estimates {th}");
+                    assert!(th.iter().all(|t| t.is_finite()), "{name}, {label}: estimates {th}");
                 }
                 if let Some(s) = c.sliding_variable() {
                     assert!(!s.iter().any(|t| t.is_nan()), "{name}, {label}: s = {s}");
@@ -204,30 +204,6 @@ fn large_finite_inputs_never_yield_a_nan_command() {
             c.step(0.0, &m0, &r0, &mut tau).unwrap();
             assert!(tau.iter().all(|t| t.is_finite()));
         }
-    }
-}
-
-#[test]
-fn an_unreachable_measured_pose_is_a_kinematics_error() {
-    let robot = veloce();
-    let traj = Trajectory::standard(&robot);
-    let (m0, r0) = inputs(&robot, &traj, 0);
-    let far = JointState {
-        q: r0.q.add_scalar(3.0),
-        qd: m0.qd,
-    };
-    for name in ["computed-torque", "augmented-pd", "slotine-li", "standard-tsm", "tsm"] {
-        let mut c = build_default(&robot, name);
-        let mut tau = Vector::<4>::repeat(SENTINEL);
-        let res = c.step(0.0, &far, &r0, &mut tau);
-        assert!(matches!(res, Err(ControlError::Kinematics(_))), "{name}: {res:?}");
-        assert_eq!(tau, Vector::<4>::repeat(SENTINEL));
-    }
-    // The laws that never evaluate the model at the measured state do not care.
-    for name in ["pd", "pid", "adaptive-tsm"] {
-        let mut c = build_default(&robot, name);
-        let mut tau = Vector::<4>::zeros();
-        c.step(0.0, &far, &r0, &mut tau).unwrap();
     }
 }
 

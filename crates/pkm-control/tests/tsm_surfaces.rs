@@ -191,7 +191,7 @@ fn standard_tsm_reaches_its_surface_within_s0_over_eta_then_chatters_while_e_goe
     let (robot, r) = at_rest();
     let g = StandardTsmGains::default();
     let (beta, rr) = (10.0, g.r);
-    let (rho_s, eta) = (2.0, 3.0);
+    let (rho_s, eta) = (20.0, 3.0);
     assert_eq!((g.rho_s.clone(), g.eta.clone()), (rho_s.into(), eta.into()));
     let mut ctrl = build(&ControllerConfig::StandardTsm(g), &robot, TS).unwrap();
     let e0 = Vector::<4>::new(1e-2, -2e-2, 5e-3, -1.5e-2);

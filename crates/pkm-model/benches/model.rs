@@ -54,6 +54,13 @@ fn model(c: &mut Criterion) {
         b.iter(|| r.nominal_terms(black_box(&kin), black_box(&qd), black_box(&qdd), &theta))
     });
 
+    g.bench_function("kinematics + nominal_terms", |b| {
+        b.iter(|| {
+            let kin = r.kinematics(black_box(&q), black_box(&x));
+            r.nominal_terms(&kin, black_box(&qd), black_box(&qdd), &theta)
+        })
+    });
+
     g.bench_function("inverse_dynamics_with (YΘ) given kin", |b| {
         b.iter(|| {
             let jdqd = r.jdot_qd(black_box(&kin), black_box(&qd));

@@ -124,7 +124,7 @@ impl<const N: usize> Robot<N> {
             let b = -dv.z;
             let kk = (l * l + dv.norm_squared() - ll * ll) / (2.0 * l);
             let r = (a * a + b * b).sqrt();
-            if !(kk.abs() <= r) {
+            if kk.abs() > r || kk.is_nan() || r.is_nan() {
                 return Err(KinematicsError::Unreachable {
                     leg: i,
                     x: pad(x),
@@ -135,6 +135,50 @@ impl<const N: usize> Robot<N> {
             q[i] = b.atan2(a) - (kk / r).acos();
         }
         Ok(q)
+    }
+
+    /// Kinematic state at pose `X` from the closed-form inverse model, without trigonometric
+    /// calls for the sines and cosines: with `cos θ = a/r`, `sin θ = b/r`, `cos φ = K/r`,
+    /// `sin φ = √(1 − (K/r)²)`, `q = θ − φ` gives `cos q` and `sin q` algebraically. `q` itself
+    /// (one `atan2` per leg) is filled only if `with_q`; otherwise it is left as NaN.
+    #[inline]
+    pub fn kinematics_at_pose(&self, x: &Vector<N>, with_q: bool) -> Result<KinState<N>, KinematicsError> {
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(KinematicsError::NonFinite { what: "pose X" });
+        }
+        let l = self.l;
+        let ll = self.big_l;
+        let mut cos_q = Vector::<N>::zeros();
+        let mut sin_q = Vector::<N>::zeros();
+        let mut q = Vector::<N>::repeat(f64::NAN);
+        for i in 0..N {
+            let leg = &self.legs[i];
+            let dv = self.plate_point(i, x) - leg.pivot;
+            let a = dv.x * leg.dir.x + dv.y * leg.dir.y;
+            let b = -dv.z;
+            let kk = (l * l + dv.norm_squared() - ll * ll) / (2.0 * l);
+            let r2 = a * a + b * b;
+            let r = r2.sqrt();
+            if kk.abs() > r || kk.is_nan() || r.is_nan() || r == 0.0 {
+                return Err(KinematicsError::Unreachable {
+                    leg: i,
+                    x: pad(x),
+                    dof: N,
+                    excess: (kk.abs() - r).abs(),
+                });
+            }
+            let inv = 1.0 / r2;
+            let sphi = (r2 - kk * kk).max(0.0).sqrt();
+            // cos(θ − φ) = (a K + b √(r² − K²)) / r², sin(θ − φ) = (b K − a √(r² − K²)) / r²
+            let c = (a * kk + b * sphi) * inv;
+            let s = (b * kk - a * sphi) * inv;
+            cos_q[i] = c;
+            sin_q[i] = s;
+            if with_q {
+                q[i] = s.atan2(c);
+            }
+        }
+        Ok(self.kinematics_cs(&q, x, &cos_q, &sin_q))
     }
 
     /// All kinematic quantities at `(q, X)` (`X` must satisfy the loop closure with `q`).

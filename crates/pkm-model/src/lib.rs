@@ -35,6 +35,8 @@
 //! assert!((tau[0] - (-0.823466413)).abs() < 1e-8);
 //! ```
 #![deny(missing_docs)]
+// `!(a <= b)` is how this crate says "not ≤, or NaN" (reachability, pivots): deliberate.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod dynamics;
 pub mod error;

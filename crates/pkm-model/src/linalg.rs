@@ -18,6 +18,9 @@ pub struct Lu<const N: usize> {
     /// Largest |pivot| met.
     pub max_pivot: f64,
     sign: f64,
+    /// Reciprocals of the pivots: the solves multiply instead of dividing (a division costs
+    /// several times a multiplication, and the back substitution is a dependency chain).
+    inv_diag: [f64; N],
 }
 
 impl<const N: usize> Lu<N> {
@@ -32,6 +35,7 @@ impl<const N: usize> Lu<N> {
         let mut sign = 1.0;
         let mut min_pivot = f64::INFINITY;
         let mut max_pivot: f64 = 0.0;
+        let mut inv_diag = [0.0; N];
         for k in 0..N {
             let mut p = k;
             let mut best = lu[(k, k)].abs();
@@ -50,10 +54,11 @@ impl<const N: usize> Lu<N> {
             let piv = lu[(k, k)];
             min_pivot = min_pivot.min(piv.abs());
             max_pivot = max_pivot.max(piv.abs());
+            let inv = 1.0 / piv;
+            inv_diag[k] = inv;
             if piv == 0.0 {
                 continue;
             }
-            let inv = 1.0 / piv;
             for r in (k + 1)..N {
                 let f = lu[(r, k)] * inv;
                 lu[(r, k)] = f;
@@ -70,6 +75,7 @@ impl<const N: usize> Lu<N> {
             min_pivot,
             max_pivot,
             sign,
+            inv_diag,
         }
     }
 
@@ -105,7 +111,7 @@ impl<const N: usize> Lu<N> {
             for j in (i + 1)..N {
                 s -= self.lu[(i, j)] * x[j];
             }
-            x[i] = s / self.lu[(i, i)];
+            x[i] = s * self.inv_diag[i];
         }
         x
     }
@@ -131,7 +137,7 @@ impl<const N: usize> Lu<N> {
             for j in 0..i {
                 s -= self.lu[(j, i)] * y[j];
             }
-            y[i] = s / self.lu[(i, i)];
+            y[i] = s * self.inv_diag[i];
         }
         for i in (0..N).rev() {
             let mut s = y[i];

@@ -637,6 +637,34 @@ proptest! {
     }
 
     #[test]
+    fn half_split_forearms_overestimate_the_kinetic_energy_by_the_rod_term(
+        u in unit::<4>(),
+        qd in sym::<4>(3.0),
+    ) {
+        // Assumption 2 (halves at the ends) vs a uniform rod: ½m(|v_B|² + |v_C|²)/2 − (m/6)(|v_B|²
+        // + v_B·v_C + |v_C|²) = (m/12)|v_C − v_B|² per forearm; everything else is identical
+        // when the plant has the nominal structure.
+        let r = veloce();
+        let x = in_box(r, u);
+        let q = r.ik(&x).unwrap();
+        let kin = r.kinematics(&q, &x);
+        let nominal = 0.5 * qd.dot(&(r.mass_matrix(&kin, &r.theta_nominal) * qd));
+        let plant = ideal_veloce().kinetic_energy(&kin, &qd);
+        let xd = kin.j * qd;
+        let mut rod = 0.0;
+        for i in 0..4 {
+            let vc = Vector3::new(xd[0], xd[1], xd[2] + r.legs[i].sigma * r.k * xd[3]);
+            let vb = kin.db[i] * qd[i];
+            rod += r.inertia.forearm_mass / 12.0 * (vc - vb).norm_squared();
+        }
+        prop_assert!(
+            (nominal - plant - rod).abs() <= 1e-13 * nominal,
+            "T_nominal − T_plant = {:e}, rod term {rod:e}",
+            nominal - plant
+        );
+    }
+
+    #[test]
     fn plant_gravity_is_the_gradient_of_the_potential(u in unit::<4>(), v in unit::<3>()) {
         check_plant_gravity(ideal_veloce(), &in_box(veloce(), u), true);
         check_plant_gravity(loaded_veloce(), &in_box(veloce(), u), false);

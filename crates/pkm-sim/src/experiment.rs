@@ -15,8 +15,8 @@ use crate::run::{load_robot, Prepared, RunResult, SimError};
 use crate::scenario::Scenario;
 
 enum AnyPrepared {
-    Three(Prepared<3>),
-    Four(Prepared<4>),
+    Three(Box<Prepared<3>>),
+    Four(Box<Prepared<4>>),
 }
 
 impl AnyPrepared {
@@ -65,7 +65,8 @@ impl ScenarioReport {
             "### {} — {}\n\n",
             self.scenario.name, self.scenario.description
         ));
-        let rows: [(&str, fn(&crate::metrics::Metrics) -> f64, &str); 4] = [
+        type Getter = fn(&crate::metrics::Metrics) -> f64;
+        let rows: [(&str, Getter, &str); 4] = [
             ("RMSE_c [mm]", |m| m.rmse_c_mm, "{:.4}"),
             ("RMSE_r [deg]", |m| m.rmse_r_deg, "{:.4}"),
             ("RMSE_q [deg]", |m| m.rmse_q_deg, "{:.4}"),
@@ -154,8 +155,8 @@ pub struct RunOptions {
 
 fn prepare(sc: &Scenario, base: Option<&Path>) -> Result<(AnyPrepared, usize), SimError> {
     Ok(match load_robot(sc, base)? {
-        AnyRobot::Three(r) => (AnyPrepared::Three(Prepared::new(*r, sc, base)?), 3),
-        AnyRobot::Four(r) => (AnyPrepared::Four(Prepared::new(*r, sc, base)?), 4),
+        AnyRobot::Three(r) => (AnyPrepared::Three(Box::new(Prepared::new(*r, sc, base)?)), 3),
+        AnyRobot::Four(r) => (AnyPrepared::Four(Box::new(Prepared::new(*r, sc, base)?)), 4),
     })
 }
 
@@ -235,7 +236,8 @@ pub fn run_scenarios(
             jobs.push((si, label.clone(), c.clone(), series, pb));
         }
     }
-    let results: Mutex<Vec<(usize, usize, Result<RunResult, SimError>)>> = Mutex::new(Vec::new());
+    type Done = (usize, usize, Result<RunResult, SimError>);
+    let results: Mutex<Vec<Done>> = Mutex::new(Vec::new());
     jobs.par_iter()
         .enumerate()
         .for_each(|(ji, (si, label, c, series, pb))| {

@@ -9,8 +9,10 @@
 //! 3. [`SimRobot::command`]: saturation, then the computation delay: the command of sample
 //!    `k` is applied from `t_{k+d}` (`d = 1` by default), held constant (zero-order hold);
 //!    an optional first-order current-loop lag sits between the held command and the joint;
-//! 4. [`SimRobot::advance`]: fixed-step RK4 over `[t_k, t_{k+1}]` with `substeps` substeps,
-//!    the forward geometric model warm-started at each stage.
+//! 4. [`SimRobot::advance`]: fixed-step RK4 over `[t_k, t_{k+1}]` with `substeps` substeps.
+//!    The integrated state is `(X, Ẋ)`: at each stage the loop closure is solved exactly by
+//!    the closed-form inverse model (no Newton iteration, so no warm start is needed), the
+//!    joint-space plant dynamics give `q̈`, and `Ẍ = J q̈ + J̇ q̇`.
 
 use pkm_control::JointState;
 use pkm_model::{Plant, PlantError, Vector};
@@ -152,7 +154,8 @@ pub struct SimRobot<const N: usize> {
     plant_unloaded: Option<Plant<N>>,
     /// True joint positions.
     pub q: Vector<N>,
-    /// True joint velocities.
+    /// True joint velocities at the start of the last integrated period (the task-space
+    /// integrator recovers them in its first stage).
     pub qd: Vector<N>,
     /// Last computed true pose (see [`SimRobot::true_pose`]).
     x: Vector<N>,
@@ -173,7 +176,7 @@ pub struct SimRobot<const N: usize> {
     dist_amp: Vector<N>,
     dist_freq: f64,
     carrying: bool,
-    last: Option<pkm_model::KinState<N>>,
+    xd: Vector<N>,
     /// Samples at which a joint exceeded the speed limit.
     pub speed_violations: u64,
     /// First time the speed limit was exceeded.
@@ -235,7 +238,7 @@ impl<const N: usize> SimRobot<N> {
             dist_amp: vec(&disturbance.amplitude),
             dist_freq: disturbance.frequency_hz,
             carrying: true,
-            last: None,
+            xd: Vector::<N>::zeros(),
             speed_violations: 0,
             first_speed_violation: None,
             speed_limit: actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0,
@@ -317,73 +320,70 @@ impl<const N: usize> SimRobot<N> {
 
     #[inline(always)]
     fn deriv(
-        &mut self,
-        q: &Vector<N>,
-        qd: &Vector<N>,
+        &self,
+        x: &Vector<N>,
+        xd: &Vector<N>,
         tau: &Vector<N>,
         dist: &Vector<N>,
-    ) -> Result<Vector<N>, PlantError> {
+    ) -> Result<(Vector<N>, Vector<N>), PlantError> {
         let plant = match (&self.plant_unloaded, self.carrying) {
             (Some(p), false) => p,
             _ => &self.plant,
         };
-        let guess = match &self.last {
-            Some(k) => plant.robot.predict_pose(k, q),
-            None => self.x,
-        };
-        let (qdd, kin) = plant.forward_dynamics_kin(q, qd, &guess, tau, dist)?;
-        self.last = Some(kin);
-        Ok(qdd)
+        plant.pose_acceleration(x, xd, tau, dist)
     }
 
-    /// The true pose at the current state (forward model, warm-started).
-    pub fn true_pose(&mut self) -> Result<Vector<N>, PlantError> {
-        let guess = match &self.last {
-            Some(k) => self.plant.robot.predict_pose(k, &self.q),
-            None => self.x,
-        };
-        let sol = self.plant.robot.fk(&self.q, &guess)?;
-        self.x = sol.x;
-        Ok(sol.x)
+    /// The true pose at the current state.
+    pub fn true_pose(&self) -> Vector<N> {
+        self.x
     }
 
     /// Integrates one control period from time `t`.
+    ///
+    /// The integrated state is the pose and its rate `(X, Ẋ)`: each RK4 stage solves the loop
+    /// closure with the closed-form inverse model (exact, no iteration) and evaluates the
+    /// joint-space dynamics of [`Plant`]; `(q, q̇)` are recovered at the end of the period.
     pub fn advance(&mut self, t: f64) -> Result<(), PlantError> {
         let h = self.ts / self.substeps as f64;
         let tau0 = self.lagged;
         for sub in 0..self.substeps {
             let t0 = t + sub as f64 * h;
             let off = sub as f64 * h;
-            let (q, qd) = (self.q, self.qd);
+            let (x, xd) = (self.x, self.xd);
             let tau_a = self.torque_at(&tau0, off);
             let tau_m = self.torque_at(&tau0, off + 0.5 * h);
             let tau_b = self.torque_at(&tau0, off + h);
             let d_a = self.disturbance(t0);
             let d_m = self.disturbance(t0 + 0.5 * h);
             let d_b = self.disturbance(t0 + h);
-            let k1v = qd;
-            let k1a = self.deriv(&q, &qd, &tau_a, &d_a)?;
-            let q2 = q + k1v * (0.5 * h);
-            let v2 = qd + k1a * (0.5 * h);
-            let k2a = self.deriv(&q2, &v2, &tau_m, &d_m)?;
-            let q3 = q + v2 * (0.5 * h);
-            let v3 = qd + k2a * (0.5 * h);
-            let k3a = self.deriv(&q3, &v3, &tau_m, &d_m)?;
-            let q4 = q + v3 * h;
-            let v4 = qd + k3a * h;
-            let k4a = self.deriv(&q4, &v4, &tau_b, &d_b)?;
-            self.q = q + (k1v + (v2 + v3) * 2.0 + v4) * (h / 6.0);
-            self.qd = qd + (k1a + (k2a + k3a) * 2.0 + k4a) * (h / 6.0);
+            let k1v = xd;
+            let (k1a, qd_start) = self.deriv(&x, &xd, &tau_a, &d_a)?;
+            if sub == 0 {
+                // joint velocity at the start of the period
+                self.qd = qd_start;
+            }
+            let x2 = x + k1v * (0.5 * h);
+            let v2 = xd + k1a * (0.5 * h);
+            let (k2a, _) = self.deriv(&x2, &v2, &tau_m, &d_m)?;
+            let x3 = x + v2 * (0.5 * h);
+            let v3 = xd + k2a * (0.5 * h);
+            let (k3a, _) = self.deriv(&x3, &v3, &tau_m, &d_m)?;
+            let x4 = x + v3 * h;
+            let v4 = xd + k3a * h;
+            let (k4a, _) = self.deriv(&x4, &v4, &tau_b, &d_b)?;
+            self.x = x + (k1v + (v2 + v3) * 2.0 + v4) * (h / 6.0);
+            self.xd = xd + (k1a + (k2a + k3a) * 2.0 + k4a) * (h / 6.0);
         }
         self.lagged = self.torque_at(&tau0, self.ts);
-        if !self.q.iter().chain(self.qd.iter()).all(|v| v.is_finite()) {
+        if !self.x.iter().chain(self.xd.iter()).all(|v| v.is_finite()) {
             return Err(PlantError::NonFinite { what: "state" });
         }
+        self.q = self.plant.robot.ik(&self.x)?;
         for i in 0..N {
             if self.qd[i].abs() > self.speed_limit {
                 self.speed_violations += 1;
                 if self.first_speed_violation.is_none() {
-                    self.first_speed_violation = Some(t + self.ts);
+                    self.first_speed_violation = Some(t);
                 }
                 break;
             }

@@ -368,16 +368,7 @@ impl<const N: usize> Prepared<N> {
                 };
                 x_meas_guess = xm;
                 let ex = xm - rs.x;
-                let xt = match sim.true_pose() {
-                    Ok(x) => x,
-                    Err(e) => {
-                        status = RunStatus::PlantFailure {
-                            t,
-                            cause: e.to_string(),
-                        };
-                        break;
-                    }
-                };
+                let xt = sim.true_pose();
                 let ext = xt - rs.x;
                 let eq = meas.q - rs.q;
                 if record {
@@ -522,28 +513,34 @@ fn write_row<const N: usize>(
     theta: Option<&Theta>,
     s: Option<&Vector<N>>,
 ) -> std::io::Result<()> {
-    write!(w, "{t}")?;
+    // ryu: shortest round-trip decimal form, several times faster than `{}` for f64
+    let mut buf = ryu::Buffer::new();
+    w.write_all(buf.format(t).as_bytes())?;
+    let mut put = |w: &mut dyn Write, v: f64| -> std::io::Result<()> {
+        w.write_all(b",")?;
+        w.write_all(buf.format(v).as_bytes())
+    };
     for v in [qd, q, eq, xd, x, ex, tau] {
         for x in v.iter() {
-            write!(w, ",{x:e}")?;
+            put(w, *x)?;
         }
     }
     if let Some(th) = theta {
         for x in th.iter() {
-            write!(w, ",{x:e}")?;
+            put(w, *x)?;
         }
     }
     match s {
         Some(s) => {
             for x in s.iter() {
-                write!(w, ",{x:e}")?;
+                put(w, *x)?;
             }
         }
         None => {
             for _ in 0..N {
-                write!(w, ",")?;
+                w.write_all(b",")?;
             }
         }
     }
-    writeln!(w)
+    w.write_all(b"\n")
 }

@@ -283,7 +283,7 @@ fn check_times(times: &[f64], n: usize) -> Result<(), TrajectoryError> {
         )));
     }
     for w in times.windows(2) {
-        if !(w[1] > w[0]) || !w[1].is_finite() {
+        if w[1] <= w[0] || w[1].is_nan() || !w[1].is_finite() {
             return Err(TrajectoryError::Invalid(format!(
                 "times must increase strictly (got {} then {})",
                 w[0], w[1]

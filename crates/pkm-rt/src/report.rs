@@ -1,0 +1,320 @@
+//! The run's report: timing telemetry, deadline misses, link counters, the stop cause, the
+//! RT setup and the tracking metrics, as JSON (`--out FILE.json`) and as a text summary.
+
+use pkm_model::Robot;
+use pkm_sim::metrics::MetricsAccumulator;
+use serde::{Deserialize, Serialize};
+
+use crate::histogram::HistogramSummary;
+use crate::interface::LinkStats;
+use crate::rt_setup::{RtEnvironment, RtItem};
+use crate::runner::{Record, RunOutcome, RunStatus};
+
+/// Tracking metrics over the recorded samples (from the measured joints; the Cartesian
+/// errors use the forward model of the measured joints, as `pkm simulate` does).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrackingReport {
+    /// Recorded samples.
+    pub samples: u64,
+    /// Record rate (Hz).
+    pub record_rate_hz: f64,
+    /// RMSE_q (deg).
+    pub rmse_q_deg: f64,
+    /// Max joint error (deg).
+    pub max_q_deg: f64,
+    /// RMSE_c (mm).
+    pub rmse_c_mm: f64,
+    /// Max Cartesian position error (mm).
+    pub max_c_mm: f64,
+    /// RMSE_r (deg), 4-DOF robots.
+    pub rmse_r_deg: f64,
+    /// Max rotation error (deg).
+    pub max_r_deg: f64,
+    /// E_τ (N·m) over the recorded samples.
+    pub e_tau: f64,
+    /// Max |τ| (N·m).
+    pub max_tau: f64,
+    /// Torque total variation over every cycle (N·m).
+    pub torque_tv: f64,
+}
+
+/// Computes the tracking metrics of a run (after it, not in the loop).
+pub fn tracking<const N: usize>(
+    robot: &Robot<N>,
+    records: &[Record<N>],
+    rate_hz: u32,
+    record_every: u64,
+    torque_tv: f64,
+) -> TrackingReport {
+    let mut acc = MetricsAccumulator::<N>::new((0.0, f64::INFINITY));
+    let mut guess = records.first().map(|r| r.x_d).unwrap_or(robot.home);
+    for r in records {
+        let t = r.cycle as f64 / rate_hz as f64;
+        let eq = r.q - r.q_d;
+        let ex = match robot.fk(&r.q, &guess) {
+            Ok(s) => {
+                guess = s.x;
+                s.x - r.x_d
+            }
+            Err(_) => {
+                // far from the reference (after a fault): use the joint error only
+                pkm_model::Vector::<N>::zeros()
+            }
+        };
+        acc.record(t, &ex, &ex, &eq, &r.tau);
+    }
+    let m = acc.finish(None);
+    TrackingReport {
+        samples: m.samples,
+        record_rate_hz: rate_hz as f64 / record_every.max(1) as f64,
+        rmse_q_deg: m.rmse_q_deg,
+        max_q_deg: m.max_q_deg,
+        rmse_c_mm: m.rmse_c_mm,
+        max_c_mm: m.max_c_mm,
+        rmse_r_deg: m.rmse_r_deg,
+        max_r_deg: m.max_r_deg,
+        e_tau: m.e_tau,
+        max_tau: m.max_tau,
+        torque_tv,
+    }
+}
+
+/// The stop, if any.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StatusReport {
+    /// `completed` or `safe-stop`.
+    pub status: String,
+    /// Stop cause kind (`watchdog`, `position-limit`, …).
+    pub cause_kind: Option<String>,
+    /// Stop cause, in words.
+    pub cause: Option<String>,
+    /// Control time of the stop (s).
+    pub t_s: Option<f64>,
+    /// Cycle of the stop.
+    pub cycle: Option<u64>,
+    /// Wall-clock time since the loop started (s).
+    pub wall_s: Option<f64>,
+    /// The safe torque sent after the stop (N·m).
+    pub safe_torque: Vec<f64>,
+}
+
+/// Timing quantities.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TimingReport {
+    /// Cycles at the start excluded from the statistics (grace period).
+    pub grace_cycles: u64,
+    /// Wake-up lateness after each absolute deadline.
+    pub lateness: HistogramSummary,
+    /// Wake-up to wake-up interval.
+    pub period: HistogramSummary,
+    /// Controller step.
+    pub compute: HistogramSummary,
+    /// Time in the robot interface's `read` + `write` (for UDP, `write` includes the bounded
+    /// wait for the answer).
+    pub plant_io: HistogramSummary,
+    /// Command → measurement round trip (UDP only).
+    pub round_trip: Option<HistogramSummary>,
+    /// Wake-up to end of the cycle's work.
+    pub cycle_busy: HistogramSummary,
+}
+
+/// Deadline misses.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DeadlineReport {
+    /// Cycles that ended after the next deadline, after the grace period.
+    pub misses: u64,
+    /// The same, during the grace period.
+    pub misses_in_grace: u64,
+    /// Longest run of consecutive misses.
+    pub max_consecutive_misses: u32,
+    /// Cycles skipped (whole periods lost).
+    pub skipped_cycles: u64,
+    /// First missing cycle's control time (s).
+    pub first_miss_t_s: Option<f64>,
+    /// The overrun policy.
+    pub overrun_policy: String,
+}
+
+/// Measurement freshness.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FreshnessReport {
+    /// Watchdog budget (periods).
+    pub watchdog_periods: u32,
+    /// Cycles without a fresh measurement.
+    pub missing_cycles: u64,
+    /// Longest run of them.
+    pub max_missing_run: u64,
+}
+
+/// The whole report of `pkm rt`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RtReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// Controller label in the scenario (or the law name).
+    pub controller: String,
+    /// Law.
+    pub law: String,
+    /// Plant (`in-process simulation`, `udp://…`).
+    pub plant: String,
+    /// Loop rate (Hz).
+    pub rate_hz: u32,
+    /// Requested duration (s).
+    pub duration_s: f64,
+    /// Cycles executed.
+    pub cycles_run: u64,
+    /// Cycle index reached (executed + skipped).
+    pub last_cycle: u64,
+    /// Wall-clock duration of the loop (s).
+    pub elapsed_s: f64,
+    /// How it ended.
+    pub status: StatusReport,
+    /// RT setup, item by item.
+    pub rt_setup: Vec<RtItem>,
+    /// Kernel and CPUs.
+    pub environment: Option<RtEnvironment>,
+    /// Timing.
+    pub timing: TimingReport,
+    /// Deadline misses.
+    pub deadlines: DeadlineReport,
+    /// Freshness of the measurements.
+    pub measurements: FreshnessReport,
+    /// Link counters (UDP).
+    pub link: Option<LinkStats>,
+    /// Tracking metrics.
+    pub tracking: TrackingReport,
+    /// The settings of the run (limits, safe torque, spin, …), free-form.
+    pub settings: serde_json::Value,
+}
+
+impl RtReport {
+    /// Fills the run-dependent parts from an outcome.
+    pub fn from_outcome<const N: usize>(
+        out: &RunOutcome<N>,
+        rate_hz: u32,
+        grace_cycles: u64,
+        watchdog_periods: u32,
+        policy: String,
+        tracking: TrackingReport,
+    ) -> Self {
+        let period = 1.0 / rate_hz as f64;
+        let tel = &out.telemetry;
+        let status = match &out.status {
+            RunStatus::Completed => StatusReport {
+                status: "completed".into(),
+                safe_torque: out.stop_torque.iter().copied().collect(),
+                ..Default::default()
+            },
+            RunStatus::Stopped(e) => StatusReport {
+                status: "safe-stop".into(),
+                cause_kind: Some(e.cause.kind().into()),
+                cause: Some(e.cause.describe(period)),
+                t_s: Some(e.t),
+                cycle: Some(e.cycle),
+                wall_s: Some(e.wall_s),
+                safe_torque: out.stop_torque.iter().copied().collect(),
+            },
+        };
+        Self {
+            rate_hz,
+            cycles_run: out.cycles_run,
+            last_cycle: out.last_cycle,
+            elapsed_s: out.elapsed_s,
+            status,
+            timing: TimingReport {
+                grace_cycles,
+                lateness: tel.lateness.summary(),
+                period: tel.period.summary(),
+                compute: tel.compute.summary(),
+                plant_io: tel.io.summary(),
+                round_trip: if tel.round_trip.count() > 0 {
+                    Some(tel.round_trip.summary())
+                } else {
+                    None
+                },
+                cycle_busy: tel.busy.summary(),
+            },
+            deadlines: DeadlineReport {
+                misses: tel.misses,
+                misses_in_grace: tel.grace_misses,
+                max_consecutive_misses: tel.max_consecutive_misses,
+                skipped_cycles: tel.skipped_cycles,
+                first_miss_t_s: tel.first_miss_cycle.map(|c| c as f64 * period),
+                overrun_policy: policy,
+            },
+            measurements: FreshnessReport {
+                watchdog_periods,
+                missing_cycles: tel.missing_measurements,
+                max_missing_run: tel.max_missing_run,
+            },
+            link: out.link,
+            tracking,
+            ..Default::default()
+        }
+    }
+
+    /// The text summary printed on exit.
+    pub fn summary(&self) -> String {
+        let mut s = String::new();
+        let t = &self.timing;
+        s.push_str(&format!(
+            "pkm rt: {} / {} ({}) on {} at {} Hz\n",
+            self.scenario, self.controller, self.law, self.plant, self.rate_hz
+        ));
+        match self.status.status.as_str() {
+            "completed" => s.push_str(&format!(
+                "  status     completed: {} cycles in {:.3} s\n",
+                self.cycles_run, self.elapsed_s
+            )),
+            _ => s.push_str(&format!(
+                "  status     SAFE STOP at t = {:.4} s (cycle {}): {}\n",
+                self.status.t_s.unwrap_or(0.0),
+                self.status.cycle.unwrap_or(0),
+                self.status.cause.clone().unwrap_or_default()
+            )),
+        }
+        let applied = self.rt_setup.iter().filter(|i| i.applied).count();
+        s.push_str(&format!(
+            "  rt setup   {applied}/{} applied{}\n",
+            self.rt_setup.len(),
+            self.rt_setup
+                .iter()
+                .filter(|i| !i.applied)
+                .map(|i| format!("; {}: {}", i.item, i.detail))
+                .collect::<String>()
+        ));
+        s.push_str(&format!("  lateness   {}\n", t.lateness.line()));
+        s.push_str(&format!("  period     {}\n", t.period.line()));
+        s.push_str(&format!("  compute    {}\n", t.compute.line()));
+        s.push_str(&format!("  plant i/o  {}\n", t.plant_io.line()));
+        if let Some(r) = &t.round_trip {
+            s.push_str(&format!("  round trip {}\n", r.line()));
+        }
+        let d = &self.deadlines;
+        s.push_str(&format!(
+            "  deadlines  {} missed after the {}-cycle grace ({} during it), longest run {}, {} cycles skipped; policy: {}\n",
+            d.misses, t.grace_cycles, d.misses_in_grace, d.max_consecutive_misses, d.skipped_cycles, d.overrun_policy
+        ));
+        s.push_str(&format!(
+            "  freshness  {} cycles without a fresh measurement (longest run {}; watchdog {} periods)\n",
+            self.measurements.missing_cycles, self.measurements.max_missing_run, self.measurements.watchdog_periods
+        ));
+        if let Some(l) = &self.link {
+            s.push_str(&format!(
+                "  link       sent {}, received {}, accepted {}, late replies {}, socket errors {}; rejected: {}\n",
+                l.sent,
+                l.received,
+                l.accepted,
+                l.late_replies,
+                l.link_errors,
+                l.rejected.describe()
+            ));
+        }
+        let tr = &self.tracking;
+        s.push_str(&format!(
+            "  tracking   RMSE_q {:.4} deg (max {:.4}), RMSE_c {:.4} mm (max {:.4}), RMSE_r {:.4} deg, E_τ {:.4e} N·m, max |τ| {:.3} N·m over {} samples\n",
+            tr.rmse_q_deg, tr.max_q_deg, tr.rmse_c_mm, tr.max_c_mm, tr.rmse_r_deg, tr.e_tau, tr.max_tau, tr.samples
+        ));
+        s
+    }
+}

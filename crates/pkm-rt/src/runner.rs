@@ -1,0 +1,865 @@
+//! The real-time loop.
+//!
+//! One cycle `k` (deadline `d_k` from the [`Scheduler`]):
+//!
+//! 1. wait for `d_k`; lateness = wake-up − `d_k`, period = wake-up − previous wake-up;
+//! 2. [`RobotInterface::read`] (never blocks): the newest measurement, fresh when its plant
+//!    tick is new; the watchdog stops the loop after more than `watchdog_periods` cycles
+//!    without a fresh one; a braking or faulted plant stops it at once;
+//! 3. supervisor checks on a fresh measurement (position window, speed, tracking error);
+//! 4. [`Controller::step`] on the reference of cycle `k` (timed: compute time);
+//! 5. supervisor checks on the command (finite, torque, torque rate);
+//! 6. [`RobotInterface::write`] (bounded);
+//! 7. overrun check: the cycle ended after `d_{k+1}` is a deadline miss. During the start-up
+//!    grace period misses are only counted; after it, the overrun policy either continues or
+//!    stops after N consecutive misses. If whole periods were lost, the loop skips to the
+//!    latest passed deadline (so the reference stays on wall-clock time, like the plant).
+//!
+//! On any stop cause (and at the end of the run) the loop sends the supervisor's safe torque
+//! for `stop_hold_cycles` more cycles, then ends the session ([`RobotInterface::stop`]).
+//! Nothing in a cycle allocates: histograms and the tracking record are allocated up front.
+
+use std::time::Duration;
+
+use pkm_control::{Controller, Reference};
+use pkm_model::Vector;
+use pkm_sim::reference::ReferenceTable;
+
+use crate::clock::{Clock, Scheduler};
+use crate::histogram::LogHistogram;
+use crate::interface::{Command, LinkStats, Measurement, RobotError, RobotInterface};
+use crate::supervisor::{StopCause, Supervisor};
+use crate::sys;
+
+/// Where the loop gets the reference of cycle `k`.
+pub trait ReferenceSource<const N: usize> {
+    /// The reference at cycle `k` (time `k · T_s`).
+    fn reference(&self, k: usize) -> Reference<N>;
+}
+
+impl<const N: usize> ReferenceSource<N> for ReferenceTable<N> {
+    #[inline(always)]
+    fn reference(&self, k: usize) -> Reference<N> {
+        ReferenceTable::reference(self, k)
+    }
+}
+
+/// A constant reference (tests, benchmarks).
+#[derive(Clone, Copy, Debug)]
+pub struct ConstantReference<const N: usize>(pub Reference<N>);
+
+impl<const N: usize> ReferenceSource<N> for ConstantReference<N> {
+    #[inline(always)]
+    fn reference(&self, _k: usize) -> Reference<N> {
+        self.0
+    }
+}
+
+/// What to do after the grace period when cycles overrun.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OverrunAction {
+    /// Count misses and carry on.
+    Continue,
+    /// Stop safely after this many consecutive misses.
+    Stop {
+        /// Consecutive misses that stop the loop.
+        consecutive: u32,
+    },
+}
+
+/// The overrun policy (as Simulink Real-Time's): a start-up grace period, then an action.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct OverrunPolicy {
+    /// Cycles at the start during which misses are counted but never acted on, and timing
+    /// statistics are not recorded (cold caches, page faults, the plant's first answers).
+    pub grace_cycles: u64,
+    /// After the grace period.
+    pub action: OverrunAction,
+}
+
+impl OverrunPolicy {
+    /// Human-readable form.
+    pub fn describe(&self) -> String {
+        match self.action {
+            OverrunAction::Continue => format!("continue (grace {} cycles)", self.grace_cycles),
+            OverrunAction::Stop { consecutive } => {
+                format!(
+                    "stop after {consecutive} consecutive misses (grace {} cycles)",
+                    self.grace_cycles
+                )
+            }
+        }
+    }
+}
+
+/// Settings of the loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RunnerConfig {
+    /// Loop rate (Hz).
+    pub rate_hz: u32,
+    /// Cycles to run.
+    pub cycles: u64,
+    /// Busy-wait the last `spin_ns` before each deadline (0: sleep only).
+    pub spin_ns: u64,
+    /// Overrun policy.
+    pub overrun: OverrunPolicy,
+    /// Watchdog budget: periods without a fresh measurement before a safe stop.
+    pub watchdog_periods: u32,
+    /// Cycles of safe torque after a stop, before the session ends.
+    pub stop_hold_cycles: u64,
+    /// Record the tracking sample every this many cycles.
+    pub record_every: u64,
+    /// How long [`RobotInterface::start`] may take.
+    pub start_timeout: Duration,
+    /// Stop on SIGINT / SIGTERM (needs [`crate::install_stop_signals`]).
+    pub watch_signals: bool,
+}
+
+impl RunnerConfig {
+    /// Defaults for `rate_hz` and `cycles`: sleep only, stop after 10 consecutive misses
+    /// after a 0.2 s grace, watchdog 20 periods, 0.05 s of safe torque after a stop, 1 kHz
+    /// tracking record.
+    pub fn new(rate_hz: u32, cycles: u64) -> Self {
+        let r = rate_hz as u64;
+        Self {
+            rate_hz,
+            cycles,
+            spin_ns: 0,
+            overrun: OverrunPolicy {
+                grace_cycles: r / 5,
+                action: OverrunAction::Stop { consecutive: 10 },
+            },
+            watchdog_periods: 20,
+            stop_hold_cycles: (r / 20).max(1),
+            record_every: (r / 1000).max(1),
+            start_timeout: Duration::from_secs(2),
+            watch_signals: false,
+        }
+    }
+
+    /// The period (s).
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz as f64
+    }
+}
+
+/// Timing statistics of a run.
+#[derive(Clone, Debug, Default)]
+pub struct Telemetry {
+    /// Wake-up lateness (ns).
+    pub lateness: LogHistogram,
+    /// Wake-up to wake-up interval (ns).
+    pub period: LogHistogram,
+    /// Controller step (ns).
+    pub compute: LogHistogram,
+    /// Time in `read` + `write` (ns).
+    pub io: LogHistogram,
+    /// Command-to-measurement round trip, when the interface measures it (ns).
+    pub round_trip: LogHistogram,
+    /// Wake-up to end of the cycle's work (ns).
+    pub busy: LogHistogram,
+    /// Deadline misses after the grace period.
+    pub misses: u64,
+    /// Deadline misses during the grace period.
+    pub grace_misses: u64,
+    /// Longest run of consecutive misses (after the grace period).
+    pub max_consecutive_misses: u32,
+    /// Cycles skipped because whole periods were lost.
+    pub skipped_cycles: u64,
+    /// First cycle that missed its deadline after the grace period.
+    pub first_miss_cycle: Option<u64>,
+    /// Cycles without a fresh measurement.
+    pub missing_measurements: u64,
+    /// Longest run of cycles without a fresh measurement.
+    pub max_missing_run: u64,
+}
+
+/// One tracking sample (at the record rate).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Record<const N: usize> {
+    /// Cycle.
+    pub cycle: u64,
+    /// Measured joints (the last measurement).
+    pub q: Vector<N>,
+    /// Desired joints.
+    pub q_d: Vector<N>,
+    /// Desired pose.
+    pub x_d: Vector<N>,
+    /// Command sent.
+    pub tau: Vector<N>,
+}
+
+/// A safe stop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StopEvent {
+    /// Why.
+    pub cause: StopCause,
+    /// Cycle at which it was detected.
+    pub cycle: u64,
+    /// Control time `cycle · T_s` (s).
+    pub t: f64,
+    /// Wall-clock time since the loop started (s).
+    pub wall_s: f64,
+}
+
+/// How the run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RunStatus {
+    /// All cycles ran.
+    Completed,
+    /// A safe stop.
+    Stopped(StopEvent),
+}
+
+/// Everything the run produced.
+#[derive(Clone, Debug)]
+pub struct RunOutcome<const N: usize> {
+    /// How it ended.
+    pub status: RunStatus,
+    /// Control cycles executed (without the stop hold).
+    pub cycles_run: u64,
+    /// Index reached (cycles run + skipped).
+    pub last_cycle: u64,
+    /// Wall-clock duration of the loop (s).
+    pub elapsed_s: f64,
+    /// Timing.
+    pub telemetry: Telemetry,
+    /// Tracking samples.
+    pub records: Vec<Record<N>>,
+    /// Torque total variation `Σ_k Σ_j |τ_j,k − τ_j,k−1|` (N·m).
+    pub torque_tv: f64,
+    /// Link counters.
+    pub link: Option<LinkStats>,
+    /// The safe torque of the stop hold.
+    pub stop_torque: Vector<N>,
+}
+
+/// The loop: controller, robot, clock, reference and supervisor.
+pub struct Runner<'a, const N: usize, R: RobotInterface<N>, C: Clock> {
+    cfg: RunnerConfig,
+    ctrl: &'a mut dyn Controller<N>,
+    robot: R,
+    clock: C,
+    refs: &'a dyn ReferenceSource<N>,
+    sup: Supervisor<N>,
+    sched: Scheduler,
+    tel: Telemetry,
+    records: Vec<Record<N>>,
+    k: u64,
+    cycles_run: u64,
+    meas: Measurement<N>,
+    fresh_cycle: u64,
+    missing_run: u64,
+    consecutive: u32,
+    prev_wake: Option<u64>,
+    tau: Vector<N>,
+    prev_tau: Option<Vector<N>>,
+    tv: f64,
+    started: bool,
+}
+
+impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
+    /// A loop (allocates its histograms and the tracking record).
+    pub fn new(
+        cfg: RunnerConfig,
+        ctrl: &'a mut dyn Controller<N>,
+        robot: R,
+        clock: C,
+        refs: &'a dyn ReferenceSource<N>,
+        sup: Supervisor<N>,
+    ) -> Self {
+        let cap = (cfg.cycles / cfg.record_every.max(1) + 2).min(50_000_000) as usize;
+        let now = clock.now_ns();
+        Self {
+            sched: Scheduler::new(now, cfg.rate_hz, cfg.spin_ns),
+            cfg,
+            ctrl,
+            robot,
+            clock,
+            refs,
+            sup,
+            tel: Telemetry::default(),
+            records: Vec::with_capacity(cap),
+            k: 0,
+            cycles_run: 0,
+            meas: Measurement::new(
+                pkm_control::JointState {
+                    q: Vector::<N>::zeros(),
+                    qd: Vector::<N>::zeros(),
+                },
+                0,
+            ),
+            fresh_cycle: 0,
+            missing_run: 0,
+            consecutive: 0,
+            prev_wake: None,
+            tau: Vector::<N>::zeros(),
+            prev_tau: None,
+            tv: 0.0,
+            started: false,
+        }
+    }
+
+    /// The robot interface.
+    pub fn robot(&self) -> &R {
+        &self.robot
+    }
+
+    /// The telemetry so far.
+    pub fn telemetry(&self) -> &Telemetry {
+        &self.tel
+    }
+
+    /// The schedule (valid after [`Runner::start`]).
+    pub fn scheduler(&self) -> &Scheduler {
+        &self.sched
+    }
+
+    /// Starts the robot's session and anchors the schedule: deadline 0 is now.
+    pub fn start(&mut self) -> Result<(), RobotError> {
+        let m0 = self.robot.start(self.cfg.start_timeout)?;
+        self.meas = m0;
+        self.fresh_cycle = 0;
+        self.k = 0;
+        self.sched = Scheduler::new(self.clock.now_ns(), self.cfg.rate_hz, self.cfg.spin_ns);
+        self.started = true;
+        Ok(())
+    }
+
+    /// One control cycle (see the module documentation); `Some(cause)` to stop.
+    #[inline]
+    pub fn cycle(&mut self) -> Option<StopCause> {
+        let k = self.k;
+        let wake = self.sched.wait(&self.clock, k);
+        let deadline = self.sched.deadline(k);
+        let timed = k >= self.cfg.overrun.grace_cycles;
+        if timed {
+            self.tel.lateness.record(wake.saturating_sub(deadline));
+            if let Some(p) = self.prev_wake {
+                self.tel.period.record(wake - p);
+            }
+        }
+        self.prev_wake = Some(wake);
+        if self.cfg.watch_signals && sys::signal_pending() {
+            return Some(StopCause::Interrupted);
+        }
+        self.cycles_run += 1;
+
+        // 1. measurement
+        let fresh = match self.robot.read(k) {
+            Ok(Some(m)) => {
+                let fresh = m.tick > self.meas.tick;
+                if m.fault {
+                    self.meas = m;
+                    return Some(StopCause::PlantFault("the plant reported a fault".into()));
+                }
+                if m.brake {
+                    self.meas = m;
+                    return Some(StopCause::PlantBrake);
+                }
+                if let Some(rtt) = m.round_trip_ns {
+                    if timed {
+                        self.tel.round_trip.record(rtt);
+                    }
+                }
+                if fresh || m.tick == self.meas.tick {
+                    self.meas = m;
+                }
+                fresh
+            }
+            Ok(None) => false,
+            Err(e) => return Some(cause_of(e)),
+        };
+        let t_read = self.clock.now_ns();
+        if fresh {
+            self.fresh_cycle = k;
+            self.missing_run = 0;
+        } else if k > self.fresh_cycle {
+            self.tel.missing_measurements += 1;
+            self.missing_run += 1;
+            if self.missing_run > self.tel.max_missing_run {
+                self.tel.max_missing_run = self.missing_run;
+            }
+            let since = k - self.fresh_cycle;
+            if since > self.cfg.watchdog_periods as u64 {
+                return Some(StopCause::Watchdog {
+                    periods: since,
+                    budget: self.cfg.watchdog_periods,
+                    last_fresh_cycle: self.fresh_cycle,
+                });
+            }
+        }
+
+        // 2. supervision of the measurement
+        let reference = self.refs.reference(k as usize);
+        if fresh {
+            if let Err(c) = self.sup.check_measurement(&self.meas.state) {
+                return Some(c);
+            }
+            if let Err(c) = self.sup.check_tracking(&self.meas.state.q, &reference.q) {
+                return Some(c);
+            }
+        }
+
+        // 3. control
+        let t = k as f64 / self.cfg.rate_hz as f64;
+        if let Err(e) = self.ctrl.step(t, &self.meas.state, &reference, &mut self.tau) {
+            return Some(StopCause::Controller(e));
+        }
+        let t_ctrl = self.clock.now_ns();
+        if let Err(c) = self.sup.check_torque(k, &self.tau) {
+            return Some(c);
+        }
+
+        // 4. command
+        let cmd = Command {
+            cycle: k,
+            torque: self.tau,
+            ack_tick: self.meas.tick,
+            safe: false,
+        };
+        if let Err(e) = self.robot.write(&cmd) {
+            return Some(cause_of(e));
+        }
+        let end = self.clock.now_ns();
+
+        // 5. bookkeeping
+        if let Some(p) = &self.prev_tau {
+            self.tv += (self.tau - p).abs().sum();
+        }
+        self.prev_tau = Some(self.tau);
+        if k % self.cfg.record_every == 0 && self.records.len() < self.records.capacity() {
+            self.records.push(Record {
+                cycle: k,
+                q: self.meas.state.q,
+                q_d: reference.q,
+                x_d: reference.x,
+                tau: self.tau,
+            });
+        }
+        if timed {
+            self.tel.compute.record(t_ctrl - t_read);
+            self.tel.io.record((t_read - wake) + (end - t_ctrl));
+            self.tel.busy.record(end - wake);
+        }
+
+        // 6. overruns
+        let next = self.sched.deadline(k + 1);
+        if end > next {
+            if !timed {
+                self.tel.grace_misses += 1;
+            } else {
+                self.tel.misses += 1;
+                if self.tel.first_miss_cycle.is_none() {
+                    self.tel.first_miss_cycle = Some(k);
+                }
+                self.consecutive += 1;
+                if self.consecutive > self.tel.max_consecutive_misses {
+                    self.tel.max_consecutive_misses = self.consecutive;
+                }
+                if let OverrunAction::Stop { consecutive } = self.cfg.overrun.action {
+                    if self.consecutive >= consecutive {
+                        return Some(StopCause::Overrun {
+                            consecutive: self.consecutive,
+                        });
+                    }
+                }
+            }
+            if end >= self.sched.deadline(k + 2) {
+                let j = self.sched.index_at(end);
+                self.tel.skipped_cycles += j - (k + 1);
+                self.k = j;
+                return None;
+            }
+        } else {
+            self.consecutive = 0;
+        }
+        self.k = k + 1;
+        None
+    }
+
+    /// Runs the loop to the end or to a safe stop, then holds the safe torque and ends the
+    /// session. Fails only if the session cannot start.
+    pub fn run(&mut self) -> Result<RunOutcome<N>, RobotError> {
+        if !self.started {
+            self.start()?;
+        }
+        let t0 = self.clock.now_ns();
+        let mut status = RunStatus::Completed;
+        while self.k < self.cfg.cycles {
+            if let Some(cause) = self.cycle() {
+                let now = self.clock.now_ns();
+                status = RunStatus::Stopped(StopEvent {
+                    cause,
+                    cycle: self.k,
+                    t: self.k as f64 / self.cfg.rate_hz as f64,
+                    wall_s: (now - t0) as f64 * 1e-9,
+                });
+                break;
+            }
+        }
+        let elapsed_s = (self.clock.now_ns() - t0) as f64 * 1e-9;
+        let last_cycle = self.k;
+        let stop_torque = self.hold_safe_torque(&status);
+        Ok(RunOutcome {
+            status,
+            cycles_run: self.cycles_run,
+            last_cycle,
+            elapsed_s,
+            telemetry: std::mem::take(&mut self.tel),
+            records: std::mem::take(&mut self.records),
+            torque_tv: self.tv,
+            link: self.robot.link_stats(),
+            stop_torque,
+        })
+    }
+
+    /// The stop sequence: safe torque for `stop_hold_cycles` cycles, then the session's end.
+    fn hold_safe_torque(&mut self, status: &RunStatus) -> Vector<N> {
+        let link_dead = matches!(
+            status,
+            RunStatus::Stopped(StopEvent {
+                cause: StopCause::Link(_) | StopCause::PlantFault(_),
+                ..
+            })
+        );
+        let mut torque = Vector::<N>::zeros();
+        let mut k = self.k + 1;
+        for _ in 0..self.cfg.stop_hold_cycles {
+            if link_dead {
+                break;
+            }
+            self.sched.wait(&self.clock, k);
+            if let Ok(Some(m)) = self.robot.read(k) {
+                if m.tick > self.meas.tick {
+                    self.fresh_cycle = k;
+                }
+                self.meas = m;
+            }
+            let fresh = k.saturating_sub(self.fresh_cycle) <= self.cfg.watchdog_periods as u64;
+            torque = self.sup.safe_torque(&self.meas.state, fresh);
+            let cmd = Command {
+                cycle: k,
+                torque,
+                ack_tick: self.meas.tick,
+                safe: true,
+            };
+            if self.robot.write(&cmd).is_err() {
+                break;
+            }
+            k += 1;
+        }
+        let cmd = Command {
+            cycle: k,
+            torque,
+            ack_tick: self.meas.tick,
+            safe: true,
+        };
+        let _ = self.robot.stop(&cmd);
+        torque
+    }
+}
+
+fn cause_of(e: RobotError) -> StopCause {
+    match e {
+        RobotError::Plant(m) => StopCause::PlantFault(m),
+        other => StopCause::Link(other.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::MockClock;
+    use crate::interface::NullRobot;
+    use crate::supervisor::{Limits, SafeTorque};
+    use pkm_control::{ControlError, JointState, Snapshot};
+    use pkm_model::Theta;
+    use std::sync::Arc;
+
+    struct Fixed {
+        tau: f64,
+        fail_at: Option<u64>,
+        steps: u64,
+        work_ns: u64,
+        clock: Option<Arc<MockClock>>,
+    }
+
+    impl Controller<2> for Fixed {
+        fn law(&self) -> &'static str {
+            "fixed"
+        }
+        fn step(
+            &mut self,
+            _t: f64,
+            _m: &JointState<2>,
+            _r: &Reference<2>,
+            torque: &mut Vector<2>,
+        ) -> Result<(), ControlError> {
+            self.steps += 1;
+            if let Some(c) = &self.clock {
+                c.advance(self.work_ns);
+            }
+            if Some(self.steps) == self.fail_at {
+                return Err(ControlError::NonFiniteOutput { law: "fixed" });
+            }
+            *torque = Vector::<2>::repeat(self.tau);
+            Ok(())
+        }
+        fn reset(&mut self) {}
+        fn snapshot(&self) -> Snapshot<2> {
+            Snapshot {
+                law: "fixed",
+                steps: self.steps,
+                integral: Vector::<2>::zeros(),
+                theta: Theta::zeros(),
+                x_guess: None,
+                warm_start: None,
+            }
+        }
+        fn restore(&mut self, _s: &Snapshot<2>) -> Result<(), ControlError> {
+            Ok(())
+        }
+    }
+
+    fn limits() -> Limits<2> {
+        Limits {
+            q_min: Vector::<2>::repeat(-1.0),
+            q_max: Vector::<2>::repeat(1.0),
+            qd_max: 10.0,
+            torque_max: 10.0,
+            torque_rate_max: 1e9,
+            tracking_max: 1.0,
+        }
+    }
+
+    fn reference() -> ConstantReference<2> {
+        ConstantReference(Reference::at_rest(Vector::<2>::zeros(), Vector::<2>::zeros()))
+    }
+
+    fn state() -> JointState<2> {
+        JointState {
+            q: Vector::<2>::zeros(),
+            qd: Vector::<2>::zeros(),
+        }
+    }
+
+    #[test]
+    fn completes_and_counts_cycles() {
+        let clock = Arc::new(MockClock::new(1_000, |_| 2_000));
+        let mut ctrl = Fixed {
+            tau: 1.0,
+            fail_at: None,
+            steps: 0,
+            work_ns: 10_000,
+            clock: Some(clock.clone()),
+        };
+        let refs = reference();
+        let mut cfg = RunnerConfig::new(10_000, 5_000);
+        cfg.overrun.grace_cycles = 0;
+        let mut r = Runner::new(
+            cfg,
+            &mut ctrl,
+            NullRobot::new(state()),
+            clock.clone(),
+            &refs,
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-4),
+        );
+        let out = r.run().unwrap();
+        assert_eq!(out.status, RunStatus::Completed);
+        assert_eq!(out.cycles_run, 5_000);
+        assert_eq!(out.telemetry.misses, 0);
+        assert_eq!(out.telemetry.lateness.max(), 2_000);
+        assert_eq!(out.telemetry.compute.max(), 10_000);
+        assert_eq!(out.records.len(), 500);
+        // the end time is on the grid: no drift
+        assert!((out.elapsed_s - 0.5).abs() < 1e-4, "{}", out.elapsed_s);
+        assert_eq!(r.robot().last.unwrap().safe, true);
+    }
+
+    #[test]
+    fn overrun_policy_stops_after_n_consecutive_misses() {
+        let clock = Arc::new(MockClock::new(0, |_| 0));
+        let mut ctrl = Fixed {
+            tau: 1.0,
+            fail_at: None,
+            steps: 0,
+            work_ns: 150_000, // longer than the 100 µs period
+            clock: Some(clock.clone()),
+        };
+        let refs = reference();
+        let mut cfg = RunnerConfig::new(10_000, 1_000);
+        cfg.overrun = OverrunPolicy {
+            grace_cycles: 10,
+            action: OverrunAction::Stop { consecutive: 5 },
+        };
+        let mut r = Runner::new(
+            cfg,
+            &mut ctrl,
+            NullRobot::new(state()),
+            clock.clone(),
+            &refs,
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-4),
+        );
+        let out = r.run().unwrap();
+        match &out.status {
+            RunStatus::Stopped(e) => assert_eq!(e.cause, StopCause::Overrun { consecutive: 5 }),
+            s => panic!("{s:?}"),
+        }
+        assert!(out.telemetry.grace_misses > 0);
+        assert_eq!(out.telemetry.misses, 5);
+
+        // with `continue`, the loop runs to the end, skipping the lost periods
+        let clock = Arc::new(MockClock::new(0, |_| 0));
+        let mut ctrl = Fixed {
+            tau: 1.0,
+            fail_at: None,
+            steps: 0,
+            work_ns: 250_000,
+            clock: Some(clock.clone()),
+        };
+        cfg.overrun.action = OverrunAction::Continue;
+        let mut r = Runner::new(
+            cfg,
+            &mut ctrl,
+            NullRobot::new(state()),
+            clock.clone(),
+            &refs,
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-4),
+        );
+        let out = r.run().unwrap();
+        assert_eq!(out.status, RunStatus::Completed);
+        assert!(out.telemetry.skipped_cycles > 500, "{:?}", out.telemetry.skipped_cycles);
+        assert!(out.cycles_run < 400);
+    }
+
+    #[test]
+    fn controller_error_and_limit_stop_with_their_cause() {
+        let clock = Arc::new(MockClock::new(0, |_| 0));
+        let refs = reference();
+        let mut ctrl = Fixed {
+            tau: 1.0,
+            fail_at: Some(42),
+            steps: 0,
+            work_ns: 0,
+            clock: None,
+        };
+        let cfg = RunnerConfig::new(1_000, 1_000);
+        let mut r = Runner::new(
+            cfg,
+            &mut ctrl,
+            NullRobot::new(state()),
+            clock.clone(),
+            &refs,
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-3),
+        );
+        let out = r.run().unwrap();
+        match &out.status {
+            RunStatus::Stopped(e) => {
+                assert_eq!(e.cause.kind(), "controller-error");
+                assert_eq!(e.cycle, 41);
+                assert!((e.t - 0.041).abs() < 1e-12);
+            }
+            s => panic!("{s:?}"),
+        }
+
+        let mut ctrl = Fixed {
+            tau: 11.0,
+            fail_at: None,
+            steps: 0,
+            work_ns: 0,
+            clock: None,
+        };
+        let mut r = Runner::new(
+            cfg,
+            &mut ctrl,
+            NullRobot::new(state()),
+            clock.clone(),
+            &refs,
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-3),
+        );
+        let out = r.run().unwrap();
+        match &out.status {
+            RunStatus::Stopped(e) => {
+                assert_eq!(e.cause.kind(), "torque-limit");
+                assert_eq!(e.cycle, 0);
+            }
+            s => panic!("{s:?}"),
+        }
+        assert_eq!(out.stop_torque, Vector::<2>::zeros());
+    }
+
+    /// A robot whose measurements stop after a while: the watchdog fires after exactly the
+    /// budget.
+    struct Dying {
+        inner: NullRobot<2>,
+        alive_until: u64,
+    }
+
+    impl RobotInterface<2> for Dying {
+        fn describe(&self) -> String {
+            "dying".into()
+        }
+        fn start(&mut self, t: Duration) -> Result<Measurement<2>, RobotError> {
+            self.inner.start(t)
+        }
+        fn read(&mut self, cycle: u64) -> Result<Option<Measurement<2>>, RobotError> {
+            if cycle < self.alive_until {
+                self.inner.read(cycle)
+            } else {
+                Ok(None)
+            }
+        }
+        fn write(&mut self, cmd: &Command<2>) -> Result<(), RobotError> {
+            self.inner.write(cmd)
+        }
+        fn stop(&mut self, cmd: &Command<2>) -> Result<(), RobotError> {
+            self.inner.stop(cmd)
+        }
+    }
+
+    #[test]
+    fn watchdog_fires_after_the_budget() {
+        let clock = Arc::new(MockClock::new(0, |_| 0));
+        let refs = reference();
+        let mut ctrl = Fixed {
+            tau: 1.0,
+            fail_at: None,
+            steps: 0,
+            work_ns: 0,
+            clock: None,
+        };
+        let mut cfg = RunnerConfig::new(1_000, 1_000);
+        cfg.watchdog_periods = 7;
+        let robot = Dying {
+            inner: NullRobot::new(state()),
+            alive_until: 100,
+        };
+        let mut r = Runner::new(
+            cfg,
+            &mut ctrl,
+            robot,
+            clock.clone(),
+            &refs,
+            Supervisor::new(limits(), SafeTorque::Damping { gain: 1.0 }, 1e-3),
+        );
+        let out = r.run().unwrap();
+        match &out.status {
+            RunStatus::Stopped(e) => {
+                assert_eq!(
+                    e.cause,
+                    StopCause::Watchdog {
+                        periods: 8,
+                        budget: 7,
+                        last_fresh_cycle: 99
+                    }
+                );
+                assert_eq!(e.cycle, 107);
+            }
+            s => panic!("{s:?}"),
+        }
+        assert_eq!(out.telemetry.max_missing_run, 8);
+        // damping falls back to zero torque without fresh measurements
+        assert_eq!(out.stop_torque, Vector::<2>::zeros());
+    }
+}

@@ -1,0 +1,418 @@
+//! The safety supervisor between the controller and the robot.
+//!
+//! Every cycle it checks the fresh measurement (joint position window, joint speed, tracking
+//! error) and the controller's command (finite, magnitude, rate of change). The watchdog
+//! (periods without a fresh measurement) and the controller's own errors are checked by the
+//! loop. Any violation is a [`StopCause`]; the loop then sends the safe torque
+//! ([`SafeTorque`]) for a short hold time and ends the session.
+
+use pkm_control::{ControlError, JointState};
+use pkm_model::Vector;
+use serde::{Deserialize, Serialize};
+
+/// What the robot gets after a safe stop.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum SafeTorque {
+    /// Zero torque.
+    Zero,
+    /// `τ = −D q̇` (N·m·s/rad) on the last fresh measurement, clamped to the torque limit;
+    /// zero torque when the measurement is not fresh (a stale velocity could push the robot).
+    Damping {
+        /// Damping gain D (N·m·s/rad).
+        gain: f64,
+    },
+}
+
+/// The limits checked every cycle.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Limits<const N: usize> {
+    /// Lower joint positions (rad).
+    #[serde(with = "vec_serde")]
+    pub q_min: Vector<N>,
+    /// Upper joint positions (rad).
+    #[serde(with = "vec_serde")]
+    pub q_max: Vector<N>,
+    /// Joint speed limit (rad/s), on the measured velocity.
+    pub qd_max: f64,
+    /// Torque limit (N·m), on the controller's command.
+    pub torque_max: f64,
+    /// Torque-rate limit (N·m/s), on the controller's command from one cycle to the next.
+    pub torque_rate_max: f64,
+    /// Joint tracking error limit `|q − q_d|` (rad); infinite = off.
+    pub tracking_max: f64,
+}
+
+mod vec_serde {
+    use pkm_model::Vector;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer, const N: usize>(v: &Vector<N>, s: S) -> Result<S::Ok, S::Error> {
+        v.iter().copied().collect::<Vec<f64>>().serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<Vector<N>, D::Error> {
+        let v = Vec::<f64>::deserialize(d)?;
+        if v.len() != N {
+            return Err(serde::de::Error::custom(format!("expected {N} values, got {}", v.len())));
+        }
+        Ok(Vector::<N>::from_column_slice(&v))
+    }
+}
+
+/// Why the loop stopped safely.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StopCause {
+    /// No fresh measurement for more than the watchdog budget.
+    Watchdog {
+        /// Periods since the last fresh measurement.
+        periods: u64,
+        /// The budget (periods).
+        budget: u32,
+        /// Cycle of the last fresh measurement.
+        last_fresh_cycle: u64,
+    },
+    /// A joint left its position window.
+    PositionLimit {
+        /// Joint (0-based).
+        joint: usize,
+        /// Measured position (rad).
+        value: f64,
+        /// Window (rad).
+        min: f64,
+        /// Window (rad).
+        max: f64,
+    },
+    /// A joint moved faster than the speed limit.
+    VelocityLimit {
+        /// Joint.
+        joint: usize,
+        /// Measured velocity (rad/s).
+        value: f64,
+        /// Limit (rad/s).
+        limit: f64,
+    },
+    /// The controller asked for more than the torque limit.
+    TorqueLimit {
+        /// Joint.
+        joint: usize,
+        /// Commanded torque (N·m).
+        value: f64,
+        /// Limit (N·m).
+        limit: f64,
+    },
+    /// The command changed faster than the torque-rate limit.
+    TorqueRateLimit {
+        /// Joint.
+        joint: usize,
+        /// Rate (N·m/s).
+        rate: f64,
+        /// Limit (N·m/s).
+        limit: f64,
+    },
+    /// The joint tracking error exceeded its limit.
+    TrackingError {
+        /// Joint.
+        joint: usize,
+        /// `q − q_d` (rad).
+        error: f64,
+        /// Limit (rad).
+        limit: f64,
+    },
+    /// A non-finite torque.
+    NonFiniteTorque {
+        /// Joint.
+        joint: usize,
+    },
+    /// The controller's step failed.
+    Controller(ControlError),
+    /// Too many consecutive deadline misses (overrun policy).
+    Overrun {
+        /// Consecutive misses.
+        consecutive: u32,
+    },
+    /// The plant reported that it is braking (its own command timeout).
+    PlantBrake,
+    /// The plant reported a failure, or could not be simulated.
+    PlantFault(String),
+    /// The link to the plant failed.
+    Link(String),
+    /// SIGINT / SIGTERM.
+    Interrupted,
+}
+
+impl StopCause {
+    /// A stable short name (`watchdog`, `position-limit`, …), for reports and tests.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            StopCause::Watchdog { .. } => "watchdog",
+            StopCause::PositionLimit { .. } => "position-limit",
+            StopCause::VelocityLimit { .. } => "velocity-limit",
+            StopCause::TorqueLimit { .. } => "torque-limit",
+            StopCause::TorqueRateLimit { .. } => "torque-rate-limit",
+            StopCause::TrackingError { .. } => "tracking-error",
+            StopCause::NonFiniteTorque { .. } => "non-finite-torque",
+            StopCause::Controller(_) => "controller-error",
+            StopCause::Overrun { .. } => "overrun",
+            StopCause::PlantBrake => "plant-brake",
+            StopCause::PlantFault(_) => "plant-fault",
+            StopCause::Link(_) => "link",
+            StopCause::Interrupted => "interrupted",
+        }
+    }
+
+    /// One sentence; `period_s` turns periods into time.
+    pub fn describe(&self, period_s: f64) -> String {
+        match self {
+            StopCause::Watchdog {
+                periods,
+                budget,
+                last_fresh_cycle,
+            } => format!(
+                "watchdog: no fresh measurement for {periods} periods ({:.1} ms; budget {budget} periods = {:.1} ms), last fresh at t = {:.4} s",
+                *periods as f64 * period_s * 1e3,
+                *budget as f64 * period_s * 1e3,
+                *last_fresh_cycle as f64 * period_s
+            ),
+            StopCause::PositionLimit { joint, value, min, max } => format!(
+                "position limit: joint {} at {value:.4} rad is outside [{min:.4}, {max:.4}] rad",
+                joint + 1
+            ),
+            StopCause::VelocityLimit { joint, value, limit } => format!(
+                "velocity limit: joint {} at {value:.3} rad/s exceeds ±{limit:.3} rad/s",
+                joint + 1
+            ),
+            StopCause::TorqueLimit { joint, value, limit } => format!(
+                "torque limit: controller asked {value:.3} N·m on joint {}, limit ±{limit:.3} N·m",
+                joint + 1
+            ),
+            StopCause::TorqueRateLimit { joint, rate, limit } => format!(
+                "torque-rate limit: joint {} command changing at {rate:.4e} N·m/s, limit {limit:.4e} N·m/s",
+                joint + 1
+            ),
+            StopCause::TrackingError { joint, error, limit } => format!(
+                "tracking error: joint {} off by {error:.4} rad, limit {limit:.4} rad",
+                joint + 1
+            ),
+            StopCause::NonFiniteTorque { joint } => {
+                format!("non-finite torque on joint {} from the controller", joint + 1)
+            }
+            StopCause::Controller(e) => format!("controller error: {e}"),
+            StopCause::Overrun { consecutive } => {
+                format!("overrun: {consecutive} consecutive deadline misses (overrun policy: stop)")
+            }
+            StopCause::PlantBrake => {
+                "the plant reported that it is braking (it stopped applying commands: its command timeout or session end)"
+                    .into()
+            }
+            StopCause::PlantFault(m) => format!("plant fault: {m}"),
+            StopCause::Link(m) => format!("link failure: {m}"),
+            StopCause::Interrupted => "interrupted (SIGINT/SIGTERM)".into(),
+        }
+    }
+}
+
+/// The supervisor: limits, the safe torque, and the last command for the rate check.
+#[derive(Clone, Debug)]
+pub struct Supervisor<const N: usize> {
+    /// Limits.
+    pub limits: Limits<N>,
+    /// Safe-stop torque.
+    pub safe: SafeTorque,
+    prev: Option<(u64, Vector<N>)>,
+    period_s: f64,
+}
+
+impl<const N: usize> Supervisor<N> {
+    /// A supervisor for a loop of period `period_s`.
+    pub fn new(limits: Limits<N>, safe: SafeTorque, period_s: f64) -> Self {
+        Self {
+            limits,
+            safe,
+            prev: None,
+            period_s,
+        }
+    }
+
+    /// Position window and speed of a fresh measurement.
+    #[inline]
+    pub fn check_measurement(&self, m: &JointState<N>) -> Result<(), StopCause> {
+        let l = &self.limits;
+        for j in 0..N {
+            let q = m.q[j];
+            if !(q >= l.q_min[j] && q <= l.q_max[j]) {
+                return Err(StopCause::PositionLimit {
+                    joint: j,
+                    value: q,
+                    min: l.q_min[j],
+                    max: l.q_max[j],
+                });
+            }
+            let v = m.qd[j];
+            if !(v.abs() <= l.qd_max) {
+                return Err(StopCause::VelocityLimit {
+                    joint: j,
+                    value: v,
+                    limit: l.qd_max,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Tracking error `q − q_d` of a fresh measurement.
+    #[inline]
+    pub fn check_tracking(&self, q: &Vector<N>, q_d: &Vector<N>) -> Result<(), StopCause> {
+        let lim = self.limits.tracking_max;
+        for j in 0..N {
+            let e = q[j] - q_d[j];
+            if !(e.abs() <= lim) {
+                return Err(StopCause::TrackingError {
+                    joint: j,
+                    error: e,
+                    limit: lim,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The controller's command at cycle `k`: finite, within the torque limit, and changing
+    /// no faster than the rate limit since the previous command. Accepted commands become
+    /// the reference of the next rate check.
+    #[inline]
+    pub fn check_torque(&mut self, k: u64, tau: &Vector<N>) -> Result<(), StopCause> {
+        let l = &self.limits;
+        for j in 0..N {
+            if !tau[j].is_finite() {
+                return Err(StopCause::NonFiniteTorque { joint: j });
+            }
+            if tau[j].abs() > l.torque_max {
+                return Err(StopCause::TorqueLimit {
+                    joint: j,
+                    value: tau[j],
+                    limit: l.torque_max,
+                });
+            }
+        }
+        if let Some((k0, p)) = &self.prev {
+            let dt = (k.saturating_sub(*k0)).max(1) as f64 * self.period_s;
+            for j in 0..N {
+                let rate = (tau[j] - p[j]).abs() / dt;
+                if rate > l.torque_rate_max {
+                    return Err(StopCause::TorqueRateLimit {
+                        joint: j,
+                        rate,
+                        limit: l.torque_rate_max,
+                    });
+                }
+            }
+        }
+        self.prev = Some((k, *tau));
+        Ok(())
+    }
+
+    /// The safe torque for the last measurement (`fresh`: whether it is recent enough to use
+    /// its velocity).
+    #[inline]
+    pub fn safe_torque(&self, m: &JointState<N>, fresh: bool) -> Vector<N> {
+        match self.safe {
+            SafeTorque::Zero => Vector::<N>::zeros(),
+            SafeTorque::Damping { gain } => {
+                if !fresh {
+                    return Vector::<N>::zeros();
+                }
+                let lim = self.limits.torque_max;
+                m.qd.map(|v| {
+                    let t = -gain * v;
+                    if t.is_finite() {
+                        t.clamp(-lim, lim)
+                    } else {
+                        0.0
+                    }
+                })
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector4;
+
+    fn sup() -> Supervisor<4> {
+        Supervisor::new(
+            Limits {
+                q_min: Vector4::repeat(-1.0),
+                q_max: Vector4::repeat(1.0),
+                qd_max: 10.0,
+                torque_max: 50.0,
+                torque_rate_max: 1e5,
+                tracking_max: 0.1,
+            },
+            SafeTorque::Damping { gain: 2.0 },
+            1e-4,
+        )
+    }
+
+    fn js(q: f64, qd: f64) -> JointState<4> {
+        JointState {
+            q: Vector4::repeat(q),
+            qd: Vector4::repeat(qd),
+        }
+    }
+
+    #[test]
+    fn each_limit_has_its_cause() {
+        let mut s = sup();
+        assert!(s.check_measurement(&js(0.5, 1.0)).is_ok());
+        let mut m = js(0.0, 0.0);
+        m.q[2] = 1.2;
+        assert_eq!(s.check_measurement(&m).unwrap_err().kind(), "position-limit");
+        let mut m = js(0.0, 0.0);
+        m.q[1] = f64::NAN;
+        assert_eq!(s.check_measurement(&m).unwrap_err().kind(), "position-limit");
+        let mut m = js(0.0, 0.0);
+        m.qd[3] = -11.0;
+        match s.check_measurement(&m).unwrap_err() {
+            StopCause::VelocityLimit { joint, .. } => assert_eq!(joint, 3),
+            c => panic!("{c:?}"),
+        }
+        assert_eq!(
+            s.check_tracking(&Vector4::repeat(0.2), &Vector4::zeros())
+                .unwrap_err()
+                .kind(),
+            "tracking-error"
+        );
+        assert!(s.check_torque(0, &Vector4::repeat(5.0)).is_ok());
+        // 5 -> 6 N·m in 0.1 ms = 1e4 N·m/s: fine; 6 -> 30 = 2.4e5: too fast
+        assert!(s.check_torque(1, &Vector4::repeat(6.0)).is_ok());
+        let e = s.check_torque(2, &Vector4::new(6.0, 30.0, 6.0, 6.0)).unwrap_err();
+        assert_eq!(e.kind(), "torque-rate-limit");
+        assert!(e.describe(1e-4).contains("joint 2"), "{}", e.describe(1e-4));
+        // over several skipped cycles the same jump is slow enough
+        assert!(s.check_torque(10, &Vector4::new(6.0, 30.0, 6.0, 6.0)).is_ok());
+        assert_eq!(
+            s.check_torque(11, &Vector4::new(0.0, 60.0, 0.0, 0.0)).unwrap_err().kind(),
+            "torque-limit"
+        );
+        assert_eq!(
+            s.check_torque(12, &Vector4::new(0.0, f64::NAN, 0.0, 0.0))
+                .unwrap_err()
+                .kind(),
+            "non-finite-torque"
+        );
+    }
+
+    #[test]
+    fn safe_torque_damps_fresh_velocities_only() {
+        let s = sup();
+        let t = s.safe_torque(&js(0.0, 3.0), true);
+        assert_eq!(t, Vector4::repeat(-6.0));
+        assert_eq!(s.safe_torque(&js(0.0, 3.0), false), Vector4::zeros());
+        assert_eq!(s.safe_torque(&js(0.0, 1e9), true), Vector4::repeat(-50.0));
+        let z = Supervisor::new(s.limits, SafeTorque::Zero, 1e-4);
+        assert_eq!(z.safe_torque(&js(0.0, 3.0), true), Vector4::zeros());
+    }
+}
