@@ -4,6 +4,7 @@
 //! 2 bad input (arguments, files, values, unreachable poses).
 
 mod model_cmd;
+mod rt_cmd;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -74,6 +75,14 @@ enum Cmd {
         #[command(subcommand)]
         cmd: model_cmd::ModelCmd,
     },
+    /// The simulated robot as a real-time UDP plant (`pkm plant serve`).
+    Plant {
+        #[command(subcommand)]
+        cmd: rt_cmd::PlantCmd,
+    },
+    /// The real-time control loop against a plant (in-process or UDP), with timing telemetry,
+    /// a watchdog and a safety stop.
+    Rt(rt_cmd::RtArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -252,6 +261,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
             Ok(())
         }
         Cmd::Model { cmd } => model_cmd::run(&cmd),
+        Cmd::Plant { cmd } => rt_cmd::plant(&cmd),
+        Cmd::Rt(args) => rt_cmd::rt(&args),
     }
 }
 

@@ -374,10 +374,26 @@ impl<const N: usize> Robot<N> {
 
     /// Distance from singularities at a configuration.
     pub fn singularity_measures(&self, kin: &KinState<N>) -> SingularityMeasures {
+        SingularityMeasures {
+            serial: self.serial_measure(kin),
+            parallel: self.parallel_measure(kin),
+            cond_jx: condition_number(&kin.jx),
+            cond_j: condition_number(&kin.j),
+            det_jx: kin.lu.determinant(),
+        }
+    }
+
+    /// The serial measure of [`SingularityMeasures`] alone.
+    pub fn serial_measure(&self, kin: &KinState<N>) -> f64 {
         let mut serial = f64::INFINITY;
         for i in 0..N {
             serial = serial.min(kin.jq[i].abs() / (self.l * self.big_l));
         }
+        serial
+    }
+
+    /// The parallel measure of [`SingularityMeasures`] alone.
+    pub fn parallel_measure(&self, kin: &KinState<N>) -> f64 {
         let mut scaled = kin.jx;
         if N == 4 && self.k != 0.0 {
             for r in 0..N {
@@ -385,12 +401,10 @@ impl<const N: usize> Robot<N> {
             }
         }
         let cs = condition_number(&scaled);
-        SingularityMeasures {
-            serial,
-            parallel: if cs.is_finite() { 1.0 / cs } else { 0.0 },
-            cond_jx: condition_number(&kin.jx),
-            cond_j: condition_number(&kin.j),
-            det_jx: kin.lu.determinant(),
+        if cs.is_finite() {
+            1.0 / cs
+        } else {
+            0.0
         }
     }
 

@@ -158,6 +158,7 @@ impl<const N: usize> Lu<N> {
 #[derive(Clone, Copy, Debug)]
 pub struct Cholesky<const N: usize> {
     l: SMatrix<f64, N, N>,
+    inv_diag: SVector<f64, N>,
 }
 
 impl<const N: usize> Cholesky<N> {
@@ -165,6 +166,7 @@ impl<const N: usize> Cholesky<N> {
     #[inline]
     pub fn new(a: &SMatrix<f64, N, N>) -> Option<Self> {
         let mut l = SMatrix::<f64, N, N>::zeros();
+        let mut inv_diag = SVector::<f64, N>::zeros();
         for j in 0..N {
             let mut d = a[(j, j)];
             for k in 0..j {
@@ -176,6 +178,7 @@ impl<const N: usize> Cholesky<N> {
             let djj = d.sqrt();
             l[(j, j)] = djj;
             let inv = 1.0 / djj;
+            inv_diag[j] = inv;
             for i in (j + 1)..N {
                 let mut s = a[(i, j)];
                 for k in 0..j {
@@ -184,7 +187,7 @@ impl<const N: usize> Cholesky<N> {
                 l[(i, j)] = s * inv;
             }
         }
-        Some(Self { l })
+        Some(Self { l, inv_diag })
     }
 
     /// Solves `A x = b`.
@@ -196,14 +199,14 @@ impl<const N: usize> Cholesky<N> {
             for k in 0..i {
                 s -= self.l[(i, k)] * y[k];
             }
-            y[i] = s / self.l[(i, i)];
+            y[i] = s * self.inv_diag[i];
         }
         for i in (0..N).rev() {
             let mut s = y[i];
             for k in (i + 1)..N {
                 s -= self.l[(k, i)] * y[k];
             }
-            y[i] = s / self.l[(i, i)];
+            y[i] = s * self.inv_diag[i];
         }
         y
     }

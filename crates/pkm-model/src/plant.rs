@@ -35,6 +35,19 @@ use crate::linalg::Cholesky;
 use crate::robot::{Inertia, Robot, GRAVITY};
 use crate::{Matrix, Vector};
 
+/// `tanh`, returning ±1 without calling libm where `tanh` already rounds to ±1 in f64
+/// (|x| ≥ 19.1 gives 1 − tanh|x| < 2⁻⁵³). Bit-identical to `f64::tanh` for every input.
+#[inline(always)]
+fn tanh_fast(x: f64) -> f64 {
+    if x >= 19.1 {
+        1.0
+    } else if x <= -19.1 {
+        -1.0
+    } else {
+        x.tanh()
+    }
+}
+
 /// `value = nominal · scale + offset`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -353,7 +366,8 @@ impl<const N: usize> Plant<N> {
         if f.viscous == 0.0 && f.coulomb == 0.0 {
             return Vector::<N>::zeros();
         }
-        qd.map(|v| f.viscous * v + f.coulomb * (v / f.smoothing_velocity).tanh())
+        let inv_vs = 1.0 / f.smoothing_velocity;
+        qd.map(|v| f.viscous * v + f.coulomb * tanh_fast(v * inv_vs))
     }
 
     /// Inverse dynamics of the plant: `M_t q̈ + h_t + Γ_f(q̇)`, the torque that produces `q̈`.
@@ -484,6 +498,8 @@ impl<const N: usize> Plant<N> {
         let k = r.k;
         let c6 = self.rod / 6.0;
         let a_arm = self.arm_inertia;
+        let inv_2l = 0.5 / l;
+        let inv_vs = 1.0 / self.friction.smoothing_velocity;
         let ad = Robot::<N>::alpha(xd);
         let mut lam = self.mx;
         let mut rhs = -self.gx;
@@ -494,7 +510,7 @@ impl<const N: usize> Plant<N> {
             let dv = cpt - leg.pivot;
             let a = dv.x * leg.dir.x + dv.y * leg.dir.y;
             let b = -dv.z;
-            let kk = (l * l + dv.norm_squared() - ll * ll) / (2.0 * l);
+            let kk = (l * l + dv.norm_squared() - ll * ll) * inv_2l;
             let r2 = a * a + b * b;
             if !(kk * kk <= r2) || r2 == 0.0 {
                 return Err(PlantError::Kinematics(KinematicsError::Unreachable {
@@ -551,7 +567,7 @@ impl<const N: usize> Plant<N> {
             let fr = if f.viscous == 0.0 && f.coulomb == 0.0 {
                 0.0
             } else {
-                f.viscous * qdi + f.coulomb * (qdi / f.smoothing_velocity).tanh()
+                f.viscous * qdi + f.coulomb * tanh_fast(qdi * inv_vs)
             };
             let gnet = torque[i] - fr + disturbance[i];
             rhs += bi * (gnet + self.arm_gravity * cq + a_arm * beta) + (ui * beta - eddb * (qdi * qdi)) * c6;
@@ -610,5 +626,20 @@ impl<const N: usize> Plant<N> {
             i.actuator_inertia + i.rear_arm_inertia + i.forearm_mass / 2.0 * l * l,
             i.rear_arm_mass * i.rear_arm_com + i.forearm_mass / 2.0 * l,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn tanh_fast_is_bit_identical_to_tanh() {
+        let mut x = -40.0f64;
+        while x <= 40.0 {
+            assert_eq!(super::tanh_fast(x).to_bits(), x.tanh().to_bits(), "x = {x}");
+            x += 0.0137;
+        }
+        for x in [19.1, -19.1, 19.0999999, 1e300, -1e300, 0.0, -0.0] {
+            assert_eq!(super::tanh_fast(x).to_bits(), x.tanh().to_bits(), "x = {x}");
+        }
     }
 }

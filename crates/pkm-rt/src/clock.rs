@@ -264,10 +264,15 @@ mod tests {
             max_late = max_late.max(late);
             clock.advance(20_000); // the work of the cycle
         }
-        // after 10⁶ periods (100 s) we are within one period's latency of the ideal time
+        // after 10⁶ periods (100 s) the last cycle ends one latency + work after its deadline,
+        // which is exactly start + (n − 1) periods
         let end = clock.now_ns();
-        let ideal = 7_000 + n * 100_000;
-        assert!(end >= ideal && end - ideal < 100_000, "end {end}, ideal {ideal}");
+        let last = s.deadline(n - 1);
+        assert_eq!(last, 7_000 + (n - 1) * 100_000);
+        assert!(
+            end >= last + 20_000 && end < last + 60_000,
+            "end {end}, last deadline {last}"
+        );
         assert!(max_late < 60_000);
 
         // the naive relative sleep drifts: every wake-up latency accumulates

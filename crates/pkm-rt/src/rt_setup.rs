@@ -99,9 +99,17 @@ pub fn apply(req: &RtRequest) -> Vec<RtItem> {
             }
             Err(e) => {
                 let lim = sys::memlock_limit()
-                    .map(|b| format!("RLIMIT_MEMLOCK {} KiB; raise it with `ulimit -l` or run as root", b / 1024))
+                    .map(|b| {
+                        format!(
+                            "RLIMIT_MEMLOCK {} KiB; raise it with `ulimit -l` or run as root",
+                            b / 1024
+                        )
+                    })
                     .unwrap_or_default();
-                out.push(RtItem::refused(item, format!("{} {lim}", os_reason(&e)).trim().to_string()));
+                out.push(RtItem::refused(
+                    item,
+                    format!("{} {lim}", os_reason(&e)).trim().to_string(),
+                ));
             }
         }
     }
@@ -128,7 +136,10 @@ pub fn apply(req: &RtRequest) -> Vec<RtItem> {
         let item = format!("CPU affinity (CPU {c})");
         let allowed = sys::allowed_cpus();
         if !allowed.contains(&c) {
-            out.push(RtItem::refused(item, format!("CPU {c} is not available (allowed: {allowed:?})")));
+            out.push(RtItem::refused(
+                item,
+                format!("CPU {c} is not available (allowed: {allowed:?})"),
+            ));
         } else {
             match sys::set_affinity(c) {
                 Ok(()) => {

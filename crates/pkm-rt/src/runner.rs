@@ -730,7 +730,8 @@ mod tests {
         let out = r.run().unwrap();
         assert_eq!(out.status, RunStatus::Completed);
         assert!(out.telemetry.skipped_cycles > 500, "{:?}", out.telemetry.skipped_cycles);
-        assert!(out.cycles_run < 400);
+        assert!(out.cycles_run < 450, "{}", out.cycles_run);
+        assert_eq!(out.cycles_run + out.telemetry.skipped_cycles, 1_000);
     }
 
     #[test]

@@ -212,10 +212,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         let mut lateness = LogHistogram::new();
         let sim = new_sim_robot(self.prepared, Some(0));
         let mut st = State {
-            meas: JointState {
-                q: sim.q,
-                qd: sim.qd,
-            },
+            meas: JointState { q: sim.q, qd: sim.qd },
             sim,
             mode: Mode::Parked,
             session: None,
@@ -281,11 +278,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
                     continue;
                 }
             }
-            let mut wake = if ticking {
-                sched.deadline(k)
-            } else {
-                now + 50_000_000
-            };
+            let mut wake = if ticking { sched.deadline(k) } else { now + 50_000_000 };
             if let Some((rel, _, _, _)) = st.delayed.front() {
                 wake = wake.min(*rel);
             }
@@ -365,7 +358,9 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             st.mode = Mode::Faulted;
             sum.faults += 1;
             st.ended = true;
-            log(&format!("plant failure at plant t = {t:.4} s: {e}; state frozen until a new session"));
+            log(&format!(
+                "plant failure at plant t = {t:.4} s: {e}; state frozen until a new session"
+            ));
             return;
         }
         st.tick += 1;

@@ -54,7 +54,10 @@ mod vec_serde {
     pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<Vector<N>, D::Error> {
         let v = Vec::<f64>::deserialize(d)?;
         if v.len() != N {
-            return Err(serde::de::Error::custom(format!("expected {N} values, got {}", v.len())));
+            return Err(serde::de::Error::custom(format!(
+                "expected {N} values, got {}",
+                v.len()
+            )));
         }
         Ok(Vector::<N>::from_column_slice(&v))
     }
@@ -394,7 +397,9 @@ mod tests {
         // over several skipped cycles the same jump is slow enough
         assert!(s.check_torque(10, &Vector4::new(6.0, 30.0, 6.0, 6.0)).is_ok());
         assert_eq!(
-            s.check_torque(11, &Vector4::new(0.0, 60.0, 0.0, 0.0)).unwrap_err().kind(),
+            s.check_torque(11, &Vector4::new(0.0, 60.0, 0.0, 0.0))
+                .unwrap_err()
+                .kind(),
             "torque-limit"
         );
         assert_eq!(

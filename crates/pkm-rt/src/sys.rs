@@ -32,7 +32,8 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     loop {
         // SAFETY: `ts` is a valid timespec that outlives the call; the remaining-time pointer
         // may be null with TIMER_ABSTIME. The function only reads its arguments.
-        let rc = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        let rc =
+            unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
         // EINTR (a signal): sleep again; the loop looks at the signal flag every cycle
         if rc != libc::EINTR {
             return;
@@ -206,7 +207,7 @@ pub fn install_stop_signals() {
         let mut sa: libc::sigaction = unsafe { std::mem::zeroed() };
         sa.sa_sigaction = on_signal as extern "C" fn(libc::c_int) as usize;
         sa.sa_flags = 0; // no SA_RESTART: blocking calls return EINTR and the loop checks the flag
-        // SAFETY: `sa.sa_mask` is a valid sigset_t owned by `sa`.
+                         // SAFETY: `sa.sa_mask` is a valid sigset_t owned by `sa`.
         unsafe { libc::sigemptyset(&mut sa.sa_mask) };
         // SAFETY: `sa` is fully initialised; the handler only stores to an atomic, which is
         // async-signal-safe; the old-action pointer may be null.

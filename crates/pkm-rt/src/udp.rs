@@ -201,7 +201,12 @@ impl<const N: usize> UdpClient<N> {
                 Ok(len) => {
                     let now = sys::monotonic_ns();
                     let ack = if len >= 28 {
-                        Some(u32::from_le_bytes([self.buf[24], self.buf[25], self.buf[26], self.buf[27]]))
+                        Some(u32::from_le_bytes([
+                            self.buf[24],
+                            self.buf[25],
+                            self.buf[26],
+                            self.buf[27],
+                        ]))
                     } else {
                         None
                     };

@@ -80,23 +80,35 @@ impl ScenarioReport {
             }
         };
         if let (Some(a), Some(b)) = (self.find("tsm"), self.find("adaptive-tsm")) {
-            s.push_str(&format!(
-                "| | {} | {} | Improvement |\n|---|---|---|---|\n",
-                a.label, b.label
-            ));
-            for (name, get, f) in rows.iter() {
-                if self.dof == 3 && name.starts_with("RMSE_r") {
-                    continue;
-                }
-                let (x, y) = (get(&a.metrics), get(&b.metrics));
-                s.push_str(&format!(
-                    "| {name} | {} | {} | {:.2} % |\n",
-                    fmt(x, f),
-                    fmt(y, f),
-                    improvement(x, y)
-                ));
+            let whole = self
+                .scenario
+                .metrics
+                .window
+                .map(|[x, y]| format!("[{x}, {y}] s"))
+                .unwrap_or_else(|| format!("the whole run, [0, {}] s", self.scenario.duration));
+            let mut windows = vec![(format!("Over {whole} (the paper's tables):"), &a.metrics, &b.metrics)];
+            if let (Some(sa), Some(sb), Some([x, y])) = (&a.steady, &b.steady, self.scenario.metrics.steady_window) {
+                windows.push((format!("Over [{x}, {y}] s, after the adaptation transient:"), sa, sb));
             }
-            s.push('\n');
+            for (title, ma, mb) in windows {
+                s.push_str(&format!(
+                    "{title}\n\n| | {} | {} | Improvement |\n|---|---|---|---|\n",
+                    a.label, b.label
+                ));
+                for (name, get, f) in rows.iter() {
+                    if self.dof == 3 && name.starts_with("RMSE_r") {
+                        continue;
+                    }
+                    let (x, y) = (get(ma), get(mb));
+                    s.push_str(&format!(
+                        "| {name} | {} | {} | {:.2} % |\n",
+                        fmt(x, f),
+                        fmt(y, f),
+                        improvement(x, y)
+                    ));
+                }
+                s.push('\n');
+            }
         }
         s.push_str("All controllers (Cartesian errors from the forward model of the measured joints; \"true\" from the simulated state):\n\n");
         s.push_str("| controller | status | RMSE_c [mm] | RMSE_r [deg] | RMSE_q [deg] | E_τ [N·m] | RMSE_c true [mm] | max e_c [mm] | max |τ| [N·m] | torque TV [N·m] |\n|---|---|---|---|---|---|---|---|---|---|\n");

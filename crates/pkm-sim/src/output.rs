@@ -76,6 +76,7 @@ pub fn summary_json(rep: &ScenarioReport) -> serde_json::Value {
                 "speed_limit_violations": r.speed_violations.0,
                 "first_speed_limit_violation_s": r.speed_violations.1,
                 "metrics": r.metrics,
+                "steady_metrics": r.steady,
                 "series": r.series.as_ref().and_then(|p| p.file_name()).map(|f| f.to_string_lossy().to_string()),
             })
         })

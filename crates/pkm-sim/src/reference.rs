@@ -207,13 +207,13 @@ impl<const N: usize> ReferenceTable<N> {
                 });
             }
         }
-        let meas = robot.singularity_measures(&kin);
-        if meas.parallel < checks.parallel_min {
+        let parallel = robot.parallel_measure(&kin);
+        if parallel < checks.parallel_min {
             return Err(ReferenceError::Singular {
                 t,
                 x: xs(),
                 kind: "parallel",
-                measure: meas.parallel,
+                measure: parallel,
                 threshold: checks.parallel_min,
                 leg: String::new(),
             });

@@ -128,6 +128,8 @@ pub struct RunResult {
     pub status: RunStatus,
     /// Metrics (over what ran).
     pub metrics: Metrics,
+    /// The same metrics over the scenario's steady window, if it has one.
+    pub steady: Option<Metrics>,
     /// Control steps done.
     pub steps: u64,
     /// Wall-clock time of the run loop (s).
@@ -296,6 +298,10 @@ impl<const N: usize> Prepared<N> {
         );
         let window = sc.metrics.window.map(|[a, b]| (a, b)).unwrap_or((0.0, sc.duration));
         let mut acc = MetricsAccumulator::<N>::new(window);
+        let mut steady = sc
+            .metrics
+            .steady_window
+            .map(|[a, b]| MetricsAccumulator::<N>::new((a, b)));
         let rec_every = ((sc.control_rate / sc.metrics.record_rate).round() as usize).max(1);
         let slow_every = ((sc.control_rate / 100.0).round() as usize).max(1);
         let log_every = if sc.outputs.full_rate { 1 } else { rec_every };
@@ -344,6 +350,9 @@ impl<const N: usize> Prepared<N> {
             }
             let applied = sim.command(&torque);
             acc.control_step(t, &applied);
+            if let Some(s) = steady.as_mut() {
+                s.control_step(t, &applied);
+            }
             let eq_true = sim.q - rs.q;
             if eq_true.amax() > div {
                 let j = eq_true.iamax();
@@ -373,6 +382,9 @@ impl<const N: usize> Prepared<N> {
                 let eq = meas.q - rs.q;
                 if record {
                     acc.record(t, &ex, &ext, &eq, &applied);
+                    if let Some(s) = steady.as_mut() {
+                        s.record(t, &ex, &ext, &eq, &applied);
+                    }
                     if t >= z0 - 1e-12 && t <= z1 + 1e-12 {
                         plots.zoom_t.push(t);
                         plots.zoom_ex.push(
@@ -455,6 +467,7 @@ impl<const N: usize> Prepared<N> {
             law: config.law().to_string(),
             status,
             metrics,
+            steady: steady.map(|s| s.finish(None)),
             steps: k as u64,
             wall_s,
             speed_violations: (sim.speed_violations, sim.first_speed_violation),

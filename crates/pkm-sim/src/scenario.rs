@@ -127,6 +127,9 @@ fn d_dwell() -> f64 {
 pub struct MetricsConfig {
     /// Window `[start, end]` (s) over which the metrics are computed; default the whole run.
     pub window: Option<[f64; 2]>,
+    /// A second window for the same metrics, typically after the adaptation transient
+    /// (the paper scenarios use [80, 100] s); default none.
+    pub steady_window: Option<[f64; 2]>,
     /// Rate at which samples are recorded for the metrics and the logs (Hz); default 1000.
     /// The paper's E_τ magnitude (≈ 4e5 N·m over 100 s) matches 1 kHz records.
     pub record_rate: f64,
@@ -138,6 +141,7 @@ impl Default for MetricsConfig {
     fn default() -> Self {
         Self {
             window: None,
+            steady_window: None,
             record_rate: 1000.0,
             divergence_joint_error: 0.2,
         }
