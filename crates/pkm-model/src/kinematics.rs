@@ -108,7 +108,7 @@ impl<const N: usize> Robot<N> {
         f
     }
 
-    /// Inverse geometric model (closed form, elbow-out branch).
+    /// Inverse geometric model (closed form, elbow-out branch), `q_i ∈ (−π, π]`.
     #[inline]
     pub fn ik(&self, x: &Vector<N>) -> Result<Vector<N>, KinematicsError> {
         if !x.iter().all(|v| v.is_finite()) {
@@ -123,16 +123,19 @@ impl<const N: usize> Robot<N> {
             let a = dv.x * leg.dir.x + dv.y * leg.dir.y;
             let b = -dv.z;
             let kk = (l * l + dv.norm_squared() - ll * ll) / (2.0 * l);
-            let r = (a * a + b * b).sqrt();
-            if kk.abs() > r || kk.is_nan() || r.is_nan() {
+            let r2 = a * a + b * b;
+            if kk * kk > r2 || kk.is_nan() || r2.is_nan() {
                 return Err(KinematicsError::Unreachable {
                     leg: i,
                     x: pad(x),
                     dof: N,
-                    excess: (kk.abs() - r).abs(),
+                    excess: (kk.abs() - r2.sqrt()).abs(),
                 });
             }
-            q[i] = b.atan2(a) - (kk / r).acos();
+            // q = atan2(b, a) − acos(K / r), as one atan2 of cos q and sin q (scaled by r²):
+            // cos q = (a K + b √(r² − K²)) / r², sin q = (b K − a √(r² − K²)) / r²
+            let w = (r2 - kk * kk).sqrt();
+            q[i] = (b * kk - a * w).atan2(a * kk + b * w);
         }
         Ok(q)
     }

@@ -4,8 +4,10 @@
 //!
 //! 1. wait for `d_k`; lateness = wake-up − `d_k`, period = wake-up − previous wake-up;
 //! 2. [`RobotInterface::read`] (never blocks): the newest measurement, fresh when its plant
-//!    tick is new; the watchdog stops the loop after more than `watchdog_periods` cycles
-//!    without a fresh one; a braking or faulted plant stops it at once;
+//!    tick is new; the watchdog stops the loop after more than `watchdog_periods` executed
+//!    cycles in a row without a fresh one (a stall of the loop itself counts as one cycle:
+//!    it is an overrun, handled by the overrun policy); a braking or faulted plant stops it
+//!    at once;
 //! 3. supervisor checks on a fresh measurement (position window, speed, tracking error);
 //! 4. [`Controller::step`] on the reference of cycle `k` (timed: compute time);
 //! 5. supervisor checks on the command (finite, torque, torque rate);
@@ -380,10 +382,11 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             if self.missing_run > self.tel.max_missing_run {
                 self.tel.max_missing_run = self.missing_run;
             }
-            let since = k - self.fresh_cycle;
-            if since > self.cfg.watchdog_periods as u64 {
+            // counted in executed cycles: a stall of the loop itself is an overrun, not a
+            // silent plant
+            if self.missing_run > self.cfg.watchdog_periods as u64 {
                 return Some(StopCause::Watchdog {
-                    periods: since,
+                    periods: self.missing_run,
                     budget: self.cfg.watchdog_periods,
                     last_fresh_cycle: self.fresh_cycle,
                 });
