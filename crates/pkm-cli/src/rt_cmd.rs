@@ -183,8 +183,9 @@ pub struct RtArgs {
     /// after it.
     #[arg(long, default_value_t = 0.2)]
     pub grace: f64,
-    /// Watchdog: periods without a fresh measurement before a safe stop.
-    #[arg(long, default_value_t = 20)]
+    /// Watchdog: executed periods in a row without a fresh measurement before a safe stop
+    /// (100 = 10 ms at 10 kHz).
+    #[arg(long, default_value_t = 100)]
     pub watchdog: u32,
     /// UDP: a measurement answering a command more than this many commands old is stale.
     #[arg(long, default_value_t = 10)]
@@ -204,7 +205,9 @@ pub struct RtArgs {
     /// Torque limit (N·m); default the scenario's actuator torque limit.
     #[arg(long)]
     pub torque_limit: Option<f64>,
-    /// Torque-rate limit (N·m/s); default 2 × torque limit per millisecond.
+    /// Torque-rate limit (N·m/s); default the whole torque limit in 0.1 ms (1.27e6 N·m/s for
+    /// 127 N·m): trips on violent jumps only (a blown-up or bang-bang law); set it tighter for
+    /// your drives.
     #[arg(long)]
     pub torque_rate_limit: Option<f64>,
     /// Joint speed limit (rad/s); default the scenario's actuator speed limit.
@@ -425,7 +428,7 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
             .velocity_limit
             .unwrap_or(sc.actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0),
         torque_max,
-        torque_rate_max: a.torque_rate_limit.unwrap_or(2.0 * torque_max / 1e-3),
+        torque_rate_max: a.torque_rate_limit.unwrap_or(torque_max / 1e-4),
         tracking_max: a.tracking_limit.unwrap_or(sc.metrics.divergence_joint_error),
     };
     for (n, v) in [
@@ -434,7 +437,7 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         ("velocity-limit", limits.qd_max),
         ("tracking-limit", limits.tracking_max),
     ] {
-        if !(v > 0.0) {
+        if v.is_nan() || v <= 0.0 {
             return Err(CliError::Input(format!("--{n} {v}: allowed a value > 0")));
         }
     }

@@ -38,26 +38,37 @@ fn model(c: &mut Criterion) {
 
     g.bench_function("ik", |b| b.iter(|| r.ik(black_box(&x)).unwrap()));
 
+    // Large results (`KinState` is ~0.8 kB, `NominalTerms` ~0.35 kB) are kept in place and
+    // passed to `black_box` by reference, as a control loop uses them, rather than returned
+    // (which would add a copy of the whole struct to every iteration).
     g.bench_function("kinematics (J)", |b| {
-        b.iter(|| r.kinematics(black_box(&q), black_box(&x)))
+        b.iter(|| {
+            let kin = r.kinematics(black_box(&q), black_box(&x));
+            black_box(&kin);
+        })
     });
 
     g.bench_function("kinematics (J) + jdot_qd", |b| {
         b.iter(|| {
             let kin = r.kinematics(black_box(&q), black_box(&x));
             let jdqd = r.jdot_qd(&kin, black_box(&qd));
-            (kin, jdqd)
+            black_box(&kin);
+            jdqd
         })
     });
 
     g.bench_function("nominal_terms (M, Cq̇, G, Y) given kin", |b| {
-        b.iter(|| r.nominal_terms(black_box(&kin), black_box(&qd), black_box(&qdd), &theta))
+        b.iter(|| {
+            let t = r.nominal_terms(black_box(&kin), black_box(&qd), black_box(&qdd), &theta);
+            black_box(&t);
+        })
     });
 
     g.bench_function("kinematics + nominal_terms", |b| {
         b.iter(|| {
             let kin = r.kinematics(black_box(&q), black_box(&x));
-            r.nominal_terms(&kin, black_box(&qd), black_box(&qdd), &theta)
+            let t = r.nominal_terms(&kin, black_box(&qd), black_box(&qdd), &theta);
+            black_box(&t);
         })
     });
 

@@ -162,7 +162,8 @@ pub struct Cholesky<const N: usize> {
 }
 
 impl<const N: usize> Cholesky<N> {
-    /// Factorizes `a`; `None` when `a` is not (numerically) positive definite.
+    /// Factorizes `a` (only its lower triangle is read); `None` when `a` is not (numerically)
+    /// positive definite.
     #[inline]
     pub fn new(a: &SMatrix<f64, N, N>) -> Option<Self> {
         let mut l = SMatrix::<f64, N, N>::zeros();

@@ -572,9 +572,13 @@ impl<const N: usize> Plant<N> {
             let gnet = torque[i] - fr + disturbance[i];
             rhs += bi * (gnet + self.arm_gravity * cq + a_arm * beta) + (ui * beta - eddb * (qdi * qdi)) * c6;
             // Λ += A b bᵀ + c (b uᵀ + u bᵀ)
+            // lower triangle only: the Cholesky factorization reads no more
+            let abi = bi * a_arm;
+            let cbi = bi * c6;
+            let cui = ui * c6;
             for rr in 0..N {
-                for cc in 0..N {
-                    lam[(rr, cc)] += a_arm * bi[rr] * bi[cc] + c6 * (bi[rr] * ui[cc] + ui[rr] * bi[cc]);
+                for cc in 0..=rr {
+                    lam[(rr, cc)] += abi[rr] * bi[cc] + cbi[rr] * ui[cc] + cui[rr] * bi[cc];
                 }
             }
         }

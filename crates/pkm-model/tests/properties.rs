@@ -160,9 +160,19 @@ fn ik_satisfies_the_loop_closure() {
     let q = r.ik(&x).unwrap();
     let f = r.constraints(&q, &x);
     assert!(f.amax() < 1e-14, "{f:?}");
-    // elbow-out: every elbow lies outside its pivot's radius... i.e. B_i·e_i > A_i·e_i
+    // The other branch, q' = atan2(b, a) + acos(K / r), closes the loop too; the working
+    // (elbow-out) branch is the one with the arm turned less far down, its elbow pointing away
+    // from the robot's axis.
     for i in 0..4 {
         let leg = &r.legs[i];
+        let d = r.plate_point(i, &x) - leg.pivot;
+        let (a, b) = (d.dot(&leg.dir), -d.z);
+        let k = (r.l * r.l + d.norm_squared() - r.big_l * r.big_l) / (2.0 * r.l);
+        let other = b.atan2(a) + (k / (a * a + b * b).sqrt()).acos();
+        let mut q2 = q;
+        q2[i] = other;
+        assert!(r.constraints(&q2, &x)[i].abs() < 1e-14);
+        assert!(q[i] < other);
         assert!((r.elbow(i, q[i]) - leg.pivot).dot(&leg.dir) > 0.0);
     }
 }

@@ -179,7 +179,8 @@ impl Scheduler {
         k
     }
 
-    /// Waits for deadline `k`; returns the wake-up time (ns), never before the deadline.
+    /// Waits for deadline `k`; returns the wake-up time (ns), not before the deadline with a
+    /// real clock.
     #[inline]
     pub fn wait<C: Clock>(&self, clock: &C, k: u64) -> u64 {
         let d = self.deadline(k);
@@ -196,19 +197,10 @@ impl Scheduler {
                 std::hint::spin_loop();
             }
         }
+        // the clock's contract: never returns before the deadline (MonotonicClock resumes its
+        // sleep after signals); NoSleepClock runs ahead on purpose
         clock.sleep_until_ns(d);
-        let now = clock.now_ns();
-        if now < d {
-            // a clock that woke early (signal): spin the remainder rather than run early
-            loop {
-                let n = clock.now_ns();
-                if n >= d {
-                    return n;
-                }
-                std::hint::spin_loop();
-            }
-        }
-        now
+        clock.now_ns()
     }
 }
 

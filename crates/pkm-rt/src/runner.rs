@@ -9,8 +9,11 @@
 //!    it is an overrun, handled by the overrun policy); a braking or faulted plant stops it
 //!    at once;
 //! 3. supervisor checks on a fresh measurement (position window, speed, tracking error);
-//! 4. [`Controller::step`] on the reference of cycle `k` (timed: compute time);
-//! 5. supervisor checks on the command (finite, torque, torque rate);
+//! 4. [`Controller::step`] on the reference of cycle `k` (timed: compute time), when there is
+//!    a measurement the controller has not used yet; otherwise the previous command is held
+//!    and sent again (a missing sample is held, not extrapolated: stepping the controller on
+//!    a frozen measurement against a moving reference would wind it up);
+//! 5. supervisor checks on a new command (finite, torque, torque rate);
 //! 6. [`RobotInterface::write`] (bounded);
 //! 7. overrun check: the cycle ended after `d_{k+1}` is a deadline miss. During the start-up
 //!    grace period misses are only counted; after it, the overrun policy either continues or
@@ -32,6 +35,10 @@ use crate::histogram::LogHistogram;
 use crate::interface::{Command, LinkStats, Measurement, RobotError, RobotInterface};
 use crate::supervisor::{StopCause, Supervisor};
 use crate::sys;
+
+/// Most tracking samples kept (10⁶: 1000 s at a 1 kHz record rate); later ones are not
+/// recorded, so that the record never reallocates (or locks much memory) in the loop.
+pub const MAX_RECORDS: u64 = 1_000_000;
 
 /// Where the loop gets the reference of cycle `k`.
 pub trait ReferenceSource<const N: usize> {
@@ -119,7 +126,7 @@ pub struct RunnerConfig {
 
 impl RunnerConfig {
     /// Defaults for `rate_hz` and `cycles`: sleep only, stop after 10 consecutive misses
-    /// after a 0.2 s grace, watchdog 20 periods, 0.05 s of safe torque after a stop, 1 kHz
+    /// after a 0.2 s grace, watchdog 100 periods, 0.05 s of safe torque after a stop, 1 kHz
     /// tracking record.
     pub fn new(rate_hz: u32, cycles: u64) -> Self {
         let r = rate_hz as u64;
@@ -131,7 +138,7 @@ impl RunnerConfig {
                 grace_cycles: r / 5,
                 action: OverrunAction::Stop { consecutive: 10 },
             },
-            watchdog_periods: 20,
+            watchdog_periods: 100,
             stop_hold_cycles: (r / 20).max(1),
             record_every: (r / 1000).max(1),
             start_timeout: Duration::from_secs(2),
@@ -257,6 +264,8 @@ pub struct Runner<'a, const N: usize, R: RobotInterface<N>, C: Clock> {
     tau: Vector<N>,
     prev_tau: Option<Vector<N>>,
     tv: f64,
+    next_record: u64,
+    unused: bool,
     started: bool,
 }
 
@@ -270,7 +279,7 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
         refs: &'a dyn ReferenceSource<N>,
         sup: Supervisor<N>,
     ) -> Self {
-        let cap = (cfg.cycles / cfg.record_every.max(1) + 2).min(50_000_000) as usize;
+        let cap = (cfg.cycles / cfg.record_every.max(1) + 2).min(MAX_RECORDS) as usize;
         let now = clock.now_ns();
         Self {
             sched: Scheduler::new(now, cfg.rate_hz, cfg.spin_ns),
@@ -298,6 +307,8 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             tau: Vector::<N>::zeros(),
             prev_tau: None,
             tv: 0.0,
+            next_record: 0,
+            unused: false,
             started: false,
         }
     }
@@ -321,6 +332,7 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
     pub fn start(&mut self) -> Result<(), RobotError> {
         let m0 = self.robot.start(self.cfg.start_timeout)?;
         self.meas = m0;
+        self.unused = true;
         self.fresh_cycle = 0;
         self.k = 0;
         self.sched = Scheduler::new(self.clock.now_ns(), self.cfg.rate_hz, self.cfg.spin_ns);
@@ -404,14 +416,24 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             }
         }
 
-        // 3. control
-        let t = k as f64 / self.cfg.rate_hz as f64;
-        if let Err(e) = self.ctrl.step(t, &self.meas.state, &reference, &mut self.tau) {
-            return Some(StopCause::Controller(e));
+        // 3. control, on a measurement the controller has not seen yet; otherwise the last
+        // command is held (sample and hold of the missing measurement)
+        if fresh {
+            self.unused = true;
+        }
+        let stepped = self.unused;
+        if stepped {
+            self.unused = false;
+            let t = k as f64 / self.cfg.rate_hz as f64;
+            if let Err(e) = self.ctrl.step(t, &self.meas.state, &reference, &mut self.tau) {
+                return Some(StopCause::Controller(e));
+            }
         }
         let t_ctrl = self.clock.now_ns();
-        if let Err(c) = self.sup.check_torque(k, &self.tau) {
-            return Some(c);
+        if stepped {
+            if let Err(c) = self.sup.check_torque(k, &self.tau) {
+                return Some(c);
+            }
         }
 
         // 4. command
@@ -431,7 +453,9 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             self.tv += (self.tau - p).abs().sum();
         }
         self.prev_tau = Some(self.tau);
-        if k % self.cfg.record_every == 0 && self.records.len() < self.records.capacity() {
+        if k >= self.next_record && self.records.len() < self.records.capacity() {
+            // at the first executed cycle of each record interval (skipped cycles lose none)
+            self.next_record = (k / self.cfg.record_every + 1) * self.cfg.record_every;
             self.records.push(Record {
                 cycle: k,
                 q: self.meas.state.q,
@@ -441,7 +465,9 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             });
         }
         if timed {
-            self.tel.compute.record(t_ctrl - t_read);
+            if stepped {
+                self.tel.compute.record(t_ctrl - t_read);
+            }
             self.tel.io.record((t_read - wake) + (end - t_ctrl));
             self.tel.busy.record(end - wake);
         }
@@ -677,7 +703,7 @@ mod tests {
         assert_eq!(out.records.len(), 500);
         // the end time is on the grid: no drift
         assert!((out.elapsed_s - 0.5).abs() < 1e-4, "{}", out.elapsed_s);
-        assert_eq!(r.robot().last.unwrap().safe, true);
+        assert!(r.robot().last.unwrap().safe);
     }
 
     #[test]

@@ -257,9 +257,11 @@ impl<'p, const N: usize> PlantServer<'p, N> {
                 sum.replies += 1;
             }
             let ticking = st.mode == Mode::Active || (st.mode == Mode::Braking && self.cfg.brake != BrakeMode::Hold);
+            let mut ticked = false;
             if ticking {
                 let d = sched.deadline(k);
                 if now >= d {
+                    ticked = true;
                     let late = now - d;
                     lateness.record(late);
                     if late > period_ns {
@@ -275,17 +277,19 @@ impl<'p, const N: usize> PlantServer<'p, N> {
                         ));
                         k = sched.index_at(now) + 1;
                     }
+                }
+            }
+            if !ticked {
+                let mut wake = if ticking { sched.deadline(k) } else { now + 50_000_000 };
+                if let Some((rel, _, _, _)) = st.delayed.front() {
+                    wake = wake.min(*rel);
+                }
+                let readable = sys::wait_readable(self.sock.as_raw_fd(), wake.saturating_sub(now)).unwrap_or(false);
+                if !readable {
                     continue;
                 }
             }
-            let mut wake = if ticking { sched.deadline(k) } else { now + 50_000_000 };
-            if let Some((rel, _, _, _)) = st.delayed.front() {
-                wake = wake.min(*rel);
-            }
-            let readable = sys::wait_readable(self.sock.as_raw_fd(), wake.saturating_sub(now)).unwrap_or(false);
-            if !readable {
-                continue;
-            }
+            // after a tick too: a plant catching up on late ticks keeps answering
             loop {
                 match self.sock.recv_from(&mut buf) {
                     Ok((len, from)) => {

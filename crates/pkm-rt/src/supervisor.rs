@@ -252,7 +252,7 @@ impl<const N: usize> Supervisor<N> {
                 });
             }
             let v = m.qd[j];
-            if !(v.abs() <= l.qd_max) {
+            if v.is_nan() || v.abs() > l.qd_max {
                 return Err(StopCause::VelocityLimit {
                     joint: j,
                     value: v,
@@ -269,7 +269,7 @@ impl<const N: usize> Supervisor<N> {
         let lim = self.limits.tracking_max;
         for j in 0..N {
             let e = q[j] - q_d[j];
-            if !(e.abs() <= lim) {
+            if e.is_nan() || e.abs() > lim {
                 return Err(StopCause::TrackingError {
                     joint: j,
                     error: e,

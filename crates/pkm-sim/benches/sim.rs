@@ -31,6 +31,7 @@ fn benches(c: &mut Criterion) {
             1,
         )
     };
+    // open loop: restart every 0.1 s before the robot drifts out of its workspace
     c.bench_function("plant period (RK4, friction on)", |b| {
         let mut sim = new_sim();
         let tau = Vector::<4>::new(0.5, -0.2, 0.3, 0.1);
@@ -39,7 +40,7 @@ fn benches(c: &mut Criterion) {
             sim.command(black_box(&tau));
             sim.advance(k as f64 * ts).unwrap();
             k += 1;
-            if k == 20_000 {
+            if k == 1_000 {
                 sim = new_sim();
                 k = 0;
             }
