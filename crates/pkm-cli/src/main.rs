@@ -27,7 +27,7 @@ enum Cmd {
     /// Run the paper's two scenarios (Tables III-IV, Fig. 3-8) with TSM, adaptive TSM and the
     /// baselines, print both tables and write the report.
     Reproduce {
-        /// Output directory (default: runs/reproduce-<unix time>); must not exist or be empty.
+        /// Output directory (default: runs/reproduce-UNIXTIME); must not exist or be empty.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Override the duration of both scenarios (s).
@@ -50,7 +50,7 @@ enum Cmd {
         /// Override the duration (s).
         #[arg(long)]
         duration: Option<f64>,
-        /// Output directory (default: runs/<name>-<unix time>).
+        /// Output directory (default: runs/NAME-UNIXTIME).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Print the summary as JSON on stdout.

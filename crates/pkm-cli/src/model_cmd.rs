@@ -25,7 +25,7 @@ pub struct Common {
     /// `veloce`, `delta` or a robot TOML file.
     #[arg(long, default_value = "veloce")]
     robot: String,
-    /// Pose X, comma-separated (m, rad): x,y,z[,alpha].
+    /// Pose X, comma-separated (m, rad): x,y,z or x,y,z,alpha.
     #[arg(long, allow_hyphen_values = true)]
     pose: Option<String>,
     /// Joint positions q (rad), comma-separated.

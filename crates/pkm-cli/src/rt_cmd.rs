@@ -158,7 +158,7 @@ pub struct RtArgs {
     /// Run length (s); default the scenario's duration.
     #[arg(long)]
     pub duration: Option<f64>,
-    /// JSON report (default runs/rt-<scenario>-<unix time>.json).
+    /// JSON report (default runs/rt-SCENARIO-UNIXTIME.json).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print the report as JSON on stdout (the summary then goes to stderr).
@@ -499,7 +499,8 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/rt-{}-{}.json", sc.name, crate::unix_time())));
 
-    // real-time setup
+    // real-time setup (the environment is read before it, so that it shows every CPU)
+    let environment = rt_setup::environment();
     let request = a.rt.request(true);
     let items = rt_setup::apply(&request);
     if !a.quiet {
@@ -561,7 +562,7 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     rep.plant = plant_name;
     rep.duration_s = sc.duration;
     rep.rt_setup = items;
-    rep.environment = Some(rt_setup::environment());
+    rep.environment = Some(environment);
     rep.settings = serde_json::json!({
         "spin_us": a.spin_us,
         "rt_requested": request,

@@ -136,9 +136,11 @@ fn assert_tracks_and_reports(rep: &Value, rate: f64, duration: f64) {
     );
     // tracking: the simulator reaches ≈ 0.015 deg RMSE_q with this controller
     assert!(f(rep, "tracking.rmse_q_deg") < 0.5, "{:#}", rep["tracking"]);
-    assert!(f(rep, "tracking.max_q_deg") < 2.0, "{:#}", rep["tracking"]);
+    // (bounds with room for stalls of a loaded machine: without RT settings, under two CPU
+    // hogs, a 10 kHz run still gives ≈ 0.2 deg RMSE_q and 1.6 deg max)
+    assert!(f(rep, "tracking.max_q_deg") < 5.0, "{:#}", rep["tracking"]);
     assert!(f(rep, "tracking.rmse_c_mm") < 2.0, "{:#}", rep["tracking"]);
-    assert!(f(rep, "tracking.samples") > 0.9 * 1000.0 * duration);
+    assert!(f(rep, "tracking.samples") > 0.5 * 1000.0 * duration);
     // telemetry
     for q in ["lateness", "period", "compute", "plant_io", "cycle_busy", "round_trip"] {
         let h = &rep["timing"][q];

@@ -198,6 +198,47 @@ pub struct Plant<const N: usize> {
     mx: Matrix<N>,
     gx: Vector<N>,
     rod: f64,
+    lanes: LegLanes<N>,
+}
+
+/// Leg constants laid out one array per quantity (one lane per leg), so that the per-leg
+/// work of [`Plant::pose_acceleration`] is plain element-wise loops the compiler vectorizes.
+#[derive(Clone, Copy, Debug)]
+struct LegLanes<const N: usize> {
+    cx: [f64; N],
+    cy: [f64; N],
+    cz: [f64; N],
+    px: [f64; N],
+    py: [f64; N],
+    pz: [f64; N],
+    ex: [f64; N],
+    ey: [f64; N],
+    sk: [f64; N],
+    lift: [f64; N],
+}
+
+impl<const N: usize> LegLanes<N> {
+    fn new(r: &Robot<N>) -> Self {
+        let f = |g: &dyn Fn(&crate::Leg) -> f64| {
+            let mut a = [0.0; N];
+            for i in 0..N {
+                a[i] = g(&r.legs[i]);
+            }
+            a
+        };
+        Self {
+            cx: f(&|l| l.attach.x),
+            cy: f(&|l| l.attach.y),
+            cz: f(&|l| l.attach.z),
+            px: f(&|l| l.pivot.x),
+            py: f(&|l| l.pivot.y),
+            pz: f(&|l| l.pivot.z),
+            ex: f(&|l| l.dir.x),
+            ey: f(&|l| l.dir.y),
+            sk: f(&|l| l.sigma * r.k),
+            lift: f(&|l| l.sigma * r.h0),
+        }
+    }
 }
 
 /// The plant's terms at one state.
@@ -299,6 +340,7 @@ impl<const N: usize> Plant<N> {
             mx,
             gx,
             rod: m_fa,
+            lanes: LegLanes::new(robot),
             inertia,
             payload: config.payload,
             friction: config.friction,
@@ -590,6 +632,159 @@ impl<const N: usize> Plant<N> {
         Ok((xdd, qd))
     }
 
+    /// The same `Ẍ` as [`Plant::pose_acceleration`], with the per-leg work done lane-wise
+    /// (one array entry per leg): the form the simulator integrates. Returns `(Ẍ, q̇)`.
+    #[inline]
+    pub fn pose_acceleration_lanes(
+        &self,
+        x: &Vector<N>,
+        xd: &Vector<N>,
+        torque: &Vector<N>,
+        disturbance: &Vector<N>,
+    ) -> Result<(Vector<N>, Vector<N>), PlantError> {
+        let r = &self.robot;
+        let g = &self.lanes;
+        let l = r.l;
+        let ll = r.big_l;
+        let alpha = Robot::<N>::alpha(x);
+        let ad = Robot::<N>::alpha(xd);
+        let z = [0.0f64; N];
+        // plate points C_i and D_i = C_i − A_i
+        let (mut cx, mut cy, mut cz) = (z, z, z);
+        let (mut a, mut b, mut kk, mut r2) = (z, z, z, z);
+        let inv_2l = 0.5 / l;
+        let c0 = l * l - ll * ll;
+        for i in 0..N {
+            cx[i] = x[0] + g.cx[i];
+            cy[i] = x[1] + g.cy[i];
+            cz[i] = x[2] + g.cz[i] + g.lift[i] + g.sk[i] * alpha;
+            let dx = cx[i] - g.px[i];
+            let dy = cy[i] - g.py[i];
+            let dz = cz[i] - g.pz[i];
+            a[i] = dx * g.ex[i] + dy * g.ey[i];
+            b[i] = -dz;
+            kk[i] = (c0 + dx * dx + dy * dy + dz * dz) * inv_2l;
+            r2[i] = a[i] * a[i] + b[i] * b[i];
+        }
+        for i in 0..N {
+            if !(kk[i] * kk[i] <= r2[i]) || r2[i] == 0.0 {
+                return Err(PlantError::Kinematics(KinematicsError::Unreachable {
+                    leg: i,
+                    x: crate::error::pad(x),
+                    dof: N,
+                    excess: (kk[i].abs() - r2[i].sqrt()).abs(),
+                }));
+            }
+        }
+        let (mut cq, mut sq) = (z, z);
+        for i in 0..N {
+            let inv = 1.0 / r2[i];
+            let w = (r2[i] - kk[i] * kk[i]).sqrt();
+            cq[i] = (a[i] * kk[i] + b[i] * w) * inv;
+            sq[i] = (b[i] * kk[i] - a[i] * w) * inv;
+        }
+        // d = C − B, ∂B/∂q, ∂²B/∂q², J_q
+        let (mut dx, mut dy, mut dz) = (z, z, z);
+        let (mut bx, mut by, mut bz) = (z, z, z);
+        let (mut hx, mut hy, mut hz) = (z, z, z);
+        let mut ijq = z;
+        let mut jq = z;
+        for i in 0..N {
+            dx[i] = cx[i] - (g.px[i] + l * cq[i] * g.ex[i]);
+            dy[i] = cy[i] - (g.py[i] + l * cq[i] * g.ey[i]);
+            dz[i] = cz[i] - (g.pz[i] - l * sq[i]);
+            bx[i] = -l * sq[i] * g.ex[i];
+            by[i] = -l * sq[i] * g.ey[i];
+            bz[i] = -l * cq[i];
+            hx[i] = -l * cq[i] * g.ex[i];
+            hy[i] = -l * cq[i] * g.ey[i];
+            hz[i] = l * sq[i];
+            jq[i] = -(dx[i] * bx[i] + dy[i] * by[i] + dz[i] * bz[i]);
+            ijq[i] = 1.0 / jq[i];
+        }
+        for i in 0..N {
+            if jq[i] == 0.0 || !jq[i].is_finite() {
+                return Err(PlantError::Kinematics(KinematicsError::Singular {
+                    x: crate::error::pad(x),
+                    dof: N,
+                    kind: crate::SingularityKind::Serial,
+                }));
+            }
+        }
+        // b_i = Bᵀ e_i, q̇ = B Ẋ, β = J_q⁻¹ (J̇_x Ẋ + J̇_q q̇)
+        let (mut b0, mut b1, mut b2, mut b3) = (z, z, z, z);
+        let mut qd = Vector::<N>::zeros();
+        let mut beta = z;
+        let mut w = z;
+        let f = &self.friction;
+        let fric = f.viscous != 0.0 || f.coulomb != 0.0;
+        let inv_vs = 1.0 / f.smoothing_velocity;
+        for i in 0..N {
+            b0[i] = -dx[i] * ijq[i];
+            b1[i] = -dy[i] * ijq[i];
+            b2[i] = -dz[i] * ijq[i];
+            b3[i] = -g.sk[i] * dz[i] * ijq[i];
+            let czd = xd[2] + g.sk[i] * ad;
+            let qdi = b0[i] * xd[0] + b1[i] * xd[1] + b2[i] * xd[2] + if N == 4 { b3[i] * xd[3] } else { 0.0 };
+            qd[i] = qdi;
+            let ddx = xd[0] - bx[i] * qdi;
+            let ddy = xd[1] - by[i] * qdi;
+            let ddz = czd - bz[i] * qdi;
+            let v = ddx * xd[0] + ddy * xd[1] + ddz * czd
+                - (ddx * bx[i] + ddy * by[i] + ddz * bz[i] + (dx[i] * hx[i] + dy[i] * hy[i] + dz[i] * hz[i]) * qdi)
+                    * qdi;
+            beta[i] = v * ijq[i];
+            let fr = if fric {
+                f.viscous * qdi + f.coulomb * tanh_fast(qdi * inv_vs)
+            } else {
+                0.0
+            };
+            w[i] = torque[i] - fr + disturbance[i] + self.arm_gravity * cq[i] + self.arm_inertia * beta[i];
+        }
+        let c6 = self.rod / 6.0;
+        let a_arm = self.arm_inertia;
+        // component r of b_i, u_i, E_iᵀ ∂²B_i
+        let bs = [b0, b1, b2, b3];
+        let us = [bx, by, bz, {
+            let mut u3 = z;
+            for i in 0..N {
+                u3[i] = g.sk[i] * bz[i];
+            }
+            u3
+        }];
+        let hs = [hx, hy, hz, {
+            let mut h3 = z;
+            for i in 0..N {
+                h3[i] = g.sk[i] * hz[i];
+            }
+            h3
+        }];
+        let mut lam = self.mx;
+        let mut rhs = -self.gx;
+        for rr in 0..N {
+            let (br, ur, hr) = (&bs[rr], &us[rr], &hs[rr]);
+            let mut acc = 0.0;
+            for i in 0..N {
+                acc += br[i] * w[i] + c6 * (ur[i] * beta[i] - hr[i] * qd[i] * qd[i]);
+            }
+            rhs[rr] += acc;
+            for cc in 0..=rr {
+                let (bc, uc) = (&bs[cc], &us[cc]);
+                let mut s = 0.0;
+                for i in 0..N {
+                    s += a_arm * br[i] * bc[i] + c6 * (br[i] * uc[i] + ur[i] * bc[i]);
+                }
+                lam[(rr, cc)] += s;
+            }
+        }
+        let ch = Cholesky::new(&lam).ok_or(PlantError::MassMatrix)?;
+        let xdd = ch.solve(&rhs);
+        if !xdd.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::NonFinite { what: "acceleration" });
+        }
+        Ok((xdd, qd))
+    }
+
     /// Kinetic energy `½ q̇ᵀ M_t q̇` (J).
     pub fn kinetic_energy(&self, kin: &KinState<N>, qd: &Vector<N>) -> f64 {
         let t = self.terms_with(kin, qd, &Vector::<N>::zeros());
@@ -645,5 +840,46 @@ mod tests {
         for x in [19.1, -19.1, 19.0999999, 1e300, -1e300, 0.0, -0.0] {
             assert_eq!(super::tanh_fast(x).to_bits(), x.tanh().to_bits(), "x = {x}");
         }
+    }
+}
+
+#[cfg(test)]
+mod lane_tests {
+    use crate::{Plant, PlantConfig, Robot, RobotDescription, Vector};
+
+    #[test]
+    fn lane_form_matches_the_joint_space_route() {
+        let r = Robot::<4>::new(RobotDescription::veloce()).unwrap();
+        for cfg in [PlantConfig::ideal(), PlantConfig::default()] {
+            let p = Plant::new(&r, &cfg).unwrap();
+            for (x, xd) in [
+                (
+                    Vector::<4>::new(0.05, -0.08, -0.55, 0.7),
+                    Vector::<4>::new(0.1, 0.2, -0.05, 0.3),
+                ),
+                (
+                    Vector::<4>::new(-0.12, 0.1, -0.59, -1.2),
+                    Vector::<4>::new(-0.6, 0.4, 0.2, -2.0),
+                ),
+                (r.home, Vector::<4>::zeros()),
+            ] {
+                let tau = Vector::<4>::new(1.0, 0.5, 0.2, -0.3);
+                let d = Vector::<4>::new(0.01, 0.0, -0.02, 0.0);
+                let (a1, _, qd1) = p.pose_dynamics(&x, &xd, &tau, &d).unwrap();
+                let (a2, qd2) = p.pose_acceleration_lanes(&x, &xd, &tau, &d).unwrap();
+                let (a3, _) = p.pose_acceleration(&x, &xd, &tau, &d).unwrap();
+                assert!((a1 - a2).norm() < 1e-11 * (1.0 + a1.norm()), "{a1:?} vs {a2:?}");
+                assert!((a1 - a3).norm() < 1e-11 * (1.0 + a1.norm()));
+                assert!((qd1 - qd2).norm() < 1e-13);
+            }
+        }
+        let d = Robot::<3>::new(RobotDescription::delta()).unwrap();
+        let p = Plant::new(&d, &PlantConfig::default()).unwrap();
+        let x = Vector::<3>::new(0.02, -0.01, -0.25);
+        let xd = Vector::<3>::new(0.1, 0.05, -0.1);
+        let tau = Vector::<3>::new(0.1, 0.2, -0.1);
+        let (a1, _, _) = p.pose_dynamics(&x, &xd, &tau, &Vector::<3>::zeros()).unwrap();
+        let (a2, _) = p.pose_acceleration_lanes(&x, &xd, &tau, &Vector::<3>::zeros()).unwrap();
+        assert!((a1 - a2).norm() < 1e-11 * (1.0 + a1.norm()));
     }
 }

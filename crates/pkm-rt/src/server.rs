@@ -234,7 +234,14 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         let mut buf = [0u8; 512];
         loop {
             if sys::signal_pending() {
-                log("stopping (signal)");
+                if st.mode == Mode::Active {
+                    log(&format!(
+                        "stopping (signal) with session {:08x} live: no more measurements for the controller (as if the plug were pulled)",
+                        st.session.unwrap_or(0)
+                    ));
+                } else {
+                    log("stopping (signal)");
+                }
                 break;
             }
             if self.cfg.once && st.ended {

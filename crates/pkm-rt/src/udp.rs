@@ -295,7 +295,7 @@ impl<const N: usize> RobotInterface<N> for UdpClient<N> {
                     target: self.describe(),
                     waited_ms: waited / 1_000_000,
                     hint: format!(
-                        "is `pkm plant serve` running there, for a robot with {N} joints? link: {}",
+                        "is `pkm plant serve` running there, not busy with another controller, for a robot with {N} joints? link: {}",
                         self.stats.rejected.describe()
                     ),
                 });

@@ -1,7 +1,7 @@
 //! # pkm-sim
 //!
 //! The simulated robot and the experiments: trajectories ([`trajectory`]), the checked joint
-//! reference table ([`reference`]), the high-fidelity plant behind sensors and actuators
+//! reference table ([`reference`](mod@reference)), the high-fidelity plant behind sensors and actuators
 //! ([`robot`]), scenarios as TOML ([`scenario`]), closed-loop runs with their outcomes
 //! ([`run`]), the paper's metrics ([`metrics`]), and the outputs — CSV series, `summary.json`,
 //! `tables.md`, plots and `report.md` ([`output`], [`plots`]).

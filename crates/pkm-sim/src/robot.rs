@@ -330,7 +330,7 @@ impl<const N: usize> SimRobot<N> {
             (Some(p), false) => p,
             _ => &self.plant,
         };
-        plant.pose_acceleration(x, xd, tau, dist)
+        plant.pose_acceleration_lanes(x, xd, tau, dist)
     }
 
     /// The true pose at the current state.
