@@ -103,8 +103,12 @@ impl Drop for Plant {
 }
 
 fn rt(addr: &str, report: &Path, extra: &[&str]) -> Output {
+    rt_with(addr, report, "tsm", extra)
+}
+
+fn rt_with(addr: &str, report: &Path, controller: &str, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pkm"))
-        .args(["rt", "--scenario", "paper-s1", "--controller", "tsm", "--plant"])
+        .args(["rt", "--scenario", "paper-s1", "--controller", controller, "--plant"])
         .arg(format!("udp://{addr}"))
         .arg("--out")
         .arg(report)
@@ -276,9 +280,12 @@ fn killing_the_plant_stops_the_controller_within_the_watchdog() {
     let rep_path = report.clone();
     let client = std::thread::spawn(move || {
         let t0 = Instant::now();
-        let out = rt(
+        // PD: the most forgiving law, so that a stall of this shared machine before the kill
+        // cannot end the run on a torque limit instead of the watchdog under test
+        let out = rt_with(
             &addr,
             &rep_path,
+            "pd",
             &["--rate", "1000", "--duration", "20", "--watchdog", "100"],
         );
         (out, t0.elapsed())

@@ -307,16 +307,7 @@ impl<const N: usize> Prepared<N> {
         let log_every = if sc.outputs.full_rate { 1 } else { rec_every };
         let adaptive = ctrl.estimates().is_some();
         let mut writer = match series {
-            Some(p) if sc.outputs.csv => {
-                let tmp = p.with_extension("csv.tmp");
-                let f = std::fs::File::create(&tmp).map_err(|e| SimError::Io {
-                    path: tmp.display().to_string(),
-                    message: e.to_string(),
-                })?;
-                let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-                let _ = writeln!(w, "{}", csv_header::<N>(adaptive));
-                Some((w, tmp, p.to_path_buf()))
-            }
+            Some(p) if sc.outputs.csv => Some(SeriesWriter::create(p, csv_header::<N>(adaptive))?),
             _ => None,
         };
         let mut plots = PlotData::default();
@@ -407,20 +398,22 @@ impl<const N: usize> Prepared<N> {
                     }
                 }
                 if log {
-                    if let Some((w, _, _)) = writer.as_mut() {
-                        let _ = write_row(
-                            w,
-                            t,
-                            &rs.q,
-                            &meas.q,
-                            &eq,
-                            &rs.x,
-                            &xm,
-                            &ex,
-                            &applied,
-                            ctrl.estimates().as_ref(),
-                            ctrl.sliding_variable().as_ref(),
-                        );
+                    if let Some(w) = writer.as_mut() {
+                        let theta = ctrl.estimates();
+                        let sv = ctrl.sliding_variable();
+                        w.row(|row| {
+                            row.push(t);
+                            for v in [&rs.q, &meas.q, &eq, &rs.x, &xm, &ex, &applied] {
+                                row.extend(v.iter());
+                            }
+                            if let Some(th) = &theta {
+                                row.extend(th.iter());
+                            }
+                            match &sv {
+                                Some(v) => row.extend(v.iter()),
+                                None => row.extend(std::iter::repeat_n(f64::NAN, N)),
+                            }
+                        });
                     }
                 }
             }
@@ -445,22 +438,8 @@ impl<const N: usize> Prepared<N> {
             None
         });
         let mut series_path = None;
-        if let Some((mut w, tmp, fin)) = writer {
-            w.flush().map_err(|e| SimError::Io {
-                path: tmp.display().to_string(),
-                message: e.to_string(),
-            })?;
-            drop(w);
-            let dest = if status.is_completed() {
-                fin
-            } else {
-                fin.with_extension("partial.csv")
-            };
-            std::fs::rename(&tmp, &dest).map_err(|e| SimError::Io {
-                path: dest.display().to_string(),
-                message: e.to_string(),
-            })?;
-            series_path = Some(dest);
+        if let Some(w) = writer {
+            series_path = Some(w.finish(status.is_completed())?);
         }
         Ok(RunResult {
             label: label.to_string(),
@@ -513,47 +492,99 @@ fn csv_header<const N: usize>(adaptive: bool) -> String {
     cols.join(",")
 }
 
-fn write_row<const N: usize>(
-    w: &mut impl Write,
-    t: f64,
-    qd: &Vector<N>,
-    q: &Vector<N>,
-    eq: &Vector<N>,
-    xd: &Vector<N>,
-    x: &Vector<N>,
-    ex: &Vector<N>,
-    tau: &Vector<N>,
-    theta: Option<&Theta>,
-    s: Option<&Vector<N>>,
-) -> std::io::Result<()> {
-    // ryu: shortest round-trip decimal form, several times faster than `{}` for f64
-    let mut buf = ryu::Buffer::new();
-    w.write_all(buf.format(t).as_bytes())?;
-    let mut put = |w: &mut dyn Write, v: f64| -> std::io::Result<()> {
-        w.write_all(b",")?;
-        w.write_all(buf.format(v).as_bytes())
-    };
-    for v in [qd, q, eq, xd, x, ex, tau] {
-        for x in v.iter() {
-            put(w, *x)?;
-        }
+/// Streams a run's series to its CSV file from a second thread: the run loop only copies
+/// numbers into a batch; formatting (ryu, shortest round-trip decimals) and writing happen on
+/// the writer thread. The file is written under a `.tmp` name and renamed at the end.
+struct SeriesWriter {
+    tx: Option<std::sync::mpsc::SyncSender<Vec<f64>>>,
+    handle: Option<std::thread::JoinHandle<std::io::Result<()>>>,
+    batch: Vec<f64>,
+    cols: usize,
+    tmp: PathBuf,
+    fin: PathBuf,
+}
+
+const BATCH_ROWS: usize = 2048;
+
+impl SeriesWriter {
+    fn create(path: &Path, header: String) -> Result<Self, SimError> {
+        let tmp = path.with_extension("csv.tmp");
+        let f = std::fs::File::create(&tmp).map_err(|e| SimError::Io {
+            path: tmp.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let cols = header.split(',').count();
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<f64>>(4);
+        let handle = std::thread::spawn(move || -> std::io::Result<()> {
+            let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
+            w.write_all(header.as_bytes())?;
+            w.write_all(b"\n")?;
+            let mut buf = ryu::Buffer::new();
+            for batch in rx {
+                for row in batch.chunks(cols) {
+                    for (i, v) in row.iter().enumerate() {
+                        if i > 0 {
+                            w.write_all(b",")?;
+                        }
+                        if v.is_finite() {
+                            w.write_all(buf.format_finite(*v).as_bytes())?;
+                        } else if !v.is_nan() {
+                            w.write_all(if *v > 0.0 { b"inf" } else { b"-inf" })?;
+                        }
+                    }
+                    w.write_all(b"\n")?;
+                }
+            }
+            w.flush()
+        });
+        Ok(Self {
+            tx: Some(tx),
+            handle: Some(handle),
+            batch: Vec::with_capacity(cols * BATCH_ROWS),
+            cols,
+            tmp,
+            fin: path.to_path_buf(),
+        })
     }
-    if let Some(th) = theta {
-        for x in th.iter() {
-            put(w, *x)?;
-        }
-    }
-    match s {
-        Some(s) => {
-            for x in s.iter() {
-                put(w, *x)?;
+
+    /// Appends one row (`fill` pushes exactly one value per column; NaN = empty cell).
+    #[inline]
+    fn row(&mut self, fill: impl FnOnce(&mut Vec<f64>)) {
+        let before = self.batch.len();
+        fill(&mut self.batch);
+        debug_assert_eq!(self.batch.len() - before, self.cols);
+        if self.batch.len() >= self.cols * BATCH_ROWS {
+            let full = std::mem::replace(&mut self.batch, Vec::with_capacity(self.cols * BATCH_ROWS));
+            if let Some(tx) = &self.tx {
+                // a send error means the writer thread stopped; `finish` reports its error
+                let _ = tx.send(full);
             }
         }
-        None => {
-            for _ in 0..N {
-                w.write_all(b",")?;
+    }
+
+    /// Flushes, joins the writer and renames the file (`*.partial.csv` for an unfinished run).
+    fn finish(mut self, completed: bool) -> Result<PathBuf, SimError> {
+        if let Some(tx) = self.tx.take() {
+            let rest = std::mem::take(&mut self.batch);
+            if !rest.is_empty() {
+                let _ = tx.send(rest);
             }
         }
+        let io = |p: &Path, m: String| SimError::Io {
+            path: p.display().to_string(),
+            message: m,
+        };
+        match self.handle.take().map(|h| h.join()) {
+            Some(Ok(Ok(()))) | None => {}
+            Some(Ok(Err(e))) => return Err(io(&self.tmp, e.to_string())),
+            Some(Err(_)) => return Err(io(&self.tmp, "the series writer thread panicked".into())),
+        }
+        let dest = if completed {
+            self.fin.clone()
+        } else {
+            self.fin.with_extension("partial.csv")
+        };
+        std::fs::rename(&self.tmp, &dest).map_err(|e| io(&dest, e.to_string()))?;
+        Ok(dest)
     }
-    w.write_all(b"\n")
 }
