@@ -483,11 +483,14 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         let mut b = [0u8; MAX_DATAGRAM];
         let len = encode_measurement(&msg, &mut b);
         let n = st.reply_count;
-        if self.cfg.drop_every > 0 && n % self.cfg.drop_every == 0 {
+        if self.cfg.drop_every > 0 && n.is_multiple_of(self.cfg.drop_every) {
             sum.dropped += 1;
             return;
         }
-        if self.cfg.delay_every > 0 && n % self.cfg.delay_every == 0 && st.delayed.len() < st.delayed.capacity() {
+        if self.cfg.delay_every > 0
+            && n.is_multiple_of(self.cfg.delay_every)
+            && st.delayed.len() < st.delayed.capacity()
+        {
             sum.delayed += 1;
             st.delayed.push_back((now + self.cfg.delay_ns, to, len, b));
             return;

@@ -353,8 +353,8 @@ impl<const N: usize> Prepared<N> {
                 };
                 break;
             }
-            let record = k % rec_every == 0;
-            let log = writer.is_some() && k % log_every == 0;
+            let record = k.is_multiple_of(rec_every);
+            let log = writer.is_some() && k.is_multiple_of(log_every);
             if record || log {
                 let xm = match self.robot.fk(&meas.q, &x_meas_guess) {
                     Ok(s) => s.x,
@@ -390,7 +390,7 @@ impl<const N: usize> Prepared<N> {
                         theta_h.push(th);
                     }
                 }
-                if k % slow_every == 0 {
+                if k.is_multiple_of(slow_every) {
                     plots.slow_t.push(t);
                     plots.slow_eq.push(eq.iter().map(|v| v.to_degrees()).collect());
                     if let Some(th) = ctrl.estimates() {
@@ -425,7 +425,7 @@ impl<const N: usize> Prepared<N> {
                 break;
             }
             k += 1;
-            if k % 10_000 == 0 {
+            if k.is_multiple_of(10_000) {
                 progress(k as u64);
             }
         }
