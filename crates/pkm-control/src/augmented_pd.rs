@@ -94,14 +94,7 @@ impl<const N: usize> Controller<N> for AugmentedPd<N> {
     }
 
     fn snapshot(&self) -> Snapshot<N> {
-        Snapshot {
-            law: "augmented-pd",
-            steps: self.steps,
-            integral: Vector::<N>::zeros(),
-            theta: self.theta,
-            x_guess: self.pose.guess,
-            warm_start: self.pose.last,
-        }
+        self.pose.snapshot("augmented-pd", self.steps, self.theta)
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {

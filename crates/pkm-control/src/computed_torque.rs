@@ -112,14 +112,7 @@ impl<const N: usize> Controller<N> for ComputedTorque<N> {
     }
 
     fn snapshot(&self) -> Snapshot<N> {
-        Snapshot {
-            law: "computed-torque",
-            steps: self.steps,
-            integral: Vector::<N>::zeros(),
-            theta: self.theta,
-            x_guess: self.pose.guess,
-            warm_start: self.pose.last,
-        }
+        self.pose.snapshot("computed-torque", self.steps, self.theta)
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {

@@ -4,7 +4,7 @@
 
 use pkm_model::{KinState, Robot, Vector};
 
-use crate::ControlError;
+use crate::{ControlError, Snapshot};
 
 /// Warm-start memory for the forward model at the measured joints.
 #[derive(Clone, Copy, Debug, Default)]
@@ -44,5 +44,17 @@ impl<const N: usize> MeasuredPose<N> {
         self.guess = Some(kin.x);
         self.last = Some(kin);
         Ok(kin)
+    }
+
+    /// The snapshot of a law whose only state is its step count, its Θ and this warm start.
+    pub fn snapshot(&self, law: &'static str, steps: u64, theta: pkm_model::Theta) -> Snapshot<N> {
+        Snapshot {
+            law,
+            steps,
+            integral: Vector::<N>::zeros(),
+            theta,
+            x_guess: self.guess,
+            warm_start: self.last,
+        }
     }
 }

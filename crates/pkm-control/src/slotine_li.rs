@@ -125,14 +125,7 @@ impl<const N: usize> Controller<N> for SlotineLi<N> {
     }
 
     fn snapshot(&self) -> Snapshot<N> {
-        Snapshot {
-            law: "slotine-li",
-            steps: self.steps,
-            integral: Vector::<N>::zeros(),
-            theta: self.theta,
-            x_guess: self.pose.guess,
-            warm_start: self.pose.last,
-        }
+        self.pose.snapshot("slotine-li", self.steps, self.theta)
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {

@@ -127,14 +127,7 @@ impl<const N: usize> Controller<N> for StandardTsm<N> {
     }
 
     fn snapshot(&self) -> Snapshot<N> {
-        Snapshot {
-            law: "standard-tsm",
-            steps: self.steps,
-            integral: Vector::<N>::zeros(),
-            theta: self.theta,
-            x_guess: self.pose.guess,
-            warm_start: self.pose.last,
-        }
+        self.pose.snapshot("standard-tsm", self.steps, self.theta)
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {

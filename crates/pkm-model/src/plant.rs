@@ -450,15 +450,8 @@ impl<const N: usize> Plant<N> {
         torque: &Vector<N>,
         disturbance: &Vector<N>,
     ) -> Result<(Vector<N>, Vector<N>), PlantError> {
-        if !qd.iter().all(|v| v.is_finite()) {
-            return Err(PlantError::NonFinite { what: "joint velocity" });
-        }
-        if !torque.iter().all(|v| v.is_finite()) {
-            return Err(PlantError::NonFinite { what: "torque" });
-        }
-        let kin = self.robot.fk_kinematics(q, x_guess)?;
-        let qdd = self.acceleration(&kin, qd, torque, disturbance)?;
-        Ok((qdd, kin.x))
+        self.forward_dynamics_kin(q, qd, x_guess, torque, disturbance)
+            .map(|(qdd, kin)| (qdd, kin.x))
     }
 
     /// Forward dynamics from `(q, q̇)` returning `q̈` and the kinematic state (for the next
