@@ -107,6 +107,16 @@ fn model(c: &mut Criterion) {
         })
     });
 
+    // What the simulator integrates: (X, Ẋ) ↦ Ẍ, loop closure in closed form.
+    let xd = r.pose_velocity(&kin, &qd);
+    g.bench_function("plant pose_acceleration_lanes (task space)", |b| {
+        b.iter(|| {
+            plant
+                .pose_acceleration_lanes(black_box(&x), black_box(&xd), black_box(&tau), &zero)
+                .unwrap()
+        })
+    });
+
     g.bench_function("plant forward_dynamics, payload + friction", |b| {
         b.iter(|| {
             loaded

@@ -220,12 +220,13 @@ impl<const N: usize> Robot<N> {
             db[i] = dbi;
         }
         let lu = Lu::new(&jx);
-        // J = −J_x⁻¹ diag(jq)
-        let mut j = Matrix::<N>::zeros();
+        // J = −J_x⁻¹ diag(jq): columns of the inverse, scaled
+        let mut j = lu.inverse();
         for c in 0..N {
-            let mut e = Vector::<N>::zeros();
-            e[c] = -jq[c];
-            j.set_column(c, &lu.solve(&e));
+            let s = -jq[c];
+            for r in 0..N {
+                j[(r, c)] *= s;
+            }
         }
         KinState {
             q: *q,

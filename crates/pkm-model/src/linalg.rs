@@ -9,9 +9,12 @@
 use nalgebra::{SMatrix, SVector};
 
 /// LU factorization `P A = L U` of an `N × N` matrix with partial pivoting.
+///
+/// Stored row-major in plain arrays (rows swap as whole arrays, loops over `0..N` index
+/// without bounds checks), which is what makes a 4×4 factorization take tens of nanoseconds.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Lu<const N: usize> {
-    lu: SMatrix<f64, N, N>,
+    rows: [[f64; N]; N],
     perm: [usize; N],
     /// Smallest |pivot| met, a cheap singularity indicator.
     pub min_pivot: f64,
@@ -27,7 +30,12 @@ impl<const N: usize> Lu<N> {
     /// Factorizes `a`. Never fails: a zero pivot is kept, and [`Lu::is_singular`] reports it.
     #[inline]
     pub fn new(a: &SMatrix<f64, N, N>) -> Self {
-        let mut lu = *a;
+        let mut rows = [[0.0; N]; N];
+        for (r, row) in rows.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = a[(r, c)];
+            }
+        }
         let mut perm = [0usize; N];
         for (i, p) in perm.iter_mut().enumerate() {
             *p = i;
@@ -38,20 +46,20 @@ impl<const N: usize> Lu<N> {
         let mut inv_diag = [0.0; N];
         for k in 0..N {
             let mut p = k;
-            let mut best = lu[(k, k)].abs();
-            for r in (k + 1)..N {
-                let v = lu[(r, k)].abs();
+            let mut best = rows[k][k].abs();
+            for (r, row) in rows.iter().enumerate().skip(k + 1) {
+                let v = row[k].abs();
                 if v > best {
                     best = v;
                     p = r;
                 }
             }
             if p != k {
-                lu.swap_rows(p, k);
+                rows.swap(p, k);
                 perm.swap(p, k);
                 sign = -sign;
             }
-            let piv = lu[(k, k)];
+            let piv = rows[k][k];
             min_pivot = min_pivot.min(piv.abs());
             max_pivot = max_pivot.max(piv.abs());
             let inv = 1.0 / piv;
@@ -59,18 +67,17 @@ impl<const N: usize> Lu<N> {
             if piv == 0.0 {
                 continue;
             }
-            for r in (k + 1)..N {
-                let f = lu[(r, k)] * inv;
-                lu[(r, k)] = f;
-                if f != 0.0 {
-                    for c in (k + 1)..N {
-                        lu[(r, c)] -= f * lu[(k, c)];
-                    }
+            let pivot_row = rows[k];
+            for row in rows.iter_mut().skip(k + 1) {
+                let f = row[k] * inv;
+                row[k] = f;
+                for c in (k + 1)..N {
+                    row[c] -= f * pivot_row[c];
                 }
             }
         }
         Self {
-            lu,
+            rows,
             perm,
             min_pivot,
             max_pivot,
@@ -90,30 +97,60 @@ impl<const N: usize> Lu<N> {
     pub fn determinant(&self) -> f64 {
         let mut d = self.sign;
         for k in 0..N {
-            d *= self.lu[(k, k)];
+            d *= self.rows[k][k];
         }
         d
     }
 
-    /// Solves `A x = b`.
-    #[inline]
-    pub fn solve(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
-        let mut x = SVector::<f64, N>::zeros();
-        for i in 0..N {
-            let mut s = b[self.perm[i]];
-            for j in 0..i {
-                s -= self.lu[(i, j)] * x[j];
+    #[inline(always)]
+    fn forward_back(&self, mut x: [f64; N], start: usize) -> [f64; N] {
+        for i in (start + 1)..N {
+            let mut s = x[i];
+            for j in start..i {
+                s -= self.rows[i][j] * x[j];
             }
             x[i] = s;
         }
         for i in (0..N).rev() {
             let mut s = x[i];
             for j in (i + 1)..N {
-                s -= self.lu[(i, j)] * x[j];
+                s -= self.rows[i][j] * x[j];
             }
             x[i] = s * self.inv_diag[i];
         }
         x
+    }
+
+    /// Solves `A x = b`.
+    #[inline]
+    pub fn solve(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
+        let mut x = [0.0; N];
+        for i in 0..N {
+            x[i] = b[self.perm[i]];
+        }
+        SVector::<f64, N>::from(self.forward_back(x, 0))
+    }
+
+    /// `A⁻¹`, one column per unit vector; the forward substitution of column `c` starts at
+    /// the row where the permutation puts its 1, skipping the leading zeros.
+    #[inline]
+    pub fn inverse(&self) -> SMatrix<f64, N, N> {
+        let mut inv = SMatrix::<f64, N, N>::zeros();
+        for c in 0..N {
+            let mut start = 0;
+            while start < N && self.perm[start] != c {
+                start += 1;
+            }
+            let mut x = [0.0; N];
+            if start < N {
+                x[start] = 1.0;
+            }
+            let col = self.forward_back(x, start.min(N.saturating_sub(1)));
+            for r in 0..N {
+                inv[(r, c)] = col[r];
+            }
+        }
+        inv
     }
 
     /// Solves `A X = B` column by column.
@@ -131,18 +168,18 @@ impl<const N: usize> Lu<N> {
     #[inline]
     pub fn solve_transpose(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
         // Aᵀ = Uᵀ Lᵀ P: solve Uᵀ y = b, Lᵀ z = y, x = Pᵀ z.
-        let mut y = SVector::<f64, N>::zeros();
+        let mut y = [0.0; N];
         for i in 0..N {
             let mut s = b[i];
             for j in 0..i {
-                s -= self.lu[(j, i)] * y[j];
+                s -= self.rows[j][i] * y[j];
             }
             y[i] = s * self.inv_diag[i];
         }
         for i in (0..N).rev() {
             let mut s = y[i];
             for j in (i + 1)..N {
-                s -= self.lu[(j, i)] * y[j];
+                s -= self.rows[j][i] * y[j];
             }
             y[i] = s;
         }
@@ -312,6 +349,10 @@ mod tests {
         let det_ref = a.determinant();
         assert!((lu.determinant() - det_ref).abs() < 1e-10 * det_ref.abs());
         let inv = lu.solve_matrix(&Matrix4::identity());
+        assert!(
+            (lu.inverse() - inv).norm() < 1e-13,
+            "inverse() agrees with solving for the identity"
+        );
         assert!((inv * a - Matrix4::identity()).norm() < 1e-12);
     }
 

@@ -172,6 +172,33 @@ fn real_time_evaluations_do_not_allocate() {
         a[0]
     });
 
+    measure("kinematics_at_pose", &mut |i| {
+        r.kinematics_at_pose(black_box(&pose(i)), true).unwrap().j[(3, 0)]
+    });
+    let mut x_fk = pose(0);
+    measure("fk_kinematics + predict_pose", &mut |i| {
+        let q = r.ik(&pose(i)).unwrap();
+        let kin = r.fk_kinematics(black_box(&q), &x_fk).unwrap();
+        x_fk = r.predict_pose(&kin, &q);
+        kin.j[(0, 0)]
+    });
+    let xd = Vector::<4>::new(0.1, -0.2, 0.05, 1.0);
+    measure("plant.pose_dynamics", &mut |i| {
+        plant.pose_dynamics(black_box(&pose(i)), &xd, &tau, &dist).unwrap().0[0]
+    });
+    measure("plant.pose_acceleration", &mut |i| {
+        plant
+            .pose_acceleration(black_box(&pose(i)), &xd, &tau, &dist)
+            .unwrap()
+            .0[0]
+    });
+    measure("plant.pose_acceleration_lanes", &mut |i| {
+        plant
+            .pose_acceleration_lanes(black_box(&pose(i)), &xd, &tau, &dist)
+            .unwrap()
+            .0[0]
+    });
+
     // Delta (3 legs, closed-form cold start) too
     let dx = |i: usize| {
         let t = i as f64 * 1e-3;

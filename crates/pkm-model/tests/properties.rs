@@ -900,6 +900,105 @@ fn energy_test_catches_a_wrong_velocity_term() {
     }
 }
 
+/// RK4 on `(X, Ẋ)` with [`Plant::pose_acceleration_lanes`], the form the simulator integrates:
+/// the loop closure is solved in closed form at every stage (no Newton iteration). Returns the
+/// largest |E − E(0)| and the largest kinetic energy, `E = T + V − τᵀq`.
+fn free_motion_in_pose_space(
+    p: &Plant<4>,
+    x0: &Vector<4>,
+    xd0: &Vector<4>,
+    tau: &Vector<4>,
+    dt: f64,
+    steps: usize,
+) -> (f64, f64) {
+    let r = &p.robot;
+    let zero = Vector::<4>::zeros();
+    let acc = |x: &Vector<4>, xd: &Vector<4>| p.pose_acceleration_lanes(x, xd, tau, &zero).expect("pose dynamics").0;
+    let energy = |x: &Vector<4>, xd: &Vector<4>| {
+        let kin = r.kinematics_at_pose(x, true).unwrap();
+        let qd = r.joint_velocity(&kin, xd);
+        let t = p.kinetic_energy(&kin, &qd);
+        (t, t + p.potential_energy(&kin) - tau.dot(&kin.q))
+    };
+    let (mut x, mut xd) = (*x0, *xd0);
+    let (t0, e0) = energy(&x, &xd);
+    let (mut drift, mut t_max) = (0.0f64, t0);
+    let h2 = dt / 2.0;
+    for _ in 0..steps {
+        let a1 = acc(&x, &xd);
+        let a2 = acc(&(x + xd * h2), &(xd + a1 * h2));
+        let a3 = acc(&(x + (xd + a1 * h2) * h2), &(xd + a2 * h2));
+        let a4 = acc(&(x + (xd + a2 * h2) * dt), &(xd + a3 * dt));
+        x += (xd * 6.0 + (a1 + a2 + a3) * dt) * (dt / 6.0);
+        xd += (a1 + a2 * 2.0 + a3 * 2.0 + a4) * (dt / 6.0);
+        let (t, e) = energy(&x, &xd);
+        drift = drift.max((e - e0).abs());
+        t_max = t_max.max(t);
+    }
+    (drift, t_max)
+}
+
+#[test]
+fn free_motion_in_pose_space_conserves_energy() {
+    // The first two scenarios of `energy_scenarios` (the hanging one has legs past the
+    // elbow-out branch, which the closed-form loop closure does not follow).
+    let p = ideal_veloce();
+    let r = veloce();
+    for (name, q0, x0, qd0, tau, steps) in energy_scenarios().into_iter().take(2) {
+        let kin = r.kinematics(&q0, &x0);
+        let xd0 = r.pose_velocity(&kin, &qd0);
+        let (drift, t_max) = free_motion_in_pose_space(p, &x0, &xd0, &tau, 1e-4, steps);
+        eprintln!(
+            "{name}, in pose space: drift {drift:.3e} J, T_max {t_max:.3e} J, relative {:.3e}",
+            drift / t_max
+        );
+        assert!(
+            drift / t_max < ENERGY_TOL,
+            "{name}: relative drift {:.3e}",
+            drift / t_max
+        );
+    }
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    #[test]
+    fn pose_space_plant_dynamics_match_the_joint_space_ones(
+        u in unit::<4>(),
+        xd in sym::<4>(1.0),
+        tau in sym::<4>(20.0),
+        dist in sym::<4>(2.0),
+        loaded in proptest::bool::ANY,
+    ) {
+        // Ẍ = J q̈ + J̇ q̇ with q̈ from `forward_dynamics` at q = IK(X), q̇ = −J_q⁻¹ J_x Ẋ.
+        let mut cfg = PlantConfig::ideal();
+        if loaded {
+            cfg.friction = Friction::default();
+            cfg.payload = Payload { mass: 0.5, inertia: 1e-4 };
+            cfg.mismatch.forearm_mass.scale = 1.2;
+        }
+        let p = Plant::new(veloce(), &cfg).unwrap();
+        let r = veloce();
+        let x = in_box(r, u);
+        let q = r.ik(&x).unwrap();
+        let kin = r.kinematics(&q, &x);
+        let qd = r.joint_velocity(&kin, &xd);
+        let (qdd, _) = p.forward_dynamics(&q, &qd, &x, &tau, &dist).unwrap();
+        let want = r.pose_acceleration(&kin, &qd, &qdd);
+        let (a1, qdd1, qd1) = p.pose_dynamics(&x, &xd, &tau, &dist).unwrap();
+        assert_vec_close(&a1, &want, 1e-10, 1e-6, "pose_dynamics Ẍ");
+        assert_vec_close(&qdd1, &qdd, 1e-10, 1e-6, "pose_dynamics q̈");
+        assert_vec_close(&qd1, &qd, 1e-12, 1e-12, "pose_dynamics q̇");
+        let (a2, qd2) = p.pose_acceleration(&x, &xd, &tau, &dist).unwrap();
+        assert_vec_close(&a2, &want, 1e-10, 1e-6, "pose_acceleration Ẍ");
+        assert_vec_close(&qd2, &qd, 1e-12, 1e-12, "pose_acceleration q̇");
+        let (a3, qd3) = p.pose_acceleration_lanes(&x, &xd, &tau, &dist).unwrap();
+        assert_vec_close(&a3, &want, 1e-10, 1e-6, "pose_acceleration_lanes Ẍ");
+        assert_vec_close(&qd3, &qd, 1e-12, 1e-12, "pose_acceleration_lanes q̇");
+    }
+}
+
 #[test]
 fn friction_only_dissipates() {
     let mut cfg = PlantConfig::ideal();
