@@ -289,7 +289,8 @@ impl<const N: usize> Robot<N> {
     #[inline]
     pub fn jdot_qd_with(&self, kin: &KinState<N>, xd: &Vector<N>, qd: &Vector<N>) -> Vector<N> {
         let (a, b) = self.velocity_products(kin, xd, qd);
-        -kin.lu.solve(&(a + b))
+        // −J_x⁻¹ v = J J_q⁻¹ v (J = −J_x⁻¹ J_q): a product instead of two triangular solves
+        kin.j * (a + b).component_div(&kin.jq)
     }
 
     /// The full matrix `J̇ = −J_x⁻¹ (J̇_x J + J̇_q)` (for the Coriolis matrix).
@@ -333,7 +334,7 @@ impl<const N: usize> Robot<N> {
             let jqd = -(dd.dot(&kin.db[i]) + kin.d[i].dot(&ddb) * qd[i]);
             rhs[i] = dd.dot(&cv) + jqd * v[i];
         }
-        -kin.lu.solve(&rhs)
+        kin.j * rhs.component_div(&kin.jq)
     }
 
     /// Forward acceleration model `Ẍ = J q̈ + J̇ q̇`.
