@@ -102,8 +102,13 @@ impl Drop for Plant {
     }
 }
 
+/// The end-to-end runs use PD, the most forgiving law: on this shared 2-core virtual machine a
+/// stall of a few milliseconds happens now and then, and TSM's answer to the error it leaves
+/// (a jump of ~200 N·m in one period) trips the supervisor's torque and torque-rate limits,
+/// which would end the run on a limit instead of the behaviour under test. The TSM family is
+/// exercised in the loop by `rt_cli.rs` and `crates/pkm-rt/tests`.
 fn rt(addr: &str, report: &Path, extra: &[&str]) -> Output {
-    rt_with(addr, report, "tsm", extra)
+    rt_with(addr, report, "pd", extra)
 }
 
 fn rt_with(addr: &str, report: &Path, controller: &str, extra: &[&str]) -> Output {
@@ -138,7 +143,7 @@ fn assert_tracks_and_reports(rep: &Value, rate: f64, duration: f64) {
         "cycles {cycles} for {} s at {rate} Hz",
         duration
     );
-    // tracking: the simulator reaches ≈ 0.015 deg RMSE_q with this controller
+    // tracking: the simulator reaches ≈ 0.075 deg RMSE_q with PD on paper-s1
     assert!(f(rep, "tracking.rmse_q_deg") < 0.5, "{:#}", rep["tracking"]);
     // (bounds with room for stalls of a loaded machine: without RT settings, under two CPU
     // hogs, a 10 kHz run still gives ≈ 0.2 deg RMSE_q and 1.6 deg max)
@@ -280,12 +285,9 @@ fn killing_the_plant_stops_the_controller_within_the_watchdog() {
     let rep_path = report.clone();
     let client = std::thread::spawn(move || {
         let t0 = Instant::now();
-        // PD: the most forgiving law, so that a stall of this shared machine before the kill
-        // cannot end the run on a torque limit instead of the watchdog under test
-        let out = rt_with(
+        let out = rt(
             &addr,
             &rep_path,
-            "pd",
             &["--rate", "1000", "--duration", "20", "--watchdog", "100"],
         );
         (out, t0.elapsed())
