@@ -51,8 +51,9 @@ pub struct KinState<const N: usize> {
 /// Distance from singularities at a configuration (see [`Robot::singularity_measures`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SingularityMeasures {
-    /// `min_i |J_q,ii| / (l L)` ∈ [0, 1]: the sine of the smallest angle between a forearm and
-    /// its rear arm's tangent; 0 at a serial singularity.
+    /// `min_i |J_q,ii| / (l L)` ∈ [0, 1]: the smallest |sine| of the angle between a forearm
+    /// and its rear arm (|cosine| of its angle with the elbow's velocity); 0 at a serial
+    /// singularity, where a leg is fully stretched or folded.
     pub serial: f64,
     /// Inverse 2-norm condition number of `J_x` with its α column divided by `k` (so that all
     /// columns are lengths) ∈ [0, 1]; 0 at a parallel singularity.
