@@ -202,7 +202,7 @@ pub struct Plant<const N: usize> {
 }
 
 /// Leg constants laid out one array per quantity (one lane per leg), so that the per-leg
-/// work of [`Plant::pose_acceleration`] is plain element-wise loops the compiler vectorizes.
+/// work of [`Plant::pose_acceleration_lanes`] is plain element-wise loops the compiler vectorizes.
 #[derive(Clone, Copy, Debug)]
 struct LegLanes<const N: usize> {
     cx: [f64; N],
@@ -507,8 +507,9 @@ impl<const N: usize> Plant<N> {
         Ok((xdd, qdd, qd))
     }
 
-    /// `Ẍ` from `(X, Ẋ)` in task space, without forming `J` or factorizing `J_x` — the fast
-    /// path the simulator integrates. Same physics as [`Plant::pose_dynamics`], rewritten with
+    /// `Ẍ` from `(X, Ẋ)` in task space, without forming `J` or factorizing `J_x` — the form
+    /// the simulator integrates, with the per-leg work done lane-wise (one array entry per
+    /// leg) so that it vectorizes. Same physics as [`Plant::pose_dynamics`], rewritten with
     /// `B = J⁻¹ = −J_q⁻¹ J_x` (a row scaling of `J_x`): with `b_i = Bᵀ e_i` (row `i` of `B`),
     /// `u_i = E_iᵀ ∂B_i/∂q_i`, `A = I_act + I_ra + m_fa l²/3`, `c = m_fa/6`,
     ///
@@ -519,114 +520,6 @@ impl<const N: usize> Plant<N> {
     ///
     /// where `β = B J̇ q̇ = J_q⁻¹ (J̇_x Ẋ + J̇_q q̇)` is diagonal work, `q̇ = B Ẋ`, `g_a` the arm
     /// gravity coefficient and `g_X` the task-space gravity. Returns `(Ẍ, q̇)`.
-    #[inline]
-    pub fn pose_acceleration(
-        &self,
-        x: &Vector<N>,
-        xd: &Vector<N>,
-        torque: &Vector<N>,
-        disturbance: &Vector<N>,
-    ) -> Result<(Vector<N>, Vector<N>), PlantError> {
-        let r = &self.robot;
-        let l = r.l;
-        let ll = r.big_l;
-        let k = r.k;
-        let c6 = self.rod / 6.0;
-        let a_arm = self.arm_inertia;
-        let inv_2l = 0.5 / l;
-        let inv_vs = 1.0 / self.friction.smoothing_velocity;
-        let ad = Robot::<N>::alpha(xd);
-        let mut lam = self.mx;
-        let mut rhs = -self.gx;
-        let mut qd = Vector::<N>::zeros();
-        for i in 0..N {
-            let leg = &r.legs[i];
-            let cpt = r.plate_point(i, x);
-            let dv = cpt - leg.pivot;
-            let a = dv.x * leg.dir.x + dv.y * leg.dir.y;
-            let b = -dv.z;
-            let kk = (l * l + dv.norm_squared() - ll * ll) * inv_2l;
-            let r2 = a * a + b * b;
-            if !(kk * kk <= r2) || r2 == 0.0 {
-                return Err(PlantError::Kinematics(KinematicsError::Unreachable {
-                    leg: i,
-                    x: crate::error::pad(x),
-                    dof: N,
-                    excess: (kk.abs() - r2.sqrt()).abs(),
-                }));
-            }
-            let inv = 1.0 / r2;
-            let sphi = (r2 - kk * kk).sqrt();
-            let cq = (a * kk + b * sphi) * inv;
-            let sq = (b * kk - a * sphi) * inv;
-            let bpt = leg.pivot + l * Vector3::new(cq * leg.dir.x, cq * leg.dir.y, -sq);
-            let d = cpt - bpt;
-            let db = -l * Vector3::new(sq * leg.dir.x, sq * leg.dir.y, cq);
-            let ddb = -l * Vector3::new(cq * leg.dir.x, cq * leg.dir.y, -sq);
-            let jq = -d.dot(&db);
-            if jq == 0.0 || !jq.is_finite() {
-                return Err(PlantError::Kinematics(KinematicsError::Singular {
-                    x: crate::error::pad(x),
-                    dof: N,
-                    kind: crate::SingularityKind::Serial,
-                }));
-            }
-            let s = leg.sigma * k;
-            let ijq = 1.0 / jq;
-            // b_i = −(row i of J_x) / jq
-            let mut bi = Vector::<N>::zeros();
-            bi[0] = -d.x * ijq;
-            bi[1] = -d.y * ijq;
-            bi[2] = -d.z * ijq;
-            let mut ui = Vector::<N>::zeros();
-            ui[0] = db.x;
-            ui[1] = db.y;
-            ui[2] = db.z;
-            let mut eddb = Vector::<N>::zeros();
-            eddb[0] = ddb.x;
-            eddb[1] = ddb.y;
-            eddb[2] = ddb.z;
-            if N == 4 {
-                bi[3] = -s * d.z * ijq;
-                ui[3] = s * db.z;
-                eddb[3] = s * ddb.z;
-            }
-            let qdi = bi.dot(xd);
-            qd[i] = qdi;
-            // velocity products: v_i = ḋ·Ċ + J̇_q,ii q̇_i
-            let cdot = Vector3::new(xd[0], xd[1], xd[2] + s * ad);
-            let dd = cdot - db * qdi;
-            let v = dd.dot(&cdot) - (dd.dot(&db) + d.dot(&ddb) * qdi) * qdi;
-            let beta = v * ijq;
-            let f = &self.friction;
-            let fr = if f.viscous == 0.0 && f.coulomb == 0.0 {
-                0.0
-            } else {
-                f.viscous * qdi + f.coulomb * tanh_fast(qdi * inv_vs)
-            };
-            let gnet = torque[i] - fr + disturbance[i];
-            rhs += bi * (gnet + self.arm_gravity * cq + a_arm * beta) + (ui * beta - eddb * (qdi * qdi)) * c6;
-            // Λ += A b bᵀ + c (b uᵀ + u bᵀ)
-            // lower triangle only: the Cholesky factorization reads no more
-            let abi = bi * a_arm;
-            let cbi = bi * c6;
-            let cui = ui * c6;
-            for rr in 0..N {
-                for cc in 0..=rr {
-                    lam[(rr, cc)] += abi[rr] * bi[cc] + cbi[rr] * ui[cc] + cui[rr] * bi[cc];
-                }
-            }
-        }
-        let ch = Cholesky::new(&lam).ok_or(PlantError::MassMatrix)?;
-        let xdd = ch.solve(&rhs);
-        if !xdd.iter().all(|v| v.is_finite()) {
-            return Err(PlantError::NonFinite { what: "acceleration" });
-        }
-        Ok((xdd, qd))
-    }
-
-    /// The same `Ẍ` as [`Plant::pose_acceleration`], with the per-leg work done lane-wise
-    /// (one array entry per leg): the form the simulator integrates. Returns `(Ẍ, q̇)`.
     #[inline]
     pub fn pose_acceleration_lanes(
         &self,
@@ -860,9 +753,7 @@ mod lane_tests {
                 let d = Vector::<4>::new(0.01, 0.0, -0.02, 0.0);
                 let (a1, _, qd1) = p.pose_dynamics(&x, &xd, &tau, &d).unwrap();
                 let (a2, qd2) = p.pose_acceleration_lanes(&x, &xd, &tau, &d).unwrap();
-                let (a3, _) = p.pose_acceleration(&x, &xd, &tau, &d).unwrap();
                 assert!((a1 - a2).norm() < 1e-11 * (1.0 + a1.norm()), "{a1:?} vs {a2:?}");
-                assert!((a1 - a3).norm() < 1e-11 * (1.0 + a1.norm()));
                 assert!((qd1 - qd2).norm() < 1e-13);
             }
         }

@@ -188,7 +188,7 @@ fn real_time_evaluations_do_not_allocate() {
     });
     measure("plant.pose_acceleration", &mut |i| {
         plant
-            .pose_acceleration(black_box(&pose(i)), &xd, &tau, &dist)
+            .pose_acceleration_lanes(black_box(&pose(i)), &xd, &tau, &dist)
             .unwrap()
             .0[0]
     });

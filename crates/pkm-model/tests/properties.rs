@@ -990,7 +990,7 @@ proptest! {
         assert_vec_close(&a1, &want, 1e-10, 1e-6, "pose_dynamics Ẍ");
         assert_vec_close(&qdd1, &qdd, 1e-10, 1e-6, "pose_dynamics q̈");
         assert_vec_close(&qd1, &qd, 1e-12, 1e-12, "pose_dynamics q̇");
-        let (a2, qd2) = p.pose_acceleration(&x, &xd, &tau, &dist).unwrap();
+        let (a2, qd2) = p.pose_acceleration_lanes(&x, &xd, &tau, &dist).unwrap();
         assert_vec_close(&a2, &want, 1e-10, 1e-6, "pose_acceleration Ẍ");
         assert_vec_close(&qd2, &qd, 1e-12, 1e-12, "pose_acceleration q̇");
         let (a3, qd3) = p.pose_acceleration_lanes(&x, &xd, &tau, &dist).unwrap();
