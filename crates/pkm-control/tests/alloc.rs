@@ -1,14 +1,9 @@
 //! `Controller::step` allocates nothing, for every law built by the factory.
 //!
-//! A counting wrapper around the system allocator; everything (controllers, inputs) is built
-//! first, and only the steps are inside the measured window. One test function, so that no
-//! other test thread allocates meanwhile.
-#![allow(unsafe_code)] // implementing `GlobalAlloc` is `unsafe` by definition
+//! `pkm_testkit::CountingAllocator` counts this thread's allocations; everything
+//! (controllers, inputs) is built first, and only the steps are inside the measured window.
 
 mod common;
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use common::{build_default, veloce, Trajectory, TS};
 use pkm_control::{Controller, ControllerConfig, JointState, PdGains, Reference, LAW_NAMES};
@@ -17,34 +12,10 @@ use pkm_model::Vector;
 /// One sample of inputs: measured state and reference.
 type Sample = (JointState<4>, Reference<4>);
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: every call is forwarded unchanged to `System`, which upholds the contract.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        System.alloc(layout)
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        System.alloc_zeroed(layout)
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        System.realloc(ptr, layout, new_size)
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        System.dealloc(ptr, layout)
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: pkm_testkit::CountingAllocator = pkm_testkit::CountingAllocator;
+
+use pkm_testkit::allocations;
 
 #[test]
 fn step_allocates_nothing_for_any_law() {
@@ -92,25 +63,23 @@ fn step_allocates_nothing_for_any_law() {
         &samples,
     ));
     // The counter works: an allocation inside a window is seen.
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    std::hint::black_box(vec![0u8; 16]);
     assert!(
-        ALLOCATIONS.load(Ordering::SeqCst) > before,
+        allocations(|| drop(std::hint::black_box(vec![0u8; 16]))) > 0,
         "the counting allocator is installed"
     );
     let mut failures = Vec::with_capacity(laws.len());
     for (label, ctrl, inputs) in laws.iter_mut() {
         let mut tau = Vector::<4>::zeros();
         let mut errors = 0usize;
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
-        for (k, (m, r)) in inputs.iter().enumerate() {
-            if ctrl.step(k as f64 * TS, m, r, &mut tau).is_err() {
-                errors += 1;
+        let n = allocations(|| {
+            for (k, (m, r)) in inputs.iter().enumerate() {
+                if ctrl.step(k as f64 * TS, m, r, &mut tau).is_err() {
+                    errors += 1;
+                }
             }
-        }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        });
         std::hint::black_box(&tau);
-        failures.push((label.clone(), after - before, errors));
+        failures.push((label.clone(), n, errors));
     }
     for (label, n, errors) in &failures {
         assert_eq!(*errors, 0, "{label}: steps failed");

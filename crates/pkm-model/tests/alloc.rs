@@ -1,64 +1,16 @@
 //! The evaluations a real-time loop calls never allocate.
 //!
-//! A counting global allocator wraps the system one. Counting is per thread (a
-//! `const`-initialized thread-local, which needs no allocation and no destructor), and only
-//! while this thread has switched it on, so the test harness and other threads cannot
-//! disturb the count. Everything measured runs in one `#[test]`.
+//! `pkm_testkit::CountingAllocator` counts this thread's allocations while
+//! `pkm_testkit::allocations` runs a closure. Everything measured runs in one `#[test]`.
 
-// A global allocator is `unsafe` by nature: this test file is the one place it is allowed.
-#![allow(unsafe_code)]
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::hint::black_box;
 
 use pkm_model::{Friction, Plant, PlantConfig, Robot, RobotDescription, Vector};
 
-struct Counting;
-
-thread_local! {
-    static ENABLED: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<usize> = const { Cell::new(0) };
-}
-
-fn note() {
-    // `try_with`: the allocator may run while thread-locals are being torn down.
-    let _ = ENABLED.try_with(|e| {
-        if e.get() {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-        }
-    });
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: pkm_testkit::CountingAllocator = pkm_testkit::CountingAllocator;
 
-/// Number of allocations made by this thread while running `f`.
-fn allocations(f: impl FnOnce()) -> usize {
-    COUNT.with(|c| c.set(0));
-    ENABLED.with(|e| e.set(true));
-    f();
-    ENABLED.with(|e| e.set(false));
-    COUNT.with(|c| c.get())
-}
+use pkm_testkit::allocations;
 
 const CALLS: usize = 1000;
 
