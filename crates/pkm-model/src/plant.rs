@@ -427,7 +427,22 @@ impl<const N: usize> Plant<N> {
         torque: &Vector<N>,
         disturbance: &Vector<N>,
     ) -> Result<Vector<N>, PlantError> {
-        let t = self.terms(kin, qd);
+        let jdqd = self.robot.jdot_qd(kin, qd);
+        self.solve_joint_acceleration(kin, qd, &jdqd, torque, disturbance)
+    }
+
+    /// `q̈ = M_t⁻¹ (Γ − Γ_f + Γ_d − h_t)` given `J̇ q̇`: the one joint-space solve behind
+    /// [`Plant::acceleration`] and [`Plant::pose_dynamics`].
+    #[inline(always)]
+    fn solve_joint_acceleration(
+        &self,
+        kin: &KinState<N>,
+        qd: &Vector<N>,
+        jdqd: &Vector<N>,
+        torque: &Vector<N>,
+        disturbance: &Vector<N>,
+    ) -> Result<Vector<N>, PlantError> {
+        let t = self.terms_with(kin, qd, jdqd);
         let rhs = torque - self.friction_torque(qd) + disturbance - t.h;
         let ch = Cholesky::new(&t.m).ok_or(PlantError::MassMatrix)?;
         let qdd = ch.solve(&rhs);
@@ -496,10 +511,7 @@ impl<const N: usize> Plant<N> {
         let kin = self.robot.kinematics_at_pose(x, false)?;
         let qd = self.robot.joint_velocity(&kin, xd);
         let jdqd = self.robot.jdot_qd_with(&kin, xd, &qd);
-        let t = self.terms_with(&kin, &qd, &jdqd);
-        let rhs = torque - self.friction_torque(&qd) + disturbance - t.h;
-        let ch = Cholesky::new(&t.m).ok_or(PlantError::MassMatrix)?;
-        let qdd = ch.solve(&rhs);
+        let qdd = self.solve_joint_acceleration(&kin, &qd, &jdqd, torque, disturbance)?;
         let xdd = kin.j * qdd + jdqd;
         if !xdd.iter().all(|v| v.is_finite()) {
             return Err(PlantError::NonFinite { what: "acceleration" });
