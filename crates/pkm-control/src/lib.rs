@@ -36,6 +36,7 @@
 pub mod adaptive_tsm;
 pub mod augmented_pd;
 pub mod computed_torque;
+pub mod filter;
 pub mod gains;
 mod measured;
 pub mod ntsm;

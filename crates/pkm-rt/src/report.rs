@@ -2,7 +2,7 @@
 //! RT setup and the tracking metrics, as JSON (`--out FILE.json`) and as a text summary.
 
 use pkm_model::Robot;
-use pkm_sim::metrics::MetricsAccumulator;
+use pkm_traj::metrics::MetricsAccumulator;
 use serde::{Deserialize, Serialize};
 
 use crate::histogram::HistogramSummary;

@@ -28,7 +28,7 @@ use std::time::Duration;
 
 use pkm_control::{Controller, Reference};
 use pkm_model::Vector;
-use pkm_sim::reference::ReferenceTable;
+use pkm_traj::reference::ReferenceTable;
 
 use crate::clock::{Clock, Scheduler};
 use crate::histogram::LogHistogram;

@@ -7,9 +7,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use pkm_model::Vector;
-use pkm_sim::reference::ReferenceTable;
 use pkm_sim::robot::SimRobot;
 use pkm_sim::run::Prepared;
+use pkm_traj::reference::ReferenceTable;
 
 use crate::interface::{Command, Measurement, RobotError, RobotInterface};
 

@@ -1,9 +1,10 @@
 //! # pkm-sim
 //!
 //! The simulated robot and the experiments: trajectories ([`trajectory`]), the checked joint
-//! reference table ([`reference`](mod@reference)), the high-fidelity plant behind sensors and actuators
+//! reference table ([`reference`](mod@reference)) and the metrics ([`metrics`]) — these three
+//! live in `pkm-traj`, shared with the real-time runner — the high-fidelity plant behind sensors and actuators
 //! ([`robot`]), scenarios as TOML ([`scenario`]), closed-loop runs with their outcomes
-//! ([`run`]), the paper's metrics ([`metrics`]), and the outputs — CSV series, `summary.json`,
+//! ([`run`]), and the outputs — CSV series, `summary.json`,
 //! `tables.md`, plots and `report.md` ([`output`], [`plots`]).
 //!
 //! ```no_run
@@ -14,11 +15,11 @@
 #![deny(missing_docs)]
 
 pub mod experiment;
-pub mod metrics;
 pub mod output;
 pub mod plots;
-pub mod reference;
 pub mod robot;
 pub mod run;
 pub mod scenario;
-pub mod trajectory;
+
+// Shared with the real-time runner; re-exported at their historical paths.
+pub use pkm_traj::{metrics, reference, trajectory};

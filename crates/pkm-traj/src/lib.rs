@@ -1,0 +1,30 @@
+//! # pkm-traj
+//!
+//! What a closed loop needs besides the robot and the controller, shared by the simulator
+//! (`pkm-sim`) and the real-time runner (`pkm-rt`), with no I/O and no heavy dependencies:
+//!
+//! * [`trajectory`]: Cartesian references `X(t)` with analytic `Ẋ`, `Ẍ` (T2, pick-and-place,
+//!   waypoints, splines through CSV samples; spec §6);
+//! * [`reference`](mod@reference): the trajectory turned, before a run, into a checked table of
+//!   `q_d, q̇_d, q̈_d, X_d, Y_d` at the control rate ([`ReferenceTable`]);
+//! * [`metrics`]: the paper's performance criteria (eq 23-26) accumulated as a run streams.
+//!
+//! ```
+//! use pkm_model::{Robot, RobotDescription};
+//! use pkm_traj::{ReferenceTable, TrajectoryChecks, T2};
+//!
+//! let robot = Robot::<4>::new(RobotDescription::veloce()).unwrap();
+//! let table = ReferenceTable::build(&robot, &T2::default(), 1e-3, 5_000, &TrajectoryChecks::default()).unwrap();
+//! assert!(table.is_periodic());
+//! let r = table.reference(4_321);
+//! assert!(r.yd.is_some());
+//! ```
+#![deny(missing_docs)]
+
+pub mod metrics;
+pub mod reference;
+pub mod trajectory;
+
+pub use metrics::{improvement, Metrics, MetricsAccumulator};
+pub use reference::{RefSample, ReferenceError, ReferenceTable, TrajectoryChecks};
+pub use trajectory::{PickAndPlace, Spline, Trajectory, Waypoints, T2};
