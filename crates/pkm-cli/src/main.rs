@@ -1,17 +1,22 @@
 //! `pkm`: reproduce the paper's experiments, simulate scenarios, query the robot model.
 //!
-//! Exit codes: 0 success; 1 a run did not complete (diverged, plant or controller failure);
-//! 2 bad input (arguments, files, values, unreachable poses).
+//! Exit codes: 0 success; 1 a run did not complete (diverged, plant or controller failure) or
+//! its results could not all be written; 2 bad input (arguments, files, values, unreachable
+//! poses); 130 interrupted (Ctrl-C, SIGTERM), after writing what the runs recorded.
 
 mod model_cmd;
 mod rt_cmd;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use clap::{Parser, Subcommand};
-use pkm_sim::experiment::{run_scenarios, RunOptions, ScenarioReport};
-use pkm_sim::output::write_atomic;
+use pkm_sim::experiment::{
+    any_interrupted, incomplete_runs, prepare_scenarios, PreparedBatch, RunOptions, ScenarioReport,
+};
+use pkm_sim::output::{self, write_atomic};
 use pkm_sim::scenario;
 
 /// Model-based robust and adaptive control of parallel kinematic manipulators.
@@ -27,7 +32,8 @@ enum Cmd {
     /// Run the paper's two scenarios (Tables III-IV, Fig. 3-8) with TSM, adaptive TSM and the
     /// baselines, print both tables and write the report.
     Reproduce {
-        /// Output directory (default: runs/reproduce-UNIXTIME); must not exist or be empty.
+        /// Output directory (default: runs/reproduce-YYYYMMDD-HHMMSS, UTC, made unique); must
+        /// not exist or be empty.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Override the duration of both scenarios (s).
@@ -50,7 +56,8 @@ enum Cmd {
         /// Override the duration (s).
         #[arg(long)]
         duration: Option<f64>,
-        /// Output directory (default: runs/NAME-UNIXTIME).
+        /// Output directory (default: runs/NAME-YYYYMMDD-HHMMSS, UTC, made unique); must not
+        /// exist or be empty.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Print the summary as JSON on stdout.
@@ -94,6 +101,25 @@ enum ScenarioCmd {
         /// Name.
         name: String,
     },
+    /// Check a scenario completely without running it (values, robot, trajectory, every
+    /// controller) and print what the run will be: steps, controllers, files and their
+    /// estimated sizes, and an estimated run time from a 1 s trial of each controller.
+    Check {
+        /// Scenario: a built-in name or a file.
+        scenario: String,
+        /// Override the duration (s).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Only these controllers (labels or law names), repeatable.
+        #[arg(long = "controller")]
+        controllers: Vec<String>,
+        /// Skip the trial runs (no run-time estimate).
+        #[arg(long)]
+        no_trial: bool,
+        /// Print the plan as JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -110,8 +136,10 @@ enum RobotCmd {
 pub enum CliError {
     /// Bad input: exit code 2.
     Input(String),
-    /// A run did not complete: exit code 1.
+    /// A run did not complete, or its results could not all be written: exit code 1.
     Failed(String),
+    /// Interrupted by Ctrl-C or SIGTERM (what was recorded is written): exit code 130.
+    Interrupted(String),
 }
 
 fn unix_time() -> u64 {
@@ -122,27 +150,103 @@ fn unix_time() -> u64 {
 }
 
 fn sim_err(e: pkm_sim::run::SimError) -> CliError {
-    CliError::Input(e.to_string())
+    if e.is_input() {
+        CliError::Input(e.to_string())
+    } else {
+        CliError::Failed(e.to_string())
+    }
 }
 
-fn report_status(reports: &[ScenarioReport]) -> Result<(), CliError> {
-    let failed: Vec<String> = reports
+/// The stop flag of `simulate` and `reproduce`: the first Ctrl-C or SIGTERM asks the runs to
+/// stop (they end within a fraction of a second and their outputs are written); a second one
+/// quits at once.
+fn stop_flag() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    let installed = ctrlc::set_handler(move || {
+        if f.swap(true, Ordering::SeqCst) {
+            eprintln!("\nstopped at once (second interrupt): the runs' outputs may be incomplete");
+            std::process::exit(130);
+        }
+        eprintln!("\ninterrupted: stopping the runs and writing what they recorded (interrupt again to quit at once)");
+    });
+    if let Err(e) = installed {
+        eprintln!("warning: Ctrl-C will not stop the runs cleanly: {e}");
+    }
+    flag
+}
+
+/// Warns about runs that would write a lot.
+fn warn_large_outputs(batch: &PreparedBatch) {
+    for plan in batch.plan(false) {
+        if plan.outputs.total_bytes > output::LARGE_OUTPUT_BYTES {
+            eprintln!(
+                "warning: {} will write about {} ({} series files); set outputs.csv = false or lower metrics.record_rate to write less (`pkm scenario check` lists the files)",
+                plan.name,
+                output::human_bytes(plan.outputs.total_bytes),
+                plan.controllers.len()
+            );
+        }
+    }
+}
+
+/// The exit status of finished runs: interrupted (130), runs that did not complete or files
+/// that could not be written (1), or success; warnings about saturation on stderr.
+fn report_status(reports: &[ScenarioReport], extra_failures: &[(String, String)]) -> Result<(), CliError> {
+    for rep in reports {
+        for r in &rep.results {
+            for w in r.saturation.warnings() {
+                eprintln!("warning: {} / {}: {w}", rep.scenario.name, r.label);
+            }
+            if let Some(e) = &r.series_error {
+                eprintln!("error: {} / {}: time series: {e}", rep.scenario.name, r.label);
+            }
+        }
+    }
+    let mut write_failures: Vec<String> = Vec::new();
+    for rep in reports {
+        if !rep.write_failures.is_empty() {
+            write_failures.push(format!(
+                "could not write {} (kept in {}: {})",
+                rep.write_failures
+                    .iter()
+                    .map(|(p, m)| format!("{p}: {m}"))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+                rep.dir.display(),
+                output::kept_files(&rep.dir).join(", ")
+            ));
+        }
+    }
+    for (p, m) in extra_failures {
+        write_failures.push(format!("could not write {p}: {m}"));
+    }
+    let series_failed = reports
         .iter()
-        .flat_map(|r| {
-            r.results
-                .iter()
-                .filter(|x| !x.status.is_completed())
-                .map(move |x| format!("{} / {}: {}", r.scenario.name, x.label, x.status.describe()))
-        })
-        .collect();
-    if failed.is_empty() {
-        Ok(())
-    } else {
-        Err(CliError::Failed(format!(
+        .any(|rep| rep.results.iter().any(|r| r.series_error.is_some()));
+    let failed = incomplete_runs(reports);
+    if any_interrupted(reports) {
+        return Err(CliError::Interrupted(format!(
+            "interrupted; the outputs of what ran are written:\n  {}",
+            failed.join("\n  ")
+        )));
+    }
+    let mut msgs = Vec::new();
+    if !failed.is_empty() {
+        msgs.push(format!(
             "{} run(s) did not complete:\n  {}",
             failed.len(),
             failed.join("\n  ")
-        )))
+        ));
+    }
+    msgs.extend(write_failures);
+    if series_failed && msgs.is_empty() {
+        msgs.push("some time series could not be written (see above)".into());
+    }
+    if msgs.is_empty() {
+        Ok(())
+    } else {
+        Err(CliError::Failed(msgs.join("\n")))
     }
 }
 
@@ -152,19 +256,30 @@ fn reproduce(
     controllers: Vec<String>,
     quiet: bool,
 ) -> Result<(), CliError> {
-    let root = out.unwrap_or_else(|| PathBuf::from(format!("runs/reproduce-{}", unix_time())));
-    pkm_sim::output::create_run_dir(&root).map_err(sim_err)?;
+    let names = ["paper-s1", "paper-s2"];
     let mut items = Vec::new();
-    for name in ["paper-s1", "paper-s2"] {
+    for name in names {
         let (sc, base) = scenario::load(name).map_err(|e| CliError::Input(e.to_string()))?;
-        items.push((sc, base, root.join(name)));
+        items.push((sc, base, PathBuf::from(name)));
     }
     let opts = RunOptions {
         controllers,
         duration,
         quiet,
+        stop: Some(stop_flag()),
     };
-    let reports = run_scenarios(&items, &opts).map_err(sim_err)?;
+    // everything is checked before the output directory is made
+    let mut batch = prepare_scenarios(&items, &opts).map_err(sim_err)?;
+    warn_large_outputs(&batch);
+    let root = match out {
+        Some(o) => o,
+        None => output::new_run_dir(Path::new("runs"), "reproduce").map_err(sim_err)?,
+    };
+    let _claim = output::claim_run_dir(&root).map_err(sim_err)?;
+    for (i, name) in names.iter().enumerate() {
+        batch.set_dir(i, root.join(name));
+    }
+    let reports = batch.run().map_err(sim_err)?;
     let mut md = String::from("# pkm reproduce: the paper's Tables III and IV\n\n");
     md.push_str("Table III is scenario paper-s1 (nominal), Table IV is paper-s2 (0.5 kg payload). Each scenario's directory holds its report with the figures, the CSV series and summary.json.\n\n");
     for (rep, table) in reports.iter().zip(["Table III", "Table IV"]) {
@@ -176,7 +291,11 @@ fn reproduce(
             rep.scenario.name
         ));
     }
-    write_atomic(&root.join("report.md"), md.as_bytes()).map_err(sim_err)?;
+    let mut extra = Vec::new();
+    let report = root.join("report.md");
+    if let Err(pkm_sim::run::SimError::Write { failures, .. }) = write_atomic(&report, md.as_bytes()) {
+        extra.extend(failures);
+    }
     for rep in &reports {
         let wall: f64 = rep.results.iter().map(|r| r.wall_s).sum();
         eprintln!(
@@ -186,8 +305,8 @@ fn reproduce(
             wall
         );
     }
-    println!("report: {}", root.join("report.md").display());
-    report_status(&reports)
+    println!("report: {}", report.display());
+    report_status(&reports, &extra)
 }
 
 fn simulate(
@@ -199,13 +318,23 @@ fn simulate(
     quiet: bool,
 ) -> Result<(), CliError> {
     let (sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
-    let dir = out.unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}", sc.name, unix_time())));
+    let name = sc.name.clone();
     let opts = RunOptions {
         controllers,
         duration,
         quiet,
+        stop: Some(stop_flag()),
     };
-    let reports = run_scenarios(&[(sc, base, dir.clone())], &opts).map_err(sim_err)?;
+    let placeholder = out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&name));
+    // everything is checked before the output directory is made
+    let mut batch = prepare_scenarios(&[(sc, base, placeholder)], &opts).map_err(sim_err)?;
+    warn_large_outputs(&batch);
+    let dir = match out {
+        Some(o) => o,
+        None => output::new_run_dir(Path::new("runs"), &output::slug(&name)).map_err(sim_err)?,
+    };
+    batch.set_dir(0, dir.clone());
+    let reports = batch.run().map_err(sim_err)?;
     let rep = &reports[0];
     if json {
         println!("{}", pkm_sim::output::summary_json(rep));
@@ -213,7 +342,69 @@ fn simulate(
         println!("{}", rep.tables_markdown());
         println!("report: {}", Path::new(&dir).join("report.md").display());
     }
-    report_status(&reports)
+    report_status(&reports, &[])
+}
+
+fn check(
+    spec: &str,
+    duration: Option<f64>,
+    controllers: Vec<String>,
+    no_trial: bool,
+    json: bool,
+) -> Result<(), CliError> {
+    let (sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
+    let name = sc.name.clone();
+    let opts = RunOptions {
+        controllers,
+        duration,
+        quiet: true,
+        stop: None,
+    };
+    let batch = prepare_scenarios(&[(sc, base, PathBuf::from("runs").join(&name))], &opts).map_err(sim_err)?;
+    let plans = batch.plan(!no_trial);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&plans).unwrap_or_default());
+        return Ok(());
+    }
+    for p in &plans {
+        println!("{}: valid.", p.name);
+        println!(
+            "  robot {} ({} DOF); {} s at {} Hz = {} control steps per run, {} recorded samples",
+            p.robot, p.dof, p.duration_s, p.control_rate_hz, p.steps, p.recorded_samples
+        );
+        println!("  controllers:");
+        for (i, (label, law)) in p.controllers.iter().enumerate() {
+            let cost = match p.step_cost_us[i] {
+                Some(us) => format!("{us:.2} µs per step, ≈ {:.1} s for the run", us * 1e-6 * p.steps as f64),
+                None => "not timed".into(),
+            };
+            println!("    {label} ({law}): {cost}");
+        }
+        if let Some(cpu) = p.cpu_time_s() {
+            let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+            let par = p.controllers.len().min(cores).max(1);
+            println!(
+                "  estimated run time: ≈ {:.1} s of CPU, ≈ {:.1} s on {par} core(s), plus writing the files (from a 1 s trial of each controller on this machine)",
+                cpu,
+                cpu / par as f64
+            );
+        }
+        println!(
+            "  outputs (estimated), in a new directory such as runs/{}-YYYYMMDD-HHMMSS:",
+            output::slug(&p.name)
+        );
+        for (f, b) in &p.outputs.files {
+            println!("    {f}: {}", output::human_bytes(*b));
+        }
+        println!("    total: {}", output::human_bytes(p.outputs.total_bytes));
+        if p.outputs.total_bytes > output::LARGE_OUTPUT_BYTES {
+            println!(
+                "  warning: more than {}: set outputs.csv = false or lower metrics.record_rate to write less",
+                output::human_bytes(output::LARGE_OUTPUT_BYTES)
+            );
+        }
+    }
+    Ok(())
 }
 
 fn run(cli: Cli) -> Result<(), CliError> {
@@ -242,6 +433,13 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 }
                 Ok(())
             }
+            ScenarioCmd::Check {
+                scenario,
+                duration,
+                controllers,
+                no_trial,
+                json,
+            } => check(&scenario, duration, controllers, no_trial, json),
             ScenarioCmd::Show { name } => match scenario::builtin_text(&name) {
                 Some(t) => {
                     print!("{t}");
@@ -277,6 +475,10 @@ fn main() -> ExitCode {
         Err(CliError::Failed(m)) => {
             eprintln!("error: {m}");
             ExitCode::from(1)
+        }
+        Err(CliError::Interrupted(m)) => {
+            eprintln!("{m}");
+            ExitCode::from(130)
         }
     }
 }

@@ -63,7 +63,7 @@ pub fn tracking<const N: usize>(
         };
         acc.record(t, &ex, &ex, &eq, &r.tau);
     }
-    let m = acc.finish(None);
+    let m = acc.finish(f64::INFINITY).unwrap_or_default();
     TrackingReport {
         samples: m.samples,
         record_rate_hz: rate_hz as f64 / record_every.max(1) as f64,

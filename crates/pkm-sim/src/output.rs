@@ -1,21 +1,26 @@
-//! Run directories and their files: `summary.json`, `tables.md`, `report.md`, the series CSV
-//! files (written by the runs) and the plots. Every file is written to a temporary name and
-//! renamed, so a reader never sees half a file; an existing non-empty run directory is refused.
+//! Run directories and their files: `summary.json`, `timing.json`, `tables.md`, `report.md`,
+//! `scenario.toml`, the series CSV files (written by the runs) and the plots.
+//!
+//! * Every file is written to a temporary name and renamed, so a reader never sees half a
+//!   file; a failed write removes its temporary file and is reported with the OS error in
+//!   words, while the other files are still written.
+//! * A run directory is claimed atomically ([`claim_run_dir`]): a fresh directory, or an
+//!   existing empty one, on which a claim file is created exclusively; two runs into the same
+//!   directory cannot both claim it, and an existing non-empty directory is refused.
+//! * `scenario.toml` is the resolved, self-contained scenario (robot files inlined, CSV
+//!   trajectories as samples): `pkm simulate RUN_DIR/scenario.toml` reproduces `summary.json`
+//!   bit for bit from any working directory. Wall-clock figures are kept apart, in
+//!   `timing.json`, so that `summary.json` depends only on the scenario.
 
-use std::path::Path;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 
 use serde_json::json;
 
 use crate::experiment::ScenarioReport;
 use crate::plots;
 use crate::run::SimError;
-
-fn io(path: &Path, e: std::io::Error) -> SimError {
-    SimError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    }
-}
+use crate::scenario::io_words;
 
 /// A file-name-safe version of a label.
 pub fn slug(label: &str) -> String {
@@ -35,32 +40,136 @@ pub fn slug(label: &str) -> String {
         .join("-")
 }
 
-/// Creates a fresh run directory; refuses one that exists and is not empty.
-pub fn create_run_dir(dir: &Path) -> Result<(), SimError> {
-    if dir.exists() {
-        let non_empty = std::fs::read_dir(dir).map_err(|e| io(dir, e))?.next().is_some();
-        if non_empty {
-            return Err(SimError::Io {
-                path: dir.display().to_string(),
-                message: "the run directory exists and is not empty; choose another --out (runs are never overwritten)"
-                    .into(),
-            });
+/// The name of the claim file inside a run directory being written.
+pub const CLAIM_FILE: &str = ".pkm-run-in-progress";
+
+/// A claimed run directory; the claim file is removed when this is dropped (the directory
+/// then holds the finished run and is refused by later claims, being non-empty).
+#[derive(Debug)]
+pub struct RunDirClaim {
+    file: PathBuf,
+}
+
+impl Drop for RunDirClaim {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.file);
+    }
+}
+
+fn options_err(dir: &Path, what: &str) -> SimError {
+    SimError::Options(format!("{}: {what}", dir.display()))
+}
+
+/// Claims `dir` for a run: creates it (and its parents) if needed, refuses it if it holds
+/// anything, and creates the claim file exclusively, so that of two runs given the same
+/// directory only one proceeds.
+pub fn claim_run_dir(dir: &Path) -> Result<RunDirClaim, SimError> {
+    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .map_err(|e| options_err(parent, &format!("cannot create: {}", io_words(&e))))?;
+    }
+    match std::fs::create_dir(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            if !dir.is_dir() {
+                return Err(options_err(dir, "exists and is not a directory"));
+            }
+            let entries: Vec<_> = std::fs::read_dir(dir)
+                .map_err(|e| options_err(dir, &io_words(&e)))?
+                .filter_map(|e| e.ok())
+                .collect();
+            if entries.iter().any(|e| e.file_name() == CLAIM_FILE) {
+                return Err(options_err(
+                    dir,
+                    "another run is writing into this directory; choose another --out",
+                ));
+            }
+            if !entries.is_empty() {
+                return Err(options_err(
+                    dir,
+                    "the run directory exists and is not empty; choose another --out (runs are never overwritten)",
+                ));
+            }
+        }
+        Err(e) => return Err(options_err(dir, &format!("cannot create: {}", io_words(&e)))),
+    }
+    let file = dir.join(CLAIM_FILE);
+    match std::fs::OpenOptions::new().write(true).create_new(true).open(&file) {
+        Ok(mut f) => {
+            let _ = writeln!(f, "pid {}", std::process::id());
+            Ok(RunDirClaim { file })
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(options_err(
+            dir,
+            "another run is writing into this directory; choose another --out",
+        )),
+        Err(e) => Err(options_err(dir, &format!("cannot write into it: {}", io_words(&e)))),
+    }
+}
+
+/// `YYYYMMDD-HHMMSS` (UTC) of a Unix time.
+pub fn utc_stamp(unix_s: u64) -> String {
+    let days = (unix_s / 86_400) as i64;
+    let rem = unix_s % 86_400;
+    // civil date from days since 1970-01-01 (proleptic Gregorian calendar)
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        (rem / 60) % 60,
+        rem % 60
+    )
+}
+
+/// A run directory under `parent` named `STEM-YYYYMMDD-HHMMSS` (UTC), with `-2`, `-3`, …
+/// appended when that name is taken, so that a default output directory never collides.
+/// The directory is created empty (a claim with [`claim_run_dir`] follows).
+pub fn new_run_dir(parent: &Path, stem: &str) -> Result<PathBuf, SimError> {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let base = format!("{stem}-{}", utc_stamp(now));
+    std::fs::create_dir_all(parent).map_err(|e| options_err(parent, &format!("cannot create: {}", io_words(&e))))?;
+    for n in 1..10_000 {
+        let name = if n == 1 { base.clone() } else { format!("{base}-{n}") };
+        let dir = parent.join(name);
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(options_err(&dir, &format!("cannot create: {}", io_words(&e)))),
         }
     }
-    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))
+    Err(options_err(parent, "no free run directory name"))
 }
 
 /// Writes `bytes` to `path` atomically (temporary file in the same directory, then rename).
+/// On failure the temporary file is removed and the error is the OS error in words.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SimError> {
     let tmp = path.with_extension(format!(
         "{}.tmp",
         path.extension().and_then(|e| e.to_str()).unwrap_or("out")
     ));
-    std::fs::write(&tmp, bytes).map_err(|e| io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io(path, e))
+    let r = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
+    r.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        SimError::Write {
+            failures: vec![(path.display().to_string(), io_words(&e))],
+            kept: Vec::new(),
+        }
+    })
 }
 
-/// The summary of one scenario as JSON.
+/// The summary of one scenario as JSON: the results only, no wall-clock figure (those are in
+/// [`timing_json`]), so that a rerun of the same scenario gives the same bytes.
 pub fn summary_json(rep: &ScenarioReport) -> serde_json::Value {
     let runs: Vec<serde_json::Value> = rep
         .results
@@ -70,14 +179,17 @@ pub fn summary_json(rep: &ScenarioReport) -> serde_json::Value {
                 "label": r.label,
                 "controller": r.law,
                 "status": r.status,
+                "status_text": r.status.describe(),
                 "partial": !r.status.is_completed(),
                 "steps": r.steps,
-                "wall_time_s": r.wall_s,
-                "speed_limit_violations": r.speed_violations.0,
-                "first_speed_limit_violation_s": r.speed_violations.1,
+                "t_end_s": r.t_end,
                 "metrics": r.metrics,
                 "steady_metrics": r.steady,
+                "estimates": r.estimates,
+                "saturation": r.saturation,
+                "warnings": r.saturation.warnings(),
                 "series": r.series.as_ref().and_then(|p| p.file_name()).map(|f| f.to_string_lossy().to_string()),
+                "series_error": r.series_error,
             })
         })
         .collect();
@@ -85,25 +197,64 @@ pub fn summary_json(rep: &ScenarioReport) -> serde_json::Value {
         "pkm_version": env!("CARGO_PKG_VERSION"),
         "scenario": rep.scenario.name,
         "scenario_hash": rep.scenario.hash(),
-        "resolved_scenario": rep.scenario,
+        "paper": rep.scenario.paper,
+        "duration_s": rep.scenario.duration,
+        "plant_theta": rep.plant_theta,
         "all_completed": rep.all_completed(),
+        "interrupted": rep.interrupted(),
+        "resolved_scenario": rep.scenario,
         "runs": runs,
     })
 }
 
-/// Writes summary, tables, plots and report of a scenario into its directory.
-pub fn write_scenario_outputs(rep: &ScenarioReport) -> Result<(), SimError> {
+/// Wall-clock figures of a scenario's runs (they vary from run to run, unlike the summary).
+pub fn timing_json(rep: &ScenarioReport) -> serde_json::Value {
+    let runs: Vec<serde_json::Value> = rep
+        .results
+        .iter()
+        .map(|r| {
+            json!({
+                "label": r.label,
+                "steps": r.steps,
+                "wall_time_s": r.wall_s,
+                "simulated_s": r.t_end,
+                "real_time_factor": if r.wall_s > 0.0 { r.t_end / r.wall_s } else { 0.0 },
+            })
+        })
+        .collect();
+    json!({ "scenario": rep.scenario.name, "runs": runs })
+}
+
+/// Writes summary, timing, tables, scenario, plots and report of a scenario into its
+/// directory. Returns the files that could not be written (path, OS error in words); every
+/// other file is written regardless.
+pub fn write_scenario_outputs(rep: &ScenarioReport) -> Vec<(String, String)> {
     let dir = &rep.dir;
-    let summary = serde_json::to_string_pretty(&summary_json(rep)).map_err(|e| SimError::Other(e.to_string()))?;
-    write_atomic(&dir.join("summary.json"), summary.as_bytes())?;
-    let tables = rep.tables_markdown();
-    write_atomic(&dir.join("tables.md"), tables.as_bytes())?;
-    write_atomic(&dir.join("scenario.toml"), rep.scenario.to_toml().as_bytes())?;
-    let figures = if rep.scenario.outputs.plots {
-        plots::draw_all(rep)?
-    } else {
-        Vec::new()
+    let mut failures: Vec<(String, String)> = Vec::new();
+    let note = |failures: &mut Vec<(String, String)>, r: Result<(), SimError>| {
+        if let Err(SimError::Write { failures: f, .. }) = r {
+            failures.extend(f);
+        }
     };
+    let summary = serde_json::to_string_pretty(&summary_json(rep)).expect("a summary always serializes");
+    note(
+        &mut failures,
+        write_atomic(&dir.join("summary.json"), summary.as_bytes()),
+    );
+    let timing = serde_json::to_string_pretty(&timing_json(rep)).expect("timing always serializes");
+    note(&mut failures, write_atomic(&dir.join("timing.json"), timing.as_bytes()));
+    let tables = rep.tables_markdown();
+    note(&mut failures, write_atomic(&dir.join("tables.md"), tables.as_bytes()));
+    note(
+        &mut failures,
+        write_atomic(&dir.join("scenario.toml"), rep.scenario.to_toml().as_bytes()),
+    );
+    let (figures, plot_failures) = if rep.scenario.outputs.plots {
+        plots::draw_all(rep)
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    failures.extend(plot_failures);
     let mut md = String::new();
     md.push_str(&format!(
         "# pkm run report: {}\n\n{}\n\n",
@@ -122,23 +273,90 @@ pub fn write_scenario_outputs(rep: &ScenarioReport) -> Result<(), SimError> {
     for r in &rep.results {
         if !r.status.is_completed() {
             md.push_str(&format!(
-                "- **{}**: {} (its series file is marked partial)\n",
+                "- **{}**: {}{}\n",
                 r.label,
-                r.status.describe()
-            ));
-        }
-        if r.speed_violations.0 > 0 {
-            md.push_str(&format!(
-                "- {}: joint speed above the actuator limit on {} samples (first at t = {:.3} s)\n",
-                r.label,
-                r.speed_violations.0,
-                r.speed_violations.1.unwrap_or(0.0)
+                r.status.describe(),
+                if r.series.is_some() {
+                    " (its series file is marked partial)"
+                } else {
+                    ""
+                }
             ));
         }
     }
     md.push_str("\n## Figures\n\n");
+    if figures.is_empty() && rep.scenario.outputs.plots {
+        md.push_str("No figure could be drawn (see the errors the command printed).\n\n");
+    }
     for (title, file) in &figures {
         md.push_str(&format!("### {title}\n\n![{title}]({file})\n\n"));
     }
-    write_atomic(&dir.join("report.md"), md.as_bytes())
+    note(&mut failures, write_atomic(&dir.join("report.md"), md.as_bytes()));
+    failures
+}
+
+/// The files in `dir` (names, sorted): what a failed write kept.
+pub fn kept_files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().to_string())
+                .filter(|n| n != CLAIM_FILE && !n.ends_with(".tmp"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// Estimated sizes of the files a scenario's run writes.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct OutputEstimate {
+    /// `(file name, estimated bytes)`.
+    pub files: Vec<(String, u64)>,
+    /// Sum of the estimates (bytes).
+    pub total_bytes: u64,
+}
+
+/// Average bytes per CSV value (shortest round-trip decimals plus the separator), measured on
+/// the paper scenarios' series: 17.9-20.8.
+const CSV_BYTES_PER_VALUE: f64 = 21.0;
+/// A report's plots, summary and tables, measured on the paper scenarios: about 5 MB.
+const REPORT_BYTES: u64 = 5_000_000;
+/// Above this, `pkm simulate` warns before writing: 2 GB.
+pub const LARGE_OUTPUT_BYTES: u64 = 2_000_000_000;
+
+/// What a scenario's run will write: the series CSV per controller (at the record rate, or
+/// the control rate with `outputs.full_rate`) and the report files.
+pub fn estimate_outputs(sc: &crate::scenario::Scenario, dof: usize) -> OutputEstimate {
+    let mut files = Vec::new();
+    if sc.outputs.csv {
+        let every = if sc.outputs.full_rate { 1 } else { sc.record_every() };
+        let rows = (sc.steps() as u64).div_ceil(every as u64) + 1;
+        for (label, c) in &sc.controllers {
+            let adaptive = matches!(c.law(), "adaptive-tsm" | "slotine-li");
+            let cols = 1 + 8 * dof + if adaptive { 4 } else { 0 };
+            files.push((
+                format!("series-{}.csv", slug(label)),
+                (rows as f64 * cols as f64 * CSV_BYTES_PER_VALUE) as u64,
+            ));
+        }
+    }
+    files.push(("summary.json, tables.md, report.md, plots".into(), REPORT_BYTES));
+    let total_bytes = files.iter().map(|(_, b)| b).sum();
+    OutputEstimate { files, total_bytes }
+}
+
+/// Bytes in words: "876 MB", "4.2 GB".
+pub fn human_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= 1e9 {
+        format!("{:.1} GB", b / 1e9)
+    } else if b >= 1e6 {
+        format!("{:.0} MB", b / 1e6)
+    } else if b >= 1e3 {
+        format!("{:.0} kB", b / 1e3)
+    } else {
+        format!("{b:.0} B")
+    }
 }

@@ -1,20 +1,22 @@
 //! Running a scenario: preparation (robot, plant, checked reference table), one closed-loop
 //! run per controller, and the run's outcome as data.
 
+use std::collections::VecDeque;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
 use pkm_control::{build, ControllerConfig, Reference};
-use pkm_model::{AnyRobot, Plant, Robot, Theta, Vector, PARAM_NAMES};
+use pkm_model::{AnyRobot, Plant, Robot, RobotDescription, Theta, Vector, PARAM_NAMES};
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::metrics::{EstimateSummary, Metrics, MetricsAccumulator};
 use crate::reference::{ReferenceError, ReferenceTable};
 use crate::robot::SimRobot;
-use crate::scenario::{Scenario, TrajectoryConfig};
-use crate::trajectory::{parse_csv, PickAndPlace, Trajectory, Waypoints, T2};
+use crate::scenario::{RobotSpec, Scenario, TrajectoryConfig};
+use crate::trajectory::{parse_csv, PickAndPlace, Spline, Trajectory, Waypoints, T2};
 
 /// How a run ended.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -43,6 +45,13 @@ pub enum RunStatus {
         /// Cause.
         cause: String,
     },
+    /// Stopped on request (Ctrl-C, SIGTERM, or the caller's stop flag) at time `t`.
+    Interrupted {
+        /// Time (s).
+        t: f64,
+    },
+    /// The stop request came before the run started: nothing ran.
+    NotStarted,
 }
 
 impl RunStatus {
@@ -62,16 +71,39 @@ impl RunStatus {
             RunStatus::ControllerError { t, cause } => {
                 format!("controller error at t = {t:.4} s: {cause}")
             }
+            RunStatus::Interrupted { t } => format!("interrupted at t = {t:.4} s"),
+            RunStatus::NotStarted => "not started (interrupted before it began)".into(),
         }
+    }
+
+    /// A short form for a table cell: "diverged at t = 0.0400 s", "interrupted at t = 3.2000 s".
+    pub fn short(&self) -> String {
+        match self {
+            RunStatus::Completed => "completed".into(),
+            RunStatus::Diverged { t, .. } => format!("diverged at t = {t:.4} s"),
+            RunStatus::PlantFailure { t, .. } => format!("plant failure at t = {t:.4} s"),
+            RunStatus::ControllerError { t, .. } => format!("controller error at t = {t:.4} s"),
+            RunStatus::Interrupted { t } => format!("interrupted at t = {t:.4} s"),
+            RunStatus::NotStarted => "not started (interrupted)".into(),
+        }
+    }
+
+    /// True for [`RunStatus::Interrupted`] and [`RunStatus::NotStarted`].
+    pub fn is_interrupted(&self) -> bool {
+        matches!(self, RunStatus::Interrupted { .. } | RunStatus::NotStarted)
     }
 }
 
-/// Errors before any run starts.
+/// Errors of a scenario run. [`SimError::is_input`] tells bad input (exit code 2: nothing ran)
+/// from a failure while running or writing (exit code 1).
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// The robot could not be loaded.
     #[error("robot: {0}")]
     Robot(#[from] pkm_model::ModelError),
+    /// A scenario value is invalid (with file, line and key when known).
+    #[error(transparent)]
+    Scenario(#[from] crate::scenario::ScenarioError),
     /// A controller's gains are invalid.
     #[error("controller `{label}`: {source}")]
     Controller {
@@ -86,21 +118,142 @@ pub enum SimError {
     /// The trajectory definition is unusable.
     #[error("trajectory: {0}")]
     Trajectory(String),
-    /// I/O.
+    /// A run option is invalid (`--controller`, `--duration`, an output directory).
+    #[error("{0}")]
+    Options(String),
+    /// A file could not be read (input) — a missing CSV trajectory, an unreadable robot file.
     #[error("{path}: {message}")]
-    Io {
+    Read {
         /// Path.
         path: String,
-        /// Message.
+        /// The OS error, in words.
         message: String,
     },
-    /// Other.
-    #[error("{0}")]
-    Other(String),
+    /// Writing results failed (disk full, permission lost): the runs happened, some files were
+    /// not written. `kept` lists what is on disk and readable.
+    #[error("{}", describe_write_failure(failures, kept))]
+    Write {
+        /// `(path, OS error in words)` for every failed write.
+        failures: Vec<(String, String)>,
+        /// Files written and readable.
+        kept: Vec<String>,
+    },
 }
 
-/// Signals kept in memory for the plots (small: zoom window at the record rate, the rest at
-/// 100 Hz).
+fn describe_write_failure(failures: &[(String, String)], kept: &[String]) -> String {
+    let f: Vec<String> = failures.iter().map(|(p, m)| format!("{p}: {m}")).collect();
+    let k = if kept.is_empty() {
+        "nothing".to_string()
+    } else {
+        kept.join(", ")
+    };
+    format!("could not write {} (kept: {k})", f.join("; "))
+}
+
+impl SimError {
+    /// True for bad input (arguments, files, values): nothing was run. False for a failure
+    /// while writing results.
+    pub fn is_input(&self) -> bool {
+        !matches!(self, SimError::Write { .. })
+    }
+
+    /// A write failure of one file.
+    pub fn write(path: &Path, e: &std::io::Error) -> Self {
+        SimError::Write {
+            failures: vec![(path.display().to_string(), e.to_string())],
+            kept: Vec::new(),
+        }
+    }
+}
+
+/// A min/max envelope of signals over fixed time buckets: what a plot needs to draw a trace
+/// without aliasing (every extreme of every control step is kept, whatever the plot's width).
+/// Stored flat (`width` values per bucket) so that filling it does not allocate once its
+/// capacity is reserved.
+#[derive(Clone, Debug, Default)]
+pub struct Envelope {
+    width: usize,
+    t: Vec<f64>,
+    min: Vec<f64>,
+    max: Vec<f64>,
+    open: bool,
+}
+
+impl Envelope {
+    /// An empty envelope of `width` signals with room for `buckets` buckets.
+    pub fn with_capacity(width: usize, buckets: usize) -> Self {
+        Self {
+            width,
+            t: Vec::with_capacity(buckets),
+            min: Vec::with_capacity(buckets * width),
+            max: Vec::with_capacity(buckets * width),
+            open: false,
+        }
+    }
+
+    /// Adds a sample into the bucket that starts at `bucket_t` (a new bucket when it differs
+    /// from the current one's start).
+    #[inline]
+    pub fn push(&mut self, bucket_t: f64, v: impl Iterator<Item = f64>) {
+        let w = self.width;
+        if self.open && self.t.last() == Some(&bucket_t) {
+            let base = self.min.len() - w;
+            for (i, x) in v.take(w).enumerate() {
+                let (lo, hi) = (&mut self.min[base + i], &mut self.max[base + i]);
+                *lo = lo.min(x);
+                *hi = hi.max(x);
+            }
+        } else {
+            self.open = true;
+            self.t.push(bucket_t);
+            let before = self.min.len();
+            for x in v.take(w) {
+                self.min.push(x);
+                self.max.push(x);
+            }
+            // a short iterator still fills the bucket's row
+            while self.min.len() < before + w {
+                self.min.push(f64::NAN);
+                self.max.push(f64::NAN);
+            }
+        }
+    }
+
+    /// Number of buckets.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// True if there is no bucket.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    /// Number of signals.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Start times of the buckets (s).
+    pub fn times(&self) -> &[f64] {
+        &self.t
+    }
+
+    /// `(min, max)` of signal `j` over bucket `b`.
+    pub fn get(&self, b: usize, j: usize) -> (f64, f64) {
+        (self.min[b * self.width + j], self.max[b * self.width + j])
+    }
+
+    /// Signal `j` as `(t, min, max)` columns.
+    pub fn signal(&self, j: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let lo = (0..self.len()).map(|b| self.get(b, j).0).collect();
+        let hi = (0..self.len()).map(|b| self.get(b, j).1).collect();
+        (self.t.clone(), lo, hi)
+    }
+}
+
+/// Signals kept in memory for the plots: the zoom window at the record rate, the whole run as
+/// 10 ms min/max envelopes.
 #[derive(Clone, Debug, Default)]
 pub struct PlotData {
     /// Times of the zoomed samples.
@@ -109,12 +262,55 @@ pub struct PlotData {
     pub zoom_ex: Vec<Vec<f64>>,
     /// Torques in the zoom window (N·m).
     pub zoom_tau: Vec<Vec<f64>>,
-    /// Times of the 100 Hz samples.
-    pub slow_t: Vec<f64>,
-    /// Joint errors at 100 Hz (deg).
-    pub slow_eq: Vec<Vec<f64>>,
-    /// Estimates at 100 Hz (adaptive laws).
-    pub slow_theta: Vec<Vec<f64>>,
+    /// `Some([a, b])` when the run ended before the end of the configured zoom window: the
+    /// zoomed samples are then the last `b − a` seconds of the run instead.
+    pub zoom_fallback: Option<[f64; 2]>,
+    /// Joint errors (deg), every control step, as 10 ms envelopes.
+    pub slow_eq: Envelope,
+    /// Estimates Θ̂ (adaptive laws), every control step, as 10 ms envelopes.
+    pub slow_theta: Envelope,
+}
+
+/// How often the commands hit the actuators' limits over a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Saturation {
+    /// Control steps with at least one joint's command beyond the torque limit.
+    pub torque_steps: u64,
+    /// `torque_steps` over the steps run.
+    pub torque_share: f64,
+    /// First time (s) a command was beyond the torque limit.
+    pub torque_first_s: Option<f64>,
+    /// Control periods with at least one joint faster than the speed limit.
+    pub speed_steps: u64,
+    /// `speed_steps` over the steps run.
+    pub speed_share: f64,
+    /// First time (s) the speed limit was exceeded.
+    pub speed_first_s: Option<f64>,
+}
+
+/// A share of saturated samples above which the reports warn: 1 %.
+pub const SATURATION_WARNING: f64 = 0.01;
+
+impl Saturation {
+    /// Warnings for shares above [`SATURATION_WARNING`], in words.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        if self.torque_share > SATURATION_WARNING {
+            w.push(format!(
+                "commands at the torque limit on {:.1} % of the steps (first at t = {:.4} s)",
+                100.0 * self.torque_share,
+                self.torque_first_s.unwrap_or(0.0)
+            ));
+        }
+        if self.speed_share > SATURATION_WARNING {
+            w.push(format!(
+                "joint speed above the actuator limit on {:.1} % of the steps (first at t = {:.4} s)",
+                100.0 * self.speed_share,
+                self.speed_first_s.unwrap_or(0.0)
+            ));
+        }
+        w
+    }
 }
 
 /// The result of one controller's run.
@@ -126,20 +322,29 @@ pub struct RunResult {
     pub law: String,
     /// Outcome.
     pub status: RunStatus,
-    /// Metrics (over what ran).
-    pub metrics: Metrics,
-    /// The same metrics over the scenario's steady window, if it has one.
+    /// Metrics over the scenario's metric window (default the whole run), over the part of it
+    /// the run covered (see [`Metrics::span`]); `None` if no sample was recorded in it.
+    pub metrics: Option<Metrics>,
+    /// The same metrics over the scenario's steady window, if it has one and the run recorded
+    /// samples in it.
     pub steady: Option<Metrics>,
+    /// How the adaptive estimates converged (adaptive laws).
+    pub estimates: Option<EstimateSummary>,
     /// Control steps done.
     pub steps: u64,
+    /// Simulated time reached (s): `steps × T_s`.
+    pub t_end: f64,
     /// Wall-clock time of the run loop (s).
     pub wall_s: f64,
-    /// Samples with a joint over the speed limit, and the first time.
-    pub speed_violations: (u64, Option<f64>),
+    /// Torque and speed limit shares.
+    pub saturation: Saturation,
     /// Plot signals.
     pub plots: PlotData,
     /// Time series file written, if any.
     pub series: Option<PathBuf>,
+    /// Why the time series file could not be written completely (the OS error in words, and
+    /// what was kept), if it failed.
+    pub series_error: Option<String>,
 }
 
 /// Everything a run needs, shared by all controllers of a scenario.
@@ -154,25 +359,36 @@ pub struct Prepared<const N: usize> {
     pub plant_unloaded: Option<Plant<N>>,
     /// The scenario.
     pub scenario: Scenario,
+    /// The trajectory's period (s), if it is periodic.
+    pub period: Option<f64>,
+    /// Times (s) at which the payload is picked (`true`) or dropped (`false`).
+    pub payload_events: Vec<(f64, bool)>,
 }
+
+/// How often the run loop looks at the stop flag (control steps): every 0.1 s of simulated
+/// time at 10 kHz, about a millisecond of wall time.
+const STOP_CHECK_EVERY: usize = 1000;
 
 /// Resolves a path relative to the scenario's directory.
 pub fn resolve(base: Option<&Path>, p: &str) -> PathBuf {
-    let pb = PathBuf::from(p);
-    match base {
-        Some(b) if pb.is_relative() => b.join(pb),
-        _ => pb,
-    }
+    crate::scenario::resolve_path(base, p)
 }
 
-/// Loads the scenario's robot.
+/// Loads the scenario's robot: a built-in, an inline description, or a robot file (relative
+/// to the scenario's directory).
 pub fn load_robot(sc: &Scenario, base: Option<&Path>) -> Result<AnyRobot, SimError> {
-    let spec = if pkm_model::RobotDescription::builtin(&sc.robot).is_some() {
-        sc.robot.clone()
-    } else {
-        resolve(base, &sc.robot).display().to_string()
+    let desc = match &sc.robot {
+        RobotSpec::Inline(d) => (**d).clone(),
+        RobotSpec::Named(name) => match RobotDescription::builtin(name) {
+            Some(d) => d,
+            None => match sc.resolved(base)?.robot {
+                RobotSpec::Inline(d) => *d,
+                RobotSpec::Named(_) => unreachable!("resolved() inlines robot files"),
+            },
+        },
     };
-    Ok(AnyRobot::load(&spec)?)
+    let origin = sc.robot.to_string();
+    Ok(AnyRobot::from_description(desc).map_err(|e| e.in_file(&origin))?)
 }
 
 fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Result<Box<dyn Trajectory<N>>, SimError> {
@@ -211,21 +427,16 @@ fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Resul
             ..PickAndPlace::default()
         }),
         TrajectoryConfig::Waypoints { times, poses } => {
-            let mut ps = Vec::new();
-            for (i, p) in poses.iter().enumerate() {
-                if p.len() != N {
-                    return Err(SimError::Trajectory(format!(
-                        "trajectory.poses[{i}] has {} values, the robot needs {N}",
-                        p.len()
-                    )));
-                }
-                ps.push(Vector::<N>::from_column_slice(p));
-            }
+            let ps = poses.iter().map(|p| Vector::<N>::from_column_slice(p)).collect();
             Box::new(Waypoints::new(times.clone(), ps).map_err(|e| SimError::Trajectory(e.to_string()))?)
+        }
+        TrajectoryConfig::Spline { times, poses } => {
+            let ps = poses.iter().map(|p| Vector::<N>::from_column_slice(p)).collect();
+            Box::new(Spline::new(times.clone(), ps).map_err(|e| SimError::Trajectory(e.to_string()))?)
         }
         TrajectoryConfig::Csv { path } => {
             let p = resolve(base, path);
-            let text = std::fs::read_to_string(&p).map_err(|e| SimError::Io {
+            let text = std::fs::read_to_string(&p).map_err(|e| SimError::Read {
                 path: p.display().to_string(),
                 message: e.to_string(),
             })?;
@@ -239,11 +450,9 @@ impl<const N: usize> Prepared<N> {
     pub fn new(robot: Robot<N>, sc: &Scenario, base: Option<&Path>) -> Result<Self, SimError> {
         let ts = 1.0 / sc.control_rate;
         for (label, c) in &sc.controllers {
-            build(c, &robot, ts).map_err(|source| SimError::Controller {
-                label: label.clone(),
-                source,
-            })?;
+            build(c, &robot, ts).map_err(|source| sc.controller_error(label, source))?;
         }
+        sc.validate_for_dof(N)?;
         let model = sc.plant.model();
         let plant = Plant::new(&robot, &model)?;
         let traj = build_trajectory::<N>(sc, base)?;
@@ -256,19 +465,31 @@ impl<const N: usize> Prepared<N> {
         };
         let mut checks = sc.checks;
         checks.torque_limit = checks.torque_limit.min(sc.actuators.torque_limit);
-        let table = ReferenceTable::build(&robot, traj.as_ref(), ts, sc.steps().max(1), &checks)?;
+        let steps = sc.steps().max(1);
+        let table = ReferenceTable::build(&robot, traj.as_ref(), ts, steps, &checks)?;
+        let mut payload_events = Vec::new();
+        if plant_unloaded.is_some() {
+            let mut prev = table.sample(0).carrying;
+            for k in 1..steps {
+                let c = table.sample(k).carrying;
+                if c != prev {
+                    payload_events.push((k as f64 * ts, c));
+                    prev = c;
+                }
+            }
+        }
         Ok(Self {
             robot,
             table: Arc::new(table),
             plant,
             plant_unloaded,
             scenario: sc.clone(),
+            period: traj.periodicity().map(|(_, p)| p),
+            payload_events,
         })
     }
 
-    /// Runs one controller. `series` is the CSV path to write (atomically: a `.tmp` file renamed
-    /// at the end; a run that does not complete is renamed to `*.partial.csv`). `progress`
-    /// receives the number of steps done, every 10,000 steps.
+    /// Runs one controller (see [`Prepared::run_until`]), never interrupted.
     pub fn run(
         &self,
         label: &str,
@@ -276,13 +497,43 @@ impl<const N: usize> Prepared<N> {
         series: Option<&Path>,
         progress: &(dyn Fn(u64) + Sync),
     ) -> Result<RunResult, SimError> {
+        self.run_until(label, config, series, progress, None)
+    }
+
+    /// Runs one controller. `series` is the CSV path to write (atomically: a `.tmp` file renamed
+    /// at the end; a run that does not complete is renamed to `*.partial.csv`). `progress`
+    /// receives the number of steps done, every 10,000 steps. When `stop` becomes true the run
+    /// ends within [`STOP_CHECK_EVERY`] steps with [`RunStatus::Interrupted`], and everything it
+    /// recorded so far is kept.
+    pub fn run_until(
+        &self,
+        label: &str,
+        config: &ControllerConfig,
+        series: Option<&Path>,
+        progress: &(dyn Fn(u64) + Sync),
+        stop: Option<&AtomicBool>,
+    ) -> Result<RunResult, SimError> {
         let sc = &self.scenario;
         let ts = 1.0 / sc.control_rate;
         let steps = sc.steps();
-        let mut ctrl = build(config, &self.robot, ts).map_err(|source| SimError::Controller {
-            label: label.to_string(),
-            source,
-        })?;
+        let mut ctrl = build(config, &self.robot, ts).map_err(|source| sc.controller_error(label, source))?;
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            return Ok(RunResult {
+                label: label.to_string(),
+                law: config.law().to_string(),
+                status: RunStatus::NotStarted,
+                metrics: None,
+                steady: None,
+                estimates: None,
+                steps: 0,
+                t_end: 0.0,
+                wall_s: 0.0,
+                saturation: Saturation::default(),
+                plots: PlotData::default(),
+                series: None,
+                series_error: None,
+            });
+        }
         let r0 = self.table.sample(0);
         let mut sim = SimRobot::new(
             self.plant.clone(),
@@ -303,25 +554,43 @@ impl<const N: usize> Prepared<N> {
             .steady_window
             .map(|[a, b]| MetricsAccumulator::<N>::new((a, b)));
         let rec_every = ((sc.control_rate / sc.metrics.record_rate).round() as usize).max(1);
-        let slow_every = ((sc.control_rate / 100.0).round() as usize).max(1);
+        let bucket_every = ((sc.control_rate / 100.0).round() as usize).max(1);
         let log_every = if sc.outputs.full_rate { 1 } else { rec_every };
         let adaptive = ctrl.estimates().is_some();
-        let mut writer = match series {
-            Some(p) if sc.outputs.csv => Some(SeriesWriter::create(p, csv_header::<N>(adaptive))?),
-            _ => None,
+        let mut writer = None;
+        let mut series_error = None;
+        if let Some(p) = series.filter(|_| sc.outputs.csv) {
+            match SeriesWriter::create(p, csv_header::<N>(adaptive)) {
+                Ok(w) => writer = Some(w),
+                Err(e) => series_error = Some(e),
+            }
+        }
+        let buckets = steps / bucket_every + 2;
+        let mut plots = PlotData {
+            slow_eq: Envelope::with_capacity(N, buckets),
+            slow_theta: Envelope::with_capacity(if adaptive { 4 } else { 0 }, if adaptive { buckets } else { 0 }),
+            ..PlotData::default()
         };
-        let mut plots = PlotData::default();
+        let (z0, z1) = (sc.outputs.zoom[0], sc.outputs.zoom[1]);
+        // the last (z1 − z0) seconds, for a run that ends before the zoom window does
+        let ring_len = (((z1 - z0) * sc.metrics.record_rate).ceil() as usize + 1).min(1 << 22);
+        let mut ring: VecDeque<(f64, Vector<N>, Vector<N>)> = VecDeque::with_capacity(ring_len);
         let mut theta_t: Vec<f64> = Vec::new();
         let mut theta_h: Vec<Theta> = Vec::new();
         let mut x_meas_guess = r0.x;
         let mut torque = Vector::<N>::zeros();
         let mut status = RunStatus::Completed;
-        let (z0, z1) = (sc.outputs.zoom[0], sc.outputs.zoom[1]);
         let div = sc.metrics.divergence_joint_error;
+        let torque_limit = sc.actuators.torque_limit;
+        let mut sat = Saturation::default();
         let start = Instant::now();
         let mut k = 0usize;
         while k < steps {
             let t = k as f64 * ts;
+            if k.is_multiple_of(STOP_CHECK_EVERY) && stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+                status = RunStatus::Interrupted { t };
+                break;
+            }
             let rs = self.table.sample(k);
             let reference = Reference {
                 q: rs.q,
@@ -339,6 +608,10 @@ impl<const N: usize> Prepared<N> {
                 };
                 break;
             }
+            if torque.iter().any(|v| v.abs() > torque_limit) {
+                sat.torque_steps += 1;
+                sat.torque_first_s.get_or_insert(t);
+            }
             let applied = sim.command(&torque);
             acc.control_step(t, &applied);
             if let Some(s) = steady.as_mut() {
@@ -352,6 +625,13 @@ impl<const N: usize> Prepared<N> {
                     cause: format!("joint {} error {:.4} rad exceeds {div} rad", j + 1, eq_true[j]),
                 };
                 break;
+            }
+            let eq = meas.q - rs.q;
+            let bucket_t = (k - k % bucket_every) as f64 * ts;
+            plots.slow_eq.push(bucket_t, eq.iter().map(|v| v.to_degrees()));
+            let theta = ctrl.estimates();
+            if let Some(th) = &theta {
+                plots.slow_theta.push(bucket_t, th.iter().copied());
             }
             let record = k.is_multiple_of(rec_every);
             let log = writer.is_some() && k.is_multiple_of(log_every);
@@ -370,36 +650,29 @@ impl<const N: usize> Prepared<N> {
                 let ex = xm - rs.x;
                 let xt = sim.true_pose();
                 let ext = xt - rs.x;
-                let eq = meas.q - rs.q;
                 if record {
                     acc.record(t, &ex, &ext, &eq, &applied);
                     if let Some(s) = steady.as_mut() {
                         s.record(t, &ex, &ext, &eq, &applied);
                     }
+                    let ex_disp = Vector::<N>::from_fn(|i, _| if i < 3 { ex[i] * 1e3 } else { ex[i].to_degrees() });
                     if t >= z0 - 1e-12 && t <= z1 + 1e-12 {
                         plots.zoom_t.push(t);
-                        plots.zoom_ex.push(
-                            (0..N)
-                                .map(|i| if i < 3 { ex[i] * 1e3 } else { ex[i].to_degrees() })
-                                .collect(),
-                        );
+                        plots.zoom_ex.push(ex_disp.iter().copied().collect());
                         plots.zoom_tau.push(applied.iter().copied().collect());
+                    } else if t < z0 {
+                        if ring.len() == ring_len {
+                            ring.pop_front();
+                        }
+                        ring.push_back((t, ex_disp, applied));
                     }
-                    if let Some(th) = ctrl.estimates() {
+                    if let Some(th) = theta {
                         theta_t.push(t);
                         theta_h.push(th);
                     }
                 }
-                if k.is_multiple_of(slow_every) {
-                    plots.slow_t.push(t);
-                    plots.slow_eq.push(eq.iter().map(|v| v.to_degrees()).collect());
-                    if let Some(th) = ctrl.estimates() {
-                        plots.slow_theta.push(th.iter().copied().collect());
-                    }
-                }
                 if log {
                     if let Some(w) = writer.as_mut() {
-                        let theta = ctrl.estimates();
                         let sv = ctrl.sliding_variable();
                         w.row(|row| {
                             row.push(t);
@@ -431,27 +704,68 @@ impl<const N: usize> Prepared<N> {
         }
         progress(k as u64);
         let wall_s = start.elapsed().as_secs_f64();
-        let adapted = adapted_mask(config);
-        let metrics = acc.finish(if adaptive {
-            Some((&theta_t, &theta_h, adapted))
+        let t_end = k as f64 * ts;
+        // the zoom window was not reached to its end: show the last seconds of the run instead
+        if t_end < z1 - ts {
+            let mut last: Vec<(f64, Vec<f64>, Vec<f64>)> = ring
+                .into_iter()
+                .map(|(t, e, a)| (t, e.iter().copied().collect(), a.iter().copied().collect()))
+                .collect();
+            last.extend(
+                plots
+                    .zoom_t
+                    .drain(..)
+                    .zip(plots.zoom_ex.drain(..).zip(plots.zoom_tau.drain(..)))
+                    .map(|(t, (e, a))| (t, e, a)),
+            );
+            let keep_from = last.partition_point(|(t, _, _)| *t < t_end - (z1 - z0) - 1e-12);
+            for (t, e, a) in last.drain(keep_from..) {
+                plots.zoom_t.push(t);
+                plots.zoom_ex.push(e);
+                plots.zoom_tau.push(a);
+            }
+            plots.zoom_fallback = Some([(t_end - (z1 - z0)).max(0.0), t_end]);
+        }
+        let steps_done = (k as u64).max(1) as f64;
+        sat.torque_share = sat.torque_steps as f64 / steps_done;
+        sat.speed_steps = sim.speed_violations;
+        sat.speed_first_s = sim.first_speed_violation;
+        sat.speed_share = sat.speed_steps as f64 / steps_done;
+        if k == 0 {
+            sat.torque_share = 0.0;
+            sat.speed_share = 0.0;
+        }
+        let estimates = if adaptive {
+            EstimateSummary::from_history(
+                &theta_t,
+                &theta_h,
+                adapted_mask(config),
+                self.period.filter(|p| *p > 0.0).unwrap_or(1.0),
+            )
         } else {
             None
-        });
+        };
         let mut series_path = None;
         if let Some(w) = writer {
-            series_path = Some(w.finish(status.is_completed())?);
+            match w.finish(status.is_completed()) {
+                Ok(p) => series_path = Some(p),
+                Err(e) => series_error = Some(e),
+            }
         }
         Ok(RunResult {
             label: label.to_string(),
             law: config.law().to_string(),
             status,
-            metrics,
-            steady: steady.map(|s| s.finish(None)),
+            metrics: acc.finish(t_end),
+            steady: steady.and_then(|s| s.finish(t_end)),
+            estimates,
             steps: k as u64,
+            t_end,
             wall_s,
-            speed_violations: (sim.speed_violations, sim.first_speed_violation),
+            saturation: sat,
             plots,
             series: series_path,
+            series_error,
         })
     }
 }
@@ -494,7 +808,9 @@ fn csv_header<const N: usize>(adaptive: bool) -> String {
 
 /// Streams a run's series to its CSV file from a second thread: the run loop only copies
 /// numbers into a batch; formatting (ryu, shortest round-trip decimals) and writing happen on
-/// the writer thread. The file is written under a `.tmp` name and renamed at the end.
+/// the writer thread. The file is written under a `.tmp` name and renamed at the end (to
+/// `*.partial.csv` for a run that did not complete, or whose file could not be written
+/// completely); no `.tmp` file is left behind.
 struct SeriesWriter {
     tx: Option<std::sync::mpsc::SyncSender<Vec<f64>>>,
     handle: Option<std::thread::JoinHandle<std::io::Result<()>>>,
@@ -507,12 +823,9 @@ struct SeriesWriter {
 const BATCH_ROWS: usize = 2048;
 
 impl SeriesWriter {
-    fn create(path: &Path, header: String) -> Result<Self, SimError> {
+    fn create(path: &Path, header: String) -> Result<Self, String> {
         let tmp = path.with_extension("csv.tmp");
-        let f = std::fs::File::create(&tmp).map_err(|e| SimError::Io {
-            path: tmp.display().to_string(),
-            message: e.to_string(),
-        })?;
+        let f = std::fs::File::create(&tmp).map_err(|e| format!("{}: {e} (no series written)", tmp.display()))?;
         let cols = header.split(',').count();
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<f64>>(4);
         let handle = std::thread::spawn(move || -> std::io::Result<()> {
@@ -562,29 +875,41 @@ impl SeriesWriter {
         }
     }
 
-    /// Flushes, joins the writer and renames the file (`*.partial.csv` for an unfinished run).
-    fn finish(mut self, completed: bool) -> Result<PathBuf, SimError> {
+    /// Flushes, joins the writer and renames the file (`*.partial.csv` for an unfinished run
+    /// or a failed write). The error says what failed, in words, and what was kept.
+    fn finish(mut self, completed: bool) -> Result<PathBuf, String> {
         if let Some(tx) = self.tx.take() {
             let rest = std::mem::take(&mut self.batch);
             if !rest.is_empty() {
                 let _ = tx.send(rest);
             }
         }
-        let io = |p: &Path, m: String| SimError::Io {
-            path: p.display().to_string(),
-            message: m,
+        let written = match self.handle.take().map(|h| h.join()) {
+            Some(Ok(Ok(()))) | None => Ok(()),
+            Some(Ok(Err(e))) => Err(e.to_string()),
+            Some(Err(_)) => Err("the series writer thread stopped unexpectedly".to_string()),
         };
-        match self.handle.take().map(|h| h.join()) {
-            Some(Ok(Ok(()))) | None => {}
-            Some(Ok(Err(e))) => return Err(io(&self.tmp, e.to_string())),
-            Some(Err(_)) => return Err(io(&self.tmp, "the series writer thread panicked".into())),
-        }
-        let dest = if completed {
+        let dest = if completed && written.is_ok() {
             self.fin.clone()
         } else {
             self.fin.with_extension("partial.csv")
         };
-        std::fs::rename(&self.tmp, &dest).map_err(|e| io(&dest, e.to_string()))?;
-        Ok(dest)
+        let renamed = std::fs::rename(&self.tmp, &dest);
+        match (written, renamed) {
+            (Ok(()), Ok(())) => Ok(dest),
+            (Err(w), Ok(())) => Err(format!(
+                "{}: {w} (kept the rows written before the failure in {})",
+                self.fin.display(),
+                dest.display()
+            )),
+            (w, Err(r)) => {
+                let _ = std::fs::remove_file(&self.tmp);
+                Err(format!(
+                    "{}: {}{r} (no series kept)",
+                    dest.display(),
+                    w.err().map(|w| format!("{w}; then ")).unwrap_or_default()
+                ))
+            }
+        }
     }
 }

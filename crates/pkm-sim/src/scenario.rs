@@ -6,10 +6,13 @@
 //! Every table rejects unknown keys; after parsing, [`Scenario::validate`] checks values and
 //! reports the key path, which [`load_str`] turns into a line number of the file.
 
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
 use indexmap::IndexMap;
 use pkm_control::ControllerConfig;
-use pkm_model::PlantConfig;
-use serde::{Deserialize, Serialize};
+use pkm_model::{PlantConfig, RobotDescription};
+use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::reference::TrajectoryChecks;
 use crate::robot::{ActuatorConfig, DisturbanceConfig, IntegratorConfig, SensorConfig};
@@ -82,6 +85,78 @@ pub enum TrajectoryConfig {
         /// Path of the CSV file.
         path: String,
     },
+    /// Timed poses joined by a clamped cubic spline (what a CSV trajectory becomes in the
+    /// self-contained `scenario.toml` of a run directory).
+    Spline {
+        /// Times (s), from 0, increasing.
+        times: Vec<f64>,
+        /// Poses (m, rad), one per time.
+        poses: Vec<Vec<f64>>,
+    },
+}
+
+/// `[start, end]`: exactly two numbers (serde's fixed-size arrays would accept a third).
+fn pair<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+    let v = Vec::<f64>::deserialize(d)?;
+    match v[..] {
+        [a, b] => Ok([a, b]),
+        _ => Err(serde::de::Error::custom(format!(
+            "expected [start, end] (2 numbers), got {} number{}",
+            v.len(),
+            if v.len() == 1 { "" } else { "s" }
+        ))),
+    }
+}
+
+fn opt_pair<'de, D: Deserializer<'de>>(d: D) -> Result<Option<[f64; 2]>, D::Error> {
+    pair(d).map(Some)
+}
+
+/// The robot of a scenario: a built-in name (`veloce`, `delta`), the path of a robot TOML file
+/// (relative to the scenario file), or the description itself as an inline table (what a run
+/// directory's self-contained `scenario.toml` holds for a robot file).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum RobotSpec {
+    /// A built-in name or a file path.
+    Named(String),
+    /// The description itself.
+    Inline(Box<RobotDescription>),
+}
+
+impl<'de> Deserialize<'de> for RobotSpec {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = RobotSpec;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a robot name (`veloce`, `delta`), a robot file path, or an inline robot description table")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<RobotSpec, E> {
+                Ok(RobotSpec::Named(v.to_string()))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<RobotSpec, A::Error> {
+                RobotDescription::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+                    .map(|d| RobotSpec::Inline(Box::new(d)))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+impl Default for RobotSpec {
+    fn default() -> Self {
+        RobotSpec::Named("veloce".into())
+    }
+}
+
+impl std::fmt::Display for RobotSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            RobotSpec::Named(n) => f.write_str(n),
+            RobotSpec::Inline(d) => write!(f, "{} (inline description)", d.name),
+        }
+    }
 }
 
 fn d_a() -> f64 {
@@ -126,9 +201,11 @@ fn d_dwell() -> f64 {
 #[serde(default, deny_unknown_fields)]
 pub struct MetricsConfig {
     /// Window `[start, end]` (s) over which the metrics are computed; default the whole run.
+    #[serde(deserialize_with = "opt_pair", skip_serializing_if = "Option::is_none")]
     pub window: Option<[f64; 2]>,
     /// A second window for the same metrics, typically after the adaptation transient
     /// (the paper scenarios use [80, 100] s); default none.
+    #[serde(deserialize_with = "opt_pair", skip_serializing_if = "Option::is_none")]
     pub steady_window: Option<[f64; 2]>,
     /// Rate at which samples are recorded for the metrics and the logs (Hz); default 1000.
     /// The paper's E_τ magnitude (≈ 4e5 N·m over 100 s) matches 1 kHz records.
@@ -158,7 +235,10 @@ pub struct OutputConfig {
     pub full_rate: bool,
     /// Draw the plots (PNG and SVG); default true.
     pub plots: bool,
-    /// Zoom window of the error and torque plots (s); default [85, 90] (the paper's).
+    /// Zoom window of the error and torque plots (s); default [85, 90] (the paper's). A run
+    /// that ends before the window's end is shown over its last `end − start` seconds instead,
+    /// and the figure says so.
+    #[serde(deserialize_with = "pair")]
     pub zoom: [f64; 2],
 }
 
@@ -207,9 +287,14 @@ pub struct Scenario {
     /// One-line description.
     #[serde(default)]
     pub description: String,
-    /// `veloce`, `delta` or a robot TOML file (relative to the scenario file).
-    #[serde(default = "d_robot")]
-    pub robot: String,
+    /// The paper table this scenario reproduces (`"Table III"`), if any: only such scenarios
+    /// are labelled as the paper's tables, and only when run for their whole duration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paper: Option<String>,
+    /// `veloce`, `delta`, a robot TOML file (relative to the scenario file), or an inline
+    /// description table.
+    #[serde(default)]
+    pub robot: RobotSpec,
     /// Duration (s).
     pub duration: f64,
     /// Control rate (Hz); default 10000.
@@ -243,11 +328,46 @@ pub struct Scenario {
     pub outputs: OutputConfig,
     /// Controllers to compare, by label, in order.
     pub controllers: IndexMap<String, ControllerConfig>,
+    /// Where the scenario came from (for line numbers in later errors); not part of the data.
+    #[serde(skip)]
+    pub source: Source,
 }
 
-fn d_robot() -> String {
-    "veloce".into()
+/// The text a scenario was read from and its origin (a file name or `builtin:NAME`), kept so
+/// that errors found after parsing (a controller's gains, a robot-dependent length) still name
+/// the file and the line. Compares equal to any other source: it is not part of the data.
+#[derive(Clone, Default)]
+pub struct Source(Option<Arc<(String, String)>>);
+
+impl Source {
+    /// A source: `origin` (file name) and its text.
+    pub fn new(origin: &str, text: &str) -> Self {
+        Source(Some(Arc::new((origin.to_string(), text.to_string()))))
+    }
+
+    /// The origin (file name, `builtin:NAME`), or `scenario` when unknown.
+    pub fn origin(&self) -> &str {
+        self.0.as_ref().map(|s| s.0.as_str()).unwrap_or("scenario")
+    }
+
+    /// The line of a key path, when the text is known and holds it.
+    pub fn line_of(&self, path: &[&str]) -> Option<usize> {
+        self.0.as_ref().and_then(|s| locate_path(&s.1, path))
+    }
 }
+
+impl PartialEq for Source {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "Source({})", self.origin())
+    }
+}
+
 fn d_rate() -> f64 {
     10000.0
 }
@@ -255,12 +375,16 @@ fn d_rate() -> f64 {
 /// A scenario problem: file, line (when known), key, value, what is allowed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ScenarioError {
-    /// Syntax or an unknown key / wrong type (the TOML parser's message has line and column).
-    #[error("{file}: {message}")]
+    /// Syntax or an unknown key / wrong type, at a line and column of the file.
+    #[error("{file}{}: {message}", line.map(|l| format!(":{l}:{}", column.unwrap_or(1))).unwrap_or_default())]
     Parse {
         /// File.
         file: String,
-        /// Message.
+        /// 1-based line, when known.
+        line: Option<usize>,
+        /// 1-based column, when known.
+        column: Option<usize>,
+        /// Message, on one line.
         message: String,
     },
     /// A value outside what is allowed.
@@ -280,29 +404,74 @@ pub enum ScenarioError {
     /// Unknown built-in name and no such file.
     #[error("no scenario `{0}`: not a built-in ({1}) and not a readable file")]
     NotFound(String, String),
+    /// A file named by the scenario could not be read.
+    #[error("{file}{}: `{key}` = {path}: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Unreadable {
+        /// The scenario file.
+        file: String,
+        /// Line of the key.
+        line: Option<usize>,
+        /// The key (`robot`, `trajectory.path`).
+        key: String,
+        /// The path as resolved.
+        path: String,
+        /// The OS error, in words ("No such file or directory").
+        message: String,
+    },
 }
 
 /// A validation failure before it is located in a file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Invalid {
-    /// Dotted key path.
+    /// Dotted key path, for display (`controllers."Adaptive TSM".k1`).
     pub key: String,
     /// Value.
     pub value: String,
     /// Allowed.
     pub allowed: String,
+    /// The key path as segments (for locating its line); an index suffix such as `[2]` is
+    /// part of the last segment.
+    pub path: Vec<String>,
+}
+
+/// Joins key segments as a TOML dotted key, quoting those that are not bare keys.
+pub fn dotted(path: &[&str]) -> String {
+    path.iter()
+        .map(|p| {
+            let (name, index) = match p.find('[') {
+                Some(i) => (&p[..i], &p[i..]),
+                None => (*p, ""),
+            };
+            let bare = !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+            if bare {
+                format!("{name}{index}")
+            } else {
+                format!("{name:?}{index}")
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(".")
 }
 
 fn inv(key: &str, value: impl std::fmt::Display, allowed: &str) -> Invalid {
+    inv_path(&key.split('.').collect::<Vec<_>>(), value, allowed)
+}
+
+fn inv_path(path: &[&str], value: impl std::fmt::Display, allowed: &str) -> Invalid {
     Invalid {
-        key: key.into(),
+        key: dotted(path),
         value: value.to_string(),
         allowed: allowed.into(),
+        path: path.iter().map(|s| s.to_string()).collect(),
     }
 }
 
+/// The longest label slug (file-name form of a controller label) accepted: 64 characters.
+pub const MAX_LABEL_SLUG: usize = 64;
+
 impl Scenario {
-    /// Checks the values that serde's types cannot.
+    /// Checks the values that serde's types cannot (everything that does not need the robot;
+    /// see [`Scenario::validate_for_dof`] for the rest).
     pub fn validate(&self) -> Result<(), Invalid> {
         let pos = |k: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
@@ -318,6 +487,14 @@ impl Scenario {
                 Err(inv(k, v, "a finite value ≥ 0"))
             }
         };
+        let window = |k: &str, w: Option<[f64; 2]>| match w {
+            Some([a, b]) if !(a.is_finite() && b.is_finite() && a >= 0.0 && b > a) => Err(inv(
+                k,
+                format!("[{a}, {b}]"),
+                "[start, end] with 0 ≤ start < end, finite (s)",
+            )),
+            _ => Ok(()),
+        };
         pos("duration", self.duration)?;
         pos("control_rate", self.control_rate)?;
         if self.duration * self.control_rate > 1e9 {
@@ -325,6 +502,17 @@ impl Scenario {
                 "duration",
                 self.duration,
                 "at most 1e9 control steps (duration × control_rate)",
+            ));
+        }
+        if self.steps() == 0 {
+            return Err(inv(
+                "duration",
+                self.duration,
+                &format!(
+                    "at least one control period, {} s at control_rate = {} Hz",
+                    1.0 / self.control_rate,
+                    self.control_rate
+                ),
             ));
         }
         pos("sensors.counts_per_rev", self.sensors.counts_per_rev)?;
@@ -343,6 +531,10 @@ impl Scenario {
         if self.integrator.substeps == 0 || self.integrator.substeps > 1000 {
             return Err(inv("integrator.substeps", self.integrator.substeps, "1 to 1000"));
         }
+        nonneg("checks.serial_min", self.checks.serial_min)?;
+        nonneg("checks.parallel_min", self.checks.parallel_min)?;
+        pos("checks.speed_limit", self.checks.speed_limit)?;
+        pos("checks.torque_limit", self.checks.torque_limit)?;
         pos("metrics.record_rate", self.metrics.record_rate)?;
         if self.metrics.record_rate > self.control_rate {
             return Err(inv(
@@ -352,21 +544,14 @@ impl Scenario {
             ));
         }
         pos("metrics.divergence_joint_error", self.metrics.divergence_joint_error)?;
-        if let Some([a, b]) = self.metrics.window {
-            if !(a.is_finite() && b.is_finite() && a >= 0.0 && b > a) {
-                return Err(inv(
-                    "metrics.window",
-                    format!("[{a}, {b}]"),
-                    "[start, end] with 0 ≤ start < end",
-                ));
-            }
-        }
+        window("metrics.window", self.metrics.window)?;
+        window("metrics.steady_window", self.metrics.steady_window)?;
         let [z0, z1] = self.outputs.zoom;
-        if !(z0.is_finite() && z1.is_finite() && z1 > z0) {
+        if !(z0.is_finite() && z1.is_finite() && z0 >= 0.0 && z1 > z0) {
             return Err(inv(
                 "outputs.zoom",
                 format!("[{z0}, {z1}]"),
-                "[start, end] with start < end",
+                "[start, end] with 0 ≤ start < end, finite (s)",
             ));
         }
         nonneg("plant.payload.mass", self.plant.payload.mass)?;
@@ -381,25 +566,75 @@ impl Scenario {
             ("plant.disturbance.constant", &self.plant.disturbance.constant),
             ("plant.disturbance.amplitude", &self.plant.disturbance.amplitude),
         ] {
-            if v.iter().any(|x| !x.is_finite()) {
-                return Err(inv(k, format!("{v:?}"), "finite values (N·m), one per joint"));
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(inv(
+                    &format!("{k}[{}]", i + 1),
+                    v[i],
+                    "finite values (N·m), one per joint",
+                ));
             }
         }
+        nonneg("plant.disturbance.frequency_hz", self.plant.disturbance.frequency_hz)?;
         match &self.trajectory {
-            TrajectoryConfig::T2 { frequency_hz, ramp, .. } => {
+            TrajectoryConfig::T2 {
+                a,
+                b,
+                c,
+                z0,
+                alpha_amp_deg,
+                frequency_hz,
+                ramp,
+            } => {
+                for (k, v) in [
+                    ("a", a),
+                    ("b", b),
+                    ("c", c),
+                    ("z0", z0),
+                    ("alpha_amp_deg", alpha_amp_deg),
+                ] {
+                    if !v.is_finite() {
+                        return Err(inv(&format!("trajectory.{k}"), v, "a finite value"));
+                    }
+                }
                 pos("trajectory.frequency_hz", *frequency_hz)?;
                 nonneg("trajectory.ramp", *ramp)?;
             }
-            TrajectoryConfig::PickAndPlace { travel_time, dwell, .. } => {
+            TrajectoryConfig::PickAndPlace {
+                centre,
+                travel,
+                height,
+                turn_deg,
+                travel_time,
+                dwell,
+            } => {
+                if let Some(i) = centre.iter().position(|v| !v.is_finite()) {
+                    return Err(inv(
+                        &format!("trajectory.centre[{}]", i + 1),
+                        centre[i],
+                        "finite values (m)",
+                    ));
+                }
+                for (k, v) in [("travel", travel), ("height", height), ("turn_deg", turn_deg)] {
+                    if !v.is_finite() {
+                        return Err(inv(&format!("trajectory.{k}"), v, "a finite value"));
+                    }
+                }
                 pos("trajectory.travel_time", *travel_time)?;
                 nonneg("trajectory.dwell", *dwell)?;
             }
-            TrajectoryConfig::Waypoints { times, poses } => {
+            TrajectoryConfig::Waypoints { times, poses } | TrajectoryConfig::Spline { times, poses } => {
                 if times.len() != poses.len() || times.len() < 2 {
                     return Err(inv(
                         "trajectory.times",
                         format!("{} times, {} poses", times.len(), poses.len()),
                         "at least 2, one pose per time",
+                    ));
+                }
+                if let Some(i) = poses.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+                    return Err(inv(
+                        &format!("trajectory.poses[{}]", i + 1),
+                        format!("{:?}", poses[i]),
+                        "finite values (m, rad)",
                     ));
                 }
             }
@@ -408,13 +643,93 @@ impl Scenario {
         if self.controllers.is_empty() {
             return Err(inv("controllers", "none", "at least one [controllers.LABEL] table"));
         }
-        for (label, c) in &self.controllers {
-            if label.is_empty() || label.contains(['/', '\\']) {
-                return Err(inv("controllers", format!("`{label}`"), "labels without '/' or '\\'"));
+        let mut slugs: Vec<(String, &str)> = Vec::new();
+        for label in self.controllers.keys() {
+            let slug = crate::output::slug(label);
+            let path = ["controllers", label.as_str()];
+            if slug.is_empty() {
+                return Err(inv_path(
+                    &path,
+                    format!("`{label}`"),
+                    "a label with at least one letter or digit (it names the run's files)",
+                ));
             }
-            let _ = c;
+            if slug.len() > MAX_LABEL_SLUG {
+                return Err(inv_path(
+                    &path,
+                    format!("`{label}` ({} characters as a file name)", slug.len()),
+                    &format!(
+                        "a label of at most {MAX_LABEL_SLUG} letters, digits and separators (it names the run's files)"
+                    ),
+                ));
+            }
+            if let Some((_, other)) = slugs.iter().find(|(s, _)| *s == slug) {
+                return Err(inv_path(
+                    &path,
+                    format!("`{label}`"),
+                    &format!("a label whose file name differs from that of `{other}` (both give `series-{slug}.csv`)"),
+                ));
+            }
+            slugs.push((slug, label));
         }
         Ok(())
+    }
+
+    /// The checks that need the robot's number of degrees of freedom `n`: lengths of the
+    /// disturbance vectors and of the trajectory's poses.
+    pub fn validate_for_dof(&self, n: usize) -> Result<(), ScenarioError> {
+        let len = |k: &str, v: &[f64]| {
+            if v.is_empty() || v.len() == n {
+                Ok(())
+            } else {
+                Err(inv(
+                    k,
+                    format!("{v:?} ({} values)", v.len()),
+                    &format!("empty (no disturbance) or {n} values, one per joint"),
+                ))
+            }
+        };
+        let check = || -> Result<(), Invalid> {
+            len("plant.disturbance.constant", &self.plant.disturbance.constant)?;
+            len("plant.disturbance.amplitude", &self.plant.disturbance.amplitude)?;
+            if let TrajectoryConfig::Waypoints { poses, .. } | TrajectoryConfig::Spline { poses, .. } = &self.trajectory
+            {
+                if let Some(i) = poses.iter().position(|p| p.len() != n) {
+                    return Err(inv(
+                        &format!("trajectory.poses[{}]", i + 1),
+                        format!("{:?} ({} values)", poses[i], poses[i].len()),
+                        &format!("{n} values per pose for this robot"),
+                    ));
+                }
+            }
+            Ok(())
+        };
+        check().map_err(|e| self.located(e))
+    }
+
+    /// An [`Invalid`] located in this scenario's source (file and line).
+    pub fn located(&self, e: Invalid) -> ScenarioError {
+        let path: Vec<&str> = e.path.iter().map(|s| s.as_str()).collect();
+        ScenarioError::Invalid {
+            file: self.source.origin().to_string(),
+            line: self.source.line_of(&path),
+            key: e.key,
+            value: e.value,
+            allowed: e.allowed,
+        }
+    }
+
+    /// A controller configuration error, located at its key in this scenario's source.
+    pub fn controller_error(&self, label: &str, e: pkm_control::ConfigError) -> crate::run::SimError {
+        let (field, value, allowed) = match e {
+            pkm_control::ConfigError::Invalid { field, value, allowed } => (field, value, allowed),
+            pkm_control::ConfigError::UnknownLaw { name, allowed } => {
+                ("controller".to_string(), name, allowed.to_string())
+            }
+        };
+        let mut path = vec!["controllers", label];
+        path.extend(field.split('.'));
+        crate::run::SimError::Scenario(self.located(inv_path(&path, value, &allowed)))
     }
 
     /// The scenario as TOML.
@@ -422,7 +737,9 @@ impl Scenario {
         toml::to_string_pretty(self).expect("scenarios serialize")
     }
 
-    /// A stable hash (SHA-256 of the resolved TOML), hex.
+    /// A stable hash (SHA-256 of the TOML), hex. On a [`Scenario::resolved`] scenario it covers
+    /// everything that determines the result, the robot description and the trajectory
+    /// samples included.
     pub fn hash(&self) -> String {
         use sha2::{Digest, Sha256};
         let d = Sha256::digest(self.to_toml().as_bytes());
@@ -433,37 +750,181 @@ impl Scenario {
     pub fn steps(&self) -> usize {
         (self.duration * self.control_rate).round() as usize
     }
+
+    /// Control steps between two recorded samples (`control_rate / metrics.record_rate`).
+    pub fn record_every(&self) -> usize {
+        ((self.control_rate / self.metrics.record_rate).round() as usize).max(1)
+    }
+
+    /// The self-contained form of the scenario: a robot file becomes its inline description,
+    /// a CSV trajectory its samples (`kind = "spline"`), so that the result depends on nothing
+    /// but this value. `base` is the directory relative paths are resolved against.
+    pub fn resolved(&self, base: Option<&Path>) -> Result<Scenario, ScenarioError> {
+        let mut sc = self.clone();
+        let unreadable = |key: &str, path: &Path, e: std::io::Error| ScenarioError::Unreadable {
+            file: self.source.origin().to_string(),
+            line: self.source.line_of(&key.split('.').collect::<Vec<_>>()),
+            key: key.into(),
+            path: path.display().to_string(),
+            message: io_words(&e),
+        };
+        if let RobotSpec::Named(name) = &self.robot {
+            if RobotDescription::builtin(name).is_none() {
+                let p = resolve_path(base, name);
+                let text = std::fs::read_to_string(&p).map_err(|e| unreadable("robot", &p, e))?;
+                let desc = RobotDescription::from_toml_str(&text, &p.display().to_string()).map_err(|e| {
+                    ScenarioError::Parse {
+                        file: p.display().to_string(),
+                        line: None,
+                        column: None,
+                        message: one_line(&e.to_string()),
+                    }
+                })?;
+                sc.robot = RobotSpec::Inline(Box::new(desc));
+            }
+        }
+        if let TrajectoryConfig::Csv { path } = &self.trajectory {
+            let p = resolve_path(base, path);
+            let text = std::fs::read_to_string(&p).map_err(|e| unreadable("trajectory.path", &p, e))?;
+            let (times, poses) =
+                pkm_traj::trajectory::parse_csv_samples(&text, &p.display().to_string()).map_err(|e| {
+                    ScenarioError::Parse {
+                        file: p.display().to_string(),
+                        line: None,
+                        column: None,
+                        message: e.to_string(),
+                    }
+                })?;
+            sc.trajectory = TrajectoryConfig::Spline { times, poses };
+        }
+        Ok(sc)
+    }
+}
+
+/// An OS error in words, without the Rust debug form ("No such file or directory").
+pub fn io_words(e: &std::io::Error) -> String {
+    let s = e.to_string();
+    // "No such file or directory (os error 2)" → keep the words
+    match s.find(" (os error") {
+        Some(i) => s[..i].to_string(),
+        None => s,
+    }
+}
+
+/// Resolves a path relative to a scenario's directory.
+pub fn resolve_path(base: Option<&Path>, p: &str) -> PathBuf {
+    let pb = PathBuf::from(p);
+    match base {
+        Some(b) if pb.is_relative() => b.join(pb),
+        _ => pb,
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.lines()
+        .map(|l| l.trim())
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// Line (1-based) of a dotted key path in a TOML text, if present.
 pub fn locate(text: &str, key: &str) -> Option<usize> {
+    locate_path(text, &key.split('.').collect::<Vec<_>>())
+}
+
+/// Line (1-based) of a key path given as segments (labels may contain dots or spaces), if
+/// present. The deepest segment found is used: a key missing from the file (a default) is
+/// located at its table.
+pub fn locate_path(text: &str, path: &[&str]) -> Option<usize> {
     let doc = text.parse::<toml_edit::ImDocument<String>>().ok()?;
     let mut item: &toml_edit::Item = doc.as_item();
     let mut span = None;
-    for part in key.split('.') {
+    for part in path {
         let part = part.split('[').next().unwrap_or(part);
-        let tbl = item.as_table_like()?;
-        let (k, it) = tbl.get_key_value(part)?;
-        span = k.span().or_else(|| it.span());
+        let Some(tbl) = item.as_table_like() else { break };
+        let Some((k, it)) = tbl.get_key_value(part) else { break };
+        span = k.span().or_else(|| it.span()).or(span);
         item = it;
     }
     let offset = span?.start;
-    Some(text[..offset.min(text.len())].matches('\n').count() + 1)
+    Some(line_col(text, offset).0)
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map(|l| l.chars().count()).unwrap_or(0) + 1;
+    (line, col)
+}
+
+/// For a parse error at `span` whose message names a key in backticks (`unknown field `foo``),
+/// the position of that key inside the table the error points at.
+fn key_in_error_table(text: &str, span: std::ops::Range<usize>, message: &str) -> Option<usize> {
+    let doc = text.parse::<toml_edit::ImDocument<String>>().ok()?;
+    let names: Vec<&str> = message.split('`').skip(1).step_by(2).collect();
+    fn walk<'a>(item: &'a toml_edit::Item, out: &mut Vec<&'a dyn toml_edit::TableLike>) {
+        if let Some(t) = item.as_table_like() {
+            out.push(t);
+            for (_, it) in t.iter() {
+                walk(it, out);
+            }
+        } else if let Some(a) = item.as_array_of_tables() {
+            for t in a.iter() {
+                out.push(t);
+                for (_, it) in t.iter() {
+                    walk(it, out);
+                }
+            }
+        }
+    }
+    let mut tables = Vec::new();
+    walk(doc.as_item(), &mut tables);
+    for name in names {
+        let mut hits = Vec::new();
+        for t in &tables {
+            if let Some((k, _)) = t.get_key_value(name) {
+                if let Some(ks) = k.span() {
+                    hits.push(ks.start);
+                }
+            }
+        }
+        // the key after the error's table header and closest to it
+        if let Some(best) = hits.iter().filter(|&&h| h >= span.start).min() {
+            return Some(*best);
+        }
+        if hits.len() == 1 {
+            return Some(hits[0]);
+        }
+    }
+    None
 }
 
 /// Parses and validates a scenario text from `origin` (a file name or `builtin:NAME`).
 pub fn load_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
-    let sc: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
-        file: origin.into(),
-        message: e.to_string().trim_end().to_string(),
+    let mut sc: Scenario = toml::from_str(text).map_err(|e| {
+        let mut offset = e.span().map(|s| s.start);
+        if let Some(span) = e.span() {
+            if let Some(k) = key_in_error_table(text, span, e.message()) {
+                offset = Some(k);
+            }
+        }
+        let (line, column) = match offset {
+            Some(o) => {
+                let (l, c) = line_col(text, o);
+                (Some(l), Some(c))
+            }
+            None => (None, None),
+        };
+        ScenarioError::Parse {
+            file: origin.into(),
+            line,
+            column,
+            message: one_line(e.message()),
+        }
     })?;
-    sc.validate().map_err(|e| ScenarioError::Invalid {
-        file: origin.into(),
-        line: locate(text, &e.key),
-        key: e.key,
-        value: e.value,
-        allowed: e.allowed,
-    })?;
+    sc.source = Source::new(origin, text);
+    sc.validate().map_err(|e| sc.located(e))?;
     Ok(sc)
 }
 

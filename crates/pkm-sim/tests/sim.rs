@@ -265,12 +265,9 @@ fn every_controller_completes_a_short_paper_s1_run_with_bounded_errors() {
     for (label, c) in &sc.controllers {
         let r = p.run(label, c, None, &|_| {}).unwrap();
         assert_eq!(r.status, RunStatus::Completed, "{label}: {}", r.status.describe());
-        assert!(
-            r.metrics.max_q_deg < 0.5,
-            "{label}: max joint error {} deg",
-            r.metrics.max_q_deg
-        );
-        assert!(r.metrics.rmse_c_mm < 1.0, "{label}: RMSE_c {} mm", r.metrics.rmse_c_mm);
+        let m = r.metrics.as_ref().unwrap();
+        assert!(m.max_q_deg < 0.5, "{label}: max joint error {} deg", m.max_q_deg);
+        assert!(m.rmse_c_mm < 1.0, "{label}: RMSE_c {} mm", m.rmse_c_mm);
         laws.insert(r.law.clone());
     }
     for law in [
@@ -295,7 +292,7 @@ fn adaptive_run_moves_estimates_towards_the_plant() {
     let (sc, p) = short("paper-s1", 3.0);
     let c = &sc.controllers["Adaptive TSM"];
     let r = p.run("Adaptive TSM", c, None, &|_| {}).unwrap();
-    let th = r.metrics.theta_final.clone().unwrap();
+    let th = r.estimates.as_ref().unwrap().last.clone();
     let truth = p.plant.equivalent_theta();
     // from 0, both adapted estimates moved up towards the plant's values
     assert!(
@@ -359,9 +356,17 @@ fn bad_scenario_files_name_file_line_key_value_and_range() {
     // an unknown key
     let text = base.replace("[sensors]\n", "[sensors]\nfrobnicate = 3\n");
     match load_str(&text, "my.toml").unwrap_err() {
-        ScenarioError::Parse { file, message } => {
+        ScenarioError::Parse {
+            file,
+            line,
+            column,
+            message,
+        } => {
             assert_eq!(file, "my.toml");
-            assert!(message.contains("frobnicate") && message.contains("line"), "{message}");
+            // at the key's own line, not its table's header
+            let at = text.lines().position(|l| l.starts_with("frobnicate")).unwrap() + 1;
+            assert_eq!((line, column), (Some(at), Some(1)));
+            assert!(message.contains("frobnicate") && !message.contains('\n'), "{message}");
         }
         other => panic!("unexpected {other}"),
     }

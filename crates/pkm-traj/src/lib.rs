@@ -25,6 +25,6 @@ pub mod metrics;
 pub mod reference;
 pub mod trajectory;
 
-pub use metrics::{improvement, Metrics, MetricsAccumulator};
+pub use metrics::{improvement, EstimateSummary, Metrics, MetricsAccumulator};
 pub use reference::{RefSample, ReferenceError, ReferenceTable, TrajectoryChecks};
 pub use trajectory::{PickAndPlace, Spline, Trajectory, Waypoints, T2};

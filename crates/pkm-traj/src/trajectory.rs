@@ -398,43 +398,70 @@ impl<const N: usize> Trajectory<N> for Spline<N> {
     }
 }
 
-/// Parses a CSV of `t, x, y, z[, alpha]` rows (a header line is allowed; `#` starts a comment).
+/// Parses a CSV of `t, x, y, z[, alpha]` rows into a spline (see [`parse_csv_samples`]); every
+/// row must have `N + 1` columns.
 pub fn parse_csv<const N: usize>(text: &str, origin: &str) -> Result<Spline<N>, TrajectoryError> {
+    let (times, poses) = parse_rows(text, origin, Some(N + 1))?;
+    let values = poses.iter().map(|p| Vector::<N>::from_column_slice(p)).collect();
+    Spline::new(times, values).map_err(|e| TrajectoryError::Invalid(format!("{origin}: {e}")))
+}
+
+/// Parses a CSV of `t, x, y, z[, alpha]` rows (comma-separated; the first line may be a
+/// header; `#` starts a comment): the times and the poses. Every row has the width of the
+/// first one, 4 or 5 columns; any other line that is not numbers is an error naming its line
+/// and column.
+pub fn parse_csv_samples(text: &str, origin: &str) -> Result<(Vec<f64>, Vec<Vec<f64>>), TrajectoryError> {
+    parse_rows(text, origin, None)
+}
+
+/// The rows of a trajectory CSV; `width` (columns, t included) is required when given.
+fn parse_rows(text: &str, origin: &str, width: Option<usize>) -> Result<(Vec<f64>, Vec<Vec<f64>>), TrajectoryError> {
     let mut times = Vec::new();
-    let mut values = Vec::new();
+    let mut values: Vec<Vec<f64>> = Vec::new();
+    let mut first = true;
     for (lineno, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
             continue;
         }
+        let is_first = std::mem::replace(&mut first, false);
         let fields: Vec<&str> = line.split(',').map(|f| f.trim()).collect();
         let nums: Result<Vec<f64>, _> = fields.iter().map(|f| f.parse::<f64>()).collect();
         let nums = match nums {
             Ok(v) => v,
-            Err(_) if times.is_empty() && values.is_empty() => continue, // header
+            // at most one header line, the first one
+            Err(_) if is_first => continue,
             Err(_) => {
+                let bad = fields.iter().position(|f| f.parse::<f64>().is_err()).unwrap_or(0);
                 return Err(TrajectoryError::Invalid(format!(
-                    "{origin}:{}: not a number in `{line}`",
-                    lineno + 1
-                )))
+                    "{origin}:{}: column {}: `{}` is not a number (rows are `t, x, y, z[, alpha]` separated by commas; only the first line may be a header)",
+                    lineno + 1,
+                    bad + 1,
+                    fields[bad],
+                )));
             }
         };
-        if nums.len() != N + 1 {
+        let want = width.or(values.first().map(|v| v.len() + 1));
+        if !(nums.len() == 4 || nums.len() == 5) || want.is_some_and(|w| w != nums.len()) {
             return Err(TrajectoryError::Invalid(format!(
-                "{origin}:{}: expected {} columns (t and {N} pose coordinates), got {}",
+                "{origin}:{}: expected {} columns (t, x, y, z[, alpha]), got {}",
                 lineno + 1,
-                N + 1,
-                nums.len()
+                want.map(|w| w.to_string()).unwrap_or_else(|| "4 or 5".into()),
+                nums.len(),
             )));
         }
-        if nums.iter().any(|v| !v.is_finite()) {
+        if let Some(i) = nums.iter().position(|v| !v.is_finite()) {
             return Err(TrajectoryError::Invalid(format!(
-                "{origin}:{}: non-finite value",
-                lineno + 1
+                "{origin}:{}: column {}: non-finite value",
+                lineno + 1,
+                i + 1
             )));
         }
         times.push(nums[0]);
-        values.push(Vector::<N>::from_column_slice(&nums[1..]));
+        values.push(nums[1..].to_vec());
     }
-    Spline::new(times, values).map_err(|e| TrajectoryError::Invalid(format!("{origin}: {e}")))
+    if times.is_empty() {
+        return Err(TrajectoryError::Invalid(format!("{origin}: no samples")));
+    }
+    Ok((times, values))
 }
