@@ -367,7 +367,7 @@ pub struct Prepared<const N: usize> {
 
 /// How often the run loop looks at the stop flag (control steps): every 0.1 s of simulated
 /// time at 10 kHz, about a millisecond of wall time.
-const STOP_CHECK_EVERY: usize = 1000;
+pub const STOP_CHECK_EVERY: usize = 1000;
 
 /// Resolves a path relative to the scenario's directory.
 pub fn resolve(base: Option<&Path>, p: &str) -> PathBuf {
