@@ -132,6 +132,31 @@ pub fn tick_decimals(lo: f64, hi: f64, n: usize) -> usize {
     (d + if lead < 2.0 { 1.0 } else { 0.0 }).clamp(0.0, 12.0) as usize
 }
 
+/// A tick formatter for an axis over `[lo, hi]` with about `n` labels: fixed decimals that
+/// distinguish the ticks, or scientific notation for very small or very large values.
+pub fn tick_formatter(lo: f64, hi: f64, n: usize) -> impl Fn(&f64) -> String {
+    let d = tick_decimals(lo, hi, n);
+    let big = lo.abs().max(hi.abs());
+    let step = (hi - lo).abs() / n.max(1) as f64;
+    let sci = d > 6 || big >= 1e6;
+    let mant = if step > 0.0 && big > 0.0 {
+        ((big / step).log10().ceil() as usize).clamp(1, 6)
+    } else {
+        2
+    };
+    move |v: &f64| {
+        if sci {
+            if *v == 0.0 {
+                "0".to_string()
+            } else {
+                format!("{v:.mant$e}")
+            }
+        } else {
+            tick_label(*v, d)
+        }
+    }
+}
+
 /// A tick label with `decimals` digits, never "-0".
 pub fn tick_label(v: f64, decimals: usize) -> String {
     let s = format!("{v:.decimals$}");
@@ -153,7 +178,8 @@ where
 {
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let root = if text {
-        root.titled(title, ("sans-serif", 20)).map_err(|e| e.to_string())?
+        let size = if title.chars().count() > 80 { 15 } else { 20 };
+        root.titled(title, ("sans-serif", size)).map_err(|e| e.to_string())?
     } else {
         root
     };
@@ -192,10 +218,8 @@ where
         let mut chart = cb
             .build_cartesian_2d(xmin..xmax, ymin..ymax)
             .map_err(|e| e.to_string())?;
-        let ydec = tick_decimals(ymin, ymax, 5);
-        let xdec = tick_decimals(xmin, xmax, 6);
-        let yfmt = move |v: &f64| tick_label(*v, ydec);
-        let xfmt = move |v: &f64| tick_label(*v, xdec);
+        let yfmt = tick_formatter(ymin, ymax, 5);
+        let xfmt = tick_formatter(xmin, xmax, 6);
         let mut mesh = chart.configure_mesh();
         if text {
             mesh.y_desc(panel.ylabel.as_str())
@@ -423,8 +447,8 @@ pub fn draw_all(rep: &ScenarioReport) -> Figures {
     let [z0, z1] = rep.scenario.outputs.zoom;
     let zoom_note = match main.iter().find_map(|r| r.plots.zoom_fallback) {
         Some([a, b]) => format!(
-            " — last {} s of the run, [{a:.2}, {b:.2}] s (the zoom window [{z0}, {z1}] s is beyond its end)",
-            z1 - z0
+            ", last {} s of the run (it ended before the zoom window [{z0}, {z1}] s)",
+            tick_label(b - a, 2)
         ),
         None => format!(", [{z0}, {z1}] s"),
     };
@@ -548,6 +572,10 @@ mod tests {
         assert_eq!(tick_label(-0.5, 1), "-0.5");
         assert_eq!(tick_decimals(0.0, 1000.0, 5), 0);
         assert!(tick_decimals(0.01220, 0.01225, 5) >= 5);
+        // a range of 1e-12 mm is written in scientific notation, not with 12 decimals
+        let f = tick_formatter(-1e-12, 1e-12, 5);
+        assert!(f(&5e-13).contains('e'), "{}", f(&5e-13));
+        assert_eq!(tick_formatter(0.0, 5.0, 5)(&2.5), "2.5");
     }
 
     #[test]

@@ -825,7 +825,13 @@ const BATCH_ROWS: usize = 2048;
 impl SeriesWriter {
     fn create(path: &Path, header: String) -> Result<Self, String> {
         let tmp = path.with_extension("csv.tmp");
-        let f = std::fs::File::create(&tmp).map_err(|e| format!("{}: {e} (no series written)", tmp.display()))?;
+        let f = std::fs::File::create(&tmp).map_err(|e| {
+            format!(
+                "{}: {} (no series written)",
+                tmp.display(),
+                crate::scenario::io_words(&e)
+            )
+        })?;
         let cols = header.split(',').count();
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<f64>>(4);
         let handle = std::thread::spawn(move || -> std::io::Result<()> {
@@ -886,7 +892,7 @@ impl SeriesWriter {
         }
         let written = match self.handle.take().map(|h| h.join()) {
             Some(Ok(Ok(()))) | None => Ok(()),
-            Some(Ok(Err(e))) => Err(e.to_string()),
+            Some(Ok(Err(e))) => Err(crate::scenario::io_words(&e)),
             Some(Err(_)) => Err("the series writer thread stopped unexpectedly".to_string()),
         };
         let dest = if completed && written.is_ok() {
@@ -894,7 +900,7 @@ impl SeriesWriter {
         } else {
             self.fin.with_extension("partial.csv")
         };
-        let renamed = std::fs::rename(&self.tmp, &dest);
+        let renamed = std::fs::rename(&self.tmp, &dest).map_err(|e| crate::scenario::io_words(&e));
         match (written, renamed) {
             (Ok(()), Ok(())) => Ok(dest),
             (Err(w), Ok(())) => Err(format!(
