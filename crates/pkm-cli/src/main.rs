@@ -39,6 +39,9 @@ enum Cmd {
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
+        /// Write each scenario's 3D replay (`html`, the default) or not (`none`).
+        #[arg(long, value_parser = ["html", "none"])]
+        replay: Option<String>,
     },
     /// Run a scenario (a built-in name or a TOML file).
     Simulate {
@@ -59,6 +62,10 @@ enum Cmd {
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
+        /// Write the 3D replay `replay.html` (`html`) or not (`none`); default: the scenario's
+        /// `outputs.replay`.
+        #[arg(long, value_parser = ["html", "none"])]
+        replay: Option<String>,
     },
     /// Built-in scenarios.
     Scenario {
@@ -146,17 +153,29 @@ fn report_status(reports: &[ScenarioReport]) -> Result<(), CliError> {
     }
 }
 
+/// Applies `--replay` to a scenario's outputs.
+fn set_replay(sc: &mut scenario::Scenario, replay: Option<&str>) -> Result<(), CliError> {
+    if let Some(r) = replay {
+        sc.outputs.replay = r
+            .parse()
+            .map_err(|e: String| CliError::Input(format!("--replay: {e}")))?;
+    }
+    Ok(())
+}
+
 fn reproduce(
     out: Option<PathBuf>,
     duration: Option<f64>,
     controllers: Vec<String>,
     quiet: bool,
+    replay: Option<&str>,
 ) -> Result<(), CliError> {
     let root = out.unwrap_or_else(|| PathBuf::from(format!("runs/reproduce-{}", unix_time())));
     pkm_sim::output::create_run_dir(&root).map_err(sim_err)?;
     let mut items = Vec::new();
     for name in ["paper-s1", "paper-s2"] {
-        let (sc, base) = scenario::load(name).map_err(|e| CliError::Input(e.to_string()))?;
+        let (mut sc, base) = scenario::load(name).map_err(|e| CliError::Input(e.to_string()))?;
+        set_replay(&mut sc, replay)?;
         items.push((sc, base, root.join(name)));
     }
     let opts = RunOptions {
@@ -197,8 +216,10 @@ fn simulate(
     out: Option<PathBuf>,
     json: bool,
     quiet: bool,
+    replay: Option<&str>,
 ) -> Result<(), CliError> {
-    let (sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
+    let (mut sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
+    set_replay(&mut sc, replay)?;
     let dir = out.unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}", sc.name, unix_time())));
     let opts = RunOptions {
         controllers,
@@ -223,7 +244,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
             duration,
             controllers,
             quiet,
-        } => reproduce(out, duration, controllers, quiet),
+            replay,
+        } => reproduce(out, duration, controllers, quiet, replay.as_deref()),
         Cmd::Simulate {
             scenario,
             controllers,
@@ -231,7 +253,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
             out,
             json,
             quiet,
-        } => simulate(&scenario, controllers, duration, out, json, quiet),
+            replay,
+        } => simulate(&scenario, controllers, duration, out, json, quiet, replay.as_deref()),
         Cmd::Scenario { cmd } => match cmd {
             ScenarioCmd::List => {
                 for (name, text) in scenario::BUILTIN {

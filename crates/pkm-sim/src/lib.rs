@@ -5,7 +5,8 @@
 //! live in `pkm-traj`, shared with the real-time runner — the high-fidelity plant behind sensors and actuators
 //! ([`robot`]), scenarios as TOML ([`scenario`]), closed-loop runs with their outcomes
 //! ([`run`]), and the outputs — CSV series, `summary.json`,
-//! `tables.md`, plots and `report.md` ([`output`], [`plots`]).
+//! `tables.md`, plots and `report.md` ([`output`], [`plots`]), and the 3D replay
+//! `replay.html` ([`replay`]).
 //!
 //! ```no_run
 //! let (scenario, base) = pkm_sim::scenario::load("paper-s1").unwrap();
@@ -17,6 +18,7 @@
 pub mod experiment;
 pub mod output;
 pub mod plots;
+pub mod replay;
 pub mod robot;
 pub mod run;
 pub mod scenario;

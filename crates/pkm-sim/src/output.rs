@@ -104,11 +104,15 @@ pub fn write_scenario_outputs(rep: &ScenarioReport) -> Result<(), SimError> {
     } else {
         Vec::new()
     };
+    let replay = crate::replay::write_scenario_replay(rep)?;
     let mut md = String::new();
     md.push_str(&format!(
         "# pkm run report: {}\n\n{}\n\n",
         rep.scenario.name, rep.scenario.description
     ));
+    if replay.is_some() {
+        md.push_str("3D replay of every run (opens in a browser, no network needed): [replay.html](replay.html)\n\n");
+    }
     md.push_str(&format!(
         "pkm {} · scenario hash `{}` · {} s at {} Hz · seed {}\n\n",
         env!("CARGO_PKG_VERSION"),

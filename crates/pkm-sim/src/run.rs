@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::reference::{ReferenceError, ReferenceTable};
+use crate::replay::{JointSource, MotionTrack};
 use crate::robot::SimRobot;
 use crate::scenario::{Scenario, TrajectoryConfig};
 use crate::trajectory::{parse_csv, PickAndPlace, Trajectory, Waypoints, T2};
@@ -140,6 +141,8 @@ pub struct RunResult {
     pub plots: PlotData,
     /// Time series file written, if any.
     pub series: Option<PathBuf>,
+    /// The motion at 100 Hz for the 3D replay (measured joints).
+    pub motion: MotionTrack,
 }
 
 /// Everything a run needs, shared by all controllers of a scenario.
@@ -311,6 +314,7 @@ impl<const N: usize> Prepared<N> {
             _ => None,
         };
         let mut plots = PlotData::default();
+        let mut motion = MotionTrack::new(&self.robot, JointSource::Measured, steps / slow_every + 1);
         let mut theta_t: Vec<f64> = Vec::new();
         let mut theta_h: Vec<Theta> = Vec::new();
         let mut x_meas_guess = r0.x;
@@ -355,7 +359,7 @@ impl<const N: usize> Prepared<N> {
             }
             let record = k.is_multiple_of(rec_every);
             let log = writer.is_some() && k.is_multiple_of(log_every);
-            if record || log {
+            if record || log || k.is_multiple_of(slow_every) {
                 let xm = match self.robot.fk(&meas.q, &x_meas_guess) {
                     Ok(s) => s.x,
                     Err(e) => {
@@ -391,6 +395,7 @@ impl<const N: usize> Prepared<N> {
                     }
                 }
                 if k.is_multiple_of(slow_every) {
+                    motion.push(t, &rs.x, Some(&xt), &xm, &meas.q, &applied);
                     plots.slow_t.push(t);
                     plots.slow_eq.push(eq.iter().map(|v| v.to_degrees()).collect());
                     if let Some(th) = ctrl.estimates() {
@@ -452,6 +457,7 @@ impl<const N: usize> Prepared<N> {
             speed_violations: (sim.speed_violations, sim.first_speed_violation),
             plots,
             series: series_path,
+            motion,
         })
     }
 }

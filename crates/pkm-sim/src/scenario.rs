@@ -160,6 +160,8 @@ pub struct OutputConfig {
     pub plots: bool,
     /// Zoom window of the error and torque plots (s); default [85, 90] (the paper's).
     pub zoom: [f64; 2],
+    /// The 3D replay: `"html"` writes `replay.html` (the default), `"none"` skips it.
+    pub replay: crate::replay::ReplayFormat,
 }
 
 impl Default for OutputConfig {
@@ -169,6 +171,7 @@ impl Default for OutputConfig {
             full_rate: false,
             plots: true,
             zoom: [85.0, 90.0],
+            replay: crate::replay::ReplayFormat::Html,
         }
     }
 }

@@ -1,0 +1,878 @@
+//! 3D replays: one self-contained `replay.html` per scenario, to open from the file system in
+//! any current browser, with no network and no server.
+//!
+//! * [`MotionTrack`]: what a run recorded for display, at [`DISPLAY_RATE_HZ`] — the time, the
+//!   desired pose `X_d`, the true pose (simulation only), the pose from the forward model of
+//!   the measured joints (what the metrics use), the measured joints `q` and the applied
+//!   torques. [`crate::run::Prepared::run`] fills one per controller ([`RunResult::motion`]).
+//! * [`scene_geometry`]: the scene built from the robot description (actuator pivots and axes,
+//!   rear-arm and forearm lengths, plate parts, screw, working box), never from a drawing of
+//!   one robot: Veloce, Delta and a user's TOML robot take the same path.
+//! * [`replay_html`] / [`write_replay`]: the page for any robot and any set of recorded
+//!   motions (the real-time runner's reports can call it with its own tracks);
+//!   [`write_scenario_replay`] writes a scenario's `replay.html` from its report.
+//! * [`read_embedded`]: the inverse of the writer, for tests and tools.
+//!
+//! ## What the page holds
+//!
+//! A small HTML shell; the scene and the runs' metadata as JSON in a
+//! `<script type="application/json">` (every `<`, `>` and `&` written as a `\u` escape, so no
+//! label or scenario name can close the element or inject markup; the page inserts them as
+//! text, never as markup); the samples as base64 of a compact binary in a second script
+//! element; and the viewer ([`VIEWER_JS`]: three.js plus the viewer's own code, bundled and
+//! minified from `web/replay/`, MIT licence notice kept).
+//!
+//! The binary: every signal is a block of `cols × frames` little-endian `f32` values stored
+//! column by column, each column's bytes split into four byte planes (all first bytes, then
+//! all second bytes, …), and the whole compressed with zlib (the browser inflates it with its
+//! built-in `DecompressionStream`). Splitting the planes groups the slowly varying sign and
+//! exponent bytes, which is what makes smooth signals compress. Time and `X_d` are stored
+//! once per page (every run of a scenario follows the same reference table); each run adds
+//! its measured pose, true pose, joints and torques. A 100 s `paper-s1` run with its 7
+//! controllers gives a page of about 4.9 MB (see `docs/replay.md` for the measurement).
+//!
+//! ```no_run
+//! use pkm_model::{Robot, RobotDescription, Vector};
+//! use pkm_sim::replay::{write_replay, JointSource, MotionTrack, ReplayMeta, ReplayRun};
+//!
+//! let robot = Robot::<4>::new(RobotDescription::veloce()).unwrap();
+//! let mut track = MotionTrack::new(&robot, JointSource::Measured, 100);
+//! for k in 0..100 {
+//!     let x = robot.home;
+//!     let q = robot.ik(&x).unwrap();
+//!     track.push(k as f64 * 0.01, &x, None, &x, &q, &Vector::<4>::zeros());
+//! }
+//! let runs = [ReplayRun::new("standing still", "none", &track)];
+//! let meta = ReplayMeta { title: "demo", description: "", source: "example" };
+//! write_replay(std::path::Path::new("replay.html"), &meta, &robot.description, &runs).unwrap();
+//! ```
+//!
+//! [`RunResult::motion`]: crate::run::RunResult::motion
+
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use base64::Engine as _;
+use pkm_model::{AnyRobot, ModelError, PlateDescription, Robot, RobotDescription, Vector};
+use serde::{Deserialize, Serialize};
+
+use crate::experiment::ScenarioReport;
+use crate::metrics::Metrics;
+use crate::run::SimError;
+
+/// Rate at which runs record their motion for display (Hz).
+pub const DISPLAY_RATE_HZ: f64 = 100.0;
+
+/// The viewer: three.js and the replay viewer, bundled and minified from `web/replay/` (see
+/// `docs/replay.md` to rebuild it). Building pkm needs no JavaScript tools.
+pub const VIEWER_JS: &str = include_str!("../assets/replay.min.js");
+
+/// three.js's licence (MIT), shipped beside the bundled viewer.
+pub const THREE_LICENSE: &str = include_str!("../assets/three.LICENSE");
+
+/// Format version of the embedded data.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Whether a scenario writes a replay (`outputs.replay` in a scenario, `--replay` on the
+/// command line).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReplayFormat {
+    /// One self-contained `replay.html` per scenario (the default).
+    #[default]
+    Html,
+    /// No replay.
+    None,
+}
+
+impl FromStr for ReplayFormat {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "html" => Ok(Self::Html),
+            "none" => Ok(Self::None),
+            other => Err(format!("replay format `{other}` (allowed: html, none)")),
+        }
+    }
+}
+
+/// Which joint positions a [`MotionTrack`] holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JointSource {
+    /// The measured (quantized, possibly noisy) joints the controller saw.
+    Measured,
+    /// The true joints of the simulated robot.
+    True,
+}
+
+/// A run's motion, recorded for display (typically at [`DISPLAY_RATE_HZ`]).
+///
+/// Poses are `X = (x, y, z[, α])` in m and rad, joints in rad, torques in N·m. Samples are
+/// stored flat, `dof` values per frame. Created with the capacity of the whole run, so that
+/// [`MotionTrack::push`] does not allocate inside a control loop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MotionTrack {
+    robot: RobotDescription,
+    dof: usize,
+    joints: JointSource,
+    t: Vec<f64>,
+    x_desired: Vec<f64>,
+    x_true: Vec<f64>,
+    x_measured: Vec<f64>,
+    q: Vec<f64>,
+    torque: Vec<f64>,
+}
+
+impl MotionTrack {
+    /// An empty track for `robot`, with room for `frames` samples.
+    pub fn new<const N: usize>(robot: &Robot<N>, joints: JointSource, frames: usize) -> Self {
+        let v = || Vec::with_capacity(frames * N);
+        Self {
+            robot: robot.description.clone(),
+            dof: N,
+            joints,
+            t: Vec::with_capacity(frames),
+            x_desired: v(),
+            x_true: v(),
+            x_measured: v(),
+            q: v(),
+            torque: v(),
+        }
+    }
+
+    /// Appends one frame: time (s), desired pose, true pose (`None` when unknown, e.g. on a
+    /// real robot: stored as NaN), pose from the forward model of the measured joints, joints
+    /// (of the kind given to [`MotionTrack::new`]) and applied torques.
+    ///
+    /// # Panics
+    /// If `N` is not the track's number of degrees of freedom (a programming error).
+    #[inline]
+    pub fn push<const N: usize>(
+        &mut self,
+        t: f64,
+        x_desired: &Vector<N>,
+        x_true: Option<&Vector<N>>,
+        x_measured: &Vector<N>,
+        q: &Vector<N>,
+        torque: &Vector<N>,
+    ) {
+        assert_eq!(N, self.dof, "a {}-DOF motion track fed {N} values", self.dof);
+        self.t.push(t);
+        self.x_desired.extend(x_desired.iter());
+        match x_true {
+            Some(x) => self.x_true.extend(x.iter()),
+            None => self.x_true.extend(std::iter::repeat_n(f64::NAN, N)),
+        }
+        self.x_measured.extend(x_measured.iter());
+        self.q.extend(q.iter());
+        self.torque.extend(torque.iter());
+    }
+
+    /// The robot the motion was recorded on.
+    pub fn robot(&self) -> &RobotDescription {
+        &self.robot
+    }
+
+    /// Degrees of freedom (values per pose, joint or torque sample).
+    pub fn dof(&self) -> usize {
+        self.dof
+    }
+
+    /// Which joints [`MotionTrack::q`] holds.
+    pub fn joints(&self) -> JointSource {
+        self.joints
+    }
+
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// True if nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    /// Times (s).
+    pub fn t(&self) -> &[f64] {
+        &self.t
+    }
+
+    /// Desired poses, `dof` values per frame.
+    pub fn x_desired(&self) -> &[f64] {
+        &self.x_desired
+    }
+
+    /// True poses (NaN where unknown), `dof` values per frame.
+    pub fn x_true(&self) -> &[f64] {
+        &self.x_true
+    }
+
+    /// Poses from the forward model of the measured joints, `dof` values per frame.
+    pub fn x_measured(&self) -> &[f64] {
+        &self.x_measured
+    }
+
+    /// Joint positions, `dof` values per frame.
+    pub fn q(&self) -> &[f64] {
+        &self.q
+    }
+
+    /// Applied torques, `dof` values per frame.
+    pub fn torque(&self) -> &[f64] {
+        &self.torque
+    }
+
+    /// Whether any true pose is known.
+    pub fn has_true_pose(&self) -> bool {
+        self.x_true.iter().any(|v| !v.is_nan())
+    }
+}
+
+/// A replay could not be built, written or read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReplayError {
+    /// The robot description is not valid.
+    #[error("replay robot: {0}")]
+    Robot(#[from] ModelError),
+    /// There is nothing to show.
+    #[error("a replay needs at least one run")]
+    NoRuns,
+    /// A run was recorded on another robot than the one of the replay.
+    #[error("run `{label}`: recorded on robot `{track}`, the replay shows `{robot}`")]
+    OtherRobot {
+        /// Run label.
+        label: String,
+        /// Robot of the track.
+        track: String,
+        /// Robot of the replay.
+        robot: String,
+    },
+    /// A run's time or reference differs from the replay's common time grid.
+    #[error("run `{label}`, frame {frame}: {what} differs from the other runs ({value} vs {expected}); the runs of one replay share the time grid and the reference")]
+    Grid {
+        /// Run label.
+        label: String,
+        /// Frame index.
+        frame: usize,
+        /// `t` or `X_d`.
+        what: &'static str,
+        /// The run's value.
+        value: f64,
+        /// The value of the longest run.
+        expected: f64,
+    },
+    /// The file could not be written.
+    #[error("{path}: {message}")]
+    Io {
+        /// Path.
+        path: String,
+        /// Message.
+        message: String,
+    },
+    /// An embedded replay could not be decoded.
+    #[error("replay data: {0}")]
+    Decode(String),
+}
+
+/// One leg of the scene (base frame, m).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneLeg {
+    /// Actuator pivot `A_i`.
+    pub pivot: [f64; 3],
+    /// Unit direction `e_i` of the rear arm at `q_i = 0`.
+    pub dir: [f64; 3],
+    /// Unit actuator axis `e_z × e_i` (the elbow and plate joints of the forearm
+    /// parallelogram are parallel to it).
+    pub axis: [f64; 3],
+    /// Attachment offset `c_i` of the forearm's lower end from `P`.
+    pub attach: [f64; 3],
+    /// Plate part the leg drives: `"A"` or `"B"`.
+    pub part: String,
+}
+
+/// The travelling plate of the scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScenePlate {
+    /// `"rigid"` or `"screw"`.
+    pub kind: String,
+    /// Screw constant `k = lead / 2π` (m/rad); 0 for a rigid plate.
+    pub k: f64,
+    /// Height of part B above part A at α = 0 (m); 0 for a rigid plate.
+    pub h0: f64,
+}
+
+/// Sizes of the drawn parts (m). The description gives the kinematics (points and lengths);
+/// these are display choices derived from it, listed in `docs/replay.md`. The width of a
+/// forearm parallelogram does not enter the kinematics (the parallelograms only keep the plate
+/// level), so it is drawn as `min(0.3 l, smallest plate attachment radius)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneDisplay {
+    /// Distance between the two rods of a forearm parallelogram.
+    pub rod_spacing: f64,
+    /// Radius of a forearm rod.
+    pub rod_radius: f64,
+    /// Width of a rear arm.
+    pub arm_width: f64,
+    /// Radius and length of an actuator.
+    pub motor_radius: f64,
+    /// Length of an actuator along its axis.
+    pub motor_length: f64,
+    /// Radius of a joint ball.
+    pub joint_radius: f64,
+    /// Thickness of a plate part.
+    pub plate_thickness: f64,
+    /// Radius of a plate part's hub.
+    pub hub_radius: f64,
+    /// Length of the tool below part A.
+    pub tool_length: f64,
+    /// Radius of the base plate.
+    pub base_radius: f64,
+    /// Height of the base plate's lower face.
+    pub base_z: f64,
+}
+
+/// The robot as the page draws it, built from the description.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneGeometry {
+    /// Robot name.
+    pub name: String,
+    /// Degrees of freedom = legs.
+    pub dof: usize,
+    /// Rear-arm length `l` (m).
+    pub rear_arm: f64,
+    /// Forearm length `L` (m).
+    pub forearm: f64,
+    /// The plate.
+    pub plate: ScenePlate,
+    /// The legs, in order.
+    pub legs: Vec<SceneLeg>,
+    /// Home pose.
+    pub home: Vec<f64>,
+    /// Working box, lower corner (m, rad).
+    pub workspace_min: Vec<f64>,
+    /// Working box, upper corner (m, rad).
+    pub workspace_max: Vec<f64>,
+    /// Sizes of the drawn parts.
+    pub display: SceneDisplay,
+}
+
+/// The scene of a validated robot.
+pub fn scene_geometry<const N: usize>(robot: &Robot<N>) -> SceneGeometry {
+    let l = robot.l;
+    let legs: Vec<SceneLeg> = robot
+        .legs
+        .iter()
+        .map(|leg| {
+            let axis = nalgebra::Vector3::z().cross(&leg.dir).normalize();
+            SceneLeg {
+                pivot: leg.pivot.into(),
+                dir: leg.dir.into(),
+                axis: axis.into(),
+                attach: leg.attach.into(),
+                part: if leg.sigma > 0.5 { "B" } else { "A" }.into(),
+            }
+        })
+        .collect();
+    let attach_min = robot
+        .legs
+        .iter()
+        .map(|g| g.attach.xy().norm())
+        .fold(f64::INFINITY, f64::min);
+    let rod_spacing = if attach_min > 1e-9 {
+        (0.3 * l).min(attach_min)
+    } else {
+        0.3 * l
+    };
+    let motor_radius = 0.18 * l;
+    let pivot_radius = robot.legs.iter().map(|g| g.pivot.xy().norm()).fold(0.0, f64::max);
+    let pivot_top = robot.legs.iter().map(|g| g.pivot.z).fold(f64::NEG_INFINITY, f64::max);
+    let plate = match robot.description.plate {
+        PlateDescription::Rigid => ScenePlate {
+            kind: "rigid".into(),
+            k: 0.0,
+            h0: 0.0,
+        },
+        PlateDescription::Screw { .. } => ScenePlate {
+            kind: "screw".into(),
+            k: robot.k,
+            h0: robot.h0,
+        },
+    };
+    SceneGeometry {
+        name: robot.name().to_string(),
+        dof: N,
+        rear_arm: l,
+        forearm: robot.big_l,
+        plate,
+        legs,
+        home: robot.home.iter().copied().collect(),
+        workspace_min: robot.workspace_min.iter().copied().collect(),
+        workspace_max: robot.workspace_max.iter().copied().collect(),
+        display: SceneDisplay {
+            rod_spacing,
+            rod_radius: 0.02 * l,
+            arm_width: 0.12 * l,
+            motor_radius,
+            motor_length: 0.45 * l,
+            joint_radius: 0.05 * l,
+            plate_thickness: 0.06 * l,
+            hub_radius: if attach_min > 1e-9 {
+                (0.45 * attach_min).min(0.25 * l)
+            } else {
+                0.25 * l
+            },
+            tool_length: 0.4 * l,
+            base_radius: pivot_radius + 0.5 * l,
+            base_z: pivot_top + 1.3 * motor_radius,
+        },
+    }
+}
+
+fn scene_of(robot: &RobotDescription) -> Result<SceneGeometry, ModelError> {
+    Ok(match AnyRobot::from_description(robot.clone())? {
+        AnyRobot::Three(r) => scene_geometry(&*r),
+        AnyRobot::Four(r) => scene_geometry(&*r),
+    })
+}
+
+/// What a page says about where it comes from.
+#[derive(Clone, Copy, Debug)]
+pub struct ReplayMeta<'a> {
+    /// Title (the scenario name).
+    pub title: &'a str,
+    /// One-line description.
+    pub description: &'a str,
+    /// Provenance line (program, version, scenario hash, rate…).
+    pub source: &'a str,
+}
+
+/// One run of a replay.
+#[derive(Clone, Debug)]
+pub struct ReplayRun<'a> {
+    /// Label (the controller's name in the scenario).
+    pub label: &'a str,
+    /// Law name.
+    pub law: &'a str,
+    /// How the run ended, in words (`completed`, `diverged at t = … s: …`).
+    pub outcome: String,
+    /// Whether the run completed.
+    pub completed: bool,
+    /// Its metrics, shown in the legend.
+    pub metrics: Option<&'a Metrics>,
+    /// The recorded motion.
+    pub motion: &'a MotionTrack,
+}
+
+impl<'a> ReplayRun<'a> {
+    /// A completed run without metrics.
+    pub fn new(label: &'a str, law: &'a str, motion: &'a MotionTrack) -> Self {
+        Self {
+            label,
+            law,
+            outcome: "completed".into(),
+            completed: true,
+            metrics: None,
+            motion,
+        }
+    }
+}
+
+/// The metadata JSON of a page (what the viewer reads first).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplayHeader {
+    /// `"pkm-replay"`.
+    pub format: String,
+    /// [`FORMAT_VERSION`].
+    pub version: u32,
+    /// Title.
+    pub title: String,
+    /// Description.
+    pub description: String,
+    /// Provenance.
+    pub source: String,
+    /// The scene.
+    pub scene: SceneGeometry,
+    /// Frames of the common time grid (the longest run).
+    pub frames: usize,
+    /// Display rate (Hz), from the time grid.
+    pub rate_hz: f64,
+    /// The runs.
+    pub runs: Vec<RunHeader>,
+    /// How the binary is encoded.
+    pub encoding: String,
+    /// The binary's blocks.
+    pub blocks: Vec<Block>,
+    /// Decompressed size of the binary (bytes).
+    pub raw_bytes: usize,
+}
+
+/// One run in the header.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunHeader {
+    /// Label.
+    pub label: String,
+    /// Law.
+    pub law: String,
+    /// Outcome in words.
+    pub outcome: String,
+    /// Completed?
+    pub completed: bool,
+    /// Frames recorded (fewer than the grid's if the run stopped early).
+    pub frames: usize,
+    /// Which joints the `q` block holds.
+    pub joints: JointSource,
+    /// Whether the `x_true` block holds values (else NaN).
+    pub has_true_pose: bool,
+    /// Metrics.
+    pub metrics: Option<Metrics>,
+}
+
+/// One signal in the binary: `cols × frames` f32, column by column, byte planes split.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Block {
+    /// `t`, `x_desired` (shared) or `x_measured`, `x_true`, `q`, `torque` (per run).
+    pub name: String,
+    /// Run index, or `None` for a shared block.
+    pub run: Option<usize>,
+    /// Columns.
+    pub cols: usize,
+    /// Frames.
+    pub frames: usize,
+    /// Byte offset in the decompressed binary.
+    pub offset: usize,
+}
+
+const ENCODING: &str = "f32le-columns-byteplanes-zlib-base64";
+
+struct Encoder {
+    raw: Vec<u8>,
+    blocks: Vec<Block>,
+}
+
+impl Encoder {
+    /// Adds a block from flat row-major samples (`cols` per frame).
+    fn block(&mut self, name: &str, run: Option<usize>, cols: usize, rows: &[f64]) {
+        let frames = rows.len() / cols;
+        self.blocks.push(Block {
+            name: name.into(),
+            run,
+            cols,
+            frames,
+            offset: self.raw.len(),
+        });
+        for c in 0..cols {
+            let col: Vec<[u8; 4]> = (0..frames).map(|k| (rows[k * cols + c] as f32).to_le_bytes()).collect();
+            for plane in 0..4 {
+                self.raw.extend(col.iter().map(|b| b[plane]));
+            }
+        }
+    }
+}
+
+fn escape_html(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            c => o.push(c),
+        }
+    }
+    o
+}
+
+/// JSON text safe inside a `<script>` element: `<`, `>`, `&` and the two JavaScript line
+/// separators as `\u` escapes (they can only occur inside JSON strings, where the escape
+/// means the same character).
+fn escape_script_json(json: &str) -> String {
+    let mut o = String::with_capacity(json.len());
+    for c in json.chars() {
+        match c {
+            '<' => o.push_str("\\u003c"),
+            '>' => o.push_str("\\u003e"),
+            '&' => o.push_str("\\u0026"),
+            '\u{2028}' => o.push_str("\\u2028"),
+            '\u{2029}' => o.push_str("\\u2029"),
+            c => o.push(c),
+        }
+    }
+    o
+}
+
+/// JavaScript source safe inside a `<script>` element: a `</script` or `<!--` in it (which
+/// could only be inside a string or a regular expression, where `<\/` and `<\!` mean the
+/// same) is broken up.
+fn escape_script_js(js: &str) -> String {
+    let lower = js.to_ascii_lowercase();
+    if !lower.contains("</script") && !js.contains("<!--") {
+        return js.to_string();
+    }
+    let mut o = String::with_capacity(js.len() + 16);
+    let bytes = js.as_bytes();
+    let mut i = 0;
+    while i < bytes.len() {
+        if lower.as_bytes()[i..].starts_with(b"</script") {
+            o.push_str("<\\/");
+            i += 2;
+        } else if bytes[i..].starts_with(b"<!--") {
+            o.push_str("<\\!--");
+            i += 4;
+        } else {
+            let ch = js[i..].chars().next().expect("in bounds");
+            o.push(ch);
+            i += ch.len_utf8();
+        }
+    }
+    o
+}
+
+/// Builds the page.
+pub fn replay_html(meta: &ReplayMeta, robot: &RobotDescription, runs: &[ReplayRun]) -> Result<String, ReplayError> {
+    let scene = scene_of(robot)?;
+    let n = scene.dof;
+    let longest = runs.iter().max_by_key(|r| r.motion.len()).ok_or(ReplayError::NoRuns)?;
+    for r in runs {
+        if r.motion.robot() != robot || r.motion.dof() != n {
+            return Err(ReplayError::OtherRobot {
+                label: r.label.into(),
+                track: r.motion.robot().name.clone(),
+                robot: robot.name.clone(),
+            });
+        }
+        let grid = |what: &'static str, a: &[f64], b: &[f64]| -> Result<(), ReplayError> {
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                let tol = 1e-9 * (1.0 + y.abs());
+                if !((x - y).abs() <= tol || (x.is_nan() && y.is_nan())) {
+                    let cols = if what == "t" { 1 } else { n };
+                    return Err(ReplayError::Grid {
+                        label: r.label.into(),
+                        frame: i / cols,
+                        what,
+                        value: *x,
+                        expected: *y,
+                    });
+                }
+            }
+            Ok(())
+        };
+        grid("t", r.motion.t(), longest.motion.t())?;
+        grid("X_d", r.motion.x_desired(), longest.motion.x_desired())?;
+    }
+    let frames = longest.motion.len();
+    let t = longest.motion.t();
+    let rate_hz = if frames > 1 && t[frames - 1] > t[0] {
+        (frames - 1) as f64 / (t[frames - 1] - t[0])
+    } else {
+        DISPLAY_RATE_HZ
+    };
+    let mut enc = Encoder {
+        raw: Vec::new(),
+        blocks: Vec::new(),
+    };
+    enc.block("t", None, 1, t);
+    enc.block("x_desired", None, n, longest.motion.x_desired());
+    for (i, r) in runs.iter().enumerate() {
+        let m = r.motion;
+        enc.block("x_measured", Some(i), n, m.x_measured());
+        enc.block("x_true", Some(i), n, m.x_true());
+        enc.block("q", Some(i), n, m.q());
+        enc.block("torque", Some(i), n, m.torque());
+    }
+    let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+    z.write_all(&enc.raw)
+        .and_then(|_| z.flush())
+        .map_err(|e| ReplayError::Decode(e.to_string()))?;
+    let packed = z.finish().map_err(|e| ReplayError::Decode(e.to_string()))?;
+    let header = ReplayHeader {
+        format: "pkm-replay".into(),
+        version: FORMAT_VERSION,
+        title: meta.title.into(),
+        description: meta.description.into(),
+        source: meta.source.into(),
+        scene,
+        frames,
+        rate_hz,
+        runs: runs
+            .iter()
+            .map(|r| RunHeader {
+                label: r.label.into(),
+                law: r.law.into(),
+                outcome: r.outcome.clone(),
+                completed: r.completed,
+                frames: r.motion.len(),
+                joints: r.motion.joints(),
+                has_true_pose: r.motion.has_true_pose(),
+                metrics: r.metrics.cloned(),
+            })
+            .collect(),
+        encoding: ENCODING.into(),
+        blocks: enc.blocks,
+        raw_bytes: enc.raw.len(),
+    };
+    let json = serde_json::to_string(&header).map_err(|e| ReplayError::Decode(e.to_string()))?;
+    let b64 = base64::engine::general_purpose::STANDARD.encode(&packed);
+    let mut html = String::with_capacity(b64.len() + VIEWER_JS.len() + json.len() + 4096);
+    html.push_str("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n");
+    html.push_str("<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n");
+    html.push_str(&format!(
+        "<meta name=\"generator\" content=\"pkm {}\">\n<title>{} — pkm replay</title>\n</head>\n<body>\n",
+        env!("CARGO_PKG_VERSION"),
+        escape_html(meta.title)
+    ));
+    html.push_str("<noscript>This replay is drawn by JavaScript: enable it to see the robot.</noscript>\n");
+    html.push_str("<div id=\"pkm-replay\">Loading the replay…</div>\n");
+    html.push_str("<script type=\"application/json\" id=\"pkm-replay-header\">");
+    html.push_str(&escape_script_json(&json));
+    html.push_str("</script>\n<script type=\"application/octet-stream\" id=\"pkm-replay-data\">");
+    html.push_str(&b64);
+    html.push_str("</script>\n");
+    html.push_str("<!-- The viewer bundles three.js (https://threejs.org), MIT License, Copyright © 2010-2026 three.js authors. -->\n<script>");
+    html.push_str(&escape_script_js(VIEWER_JS));
+    html.push_str("</script>\n</body>\n</html>\n");
+    Ok(html)
+}
+
+/// Writes the page to `path` atomically (temporary file, then rename); returns its size in
+/// bytes.
+pub fn write_replay(
+    path: &Path,
+    meta: &ReplayMeta,
+    robot: &RobotDescription,
+    runs: &[ReplayRun],
+) -> Result<u64, ReplayError> {
+    let html = replay_html(meta, robot, runs)?;
+    crate::output::write_atomic(path, html.as_bytes()).map_err(|e| match e {
+        SimError::Io { path, message } => ReplayError::Io { path, message },
+        other => ReplayError::Io {
+            path: path.display().to_string(),
+            message: other.to_string(),
+        },
+    })?;
+    Ok(html.len() as u64)
+}
+
+/// Writes `replay.html` into the scenario's directory, unless its outputs say
+/// `replay = "none"` or it has no run; returns the path written.
+pub fn write_scenario_replay(rep: &ScenarioReport) -> Result<Option<PathBuf>, SimError> {
+    let sc = &rep.scenario;
+    let Some(first) = rep.results.first() else {
+        return Ok(None);
+    };
+    if sc.outputs.replay == ReplayFormat::None {
+        return Ok(None);
+    }
+    let source = format!(
+        "pkm {} · scenario hash {} · {} s at {} Hz · seed {}",
+        env!("CARGO_PKG_VERSION"),
+        &sc.hash()[..16],
+        sc.duration,
+        sc.control_rate,
+        sc.seed
+    );
+    let meta = ReplayMeta {
+        title: &sc.name,
+        description: &sc.description,
+        source: &source,
+    };
+    let runs: Vec<ReplayRun> = rep
+        .results
+        .iter()
+        .map(|r| ReplayRun {
+            label: &r.label,
+            law: &r.law,
+            outcome: r.status.describe(),
+            completed: r.status.is_completed(),
+            metrics: Some(&r.metrics),
+            motion: &r.motion,
+        })
+        .collect();
+    let path = rep.dir.join("replay.html");
+    write_replay(&path, &meta, first.motion.robot(), &runs).map_err(|e| match e {
+        ReplayError::Io { path, message } => SimError::Io { path, message },
+        other => SimError::Other(format!("{}: {other}", path.display())),
+    })?;
+    Ok(Some(path))
+}
+
+/// A decoded page (see [`read_embedded`]).
+#[derive(Clone, Debug)]
+pub struct EmbeddedReplay {
+    /// The header JSON.
+    pub header: ReplayHeader,
+    /// The blocks' values, in the header's order, row-major (`cols` per frame).
+    pub values: Vec<Vec<f32>>,
+}
+
+impl EmbeddedReplay {
+    /// The values of a block (`run` = `None` for `t` and `x_desired`), row-major.
+    pub fn block(&self, name: &str, run: Option<usize>) -> Option<&[f32]> {
+        self.header
+            .blocks
+            .iter()
+            .position(|b| b.name == name && b.run == run)
+            .map(|i| self.values[i].as_slice())
+    }
+}
+
+fn between<'h>(html: &'h str, open: &str) -> Result<&'h str, ReplayError> {
+    let start = html
+        .find(open)
+        .ok_or_else(|| ReplayError::Decode(format!("no `{open}` element")))?
+        + open.len();
+    let end = html[start..]
+        .find("</script>")
+        .ok_or_else(|| ReplayError::Decode(format!("`{open}` element not closed")))?;
+    Ok(&html[start..start + end])
+}
+
+/// Decodes the data of a page written by [`replay_html`].
+pub fn read_embedded(html: &str) -> Result<EmbeddedReplay, ReplayError> {
+    let dec = |e: &dyn std::fmt::Display| ReplayError::Decode(e.to_string());
+    let json = between(html, "<script type=\"application/json\" id=\"pkm-replay-header\">")?;
+    let header: ReplayHeader = serde_json::from_str(json).map_err(|e| dec(&e))?;
+    if header.encoding != ENCODING {
+        return Err(ReplayError::Decode(format!("unknown encoding `{}`", header.encoding)));
+    }
+    let b64 = between(
+        html,
+        "<script type=\"application/octet-stream\" id=\"pkm-replay-data\">",
+    )?;
+    let packed = base64::engine::general_purpose::STANDARD
+        .decode(b64.trim())
+        .map_err(|e| dec(&e))?;
+    let mut raw = Vec::with_capacity(header.raw_bytes);
+    flate2::read::ZlibDecoder::new(packed.as_slice())
+        .read_to_end(&mut raw)
+        .map_err(|e| dec(&e))?;
+    if raw.len() != header.raw_bytes {
+        return Err(ReplayError::Decode(format!(
+            "{} bytes decompressed, the header says {}",
+            raw.len(),
+            header.raw_bytes
+        )));
+    }
+    let mut values = Vec::with_capacity(header.blocks.len());
+    for b in &header.blocks {
+        let len = b.cols * b.frames;
+        let bytes = raw
+            .get(b.offset..b.offset + 4 * len)
+            .ok_or_else(|| ReplayError::Decode(format!("block {} of run {:?} out of bounds", b.name, b.run)))?;
+        let mut v = vec![0f32; len];
+        for c in 0..b.cols {
+            let col = &bytes[4 * c * b.frames..4 * (c + 1) * b.frames];
+            for k in 0..b.frames {
+                let w = [col[k], col[b.frames + k], col[2 * b.frames + k], col[3 * b.frames + k]];
+                v[k * b.cols + c] = f32::from_le_bytes(w);
+            }
+        }
+        values.push(v);
+    }
+    Ok(EmbeddedReplay { header, values })
+}
