@@ -876,3 +876,25 @@ pub fn read_embedded(html: &str) -> Result<EmbeddedReplay, ReplayError> {
     }
     Ok(EmbeddedReplay { header, values })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn script_content_cannot_close_its_element() {
+        assert_eq!(escape_script_js("s='</script>'"), "s='<\\/script>'");
+        assert_eq!(escape_script_js("é</SCRIPT x<!--y"), "é<\\/SCRIPT x<\\!--y");
+        assert_eq!(escape_script_js("a < b && c"), "a < b && c");
+        assert_eq!(
+            escape_script_json(r#"{"a":"</script><b>&"}"#),
+            r#"{"a":"\u003c/script\u003e\u003cb\u003e\u0026"}"#
+        );
+        let parsed: serde_json::Value = serde_json::from_str(&escape_script_json("{\"a\":\"<x>\u{2028}\"}")).unwrap();
+        assert_eq!(parsed["a"], "<x>\u{2028}");
+        assert_eq!(
+            escape_html("<a href=\"x\">&'"),
+            "&lt;a href=&quot;x&quot;&gt;&amp;&#39;"
+        );
+    }
+}
