@@ -39,7 +39,8 @@ function materials(ghostColor, opacity) {
     new THREE.MeshStandardMaterial({ color, metalness, roughness });
   const base = std(0x55657a, 0.1, 0.85);
   base.transparent = true;
-  base.opacity = 0.85;
+  base.opacity = 0.6;
+  base.depthWrite = false;
   return {
     base,
     motor: std(0x2b2f36, 0.5, 0.4),
@@ -158,6 +159,16 @@ export class RobotView {
     _b.copy(A).addScaledVector(u, d.motor_length / 2);
     span(motor, _a, _b);
     motor.scale.x = motor.scale.z = d.motor_radius;
+    // the actuator axis, through the motor
+    const axis = new THREE.Line(
+      new THREE.BufferGeometry().setFromPoints([
+        A.clone().addScaledVector(u, -0.9 * d.motor_length),
+        A.clone().addScaledVector(u, 0.9 * d.motor_length),
+      ]),
+      new THREE.LineDashedMaterial({ color: 0xe0c05a, dashSize: d.motor_length / 12, gapSize: d.motor_length / 18 }),
+    );
+    axis.computeLineDistances();
+    this.group.add(axis);
     if (d.base_z > A.z + d.motor_radius * 0.5) {
       const bracket = add(box, m.base);
       _a.set(A.x, A.y, A.z);

@@ -103,9 +103,10 @@ function textSprite(text, color) {
   g.fillText(text, 18, 34);
   const tex = new THREE.CanvasTexture(c);
   tex.colorSpace = THREE.SRGBColorSpace;
-  const s = new THREE.Sprite(new THREE.SpriteMaterial({ map: tex, depthTest: false }));
+  const s = new THREE.Sprite(new THREE.SpriteMaterial({ map: tex, depthTest: false, sizeAttenuation: false }));
   s.renderOrder = 20;
-  s.userData.aspect = w / 64;
+  // a constant size on screen: 2.6 % of the view's height
+  s.scale.set(0.026 * (w / 64), 0.026, 1);
   return s;
 }
 
@@ -392,7 +393,9 @@ export class Viewer {
     // Layout of the side-by-side mode: a row up to four runs, else a grid.
     const cols = Math.min(nRuns, 4);
     const rows = Math.ceil(nRuns / cols);
-    const pitch = 2.3 * d.base_radius;
+    // one robot's footprint: its base, or its arms stretched out
+    const reach = Math.max(d.base_radius, ...s.legs.map((l) => Math.hypot(l.pivot[0], l.pivot[1]) + 1.1 * s.rear_arm));
+    const pitch = 2.15 * reach;
     this.offsets = this.runs.map((_, i) => {
       const c = i % cols;
       const r = Math.floor(i / cols);
@@ -438,9 +441,7 @@ export class Viewer {
       g.add(robot.group);
       decor(g);
       const label = textSprite(r.label, r.color);
-      const hgt = 0.12 * s.rear_arm + 0.02 * (s.rear_arm + s.forearm);
-      label.scale.set(hgt * label.userData.aspect, hgt, 1);
-      label.position.set(0, 0, d.base_z + d.plate_thickness + hgt);
+      label.position.set(0, 0, d.base_z + d.plate_thickness + 0.3 * s.rear_arm);
       g.add(label);
       world.add(g);
       return { group: g, robot };
@@ -479,6 +480,11 @@ export class Viewer {
       trail.frustumCulled = false;
       desired.renderOrder = actual.renderOrder = seg.renderOrder = trail.renderOrder = 10;
       g.add(trail, seg, desired, actual);
+      // overlaid: the run's label beside its magnified tool point
+      // (stacked in a column by run, so that close markers keep readable labels)
+      const label = textSprite(r.label, r.color);
+      label.center.set(-0.12, 0.5 + 1.15 * (r.index - (this.runs.length - 1) / 2));
+      g.add(label);
       let needles = null;
       if (this.dof === 4) {
         const nGeom = () => {
@@ -494,7 +500,7 @@ export class Viewer {
         needles = { nd, na };
       }
       world.add(g);
-      return { group: g, desired, actual, seg, trail, trailMat, needles, maxTrail };
+      return { group: g, desired, actual, seg, trail, trailMat, needles, maxTrail, label };
     });
     this.three = true;
     this.applyMode();
@@ -685,6 +691,8 @@ export class Viewer {
       const m = this.markers[i];
       m.desired.position.set(xd[0], xd[1], xd[2]);
       m.actual.position.set(xg[0], xg[1], xg[2]);
+      m.label.position.copy(m.actual.position);
+      m.label.visible = this.mode !== 'side';
       const sp = m.seg.geometry.attributes.position;
       sp.setXYZ(0, xd[0], xd[1], xd[2]);
       sp.setXYZ(1, xg[0], xg[1], xg[2]);
@@ -797,6 +805,7 @@ export class Viewer {
     const { cols, rows, pitch } = this.footprint;
     const w = (side ? (cols - 1) * pitch : 0) + 2 * d.base_radius;
     const dep = (side ? (rows - 1) * pitch * 1.1 : 0) + 2 * d.base_radius;
+    // (the arms reach beyond the base: the fit keeps a margin)
     const zTop = d.base_z + d.plate_thickness;
     const zBot = s.workspace_min[2] - d.tool_length;
     const centre = new THREE.Vector3(0, 0, (zTop + zBot) / 2);
@@ -810,7 +819,7 @@ export class Viewer {
     const dirs = { iso: [0.95, -1.6, 0.55], front: [0, -1, 0.04], side: [1, 0, 0.04], top: [0, -0.02, 1] };
     const dir = new THREE.Vector3(...dirs[this.view]).normalize();
     const fov = (this.camera.fov * Math.PI) / 180;
-    const dist = ((radius / Math.sin(fov / 2)) * (side ? 0.8 : 0.85)) / this.zoom;
+    const dist = ((radius / Math.sin(fov / 2)) * (side ? 0.68 : 0.85)) / this.zoom;
     this.camera.position.copy(centre).addScaledVector(dir, dist);
     this.camera.near = dist / 200;
     this.camera.far = dist * 20;
