@@ -117,6 +117,7 @@ export class Viewer {
     this.data = data;
     this.runs = data.runs;
     this.n = header.frames;
+    if (!(this.n > 0)) throw new Error('no frame was recorded (every run stopped before its first sample)');
     this.dof = header.scene.dof;
     this.frame = 0;
     this.playing = false;
@@ -673,6 +674,13 @@ export class Viewer {
     const xdk = this.data.xd;
     if (!this.ghostHidden) this.ghostHidden = this.runs.map(() => false);
     this.runs.forEach((r, i) => {
+      if (r.frames === 0) {
+        // stopped before its first sample: nothing to draw
+        this.sideGroups[i].robot.setVisible(false);
+        this.ghosts[i].setVisible(false);
+        this.markers[i].group.visible = false;
+        return;
+      }
       const kk = Math.min(k, r.frames - 1);
       r.xm.row(kk, xa);
       r.q.row(kk, q);
@@ -809,7 +817,7 @@ export class Viewer {
     const zTop = d.base_z + d.plate_thickness;
     const zBot = s.workspace_min[2] - d.tool_length;
     const centre = new THREE.Vector3(0, 0, (zTop + zBot) / 2);
-    if (this.target === 'tool') {
+    if (this.target === 'tool' && this.runs[this.focus].frames > 0) {
       // the focused run's tool point (side by side: in its own place)
       const x = this.data.runs[this.focus].xm.row(Math.min(this.frame, this.runs[this.focus].frames - 1), [0, 0, 0, 0]);
       centre.set(x[0], x[1], x[2]);
