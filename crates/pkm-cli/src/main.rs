@@ -233,6 +233,10 @@ fn simulate(
     } else {
         println!("{}", rep.tables_markdown());
         println!("report: {}", Path::new(&dir).join("report.md").display());
+        let replay = Path::new(&dir).join("replay.html");
+        if replay.exists() {
+            println!("replay: {}", replay.display());
+        }
     }
     report_status(&reports)
 }

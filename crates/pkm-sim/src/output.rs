@@ -1,5 +1,5 @@
 //! Run directories and their files: `summary.json`, `tables.md`, `report.md`, the series CSV
-//! files (written by the runs) and the plots. Every file is written to a temporary name and
+//! files (written by the runs), the plots and the 3D replay `replay.html` ([`crate::replay`]). Every file is written to a temporary name and
 //! renamed, so a reader never sees half a file; an existing non-empty run directory is refused.
 
 use std::path::Path;
