@@ -29,7 +29,8 @@
 //! exponent bytes, which is what makes smooth signals compress. Time and `X_d` are stored
 //! once per page (every run of a scenario follows the same reference table); each run adds
 //! its measured pose, true pose, joints and torques. A 100 s `paper-s1` run with its 7
-//! controllers gives a page of about 4.9 MB (see `docs/replay.md` for the measurement).
+//! controllers gives a page of 2.0 MB, 0.63 MB of which is the viewer (`docs/replay.md` has
+//! the measurement).
 //!
 //! ```no_run
 //! use pkm_model::{Robot, RobotDescription, Vector};
@@ -317,7 +318,7 @@ pub struct SceneDisplay {
     pub rod_radius: f64,
     /// Width of a rear arm.
     pub arm_width: f64,
-    /// Radius and length of an actuator.
+    /// Radius of an actuator.
     pub motor_radius: f64,
     /// Length of an actuator along its axis.
     pub motor_length: f64,
@@ -685,11 +686,10 @@ pub fn replay_html(meta: &ReplayMeta, robot: &RobotDescription, runs: &[ReplayRu
         enc.block("q", Some(i), n, m.q());
         enc.block("torque", Some(i), n, m.torque());
     }
-    let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
-    z.write_all(&enc.raw)
-        .and_then(|_| z.flush())
-        .map_err(|e| ReplayError::Decode(e.to_string()))?;
-    let packed = z.finish().map_err(|e| ReplayError::Decode(e.to_string()))?;
+    let mut z = flate2::write::ZlibEncoder::new(Vec::with_capacity(enc.raw.len() / 3), flate2::Compression::default());
+    // compressing into memory cannot fail
+    z.write_all(&enc.raw).expect("in-memory compression");
+    let packed = z.finish().expect("in-memory compression");
     let header = ReplayHeader {
         format: "pkm-replay".into(),
         version: FORMAT_VERSION,
