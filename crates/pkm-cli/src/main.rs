@@ -45,6 +45,9 @@ enum Cmd {
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
+        /// Write each scenario's 3D replay (`html`, the default) or not (`none`).
+        #[arg(long, value_parser = ["html", "none"])]
+        replay: Option<String>,
     },
     /// Run a scenario (a built-in name or a TOML file).
     Simulate {
@@ -66,6 +69,10 @@ enum Cmd {
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
+        /// Write the 3D replay `replay.html` (`html`) or not (`none`); default: the scenario's
+        /// `outputs.replay`.
+        #[arg(long, value_parser = ["html", "none"])]
+        replay: Option<String>,
     },
     /// Built-in scenarios.
     Scenario {
@@ -250,16 +257,28 @@ fn report_status(reports: &[ScenarioReport], extra_failures: &[(String, String)]
     }
 }
 
+/// Applies `--replay` to a scenario's outputs.
+fn set_replay(sc: &mut scenario::Scenario, replay: Option<&str>) -> Result<(), CliError> {
+    if let Some(r) = replay {
+        sc.outputs.replay = r
+            .parse()
+            .map_err(|e: String| CliError::Input(format!("--replay: {e}")))?;
+    }
+    Ok(())
+}
+
 fn reproduce(
     out: Option<PathBuf>,
     duration: Option<f64>,
     controllers: Vec<String>,
     quiet: bool,
+    replay: Option<&str>,
 ) -> Result<(), CliError> {
     let names = ["paper-s1", "paper-s2"];
     let mut items = Vec::new();
     for name in names {
-        let (sc, base) = scenario::load(name).map_err(|e| CliError::Input(e.to_string()))?;
+        let (mut sc, base) = scenario::load(name).map_err(|e| CliError::Input(e.to_string()))?;
+        set_replay(&mut sc, replay)?;
         items.push((sc, base, PathBuf::from(name)));
     }
     let opts = RunOptions {
@@ -316,8 +335,10 @@ fn simulate(
     out: Option<PathBuf>,
     json: bool,
     quiet: bool,
+    replay: Option<&str>,
 ) -> Result<(), CliError> {
-    let (sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
+    let (mut sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
+    set_replay(&mut sc, replay)?;
     let name = sc.name.clone();
     let opts = RunOptions {
         controllers,
@@ -341,6 +362,10 @@ fn simulate(
     } else {
         println!("{}", rep.tables_markdown());
         println!("report: {}", Path::new(&dir).join("report.md").display());
+        let replay = Path::new(&dir).join("replay.html");
+        if replay.exists() {
+            println!("replay: {}", replay.display());
+        }
     }
     report_status(&reports, &[])
 }
@@ -414,7 +439,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
             duration,
             controllers,
             quiet,
-        } => reproduce(out, duration, controllers, quiet),
+            replay,
+        } => reproduce(out, duration, controllers, quiet, replay.as_deref()),
         Cmd::Simulate {
             scenario,
             controllers,
@@ -422,7 +448,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
             out,
             json,
             quiet,
-        } => simulate(&scenario, controllers, duration, out, json, quiet),
+            replay,
+        } => simulate(&scenario, controllers, duration, out, json, quiet, replay.as_deref()),
         Cmd::Scenario { cmd } => match cmd {
             ScenarioCmd::List => {
                 for (name, text) in scenario::BUILTIN {

@@ -1,5 +1,6 @@
 //! Run directories and their files: `summary.json`, `timing.json`, `tables.md`, `report.md`,
-//! `scenario.toml`, the series CSV files (written by the runs) and the plots.
+//! `scenario.toml`, the series CSV files (written by the runs), the plots and the 3D replay
+//! `replay.html` ([`crate::replay`]).
 //!
 //! * Every file is written to a temporary name and renamed, so a reader never sees half a
 //!   file; a failed write removes its temporary file and is reported with the OS error in
@@ -255,11 +256,25 @@ pub fn write_scenario_outputs(rep: &ScenarioReport) -> Vec<(String, String)> {
         (Vec::new(), Vec::new())
     };
     failures.extend(plot_failures);
+    let replay = match crate::replay::write_scenario_replay(rep) {
+        Ok(p) => p,
+        Err(SimError::Write { failures: f, .. }) => {
+            failures.extend(f);
+            None
+        }
+        Err(e) => {
+            failures.push((dir.join("replay.html").display().to_string(), e.to_string()));
+            None
+        }
+    };
     let mut md = String::new();
     md.push_str(&format!(
         "# pkm run report: {}\n\n{}\n\n",
         rep.scenario.name, rep.scenario.description
     ));
+    if replay.is_some() {
+        md.push_str("3D replay of every run (opens in a browser, no network needed): [replay.html](replay.html)\n\n");
+    }
     md.push_str(&format!(
         "pkm {} · scenario hash `{}` · {} s at {} Hz · seed {}\n\n",
         env!("CARGO_PKG_VERSION"),

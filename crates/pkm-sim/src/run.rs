@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::metrics::{EstimateSummary, Metrics, MetricsAccumulator};
 use crate::reference::{ReferenceError, ReferenceTable};
+use crate::replay::{JointSource, MotionTrack};
 use crate::robot::SimRobot;
 use crate::scenario::{RobotSpec, Scenario, TrajectoryConfig};
 use crate::trajectory::{parse_csv, PickAndPlace, Spline, Trajectory, Waypoints, T2};
@@ -345,6 +346,8 @@ pub struct RunResult {
     /// Why the time series file could not be written completely (the OS error in words, and
     /// what was kept), if it failed.
     pub series_error: Option<String>,
+    /// The motion at 100 Hz for the 3D replay (measured joints).
+    pub motion: MotionTrack,
 }
 
 /// Everything a run needs, shared by all controllers of a scenario.
@@ -532,6 +535,7 @@ impl<const N: usize> Prepared<N> {
                 plots: PlotData::default(),
                 series: None,
                 series_error: None,
+                motion: MotionTrack::new(&self.robot, JointSource::Measured, 0),
             });
         }
         let r0 = self.table.sample(0);
@@ -571,6 +575,7 @@ impl<const N: usize> Prepared<N> {
             slow_theta: Envelope::with_capacity(if adaptive { 4 } else { 0 }, if adaptive { buckets } else { 0 }),
             ..PlotData::default()
         };
+        let mut motion = MotionTrack::new(&self.robot, JointSource::Measured, steps / bucket_every + 1);
         let (z0, z1) = (sc.outputs.zoom[0], sc.outputs.zoom[1]);
         // the last (z1 − z0) seconds, for a run that ends before the zoom window does
         let ring_len = (((z1 - z0) * sc.metrics.record_rate).ceil() as usize + 1).min(1 << 22);
@@ -635,7 +640,7 @@ impl<const N: usize> Prepared<N> {
             }
             let record = k.is_multiple_of(rec_every);
             let log = writer.is_some() && k.is_multiple_of(log_every);
-            if record || log {
+            if record || log || k.is_multiple_of(bucket_every) {
                 let xm = match self.robot.fk(&meas.q, &x_meas_guess) {
                     Ok(s) => s.x,
                     Err(e) => {
@@ -670,6 +675,9 @@ impl<const N: usize> Prepared<N> {
                         theta_t.push(t);
                         theta_h.push(th);
                     }
+                }
+                if k.is_multiple_of(bucket_every) {
+                    motion.push(t, &rs.x, Some(&xt), &xm, &meas.q, &applied);
                 }
                 if log {
                     if let Some(w) = writer.as_mut() {
@@ -766,6 +774,7 @@ impl<const N: usize> Prepared<N> {
             plots,
             series: series_path,
             series_error,
+            motion,
         })
     }
 }

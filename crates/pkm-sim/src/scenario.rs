@@ -144,6 +144,12 @@ impl<'de> Deserialize<'de> for RobotSpec {
     }
 }
 
+impl From<&str> for RobotSpec {
+    fn from(s: &str) -> Self {
+        RobotSpec::Named(s.to_string())
+    }
+}
+
 impl Default for RobotSpec {
     fn default() -> Self {
         RobotSpec::Named("veloce".into())
@@ -240,6 +246,8 @@ pub struct OutputConfig {
     /// and the figure says so.
     #[serde(deserialize_with = "pair")]
     pub zoom: [f64; 2],
+    /// The 3D replay: `"html"` writes `replay.html` (the default), `"none"` skips it.
+    pub replay: crate::replay::ReplayFormat,
 }
 
 impl Default for OutputConfig {
@@ -249,6 +257,7 @@ impl Default for OutputConfig {
             full_rate: false,
             plots: true,
             zoom: [85.0, 90.0],
+            replay: crate::replay::ReplayFormat::Html,
         }
     }
 }
