@@ -451,6 +451,8 @@ fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Resul
 impl<const N: usize> Prepared<N> {
     /// Builds the plant and the checked reference table, and validates every controller.
     pub fn new(robot: Robot<N>, sc: &Scenario, base: Option<&Path>) -> Result<Self, SimError> {
+        // a scenario built in code gets the same checks as one read from a file
+        sc.validate().map_err(|e| sc.located(e))?;
         let ts = 1.0 / sc.control_rate;
         for (label, c) in &sc.controllers {
             build(c, &robot, ts).map_err(|source| sc.controller_error(label, source))?;

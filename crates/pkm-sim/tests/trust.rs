@@ -524,3 +524,20 @@ fn the_scenario_hash_covers_the_robot_file_and_the_trajectory_samples() {
         "{e}"
     );
 }
+
+#[test]
+fn library_users_get_the_same_checks_as_the_command_line() {
+    // a scenario changed in code is checked again when it is prepared
+    let (mut sc, _) = scenario::load("paper-s1").unwrap();
+    sc.metrics.record_rate = 0.0;
+    let robot = Robot::<4>::new(RobotDescription::veloce()).unwrap();
+    let e = Prepared::new(robot.clone(), &sc, None).err().unwrap();
+    assert!(e.to_string().contains("metrics.record_rate"), "{e}");
+    // the reference table refuses settings that would divide by zero
+    use pkm_sim::reference::{ReferenceError, ReferenceTable, TrajectoryChecks};
+    use pkm_sim::trajectory::T2;
+    for (ts, steps) in [(0.0, 10), (f64::NAN, 10), (1e-3, 0)] {
+        let e = ReferenceTable::build(&robot, &T2::default(), ts, steps, &TrajectoryChecks::default()).unwrap_err();
+        assert!(matches!(e, ReferenceError::Settings { .. }), "{e}");
+    }
+}

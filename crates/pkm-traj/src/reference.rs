@@ -48,6 +48,17 @@ impl Default for TrajectoryChecks {
 /// Why a trajectory was rejected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReferenceError {
+    /// The table's own settings are unusable (a sample period that is not a finite positive
+    /// number, no step to serve).
+    #[error("reference table: invalid `{what}`: {value} (allowed: {allowed})")]
+    Settings {
+        /// The setting.
+        what: &'static str,
+        /// Its value.
+        value: String,
+        /// What is allowed.
+        allowed: &'static str,
+    },
     /// A pose is not reachable.
     #[error("trajectory rejected at t = {t:.4} s: {source}")]
     Unreachable {
@@ -138,6 +149,20 @@ impl<const N: usize> ReferenceTable<N> {
         steps: usize,
         checks: &TrajectoryChecks,
     ) -> Result<Self, ReferenceError> {
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(ReferenceError::Settings {
+                what: "ts",
+                value: ts.to_string(),
+                allowed: "a finite sample period > 0 (s)",
+            });
+        }
+        if steps == 0 {
+            return Err(ReferenceError::Settings {
+                what: "steps",
+                value: "0".into(),
+                allowed: "at least 1",
+            });
+        }
         let mut periodic = None;
         let mut stored = steps;
         if let Some((t0, period)) = traj.periodicity() {
