@@ -286,6 +286,7 @@ fn reproduce(
         duration,
         quiet,
         stop: Some(stop_flag()),
+        keep_series: false,
     };
     // everything is checked before the output directory is made
     let mut batch = prepare_scenarios(&items, &opts).map_err(sim_err)?;
@@ -345,6 +346,7 @@ fn simulate(
         duration,
         quiet,
         stop: Some(stop_flag()),
+        keep_series: false,
     };
     let placeholder = out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&name));
     // everything is checked before the output directory is made
@@ -384,6 +386,7 @@ fn check(
         duration,
         quiet: true,
         stop: None,
+        keep_series: false,
     };
     let batch = prepare_scenarios(&[(sc, base, PathBuf::from("runs").join(&name))], &opts).map_err(sim_err)?;
     let plans = batch.plan(!no_trial);

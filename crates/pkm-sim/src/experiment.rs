@@ -18,7 +18,7 @@ use rayon::prelude::*;
 
 use crate::metrics::{improvement, Metrics};
 use crate::output;
-use crate::run::{load_robot, Prepared, RunResult, SimError};
+use crate::run::{load_robot, Prepared, RunControl, RunResult, SimError};
 use crate::scenario::Scenario;
 
 enum AnyPrepared {
@@ -27,17 +27,10 @@ enum AnyPrepared {
 }
 
 impl AnyPrepared {
-    fn run(
-        &self,
-        label: &str,
-        c: &ControllerConfig,
-        series: Option<&Path>,
-        progress: &(dyn Fn(u64) + Sync),
-        stop: Option<&AtomicBool>,
-    ) -> Result<RunResult, SimError> {
+    fn run(&self, label: &str, c: &ControllerConfig, control: &RunControl) -> Result<RunResult, SimError> {
         match self {
-            AnyPrepared::Three(p) => p.run_until(label, c, series, progress, stop),
-            AnyPrepared::Four(p) => p.run_until(label, c, series, progress, stop),
+            AnyPrepared::Three(p) => p.run_with(label, c, control),
+            AnyPrepared::Four(p) => p.run_with(label, c, control),
         }
     }
 
@@ -345,6 +338,8 @@ pub struct RunOptions {
     /// When set to true, every run stops within a fraction of a second with status
     /// "interrupted"; what was recorded is written.
     pub stop: Option<Arc<AtomicBool>>,
+    /// Keep each run's series in memory ([`RunResult::series_data`]).
+    pub keep_series: bool,
 }
 
 /// Scenarios checked and prepared, ready to run (nothing written yet).
@@ -423,7 +418,12 @@ impl PreparedBatch {
                                 flag.store(true, std::sync::atomic::Ordering::Relaxed);
                             }
                         };
-                        let r = p.run(label, c, None, &progress, Some(&flag)).ok()?;
+                        let control = RunControl {
+                            progress: &progress,
+                            stop: Some(&flag),
+                            ..RunControl::default()
+                        };
+                        let r = p.run(label, c, &control).ok()?;
                         (r.steps > 0).then(|| 1e6 * r.wall_s / r.steps as f64)
                     })
                     .collect();
@@ -485,7 +485,13 @@ impl PreparedBatch {
             .enumerate()
             .for_each(|(ji, (si, label, c, series, pb))| {
                 let prog = |k: u64| pb.set_position(k);
-                let r = self.items[*si].2.run(label, c, series.as_deref(), &prog, stop);
+                let control = RunControl {
+                    series: series.as_deref(),
+                    progress: &prog,
+                    stop,
+                    keep_series: self.opts.keep_series,
+                };
+                let r = self.items[*si].2.run(label, c, &control);
                 pb.finish();
                 results.lock().unwrap_or_else(|p| p.into_inner()).push((*si, ji, r));
             });

@@ -272,6 +272,81 @@ pub struct PlotData {
     pub slow_theta: Envelope,
 }
 
+/// A run's time series kept in memory at the record rate (when asked with
+/// [`RunControl::keep_series`]): what the CSV series holds, as flat row-major columns of `dof`
+/// values per row (`theta`: 4 per row, adaptive laws only).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SeriesData {
+    /// Degrees of freedom (values per row of the joint and pose columns).
+    pub dof: usize,
+    /// Times (s).
+    pub t: Vec<f64>,
+    /// Desired joints `q_d` (rad).
+    pub q_des: Vec<f64>,
+    /// Measured joints `q` (rad).
+    pub q: Vec<f64>,
+    /// Desired pose `X_d` (m, rad).
+    pub x_des: Vec<f64>,
+    /// Pose from the forward model of the measured joints (m, rad).
+    pub x: Vec<f64>,
+    /// Applied (saturated) torques (N·m).
+    pub tau: Vec<f64>,
+    /// Estimates Θ̂ (adaptive laws), 4 per row.
+    pub theta: Option<Vec<f64>>,
+}
+
+impl SeriesData {
+    fn with_capacity(dof: usize, rows: usize, adaptive: bool) -> Self {
+        Self {
+            dof,
+            t: Vec::with_capacity(rows),
+            q_des: Vec::with_capacity(rows * dof),
+            q: Vec::with_capacity(rows * dof),
+            x_des: Vec::with_capacity(rows * dof),
+            x: Vec::with_capacity(rows * dof),
+            tau: Vec::with_capacity(rows * dof),
+            theta: adaptive.then(|| Vec::with_capacity(rows * 4)),
+        }
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// True if there is no row.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+}
+
+/// How a run is driven: where its CSV series goes, progress, the stop flag, and whether its
+/// series is kept in memory ([`RunResult::series_data`]).
+#[derive(Clone, Copy)]
+pub struct RunControl<'a> {
+    /// CSV path of the series (written only if the scenario's `outputs.csv` is on).
+    pub series: Option<&'a Path>,
+    /// Receives the number of steps done, every 10,000 steps.
+    pub progress: &'a (dyn Fn(u64) + Sync),
+    /// Cooperative stop: when it becomes true the run ends with [`RunStatus::Interrupted`].
+    pub stop: Option<&'a AtomicBool>,
+    /// Keep the series in memory at the record rate.
+    pub keep_series: bool,
+}
+
+fn no_progress(_: u64) {}
+
+impl Default for RunControl<'_> {
+    fn default() -> Self {
+        Self {
+            series: None,
+            progress: &no_progress,
+            stop: None,
+            keep_series: false,
+        }
+    }
+}
+
 /// How often the commands hit the actuators' limits over a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Saturation {
@@ -348,6 +423,8 @@ pub struct RunResult {
     pub series_error: Option<String>,
     /// The motion at 100 Hz for the 3D replay (measured joints).
     pub motion: MotionTrack,
+    /// The series at the record rate, when asked with [`RunControl::keep_series`].
+    pub series_data: Option<SeriesData>,
 }
 
 /// Everything a run needs, shared by all controllers of a scenario.
@@ -518,6 +595,27 @@ impl<const N: usize> Prepared<N> {
         progress: &(dyn Fn(u64) + Sync),
         stop: Option<&AtomicBool>,
     ) -> Result<RunResult, SimError> {
+        self.run_with(
+            label,
+            config,
+            &RunControl {
+                series,
+                progress,
+                stop,
+                keep_series: false,
+            },
+        )
+    }
+
+    /// Runs one controller as `control` says (see [`Prepared::run_until`] for the files and the
+    /// stop flag).
+    pub fn run_with(
+        &self,
+        label: &str,
+        config: &ControllerConfig,
+        control: &RunControl,
+    ) -> Result<RunResult, SimError> {
+        let (series, progress, stop) = (control.series, control.progress, control.stop);
         let sc = &self.scenario;
         let ts = 1.0 / sc.control_rate;
         let steps = sc.steps();
@@ -538,6 +636,7 @@ impl<const N: usize> Prepared<N> {
                 series: None,
                 series_error: None,
                 motion: MotionTrack::new(&self.robot, JointSource::Measured, 0),
+                series_data: None,
             });
         }
         let r0 = self.table.sample(0);
@@ -582,8 +681,12 @@ impl<const N: usize> Prepared<N> {
         // the last (z1 − z0) seconds, for a run that ends before the zoom window does
         let ring_len = (((z1 - z0) * sc.metrics.record_rate).ceil() as usize + 1).min(1 << 22);
         let mut ring: VecDeque<(f64, Vector<N>, Vector<N>)> = VecDeque::with_capacity(ring_len);
-        let mut theta_t: Vec<f64> = Vec::new();
-        let mut theta_h: Vec<Theta> = Vec::new();
+        let recorded = steps / rec_every + 1;
+        let mut theta_t: Vec<f64> = Vec::with_capacity(if adaptive { recorded } else { 0 });
+        let mut theta_h: Vec<Theta> = Vec::with_capacity(if adaptive { recorded } else { 0 });
+        let mut kept = control
+            .keep_series
+            .then(|| SeriesData::with_capacity(N, recorded, adaptive));
         let mut x_meas_guess = r0.x;
         let mut torque = Vector::<N>::zeros();
         let mut status = RunStatus::Completed;
@@ -658,6 +761,17 @@ impl<const N: usize> Prepared<N> {
                 let xt = sim.true_pose();
                 let ext = xt - rs.x;
                 if record {
+                    if let Some(d) = kept.as_mut() {
+                        d.t.push(t);
+                        d.q_des.extend(rs.q.iter());
+                        d.q.extend(meas.q.iter());
+                        d.x_des.extend(rs.x.iter());
+                        d.x.extend(xm.iter());
+                        d.tau.extend(applied.iter());
+                        if let (Some(v), Some(th)) = (d.theta.as_mut(), &theta) {
+                            v.extend(th.iter());
+                        }
+                    }
                     acc.record(t, &ex, &ext, &eq, &applied);
                     if let Some(s) = steady.as_mut() {
                         s.record(t, &ex, &ext, &eq, &applied);
@@ -777,6 +891,7 @@ impl<const N: usize> Prepared<N> {
             series: series_path,
             series_error,
             motion,
+            series_data: kept,
         })
     }
 }

@@ -541,3 +541,37 @@ fn library_users_get_the_same_checks_as_the_command_line() {
         assert!(matches!(e, ReferenceError::Settings { .. }), "{e}");
     }
 }
+
+#[test]
+fn a_series_kept_in_memory_is_the_csv_series() {
+    use pkm_sim::run::RunControl;
+    let (mut sc, _) = scenario::load("paper-s1").unwrap();
+    sc.duration = 0.2;
+    let robot = Robot::<4>::new(RobotDescription::veloce()).unwrap();
+    let p = Prepared::new(robot, &sc, None).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("s.csv");
+    let control = RunControl {
+        series: Some(&csv),
+        keep_series: true,
+        ..RunControl::default()
+    };
+    let r = p
+        .run_with("Adaptive TSM", &sc.controllers["Adaptive TSM"], &control)
+        .unwrap();
+    let d = r.series_data.unwrap();
+    assert_eq!(d.len() as u64, r.metrics.unwrap().samples);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    for (row, line) in text.lines().skip(1).enumerate() {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        assert_eq!(v[col("t")], d.t[row]);
+        assert_eq!(v[col("q3")], d.q[row * 4 + 2]);
+        assert_eq!(v[col("qd2")], d.q_des[row * 4 + 1]);
+        assert_eq!(v[col("X_alpha")], d.x[row * 4 + 3]);
+        assert_eq!(v[col("Xd_z")], d.x_des[row * 4 + 2]);
+        assert_eq!(v[col("tau4")], d.tau[row * 4 + 3]);
+        assert_eq!(v[col("theta_m_p")], d.theta.as_ref().unwrap()[row * 4]);
+    }
+}
