@@ -1,0 +1,846 @@
+//! # pkm-ffi
+//!
+//! The C ABI of pkm, for controllers that live in C or C++ code: a real-time loop, a robot
+//! bridge, a Simulink S-function, a ros2_control controller. The header is
+//! `include/pkm.h` (generated from this file by cbindgen and committed; a test fails when it is
+//! stale). Build `libpkm_ffi.a` and `libpkm_ffi.so` with `cargo build -p pkm-ffi --release`.
+//!
+//! The C calls are thin skins over the Rust ones, with the same names and the same errors in
+//! words:
+//!
+//! | C | Rust |
+//! |---|---|
+//! | `pkm_robot_load`, `pkm_robot_from_toml` | [`AnyRobot::load`], [`RobotDescription::from_toml_str`] + [`AnyRobot::from_description`] |
+//! | `pkm_robot_ik`, `pkm_robot_fk`, `pkm_robot_inverse_models`, `pkm_robot_regressor` | [`Robot::ik`], [`Robot::fk`] / [`Robot::fk_cold`], [`Robot::inverse_models`], [`Robot::regressor`] |
+//! | `pkm_controller_new` | a `[controllers.*]` table of a scenario parsed as [`ControllerConfig`], then [`pkm_control::build`] |
+//! | `pkm_controller_step`, `_reset`, `_estimates` | [`Controller::step`], [`Controller::reset`], [`Controller::estimates`] |
+//! | `pkm_trajectory_t2`, `pkm_trajectory_sample` | [`pkm_traj::trajectory::T2`] and [`Trajectory::sample`] |
+//!
+//! **Conventions.** Every function that can fail returns a [`PkmStatus`]; on failure
+//! `pkm_last_error()` gives the message in words (the same text as the Rust error) and the
+//! output arguments are left untouched. Vectors are plain `double` arrays of `n` values, `n`
+//! being the robot's number of joints (4 for Veloce, 3 for Delta), checked against the robot;
+//! the regressor `Y` is `n × 4`, row-major (row = joint, column = parameter m_p, I_p, I_a,
+//! m_a r_Ga). Null pointers, wrong lengths and NaN or infinite inputs give an error code, never
+//! undefined behaviour; a panic inside pkm is caught at the boundary (`PKM_STATUS_PANIC`).
+//!
+//! **Thread safety.** A `PkmRobot` and a `PkmTrajectory` are immutable once created: any number
+//! of threads may use one at the same time. A `PkmController` holds state (estimates, filters)
+//! and is not locked: use it from one thread at a time (it may move between threads). The
+//! message of `pkm_last_error()` belongs to the calling thread.
+//!
+//! **Real time.** `pkm_controller_step` allocates nothing and takes no lock (proved with the
+//! counting allocator through this entry point, `tests/alloc.rs`); only a failing call
+//! allocates, to store its message. Create, configure and free handles outside the loop.
+//!
+//! ```
+//! use pkm_ffi::*;
+//! use std::ptr;
+//!
+//! let mut robot = ptr::null_mut();
+//! assert_eq!(unsafe { pkm_robot_load(c"veloce".as_ptr(), &mut robot) }, PkmStatus::Ok);
+//! let mut ctrl = ptr::null_mut();
+//! let config = c"controller = \"adaptive-tsm\"";
+//! assert_eq!(unsafe { pkm_controller_new(robot, config.as_ptr(), 1e-4, &mut ctrl) }, PkmStatus::Ok);
+//! let x_d = [0.0, 0.0, -0.55, 0.0];
+//! let mut q_d = [0.0; 4];
+//! assert_eq!(unsafe { pkm_robot_ik(robot, x_d.as_ptr(), 4, q_d.as_mut_ptr()) }, PkmStatus::Ok);
+//! let zero = [0.0; 4];
+//! let mut tau = [0.0; 4];
+//! let status = unsafe {
+//!     pkm_controller_step(ctrl, 0.0, q_d.as_ptr(), zero.as_ptr(), q_d.as_ptr(), zero.as_ptr(),
+//!         zero.as_ptr(), x_d.as_ptr(), ptr::null(), 4, tau.as_mut_ptr())
+//! };
+//! assert_eq!(status, PkmStatus::Ok);
+//! unsafe { pkm_controller_free(ctrl) };
+//! unsafe { pkm_robot_free(robot) };
+//! ```
+#![deny(missing_docs)]
+// A C ABI: raw pointers cross the boundary. Each one is checked for null and its length
+// against the robot before it is read or written; nothing else in pkm uses `unsafe`.
+#![allow(unsafe_code)]
+
+use std::cell::RefCell;
+use std::ffi::{c_char, c_int, CStr, CString};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use pkm_control::{ControlError, Controller, ControllerConfig, JointState, Reference};
+use pkm_model::{AnyRobot, Regressor, Robot, RobotDescription, Vector, NPARAM};
+use pkm_traj::trajectory::{Trajectory, T2};
+
+/// Version of this ABI: changes whenever a signature or a meaning changes. Compare
+/// `pkm_abi_version()` with the `PKM_ABI_VERSION` of the header you compiled against.
+pub const PKM_ABI_VERSION: u32 = 1;
+
+/// The outcome of a call. On anything but `PKM_STATUS_OK`, `pkm_last_error()` says what went
+/// wrong, in words.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PkmStatus {
+    /// Success.
+    Ok = 0,
+    /// A required pointer argument was null.
+    NullPointer = 1,
+    /// An array length does not match the robot's number of joints (or 4 parameters).
+    WrongLength = 2,
+    /// An input was NaN or infinite.
+    NonFinite = 3,
+    /// An argument is not valid: an unknown robot, TOML that does not parse, a gain out of its
+    /// range, text that is not UTF-8.
+    InvalidArgument = 4,
+    /// A kinematic evaluation failed: an unreachable pose, a forward model that does not
+    /// converge, a singular configuration.
+    Kinematics = 5,
+    /// A controller step failed (a non-finite torque, its model could not be evaluated).
+    Control = 6,
+    /// An internal error (a panic) was caught at the boundary; the handle involved should be
+    /// freed.
+    Panic = 7,
+}
+
+/// A robot: a validated description with its kinematics and nominal model. Immutable.
+pub struct PkmRobot {
+    inner: AnyRobot,
+}
+
+/// A controller: one control law with its state, for one robot and one sample time.
+pub struct PkmController {
+    inner: AnyController,
+    law: CString,
+}
+
+/// A Cartesian reference trajectory `X(t)` with its derivatives. Immutable.
+pub struct PkmTrajectory {
+    inner: T2,
+}
+
+enum AnyController {
+    Three(Box<dyn Controller<3>>),
+    Four(Box<dyn Controller<4>>),
+}
+
+thread_local! {
+    static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
+}
+
+struct Failure {
+    status: PkmStatus,
+    message: String,
+}
+
+fn fail(status: PkmStatus, message: impl Into<String>) -> Failure {
+    Failure {
+        status,
+        message: message.into(),
+    }
+}
+
+fn set_last_error(message: &str) {
+    let c = CString::new(message.replace('\0', " ")).unwrap_or_default();
+    LAST_ERROR.with(|e| *e.borrow_mut() = c);
+}
+
+/// Runs a call: its failure becomes a status and the thread's message; a panic is caught.
+fn guard(f: impl FnOnce() -> Result<(), Failure>) -> PkmStatus {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(Ok(())) => PkmStatus::Ok,
+        Ok(Err(e)) => {
+            set_last_error(&e.message);
+            e.status
+        }
+        Err(payload) => {
+            let what = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown cause".into());
+            set_last_error(&format!("internal error in pkm (panic): {what}"));
+            PkmStatus::Panic
+        }
+    }
+}
+
+/// A required pointer, or the null-pointer failure naming it.
+fn non_null<T>(p: *const T, what: &str) -> Result<*const T, Failure> {
+    if p.is_null() {
+        Err(fail(PkmStatus::NullPointer, format!("`{what}` is a null pointer")))
+    } else {
+        Ok(p)
+    }
+}
+
+/// `n` values from `p`, each finite.
+///
+/// # Safety
+/// `p` must be null or point to `n` readable doubles.
+unsafe fn input<'a>(p: *const f64, n: usize, what: &str) -> Result<&'a [f64], Failure> {
+    let p = non_null(p, what)?;
+    // SAFETY: non-null, and the caller guarantees `n` readable doubles.
+    let s = unsafe { std::slice::from_raw_parts(p, n) };
+    finite(s, what)?;
+    Ok(s)
+}
+
+/// Room for `n` values at `p`.
+///
+/// # Safety
+/// `p` must be null or point to `n` writable doubles not aliased by an input.
+unsafe fn output<'a>(p: *mut f64, n: usize, what: &str) -> Result<&'a mut [f64], Failure> {
+    non_null(p, what)?;
+    // SAFETY: non-null, and the caller guarantees `n` writable doubles.
+    Ok(unsafe { std::slice::from_raw_parts_mut(p, n) })
+}
+
+fn finite(s: &[f64], what: &str) -> Result<(), Failure> {
+    match s.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(fail(
+            PkmStatus::NonFinite,
+            format!("non-finite input: `{what}`[{i}] = {}", s[i]),
+        )),
+    }
+}
+
+fn check_len(n: usize, dof: usize) -> Result<(), Failure> {
+    if n == dof {
+        Ok(())
+    } else {
+        Err(fail(
+            PkmStatus::WrongLength,
+            format!("n = {n}: the robot has {dof} joints (arrays of {dof} values)"),
+        ))
+    }
+}
+
+/// A NUL-terminated UTF-8 string argument.
+///
+/// # Safety
+/// `p` must be null or point to a NUL-terminated string.
+unsafe fn text<'a>(p: *const c_char, what: &str) -> Result<&'a str, Failure> {
+    let p = non_null(p, what)?;
+    // SAFETY: non-null and NUL-terminated by the caller's contract.
+    let c = unsafe { CStr::from_ptr(p) };
+    c.to_str()
+        .map_err(|e| fail(PkmStatus::InvalidArgument, format!("`{what}` is not UTF-8: {e}")))
+}
+
+/// A handle argument.
+///
+/// # Safety
+/// `p` must be null or a live handle created by this library.
+unsafe fn handle<'a, T>(p: *const T, what: &str) -> Result<&'a T, Failure> {
+    let p = non_null(p, what)?;
+    // SAFETY: a live handle by the caller's contract.
+    Ok(unsafe { &*p })
+}
+
+/// Writes a new handle to `out`.
+///
+/// # Safety
+/// `out` must be null or point to a writable pointer.
+unsafe fn give<T>(out: *mut *mut T, value: T) {
+    // SAFETY: `out` was checked for null by the caller of `give`.
+    unsafe { *out = Box::into_raw(Box::new(value)) };
+}
+
+fn model_failure(e: pkm_model::ModelError) -> Failure {
+    fail(PkmStatus::InvalidArgument, e.to_string())
+}
+
+fn kinematics_failure(e: pkm_model::KinematicsError) -> Failure {
+    fail(PkmStatus::Kinematics, e.to_string())
+}
+
+fn control_failure(e: ControlError) -> Failure {
+    let status = match e {
+        ControlError::NonFiniteInput { .. } => PkmStatus::NonFinite,
+        ControlError::Kinematics(_) => PkmStatus::Kinematics,
+        ControlError::NonFiniteOutput { .. } | ControlError::WrongSnapshot { .. } => PkmStatus::Control,
+    };
+    fail(status, e.to_string())
+}
+
+/// A controller configuration from the TOML of a scenario's `[controllers.*]` table
+/// (`controller = "adaptive-tsm"` and the law's gains), with its errors on one line.
+pub fn parse_controller_config(text: &str) -> Result<ControllerConfig, String> {
+    toml::from_str::<ControllerConfig>(text).map_err(|e| {
+        let at = e
+            .span()
+            .map(|s| {
+                let before = &text[..s.start.min(text.len())];
+                format!(" (line {})", before.matches('\n').count() + 1)
+            })
+            .unwrap_or_default();
+        format!("controller configuration{at}: {}", e.message().trim())
+    })
+}
+
+/// The ABI version of the library (`PKM_ABI_VERSION` when it was built).
+#[no_mangle]
+pub extern "C" fn pkm_abi_version() -> u32 {
+    PKM_ABI_VERSION
+}
+
+/// The name of a status value, e.g. `"PKM_STATUS_NULL_POINTER"` (a static string;
+/// `"PKM_STATUS_UNKNOWN"` for a value that is no status). Takes an `int`, so that any value is
+/// safe to pass.
+#[no_mangle]
+pub extern "C" fn pkm_status_name(status: c_int) -> *const c_char {
+    let s: &'static CStr = match status {
+        0 => c"PKM_STATUS_OK",
+        1 => c"PKM_STATUS_NULL_POINTER",
+        2 => c"PKM_STATUS_WRONG_LENGTH",
+        3 => c"PKM_STATUS_NON_FINITE",
+        4 => c"PKM_STATUS_INVALID_ARGUMENT",
+        5 => c"PKM_STATUS_KINEMATICS",
+        6 => c"PKM_STATUS_CONTROL",
+        7 => c"PKM_STATUS_PANIC",
+        _ => c"PKM_STATUS_UNKNOWN",
+    };
+    s.as_ptr()
+}
+
+/// The message of the last call that failed on this thread, in words (an empty string if none
+/// failed). Valid until the next failing call on this thread; copy it to keep it.
+#[no_mangle]
+pub extern "C" fn pkm_last_error() -> *const c_char {
+    LAST_ERROR.with(|e| e.borrow().as_ptr())
+}
+
+/// Loads a robot: a built-in name (`"veloce"`, `"delta"`) or the path of a robot TOML file
+/// (`pkm robot show veloce` prints one to start from).
+///
+/// # Safety
+/// `name` must be null or a NUL-terminated string; `out` null or writable.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_robot_load(name: *const c_char, out: *mut *mut PkmRobot) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract.
+        let name = unsafe { text(name, "name") }?;
+        non_null(out, "out")?;
+        let inner = AnyRobot::load(name).map_err(model_failure)?;
+        // SAFETY: checked non-null above.
+        unsafe { give(out, PkmRobot { inner }) };
+        Ok(())
+    })
+}
+
+/// Creates a robot from the text of a robot TOML description (the format of
+/// `pkm robot show veloce`).
+///
+/// # Safety
+/// `toml` must be null or a NUL-terminated string; `out` null or writable.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_robot_from_toml(toml: *const c_char, out: *mut *mut PkmRobot) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract.
+        let text = unsafe { text(toml, "toml") }?;
+        non_null(out, "out")?;
+        let desc = RobotDescription::from_toml_str(text, "robot TOML").map_err(model_failure)?;
+        let inner = AnyRobot::from_description(desc).map_err(|e| model_failure(e.in_file("robot TOML")))?;
+        // SAFETY: checked non-null above.
+        unsafe { give(out, PkmRobot { inner }) };
+        Ok(())
+    })
+}
+
+/// Frees a robot (null is ignored). Controllers made from it keep working: they hold their
+/// own copy of the model.
+///
+/// # Safety
+/// `robot` must be null or a handle from `pkm_robot_load`/`pkm_robot_from_toml`, not yet freed.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_robot_free(robot: *mut PkmRobot) {
+    if !robot.is_null() {
+        // SAFETY: a live handle created by `Box::into_raw`, freed once by the caller's contract.
+        drop(unsafe { Box::from_raw(robot) });
+    }
+}
+
+/// The robot's number of joints (= degrees of freedom, = the length `n` of every vector).
+///
+/// # Safety
+/// `robot` must be null or a live handle; `dof` null or writable.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_robot_dof(robot: *const PkmRobot, dof: *mut usize) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract.
+        let r = unsafe { handle(robot, "robot") }?;
+        non_null(dof, "dof")?;
+        // SAFETY: checked non-null.
+        unsafe { *dof = dof_of(&r.inner) };
+        Ok(())
+    })
+}
+
+fn dof_of(r: &AnyRobot) -> usize {
+    match r {
+        AnyRobot::Three(_) => 3,
+        AnyRobot::Four(_) => 4,
+    }
+}
+
+/// Runs `f` on the robot at its size `N`.
+macro_rules! with_robot {
+    ($robot:expr, $r:ident => $body:expr) => {
+        match &$robot.inner {
+            AnyRobot::Three(boxed) => {
+                let $r: &Robot<3> = boxed;
+                $body
+            }
+            AnyRobot::Four(boxed) => {
+                let $r: &Robot<4> = boxed;
+                $body
+            }
+        }
+    };
+}
+
+fn vector<const N: usize>(s: &[f64]) -> Vector<N> {
+    Vector::<N>::from_column_slice(s)
+}
+
+/// Inverse geometric model: joint positions `q` (rad) of pose `x` (m, rad; `(x, y, z, α)` for
+/// Veloce, `(x, y, z)` for Delta), elbow-out branch.
+///
+/// # Safety
+/// `x` must point to `n` readable doubles and `q` to `n` writable ones (or be null).
+#[no_mangle]
+pub unsafe extern "C" fn pkm_robot_ik(robot: *const PkmRobot, x: *const f64, n: usize, q: *mut f64) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract, for all three.
+        let r = unsafe { handle(robot, "robot") }?;
+        check_len(n, dof_of(&r.inner))?;
+        let x = unsafe { input(x, n, "x") }?;
+        let q = unsafe { output(q, n, "q") }?;
+        with_robot!(r, rb => {
+            let v = rb.ik(&vector(x)).map_err(kinematics_failure)?;
+            q.copy_from_slice(v.as_slice());
+        });
+        Ok(())
+    })
+}
+
+/// Forward geometric model: the pose `x` of joint positions `q`, by Newton's method from
+/// `x_guess` (warm start, e.g. the previous solution) or, when `x_guess` is null, from the home
+/// pose and the corners of the working box (cold start).
+///
+/// # Safety
+/// `q` (and `x_guess` unless null) must point to `n` readable doubles, `x` to `n` writable ones.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_robot_fk(
+    robot: *const PkmRobot,
+    q: *const f64,
+    x_guess: *const f64,
+    n: usize,
+    x: *mut f64,
+) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract, for all four.
+        let r = unsafe { handle(robot, "robot") }?;
+        check_len(n, dof_of(&r.inner))?;
+        let q = unsafe { input(q, n, "q") }?;
+        let guess = if x_guess.is_null() {
+            None
+        } else {
+            Some(unsafe { input(x_guess, n, "x_guess") }?)
+        };
+        let x = unsafe { output(x, n, "x") }?;
+        with_robot!(r, rb => {
+            let q = vector(q);
+            let sol = match guess {
+                Some(g) => rb.fk(&q, &vector(g)),
+                None => rb.fk_cold(&q),
+            }
+            .map_err(kinematics_failure)?;
+            x.copy_from_slice(sol.x.as_slice());
+        });
+        Ok(())
+    })
+}
+
+/// Inverse models in one call: the joint reference `(q, q̇, q̈)` of a Cartesian one
+/// `(X, Ẋ, Ẍ)` — what a controller's reference is made of.
+///
+/// # Safety
+/// `x`, `xd`, `xdd` must point to `n` readable doubles; `q`, `qd`, `qdd` to `n` writable ones.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_robot_inverse_models(
+    robot: *const PkmRobot,
+    x: *const f64,
+    xd: *const f64,
+    xdd: *const f64,
+    n: usize,
+    q: *mut f64,
+    qd: *mut f64,
+    qdd: *mut f64,
+) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract, for all of them.
+        let r = unsafe { handle(robot, "robot") }?;
+        check_len(n, dof_of(&r.inner))?;
+        let (x, xd, xdd) = unsafe { (input(x, n, "x")?, input(xd, n, "xd")?, input(xdd, n, "xdd")?) };
+        let (q, qd, qdd) = unsafe { (output(q, n, "q")?, output(qd, n, "qd")?, output(qdd, n, "qdd")?) };
+        with_robot!(r, rb => {
+            let (kin, v, a) = rb
+                .inverse_models(&vector(x), &vector(xd), &vector(xdd))
+                .map_err(kinematics_failure)?;
+            q.copy_from_slice(kin.q.as_slice());
+            qd.copy_from_slice(v.as_slice());
+            qdd.copy_from_slice(a.as_slice());
+        });
+        Ok(())
+    })
+}
+
+/// The regressor `Y(q, q̇, q̈)` of the nominal model (`Y Θ = M q̈ + C q̇ + G`), `n × 4`
+/// row-major, at the configuration `(q, x)` (`x` the pose of `q`). With the desired
+/// trajectory, this is the `Y_d` an adaptive TSM step can take precomputed.
+///
+/// # Safety
+/// `q`, `x`, `qd`, `qdd` must point to `n` readable doubles; `y` to `4 n` writable ones.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_robot_regressor(
+    robot: *const PkmRobot,
+    q: *const f64,
+    x: *const f64,
+    qd: *const f64,
+    qdd: *const f64,
+    n: usize,
+    y: *mut f64,
+) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract, for all of them.
+        let r = unsafe { handle(robot, "robot") }?;
+        check_len(n, dof_of(&r.inner))?;
+        let (q, x) = unsafe { (input(q, n, "q")?, input(x, n, "x")?) };
+        let (qd, qdd) = unsafe { (input(qd, n, "qd")?, input(qdd, n, "qdd")?) };
+        let y = unsafe { output(y, n * NPARAM, "y") }?;
+        with_robot!(r, rb => {
+            let kin = rb.kinematics(&vector(q), &vector(x));
+            let m = rb.regressor(&kin, &vector(qd), &vector(qdd));
+            write_row_major(&m, y);
+        });
+        Ok(())
+    })
+}
+
+fn write_row_major<const N: usize>(m: &Regressor<N>, out: &mut [f64]) {
+    for i in 0..N {
+        for j in 0..NPARAM {
+            out[i * NPARAM + j] = m[(i, j)];
+        }
+    }
+}
+
+/// Creates a controller for `robot`, sampled every `sample_time` seconds, from the TOML text
+/// of a controller configuration: the body of a scenario's `[controllers.*]` table, e.g.
+/// `controller = "adaptive-tsm"` followed by any gains to change (the others take their
+/// defaults, the paper's Table II where it applies; `docs/controllers.md` lists them). The
+/// controller keeps its own copy of the robot's model.
+///
+/// # Safety
+/// `robot` must be null or a live handle, `config_toml` null or a NUL-terminated string,
+/// `out` null or writable.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_controller_new(
+    robot: *const PkmRobot,
+    config_toml: *const c_char,
+    sample_time: f64,
+    out: *mut *mut PkmController,
+) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract.
+        let r = unsafe { handle(robot, "robot") }?;
+        let text = unsafe { text(config_toml, "config_toml") }?;
+        non_null(out, "out")?;
+        let config = parse_controller_config(text).map_err(|m| fail(PkmStatus::InvalidArgument, m))?;
+        let built = |e: pkm_control::ConfigError| fail(PkmStatus::InvalidArgument, e.to_string());
+        let inner = match &r.inner {
+            AnyRobot::Three(rb) => AnyController::Three(pkm_control::build(&config, rb, sample_time).map_err(built)?),
+            AnyRobot::Four(rb) => AnyController::Four(pkm_control::build(&config, rb, sample_time).map_err(built)?),
+        };
+        let law = CString::new(config.law()).unwrap_or_default();
+        // SAFETY: checked non-null above.
+        unsafe { give(out, PkmController { inner, law }) };
+        Ok(())
+    })
+}
+
+/// Frees a controller (null is ignored).
+///
+/// # Safety
+/// `controller` must be null or a handle from `pkm_controller_new`, not yet freed.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_controller_free(controller: *mut PkmController) {
+    if !controller.is_null() {
+        // SAFETY: a live handle created by `Box::into_raw`, freed once by the caller's contract.
+        drop(unsafe { Box::from_raw(controller) });
+    }
+}
+
+/// One control step at sample time `t` (s): the measured joint positions `q` (rad) and
+/// velocities `qd` (rad/s), the reference `q_d`, `qd_d`, `qdd_d` (rad, rad/s, rad/s²) and pose
+/// `x_d` (m, rad; consistent with `q_d`), and optionally `Y_d = Y(q_d, q̇_d, q̈_d)` precomputed
+/// (`n × 4` row-major, see `pkm_robot_regressor`; null: laws that need it compute it) give the
+/// joint torques written to `torque` (N·m). Allocates nothing. On failure `torque` is left as
+/// it was: hold or stop safely.
+///
+/// # Safety
+/// `controller` must be null or a live handle used by no other thread during the call; the
+/// inputs must point to `n` readable doubles (`y_d`: `4 n`, or null) and `torque` to `n`
+/// writable ones.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_controller_step(
+    controller: *mut PkmController,
+    t: f64,
+    q: *const f64,
+    qd: *const f64,
+    q_d: *const f64,
+    qd_d: *const f64,
+    qdd_d: *const f64,
+    x_d: *const f64,
+    y_d: *const f64,
+    n: usize,
+    torque: *mut f64,
+) -> PkmStatus {
+    guard(|| {
+        let c = non_null(controller, "controller")?.cast_mut();
+        // SAFETY: a live handle, used by this thread only (the caller's contract).
+        let c = unsafe { &mut *c };
+        let dof = match c.inner {
+            AnyController::Three(_) => 3,
+            AnyController::Four(_) => 4,
+        };
+        check_len(n, dof)?;
+        if !t.is_finite() {
+            return Err(fail(PkmStatus::NonFinite, format!("non-finite input: `t` = {t}")));
+        }
+        // SAFETY: the caller's contract, for every array.
+        let inputs = unsafe {
+            [
+                non_null(q, "q").map(|p| std::slice::from_raw_parts(p, n))?,
+                non_null(qd, "qd").map(|p| std::slice::from_raw_parts(p, n))?,
+                non_null(q_d, "q_d").map(|p| std::slice::from_raw_parts(p, n))?,
+                non_null(qd_d, "qd_d").map(|p| std::slice::from_raw_parts(p, n))?,
+                non_null(qdd_d, "qdd_d").map(|p| std::slice::from_raw_parts(p, n))?,
+                non_null(x_d, "x_d").map(|p| std::slice::from_raw_parts(p, n))?,
+            ]
+        };
+        let yd = if y_d.is_null() {
+            None
+        } else {
+            // SAFETY: non-null, `4 n` readable doubles by the caller's contract.
+            Some(unsafe { std::slice::from_raw_parts(y_d, n * NPARAM) })
+        };
+        let out = unsafe { output(torque, n, "torque") }?;
+        match &mut c.inner {
+            AnyController::Three(law) => step_n::<3>(law.as_mut(), t, &inputs, yd, out),
+            AnyController::Four(law) => step_n::<4>(law.as_mut(), t, &inputs, yd, out),
+        }
+    })
+}
+
+#[inline]
+fn step_n<const N: usize>(
+    law: &mut dyn Controller<N>,
+    t: f64,
+    inputs: &[&[f64]; 6],
+    yd: Option<&[f64]>,
+    out: &mut [f64],
+) -> Result<(), Failure> {
+    let measured = JointState {
+        q: vector(inputs[0]),
+        qd: vector(inputs[1]),
+    };
+    let reference = Reference {
+        q: vector(inputs[2]),
+        qd: vector(inputs[3]),
+        qdd: vector(inputs[4]),
+        x: vector(inputs[5]),
+        yd: yd.map(Regressor::<N>::from_row_slice),
+    };
+    let mut tau = Vector::<N>::zeros();
+    law.step(t, &measured, &reference, &mut tau).map_err(control_failure)?;
+    out.copy_from_slice(tau.as_slice());
+    Ok(())
+}
+
+/// Back to the initial state: integrators cleared, estimates at their initial values, filters
+/// and warm starts forgotten.
+///
+/// # Safety
+/// `controller` must be null or a live handle used by no other thread during the call.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_controller_reset(controller: *mut PkmController) -> PkmStatus {
+    guard(|| {
+        let c = non_null(controller, "controller")?.cast_mut();
+        // SAFETY: a live handle, used by this thread only.
+        match unsafe { &mut (*c).inner } {
+            AnyController::Three(law) => law.reset(),
+            AnyController::Four(law) => law.reset(),
+        }
+        Ok(())
+    })
+}
+
+/// The current parameter estimates `Θ̂ = (m_p, I_p, I_a, m_a r_Ga)` of an adaptive law
+/// (`len` must be 4). `*adaptive` tells whether the law adapts; for one that does not, `theta`
+/// is left as it was.
+///
+/// # Safety
+/// `controller` must be null or a live handle; `theta` null or `len` writable doubles;
+/// `adaptive` null or writable.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_controller_estimates(
+    controller: *const PkmController,
+    theta: *mut f64,
+    len: usize,
+    adaptive: *mut bool,
+) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract.
+        let c = unsafe { handle(controller, "controller") }?;
+        non_null(adaptive, "adaptive")?;
+        if len != NPARAM {
+            return Err(fail(
+                PkmStatus::WrongLength,
+                format!("len = {len}: Θ has {NPARAM} parameters (m_p, I_p, I_a, m_a r_Ga)"),
+            ));
+        }
+        let out = unsafe { output(theta, len, "theta") }?;
+        let est = match &c.inner {
+            AnyController::Three(law) => law.estimates(),
+            AnyController::Four(law) => law.estimates(),
+        };
+        if let Some(th) = est {
+            out.copy_from_slice(th.as_slice());
+        }
+        // SAFETY: checked non-null.
+        unsafe { *adaptive = est.is_some() };
+        Ok(())
+    })
+}
+
+/// The configuration name of the controller's law (`"adaptive-tsm"`, …), valid as long as the
+/// controller.
+///
+/// # Safety
+/// `controller` must be null or a live handle; `law` null or writable.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_controller_law(controller: *const PkmController, law: *mut *const c_char) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract.
+        let c = unsafe { handle(controller, "controller") }?;
+        non_null(law, "law")?;
+        // SAFETY: checked non-null.
+        unsafe { *law = c.law.as_ptr() };
+        Ok(())
+    })
+}
+
+/// The closed-form periodic trajectory T2 of the paper scenarios (spec §6):
+/// `x = a cos φ, y = b sin φ, z = z0 + c sin 2φ, α = alpha_amp sin φ`, `φ̇ = 2π frequency_hz`
+/// after a start-up time warp of `ramp` seconds (velocity and acceleration start at 0). The
+/// built-in scenarios use a = b = 0.1, c = 0.025, z0 = −0.55 (m), alpha_amp = π/4 (rad),
+/// 1 Hz, ramp 2 s.
+///
+/// # Safety
+/// `out` must be null or writable.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_trajectory_t2(
+    a: f64,
+    b: f64,
+    c: f64,
+    z0: f64,
+    alpha_amp: f64,
+    frequency_hz: f64,
+    ramp: f64,
+    out: *mut *mut PkmTrajectory,
+) -> PkmStatus {
+    guard(|| {
+        non_null(out, "out")?;
+        finite(
+            &[a, b, c, z0, alpha_amp, frequency_hz, ramp],
+            "a, b, c, z0, alpha_amp, frequency_hz, ramp",
+        )?;
+        if frequency_hz <= 0.0 {
+            return Err(fail(
+                PkmStatus::InvalidArgument,
+                format!("invalid value for `frequency_hz`: {frequency_hz} (allowed: a finite value > 0)"),
+            ));
+        }
+        if ramp < 0.0 {
+            return Err(fail(
+                PkmStatus::InvalidArgument,
+                format!("invalid value for `ramp`: {ramp} (allowed: a finite value ≥ 0)"),
+            ));
+        }
+        let inner = T2 {
+            a,
+            b,
+            c,
+            z0,
+            alpha_amp,
+            omega: 2.0 * std::f64::consts::PI * frequency_hz,
+            ramp,
+        };
+        // SAFETY: checked non-null above.
+        unsafe { give(out, PkmTrajectory { inner }) };
+        Ok(())
+    })
+}
+
+/// `X(t)`, `Ẋ(t)`, `Ẍ(t)` of a trajectory, `n` = 4 (`(x, y, z, α)`) or 3 (`(x, y, z)`).
+///
+/// # Safety
+/// `trajectory` must be null or a live handle; `x`, `xd`, `xdd` null or `n` writable doubles.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_trajectory_sample(
+    trajectory: *const PkmTrajectory,
+    t: f64,
+    n: usize,
+    x: *mut f64,
+    xd: *mut f64,
+    xdd: *mut f64,
+) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract.
+        let tr = unsafe { handle(trajectory, "trajectory") }?;
+        if !t.is_finite() {
+            return Err(fail(PkmStatus::NonFinite, format!("non-finite input: `t` = {t}")));
+        }
+        if n != 3 && n != 4 {
+            return Err(fail(
+                PkmStatus::WrongLength,
+                format!("n = {n}: a pose has 4 values (x, y, z, α) or 3 (x, y, z)"),
+            ));
+        }
+        let (x, xd, xdd) = unsafe { (output(x, n, "x")?, output(xd, n, "xd")?, output(xdd, n, "xdd")?) };
+        let write = |v: &[f64], d: &mut [f64]| d.copy_from_slice(v);
+        if n == 4 {
+            let (p, v, a) = Trajectory::<4>::sample(&tr.inner, t);
+            write(p.as_slice(), x);
+            write(v.as_slice(), xd);
+            write(a.as_slice(), xdd);
+        } else {
+            let (p, v, a) = Trajectory::<3>::sample(&tr.inner, t);
+            write(p.as_slice(), x);
+            write(v.as_slice(), xd);
+            write(a.as_slice(), xdd);
+        }
+        Ok(())
+    })
+}
+
+/// Frees a trajectory (null is ignored).
+///
+/// # Safety
+/// `trajectory` must be null or a handle from `pkm_trajectory_t2`, not yet freed.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_trajectory_free(trajectory: *mut PkmTrajectory) {
+    if !trajectory.is_null() {
+        // SAFETY: a live handle created by `Box::into_raw`, freed once by the caller's contract.
+        drop(unsafe { Box::from_raw(trajectory) });
+    }
+}
