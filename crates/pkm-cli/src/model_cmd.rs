@@ -1,7 +1,8 @@
 //! `pkm model`: the robot model on the command line.
 
 use clap::{Args, Subcommand};
-use pkm_model::{AnyRobot, Friction, Matrix, Payload, Plant, PlantConfig, Robot, Vector};
+use pkm_model::{AnyRobot, Robot, Vector};
+use pkm_sim::model_report::{self, Configuration, PlantChoice};
 use serde_json::{json, Map, Value};
 
 use crate::CliError;
@@ -72,42 +73,20 @@ fn parse_vec<const N: usize>(name: &str, s: &str) -> Result<Vector<N>, CliError>
     Ok(v)
 }
 
-fn vj<const N: usize>(v: &Vector<N>) -> Value {
-    json!(v.iter().copied().collect::<Vec<f64>>())
-}
-
-fn mj<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -> Value {
-    json!((0..R)
-        .map(|r| (0..C).map(|c| m[(r, c)]).collect::<Vec<f64>>())
-        .collect::<Vec<_>>())
-}
-
-fn finite_or_null(v: f64) -> Value {
-    if v.is_finite() {
-        json!(v)
-    } else {
-        Value::Null
-    }
-}
-
-/// Pose and joints from `--pose` or `--joints`.
-fn configuration<const N: usize>(robot: &Robot<N>, c: &Common) -> Result<(Vector<N>, Vector<N>), CliError> {
+/// The configuration of `--pose` or `--joints`.
+fn configuration<const N: usize>(c: &Common) -> Result<Configuration<N>, CliError> {
     match (&c.pose, &c.joints) {
-        (Some(p), None) => {
-            let x = parse_vec::<N>("pose", p)?;
-            let q = robot.ik(&x).map_err(|e| CliError::Input(e.to_string()))?;
-            Ok((q, x))
-        }
-        (None, Some(j)) => {
-            let q = parse_vec::<N>("joints", j)?;
-            let sol = robot.fk_cold(&q).map_err(|e| CliError::Input(e.to_string()))?;
-            Ok((q, sol.x))
-        }
+        (Some(p), None) => Ok(Configuration::Pose(parse_vec::<N>("pose", p)?)),
+        (None, Some(j)) => Ok(Configuration::Joints(parse_vec::<N>("joints", j)?)),
         (Some(_), Some(_)) => Err(CliError::Input("give --pose or --joints, not both".into())),
         (None, None) => Err(CliError::Input(
             "give --pose x,y,z[,alpha] or --joints q1,q2,...".into(),
         )),
     }
+}
+
+fn input(e: impl std::fmt::Display) -> CliError {
+    CliError::Input(e.to_string())
 }
 
 fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String, Value>, bool), CliError> {
@@ -119,16 +98,14 @@ fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String
         ModelCmd::Dynamics(c) => (c, 3),
     };
     out.insert("robot".into(), json!(robot.name()));
-    match which {
+    let report = match which {
         0 => {
             let p = c
                 .pose
                 .as_ref()
                 .ok_or_else(|| CliError::Input("ik needs --pose x,y,z[,alpha]".into()))?;
             let x = parse_vec::<N>("pose", p)?;
-            let q = robot.ik(&x).map_err(|e| CliError::Input(e.to_string()))?;
-            out.insert("X".into(), vj(&x));
-            out.insert("q".into(), vj(&q));
+            model_report::ik(robot, &x).map_err(input)?.json()
         }
         1 => {
             let j = c
@@ -136,29 +113,15 @@ fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String
                 .as_ref()
                 .ok_or_else(|| CliError::Input("fk needs --joints q1,q2,...".into()))?;
             let q = parse_vec::<N>("joints", j)?;
-            let sol = robot.fk_cold(&q).map_err(|e| CliError::Input(e.to_string()))?;
-            out.insert("q".into(), vj(&q));
-            out.insert("X".into(), vj(&sol.x));
-            out.insert("iterations".into(), json!(sol.iterations));
-            out.insert("residual_m".into(), json!(sol.residual));
+            model_report::fk(robot, &q).map_err(input)?.json()
         }
-        2 => {
-            let (q, x) = configuration(robot, c)?;
-            let kin = robot.kinematics(&q, &x);
-            let m = robot.singularity_measures(&kin);
-            out.insert("q".into(), vj(&q));
-            out.insert("X".into(), vj(&x));
-            out.insert("Jx".into(), mj(&kin.jx));
-            out.insert("Jq".into(), mj(&Matrix::<N>::from_diagonal(&kin.jq)));
-            out.insert("J".into(), mj(&kin.j));
-            out.insert("cond_Jx".into(), finite_or_null(m.cond_jx));
-            out.insert("cond_J".into(), finite_or_null(m.cond_j));
-            out.insert("det_Jx".into(), json!(m.det_jx));
-            out.insert("serial_measure".into(), json!(m.serial));
-            out.insert("parallel_measure".into(), json!(m.parallel));
-        }
+        2 => model_report::jacobian(robot, &configuration::<N>(c)?)
+            .map_err(input)?
+            .json(),
         _ => {
-            let (q, x) = configuration(robot, c)?;
+            let at = configuration::<N>(c)?;
+            // the configuration is checked before the other vectors, as before
+            at.solve(robot).map_err(input)?;
             let qd = match &c.velocities {
                 Some(s) => parse_vec::<N>("velocities", s)?,
                 None => Vector::<N>::zeros(),
@@ -173,49 +136,20 @@ fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String
                     c.payload
                 )));
             }
-            let kin = robot.kinematics(&q, &x);
-            let th = robot.theta_nominal;
-            let terms = robot.nominal_terms(&kin, &qd, &qdd, &th);
-            let tau_nom = terms.y * th;
-            let cfg = PlantConfig {
-                friction: if c.friction {
-                    Friction::default()
-                } else {
-                    Friction::NONE
-                },
-                payload: Payload {
-                    mass: c.payload,
-                    inertia: 0.0,
-                },
-                ..PlantConfig::ideal()
+            let torques = match &c.torques {
+                Some(t) => Some(parse_vec::<N>("torques", t)?),
+                None => None,
             };
-            let plant = Plant::new(robot, &cfg).map_err(|e| CliError::Input(e.to_string()))?;
-            let pt = plant.terms(&kin, &qd);
-            let tau_plant = plant.inverse_dynamics(&kin, &qd, &qdd);
-            out.insert("q".into(), vj(&q));
-            out.insert("X".into(), vj(&x));
-            out.insert("qd".into(), vj(&qd));
-            out.insert("qdd".into(), vj(&qdd));
-            out.insert("Jdot_qd".into(), vj(&terms.jdot_qd));
-            out.insert("M".into(), mj(&terms.m));
-            out.insert("C_qd".into(), vj(&terms.c_qd));
-            out.insert("G".into(), vj(&terms.g));
-            out.insert("Y".into(), mj(&terms.y));
-            out.insert("theta".into(), vj(&th));
-            out.insert("tau_nominal".into(), vj(&tau_nom));
-            out.insert("M_plant".into(), mj(&pt.m));
-            out.insert("h_plant".into(), vj(&pt.h));
-            out.insert("tau_plant".into(), vj(&tau_plant));
-            if let Some(t) = &c.torques {
-                let tau = parse_vec::<N>("torques", t)?;
-                let qdd_p = plant
-                    .acceleration(&kin, &qd, &tau, &Vector::<N>::zeros())
-                    .map_err(|e| CliError::Input(e.to_string()))?;
-                out.insert("torques".into(), vj(&tau));
-                out.insert("qdd_plant".into(), vj(&qdd_p));
-            }
+            let plant = PlantChoice {
+                friction: c.friction,
+                payload: c.payload,
+            };
+            model_report::dynamics(robot, &at, &qd, &qdd, torques.as_ref(), &plant)
+                .map_err(input)?
+                .json()
         }
-    }
+    };
+    out.extend(report);
     Ok((out, c.json))
 }
 

@@ -456,6 +456,22 @@ impl PreparedBatch {
         for (_, _, _, dir) in &self.items {
             claims.push(output::claim_run_dir(dir)?);
         }
+        let mut reports = self.execute(true)?;
+        for rep in &mut reports {
+            rep.write_failures = output::write_scenario_outputs(rep);
+        }
+        drop(claims);
+        Ok(reports)
+    }
+
+    /// Runs every controller of every scenario like [`PreparedBatch::run`], but writes
+    /// nothing: no run directory, no CSV series, no outputs (what the Python package's
+    /// `simulate` does; ask for the series in memory with [`RunOptions::keep_series`]).
+    pub fn run_in_memory(self) -> Result<Vec<ScenarioReport>, SimError> {
+        self.execute(false)
+    }
+
+    fn execute(&self, write: bool) -> Result<Vec<ScenarioReport>, SimError> {
         let mp = MultiProgress::with_draw_target(if self.opts.quiet {
             ProgressDrawTarget::hidden()
         } else {
@@ -470,7 +486,7 @@ impl PreparedBatch {
                 let pb = mp.add(ProgressBar::new(sc.steps() as u64));
                 pb.set_style(style.clone());
                 pb.set_prefix(format!("{} / {}", sc.name, label));
-                let series = if sc.outputs.csv {
+                let series = if write && sc.outputs.csv {
                     Some(dir.join(format!("series-{}.csv", output::slug(label))))
                 } else {
                     None
@@ -514,10 +530,6 @@ impl PreparedBatch {
         for (si, _, r) in results {
             reports[si].results.push(r?);
         }
-        for rep in &mut reports {
-            rep.write_failures = output::write_scenario_outputs(rep);
-        }
-        drop(claims);
         Ok(reports)
     }
 }

@@ -6,7 +6,8 @@
 //! ([`robot`]), scenarios as TOML ([`scenario`]), closed-loop runs with their outcomes
 //! ([`run`]), and the outputs — CSV series, `summary.json`,
 //! `tables.md`, plots and `report.md` ([`output`], [`plots`]), and the 3D replay
-//! `replay.html` ([`replay`]).
+//! `replay.html` ([`replay`]); the robot model's answers as data, shared by `pkm model` and the
+//! Python package ([`model_report`]).
 //!
 //! ```no_run
 //! let (scenario, base) = pkm_sim::scenario::load("paper-s1").unwrap();
@@ -16,6 +17,7 @@
 #![deny(missing_docs)]
 
 pub mod experiment;
+pub mod model_report;
 pub mod output;
 pub mod plots;
 pub mod replay;
