@@ -1,0 +1,37 @@
+//! # pkm-py
+//!
+//! The native module `pkm._pkm` of the Python package `pkm` (the package itself, with the
+//! exception classes, the Dask sweep and the type stubs, is under `python/pkm/`). Each class
+//! and function is a thin skin over the Rust crates, with the same names and the same errors in
+//! words:
+//!
+//! | Python | Rust |
+//! |---|---|
+//! | `Robot.builtin`, `Robot.from_toml`, `ik`, `fk` | `pkm_model::{RobotDescription, AnyRobot}`, `Robot::ik`, `Robot::fk_cold` |
+//! | `Robot.jacobian`, `dynamics` | `pkm_sim::model_report` (what `pkm model … --json` prints) |
+//! | `Scenario.builtin`, `from_toml`, `set`, `to_toml` | `pkm_sim::scenario::{builtin_text, load, load_str}` (an edit goes through `toml_edit`, then `load_str` validates it) |
+//! | `simulate` | `pkm_sim::experiment::prepare_scenarios` + `PreparedBatch::run_in_memory`, `pkm_sim::output::summary_json` |
+//! | `Controller` | `pkm_control::{build, Controller}` |
+//! | `Plant` | `pkm_sim::run::Prepared` + `pkm_sim::robot::SimRobot` |
+
+mod control;
+mod convert;
+mod robot;
+mod scenario;
+mod sim;
+
+use pyo3::prelude::*;
+
+/// The native part of the `pkm` package (import `pkm`, not this).
+#[pymodule]
+fn _pkm(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<robot::PyRobot>()?;
+    m.add_class::<scenario::PyScenario>()?;
+    m.add_class::<sim::PySimulation>()?;
+    m.add_class::<sim::PyRun>()?;
+    m.add_class::<control::PyController>()?;
+    m.add_class::<control::PyPlant>()?;
+    m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
