@@ -12,7 +12,7 @@ use pkm_sim::run::Prepared;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{array, input_err, run_err, vector};
+use crate::convert::{array, input_err, run_err, vector, vector_unchecked};
 use crate::robot::PyRobot;
 use crate::scenario::{controller_toml, PyScenario, State};
 
@@ -96,7 +96,7 @@ impl PyController {
         y_d: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let n = self.dof;
-        let v = |o: &Bound<'py, PyAny>, what: &str| vector(py, o, n, what);
+        let v = |o: &Bound<'py, PyAny>, what: &str| vector_unchecked(py, o, n, what);
         let (q, qd, q_d, qd_d, qdd_d, x_d) = (
             v(q, "q")?,
             v(qd, "qd")?,

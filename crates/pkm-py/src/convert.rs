@@ -95,6 +95,16 @@ pub fn vector(py: Python<'_>, obj: &Bound<'_, PyAny>, width: usize, what: &str) 
     Ok(b.data)
 }
 
+/// Exactly `width` values, finite or not (for a controller step, whose law checks its inputs
+/// itself and says which one is not finite).
+pub fn vector_unchecked(py: Python<'_>, obj: &Bound<'_, PyAny>, width: usize, what: &str) -> PyResult<Vec<f64>> {
+    let (data, shape) = float_array(py, obj, what)?;
+    if shape != [width] {
+        return Err(input_err(format!("{what}: shape {shape:?}, expected ({width},)")));
+    }
+    Ok(data)
+}
+
 /// A numpy array of `shape` holding `data` (row-major), without a copy.
 pub fn array<'py>(py: Python<'py>, data: Vec<f64>, shape: &[usize]) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     PyArray1::from_vec(py, data).reshape(shape.to_vec())

@@ -11,7 +11,6 @@ The same Rust code as the ``pkm`` command, with the same names and the same erro
   the time series ``t``, ``q_des``, ``q``, ``x_des``, ``x``, ``tau``, ``theta``.
 * :class:`Controller`, :class:`Plant` — a control law and the simulated robot, for your own
   loop.
-* :func:`sweep` — a study spec (``pkm sweep``), locally or on a Dask cluster.
 
 Errors are :class:`InputError` (bad input, a ``ValueError``) and :class:`RunError` (a
 failure while running); every object pickles, so it travels to Dask workers.
