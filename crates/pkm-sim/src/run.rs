@@ -14,7 +14,7 @@ use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::reference::{ReferenceError, ReferenceTable};
 use crate::robot::SimRobot;
 use crate::scenario::{Scenario, TrajectoryConfig};
-use crate::trajectory::{parse_csv, PickAndPlace, Trajectory, Waypoints, T2};
+use crate::trajectory::{parse_csv, Fourier, PickAndPlace, Trajectory, Waypoints, T2};
 
 /// How a run ended.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -230,6 +230,33 @@ fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Resul
                 message: e.to_string(),
             })?;
             Box::new(parse_csv::<N>(&text, &p.display().to_string()).map_err(|e| SimError::Trajectory(e.to_string()))?)
+        }
+        TrajectoryConfig::Fourier {
+            period,
+            ramp,
+            centre,
+            sin,
+            cos,
+        } => {
+            let pose = |key: String, v: &Vec<f64>| {
+                if v.len() == N {
+                    Ok(Vector::<N>::from_column_slice(v))
+                } else {
+                    Err(SimError::Trajectory(format!(
+                        "{key} has {} values, the robot needs {N}",
+                        v.len()
+                    )))
+                }
+            };
+            let list = |key: &str, vs: &[Vec<f64>]| -> Result<Vec<Vector<N>>, SimError> {
+                vs.iter()
+                    .enumerate()
+                    .map(|(l, v)| pose(format!("trajectory.{key}[{l}] (harmonic {})", l + 1), v))
+                    .collect()
+            };
+            let c = pose("trajectory.centre".into(), centre)?;
+            let f = Fourier::new(c, *period, *ramp, list("sin", sin)?, list("cos", cos)?);
+            Box::new(f.map_err(|e| SimError::Trajectory(e.to_string()))?)
         }
     })
 }

@@ -15,10 +15,11 @@ use crate::reference::TrajectoryChecks;
 use crate::robot::{ActuatorConfig, DisturbanceConfig, IntegratorConfig, SensorConfig};
 
 /// The built-in scenarios: (name, TOML text).
-pub const BUILTIN: [(&str, &str); 3] = [
+pub const BUILTIN: [(&str, &str); 4] = [
     ("paper-s1", include_str!("../../../scenarios/paper-s1.toml")),
     ("paper-s2", include_str!("../../../scenarios/paper-s2.toml")),
     ("pick-and-place", include_str!("../../../scenarios/pick-and-place.toml")),
+    ("excitation", include_str!("../../../scenarios/excitation.toml")),
 ];
 
 /// Trajectory choice.
@@ -81,6 +82,23 @@ pub enum TrajectoryConfig {
     Csv {
         /// Path of the CSV file.
         path: String,
+    },
+    /// A finite Fourier series per pose coordinate (the excitation trajectory of
+    /// `pkm identify`): `X = centre + Σ_l (sin[l] sin(2π l τ/period) + cos[l] cos(2π l τ/period))`
+    /// on the start-up-warped time τ of `t2`.
+    Fourier {
+        /// Fundamental period (s).
+        period: f64,
+        /// Start-up time (s).
+        #[serde(default = "d_ramp")]
+        ramp: f64,
+        /// Centre pose (m, rad).
+        centre: Vec<f64>,
+        /// Sine coefficients: one pose vector (m, rad) per harmonic 1, 2, ….
+        sin: Vec<Vec<f64>>,
+        /// Cosine coefficients, likewise; default none.
+        #[serde(default)]
+        cos: Vec<Vec<f64>>,
     },
 }
 
@@ -404,6 +422,10 @@ impl Scenario {
                 }
             }
             TrajectoryConfig::Csv { .. } => {}
+            TrajectoryConfig::Fourier { period, ramp, .. } => {
+                pos("trajectory.period", *period)?;
+                nonneg("trajectory.ramp", *ramp)?;
+            }
         }
         if self.controllers.is_empty() {
             return Err(inv("controllers", "none", "at least one [controllers.LABEL] table"));

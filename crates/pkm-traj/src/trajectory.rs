@@ -5,6 +5,8 @@
 //! * [`PickAndPlace`] (T1): rise, travel along y with α turning, descend; dwell; return.
 //! * [`Waypoints`]: timed poses joined by rest-to-rest quintic segments.
 //! * [`Spline`]: `X(t)` samples (from a CSV file) joined by a clamped cubic spline.
+//! * [`Fourier`]: a finite Fourier series per coordinate, the excitation trajectory of
+//!   parameter identification.
 //!
 //! Every trajectory is smooth to the acceleration and starts at rest.
 
@@ -437,4 +439,162 @@ pub fn parse_csv<const N: usize>(text: &str, origin: &str) -> Result<Spline<N>, 
         values.push(Vector::<N>::from_column_slice(&nums[1..]));
     }
     Spline::new(times, values).map_err(|e| TrajectoryError::Invalid(format!("{origin}: {e}")))
+}
+
+/// A finite Fourier series per pose coordinate, the classic excitation trajectory of
+/// parameter identification:
+///
+/// ```text
+/// X(τ) = X_c + Σ_{l=1..L} (S_l sin(l ω τ) + C_l cos(l ω τ)),
+/// ```
+///
+/// band-limited to `L ω` (so its data can be low-pass filtered without distorting it) and
+/// periodic. `τ(t)` is the start-up time warp of [`T2`] (`τ̇ = r(t/T_r)`, `τ = t − T_r/2`
+/// after the start-up), so the trajectory starts at rest at `X(0) = X_c + Σ C_l` with zero
+/// acceleration and is periodic with period `2π/ω` from `T_r` on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fourier<const N: usize> {
+    centre: Vector<N>,
+    omega: f64,
+    sin: Vec<Vector<N>>,
+    cos: Vec<Vector<N>>,
+    ramp: f64,
+}
+
+impl<const N: usize> Fourier<N> {
+    /// `centre` `X_c`, fundamental `period` `2π/ω` (s), start-up time `ramp` `T_r` (s), and the
+    /// coefficients of harmonics 1, 2, … (a shorter list is padded with zeros).
+    pub fn new(
+        centre: Vector<N>,
+        period: f64,
+        ramp: f64,
+        mut sin: Vec<Vector<N>>,
+        mut cos: Vec<Vector<N>>,
+    ) -> Result<Self, TrajectoryError> {
+        if !(period.is_finite() && period > 0.0) {
+            return Err(TrajectoryError::Invalid(format!(
+                "the period must be a finite value > 0 (got {period})"
+            )));
+        }
+        if !(ramp.is_finite() && ramp >= 0.0) {
+            return Err(TrajectoryError::Invalid(format!(
+                "the start-up time must be a finite value ≥ 0 (got {ramp})"
+            )));
+        }
+        let finite = |v: &Vector<N>| v.iter().all(|x| x.is_finite());
+        if !finite(&centre) || !sin.iter().all(finite) || !cos.iter().all(finite) {
+            return Err(TrajectoryError::Invalid(
+                "the centre and every coefficient must be finite".into(),
+            ));
+        }
+        let harmonics = sin.len().max(cos.len());
+        sin.resize(harmonics, Vector::<N>::zeros());
+        cos.resize(harmonics, Vector::<N>::zeros());
+        Ok(Self {
+            centre,
+            omega: 2.0 * PI / period,
+            sin,
+            cos,
+            ramp,
+        })
+    }
+
+    /// Number of harmonics `L`.
+    pub fn harmonics(&self) -> usize {
+        self.sin.len()
+    }
+
+    /// The highest frequency in the series, `L ω / 2π` (Hz).
+    pub fn bandwidth_hz(&self) -> f64 {
+        self.harmonics() as f64 * self.omega / (2.0 * PI)
+    }
+}
+
+impl<const N: usize> Trajectory<N> for Fourier<N> {
+    fn sample(&self, t: f64) -> (Vector<N>, Vector<N>, Vector<N>) {
+        // T2's phase at unit rate is the warped time τ with τ̇ and τ̈.
+        let warp = T2 {
+            omega: 1.0,
+            ramp: self.ramp,
+            ..T2::default()
+        };
+        let (tau, tau_d, tau_dd) = warp.phase(t);
+        let mut x = self.centre;
+        let mut x1 = Vector::<N>::zeros();
+        let mut x2 = Vector::<N>::zeros();
+        for (l, (s, c)) in self.sin.iter().zip(self.cos.iter()).enumerate() {
+            let w = (l + 1) as f64 * self.omega;
+            let (sn, cs) = (w * tau).sin_cos();
+            x += s * sn + c * cs;
+            x1 += (s * cs - c * sn) * w;
+            x2 -= (s * sn + c * cs) * (w * w);
+        }
+        (x, x1 * tau_d, x2 * (tau_d * tau_d) + x1 * tau_dd)
+    }
+
+    fn periodicity(&self) -> Option<(f64, f64)> {
+        Some((self.ramp, 2.0 * PI / self.omega))
+    }
+}
+
+#[cfg(test)]
+mod fourier_tests {
+    use super::*;
+
+    fn series() -> Fourier<4> {
+        Fourier::new(
+            Vector::<4>::new(0.0, 0.0, -0.55, 0.0),
+            4.0,
+            1.0,
+            vec![
+                Vector::<4>::new(0.05, 0.02, 0.01, 0.3),
+                Vector::<4>::new(0.0, 0.01, 0.0, 0.1),
+            ],
+            vec![Vector::<4>::new(0.01, 0.0, 0.005, 0.0)],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn fourier_derivatives_match_central_differences() {
+        let f = series();
+        let h = 1e-5;
+        for t in [0.3, 0.99, 1.7, 5.25] {
+            let (x0, v0, a0) = f.sample(t);
+            let (xm, vm, _) = f.sample(t - h);
+            let (xp, vp, _) = f.sample(t + h);
+            let v_fd = (xp - xm) / (2.0 * h);
+            let a_fd = (vp - vm) / (2.0 * h);
+            assert!((v_fd - v0).norm() < 1e-7, "t = {t}: {v_fd:?} vs {v0:?}");
+            assert!(
+                (a_fd - a0).norm() < 1e-5 * (1.0 + a0.norm()),
+                "t = {t}: {a_fd:?} vs {a0:?}"
+            );
+            assert!(x0.iter().all(|v| v.is_finite()));
+        }
+    }
+
+    #[test]
+    fn fourier_starts_at_rest_at_centre_plus_cosines_and_is_periodic_after_the_start_up() {
+        let f = series();
+        let (x, v, a) = f.sample(0.0);
+        assert!((x - Vector::<4>::new(0.01, 0.0, -0.545, 0.0)).norm() < 1e-15);
+        assert_eq!(v.norm(), 0.0);
+        assert_eq!(a.norm(), 0.0);
+        let (t0, period) = f.periodicity().unwrap();
+        assert_eq!((t0, period), (1.0, 4.0));
+        let (x1, v1, a1) = f.sample(2.3);
+        let (x2, v2, a2) = f.sample(2.3 + period);
+        assert!((x1 - x2).norm() < 1e-12 && (v1 - v2).norm() < 1e-11 && (a1 - a2).norm() < 1e-10);
+        assert_eq!(f.harmonics(), 2);
+        assert!((f.bandwidth_hz() - 0.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn fourier_rejects_a_bad_period_and_non_finite_coefficients() {
+        let c = Vector::<4>::zeros();
+        assert!(Fourier::new(c, 0.0, 1.0, vec![], vec![]).is_err());
+        assert!(Fourier::new(c, 1.0, -1.0, vec![], vec![]).is_err());
+        assert!(Fourier::new(c, 1.0, 1.0, vec![Vector::<4>::repeat(f64::NAN)], vec![]).is_err());
+    }
 }

@@ -1,0 +1,301 @@
+//! What an identification hands back: a scenario snippet that the model-based laws use
+//! directly, and a Markdown report (parameters with standard errors, identifiability, the
+//! cross-validation, the settings that produced them).
+
+use serde::Serialize;
+
+use crate::identify::{FitStats, FrictionModel, Identification, Settings};
+use crate::signals::Preprocessing;
+
+/// Known values to compare the estimates with, e.g. the simulated plant's equivalent
+/// parameters (`pkm_model::Plant::equivalent_theta`) when the log comes from `pkm simulate`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Comparison {
+    /// What the values are.
+    pub label: String,
+    /// Θ = (m_p, I_p, I_a, m_a_r_Ga).
+    pub theta: [f64; 4],
+    /// Viscous coefficient per joint (N·m·s/rad).
+    pub viscous: Vec<f64>,
+    /// Coulomb level per joint (N·m).
+    pub coulomb: Vec<f64>,
+}
+
+impl Comparison {
+    /// The value of an unknown by name (`m_p`, …, `f_v2`, `f_c3`).
+    pub fn value(&self, name: &str) -> Option<f64> {
+        if let Some(j) = pkm_model::PARAM_NAMES.iter().position(|n| *n == name) {
+            return Some(self.theta[j]);
+        }
+        let joint = |rest: &str| rest.parse::<usize>().ok().filter(|i| *i >= 1).map(|i| i - 1);
+        if let Some(i) = name.strip_prefix("f_v").and_then(joint) {
+            return self.viscous.get(i).copied();
+        }
+        if let Some(i) = name.strip_prefix("f_c").and_then(joint) {
+            return self.coulomb.get(i).copied();
+        }
+        None
+    }
+}
+
+/// Where the identification's inputs came from, for the report.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ReportContext {
+    /// The log file.
+    pub log: String,
+    /// The robot's name.
+    pub robot: String,
+    /// Samples in the log.
+    pub log_samples: usize,
+    /// The log's rate (Hz).
+    pub log_rate_hz: f64,
+    /// First and last time of the log (s).
+    pub log_span: [f64; 2],
+    /// Samples kept after trimming and decimation.
+    pub kept_samples: usize,
+    /// The decimation factor used.
+    pub decimation: usize,
+    /// The preprocessing settings.
+    pub preprocessing: Preprocessing,
+    /// The identification settings.
+    pub settings: Settings,
+    /// How the torque delay was chosen (one sentence).
+    pub torque_delay_note: String,
+    /// Known values to compare with, if any.
+    pub comparison: Option<Comparison>,
+}
+
+/// `v` with `digits` significant digits, in plain decimal notation (valid TOML and JSON).
+pub fn significant(v: f64, digits: usize) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let mag = v.abs().log10().floor() as i64;
+    let decimals = (digits as i64 - 1 - mag).max(0) as usize;
+    format!("{v:.decimals$}")
+}
+
+fn list(v: &[f64], digits: usize) -> String {
+    format!(
+        "[{}]",
+        v.iter().map(|x| significant(*x, digits)).collect::<Vec<_>>().join(", ")
+    )
+}
+
+/// The identified parameters as a scenario snippet: a `[controllers."TSM (identified)"]`
+/// table with `controller = "tsm"` and `theta = [m_p, I_p, I_a, m_a_r_Ga]`, the figures
+/// behind it as comments. Appended to a scenario file, it adds TSM with these parameters.
+pub fn snippet_toml(id: &Identification, ctx: &ReportContext) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "# Identified by `pkm identify` from {} (robot {}).\n",
+        ctx.log, ctx.robot
+    ));
+    s.push_str(&format!(
+        "# Condition number {:.1}; {}.\n",
+        id.condition_number,
+        match &id.validation {
+            Some(v) => format!(
+                "torque prediction RMSE on the held-out {:.0} % of the log {:.4} N·m ({:.2} % of the RMS torque)",
+                100.0 * ctx.settings.holdout,
+                v.rmse_all,
+                v.relative_percent
+            ),
+            None => "no held-out samples".to_string(),
+        }
+    ));
+    s.push_str("# Append to a scenario (`pkm scenario show NAME > FILE`, then this) to run TSM with these\n");
+    s.push_str("# parameters; the same `theta` key sets the model of `computed-torque` and `augmented-pd`.\n#\n");
+    s.push_str("# Θ (estimate ± standard error):\n");
+    for e in id.estimates.iter().filter(|e| !e.name.starts_with("f_")) {
+        s.push_str(&format!(
+            "#   {:<9} = {} ± {} {}{}\n",
+            e.name,
+            significant(e.value, 6),
+            significant(e.std_error, 2),
+            e.unit,
+            if e.identifiable() {
+                String::new()
+            } else {
+                " (not identifiable from this log: kept at its nominal value along the undetermined direction)".into()
+            }
+        ));
+    }
+    if let Some(v) = &id.viscous {
+        s.push_str(&format!(
+            "# Actuator friction (not part of the nominal model TSM uses):\n#   viscous f_v = {} N·m·s/rad\n",
+            list(v, 4)
+        ));
+    }
+    if let Some(c) = &id.coulomb {
+        s.push_str(&format!("#   Coulomb f_c = {} N·m\n", list(c, 4)));
+    }
+    s.push_str("[controllers.\"TSM (identified)\"]\ncontroller = \"tsm\"\n");
+    s.push_str(&format!("theta = {}\n", list(&id.theta, 6)));
+    s
+}
+
+fn stats_row(name: &str, s: &FitStats) -> String {
+    let per: Vec<String> = s.rmse.iter().map(|v| format!("{v:.4}")).collect();
+    format!(
+        "| {name} | {} | {:.2}–{:.2} | {} | {:.4} | {:.2} % |\n",
+        s.samples,
+        s.t_start,
+        s.t_end,
+        per.join(" | "),
+        s.rmse_all,
+        s.relative_percent
+    )
+}
+
+/// The Markdown report; `figures` are `(title, file)` pairs to embed.
+pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, String)]) -> String {
+    let p = &ctx.preprocessing;
+    let n = id.dof;
+    let mut s = format!("# pkm identify: {}\n\n", ctx.log);
+    s.push_str(&format!(
+        "Robot `{}`, {} joints. Log: {} samples at {:.6} Hz, t = {} to {} s.\n\n",
+        ctx.robot, n, ctx.log_samples, ctx.log_rate_hz, ctx.log_span[0], ctx.log_span[1]
+    ));
+    s.push_str("## Signals\n\n");
+    s.push_str(&format!(
+        "- Zero-phase Butterworth low-pass (order {} forward and backward, order {} overall), cut-off {} Hz (gain ½ there), on positions and torques alike.\n",
+        p.order,
+        2 * p.order,
+        p.cutoff_hz
+    ));
+    s.push_str("- q̇ and q̈ by central differences of the filtered positions at the log rate.\n");
+    s.push_str(&format!(
+        "- Torque re-timed by δ = {} ms: {}\n",
+        significant(p.torque_delay_s * 1e3, 4),
+        ctx.torque_delay_note
+    ));
+    s.push_str(&format!(
+        "- {:.3} s dropped at each end, then every {}-th sample kept ({:.2} Hz): {} samples{}.\n",
+        p.trim(),
+        ctx.decimation,
+        ctx.log_rate_hz / ctx.decimation as f64,
+        ctx.kept_samples,
+        p.window
+            .map(|[a, b]| format!(" within [{a}, {b}] s"))
+            .unwrap_or_default()
+    ));
+    s.push_str(&format!(
+        "- Friction model: {}. The last {:.0} % of the samples are held out for the cross-validation.\n\n",
+        match ctx.settings.friction {
+            FrictionModel::None => "none".to_string(),
+            FrictionModel::Viscous => "viscous f_v,i q̇_i per actuator".to_string(),
+            FrictionModel::ViscousCoulomb { smoothing_velocity } =>
+                format!("viscous + Coulomb f_v,i q̇_i + f_c,i tanh(q̇_i / {smoothing_velocity} rad/s) per actuator"),
+        },
+        100.0 * ctx.settings.holdout
+    ));
+    s.push_str("## Parameters\n\n");
+    let cmp = ctx.comparison.as_ref();
+    s.push_str("| parameter | estimate | std. error | rel. | nominal |");
+    if let Some(c) = cmp {
+        s.push_str(&format!(" {} | error |", c.label));
+    }
+    s.push_str(" determined |\n|---|---|---|---|---|");
+    if cmp.is_some() {
+        s.push_str("---|---|");
+    }
+    s.push_str("---|\n");
+    for e in &id.estimates {
+        s.push_str(&format!(
+            "| {} [{}] | {} | {} | {:.2} % | {} |",
+            e.name,
+            e.unit,
+            significant(e.value, 6),
+            significant(e.std_error, 2),
+            e.relative_std_error_percent(),
+            significant(e.prior, 6)
+        ));
+        if let Some(c) = cmp {
+            match c.value(&e.name) {
+                Some(v) => s.push_str(&format!(
+                    " {} | {:+.2} % |",
+                    significant(v, 6),
+                    100.0 * (e.value - v) / v.abs().max(1e-300)
+                )),
+                None => s.push_str(" — | — |"),
+            }
+        }
+        s.push_str(&format!(
+            " {} |\n",
+            if e.identifiable() {
+                "yes".to_string()
+            } else {
+                format!("no ({:.0} % undetermined)", 100.0 * e.undetermined)
+            }
+        ));
+    }
+    s.push_str(&format!(
+        "\nΘ for the model-based laws: `theta = {}` (see `identified.toml`).\n\n",
+        list(&id.theta, 6)
+    ));
+    s.push_str("## Identifiability\n\n");
+    s.push_str(&format!(
+        "Condition number of the weighted, column-normalized regressor: **{:.2}** ({} unknowns, {} determined; directions with a singular value ≤ {:e} × the largest count as undetermined and keep the nominal values).\n\nSingular values relative to the largest: {}.\n\n",
+        id.condition_number,
+        id.estimates.len(),
+        id.rank,
+        id.rank_tol,
+        id.singular_values.iter().map(|v| format!("{v:.3e}")).collect::<Vec<_>>().join(", ")
+    ));
+    if id.unidentifiable.is_empty() {
+        s.push_str("Every direction of parameter space is determined by this log.\n\n");
+    } else {
+        s.push_str("Not determined by this log (moving the parameters along these directions does not change the predicted torques):\n\n");
+        for u in &id.unidentifiable {
+            s.push_str(&format!(
+                "- {} (relative singular value {:.1e})\n",
+                u.describe(),
+                u.ratio
+            ));
+        }
+        s.push('\n');
+    }
+    s.push_str("## Torque prediction\n\n");
+    let head: Vec<String> = (1..=n).map(|i| format!("RMSE τ{i} [N·m]")).collect();
+    s.push_str(&format!(
+        "| samples | n | t [s] | {} | RMSE all [N·m] | relative |\n|---|---|---|{}---|---|\n",
+        head.join(" | "),
+        "---|".repeat(n)
+    ));
+    s.push_str(&stats_row("fitted (identified model)", &id.estimation));
+    if let (Some(v), Some(vn)) = (&id.validation, &id.validation_nominal) {
+        s.push_str(&stats_row("**held out (identified model)**", v));
+        s.push_str(&stats_row("held out (nominal model)", vn));
+    }
+    s.push_str(&format!(
+        "\nRMS torque per joint on the fitted samples: {} N·m. Residual standard deviation per joint (unweighted fit): {} N·m; the weighted fit scales each joint's rows by its inverse. Lag-one autocorrelation of the residuals: {:.2} (standard errors assume uncorrelated residuals; with r near 1 they are optimistic by about √((1+r)/(1−r)) = {:.1}).\n\n",
+        list(&id.estimation.rms_torque, 4),
+        list(&id.joint_residual_std, 3),
+        id.residual_autocorrelation,
+        ((1.0 + id.residual_autocorrelation) / (1.0 - id.residual_autocorrelation).max(1e-12)).sqrt()
+    ));
+    s.push_str("## What the model can and cannot represent\n\n");
+    s.push_str("The identified model is the controllers' nominal model (spec §3) with friction. Its structure is fixed: the share ρ of the translating mass carried by plate part B, and the forearms as two point masses at their ends. A robot with another share (a payload on part A changes it) or with forearm rotational inertia is fitted by the Θ that best explains its torques; that Θ is what a model-based law can use, and it differs from the robot's physical \"equivalent\" parameters by a structural bias that no log removes.\n\n");
+    if !figures.is_empty() {
+        s.push_str("## Figures\n\n");
+        for (title, file) in figures {
+            s.push_str(&format!("### {title}\n\n![{title}]({file})\n\n"));
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::significant;
+
+    #[test]
+    fn significant_digits_in_plain_notation() {
+        assert_eq!(significant(1.6591234, 6), "1.65912");
+        assert_eq!(significant(2.00123456e-4, 6), "0.000200123");
+        assert_eq!(significant(-0.0621, 3), "-0.0621");
+        assert_eq!(significant(1234.5678, 3), "1235");
+        assert_eq!(significant(0.0, 3), "0");
+    }
+}
