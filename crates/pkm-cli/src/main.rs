@@ -3,6 +3,7 @@
 //! Exit codes: 0 success; 1 a run did not complete (diverged, plant or controller failure);
 //! 2 bad input (arguments, files, values, unreachable poses).
 
+mod identify_cmd;
 mod model_cmd;
 mod rt_cmd;
 
@@ -83,6 +84,9 @@ enum Cmd {
     /// The real-time control loop against a plant (in-process or UDP), with timing telemetry,
     /// a watchdog and a safety stop.
     Rt(rt_cmd::RtArgs),
+    /// Identify the robot's dynamic parameters Θ (and actuator friction) from a log of joint
+    /// positions and torques; writes a scenario snippet for TSM and a report.
+    Identify(identify_cmd::IdentifyArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -263,6 +267,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Model { cmd } => model_cmd::run(&cmd),
         Cmd::Plant { cmd } => rt_cmd::plant(&cmd),
         Cmd::Rt(args) => rt_cmd::rt(&args),
+        Cmd::Identify(args) => identify_cmd::run(&args),
     }
 }
 

@@ -27,7 +27,7 @@
 //! physical "equivalent" Θ (`pkm_model::Plant::equivalent_theta`) by a structural bias.
 
 use nalgebra::{DMatrix, DVector};
-use pkm_model::{Robot, Theta, Vector, PARAM_NAMES, PARAM_UNITS};
+use pkm_model::{Plant, Robot, Theta, Vector, PARAM_NAMES, PARAM_UNITS};
 use serde::{Deserialize, Serialize};
 
 use crate::lsq::{self, NullDirection};
@@ -556,4 +556,37 @@ pub fn identify<const N: usize>(
         validation_nominal,
         series,
     })
+}
+
+/// The torques a plant needs to follow given motions, as signals: what an identification
+/// from perfect measurements of that plant would see. Identifying from them gives the nominal
+/// model's best fit to the plant along that motion — the structural limit that no log of the
+/// same motion can beat, against which an identification from real (or simulated) data is
+/// judged. `motion` holds `(t, q, q̇, q̈, X)` per sample; the torques are
+/// [`Plant::inverse_dynamics`] (friction included).
+pub fn plant_signals<const N: usize>(
+    plant: &Plant<N>,
+    motion: &[(f64, Vector<N>, Vector<N>, Vector<N>, Vector<N>)],
+) -> Signals<N> {
+    let mut s = Signals {
+        origin: format!("the {} plant's inverse dynamics", plant.robot.name()),
+        t: Vec::with_capacity(motion.len()),
+        q: Vec::with_capacity(motion.len()),
+        qd: Vec::with_capacity(motion.len()),
+        qdd: Vec::with_capacity(motion.len()),
+        tau: Vec::with_capacity(motion.len()),
+        lines: Vec::with_capacity(motion.len()),
+        log_rate_hz: f64::NAN,
+        decimation: 1,
+    };
+    for (k, (t, q, qd, qdd, x)) in motion.iter().enumerate() {
+        let kin = plant.robot.kinematics(q, x);
+        s.t.push(*t);
+        s.q.push(*q);
+        s.qd.push(*qd);
+        s.qdd.push(*qdd);
+        s.tau.push(plant.inverse_dynamics(&kin, qd, qdd));
+        s.lines.push(k + 1);
+    }
+    s
 }

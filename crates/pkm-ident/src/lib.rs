@@ -57,7 +57,8 @@ pub mod report;
 pub mod signals;
 
 pub use identify::{
-    identify, Columns, Estimate, FitSeries, FitStats, FrictionModel, Identification, Settings, Unidentifiable,
+    identify, plant_signals, Columns, Estimate, FitSeries, FitStats, FrictionModel, Identification, Settings,
+    Unidentifiable,
 };
 pub use log::{parse_log, JointLog, LogError};
 pub use report::{Comparison, ReportContext};

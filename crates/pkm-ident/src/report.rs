@@ -61,8 +61,8 @@ pub struct ReportContext {
     pub settings: Settings,
     /// How the torque delay was chosen (one sentence).
     pub torque_delay_note: String,
-    /// Known values to compare with, if any.
-    pub comparison: Option<Comparison>,
+    /// Known values to compare with (none for a real robot's log).
+    pub comparisons: Vec<Comparison>,
 }
 
 /// `v` with `digits` significant digits, in plain decimal notation (valid TOML and JSON).
@@ -108,18 +108,22 @@ pub fn snippet_toml(id: &Identification, ctx: &ReportContext) -> String {
     s.push_str("# parameters; the same `theta` key sets the model of `computed-torque` and `augmented-pd`.\n#\n");
     s.push_str("# Θ (estimate ± standard error):\n");
     for e in id.estimates.iter().filter(|e| !e.name.starts_with("f_")) {
-        s.push_str(&format!(
-            "#   {:<9} = {} ± {} {}{}\n",
-            e.name,
-            significant(e.value, 6),
-            significant(e.std_error, 2),
-            e.unit,
-            if e.identifiable() {
-                String::new()
-            } else {
-                " (not identifiable from this log: kept at its nominal value along the undetermined direction)".into()
-            }
-        ));
+        if e.identifiable() {
+            s.push_str(&format!(
+                "#   {:<9} = {} ± {} {}\n",
+                e.name,
+                significant(e.value, 6),
+                significant(e.std_error, 2),
+                e.unit
+            ));
+        } else {
+            s.push_str(&format!(
+                "#   {:<9} = {} {} (not identifiable from this log: nominal along the undetermined direction)\n",
+                e.name,
+                significant(e.value, 6),
+                e.unit
+            ));
+        }
     }
     if let Some(v) = &id.viscous {
         s.push_str(&format!(
@@ -191,27 +195,30 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         100.0 * ctx.settings.holdout
     ));
     s.push_str("## Parameters\n\n");
-    let cmp = ctx.comparison.as_ref();
     s.push_str("| parameter | estimate | std. error | rel. | nominal |");
-    if let Some(c) = cmp {
+    for c in &ctx.comparisons {
         s.push_str(&format!(" {} | error |", c.label));
     }
     s.push_str(" determined |\n|---|---|---|---|---|");
-    if cmp.is_some() {
-        s.push_str("---|---|");
-    }
+    s.push_str(&"---|---|".repeat(ctx.comparisons.len()));
     s.push_str("---|\n");
     for e in &id.estimates {
+        let (se, rel) = if e.identifiable() {
+            (
+                significant(e.std_error, 2),
+                format!("{:.2} %", e.relative_std_error_percent()),
+            )
+        } else {
+            ("—".to_string(), "—".to_string())
+        };
         s.push_str(&format!(
-            "| {} [{}] | {} | {} | {:.2} % | {} |",
+            "| {} [{}] | {} | {se} | {rel} | {} |",
             e.name,
             e.unit,
             significant(e.value, 6),
-            significant(e.std_error, 2),
-            e.relative_std_error_percent(),
             significant(e.prior, 6)
         ));
-        if let Some(c) = cmp {
+        for c in &ctx.comparisons {
             match c.value(&e.name) {
                 Some(v) => s.push_str(&format!(
                     " {} | {:+.2} % |",

@@ -56,9 +56,12 @@ const COLORS: [RGBColor; 8] = [
     RGBColor(127, 127, 127),
 ];
 
-struct Panel<'a> {
-    ylabel: String,
-    series: Vec<(&'a str, &'a [f64], Vec<f64>)>,
+/// One panel of a figure: a y-axis label and `(legend, times, values)` series.
+pub struct Panel<'a> {
+    /// The y-axis label.
+    pub ylabel: String,
+    /// The series drawn in the panel.
+    pub series: Vec<(&'a str, &'a [f64], Vec<f64>)>,
 }
 
 fn draw_panels<DB: DrawingBackend>(
@@ -144,7 +147,9 @@ where
     root.present().map_err(|e| e.to_string())
 }
 
-fn save(
+/// Draws the panels one above the other as `dir/stem.png` and `.svg` (each written to a
+/// temporary name, then renamed) and appends `(title, "stem.png")` to `out`.
+pub fn save(
     dir: &Path,
     stem: &str,
     title: &str,
