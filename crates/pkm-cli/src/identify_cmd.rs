@@ -342,6 +342,9 @@ fn identify_n<const N: usize>(
             u.describe()
         );
     }
+    for w in id.physical_warnings() {
+        eprintln!("warning: {w}");
+    }
     if args.json {
         println!("{json}");
     } else {

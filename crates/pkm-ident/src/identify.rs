@@ -406,6 +406,41 @@ impl Identification {
     pub fn theta_vector(&self) -> Theta {
         Theta::from(self.theta)
     }
+
+    /// Estimates no physical robot can have (a mass or inertia ≤ 0, a negative friction
+    /// coefficient), one sentence each: the nominal model's best compromise for a robot it
+    /// cannot represent, or a log that does not excite the parameter. A model-based law can
+    /// still use them (the torque prediction is what the fit optimizes), with care.
+    pub fn physical_warnings(&self) -> Vec<String> {
+        self.estimates
+            .iter()
+            .filter(|e| e.identifiable())
+            .filter_map(|e| {
+                let bad = match e.name.as_str() {
+                    "m_p" | "I_a" => e.value <= 0.0,
+                    _ => e.value < 0.0,
+                };
+                bad.then(|| {
+                    format!(
+                        "{} = {} {} is not physical (a {} cannot be {})",
+                        e.name,
+                        crate::report::significant(e.value, 4),
+                        e.unit,
+                        if e.name.starts_with("f_") {
+                            "friction coefficient"
+                        } else {
+                            "mass or inertia"
+                        },
+                        if e.name == "m_p" || e.name == "I_a" {
+                            "≤ 0"
+                        } else {
+                            "< 0"
+                        }
+                    )
+                })
+            })
+            .collect()
+    }
 }
 
 /// Identifies Θ (and friction) from the signals of a log of `robot`.

@@ -95,6 +95,20 @@ pub enum LogError {
         /// Name.
         name: String,
     },
+    /// The header names a joint beyond the robot's (a log of another robot).
+    #[error("{file}:{line}: column {column} `{name}`: a joint the robot does not have (allowed: a log of a {dof}-joint robot, with q1 to q{dof} and tau1 to tau{dof})")]
+    ExtraJoint {
+        /// File.
+        file: String,
+        /// Header line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// Name.
+        name: String,
+        /// Number of joints of the robot.
+        dof: usize,
+    },
     /// A sample line has the wrong number of fields.
     #[error("{file}:{line}: {found} fields (allowed: {expected}, as many as the header)")]
     FieldCount {
@@ -176,6 +190,16 @@ pub fn parse_log<const N: usize>(text: &str, origin: &str) -> Result<JointLog<N>
             found[r] = Some(c);
             slot[c] = Some(r);
         }
+    }
+    let extra = [format!("q{}", N + 1), format!("tau{}", N + 1)];
+    if let Some(c) = names.iter().position(|n| extra.iter().any(|x| x == n)) {
+        return Err(LogError::ExtraJoint {
+            file: file(),
+            line: hline,
+            column: c + 1,
+            name: names[c].to_string(),
+            dof: N,
+        });
     }
     if let Some(r) = found.iter().position(|f| f.is_none()) {
         return Err(LogError::MissingColumn {
@@ -320,6 +344,11 @@ mod tests {
         );
         let e = parse_log::<1>("t,q1,tau1,q1\n0,0,0,0\n", "d.csv").unwrap_err();
         assert_eq!(e.to_string(), "d.csv:1: column 4 `q1` appears twice in the header");
+        let e = parse_log::<2>(GOOD, "log.csv").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "log.csv:2: column 4 `q3`: a joint the robot does not have (allowed: a log of a 2-joint robot, with q1 to q2 and tau1 to tau2)"
+        );
         let e = parse_log::<1>("# only a comment\n\n", "e.csv").unwrap_err();
         assert!(matches!(e, LogError::NoHeader { .. }), "{e}");
         let e = parse_log::<1>("t,q1,tau1\n0,0,0\n", "f.csv").unwrap_err();

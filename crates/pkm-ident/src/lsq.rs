@@ -20,9 +20,11 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 /// A weighted column whose norm is at most this fraction of the largest column norm is
-/// round-off (e.g. `α̈` recomputed from a motion without rotation) and counts as zero.
-/// Physical units never spread column norms over twelve orders of magnitude.
-pub const ZERO_COLUMN: f64 = 1e-12;
+/// round-off and counts as zero: `α̈` recomputed from a motion without rotation, or the
+/// derivatives of a robot at rest (`1e-16` of a position differentiated twice at 1 kHz is
+/// `1e-10` rad/s²). In SI units the columns of a real motion spread over three or four
+/// orders of magnitude (`q̈`, `J`, `g cos q`, `q̇`), so nine leave a wide margin.
+pub const ZERO_COLUMN: f64 = 1e-9;
 
 /// A direction of parameter space the data do not determine.
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -263,6 +263,26 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         }
         s.push('\n');
     }
+    let warnings = id.physical_warnings();
+    if !warnings.is_empty() {
+        s.push_str("Estimates no physical robot has (the model's compromise for a robot it cannot represent, or a parameter the log hardly excites):\n\n");
+        for w in &warnings {
+            s.push_str(&format!("- {w}\n"));
+        }
+        s.push('\n');
+    }
+    let poor: Vec<String> = id
+        .estimates
+        .iter()
+        .filter(|e| e.identifiable() && e.relative_std_error_percent() > 50.0)
+        .map(|e| format!("{} (± {:.0} %)", e.name, e.relative_std_error_percent()))
+        .collect();
+    if !poor.is_empty() {
+        s.push_str(&format!(
+            "Poorly determined (standard error above half the estimate; the log hardly excites them): {}.\n\n",
+            poor.join(", ")
+        ));
+    }
     s.push_str("## Torque prediction\n\n");
     let head: Vec<String> = (1..=n).map(|i| format!("RMSE τ{i} [N·m]")).collect();
     s.push_str(&format!(
