@@ -102,7 +102,7 @@ fn flag(key: &str) -> &str {
         "window" => "--window",
         "holdout" => "--holdout",
         "rank_tol" => "--rank-tol",
-        "smoothing_velocity" => "--coulomb-smoothing",
+        "coulomb_smoothing" => "--coulomb-smoothing",
         other => other,
     }
 }
@@ -189,14 +189,13 @@ pub fn run(args: &IdentifyArgs) -> Result<(), CliError> {
         torque_delay_s: torque_delay,
         trim_s: args.trim,
         window: args.window.as_deref().map(parse_window).transpose()?,
+        coulomb_smoothing: args.coulomb_smoothing,
     };
     let settings = Settings {
         friction: match args.friction {
             FrictionArg::None => FrictionModel::None,
             FrictionArg::Viscous => FrictionModel::Viscous,
-            FrictionArg::ViscousCoulomb => FrictionModel::ViscousCoulomb {
-                smoothing_velocity: args.coulomb_smoothing,
-            },
+            FrictionArg::ViscousCoulomb => FrictionModel::ViscousCoulomb,
         },
         holdout: args.holdout,
         rank_tol: args.rank_tol,
@@ -218,6 +217,7 @@ fn comparisons<const N: usize>(
     source: &Source,
     times: &[f64],
     log_rate_hz: f64,
+    pre: &Preprocessing,
     settings: &Settings,
 ) -> Vec<Comparison> {
     let mut sc = source.scenario.clone();
@@ -225,12 +225,10 @@ fn comparisons<const N: usize>(
     sc.control_rate = log_rate_hz;
     sc.metrics.record_rate = sc.metrics.record_rate.min(log_rate_hz);
     let prepared = match pkm_sim::run::load_robot(&sc, Some(&source.dir)) {
-        Ok(AnyRobot::Three(r)) if N == 3 => {
-            Prepared::<3>::new(*r, &sc, Some(&source.dir)).map(|p| comparisons_of(&p, robot, &sc, times, settings))
-        }
-        Ok(AnyRobot::Four(r)) if N == 4 => {
-            Prepared::<4>::new(*r, &sc, Some(&source.dir)).map(|p| comparisons_of(&p, robot, &sc, times, settings))
-        }
+        Ok(AnyRobot::Three(r)) if N == 3 => Prepared::<3>::new(*r, &sc, Some(&source.dir))
+            .map(|p| comparisons_of(&p, robot, &sc, times, pre.coulomb_smoothing, settings)),
+        Ok(AnyRobot::Four(r)) if N == 4 => Prepared::<4>::new(*r, &sc, Some(&source.dir))
+            .map(|p| comparisons_of(&p, robot, &sc, times, pre.coulomb_smoothing, settings)),
         _ => return Vec::new(),
     };
     match prepared {
@@ -250,6 +248,7 @@ fn comparisons_of<const M: usize, const N: usize>(
     robot: &Robot<N>,
     sc: &Scenario,
     times: &[f64],
+    coulomb_smoothing: f64,
     settings: &Settings,
 ) -> Vec<Comparison> {
     let f = &sc.plant.friction;
@@ -275,7 +274,7 @@ fn comparisons_of<const M: usize, const N: usize>(
         Ok(pl) => pl,
         Err(_) => return out,
     };
-    let sig = plant_signals(&plant, &motion);
+    let sig = plant_signals(&plant, &motion, coulomb_smoothing);
     if let Ok(best) = identify(robot, &sig, settings) {
         out.push(Comparison {
             label: "best fit to the plant".into(),
@@ -312,7 +311,7 @@ fn identify_n<const N: usize>(
         settings: settings.clone(),
         torque_delay_note: delay_note.to_string(),
         comparisons: source
-            .map(|src| comparisons(robot, src, &sig.t, log.rate_hz(), settings))
+            .map(|src| comparisons(robot, src, &sig.t, log.rate_hz(), pre, settings))
             .unwrap_or_default(),
     };
     let dir = args
@@ -372,10 +371,10 @@ fn print_summary(id: &Identification, ctx: &ReportContext) {
             .filter_map(|c| {
                 c.value(&e.name).map(|v| {
                     format!(
-                        "{} {} ({:+.2} %)",
+                        "{} {} ({})",
                         c.label,
                         report::significant(v, 6),
-                        100.0 * (e.value - v) / v.abs().max(1e-300)
+                        report::deviation(e.value, v, &e.unit)
                     )
                 })
             })

@@ -42,18 +42,17 @@ pub enum FrictionModel {
     None,
     /// Viscous `f_v,i q̇_i` per actuator.
     Viscous,
-    /// Viscous plus Coulomb `f_c,i tanh(q̇_i / v_s)` per actuator (spec §4's model).
-    ViscousCoulomb {
-        /// Smoothing velocity `v_s` of the tanh (rad/s); pkm's plant uses 1e-3.
-        smoothing_velocity: f64,
-    },
+    /// Viscous plus Coulomb `f_c,i tanh(q̇_i / v_s)` per actuator (spec §4's model; the
+    /// smoothing velocity `v_s` is [`crate::Preprocessing::coulomb_smoothing`], since the
+    /// Coulomb regressor is formed and filtered with the signals).
+    ViscousCoulomb,
 }
 
 /// Identification settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Settings {
-    /// Friction identified per actuator; default viscous + Coulomb with `v_s = 1e-3 rad/s`.
+    /// Friction identified per actuator; default viscous + Coulomb.
     pub friction: FrictionModel,
     /// Fraction of the samples, at the end of the log, held out for cross-validation
     /// (0 to 0.9); default 0.25. With 0 every sample is fitted and nothing is validated.
@@ -68,9 +67,7 @@ pub struct Settings {
 impl Default for Settings {
     fn default() -> Self {
         Self {
-            friction: FrictionModel::ViscousCoulomb {
-                smoothing_velocity: 1e-3,
-            },
+            friction: FrictionModel::ViscousCoulomb,
             holdout: 0.25,
             rank_tol: 1e-4,
             weighted: true,
@@ -91,15 +88,6 @@ impl Settings {
         }
         if !(self.rank_tol.is_finite() && self.rank_tol > 0.0 && self.rank_tol < 1.0) {
             return Err(bad("rank_tol", self.rank_tol, "a value in the open interval (0, 1)"));
-        }
-        if let FrictionModel::ViscousCoulomb { smoothing_velocity } = self.friction {
-            if !(smoothing_velocity.is_finite() && smoothing_velocity > 0.0) {
-                return Err(bad(
-                    "smoothing_velocity",
-                    smoothing_velocity,
-                    "a finite value > 0 (rad/s)",
-                ));
-            }
         }
         Ok(())
     }
@@ -141,7 +129,7 @@ impl Columns {
         let (visc, coul) = match friction {
             FrictionModel::None => (false, false),
             FrictionModel::Viscous => (true, false),
-            FrictionModel::ViscousCoulomb { .. } => (true, true),
+            FrictionModel::ViscousCoulomb => (true, true),
         };
         for i in 1..=dof {
             if visc {
@@ -208,8 +196,8 @@ pub fn regressor_matrix<const N: usize>(
             if let Some(&c) = cols.viscous.get(i) {
                 a[(r, c)] = v;
             }
-            if let (Some(&c), FrictionModel::ViscousCoulomb { smoothing_velocity }) = (cols.coulomb.get(i), friction) {
-                a[(r, c)] = (v / smoothing_velocity).tanh();
+            if let Some(&c) = cols.coulomb.get(i) {
+                a[(r, c)] = sig.coulomb[k][i];
             }
             b[r] = sig.tau[k][i];
         }
@@ -598,10 +586,12 @@ pub fn identify<const N: usize>(
 /// model's best fit to the plant along that motion — the structural limit that no log of the
 /// same motion can beat, against which an identification from real (or simulated) data is
 /// judged. `motion` holds `(t, q, q̇, q̈, X)` per sample; the torques are
-/// [`Plant::inverse_dynamics`] (friction included).
+/// [`Plant::inverse_dynamics`] (friction included); the Coulomb regressor is
+/// `tanh(q̇ / coulomb_smoothing)`.
 pub fn plant_signals<const N: usize>(
     plant: &Plant<N>,
     motion: &[(f64, Vector<N>, Vector<N>, Vector<N>, Vector<N>)],
+    coulomb_smoothing: f64,
 ) -> Signals<N> {
     let mut s = Signals {
         origin: format!("the {} plant's inverse dynamics", plant.robot.name()),
@@ -610,6 +600,7 @@ pub fn plant_signals<const N: usize>(
         qd: Vec::with_capacity(motion.len()),
         qdd: Vec::with_capacity(motion.len()),
         tau: Vec::with_capacity(motion.len()),
+        coulomb: Vec::with_capacity(motion.len()),
         lines: Vec::with_capacity(motion.len()),
         log_rate_hz: f64::NAN,
         decimation: 1,
@@ -621,6 +612,7 @@ pub fn plant_signals<const N: usize>(
         s.qd.push(*qd);
         s.qdd.push(*qdd);
         s.tau.push(plant.inverse_dynamics(&kin, qd, qdd));
+        s.coulomb.push(qd.map(|v| (v / coulomb_smoothing).tanh()));
         s.lines.push(k + 1);
     }
     s

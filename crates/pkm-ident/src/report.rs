@@ -75,6 +75,16 @@ pub fn significant(v: f64, digits: usize) -> String {
     format!("{v:.decimals$}")
 }
 
+/// `value − reference` relative to the reference (`+1.23 %`), or absolute with the unit when
+/// the reference is zero.
+pub fn deviation(value: f64, reference: f64, unit: &str) -> String {
+    if reference == 0.0 {
+        format!("{} {unit}", significant(value - reference, 2))
+    } else {
+        format!("{:+.2} %", 100.0 * (value - reference) / reference.abs())
+    }
+}
+
 fn list(v: &[f64], digits: usize) -> String {
     format!(
         "[{}]",
@@ -189,8 +199,10 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         match ctx.settings.friction {
             FrictionModel::None => "none".to_string(),
             FrictionModel::Viscous => "viscous f_v,i q̇_i per actuator".to_string(),
-            FrictionModel::ViscousCoulomb { smoothing_velocity } =>
-                format!("viscous + Coulomb f_v,i q̇_i + f_c,i tanh(q̇_i / {smoothing_velocity} rad/s) per actuator"),
+            FrictionModel::ViscousCoulomb => format!(
+                "viscous + Coulomb f_v,i q̇_i + f_c,i tanh(q̇_i / {} rad/s) per actuator (the Coulomb regressor filtered like the torques)",
+                p.coulomb_smoothing
+            ),
         },
         100.0 * ctx.settings.holdout
     ));
@@ -221,9 +233,9 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         for c in &ctx.comparisons {
             match c.value(&e.name) {
                 Some(v) => s.push_str(&format!(
-                    " {} | {:+.2} % |",
+                    " {} | {} |",
                     significant(v, 6),
-                    100.0 * (e.value - v) / v.abs().max(1e-300)
+                    deviation(e.value, v, &e.unit)
                 )),
                 None => s.push_str(" — | — |"),
             }

@@ -7,7 +7,11 @@
 //!    `Y Θ = τ` alike, and what the filter removes (encoder quantization, the controller's
 //!    chattering, the fast tracking transients) leaves both.
 //! 2. **Differentiation** of the filtered positions at the log rate by central differences
-//!    ([`central_differences`]).
+//!    ([`central_differences`]). The Coulomb friction regressor `tanh(q̇ / v_s)` is formed
+//!    there too, at the log rate, and filtered like the torques: the plant's friction torque
+//!    flips at each velocity reversal and the filter spreads that step over a cut-off period
+//!    in the measured torque; the regressor must carry the same spread step, not the sharp
+//!    step of the filtered velocity's sign.
 //! 3. **Torque timing.** A command logged at `t_k` and applied after a computation delay of
 //!    `d` control periods `T_c`, held over one period (zero-order hold), acts on average
 //!    `δ = (d + ½) T_c` after its time stamp: the torque that acted at `t` is the filtered
@@ -47,6 +51,9 @@ pub struct Preprocessing {
     /// Only the samples in `[start, end]` (s) are used (filtered with the whole log around
     /// them); default the whole log.
     pub window: Option<[f64; 2]>,
+    /// Smoothing velocity `v_s` of the Coulomb regressor `tanh(q̇ / v_s)` (rad/s); default
+    /// 1e-3, the simulated plant's.
+    pub coulomb_smoothing: f64,
 }
 
 impl Default for Preprocessing {
@@ -58,6 +65,7 @@ impl Default for Preprocessing {
             torque_delay_s: 0.0,
             trim_s: None,
             window: None,
+            coulomb_smoothing: 1e-3,
         }
     }
 }
@@ -91,6 +99,13 @@ impl Preprocessing {
             if !(t.is_finite() && t >= 0.0) {
                 return Err(setting("trim_s", t, "a finite value ≥ 0 (s)"));
             }
+        }
+        if !(self.coulomb_smoothing.is_finite() && self.coulomb_smoothing > 0.0) {
+            return Err(setting(
+                "coulomb_smoothing",
+                self.coulomb_smoothing,
+                "a finite value > 0 (rad/s)",
+            ));
         }
         if let Some([a, b]) = self.window {
             if !(a.is_finite() && b.is_finite() && b > a) {
@@ -131,6 +146,8 @@ pub struct Signals<const N: usize> {
     pub qdd: Vec<Vector<N>>,
     /// Filtered torques that acted at `t` (N·m).
     pub tau: Vec<Vector<N>>,
+    /// The Coulomb friction regressor `tanh(q̇ / v_s)` per joint, filtered like the torques.
+    pub coulomb: Vec<Vector<N>>,
     /// The log line of each kept sample.
     pub lines: Vec<usize>,
     /// The log's rate (Hz).
@@ -189,6 +206,7 @@ pub fn preprocess<const N: usize>(log: &JointLog<N>, p: &Preprocessing) -> Resul
         qd: vec![Vector::<N>::zeros(); keep.len()],
         qdd: vec![Vector::<N>::zeros(); keep.len()],
         tau: vec![Vector::<N>::zeros(); keep.len()],
+        coulomb: vec![Vector::<N>::zeros(); keep.len()],
         lines: keep.iter().map(|&k| log.lines[k]).collect(),
         log_rate_hz: rate,
         decimation: m,
@@ -199,11 +217,14 @@ pub fn preprocess<const N: usize>(log: &JointLog<N>, p: &Preprocessing) -> Resul
         let (qd, qdd) = central_differences(&qf, h);
         let tau: Vec<f64> = log.tau.iter().map(|v| v[i]).collect();
         let tf = delay(&filt.filtfilt(&tau), h, p.torque_delay_s);
+        let sign: Vec<f64> = qd.iter().map(|v| (v / p.coulomb_smoothing).tanh()).collect();
+        let cf = filt.filtfilt(&sign);
         for (j, &k) in keep.iter().enumerate() {
             out.q[j][i] = qf[k];
             out.qd[j][i] = qd[k];
             out.qdd[j][i] = qdd[k];
             out.tau[j][i] = tf[k];
+            out.coulomb[j][i] = cf[k];
         }
     }
     Ok(out)
@@ -249,6 +270,36 @@ mod tests {
             assert!((s.tau[j][1] - (w * (t - 0.15e-3)).cos()).abs() < 1e-5);
         }
         assert_eq!(s.lines[0], 152);
+    }
+
+    #[test]
+    fn the_coulomb_regressor_is_filtered_like_the_torque_it_explains() {
+        // a torque that is pure Coulomb friction of a sinusoidal motion: a square wave
+        let rate = 1000.0;
+        let n = 4000;
+        let w = 2.0 * PI;
+        let t: Vec<f64> = (0..n).map(|k| k as f64 / rate).collect();
+        let lg = JointLog::<1> {
+            origin: "coulomb".into(),
+            q: t.iter().map(|&t| Vector::<1>::new((w * t).sin())).collect(),
+            tau: t
+                .iter()
+                .map(|&t| Vector::<1>::new(0.1 * (w * (w * t).cos() / 1e-3).tanh()))
+                .collect(),
+            lines: (2..n + 2).collect(),
+            t,
+        };
+        let s = preprocess(&lg, &Preprocessing::default()).unwrap();
+        let mut worst: f64 = 0.0;
+        let mut worst_sharp: f64 = 0.0;
+        for j in 0..s.len() {
+            worst = worst.max((s.tau[j][0] - 0.1 * s.coulomb[j][0]).abs());
+            worst_sharp = worst_sharp.max((s.tau[j][0] - 0.1 * (s.qd[j][0] / 1e-3).tanh()).abs());
+        }
+        // the filtered regressor explains the filtered step; the sign of the filtered
+        // velocity does not, near each reversal
+        assert!(worst < 1e-3, "{worst}");
+        assert!(worst_sharp > 10.0 * worst, "{worst_sharp} vs {worst}");
     }
 
     #[test]

@@ -70,7 +70,7 @@ fn best_fit(sc: &Scenario, robot: &Robot<4>, times: &[f64], settings: &Settings)
             (t, r.q, r.qd, r.qdd, r.x)
         })
         .collect();
-    identify(robot, &plant_signals(&prep.plant, &motion), settings).unwrap()
+    identify(robot, &plant_signals(&prep.plant, &motion, 1e-3), settings).unwrap()
 }
 
 /// `δ = (d + ½) / f_c` of the scenario.

@@ -24,6 +24,7 @@ fn exact<const N: usize>(
         qd: Vec::new(),
         qdd: Vec::new(),
         tau: Vec::new(),
+        coulomb: Vec::new(),
         lines: Vec::new(),
         log_rate_hz: rate,
         decimation: 1,
@@ -38,6 +39,7 @@ fn exact<const N: usize>(
         s.qd.push(qd);
         s.qdd.push(qdd);
         s.tau.push(tau);
+        s.coulomb.push(qd.map(|v| (v / 1e-3).tanh()));
         s.lines.push(k + 2);
     }
     s
@@ -245,19 +247,14 @@ fn settings_and_short_logs_are_errors_naming_the_setting() {
         ..Settings::default()
     })
     .contains("`rank_tol`"));
-    assert!(err(Settings {
-        friction: FrictionModel::ViscousCoulomb {
-            smoothing_velocity: -1.0
-        },
-        ..Settings::default()
-    })
-    .contains("`smoothing_velocity`"));
+
     let short = Signals {
         t: sig.t[..3].to_vec(),
         q: sig.q[..3].to_vec(),
         qd: sig.qd[..3].to_vec(),
         qdd: sig.qdd[..3].to_vec(),
         tau: sig.tau[..3].to_vec(),
+        coulomb: sig.coulomb[..3].to_vec(),
         lines: sig.lines[..3].to_vec(),
         ..sig.clone()
     };
