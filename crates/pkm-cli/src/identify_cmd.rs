@@ -397,6 +397,13 @@ fn print_summary(id: &Identification, ctx: &ReportContext) {
             }
         );
     }
+    let r = id.residual_autocorrelation;
+    if r > 0.5 {
+        println!(
+            "residuals correlated from sample to sample (lag-one autocorrelation {r:.2}): the standard errors are optimistic, by about {:.1}×",
+            ((1.0 + r) / (1.0 - r).max(1e-12)).sqrt()
+        );
+    }
     if let (Some(v), Some(vn)) = (&id.validation, &id.validation_nominal) {
         println!(
             "held-out torque RMSE: {:.4} N·m ({:.2} % of the RMS torque); nominal model: {:.4} N·m ({:.2} %)",

@@ -34,7 +34,7 @@ fn an_excitation_run_is_identified_into_a_snippet_that_runs_tsm_with_the_estimat
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = dir.path().join("identify");
-    let log = run.join("series-computed-torque.csv");
+    let log = run.join("series-tsm.csv");
     let o = pkm(&["identify", path(&log), "--out", path(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);

@@ -168,8 +168,13 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
     let n = id.dof;
     let mut s = format!("# pkm identify: {}\n\n", ctx.log);
     s.push_str(&format!(
-        "Robot `{}`, {} joints. Log: {} samples at {:.6} Hz, t = {} to {} s.\n\n",
-        ctx.robot, n, ctx.log_samples, ctx.log_rate_hz, ctx.log_span[0], ctx.log_span[1]
+        "Robot `{}`, {} joints. Log: {} samples at {} Hz, t = {} to {} s.\n\n",
+        ctx.robot,
+        n,
+        ctx.log_samples,
+        significant(ctx.log_rate_hz, 6),
+        ctx.log_span[0],
+        ctx.log_span[1]
     ));
     s.push_str("## Signals\n\n");
     s.push_str(&format!(

@@ -14,9 +14,11 @@
 //!   |Θ̂ − Θ_eq| ≤ |Θ* − Θ_eq| + tol,   tol = max(4 σ̂, r |Θ*|)
 //!
 //! with σ̂ the standard error of the estimate and `r` the signal-processing allowance
-//! (1 % for m_p, I_a, m_a r_Ga, 6 % for the small tool inertia I_p): what separates a log from
+//! (0.5 % for m_p, I_a, m_a r_Ga, 3 % for the small tool inertia I_p): what separates a log from
 //! perfect measurements — the tracking error (Θ* uses the reference motion), filtering and
-//! differentiation of quantized positions, the 1 kHz point samples of a 10 kHz command.
+//! differentiation of quantized positions. The scenario logs at the 10 kHz control rate; the
+//! full-length runs of docs/identification.md land within 0.05 % of Θ* (1 % for I_p), a
+//! 1 kHz subsample of the same log within 1 % (7 % for I_p).
 
 use std::path::Path;
 
@@ -101,7 +103,7 @@ fn a_closed_loop_log_of_a_mismatched_plant_gives_back_its_parameters() {
     let plant = Plant::new(&robot, &sc.plant.model()).unwrap();
     let eq = plant.equivalent_theta();
     let star = best_fit(&sc, &robot, &times, &Settings::default()).theta_vector();
-    let allowance = [0.01, 0.06, 0.01, 0.01];
+    let allowance = [0.005, 0.03, 0.005, 0.005];
     for j in 0..4 {
         let e = &id.estimates[j];
         assert!(e.identifiable(), "{}", e.name);
@@ -127,7 +129,7 @@ fn a_closed_loop_log_of_a_mismatched_plant_gives_back_its_parameters() {
     for j in [0, 2, 3] {
         assert!((id.theta[j] - robot.theta_nominal[j]).abs() > 0.1 * robot.theta_nominal[j]);
     }
-    // friction: the right magnitude on every actuator
+    // friction: within 15 % on every actuator
     for (name, v) in [
         ("viscous", id.viscous.as_ref().unwrap()),
         ("Coulomb", id.coulomb.as_ref().unwrap()),
