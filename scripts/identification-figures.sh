@@ -56,6 +56,11 @@ mkdir -p "$OUT/excitation-mismatch-1khz"
 awk -F, 'NR == 1 || (NR - 2) % 10 == 0' "$OUT/excitation-mismatch/series-tsm.csv" > "$OUT/excitation-mismatch-1khz/series-tsm.csv"
 cp "$OUT/excitation-mismatch/scenario.toml" "$OUT/excitation-mismatch-1khz/"
 $PKM identify "$OUT/excitation-mismatch-1khz/series-tsm.csv" --out "$OUT/identify-mismatch-1khz" --no-plots
+echo "-- the same 10 kHz log with the torque timing ignored (0) and 1 ms off (the right value is 0.15 ms):"
+for d in 0 0.00115; do
+  $PKM identify "$OUT/excitation-mismatch/series-tsm.csv" --out "$OUT/identify-mismatch-delay-$d" --no-plots \
+    --torque-delay "$d" | grep -E '^  (m_p|I_a|f_v)|held-out'
+done
 drop_log "$OUT/excitation-mismatch/series-tsm.csv"
 
 # 4. The same mismatch plus the payload, then TSM on paper-s2 with that plant.

@@ -1,6 +1,7 @@
 //! The `excitation` scenario: its trajectory makes every unknown identifiable, and its
 //! Fourier-series keys are checked like every scenario key.
 
+use nalgebra::DMatrix;
 use pkm_ident::identify::regressor_matrix;
 use pkm_ident::lsq::scaled_condition_number;
 use pkm_ident::{FrictionModel, Signals};
@@ -75,4 +76,32 @@ fn fourier_keys_are_checked_with_their_line_and_length() {
         }
         other => panic!("{:?}", other.err()),
     }
+}
+
+/// Standard errors per unit of torque noise, relative to the nominal values (%): the
+/// `√((AᵀA)⁻¹_jj) / |Θ_j|` of Θ's four entries, friction identified alongside.
+fn relative_errors_per_noise(a: &DMatrix<f64>) -> [f64; 4] {
+    let svd = a.clone().svd(false, true);
+    let v = svd.v_t.unwrap().transpose();
+    let inv = &v * DMatrix::from_diagonal(&svd.singular_values.map(|s| 1.0 / (s * s))) * v.transpose();
+    let theta = veloce().theta_nominal;
+    [0, 1, 2, 3].map(|j| 100.0 * inv[(j, j)].sqrt() / theta[j])
+}
+
+#[test]
+fn per_unit_of_noise_the_excitation_determines_theta_better_than_the_paper_path() {
+    let (exc, _) = scenario::load("excitation").unwrap();
+    let (mut t2, _) = scenario::load("paper-s2").unwrap();
+    t2.duration = 10.0;
+    let friction = FrictionModel::ViscousCoulomb;
+    // 8 s of each, after its start-up
+    let (ae, _) = regressor_matrix(&veloce(), &reference(&exc, 1.0, 9.0), friction).unwrap();
+    let (at, _) = regressor_matrix(&veloce(), &reference(&t2, 2.0, 10.0), friction).unwrap();
+    let (e, t) = (relative_errors_per_noise(&ae), relative_errors_per_noise(&at));
+    eprintln!("excitation {e:.2?} T2 {t:.2?}; condition numbers {:.2} {:.2}", scaled_condition_number(&ae), scaled_condition_number(&at));
+    // m_p, I_p, m_a r_Ga: at most 60 % of T2's standard error; I_a: no worse
+    for j in [0, 1, 3] {
+        assert!(e[j] < 0.6 * t[j], "Θ[{j}]: {} vs T2 {}", e[j], t[j]);
+    }
+    assert!(e[2] < 1.1 * t[2], "I_a: {} vs T2 {}", e[2], t[2]);
 }
