@@ -98,7 +98,11 @@ fn per_unit_of_noise_the_excitation_determines_theta_better_than_the_paper_path(
     let (ae, _) = regressor_matrix(&veloce(), &reference(&exc, 1.0, 9.0), friction).unwrap();
     let (at, _) = regressor_matrix(&veloce(), &reference(&t2, 2.0, 10.0), friction).unwrap();
     let (e, t) = (relative_errors_per_noise(&ae), relative_errors_per_noise(&at));
-    eprintln!("excitation {e:.2?} T2 {t:.2?}; condition numbers {:.2} {:.2}", scaled_condition_number(&ae), scaled_condition_number(&at));
+    eprintln!(
+        "excitation {e:.2?} T2 {t:.2?}; condition numbers {:.2} {:.2}",
+        scaled_condition_number(&ae),
+        scaled_condition_number(&at)
+    );
     // m_p, I_p, m_a r_Ga: at most 60 % of T2's standard error; I_a: no worse
     for j in [0, 1, 3] {
         assert!(e[j] < 0.6 * t[j], "Θ[{j}]: {} vs T2 {}", e[j], t[j]);
