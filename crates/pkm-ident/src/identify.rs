@@ -498,15 +498,8 @@ pub fn identify<const N: usize>(
         |v: &DVector<f64>| -> Vec<Vector<N>> { (0..n).map(|k| Vector::<N>::from_fn(|i, _| v[k * N + i])).collect() };
     let measured = as_vectors(&b);
     let identified = as_vectors(&pred);
-    let nominal: Vec<Vector<N>> = {
-        let mut x0 = DVector::<f64>::zeros(p);
-        for j in 0..4 {
-            if let Some(c) = cols.theta[j] {
-                x0[c] = robot.theta_nominal[j];
-            }
-        }
-        as_vectors(&(&a * x0))
-    };
+    // the prior is the nominal model: the description's Θ, no friction
+    let nominal = as_vectors(&(&a * &prior));
     let estimation = FitStats::new(&sig.t[..n_est], &measured[..n_est], &identified[..n_est]);
     let (validation, validation_nominal) = if n_est < n {
         (
