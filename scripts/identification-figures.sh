@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Re-measures every figure of docs/identification.md: release build, about 15 s of run time
-# on the project's 2-core machine. The 10 kHz logs (82 MB each) are deleted once identified
-# unless KEEP_LOGS=1.
+# on the project's 2-core machine. Leaves about 280 MB in OUT_DIR, mostly the 1 kHz series of
+# the two 100 s paper-s2 runs; the 10 kHz identification logs (82 MB each) are deleted once
+# identified unless KEEP_LOGS=1.
 #
 #   scripts/identification-figures.sh [OUT_DIR]     (default runs/identification-figures)
 set -euo pipefail
