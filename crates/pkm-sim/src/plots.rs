@@ -67,14 +67,25 @@ const COLORS: [RGBColor; 8] = [
 ];
 
 /// One trace of a panel.
-enum Trace<'a> {
+pub enum Trace<'a> {
     /// Samples joined by a line.
-    Line { name: &'a str, t: &'a [f64], y: Vec<f64> },
+    Line {
+        /// Legend.
+        name: &'a str,
+        /// Times.
+        t: &'a [f64],
+        /// Values.
+        y: Vec<f64>,
+    },
     /// A min/max envelope.
     Band {
+        /// Legend.
         name: &'a str,
+        /// Times.
         t: Vec<f64>,
+        /// Lower edge.
         lo: Vec<f64>,
+        /// Upper edge.
         hi: Vec<f64>,
     },
 }
@@ -100,23 +111,38 @@ impl Trace<'_> {
     }
 }
 
-struct Panel<'a> {
-    ylabel: String,
-    series: Vec<Trace<'a>>,
+/// One panel of a figure (panels are stacked, sharing the time axis).
+pub struct Panel<'a> {
+    /// The y-axis label.
+    pub ylabel: String,
+    /// The traces drawn in the panel.
+    pub series: Vec<Trace<'a>>,
     /// Horizontal reference lines: (legend, value).
-    hlines: Vec<(String, f64)>,
+    pub hlines: Vec<(String, f64)>,
     /// Vertical markers: (t, picked = true / dropped = false).
-    vlines: Vec<(f64, bool)>,
+    pub vlines: Vec<(f64, bool)>,
 }
 
 impl<'a> Panel<'a> {
-    fn new(ylabel: String, series: Vec<Trace<'a>>) -> Self {
+    /// A panel of traces, without reference lines or markers.
+    pub fn new(ylabel: String, series: Vec<Trace<'a>>) -> Self {
         Self {
             ylabel,
             series,
             hlines: Vec::new(),
             vlines: Vec::new(),
         }
+    }
+
+    /// A panel of lines `(legend, t, y)`.
+    pub fn lines(ylabel: String, lines: Vec<(&'a str, &'a [f64], Vec<f64>)>) -> Self {
+        Self::new(
+            ylabel,
+            lines
+                .into_iter()
+                .map(|(name, t, y)| Trace::Line { name, t, y })
+                .collect(),
+        )
     }
 }
 
@@ -330,9 +356,10 @@ fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-/// Draws a figure as PNG and SVG into `dir`; pushes `(title, png file)` on success and the
-/// failures as `(path, error in words)`.
-fn save(
+/// Draws a figure as PNG and SVG into `dir` (each rendered in memory and written
+/// atomically); pushes `(title, png file)` on success and the failures as `(path, error in
+/// words)`.
+pub fn save(
     dir: &Path,
     stem: &str,
     title: &str,
