@@ -52,7 +52,7 @@ enum Cmd {
     },
     /// Run a scenario (a built-in name or a TOML file).
     Simulate {
-        /// Scenario: paper-s1, paper-s2, pick-and-place, or a file.
+        /// Scenario: a built-in (paper-s1, paper-s2, pick-and-place, excitation; `pkm scenario list`) or a file.
         scenario: String,
         /// Only these controllers (labels or law names), repeatable.
         #[arg(long = "controller")]
