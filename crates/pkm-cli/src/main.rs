@@ -256,8 +256,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Robot {
             cmd: RobotCmd::Show { name },
         } => {
-            let r = pkm_model::AnyRobot::load(&name).map_err(|e| CliError::Input(e.to_string()))?;
-            print!("{}", r.description().to_toml());
+            let r = pkm_sim::robot_file::load(&name).map_err(|e| CliError::Input(e.to_string()))?;
+            print!("{}", pkm_sim::robot_file::to_toml(r.description()));
             Ok(())
         }
         Cmd::Model { cmd } => model_cmd::run(&cmd),

@@ -255,7 +255,7 @@ fn print_table(out: &Map<String, Value>) {
 
 /// Runs a model subcommand.
 pub fn run(cmd: &ModelCmd) -> Result<(), CliError> {
-    let robot = AnyRobot::load(&common(cmd).robot).map_err(|e| CliError::Input(e.to_string()))?;
+    let robot = pkm_sim::robot_file::load(&common(cmd).robot).map_err(|e| CliError::Input(e.to_string()))?;
     let (out, as_json) = match &robot {
         AnyRobot::Three(r) => run_n(r, cmd)?,
         AnyRobot::Four(r) => run_n(r, cmd)?,

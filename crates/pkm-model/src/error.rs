@@ -77,8 +77,10 @@ impl ModelError {
 /// 3-DOF robots) so the error stays `Copy` and allocation-free.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum KinematicsError {
-    /// Leg `leg` (0-based) cannot reach pose `x`: |K| exceeds √(a² + b²) by `excess` (m).
-    #[error("leg {} cannot reach X = {}: the forearm is {excess:.3e} m too short (|K| > √(a²+b²))", leg + 1, fmt_pose(x, *dof))]
+    /// Leg `leg` (0-based) cannot reach pose `x`: the pose is too far from its actuator (the
+    /// forearm is `excess` metres too short to get there) or too close to it (the forearm is
+    /// `excess` metres too long to fold that far).
+    #[error("leg {} cannot reach X = {}: {}", leg + 1, fmt_pose(x, *dof), describe_reach(*reach, *excess))]
     Unreachable {
         /// 0-based leg index.
         leg: usize,
@@ -86,8 +88,29 @@ pub enum KinematicsError {
         x: [f64; 4],
         /// Number of meaningful entries in `x`.
         dof: usize,
-        /// By how much the reach is exceeded (m).
+        /// By how much the forearm misses (m): the shortest distance from the plate point to
+        /// the elbow's circle minus the forearm length (too far), or the forearm length minus
+        /// the longest such distance (too close).
         excess: f64,
+        /// Which way the pose is out of reach.
+        reach: Reach,
+    },
+    /// The forward model converged to a pose outside the robot's working mode (the assembly
+    /// mode of its home pose, every leg elbow-out): the inverse model at that pose gives other
+    /// joint angles.
+    #[error("the forward model found X = {} for q = {}, outside the robot's working mode: {}", fmt_pose(x, *dof), fmt_pose(q, *dof), describe_mode(*elbow_in, *plate_flipped, *dof))]
+    OtherAssemblyMode {
+        /// Joint positions.
+        q: [f64; 4],
+        /// The pose found.
+        x: [f64; 4],
+        /// Number of meaningful entries.
+        dof: usize,
+        /// Bit `i` set: leg `i` (0-based) is elbow-in there.
+        elbow_in: u8,
+        /// The plate is across a parallel singularity from the home pose (`det J_x` has the
+        /// other sign).
+        plate_flipped: bool,
     },
     /// Newton's method on f(q, X) = 0 did not reach the tolerance.
     #[error("forward model did not converge at q = {} after {iterations} iterations: residual {residual:.3e} m on leg {}", fmt_pose(q, *dof), leg + 1)]
@@ -119,6 +142,64 @@ pub enum KinematicsError {
         /// Which input.
         what: &'static str,
     },
+}
+
+/// Which way a pose is out of a leg's reach.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reach {
+    /// The plate point is farther from the elbow's circle than the forearm is long.
+    TooFar,
+    /// The plate point is closer to every point of the elbow's circle than the forearm is long.
+    TooClose,
+}
+
+/// A length for a person: millimetres from 1 mm to 1 m, metres above, micrometres below.
+pub(crate) fn fmt_length(m: f64) -> String {
+    let a = m.abs();
+    if !a.is_finite() || a >= 1e4 {
+        format!("{m:.3e} m")
+    } else if a >= 1.0 {
+        format!("{m:.4} m")
+    } else if a >= 1e-3 {
+        format!("{:.3} mm", m * 1e3)
+    } else if a >= 1e-9 {
+        format!("{:.3} µm", m * 1e6)
+    } else {
+        format!("{m:.1e} m")
+    }
+}
+
+fn describe_reach(reach: Reach, by: f64) -> String {
+    match reach {
+        Reach::TooFar => format!(
+            "the pose is too far from that leg's actuator, its forearm is {} too short to get there",
+            fmt_length(by)
+        ),
+        Reach::TooClose => format!(
+            "the pose is too close to that leg's actuator, its forearm is {} too long to fold that far",
+            fmt_length(by)
+        ),
+    }
+}
+
+fn describe_mode(elbow_in: u8, plate_flipped: bool, dof: usize) -> String {
+    let legs: Vec<String> = (0..dof)
+        .filter(|i| elbow_in >> i & 1 == 1)
+        .map(|i| format!("{}", i + 1))
+        .collect();
+    let mut parts = Vec::new();
+    match legs.len() {
+        0 => {}
+        1 => parts.push(format!("leg {} is elbow-in", legs[0])),
+        _ => parts.push(format!("legs {} are elbow-in", legs.join(", "))),
+    }
+    if plate_flipped {
+        parts.push("the plate is across a parallel singularity from the home pose".to_string());
+    }
+    format!(
+        "{} (the inverse model at that pose gives other joint angles)",
+        parts.join(" and ")
+    )
 }
 
 /// The kind of a singularity.

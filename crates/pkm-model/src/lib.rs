@@ -41,13 +41,14 @@
 pub mod dynamics;
 pub mod error;
 pub mod kinematics;
+mod leg;
 pub mod linalg;
 pub mod plant;
 pub mod robot;
 
 pub use dynamics::{NominalTerms, PARAM_NAMES, PARAM_UNITS};
-pub use error::{KinematicsError, ModelError, SingularityKind};
-pub use kinematics::{FkSolution, KinState, SingularityMeasures, FK_TOLERANCE};
+pub use error::{KinematicsError, ModelError, Reach, SingularityKind};
+pub use kinematics::{AssemblyMode, FkSolution, KinState, PoseGeometry, SingularityMeasures, FK_TOLERANCE};
 pub use plant::{Adjust, Friction, InertiaAdjust, Payload, Plant, PlantConfig, PlantError, PlantTerms};
 pub use robot::{AnyRobot, Inertia, Leg, PlateDescription, PlatePart, Robot, RobotDescription, GRAVITY};
 

@@ -1,10 +1,16 @@
-//! Small dense linear algebra on fixed-size matrices, generic over the size.
+//! Small dense linear algebra on fixed-size matrices, generic over the size `N`.
 //!
-//! nalgebra's decompositions need trait bounds (`DimMin`, `DimSub`) that do not hold for a
-//! generic `Const<N>`; these few routines work for any `N` without bounds, never allocate,
-//! and are what the hot paths use: an LU factorization with partial pivoting (for `J_x`),
-//! a Cholesky solve (for mass matrices) and a cyclic Jacobi eigen-solver for symmetric
-//! matrices (for singular values and condition numbers).
+//! The mass matrices are solved with `nalgebra::Cholesky`, which works for a generic
+//! `Const<N>` and never allocates. Two routines stay here, each for a reason:
+//!
+//! * [`Lu`]: nalgebra's `LU` needs the bound `Const<N>: DimMin<Const<N>>`, which a generic
+//!   `const N: usize` does not satisfy, so every function generic over the number of legs would
+//!   have to carry it. This LU with partial pivoting (for `J_x`) needs no bound, stores its
+//!   factors row-major in plain arrays and multiplies by the pivots' reciprocals, which makes a
+//!   4×4 factorization, its determinant and its inverse cost tens of nanoseconds.
+//! * [`symmetric_eigenvalues`] (cyclic Jacobi): nalgebra's `SymmetricEigen` and `SVD` need
+//!   `DimSub<U1>` (and `DimMin`) bounds that a generic `Const<N>` does not satisfy either. The
+//!   singular values and condition numbers of the singularity measures come from it.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -191,65 +197,6 @@ impl<const N: usize> Lu<N> {
     }
 }
 
-/// Cholesky factor `A = L Lᵀ` of a symmetric positive definite matrix.
-#[derive(Clone, Copy, Debug)]
-pub struct Cholesky<const N: usize> {
-    l: SMatrix<f64, N, N>,
-    inv_diag: SVector<f64, N>,
-}
-
-impl<const N: usize> Cholesky<N> {
-    /// Factorizes `a` (only its lower triangle is read); `None` when `a` is not (numerically)
-    /// positive definite.
-    #[inline]
-    pub fn new(a: &SMatrix<f64, N, N>) -> Option<Self> {
-        let mut l = SMatrix::<f64, N, N>::zeros();
-        let mut inv_diag = SVector::<f64, N>::zeros();
-        for j in 0..N {
-            let mut d = a[(j, j)];
-            for k in 0..j {
-                d -= l[(j, k)] * l[(j, k)];
-            }
-            if !(d > 0.0) || !d.is_finite() {
-                return None;
-            }
-            let djj = d.sqrt();
-            l[(j, j)] = djj;
-            let inv = 1.0 / djj;
-            inv_diag[j] = inv;
-            for i in (j + 1)..N {
-                let mut s = a[(i, j)];
-                for k in 0..j {
-                    s -= l[(i, k)] * l[(j, k)];
-                }
-                l[(i, j)] = s * inv;
-            }
-        }
-        Some(Self { l, inv_diag })
-    }
-
-    /// Solves `A x = b`.
-    #[inline]
-    pub fn solve(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
-        let mut y = *b;
-        for i in 0..N {
-            let mut s = y[i];
-            for k in 0..i {
-                s -= self.l[(i, k)] * y[k];
-            }
-            y[i] = s * self.inv_diag[i];
-        }
-        for i in (0..N).rev() {
-            let mut s = y[i];
-            for k in (i + 1)..N {
-                s -= self.l[(k, i)] * y[k];
-            }
-            y[i] = s * self.inv_diag[i];
-        }
-        y
-    }
-}
-
 /// Eigenvalues of a symmetric matrix by cyclic Jacobi rotations, in ascending order.
 ///
 /// Only the lower triangle's symmetric part is used. Allocation-free; converges to machine
@@ -363,18 +310,6 @@ mod tests {
         a.set_row(3, &(r0 * 2.0));
         let lu = Lu::new(&a);
         assert!(lu.min_pivot < 1e-12 * lu.max_pivot);
-    }
-
-    #[test]
-    fn cholesky_solves_spd_and_rejects_indefinite() {
-        let a = sample();
-        let spd = a.transpose() * a + Matrix4::identity();
-        let b = Vector4::new(1.0, 2.0, 3.0, 4.0);
-        let x = Cholesky::new(&spd).expect("spd").solve(&b);
-        assert!((spd * x - b).norm() < 1e-11);
-        let mut ind = spd;
-        ind[(2, 2)] = -1.0;
-        assert!(Cholesky::new(&ind).is_none());
     }
 
     #[test]

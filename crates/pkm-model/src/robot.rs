@@ -1,7 +1,8 @@
 //! Robot descriptions: the data that defines a Delta-like PKM.
 //!
-//! A [`RobotDescription`] is plain data (it round-trips through TOML); [`Robot::new`] validates
-//! it and precomputes what the kinematics and dynamics need. A [`Robot`] is immutable: every
+//! A [`RobotDescription`] is plain data (serde; the robot TOML files are read and written at the
+//! edge, by `pkm_sim::robot_file`: the model layer reads no files); [`Robot::new`] validates it
+//! and precomputes what the kinematics and dynamics need. A [`Robot`] is immutable: every
 //! evaluation takes it by shared reference, so one description can serve many threads.
 //!
 //! Conventions (see `docs/model.md`): base frame at the centre of the actuator-axis plane, z up;
@@ -13,9 +14,9 @@
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 use crate::error::ModelError;
+use crate::leg::LegLanes;
 use crate::{Theta, Vector};
 
 /// Gravity constant used everywhere (m/s², along −z).
@@ -208,27 +209,8 @@ impl RobotDescription {
         }
     }
 
-    /// Parses a TOML description; `origin` names the source in errors.
-    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ModelError> {
-        toml::from_str(text).map_err(|e| ModelError::Parse {
-            file: origin.to_string(),
-            message: e.to_string(),
-        })
-    }
-
-    /// Loads a TOML description from a file.
-    pub fn from_file(path: &Path) -> Result<Self, ModelError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ModelError::Io {
-            file: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
-    }
-
-    /// The description as TOML (what `pkm robot show` prints).
-    pub fn to_toml(&self) -> String {
-        toml::to_string_pretty(self).expect("a robot description always serializes")
-    }
+    /// The names of the built-ins, for messages.
+    pub const BUILTIN_NAMES: &'static str = "veloce, delta";
 }
 
 /// Per-leg constants precomputed from the description.
@@ -307,6 +289,11 @@ pub struct Robot<const N: usize> {
     pub theta_nominal: Theta,
     /// Share ρ of the translating mass carried by part B (nominal model).
     pub rho: f64,
+    /// The legs' constants one array per quantity, for the per-leg primitives of `leg.rs`.
+    pub(crate) lanes: LegLanes<N>,
+    /// Sign of `det J_x` at the home pose: the working assembly mode's side of the parallel
+    /// singularities.
+    pub(crate) home_det_sign: f64,
 }
 
 fn positive(field: &str, v: f64) -> Result<(), ModelError> {
@@ -333,18 +320,41 @@ fn finite(field: &str, v: f64) -> Result<(), ModelError> {
     }
 }
 
+/// Names of the pose coordinates, for messages.
+pub(crate) const POSE_NAMES: [&str; 4] = ["x", "y", "z", "alpha"];
+
 fn pose_vec<const N: usize>(field: &str, v: &[f64]) -> Result<Vector<N>, ModelError> {
     if v.len() != N {
         return Err(ModelError::Invalid {
             field: field.to_string(),
             value: format!("{v:?} ({} values)", v.len()),
-            allowed: format!("{N} finite values"),
+            allowed: format!("{N} finite values ({})", POSE_NAMES[..N].join(", ")),
         });
     }
     for (i, x) in v.iter().enumerate() {
-        finite(&format!("{field}[{i}]"), *x)?;
+        if !x.is_finite() {
+            return Err(ModelError::Invalid {
+                field: field.to_string(),
+                value: format!("{x} in {}", POSE_NAMES[i]),
+                allowed: "finite numbers".into(),
+            });
+        }
     }
     Ok(Vector::<N>::from_column_slice(v))
+}
+
+/// A non-finite entry of a leg's 3-vector, named by leg (1-based) and coordinate.
+fn leg_vec(field: &str, leg: usize, v: &[f64; 3]) -> Result<(), ModelError> {
+    for (c, x) in v.iter().enumerate() {
+        if !x.is_finite() {
+            return Err(ModelError::Invalid {
+                field: format!("leg.{field}"),
+                value: format!("{x} in {} of leg {}", POSE_NAMES[c], leg + 1),
+                allowed: "finite numbers (m)".into(),
+            });
+        }
+    }
+    Ok(())
 }
 
 impl<const N: usize> Robot<N> {
@@ -424,11 +434,15 @@ impl<const N: usize> Robot<N> {
         }; N];
         let mut n_b = 0usize;
         for (i, ld) in desc.legs.iter().enumerate() {
-            for c in 0..3 {
-                finite(&format!("leg[{i}].pivot[{c}]"), ld.pivot[c])?;
-                finite(&format!("leg[{i}].attach[{c}]"), ld.attach[c])?;
+            leg_vec("pivot", i, &ld.pivot)?;
+            leg_vec("attach", i, &ld.attach)?;
+            if !ld.azimuth_deg.is_finite() {
+                return Err(ModelError::Invalid {
+                    field: "leg.azimuth_deg".into(),
+                    value: format!("{} for leg {}", ld.azimuth_deg, i + 1),
+                    allowed: "a finite number (deg)".into(),
+                });
             }
-            finite(&format!("leg[{i}].azimuth_deg"), ld.azimuth_deg)?;
             let az = ld.azimuth_deg.to_radians();
             let sigma = match (ld.part, N) {
                 (PlatePart::A, _) => 0.0,
@@ -438,8 +452,8 @@ impl<const N: usize> Robot<N> {
                 }
                 (PlatePart::B, _) => {
                     return Err(ModelError::Invalid {
-                        field: format!("leg[{i}].part"),
-                        value: "B".into(),
+                        field: "leg.part".into(),
+                        value: format!("B for leg {}", i + 1),
                         allowed: "A (a rigid plate has one part)".into(),
                     })
                 }
@@ -453,7 +467,7 @@ impl<const N: usize> Robot<N> {
         }
         if N == 4 && (n_b == 0 || n_b == 4) {
             return Err(ModelError::Invalid {
-                field: "leg[*].part".into(),
+                field: "leg.part".into(),
                 value: format!("{n_b} legs on part B"),
                 allowed: "both parts driven (1 to 3 legs on part B)".into(),
             });
@@ -464,9 +478,9 @@ impl<const N: usize> Robot<N> {
         for i in 0..N {
             if wmin[i] > wmax[i] {
                 return Err(ModelError::Invalid {
-                    field: format!("workspace_min[{i}]"),
-                    value: format!("{}", wmin[i]),
-                    allowed: format!("≤ workspace_max[{i}] = {}", wmax[i]),
+                    field: "workspace_min".into(),
+                    value: format!("{} in {}", wmin[i], POSE_NAMES[i]),
+                    allowed: format!("≤ workspace_max's {} = {}", POSE_NAMES[i], wmax[i]),
                 });
             }
         }
@@ -484,7 +498,9 @@ impl<const N: usize> Robot<N> {
             inert.actuator_inertia + inert.rear_arm_inertia + m_fa / 2.0 * l * l,
             inert.rear_arm_mass * inert.rear_arm_com + m_fa / 2.0 * l,
         );
-        let robot = Self {
+        let mut robot = Self {
+            lanes: LegLanes::new(&legs, l, desc.forearm, k, h0),
+            home_det_sign: 1.0,
             l,
             big_l: desc.forearm,
             legs,
@@ -502,14 +518,14 @@ impl<const N: usize> Robot<N> {
         Ok(robot)
     }
 
-    fn check_assembly(&self) -> Result<(), ModelError> {
+    fn check_assembly(&mut self) -> Result<(), ModelError> {
         let home = self.home;
-        self.ik(&home).map_err(|e| ModelError::Assembly {
+        let q = self.ik(&home).map_err(|e| ModelError::Assembly {
             message: format!("the home pose is not reachable: {e}"),
         })?;
-        let q = self.ik(&home).expect("checked");
         let kin = self.kinematics(&q, &home);
         let m = self.singularity_measures(&kin);
+        self.home_det_sign = m.det_jx.signum();
         if m.serial < 1e-3 || m.parallel < 1e-4 {
             return Err(ModelError::Assembly {
                 message: format!(
@@ -590,24 +606,10 @@ impl AnyRobot {
         }
     }
 
-    /// `veloce`, `delta`, or a path to a TOML description.
-    pub fn load(spec: &str) -> Result<Self, ModelError> {
-        let desc = match RobotDescription::builtin(spec) {
-            Some(d) => d,
-            None => {
-                let p = Path::new(spec);
-                if !p.exists() {
-                    return Err(ModelError::Invalid {
-                        field: "robot".into(),
-                        value: spec.to_string(),
-                        allowed: "veloce, delta, or the path of a robot TOML file".into(),
-                    });
-                }
-                RobotDescription::from_file(p)?
-            }
-        };
-        let origin = spec.to_string();
-        Self::from_description(desc).map_err(|e| e.in_file(&origin))
+    /// A built-in robot by name (`veloce`, `delta`); robot files are read by
+    /// `pkm_sim::robot_file`.
+    pub fn builtin(name: &str) -> Option<Self> {
+        RobotDescription::builtin(name).map(|d| Self::from_description(d).expect("the built-in robots are valid"))
     }
 
     /// The description.

@@ -1154,31 +1154,6 @@ fn expect_invalid<T: std::fmt::Debug>(r: Result<T, ModelError>, want_field: &str
 }
 
 #[test]
-fn toml_round_trip_of_the_builtins() {
-    let v = RobotDescription::veloce();
-    let back = RobotDescription::from_toml_str(&v.to_toml(), "veloce.toml").unwrap();
-    assert_eq!(back, v);
-    let (a, b) = (Robot::<4>::new(v).unwrap(), Robot::<4>::new(back).unwrap());
-    for x in [
-        a.home,
-        Vector::<4>::new(0.05, -0.08, -0.55, 0.7),
-        a.workspace_min,
-        a.workspace_max,
-    ] {
-        assert_eq!(a.ik(&x).unwrap(), b.ik(&x).unwrap());
-    }
-    assert_eq!(a.theta_nominal, b.theta_nominal);
-
-    let d = RobotDescription::delta();
-    let back = RobotDescription::from_toml_str(&d.to_toml(), "delta.toml").unwrap();
-    assert_eq!(back, d);
-    let (a, b) = (Robot::<3>::new(d).unwrap(), Robot::<3>::new(back).unwrap());
-    for x in [a.home, a.workspace_min, a.workspace_max] {
-        assert_eq!(a.ik(&x).unwrap(), b.ik(&x).unwrap());
-    }
-}
-
-#[test]
 fn invalid_descriptions_name_the_field() {
     let mut d = RobotDescription::veloce();
     d.forearm = -0.53;
@@ -1215,17 +1190,25 @@ fn invalid_descriptions_name_the_field() {
 
     let mut d = RobotDescription::veloce();
     d.legs[2].pivot[1] = f64::INFINITY;
-    expect_invalid(Robot::<4>::new(d), "leg[2].pivot[1]");
+    let msg = expect_invalid(Robot::<4>::new(d), "leg.pivot");
+    // legs are numbered from 1 in messages, coordinates by name
+    assert!(msg.contains("inf in y of leg 3"), "{msg}");
 
     let mut d = RobotDescription::delta();
     d.legs[1].part = pkm_model::PlatePart::B;
-    expect_invalid(Robot::<3>::new(d), "leg[1].part");
+    let msg = expect_invalid(Robot::<3>::new(d), "leg.part");
+    assert!(msg.contains("leg 2"), "{msg}");
+
+    let mut d = RobotDescription::veloce();
+    d.legs[3].azimuth_deg = f64::NAN;
+    let msg = expect_invalid(Robot::<4>::new(d), "leg.azimuth_deg");
+    assert!(msg.contains("leg 4"), "{msg}");
 
     let mut d = RobotDescription::veloce();
     for leg in &mut d.legs {
         leg.part = pkm_model::PlatePart::A;
     }
-    expect_invalid(Robot::<4>::new(d), "leg[*].part");
+    expect_invalid(Robot::<4>::new(d), "leg.part");
 
     let mut d = RobotDescription::veloce();
     d.home = vec![0.0, 0.0, -0.55];
@@ -1233,7 +1216,13 @@ fn invalid_descriptions_name_the_field() {
 
     let mut d = RobotDescription::veloce();
     d.workspace_min[2] = -0.4;
-    expect_invalid(Robot::<4>::new(d), "workspace_min[2]");
+    let msg = expect_invalid(Robot::<4>::new(d), "workspace_min");
+    assert!(msg.contains("in z"), "{msg}");
+
+    let mut d = RobotDescription::veloce();
+    d.home[3] = f64::NAN;
+    let msg = expect_invalid(Robot::<4>::new(d), "home");
+    assert!(msg.contains("NaN in alpha"), "{msg}");
 
     // a box that cannot be reached is an assembly error
     let mut d = RobotDescription::veloce();
@@ -1242,89 +1231,4 @@ fn invalid_descriptions_name_the_field() {
         Err(ModelError::Assembly { message }) => assert!(message.contains("corner"), "{message}"),
         other => panic!("unexpected {other:?}"),
     }
-}
-
-#[test]
-fn unknown_toml_key_is_a_parse_error_with_its_line() {
-    let mut text = RobotDescription::veloce().to_toml();
-    let line = text.lines().count() + 1;
-    text.push_str("unknown_key = 1\n");
-    match RobotDescription::from_toml_str(&text, "custom.toml") {
-        Err(ModelError::Parse { file, message }) => {
-            assert_eq!(file, "custom.toml");
-            assert!(message.contains(&format!("line {line}")), "{message}");
-            assert!(message.contains("unknown_key"), "{message}");
-        }
-        other => panic!("unexpected {other:?}"),
-    }
-    // a misspelt field inside a table
-    let text = RobotDescription::veloce()
-        .to_toml()
-        .replace("forearm_mass", "forearm_mas");
-    match RobotDescription::from_toml_str(&text, "custom.toml") {
-        Err(ModelError::Parse { message, .. }) => {
-            assert!(message.contains("forearm_mas"), "{message}");
-            assert!(message.contains("line"), "{message}");
-        }
-        other => panic!("unexpected {other:?}"),
-    }
-}
-
-#[test]
-fn any_robot_loads_builtins_and_files() {
-    assert!(matches!(AnyRobot::load("veloce"), Ok(AnyRobot::Four(_))));
-    assert!(matches!(AnyRobot::load("delta"), Ok(AnyRobot::Three(_))));
-    assert_eq!(
-        AnyRobot::load("delta").unwrap().description(),
-        &RobotDescription::delta()
-    );
-    expect_invalid(AnyRobot::load("/nonexistent/dir/robot.toml"), "robot");
-
-    let dir = std::env::temp_dir().join(format!("pkm-model-props-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    // a valid file: a Veloce with longer forearms
-    let mut d = RobotDescription::veloce();
-    d.name = "long".into();
-    d.forearm = 0.6;
-    d.home[2] = -0.6;
-    d.workspace_min[2] = -0.65;
-    d.workspace_max[2] = -0.55;
-    let good = dir.join("long.toml");
-    std::fs::write(&good, d.to_toml()).unwrap();
-    match AnyRobot::load(good.to_str().unwrap()) {
-        Ok(AnyRobot::Four(r)) => assert_eq!(r.description, d),
-        other => panic!("unexpected {other:?}"),
-    }
-    // an invalid value in a file: the error names the file and the field
-    let mut bad = d.clone();
-    bad.forearm = -1.0;
-    let bad_path = dir.join("bad.toml");
-    std::fs::write(&bad_path, bad.to_toml()).unwrap();
-    match AnyRobot::load(bad_path.to_str().unwrap()) {
-        Err(ModelError::InFile { file, source }) => {
-            assert!(file.ends_with("bad.toml"));
-            assert!(matches!(*source, ModelError::Invalid { ref field, .. } if field == "forearm"));
-        }
-        other => panic!("unexpected {other:?}"),
-    }
-    // a file that is not a robot description
-    let junk = dir.join("junk.toml");
-    std::fs::write(&junk, "name = \"x\"\nrear_arm = \"long\"\n").unwrap();
-    match AnyRobot::load(junk.to_str().unwrap()) {
-        Err(ModelError::Parse { file, message }) => {
-            assert!(file.ends_with("junk.toml"));
-            assert!(message.contains("line 2"), "{message}");
-        }
-        other => panic!("unexpected {other:?}"),
-    }
-    std::fs::remove_dir_all(&dir).unwrap();
-}
-
-/// Prints the TOML of the built-ins (pasted into `docs/model.md`):
-/// `cargo test -p pkm-model --test properties print_builtin_toml -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn print_builtin_toml() {
-    println!("{}", RobotDescription::veloce().to_toml());
-    println!("{}", RobotDescription::delta().to_toml());
 }

@@ -18,6 +18,7 @@ pub mod experiment;
 pub mod output;
 pub mod plots;
 pub mod robot;
+pub mod robot_file;
 pub mod run;
 pub mod scenario;
 

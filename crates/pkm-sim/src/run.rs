@@ -172,7 +172,7 @@ pub fn load_robot(sc: &Scenario, base: Option<&Path>) -> Result<AnyRobot, SimErr
     } else {
         resolve(base, &sc.robot).display().to_string()
     };
-    Ok(AnyRobot::load(&spec)?)
+    Ok(crate::robot_file::load(&spec)?)
 }
 
 fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Result<Box<dyn Trajectory<N>>, SimError> {
