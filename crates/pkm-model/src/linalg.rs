@@ -197,6 +197,82 @@ impl<const N: usize> Lu<N> {
     }
 }
 
+/// `A = L D Lᵀ` of a symmetric positive definite matrix, `L` unit lower triangular, with the
+/// pivots' reciprocals kept: a solve is multiplications and additions only.
+///
+/// Why not `nalgebra::Cholesky` (which the joint-space routes use): the simulator's RK4 stages
+/// wait for each other's `Ẍ`, so what a stage's 4×4 solve costs is its latency, and
+/// `nalgebra::Cholesky` has a square root and a division on the critical path of every column
+/// and a division in every step of both substitutions (twelve divisions and four square roots
+/// for 4×4). This factorization has four divisions and no square root.
+#[derive(Clone, Copy, Debug)]
+pub struct Ldlt<const N: usize> {
+    l: [[f64; N]; N],
+    inv_d: [f64; N],
+}
+
+impl<const N: usize> Ldlt<N> {
+    /// Factorizes `a` (only its lower triangle is read); `None` when a pivot is not positive
+    /// and finite (`a` not numerically positive definite).
+    #[inline(always)]
+    pub fn new(a: &SMatrix<f64, N, N>) -> Option<Self> {
+        let mut l = [[0.0; N]; N];
+        let mut inv_d = [0.0; N];
+        let mut d = [0.0; N];
+        for j in 0..N {
+            // l[j][k] holds L_jk d_k for k < j until row j is finished
+            let mut djj = a[(j, j)];
+            for k in 0..j {
+                djj -= l[j][k] * l[j][k] * inv_d[k];
+            }
+            if !(djj > 0.0 && djj < f64::INFINITY) {
+                return None;
+            }
+            d[j] = djj;
+            inv_d[j] = 1.0 / djj;
+            for i in (j + 1)..N {
+                let mut s = a[(i, j)];
+                for k in 0..j {
+                    s -= l[i][k] * l[j][k] * inv_d[k];
+                }
+                l[i][j] = s;
+            }
+        }
+        // scale the columns: L_ij = (L_ij d_j) / d_j
+        for j in 0..N {
+            for i in (j + 1)..N {
+                l[i][j] *= inv_d[j];
+            }
+        }
+        let _ = d;
+        Some(Self { l, inv_d })
+    }
+
+    /// Solves `A x = b`.
+    #[inline(always)]
+    pub fn solve(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
+        let mut x = [0.0; N];
+        for i in 0..N {
+            let mut s = b[i];
+            for k in 0..i {
+                s -= self.l[i][k] * x[k];
+            }
+            x[i] = s;
+        }
+        for i in 0..N {
+            x[i] *= self.inv_d[i];
+        }
+        for i in (0..N).rev() {
+            let mut s = x[i];
+            for k in (i + 1)..N {
+                s -= self.l[k][i] * x[k];
+            }
+            x[i] = s;
+        }
+        SVector::<f64, N>::from(x)
+    }
+}
+
 /// Eigenvalues of a symmetric matrix by cyclic Jacobi rotations, in ascending order.
 ///
 /// Only the lower triangle's symmetric part is used. Allocation-free; converges to machine
@@ -310,6 +386,23 @@ mod tests {
         a.set_row(3, &(r0 * 2.0));
         let lu = Lu::new(&a);
         assert!(lu.min_pivot < 1e-12 * lu.max_pivot);
+    }
+
+    #[test]
+    fn ldlt_solves_spd_like_nalgebra_cholesky_and_rejects_indefinite() {
+        let a = sample();
+        let spd = a.transpose() * a + Matrix4::identity();
+        let b = Vector4::new(1.0, 2.0, 3.0, 4.0);
+        let x = Ldlt::new(&spd).expect("spd").solve(&b);
+        assert!((spd * x - b).norm() < 1e-12 * b.norm());
+        let x_ref = nalgebra::Cholesky::new(spd).unwrap().solve(&b);
+        assert!((x - x_ref).norm() < 1e-13 * x_ref.norm());
+        let mut ind = spd;
+        ind[(2, 2)] = -1.0;
+        assert!(Ldlt::new(&ind).is_none());
+        let mut nan = spd;
+        nan[(1, 1)] = f64::NAN;
+        assert!(Ldlt::new(&nan).is_none());
     }
 
     #[test]

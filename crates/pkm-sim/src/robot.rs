@@ -10,13 +10,17 @@
 //!    `k` is applied from `t_{k+d}` (`d = 1` by default), held constant (zero-order hold);
 //!    an optional first-order current-loop lag sits between the held command and the joint;
 //! 4. [`SimRobot::advance`]: fixed-step RK4 over `[t_k, t_{k+1}]` with `substeps` substeps.
-//!    The integrated state is `(X, Ẋ)`: at each stage the loop closure is solved exactly by
-//!    the closed-form inverse model (no Newton iteration, so no warm start is needed), the
-//!    joint-space plant dynamics give `q̈`, and `Ẍ = J q̈ + J̇ q̇`.
+//!    The integrated state is the pose and its rate `(X, Ẋ)`: at each stage the loop closure
+//!    is solved exactly by the closed-form inverse model (no Newton iteration, so no warm start
+//!    is needed) and the plant's task-space dynamics give `Ẍ` directly
+//!    ([`Plant::pose_acceleration_at`]: `Λ Ẍ = …` with `B = J⁻¹ = −J_q⁻¹ J_x`, neither `J`
+//!    nor a factorization of `J_x`). The legs' geometry at the end of a (sub)step, which gives
+//!    the joint angles `q`, is the geometry of the next one's first stage: it is computed once
+//!    and used twice.
 
 pub use pkm_control::filter::VelocityEstimator;
 use pkm_control::JointState;
-use pkm_model::{Plant, PlantError, Vector};
+use pkm_model::{Plant, PlantError, PoseGeometry, Vector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -76,7 +80,9 @@ impl Default for ActuatorConfig {
     }
 }
 
-/// An additive joint disturbance `Γ_d(t) = constant + amplitude · sin(2π f t)`.
+/// An additive joint disturbance: `Γ_d(t) = constant + amplitude · sin(2π f t)` for a
+/// frequency `f ≠ 0`; with `f = 0` (the default) the amplitude is a second constant,
+/// `Γ_d = constant + amplitude`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DisturbanceConfig {
@@ -84,7 +90,7 @@ pub struct DisturbanceConfig {
     pub constant: Vec<f64>,
     /// Sinusoid amplitude per joint (N·m); empty = 0.
     pub amplitude: Vec<f64>,
-    /// Sinusoid frequency (Hz).
+    /// Sinusoid frequency (Hz); 0 makes the amplitude a constant.
     pub frequency_hz: f64,
 }
 
@@ -102,10 +108,26 @@ impl Default for IntegratorConfig {
     }
 }
 
-/// Quantizes to a step (round to nearest count).
+/// Quantizes to a step (round to nearest count, halves away from zero).
 #[inline(always)]
 pub fn quantize(v: f64, step: f64) -> f64 {
-    (v / step).round() * step
+    round_half_away(v / step) * step
+}
+
+/// `f64::round` (halves away from zero), bit for bit, without the libm call it compiles to on
+/// the baseline x86-64 target (which has no rounding instruction): below 2⁵², truncation
+/// through an integer conversion and the fractional part are exact.
+#[inline(always)]
+fn round_half_away(y: f64) -> f64 {
+    if y.is_nan() || y.abs() >= 4_503_599_627_370_496.0 {
+        return y; // |y| ≥ 2⁵² is already an integer; NaN and ±∞ stay as they are
+    }
+    let t = (y as i64) as f64;
+    let f = y - t;
+    // branch-free: the fractional part is ≥ ½ or ≤ −½ as often as not
+    let up = if f >= 0.5 { 1.0 } else { 0.0 };
+    let down = if f <= -0.5 { 1.0 } else { 0.0 };
+    (t + up - down).copysign(y)
 }
 
 /// The simulated robot.
@@ -138,11 +160,29 @@ pub struct SimRobot<const N: usize> {
     dist_freq: f64,
     carrying: bool,
     xd: Vector<N>,
+    /// The legs' geometry at `x`, when known (reused by the next stage evaluated at `x`).
+    geo: Option<PoseGeometry<N>>,
+    /// Room for the geometry of the inner RK4 stages.
+    scratch: Option<PoseGeometry<N>>,
     /// Samples at which a joint exceeded the speed limit.
     pub speed_violations: u64,
     /// First time the speed limit was exceeded.
     pub first_speed_violation: Option<f64>,
     speed_limit: f64,
+}
+
+/// The legs' geometry at `x` written into `slot` (in place when it already holds one).
+#[inline(always)]
+fn geometry_into<const N: usize>(
+    plant: &Plant<N>,
+    x: &Vector<N>,
+    slot: &mut Option<PoseGeometry<N>>,
+) -> Result<(), PlantError> {
+    match slot {
+        Some(g) => plant.robot.pose_geometry_into(x, g)?,
+        None => *slot = Some(plant.robot.pose_geometry(x)?),
+    }
+    Ok(())
 }
 
 /// Maximum computation delay in samples.
@@ -200,6 +240,8 @@ impl<const N: usize> SimRobot<N> {
             dist_freq: disturbance.frequency_hz,
             carrying: true,
             xd: Vector::<N>::zeros(),
+            geo: None,
+            scratch: None,
             speed_violations: 0,
             first_speed_violation: None,
             speed_limit: actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0,
@@ -279,19 +321,39 @@ impl<const N: usize> SimRobot<N> {
         }
     }
 
+    /// The plant in effect (without the payload while it is not carried).
+    #[inline(always)]
+    fn active_plant(&self) -> &Plant<N> {
+        match (&self.plant_unloaded, self.carrying) {
+            (Some(p), false) => p,
+            _ => &self.plant,
+        }
+    }
+
+    /// `(Ẍ, q̇)` at a pose whose legs' geometry is known.
+    #[inline(always)]
+    fn deriv_at(
+        &self,
+        geo: &PoseGeometry<N>,
+        xd: &Vector<N>,
+        tau: &Vector<N>,
+        dist: &Vector<N>,
+    ) -> Result<(Vector<N>, Vector<N>), PlantError> {
+        self.active_plant().pose_acceleration_at(geo, xd, tau, dist)
+    }
+
+    /// `(Ẍ, q̇)` at a pose, its legs' geometry computed in the scratch room.
     #[inline(always)]
     fn deriv(
-        &self,
+        &mut self,
         x: &Vector<N>,
         xd: &Vector<N>,
         tau: &Vector<N>,
         dist: &Vector<N>,
     ) -> Result<(Vector<N>, Vector<N>), PlantError> {
-        let plant = match (&self.plant_unloaded, self.carrying) {
-            (Some(p), false) => p,
-            _ => &self.plant,
-        };
-        plant.pose_acceleration_lanes(x, xd, tau, dist)
+        geometry_into(&self.plant, x, &mut self.scratch)?;
+        let geo = self.scratch.as_ref().expect("just computed");
+        self.deriv_at(geo, xd, tau, dist)
     }
 
     /// The true pose at the current state.
@@ -303,7 +365,9 @@ impl<const N: usize> SimRobot<N> {
     ///
     /// The integrated state is the pose and its rate `(X, Ẋ)`: each RK4 stage solves the loop
     /// closure with the closed-form inverse model (exact, no iteration) and evaluates the
-    /// joint-space dynamics of [`Plant`]; `(q, q̇)` are recovered at the end of the period.
+    /// task-space dynamics of [`Plant`]; `q` is recovered at the end of the period from the
+    /// legs' geometry there, which the next period's first stage reuses, and `q̇` at the start
+    /// of the period from its first stage.
     pub fn advance(&mut self, t: f64) -> Result<(), PlantError> {
         let h = self.ts / self.substeps as f64;
         let tau0 = self.lagged;
@@ -318,7 +382,11 @@ impl<const N: usize> SimRobot<N> {
             let d_m = self.disturbance(t0 + 0.5 * h);
             let d_b = self.disturbance(t0 + h);
             let k1v = xd;
-            let (k1a, qd_start) = self.deriv(&x, &xd, &tau_a, &d_a)?;
+            if self.geo.is_none() {
+                geometry_into(&self.plant, &x, &mut self.geo)?;
+            }
+            let geo = self.geo.as_ref().expect("just computed");
+            let (k1a, qd_start) = self.deriv_at(geo, &xd, &tau_a, &d_a)?;
             if sub == 0 {
                 // joint velocity at the start of the period
                 self.qd = qd_start;
@@ -334,12 +402,20 @@ impl<const N: usize> SimRobot<N> {
             let (k4a, _) = self.deriv(&x4, &v4, &tau_b, &d_b)?;
             self.x = x + (k1v + (v2 + v3) * 2.0 + v4) * (h / 6.0);
             self.xd = xd + (k1a + (k2a + k3a) * 2.0 + k4a) * (h / 6.0);
+            if !self.x.iter().chain(self.xd.iter()).all(|v| v.is_finite()) {
+                self.geo = None;
+                return Err(PlantError::NonFinite { what: "state" });
+            }
+            let x_end = self.x;
+            if let Err(e) = geometry_into(&self.plant, &x_end, &mut self.geo) {
+                self.geo = None;
+                return Err(e);
+            }
         }
         self.lagged = self.torque_at(&tau0, self.ts);
-        if !self.x.iter().chain(self.xd.iter()).all(|v| v.is_finite()) {
-            return Err(PlantError::NonFinite { what: "state" });
+        if let Some(g) = &self.geo {
+            self.q = g.joint_angles();
         }
-        self.q = self.plant.robot.ik(&self.x)?;
         for i in 0..N {
             if self.qd[i].abs() > self.speed_limit {
                 self.speed_violations += 1;
@@ -355,5 +431,52 @@ impl<const N: usize> SimRobot<N> {
     /// The plant.
     pub fn plant(&self) -> &Plant<N> {
         &self.plant
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_half_away;
+
+    #[test]
+    fn round_half_away_is_f64_round_bit_for_bit() {
+        let mut cases = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4_503_599_627_370_495.5,
+            -4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
+            9.007_199_254_740_993e15,
+            1e300,
+            -1e300,
+            f64::MIN_POSITIVE,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        let mut y = -1.3e6;
+        while y < 1.3e6 {
+            cases.push(y);
+            y += 0.173;
+        }
+        let mut y = 1e-3;
+        while y < 1e17 {
+            cases.push(y);
+            cases.push(-y);
+            cases.push(y.floor() + 0.5);
+            cases.push(-(y.floor() + 0.5));
+            y *= 1.01;
+        }
+        for y in cases {
+            assert_eq!(round_half_away(y).to_bits(), y.round().to_bits(), "y = {y:e}");
+        }
     }
 }

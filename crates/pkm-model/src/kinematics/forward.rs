@@ -64,7 +64,7 @@ impl<const N: usize> Robot<N> {
 
     /// Residual, worst leg, `f` and `J_x` at `X` for given arms (`B_i − A_i`).
     #[inline(always)]
-    fn closures_at(&self, arms: &[leg::Arm; N], x: &Vector<N>) -> Closures<N> {
+    fn closures_at(&self, arms: &[leg::Arm<f64>; N], x: &Vector<N>) -> Closures<N> {
         let mut out = Closures {
             res: 0.0,
             leg: 0,
@@ -76,7 +76,7 @@ impl<const N: usize> Robot<N> {
         for i in 0..N {
             let d = leg::forearm(&self.leg_plate_point(i, x), &arms[i]);
             out.f[i] = leg::dot(&d, &d) - l2;
-            let row = leg::jx_row::<N>(&d, self.lanes.sk[i]);
+            let row = leg::jx_row::<N>(&d, self.leg(i).sk);
             for c in 0..N {
                 out.jx[(i, c)] = row[c];
             }
@@ -185,7 +185,7 @@ impl<const N: usize> Robot<N> {
     fn fk_newton_arms(
         &self,
         q: &Vector<N>,
-        arms: &[leg::Arm; N],
+        arms: &[leg::Arm<f64>; N],
         guess: &Vector<N>,
         max_iter: usize,
         damped: bool,

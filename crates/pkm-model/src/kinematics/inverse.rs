@@ -12,9 +12,11 @@ use crate::kinematics::KinState;
 use crate::leg;
 use crate::robot::Robot;
 use crate::Vector;
+use wide::f64x4;
 
-/// The legs' geometry at one pose, one array lane per leg: what the task-space plant needs
-/// from the inverse model, without `J` or any factorization (see [`Robot::pose_geometry`]).
+/// The legs' geometry at one pose, one SIMD lane per leg (`wide::f64x4`; the unused lane of
+/// a 3-leg robot repeats leg 1): what the task-space plant needs from the inverse model,
+/// without `J` or any factorization (see [`Robot::pose_geometry`]).
 ///
 /// The simulator computes it once at the end of each control period, takes the joint angles
 /// from it ([`PoseGeometry::joint_angles`]) and hands the same value to the first RK4 stage of
@@ -24,47 +26,44 @@ pub struct PoseGeometry<const N: usize> {
     /// The pose `X`.
     pub x: Vector<N>,
     /// `r_i² cos q_i` and `r_i² sin q_i` (the unscaled elbow-out branch).
-    pub(crate) cs_r2: [[f64; N]; 2],
+    pub(crate) cs_r2: [f64x4; 2],
     /// `cos q_i`.
-    pub(crate) cos_q: [f64; N],
-    /// `sin q_i`.
-    pub(crate) sin_q: [f64; N],
+    pub(crate) cos_q: f64x4,
     /// `d_i = C_i − B_i`, by coordinate.
-    pub(crate) d: [[f64; N]; 3],
+    pub(crate) d: [f64x4; 3],
     /// `∂B_i/∂q_i`, by coordinate.
-    pub(crate) db: [[f64; N]; 3],
+    pub(crate) db: [f64x4; 3],
     /// `B_i − A_i` (`= −∂²B_i/∂q_i²`), by coordinate.
-    pub(crate) arm: [[f64; N]; 3],
+    pub(crate) arm: [f64x4; 3],
     /// `1 / J_q,ii`.
-    pub(crate) inv_jq: [f64; N],
+    pub(crate) inv_jq: f64x4,
 }
 
 impl<const N: usize> PoseGeometry<N> {
-    /// The joint angles `q_i ∈ (−π, π]`, one `atan2` per leg, the same values as
-    /// [`Robot::ik`] at this pose.
+    /// The joint angles `q_i ∈ (−π, π]`, all legs in one vectorized `atan2` (`wide`'s, within
+    /// 2 ulp of the scalar one): the values of [`Robot::ik`] at this pose to the last bit or
+    /// two (`ik` keeps libm's `atan2`, so that the reference trajectories do not change).
     #[inline]
     pub fn joint_angles(&self) -> Vector<N> {
-        let mut q = Vector::<N>::zeros();
-        for i in 0..N {
-            q[i] = self.cs_r2[1][i].atan2(self.cs_r2[0][i]);
-        }
-        q
+        lanes(self.cs_r2[1].atan2(self.cs_r2[0]))
     }
 
     /// `cos q_i`.
     pub fn cos_q(&self) -> Vector<N> {
-        Vector::<N>::from(self.cos_q)
-    }
-
-    /// `sin q_i`.
-    pub fn sin_q(&self) -> Vector<N> {
-        Vector::<N>::from(self.sin_q)
+        lanes(self.cos_q)
     }
 
     /// The diagonal of `J_q`.
     pub fn jq(&self) -> Vector<N> {
-        Vector::<N>::from(self.inv_jq).map(|v| 1.0 / v)
+        lanes::<N>(self.inv_jq).map(|v| 1.0 / v)
     }
+}
+
+/// The first `N` lanes.
+#[inline(always)]
+pub(crate) fn lanes<const N: usize>(v: f64x4) -> Vector<N> {
+    let a = v.to_array();
+    Vector::<N>::from_fn(|i, _| a[i])
 }
 
 #[inline(always)]
@@ -80,7 +79,7 @@ impl<const N: usize> Robot<N> {
     /// The loop-closure coefficients of every leg at pose `x`, or the first leg that cannot
     /// reach it.
     #[inline(always)]
-    fn closures(&self, x: &Vector<N>) -> Result<[leg::Closure; N], KinematicsError> {
+    fn closures(&self, x: &Vector<N>) -> Result<[leg::Closure<f64>; N], KinematicsError> {
         let mut cl = [leg::Closure {
             a: 0.0,
             b: 0.0,
@@ -88,7 +87,7 @@ impl<const N: usize> Robot<N> {
             r2: 0.0,
         }; N];
         for i in 0..N {
-            cl[i] = self.lanes.closure(i, &self.leg_offset(i, x));
+            cl[i] = self.leg_closure(i, x);
         }
         for i in 0..N {
             if !cl[i].reachable() {
@@ -123,7 +122,7 @@ impl<const N: usize> Robot<N> {
         let mut sin_q = Vector::<N>::zeros();
         let mut q = Vector::<N>::repeat(f64::NAN);
         for i in 0..N {
-            let (c, s) = cl[i].cos_sin();
+            let (c, s) = cl[i].cos_sin(cl[i].elbow_out());
             cos_q[i] = c;
             sin_q[i] = s;
             if with_q {
@@ -134,45 +133,53 @@ impl<const N: usize> Robot<N> {
     }
 
     /// The legs' geometry at pose `x` in lane form (see [`PoseGeometry`]): the inverse model of
-    /// every leg, `d_i`, `∂B_i/∂q_i`, `B_i − A_i` and `1/J_q,ii`. Fails when a leg cannot reach
-    /// the pose or is at a serial singularity.
+    /// every leg, `d_i`, `∂B_i/∂q_i`, `B_i − A_i` and `1/J_q,ii`, all legs at once. Fails when a
+    /// leg cannot reach the pose or is at a serial singularity.
     #[inline]
     pub fn pose_geometry(&self, x: &Vector<N>) -> Result<PoseGeometry<N>, KinematicsError> {
-        check_finite(x)?;
-        let g = &self.lanes;
-        let cl = self.closures(x)?;
-        let z = [0.0f64; N];
+        let z = f64x4::ZERO;
         let mut geo = PoseGeometry {
             x: *x,
             cs_r2: [z; 2],
             cos_q: z,
-            sin_q: z,
             d: [z; 3],
             db: [z; 3],
             arm: [z; 3],
             inv_jq: z,
         };
-        let mut jq = z;
+        self.pose_geometry_into(x, &mut geo)?;
+        Ok(geo)
+    }
+
+    /// [`Robot::pose_geometry`] written into `geo` (no copy of the result). On an error `geo`
+    /// holds no meaningful values.
+    #[inline]
+    pub fn pose_geometry_into(&self, x: &Vector<N>, geo: &mut PoseGeometry<N>) -> Result<(), KinematicsError> {
+        check_finite(x)?;
+        let g = &self.lanes.packed;
+        let sp = f64x4::splat;
+        let c = g.plate_point(sp(x[0]), sp(x[1]), sp(x[2]), sp(Self::alpha(x)));
+        let cl = g.closure(&self.lanes, &g.offset(&c));
+        let (k, r2) = (cl.k.to_array(), cl.r2.to_array());
         for i in 0..N {
-            let (cr, sr) = cl[i].elbow_out();
-            let inv = 1.0 / cl[i].r2;
-            let (c, s) = (cr * inv, sr * inv);
-            let arm = g.arm(i, c, s);
-            let d = leg::forearm(&self.leg_plate_point(i, x), &arm);
-            jq[i] = leg::jq(&d, &arm);
-            geo.cs_r2[0][i] = cr;
-            geo.cs_r2[1][i] = sr;
-            geo.cos_q[i] = c;
-            geo.sin_q[i] = s;
-            for k in 0..3 {
-                geo.d[k][i] = d[k];
-                geo.db[k][i] = arm.rate[k];
-                geo.arm[k][i] = arm.offset[k];
+            let one = leg::Closure {
+                a: 0.0,
+                b: 0.0,
+                k: k[i],
+                r2: r2[i],
+            };
+            if !one.reachable() {
+                return Err(self.unreachable(i, x));
             }
-            geo.inv_jq[i] = 1.0 / jq[i];
         }
-        for i in 0..N {
-            if !(jq[i] != 0.0 && jq[i].is_finite()) {
+        let cs_r2 = cl.elbow_out();
+        let (cos_q, sin_q) = cl.cos_sin(cs_r2);
+        let arm = g.arm(self.l, cos_q, sin_q);
+        let d = leg::forearm(&c, &arm);
+        let jq = leg::jq(&d, &arm);
+        let jqa = jq.to_array();
+        for v in &jqa[..N] {
+            if !(*v != 0.0 && v.is_finite()) {
                 return Err(KinematicsError::Singular {
                     x: pad(x),
                     dof: N,
@@ -180,7 +187,16 @@ impl<const N: usize> Robot<N> {
                 });
             }
         }
-        Ok(geo)
+        *geo = PoseGeometry {
+            x: *x,
+            cs_r2: [cs_r2.0, cs_r2.1],
+            cos_q,
+            d,
+            db: arm.rate,
+            arm: arm.offset,
+            inv_jq: f64x4::ONE / jq,
+        };
+        Ok(())
     }
 
     /// Inverse models in one call: `(q, q̇, q̈)` and the kinematic state from `(X, Ẋ, Ẍ)`.

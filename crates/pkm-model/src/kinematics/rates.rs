@@ -76,7 +76,7 @@ impl<const N: usize> Robot<N> {
         let mut jqd = Matrix::<N>::zeros();
         for i in 0..N {
             let (dd, jqd_i, _) = self.leg_rates_at(kin, i, &xd, qd[i]);
-            let row = leg::jx_row::<N>(&dd, self.lanes.sk[i]);
+            let row = leg::jx_row::<N>(&dd, self.leg(i).sk);
             for c in 0..N {
                 jxd[(i, c)] = row[c];
             }

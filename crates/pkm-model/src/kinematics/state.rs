@@ -126,7 +126,7 @@ impl<const N: usize> Robot<N> {
         for i in 0..N {
             let arm = self.leg_arm(i, cos_q[i], sin_q[i]);
             let di = leg::forearm(&self.leg_plate_point(i, x), &arm);
-            let row = leg::jx_row::<N>(&di, self.lanes.sk[i]);
+            let row = leg::jx_row::<N>(&di, self.leg(i).sk);
             for c in 0..N {
                 jx[(i, c)] = row[c];
             }

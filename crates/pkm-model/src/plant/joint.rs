@@ -26,7 +26,7 @@ impl<const N: usize> Plant<N> {
                 continue;
             }
             let arm = r.leg_arm(i, kin.cos_q[i], kin.sin_q[i]);
-            let sk = r.lanes.sk[i];
+            let sk = r.leg(i).sk;
             // w_i = Jᵀ E_iᵀ ∂B_i (E_iᵀ v is the J_x-row shape [v, σ_i k v_z])
             let w = kin.j.tr_mul(&Vector::<N>::from(leg::jx_row::<N>(&arm.rate, sk))) * c6;
             for c in 0..N {

@@ -21,7 +21,12 @@
 //! `g_i = (A/2) β_i + c ∂B_i/∂q_i`: six lane sums for the `(x, y, z)` block, and the α row is
 //! `σ_i k` times the z row of the same terms. Then one 4×4 Cholesky solve.
 
+use wide::{f64x4, CmpGe, CmpLe};
+
+use crate::kinematics::inverse::lanes;
 use crate::kinematics::PoseGeometry;
+use crate::leg::{self, pack};
+use crate::linalg::Ldlt;
 use crate::robot::Robot;
 use crate::{Matrix, Vector};
 
@@ -43,7 +48,7 @@ impl<const N: usize> Plant<N> {
     }
 
     /// `Ẍ` and `q̇` from the legs' geometry at a pose (see [`PoseGeometry`]) and the pose rate
-    /// `Ẋ` (the module's task-space equations). Returns `(Ẍ, q̇)`.
+    /// `Ẋ` (the module's task-space equations), all legs at once. Returns `(Ẍ, q̇)`.
     #[inline]
     pub fn pose_acceleration_at(
         &self,
@@ -52,102 +57,87 @@ impl<const N: usize> Plant<N> {
         torque: &Vector<N>,
         disturbance: &Vector<N>,
     ) -> Result<(Vector<N>, Vector<N>), PlantError> {
-        let r = &self.robot;
-        let g = &r.lanes;
-        let ad = Robot::<N>::alpha(xd);
-        let z = [0.0f64; N];
-        let f = &self.friction;
-        let fric = f.viscous != 0.0 || f.coulomb != 0.0;
-        let inv_vs = 1.0 / f.smoothing_velocity;
-        let a_arm = self.arm_inertia;
-        let c6 = self.forearm_mass / 6.0;
-        let [dx, dy, dz] = &geo.d;
-        let [ux, uy, uz] = &geo.db;
-        let [ex, ey, ez] = &geo.arm;
-        // per leg: β_i = −d_i / J_q,ii, q̇_i, the rate term β_i (here `rate`), the net torque
-        let (mut bx, mut by, mut bz) = (z, z, z);
-        let (mut qd, mut rate, mut w) = (z, z, z);
-        for i in 0..N {
-            let ijq = geo.inv_jq[i];
-            bx[i] = -dx[i] * ijq;
-            by[i] = -dy[i] * ijq;
-            bz[i] = -dz[i] * ijq;
-            let cdot = g.plate_rate(i, xd[0], xd[1], xd[2], ad);
-            let d = [dx[i], dy[i], dz[i]];
-            let qdi = -crate::leg::dot(&d, &cdot) * ijq;
-            let db = [ux[i], uy[i], uz[i]];
-            let ddb = [-ex[i], -ey[i], -ez[i]];
-            let (dd, jqd) = crate::leg::rates(&d, &db, &ddb, &cdot, qdi);
-            let beta = (crate::leg::dot(&dd, &cdot) + jqd * qdi) * ijq;
-            let fr = if fric {
-                f.viscous * qdi + f.coulomb * tanh_fast(qdi * inv_vs)
-            } else {
-                0.0
-            };
-            qd[i] = qdi;
-            rate[i] = beta;
-            w[i] = torque[i] - fr + disturbance[i] + self.arm_gravity * geo.cos_q[i] + a_arm * beta;
-        }
-        // right-hand side, per leg as 3-vectors ρ_i = β_i w_i + c (∂B_i rate_i + (B_i − A_i) q̇_i²)
-        // (∂²B_i = −(B_i − A_i)), its α entry σ_i k ρ_i,z
-        let mut rhs = -self.gx;
-        let (mut sx, mut sy, mut sz, mut sa) = (0.0, 0.0, 0.0, 0.0);
+        let g = &self.robot.lanes.packed;
+        let sp = f64x4::splat;
+        let (d, db, arm, ijq) = (&geo.d, &geo.db, &geo.arm, geo.inv_jq);
+        // β_i = −d_i / J_q,ii (row i of B = J⁻¹ is E_iᵀ β_i)
+        let b = [-d[0] * ijq, -d[1] * ijq, -d[2] * ijq];
+        // q̇_i = b_i·Ẋ = −d_i·Ċ_i / J_q,ii, and the leg's rate term (J̇_x Ẋ + J̇_q q̇)_i / J_q,ii
+        let cdot = g.plate_rate(sp(xd[0]), sp(xd[1]), sp(xd[2]), sp(Robot::<N>::alpha(xd)));
+        let qd = -leg::dot(d, &cdot) * ijq;
+        let ddb = [-arm[0], -arm[1], -arm[2]];
+        let (dd, jqd) = leg::rates(d, db, &ddb, &cdot, qd);
+        let rate = (leg::dot(&dd, &cdot) + jqd * qd) * ijq;
+        let a_arm = sp(self.arm_inertia);
+        let w = pack(torque.as_slice()) - self.friction_lanes(qd)
+            + pack(disturbance.as_slice())
+            + sp(self.arm_gravity) * geo.cos_q
+            + a_arm * rate;
+        // right-hand side: per leg ρ_i = β_i w_i + c (∂B_i rate_i + (B_i − A_i) q̇_i²)
+        // (∂²B_i = −(B_i − A_i)); its α entry is σ_i k ρ_i,z
+        let c6 = sp(self.forearm_mass / 6.0);
+        let q2 = qd * qd;
+        let rho: [f64x4; 3] = std::array::from_fn(|k| b[k] * w + c6 * (db[k] * rate + arm[k] * q2));
         // Λ: S_i = g_i β_iᵀ + β_i g_iᵀ, g_i = (A/2) β_i + c ∂B_i
-        let (mut lxx, mut lyx, mut lyy, mut lzx, mut lzy, mut lzz) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-        let (mut lax, mut lay, mut laz, mut laa) = (0.0, 0.0, 0.0, 0.0);
-        let half_a = 0.5 * a_arm;
-        for i in 0..N {
-            let q2 = qd[i] * qd[i];
-            let px = bx[i] * w[i] + c6 * (ux[i] * rate[i] + ex[i] * q2);
-            let py = by[i] * w[i] + c6 * (uy[i] * rate[i] + ey[i] * q2);
-            let pz = bz[i] * w[i] + c6 * (uz[i] * rate[i] + ez[i] * q2);
-            sx += px;
-            sy += py;
-            sz += pz;
-            sa += g.sk[i] * pz;
-            let gx = half_a * bx[i] + c6 * ux[i];
-            let gy = half_a * by[i] + c6 * uy[i];
-            let gz = half_a * bz[i] + c6 * uz[i];
-            let s_xx = 2.0 * gx * bx[i];
-            let s_yx = gy * bx[i] + by[i] * gx;
-            let s_yy = 2.0 * gy * by[i];
-            let s_zx = gz * bx[i] + bz[i] * gx;
-            let s_zy = gz * by[i] + bz[i] * gy;
-            let s_zz = 2.0 * gz * bz[i];
-            lxx += s_xx;
-            lyx += s_yx;
-            lyy += s_yy;
-            lzx += s_zx;
-            lzy += s_zy;
-            lzz += s_zz;
-            let sk = g.sk[i];
-            lax += sk * s_zx;
-            lay += sk * s_zy;
-            laz += sk * s_zz;
-            laa += sk * sk * s_zz;
-        }
-        rhs[0] += sx;
-        rhs[1] += sy;
-        rhs[2] += sz;
+        let half_a = sp(0.5 * self.arm_inertia);
+        let gv: [f64x4; 3] = std::array::from_fn(|k| half_a * b[k] + c6 * db[k]);
+        let two = sp(2.0);
+        let s_xx = two * gv[0] * b[0];
+        let s_yx = gv[1] * b[0] + b[1] * gv[0];
+        let s_yy = two * gv[1] * b[1];
+        let s_zx = gv[2] * b[0] + b[2] * gv[0];
+        let s_zy = gv[2] * b[1] + b[2] * gv[1];
+        let s_zz = two * gv[2] * b[2];
+        let sum = |v: f64x4| -> f64 {
+            let a = v.to_array();
+            let mut s = a[0];
+            for x in &a[1..N] {
+                s += x;
+            }
+            s
+        };
+        let mut rhs = -self.gx;
+        rhs[0] += sum(rho[0]);
+        rhs[1] += sum(rho[1]);
+        rhs[2] += sum(rho[2]);
         let mut lam: Matrix<N> = self.mx;
-        lam[(0, 0)] += lxx;
-        lam[(1, 0)] += lyx;
-        lam[(1, 1)] += lyy;
-        lam[(2, 0)] += lzx;
-        lam[(2, 1)] += lzy;
-        lam[(2, 2)] += lzz;
+        lam[(0, 0)] += sum(s_xx);
+        lam[(1, 0)] += sum(s_yx);
+        lam[(1, 1)] += sum(s_yy);
+        lam[(2, 0)] += sum(s_zx);
+        lam[(2, 1)] += sum(s_zy);
+        lam[(2, 2)] += sum(s_zz);
         if N == 4 {
-            rhs[3] += sa;
-            lam[(3, 0)] += lax;
-            lam[(3, 1)] += lay;
-            lam[(3, 2)] += laz;
-            lam[(3, 3)] += laa;
+            let sk = g.sk;
+            rhs[3] += sum(sk * rho[2]);
+            lam[(3, 0)] += sum(sk * s_zx);
+            lam[(3, 1)] += sum(sk * s_zy);
+            lam[(3, 2)] += sum(sk * s_zz);
+            lam[(3, 3)] += sum(sk * sk * s_zz);
         }
-        let ch = nalgebra::Cholesky::new(lam).ok_or(PlantError::MassMatrix)?;
-        let xdd = ch.solve(&rhs);
+        let xdd = Ldlt::new(&lam).ok_or(PlantError::MassMatrix)?.solve(&rhs);
         if !xdd.iter().all(|v| v.is_finite()) {
             return Err(PlantError::NonFinite { what: "acceleration" });
         }
-        Ok((xdd, Vector::<N>::from(qd)))
+        Ok((xdd, lanes(qd)))
+    }
+
+    /// Friction `f_v q̇ + f_c tanh(q̇ / v_s)` of every leg; `tanh` is ±1 where it rounds to it
+    /// (see `tanh_fast`), evaluated lane by lane only when some joint is that slow.
+    #[inline(always)]
+    fn friction_lanes(&self, qd: f64x4) -> f64x4 {
+        let f = &self.friction;
+        if f.viscous == 0.0 && f.coulomb == 0.0 {
+            return f64x4::ZERO;
+        }
+        let t = qd * f64x4::splat(1.0 / f.smoothing_velocity);
+        let hi = t.cmp_ge(f64x4::splat(19.1));
+        let lo = t.cmp_le(f64x4::splat(-19.1));
+        let th = if (hi | lo).all() {
+            hi.blend(f64x4::ONE, -f64x4::ONE)
+        } else {
+            f64x4::new(t.to_array().map(tanh_fast))
+        };
+        f64x4::splat(f.viscous) * qd + f64x4::splat(f.coulomb) * th
     }
 }
