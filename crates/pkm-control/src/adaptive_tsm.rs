@@ -26,8 +26,8 @@
 use pkm_model::{Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
 
-use crate::gains::{Adaptation, Bound, Diag, ParamMap};
-use crate::ntsm::Surface;
+use crate::gains::{keys, Adaptation, Bound, Diag, ParamMap};
+use crate::tsm::Surface;
 use crate::{
     check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
@@ -37,25 +37,35 @@ use crate::{
 #[serde(default, deny_unknown_fields)]
 pub struct AdaptiveTsmGains {
     /// `β > 0` of the surface `s = e + β sig(ė)^γ`; Table II: 0.004.
+    #[serde(deserialize_with = "keys::beta")]
     pub beta: Diag,
     /// `γ ∈ (1, 2)`; Table II: 1.25.
+    #[serde(deserialize_with = "keys::gamma")]
     pub gamma: f64,
     /// `ρ ∈ (0, 1)`; Table II: 0.75.
+    #[serde(deserialize_with = "keys::rho")]
     pub rho: f64,
     /// `K1` (N·m/rad); Table II: 1000.
+    #[serde(deserialize_with = "keys::k1")]
     pub k1: Diag,
     /// `K2` (N·m/rad^ρ); Table II: 35.
+    #[serde(deserialize_with = "keys::k2")]
     pub k2: Diag,
     /// `K3` (N·m/rad) in the adaptation law; Table II: 20.
+    #[serde(deserialize_with = "keys::k3")]
     pub k3: Diag,
     /// `K4` (N·m/rad^ρ) in the adaptation law; Table II: 1.
+    #[serde(deserialize_with = "keys::k4")]
     pub k4: Diag,
     /// `Ξ`, the adaptation rate per parameter; the adapted subset is the parameters listed.
     /// Table II: `m_p = 1.5`, `I_a = 0.015`.
+    #[serde(deserialize_with = "keys::xi")]
     pub xi: ParamMap<f64>,
     /// Initial estimates `Θ̂(0)`; default 0 for adapted parameters (the paper's experiments).
+    #[serde(deserialize_with = "keys::initial")]
     pub initial: ParamMap<f64>,
     /// Optional projection bounds `[lower, upper]` per parameter.
+    #[serde(deserialize_with = "keys::bounds")]
     pub bounds: ParamMap<[f64; 2]>,
 }
 
@@ -98,7 +108,7 @@ impl<const N: usize> AdaptiveTsm<N> {
     /// Validates the gains and builds the law for sample time `ts` (s).
     pub fn new(robot: &Robot<N>, g: &AdaptiveTsmGains, ts: f64) -> Result<Self, ConfigError> {
         let surf = Surface::new(&g.beta, g.gamma, g.rho, &g.k1, &g.k2)?;
-        let adapt = Adaptation::from_maps("adaptive-tsm", &g.xi, &g.initial, &g.bounds, &robot.theta_nominal)?;
+        let adapt = Adaptation::from_maps("adaptive-tsm", "xi", &g.xi, &g.initial, &g.bounds, &robot.theta_nominal)?;
         Ok(Self {
             robot: robot.clone(),
             surf,

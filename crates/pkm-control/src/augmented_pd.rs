@@ -11,7 +11,7 @@ use pkm_model::{Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
 
 use crate::computed_torque::theta_or_nominal;
-use crate::gains::{Bound, Diag};
+use crate::gains::{keys, Bound, Diag};
 use crate::measured::MeasuredPose;
 use crate::{
     check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
@@ -22,10 +22,13 @@ use crate::{
 #[serde(default, deny_unknown_fields)]
 pub struct AugmentedPdGains {
     /// Proportional gain `K_p` (N·m/rad); default 2000.
+    #[serde(deserialize_with = "keys::kp")]
     pub kp: Diag,
     /// Derivative gain `K_d` (N·m·s/rad); default 20.
+    #[serde(deserialize_with = "keys::kd")]
     pub kd: Diag,
     /// Model parameters Θ (default: nominal).
+    #[serde(deserialize_with = "keys::theta")]
     pub theta: Option<[f64; 4]>,
 }
 

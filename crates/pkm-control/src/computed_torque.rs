@@ -10,7 +10,7 @@
 use pkm_model::{Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
 
-use crate::gains::{Bound, Diag};
+use crate::gains::{keys, Bound, Diag};
 use crate::measured::MeasuredPose;
 use crate::{
     check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
@@ -22,10 +22,13 @@ use crate::{
 pub struct ComputedTorqueGains {
     /// Position gain `K_p` (1/s² — the square of the closed-loop bandwidth); default 10000
     /// (100 rad/s).
+    #[serde(deserialize_with = "keys::kp")]
     pub kp: Diag,
     /// Velocity gain `K_d` (1/s); default 200 (critical damping for K_p = 10000).
+    #[serde(deserialize_with = "keys::kd")]
     pub kd: Diag,
     /// Model parameters Θ (default: the robot's nominal values).
+    #[serde(deserialize_with = "keys::theta")]
     pub theta: Option<[f64; 4]>,
 }
 
@@ -46,8 +49,8 @@ pub(crate) fn theta_or_nominal<const N: usize>(t: &Option<[f64; 4]>, robot: &Rob
             for (j, x) in v.iter().enumerate() {
                 if !x.is_finite() {
                     return Err(ConfigError::Invalid {
-                        field: format!("theta[{j}]"),
-                        value: format!("{x}"),
+                        field: "theta".into(),
+                        value: format!("{x} for {}", pkm_model::PARAM_NAMES[j]),
                         allowed: "finite values (m_p, I_p, I_a, m_a_r_Ga)".into(),
                     });
                 }

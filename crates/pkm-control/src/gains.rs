@@ -1,19 +1,179 @@
 //! Gain types shared by the laws: scalar-or-per-joint diagonal gains, per-parameter maps, and
 //! the validation helpers that turn them into fixed-size vectors with typed errors.
 
+use std::fmt;
+
 use pkm_model::{Theta, Vector, PARAM_NAMES};
+use serde::de::{self, Deserializer, SeqAccess, Unexpected, Visitor};
 use serde::{Deserialize, Serialize};
 
 use crate::ConfigError;
 
 /// A diagonal gain: one value for every joint, or one per joint.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// In a scenario: `k1 = 1000.0` or `k1 = [1000.0, 900.0, 1000.0, 900.0]` (joints in order).
+/// Anything else is an error that says what was found, e.g. "expected a number or a list of
+/// numbers (one per joint), got a string \"big\"" (prefixed by the key, see [`keys`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum Diag {
     /// The same value on every joint.
     Scalar(f64),
     /// One value per joint (length must equal the number of joints).
     PerJoint(Vec<f64>),
+}
+
+/// What a value was, in words, for the type errors of gains.
+fn found(u: Unexpected<'_>) -> String {
+    match u {
+        Unexpected::Str(s) => format!("a string \"{s}\""),
+        Unexpected::Bool(b) => format!("a boolean ({b})"),
+        Unexpected::Map => "a table".into(),
+        Unexpected::Seq => "a list".into(),
+        Unexpected::Unit | Unexpected::Option => "nothing".into(),
+        other => other.to_string(),
+    }
+}
+
+impl<'de> Deserialize<'de> for Diag {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct DiagVisitor;
+        const WANT: &str = "a number or a list of numbers (one per joint)";
+        fn wrong<E: de::Error>(u: Unexpected<'_>) -> E {
+            E::custom(format!("expected {WANT}, got {}", found(u)))
+        }
+        impl<'de> Visitor<'de> for DiagVisitor {
+            type Value = Diag;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(WANT)
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<Diag, E> {
+                Ok(Diag::Scalar(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Diag, E> {
+                Ok(Diag::Scalar(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Diag, E> {
+                Ok(Diag::Scalar(v as f64))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<Diag, E> {
+                Err(wrong(Unexpected::Str(v)))
+            }
+            fn visit_bool<E: de::Error>(self, v: bool) -> Result<Diag, E> {
+                Err(wrong(Unexpected::Bool(v)))
+            }
+            fn visit_unit<E: de::Error>(self) -> Result<Diag, E> {
+                Err(wrong(Unexpected::Unit))
+            }
+            fn visit_map<A: de::MapAccess<'de>>(self, _: A) -> Result<Diag, A::Error> {
+                Err(wrong(Unexpected::Map))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Diag, A::Error> {
+                let mut v = Vec::new();
+                while let Some(Number(x)) = seq.next_element::<Number>().map_err(|e| {
+                    de::Error::custom(format!("expected {WANT}; joint {} of the list: {e}", v.len() + 1))
+                })? {
+                    v.push(x);
+                }
+                Ok(Diag::PerJoint(v))
+            }
+        }
+        d.deserialize_any(DiagVisitor)
+    }
+}
+
+/// One number of a list (integers are taken as reals).
+struct Number(f64);
+
+impl<'de> Deserialize<'de> for Number {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct NumberVisitor;
+        impl<'de> Visitor<'de> for NumberVisitor {
+            type Value = Number;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a number")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<Number, E> {
+                Ok(Number(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Number, E> {
+                Ok(Number(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Number, E> {
+                Ok(Number(v as f64))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<Number, E> {
+                Err(E::custom(format!(
+                    "expected a number, got {}",
+                    found(Unexpected::Str(v))
+                )))
+            }
+            fn visit_bool<E: de::Error>(self, v: bool) -> Result<Number, E> {
+                Err(E::custom(format!(
+                    "expected a number, got {}",
+                    found(Unexpected::Bool(v))
+                )))
+            }
+            fn visit_map<A: de::MapAccess<'de>>(self, _: A) -> Result<Number, A::Error> {
+                Err(de::Error::custom("expected a number, got a table"))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, _: A) -> Result<Number, A::Error> {
+                Err(de::Error::custom("expected a number, got a list"))
+            }
+        }
+        d.deserialize_any(NumberVisitor)
+    }
+}
+
+/// Deserializers that put the key in front of a type error: serde's messages do not say which
+/// field they are about, and a scenario's controller table is reported at its header line. Each
+/// gain field of the laws uses the function named after its key
+/// (`#[serde(deserialize_with = "keys::k1")]`), so `k1 = "big"` says
+/// "`k1`: expected a number or a list of numbers (one per joint), got a string \"big\"".
+pub mod keys {
+    use serde::{Deserialize, Deserializer};
+
+    /// `T` from `d`, its error prefixed with `` `key`: ``.
+    pub fn named<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D, key: &str) -> Result<T, D::Error> {
+        T::deserialize(d).map_err(|e| serde::de::Error::custom(format!("`{key}`: {e}")))
+    }
+
+    macro_rules! named_keys {
+        ($($k:ident),* $(,)?) => {
+            $(
+                #[doc = concat!("The gain `", stringify!($k), "`, named in its errors.")]
+                pub fn $k<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> Result<T, D::Error> {
+                    named(d, stringify!($k))
+                }
+            )*
+        };
+    }
+
+    named_keys!(
+        kp,
+        ki,
+        kd,
+        gravity_compensation,
+        integral_limit,
+        torque_limit,
+        theta,
+        beta,
+        r,
+        rho_s,
+        eta,
+        e_floor,
+        gamma,
+        rho,
+        k1,
+        k2,
+        k3,
+        k4,
+        xi,
+        gamma_a,
+        initial,
+        bounds,
+        lambda,
+    );
 }
 
 impl From<f64> for Diag {
@@ -66,7 +226,8 @@ pub fn check(field: &str, v: f64, bound: Bound) -> Result<f64, ConfigError> {
 }
 
 impl Diag {
-    /// The gain as an `N`-vector, every entry checked against `bound`.
+    /// The gain as an `N`-vector, every entry checked against `bound`. A bad entry of a list is
+    /// named by its joint, counted from 1.
     pub fn to_vector<const N: usize>(&self, field: &str, bound: Bound) -> Result<Vector<N>, ConfigError> {
         let v = match self {
             Diag::Scalar(s) => Vector::<N>::repeat(*s),
@@ -83,13 +244,12 @@ impl Diag {
         };
         for i in 0..N {
             if !bound.ok(v[i]) {
-                let f = match self {
-                    Diag::Scalar(_) => field.to_string(),
-                    Diag::PerJoint(_) => format!("{field}[{i}]"),
-                };
                 return Err(ConfigError::Invalid {
-                    field: f,
-                    value: format!("{}", v[i]),
+                    field: field.to_string(),
+                    value: match self {
+                        Diag::Scalar(_) => format!("{}", v[i]),
+                        Diag::PerJoint(_) => format!("{} at joint {}", v[i], i + 1),
+                    },
                     allowed: bound.describe(),
                 });
             }
@@ -143,10 +303,12 @@ pub struct Adaptation {
 }
 
 impl Adaptation {
-    /// Builds and validates from the configuration maps. Parameters without a rate keep their
-    /// nominal value; adapted ones start at `initial` (default 0, as in the paper).
+    /// Builds and validates from the configuration maps (`rate_key` names the rates' table in
+    /// errors: `xi` for adaptive TSM, `gamma_a` for Slotine-Li). Parameters without a rate keep
+    /// their nominal value; adapted ones start at `initial` (default 0, as in the paper).
     pub fn from_maps(
         prefix: &str,
+        rate_key: &str,
         rate: &ParamMap<f64>,
         initial: &ParamMap<f64>,
         bounds: &ParamMap<[f64; 2]>,
@@ -164,7 +326,11 @@ impl Adaptation {
         let mut any = false;
         for j in 0..4 {
             if let Some(v) = r[j] {
-                out.rate[j] = check(&format!("{prefix}.{}.{}", "xi", PARAM_NAMES[j]), v, Bound::NonNegative)?;
+                out.rate[j] = check(
+                    &format!("{prefix}.{rate_key}.{}", PARAM_NAMES[j]),
+                    v,
+                    Bound::NonNegative,
+                )?;
                 if v > 0.0 {
                     any = true;
                     out.initial[j] = 0.0;
@@ -201,7 +367,7 @@ impl Adaptation {
         }
         if !any {
             return Err(ConfigError::Invalid {
-                field: format!("{prefix}.xi"),
+                field: format!("{prefix}.{rate_key}"),
                 value: "no parameter with a positive rate".into(),
                 allowed: "at least one of m_p, I_p, I_a, m_a_r_Ga with a rate > 0".into(),
             });

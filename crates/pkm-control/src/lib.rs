@@ -7,15 +7,18 @@
 //!
 //! | name in configs | law | module |
 //! |---|---|---|
-//! | `standard-tsm` | standard terminal sliding mode, eq 14-16 | [`tsm`] |
-//! | `tsm` | non-singular continuous TSM, eq 17-20 (the experiments' "TSM") | [`ntsm`] |
+//! | `standard-tsm` | standard terminal sliding mode, eq 14-16 | [`standard_tsm`] |
+//! | `tsm` | non-singular continuous TSM, eq 17-20 (the experiments' "TSM") | [`tsm`] |
 //! | `adaptive-tsm` | adaptive TSM on the desired trajectory, eq 21-22 | [`adaptive_tsm`] |
 //!
 //! and the baselines: `pd`, `pid` ([`pd`], [`pid`]), `computed-torque`
 //! ([`computed_torque`]), `augmented-pd` ([`augmented_pd`]), `slotine-li` ([`slotine_li`]).
+//! Each module is named after its law (`-` written `_`).
 //!
 //! A [`ControllerConfig`] (serde, `controller = "adaptive-tsm"` plus its gains) feeds the
-//! factory [`build`]; the [`Controller`] trait is public for users' own laws.
+//! factory [`build`]; the [`Controller`] trait is public for users' own laws. The laws' names,
+//! their list ([`LAW_NAMES`]), their default gains and the factory all come from one table
+//! (the `laws!` invocation in this file): adding a law is one line there.
 //!
 //! ```
 //! use pkm_control::{build, Controller, ControllerConfig, JointState, Reference};
@@ -39,11 +42,18 @@ pub mod computed_torque;
 pub mod filter;
 pub mod gains;
 mod measured;
-pub mod ntsm;
 pub mod pd;
 pub mod pid;
 pub mod slotine_li;
+pub mod standard_tsm;
 pub mod tsm;
+
+/// The non-singular TSM under its former module name; the module is now [`tsm`], after the
+/// law's configuration name `"tsm"`.
+#[deprecated(note = "the non-singular TSM's module is now `pkm_control::tsm`")]
+pub mod ntsm {
+    pub use crate::tsm::{NonsingularTsm, TsmGains};
+}
 
 use pkm_model::{KinematicsError, Regressor, Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
@@ -52,11 +62,11 @@ pub use adaptive_tsm::{AdaptiveTsm, AdaptiveTsmGains};
 pub use augmented_pd::{AugmentedPd, AugmentedPdGains};
 pub use computed_torque::{ComputedTorque, ComputedTorqueGains};
 pub use gains::{Diag, ParamMap};
-pub use ntsm::{NonsingularTsm, TsmGains};
 pub use pd::{Pd, PdGains};
 pub use pid::{Pid, PidGains};
 pub use slotine_li::{SlotineLi, SlotineLiGains};
-pub use tsm::{StandardTsm, StandardTsmGains};
+pub use standard_tsm::{StandardTsm, StandardTsmGains};
+pub use tsm::{NonsingularTsm, TsmGains};
 
 /// The measured joint state handed to a controller.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -202,106 +212,107 @@ pub trait Controller<const N: usize>: Send {
     }
 }
 
-/// All laws with their gains; the serde form used in scenario files:
-/// `controller = "adaptive-tsm"` followed by the law's gain fields (all optional, defaults
-/// from the paper's Table II where it applies).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "controller", rename_all = "kebab-case")]
-pub enum ControllerConfig {
-    /// Proportional-derivative.
-    Pd(PdGains),
-    /// PID with anti-windup.
-    Pid(PidGains),
-    /// Computed torque (inverse dynamics at the measured state).
-    ComputedTorque(ComputedTorqueGains),
-    /// Augmented PD (feed-forward on the desired trajectory, model at the measured state).
-    AugmentedPd(AugmentedPdGains),
-    /// Slotine-Li adaptive.
-    SlotineLi(SlotineLiGains),
-    /// Standard TSM, eq 14-16.
-    StandardTsm(StandardTsmGains),
-    /// Non-singular continuous TSM, eq 17-20 (the experiments' "TSM").
-    Tsm(TsmGains),
-    /// Adaptive TSM, eq 21-22.
-    AdaptiveTsm(AdaptiveTsmGains),
+/// The one table of the laws: for each, its variant in [`ControllerConfig`], its gains type,
+/// its configuration name and how the factory builds it. Everything else — the serde names,
+/// [`LAW_NAMES`], [`ControllerConfig::law`], [`ControllerConfig::default_for`], [`build`] —
+/// is generated from it.
+macro_rules! laws {
+    ($( $(#[$doc:meta])* $variant:ident($gains:ty) = $name:literal, |$r:ident, $g:ident, $ts:ident| $make:expr; )*) => {
+        /// All laws with their gains; the serde form used in scenario files:
+        /// `controller = "adaptive-tsm"` followed by the law's gain fields (all optional, defaults
+        /// from the paper's Table II where it applies).
+        #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+        #[serde(tag = "controller")]
+        pub enum ControllerConfig {
+            $( $(#[$doc])* #[serde(rename = $name)] $variant($gains), )*
+        }
+
+        /// The configuration names of the laws, in a fixed order.
+        pub const LAW_NAMES: [&str; [$($name),*].len()] = [$($name),*];
+
+        impl ControllerConfig {
+            /// The law's configuration name.
+            pub fn law(&self) -> &'static str {
+                match self {
+                    $( Self::$variant(_) => $name, )*
+                }
+            }
+
+            /// The default gains of a law, by configuration name.
+            pub fn default_for(name: &str) -> Result<Self, ConfigError> {
+                match name {
+                    $( $name => Ok(Self::$variant(<$gains>::default())), )*
+                    other => Err(ConfigError::UnknownLaw {
+                        name: other.to_string(),
+                        allowed: law_list(),
+                    }),
+                }
+            }
+        }
+
+        /// The factory: a boxed controller for `robot`, sampled every `ts` seconds.
+        pub fn build<const N: usize>(
+            config: &ControllerConfig,
+            robot: &Robot<N>,
+            ts: f64,
+        ) -> Result<Box<dyn Controller<N>>, ConfigError> {
+            check_ts(ts)?;
+            Ok(match config {
+                $( ControllerConfig::$variant($g) => {
+                    let ($r, $ts) = (robot, ts);
+                    let _ = $ts;
+                    Box::new($make?)
+                } )*
+            })
+        }
+    };
 }
 
-/// The configuration names of the laws, in a fixed order.
-pub const LAW_NAMES: [&str; 8] = [
-    "pd",
-    "pid",
-    "computed-torque",
-    "augmented-pd",
-    "slotine-li",
-    "standard-tsm",
-    "tsm",
-    "adaptive-tsm",
-];
+laws! {
+    /// Proportional-derivative.
+    Pd(PdGains) = "pd", |r, g, ts| Pd::new(r, g);
+    /// PID with anti-windup.
+    Pid(PidGains) = "pid", |r, g, ts| Pid::new(r, g, ts);
+    /// Computed torque (inverse dynamics at the measured state).
+    ComputedTorque(ComputedTorqueGains) = "computed-torque", |r, g, ts| ComputedTorque::new(r, g);
+    /// Augmented PD (feed-forward on the desired trajectory, model at the measured state).
+    AugmentedPd(AugmentedPdGains) = "augmented-pd", |r, g, ts| AugmentedPd::new(r, g);
+    /// Slotine-Li adaptive.
+    SlotineLi(SlotineLiGains) = "slotine-li", |r, g, ts| SlotineLi::new(r, g, ts);
+    /// Standard TSM, eq 14-16.
+    StandardTsm(StandardTsmGains) = "standard-tsm", |r, g, ts| StandardTsm::new(r, g);
+    /// Non-singular continuous TSM, eq 17-20 (the experiments' "TSM").
+    Tsm(TsmGains) = "tsm", |r, g, ts| NonsingularTsm::new(r, g);
+    /// Adaptive TSM, eq 21-22.
+    AdaptiveTsm(AdaptiveTsmGains) = "adaptive-tsm", |r, g, ts| AdaptiveTsm::new(r, g, ts);
+}
 
-const LAW_LIST: &str = "pd, pid, computed-torque, augmented-pd, slotine-li, standard-tsm, tsm, adaptive-tsm";
+/// `LAW_NAMES` as one comma-separated list, for messages.
+fn law_list() -> &'static str {
+    static LIST: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| LAW_NAMES.join(", "));
+    &LIST
+}
 
 impl ControllerConfig {
-    /// The law's configuration name.
-    pub fn law(&self) -> &'static str {
-        match self {
-            Self::Pd(_) => "pd",
-            Self::Pid(_) => "pid",
-            Self::ComputedTorque(_) => "computed-torque",
-            Self::AugmentedPd(_) => "augmented-pd",
-            Self::SlotineLi(_) => "slotine-li",
-            Self::StandardTsm(_) => "standard-tsm",
-            Self::Tsm(_) => "tsm",
-            Self::AdaptiveTsm(_) => "adaptive-tsm",
-        }
-    }
-
-    /// The default gains of a law, by configuration name.
-    pub fn default_for(name: &str) -> Result<Self, ConfigError> {
-        Ok(match name {
-            "pd" => Self::Pd(PdGains::default()),
-            "pid" => Self::Pid(PidGains::default()),
-            "computed-torque" => Self::ComputedTorque(ComputedTorqueGains::default()),
-            "augmented-pd" => Self::AugmentedPd(AugmentedPdGains::default()),
-            "slotine-li" => Self::SlotineLi(SlotineLiGains::default()),
-            "standard-tsm" => Self::StandardTsm(StandardTsmGains::default()),
-            "tsm" => Self::Tsm(TsmGains::default()),
-            "adaptive-tsm" => Self::AdaptiveTsm(AdaptiveTsmGains::default()),
-            other => {
-                return Err(ConfigError::UnknownLaw {
-                    name: other.to_string(),
-                    allowed: LAW_LIST,
-                })
-            }
-        })
-    }
-
     /// Validates the gains for an `N`-joint robot (what [`build`] checks first).
     pub fn validate<const N: usize>(&self, robot: &Robot<N>) -> Result<(), ConfigError> {
         build(self, robot, 1e-4).map(|_| ())
+    }
+
+    /// Which of Θ's parameters the law adapts (`Ξ` or `Γ_a` > 0), in Θ order; none for the
+    /// laws that do not adapt.
+    pub fn adapted(&self) -> [bool; 4] {
+        let rates = match self {
+            Self::AdaptiveTsm(g) => g.xi.as_array(),
+            Self::SlotineLi(g) => g.gamma_a.as_array(),
+            _ => return [false; 4],
+        };
+        rates.map(|v| v.is_some_and(|x| x > 0.0))
     }
 }
 
 fn check_ts(ts: f64) -> Result<(), ConfigError> {
     gains::check("sample_time", ts, gains::Bound::Positive).map(|_| ())
-}
-
-/// The factory: a boxed controller for `robot`, sampled every `ts` seconds.
-pub fn build<const N: usize>(
-    config: &ControllerConfig,
-    robot: &Robot<N>,
-    ts: f64,
-) -> Result<Box<dyn Controller<N>>, ConfigError> {
-    check_ts(ts)?;
-    Ok(match config {
-        ControllerConfig::Pd(g) => Box::new(Pd::new(robot, g)?),
-        ControllerConfig::Pid(g) => Box::new(Pid::new(robot, g, ts)?),
-        ControllerConfig::ComputedTorque(g) => Box::new(ComputedTorque::new(robot, g)?),
-        ControllerConfig::AugmentedPd(g) => Box::new(AugmentedPd::new(robot, g)?),
-        ControllerConfig::SlotineLi(g) => Box::new(SlotineLi::new(robot, g, ts)?),
-        ControllerConfig::StandardTsm(g) => Box::new(StandardTsm::new(robot, g)?),
-        ControllerConfig::Tsm(g) => Box::new(NonsingularTsm::new(robot, g)?),
-        ControllerConfig::AdaptiveTsm(g) => Box::new(AdaptiveTsm::new(robot, g, ts)?),
-    })
 }
 
 /// Checks that every entry of the inputs is finite.

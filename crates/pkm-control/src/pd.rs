@@ -10,7 +10,7 @@
 use pkm_model::{Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
 
-use crate::gains::{Bound, Diag};
+use crate::gains::{keys, Bound, Diag};
 use crate::{
     check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
@@ -20,10 +20,13 @@ use crate::{
 #[serde(default, deny_unknown_fields)]
 pub struct PdGains {
     /// Proportional gain `K_p` (N·m/rad). Typical 500-5000 on Veloce; default 2000.
+    #[serde(deserialize_with = "keys::kp")]
     pub kp: Diag,
     /// Derivative gain `K_d` (N·m·s/rad). Typical 5-50; default 20 (limited by velocity noise).
+    #[serde(deserialize_with = "keys::kd")]
     pub kd: Diag,
     /// Add the nominal gravity `G(q_d)` (default false: pure PD).
+    #[serde(deserialize_with = "keys::gravity_compensation")]
     pub gravity_compensation: bool,
 }
 

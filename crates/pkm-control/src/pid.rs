@@ -12,7 +12,7 @@
 use pkm_model::{Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
 
-use crate::gains::{check, Bound, Diag};
+use crate::gains::{check, keys, Bound, Diag};
 use crate::{
     check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
 };
@@ -22,14 +22,19 @@ use crate::{
 #[serde(default, deny_unknown_fields)]
 pub struct PidGains {
     /// Proportional gain `K_p` (N·m/rad); default 2000.
+    #[serde(deserialize_with = "keys::kp")]
     pub kp: Diag,
     /// Integral gain `K_i` (N·m/(rad·s)); default 20000 (integral corner K_i/K_p = 10 s⁻¹).
+    #[serde(deserialize_with = "keys::ki")]
     pub ki: Diag,
     /// Derivative gain `K_d` (N·m·s/rad); default 20.
+    #[serde(deserialize_with = "keys::kd")]
     pub kd: Diag,
     /// Clamp of the integral action `|K_i z|` (N·m); default 5.
+    #[serde(deserialize_with = "keys::integral_limit")]
     pub integral_limit: Diag,
     /// Torque level beyond which integration stops (N·m); default 127 (the actuators' peak).
+    #[serde(deserialize_with = "keys::torque_limit")]
     pub torque_limit: f64,
 }
 

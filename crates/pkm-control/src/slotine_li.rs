@@ -15,7 +15,7 @@
 use pkm_model::{Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
 
-use crate::gains::{Adaptation, Bound, Diag, ParamMap};
+use crate::gains::{keys, Adaptation, Bound, Diag, ParamMap};
 use crate::measured::MeasuredPose;
 use crate::{
     check_inputs, check_snapshot, emit, ConfigError, ControlError, Controller, JointState, Reference, Snapshot,
@@ -23,19 +23,73 @@ use crate::{
 
 /// Slotine-Li gains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(try_from = "SlotineLiKeys")]
 pub struct SlotineLiGains {
     /// `Λ` (1/s): bandwidth of the sliding surface `s = ė + Λ e`; default 50.
     pub lambda: Diag,
     /// `K_D` (N·m·s/rad); default 20 (so `K_D Λ` = 1000 N·m/rad of position feedback).
     pub kd: Diag,
-    /// Adaptation rates `Γ_a` per parameter (units of Θ² / (N·m·rad)); adapted set = those
+    /// Adaptation gains `Γ_a` per parameter (units of Θ² / (N·m·rad)); adapted set = those
     /// given. Default: `m_p` 5.0 and `I_a` 0.05, the paper's choice of adapted parameters.
-    pub xi: ParamMap<f64>,
+    /// (Configured as `xi` before; `xi` is the adaptive TSM's `Ξ`.)
+    pub gamma_a: ParamMap<f64>,
     /// Initial estimates (default 0 for adapted parameters, as the paper's experiments).
     pub initial: ParamMap<f64>,
     /// Optional projection bounds `[lower, upper]` per parameter.
     pub bounds: ParamMap<[f64; 2]>,
+}
+
+/// What a scenario may write for Slotine-Li: the gains, and the former name `xi` of `gamma_a`,
+/// which is rejected with a message naming both.
+#[derive(Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct SlotineLiKeys {
+    #[serde(deserialize_with = "keys::lambda")]
+    lambda: Diag,
+    #[serde(deserialize_with = "keys::kd")]
+    kd: Diag,
+    #[serde(deserialize_with = "keys::gamma_a")]
+    gamma_a: ParamMap<f64>,
+    #[serde(deserialize_with = "keys::initial")]
+    initial: ParamMap<f64>,
+    #[serde(deserialize_with = "keys::bounds")]
+    bounds: ParamMap<[f64; 2]>,
+    xi: Option<serde::de::IgnoredAny>,
+}
+
+impl Default for SlotineLiKeys {
+    fn default() -> Self {
+        let g = SlotineLiGains::default();
+        Self {
+            lambda: g.lambda,
+            kd: g.kd,
+            gamma_a: g.gamma_a,
+            initial: g.initial,
+            bounds: g.bounds,
+            xi: None,
+        }
+    }
+}
+
+impl TryFrom<SlotineLiKeys> for SlotineLiGains {
+    type Error = String;
+
+    fn try_from(k: SlotineLiKeys) -> Result<Self, String> {
+        if k.xi.is_some() {
+            return Err(
+                "`xi` is not a Slotine-Li gain any more: its adaptation gain Γ_a is now `gamma_a` \
+                        (rename the key; `xi` is the adaptive TSM's Ξ)"
+                    .into(),
+            );
+        }
+        Ok(Self {
+            lambda: k.lambda,
+            kd: k.kd,
+            gamma_a: k.gamma_a,
+            initial: k.initial,
+            bounds: k.bounds,
+        })
+    }
 }
 
 impl Default for SlotineLiGains {
@@ -43,7 +97,7 @@ impl Default for SlotineLiGains {
         Self {
             lambda: Diag::Scalar(50.0),
             kd: Diag::Scalar(20.0),
-            xi: ParamMap {
+            gamma_a: ParamMap {
                 m_p: Some(5.0),
                 i_a: Some(0.05),
                 ..Default::default()
@@ -71,7 +125,14 @@ pub struct SlotineLi<const N: usize> {
 impl<const N: usize> SlotineLi<N> {
     /// Validates the gains and builds the law for sample time `ts` (s).
     pub fn new(robot: &Robot<N>, g: &SlotineLiGains, ts: f64) -> Result<Self, ConfigError> {
-        let adapt = Adaptation::from_maps("slotine-li", &g.xi, &g.initial, &g.bounds, &robot.theta_nominal)?;
+        let adapt = Adaptation::from_maps(
+            "slotine-li",
+            "gamma_a",
+            &g.gamma_a,
+            &g.initial,
+            &g.bounds,
+            &robot.theta_nominal,
+        )?;
         Ok(Self {
             robot: robot.clone(),
             lambda: g.lambda.to_vector("lambda", Bound::Positive)?,

@@ -86,7 +86,7 @@ fn scaled_atsm(f: f64) -> ControllerConfig {
 
 fn scaled_slotine_li(f: f64) -> ControllerConfig {
     ControllerConfig::SlotineLi(SlotineLiGains {
-        xi: ParamMap {
+        gamma_a: ParamMap {
             m_p: Some(5.0 * f),
             i_a: Some(0.05 * f),
             ..Default::default()

@@ -56,11 +56,11 @@ fn every_law_parses_from_toml_with_all_its_gains() {
             }),
         ),
         (
-            "controller = \"slotine-li\"\nlambda = 40\nkd = 25\n[xi]\nm_p = 2.0\nm_a_r_Ga = 0.01\n[initial]\nm_p = 0.5\n[bounds]\nm_p = [0.0, 5.0]",
+            "controller = \"slotine-li\"\nlambda = 40\nkd = 25\n[gamma_a]\nm_p = 2.0\nm_a_r_Ga = 0.01\n[initial]\nm_p = 0.5\n[bounds]\nm_p = [0.0, 5.0]",
             ControllerConfig::SlotineLi(SlotineLiGains {
                 lambda: Diag::Scalar(40.0),
                 kd: Diag::Scalar(25.0),
-                xi: ParamMap {
+                gamma_a: ParamMap {
                     m_p: Some(2.0),
                     ma_rga: Some(0.01),
                     ..Default::default()
@@ -310,8 +310,7 @@ fn build_rejects_out_of_range_exponents_with_the_field_and_range() {
             rejects(&robot, &format!("controller = \"{law}\"\nrho = {r}"), "rho", "(0, 1)");
         }
         for b in ["0.0", "-0.004", "[0.004, 0.004, 0.0, 0.004]"] {
-            let field = if b.starts_with('[') { "beta[2]" } else { "beta" };
-            rejects(&robot, &format!("controller = \"{law}\"\nbeta = {b}"), field, "> 0");
+            rejects(&robot, &format!("controller = \"{law}\"\nbeta = {b}"), "beta", "> 0");
         }
         rejects(&robot, &format!("controller = \"{law}\"\nk1 = -1000"), "k1", "> 0");
         rejects(&robot, &format!("controller = \"{law}\"\nk2 = 0"), "k2", "> 0");
@@ -337,7 +336,7 @@ fn build_rejects_negative_gains_and_wrong_vector_lengths() {
     let robot = veloce();
     let cases = [
         ("controller = \"pd\"\nkp = -1", "kp", "≥ 0"),
-        ("controller = \"pd\"\nkd = [20, 20, -20, 20]", "kd[2]", "≥ 0"),
+        ("controller = \"pd\"\nkd = [20, 20, -20, 20]", "kd", "≥ 0"),
         ("controller = \"pd\"\nkp = [1, 2, 3]", "kp", "4 values"),
         ("controller = \"pid\"\nki = -1", "ki", "≥ 0"),
         ("controller = \"pid\"\nintegral_limit = -5", "integral_limit", "≥ 0"),
@@ -346,15 +345,15 @@ fn build_rejects_negative_gains_and_wrong_vector_lengths() {
         ("controller = \"computed-torque\"\nkp = -1e4", "kp", "≥ 0"),
         (
             "controller = \"computed-torque\"\ntheta = [1.159, nan, 0.0129, 0.0621]",
-            "theta[1]",
+            "theta",
             "finite",
         ),
         ("controller = \"augmented-pd\"\nkd = -20", "kd", "≥ 0"),
         ("controller = \"slotine-li\"\nlambda = 0", "lambda", "> 0"),
         ("controller = \"slotine-li\"\nkd = [20, 20, 20]", "kd", "4 values"),
         (
-            "controller = \"slotine-li\"\n[xi]\nm_p = -5",
-            "slotine-li.xi.m_p",
+            "controller = \"slotine-li\"\n[gamma_a]\nm_p = -5",
+            "slotine-li.gamma_a.m_p",
             "≥ 0",
         ),
         ("controller = \"standard-tsm\"\neta = 0", "eta", "> 0"),
@@ -392,6 +391,90 @@ fn build_rejects_negative_gains_and_wrong_vector_lengths() {
     for (doc, field, allowed) in cases {
         rejects(&robot, doc, field, allowed);
     }
+}
+
+#[test]
+fn a_bad_entry_of_a_gain_list_is_named_by_its_joint_from_1() {
+    let robot = veloce();
+    for (doc, want) in [
+        ("controller = \"pd\"\nkd = [20, 20, -20, 20]", "-20 at joint 3"),
+        (
+            "controller = \"tsm\"\nbeta = [0.004, 0.0, 0.004, 0.004]",
+            "0 at joint 2",
+        ),
+        ("controller = \"adaptive-tsm\"\nk3 = [20, 20, 20, -1]", "-1 at joint 4"),
+        (
+            "controller = \"computed-torque\"\ntheta = [1.159, nan, 0.0129, 0.0621]",
+            "NaN for I_p",
+        ),
+    ] {
+        let err = build(&parse(doc), &robot, TS).err().expect("rejected");
+        let msg = err.to_string();
+        assert!(msg.contains(want), "{doc}\n→ {msg}");
+        assert!(
+            !msg.contains("[0]") && !msg.contains("[1]") && !msg.contains("[2]"),
+            "{msg}"
+        );
+    }
+}
+
+/// A gain of the wrong type says which key and what it found (serde's own message for the
+/// scalar-or-list gains was "data did not match any variant of untagged enum Diag").
+#[test]
+fn a_wrongly_typed_gain_names_its_key_and_what_it_found() {
+    for (doc, key, found) in [
+        ("controller = \"tsm\"\nk1 = \"high\"", "`k1`", "got a string \"high\""),
+        ("controller = \"adaptive-tsm\"\nk2 = true", "`k2`", "got a boolean"),
+        ("controller = \"pd\"\nkp = { a = 1 }", "`kp`", "got a table"),
+        (
+            "controller = \"pid\"\nki = [1, 2, \"x\", 4]",
+            "`ki`",
+            "joint 3 of the list: expected a number, got a string \"x\"",
+        ),
+        (
+            "controller = \"slotine-li\"\nlambda = \"fast\"",
+            "`lambda`",
+            "got a string",
+        ),
+        ("controller = \"tsm\"\ngamma = [1.25]", "`gamma`", "expected f64"),
+        (
+            "controller = \"standard-tsm\"\ntheta = \"nominal\"",
+            "`theta`",
+            "string",
+        ),
+        ("controller = \"adaptive-tsm\"\n[xi]\nm_p = \"x\"", "`xi`", "string"),
+    ] {
+        let msg = toml::from_str::<ControllerConfig>(doc).unwrap_err().to_string();
+        assert!(msg.contains(key) && msg.contains(found), "{doc}\n→ {msg}");
+        assert!(!msg.contains("untagged enum"), "{msg}");
+        if key != "`gamma`" && key != "`theta`" && key != "`xi`" {
+            assert!(msg.contains("expected a number"), "{msg}");
+        }
+    }
+}
+
+/// Slotine-Li's adaptation gain Γ_a was configured under `xi`, the name of the adaptive TSM's Ξ;
+/// the old key is an error that names the new one.
+#[test]
+fn slotine_li_xi_is_rejected_naming_gamma_a() {
+    let msg = toml::from_str::<ControllerConfig>("controller = \"slotine-li\"\nxi = { m_p = 5.0, I_a = 0.05 }")
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("`xi`") && msg.contains("`gamma_a`"), "{msg}");
+    let g = match toml::from_str::<ControllerConfig>("controller = \"slotine-li\"\ngamma_a = { m_p = 5.0, I_a = 0.05 }")
+        .unwrap()
+    {
+        ControllerConfig::SlotineLi(g) => g,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(g, SlotineLiGains::default());
+    // and it round-trips under the new name
+    let text = toml::to_string(&ControllerConfig::SlotineLi(g.clone())).unwrap();
+    assert!(text.contains("gamma_a") && !text.contains("xi"), "{text}");
+    assert_eq!(
+        toml::from_str::<ControllerConfig>(&text).unwrap(),
+        ControllerConfig::SlotineLi(g)
+    );
 }
 
 #[test]

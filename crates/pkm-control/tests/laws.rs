@@ -216,7 +216,7 @@ fn slotine_li_output_and_one_step_adaptation() {
     let cfg = ControllerConfig::SlotineLi(SlotineLiGains {
         lambda: per_joint(lambda),
         kd: per_joint(kd),
-        xi: ParamMap {
+        gamma_a: ParamMap {
             m_p: Some(rate[0]),
             i_a: Some(rate[2]),
             ..Default::default()

@@ -457,12 +457,7 @@ impl<const N: usize> Prepared<N> {
 }
 
 fn adapted_mask(c: &ControllerConfig) -> [bool; 4] {
-    let m = match c {
-        ControllerConfig::AdaptiveTsm(g) => g.xi.as_array(),
-        ControllerConfig::SlotineLi(g) => g.xi.as_array(),
-        _ => return [false; 4],
-    };
-    m.map(|v| v.is_some_and(|x| x > 0.0))
+    c.adapted()
 }
 
 fn csv_header<const N: usize>(adaptive: bool) -> String {
