@@ -1,5 +1,10 @@
 //! `pkm model`: the robot model on the command line.
 
+//!
+//! Every number printed is finite: a result that overflows or is NaN at the given inputs is an
+//! error (exit 2) naming the quantity, never a NaN in the output. The forward model answers in
+//! the robot's working mode only (see `Robot::fk_cold`) and says so.
+
 use clap::{Args, Subcommand};
 use pkm_model::{AnyRobot, Friction, Matrix, Payload, Plant, PlantConfig, Robot, Vector};
 use serde_json::{json, Map, Value};
@@ -72,14 +77,48 @@ fn parse_vec<const N: usize>(name: &str, s: &str) -> Result<Vector<N>, CliError>
     Ok(v)
 }
 
-fn vj<const N: usize>(v: &Vector<N>) -> Value {
-    json!(v.iter().copied().collect::<Vec<f64>>())
-}
+/// The output object; every vector and matrix put into it is checked to be finite.
+struct Out(Map<String, Value>);
 
-fn mj<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -> Value {
-    json!((0..R)
-        .map(|r| (0..C).map(|c| m[(r, c)]).collect::<Vec<f64>>())
-        .collect::<Vec<_>>())
+impl Out {
+    fn finite(key: &str, vals: &[f64]) -> Result<(), CliError> {
+        if vals.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(CliError::Input(format!(
+                "the model's `{key}` is not finite (NaN or infinite) at these inputs: they are beyond what \
+                 the model can evaluate in double precision"
+            )))
+        }
+    }
+
+    fn vec<const N: usize>(&mut self, key: &str, v: &Vector<N>) -> Result<(), CliError> {
+        Self::finite(key, v.as_slice())?;
+        self.0
+            .insert(key.into(), json!(v.iter().copied().collect::<Vec<f64>>()));
+        Ok(())
+    }
+
+    fn mat<const R: usize, const C: usize>(
+        &mut self,
+        key: &str,
+        m: &nalgebra::SMatrix<f64, R, C>,
+    ) -> Result<(), CliError> {
+        Self::finite(key, m.as_slice())?;
+        let rows: Vec<Vec<f64>> = (0..R).map(|r| (0..C).map(|c| m[(r, c)]).collect()).collect();
+        self.0.insert(key.into(), json!(rows));
+        Ok(())
+    }
+
+    fn num(&mut self, key: &str, v: f64) -> Result<(), CliError> {
+        Self::finite(key, &[v])?;
+        self.0.insert(key.into(), json!(v));
+        Ok(())
+    }
+
+    fn put(&mut self, key: &str, v: Value) {
+        self.0.insert(key.into(), v);
+    }
 }
 
 fn finite_or_null(v: f64) -> Value {
@@ -100,6 +139,7 @@ fn configuration<const N: usize>(robot: &Robot<N>, c: &Common) -> Result<(Vector
         }
         (None, Some(j)) => {
             let q = parse_vec::<N>("joints", j)?;
+            // the working mode only: another assembly mode is an error naming it
             let sol = robot.fk_cold(&q).map_err(|e| CliError::Input(e.to_string()))?;
             Ok((q, sol.x))
         }
@@ -111,14 +151,14 @@ fn configuration<const N: usize>(robot: &Robot<N>, c: &Common) -> Result<(Vector
 }
 
 fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String, Value>, bool), CliError> {
-    let mut out = Map::new();
+    let mut out = Out(Map::new());
     let (c, which) = match cmd {
         ModelCmd::Ik(c) => (c, 0),
         ModelCmd::Fk(c) => (c, 1),
         ModelCmd::Jacobian(c) => (c, 2),
         ModelCmd::Dynamics(c) => (c, 3),
     };
-    out.insert("robot".into(), json!(robot.name()));
+    out.put("robot", json!(robot.name()));
     match which {
         0 => {
             let p = c
@@ -127,8 +167,8 @@ fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String
                 .ok_or_else(|| CliError::Input("ik needs --pose x,y,z[,alpha]".into()))?;
             let x = parse_vec::<N>("pose", p)?;
             let q = robot.ik(&x).map_err(|e| CliError::Input(e.to_string()))?;
-            out.insert("X".into(), vj(&x));
-            out.insert("q".into(), vj(&q));
+            out.vec("X", &x)?;
+            out.vec("q", &q)?;
         }
         1 => {
             let j = c
@@ -137,25 +177,32 @@ fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String
                 .ok_or_else(|| CliError::Input("fk needs --joints q1,q2,...".into()))?;
             let q = parse_vec::<N>("joints", j)?;
             let sol = robot.fk_cold(&q).map_err(|e| CliError::Input(e.to_string()))?;
-            out.insert("q".into(), vj(&q));
-            out.insert("X".into(), vj(&sol.x));
-            out.insert("iterations".into(), json!(sol.iterations));
-            out.insert("residual_m".into(), json!(sol.residual));
+            let mode = robot.assembly_mode(&robot.kinematics(&q, &sol.x));
+            out.vec("q", &q)?;
+            out.vec("X", &sol.x)?;
+            out.put("assembly_mode", json!(mode.describe(N)));
+            out.put("iterations", json!(sol.iterations));
+            out.num("residual_m", sol.residual)?;
         }
         2 => {
             let (q, x) = configuration(robot, c)?;
             let kin = robot.kinematics(&q, &x);
             let m = robot.singularity_measures(&kin);
-            out.insert("q".into(), vj(&q));
-            out.insert("X".into(), vj(&x));
-            out.insert("Jx".into(), mj(&kin.jx));
-            out.insert("Jq".into(), mj(&Matrix::<N>::from_diagonal(&kin.jq)));
-            out.insert("J".into(), mj(&kin.j));
-            out.insert("cond_Jx".into(), finite_or_null(m.cond_jx));
-            out.insert("cond_J".into(), finite_or_null(m.cond_j));
-            out.insert("det_Jx".into(), json!(m.det_jx));
-            out.insert("serial_measure".into(), json!(m.serial));
-            out.insert("parallel_measure".into(), json!(m.parallel));
+            out.vec("q", &q)?;
+            out.vec("X", &x)?;
+            out.mat("Jx", &kin.jx)?;
+            out.mat("Jq", &Matrix::<N>::from_diagonal(&kin.jq))?;
+            // at a parallel singularity J has no finite value: that is the answer, not an error
+            if kin.j.iter().all(|v| v.is_finite()) {
+                out.mat("J", &kin.j)?;
+            } else {
+                out.put("J", Value::Null);
+            }
+            out.put("cond_Jx", finite_or_null(m.cond_jx));
+            out.put("cond_J", finite_or_null(m.cond_j));
+            out.num("det_Jx", m.det_jx)?;
+            out.num("serial_measure", m.serial)?;
+            out.num("parallel_measure", m.parallel)?;
         }
         _ => {
             let (q, x) = configuration(robot, c)?;
@@ -192,31 +239,31 @@ fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String
             let plant = Plant::new(robot, &cfg).map_err(|e| CliError::Input(e.to_string()))?;
             let pt = plant.terms(&kin, &qd);
             let tau_plant = plant.inverse_dynamics(&kin, &qd, &qdd);
-            out.insert("q".into(), vj(&q));
-            out.insert("X".into(), vj(&x));
-            out.insert("qd".into(), vj(&qd));
-            out.insert("qdd".into(), vj(&qdd));
-            out.insert("Jdot_qd".into(), vj(&terms.jdot_qd));
-            out.insert("M".into(), mj(&terms.m));
-            out.insert("C_qd".into(), vj(&terms.c_qd));
-            out.insert("G".into(), vj(&terms.g));
-            out.insert("Y".into(), mj(&terms.y));
-            out.insert("theta".into(), vj(&th));
-            out.insert("tau_nominal".into(), vj(&tau_nom));
-            out.insert("M_plant".into(), mj(&pt.m));
-            out.insert("h_plant".into(), vj(&pt.h));
-            out.insert("tau_plant".into(), vj(&tau_plant));
+            out.vec("q", &q)?;
+            out.vec("X", &x)?;
+            out.vec("qd", &qd)?;
+            out.vec("qdd", &qdd)?;
+            out.vec("Jdot_qd", &terms.jdot_qd)?;
+            out.mat("M", &terms.m)?;
+            out.vec("C_qd", &terms.c_qd)?;
+            out.vec("G", &terms.g)?;
+            out.mat("Y", &terms.y)?;
+            out.vec("theta", &th)?;
+            out.vec("tau_nominal", &tau_nom)?;
+            out.mat("M_plant", &pt.m)?;
+            out.vec("h_plant", &pt.h)?;
+            out.vec("tau_plant", &tau_plant)?;
             if let Some(t) = &c.torques {
                 let tau = parse_vec::<N>("torques", t)?;
                 let qdd_p = plant
                     .acceleration(&kin, &qd, &tau, &Vector::<N>::zeros())
                     .map_err(|e| CliError::Input(e.to_string()))?;
-                out.insert("torques".into(), vj(&tau));
-                out.insert("qdd_plant".into(), vj(&qdd_p));
+                out.vec("torques", &tau)?;
+                out.vec("qdd_plant", &qdd_p)?;
             }
         }
     }
-    Ok((out, c.json))
+    Ok((out.0, c.json))
 }
 
 fn common(cmd: &ModelCmd) -> &Common {
@@ -225,32 +272,46 @@ fn common(cmd: &ModelCmd) -> &Common {
     }
 }
 
-fn print_table(out: &Map<String, Value>) {
+/// A number for the table: nine decimals, or scientific notation when it is large; a JSON
+/// `null` (an infinite condition number at a singularity) prints as "inf".
+fn fmt_num(x: &Value) -> String {
+    match x.as_f64() {
+        Some(v) if v.abs() < 1e9 => format!("{v:.9}"),
+        Some(v) => format!("{v:.6e}"),
+        None => "inf".into(),
+    }
+}
+
+fn table(out: &Map<String, Value>) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
     for (k, v) in out {
         match v {
             Value::Array(rows) if rows.first().is_some_and(|r| r.is_array()) => {
-                println!("{k}:");
+                let _ = writeln!(t, "{k}:");
                 for r in rows {
                     let cells: Vec<String> = r
                         .as_array()
                         .into_iter()
                         .flatten()
-                        .map(|x| format!("{:>14.9}", x.as_f64().unwrap_or(f64::NAN)))
+                        .map(|x| format!("{:>14}", fmt_num(x)))
                         .collect();
-                    println!("  [{}]", cells.join(" "));
+                    let _ = writeln!(t, "  [{}]", cells.join(" "));
                 }
             }
             Value::Array(vals) => {
-                let cells: Vec<String> = vals
-                    .iter()
-                    .map(|x| format!("{:.9}", x.as_f64().unwrap_or(f64::NAN)))
-                    .collect();
-                println!("{k:<18} ({})", cells.join(", "));
+                let cells: Vec<String> = vals.iter().map(fmt_num).collect();
+                let _ = writeln!(t, "{k:<18} ({})", cells.join(", "));
             }
-            Value::String(s) => println!("{k:<18} {s}"),
-            other => println!("{k:<18} {other}"),
+            Value::String(s) => {
+                let _ = writeln!(t, "{k:<18} {s}");
+            }
+            other => {
+                let _ = writeln!(t, "{k:<18} {other}");
+            }
         }
     }
+    t
 }
 
 /// Runs a model subcommand.
@@ -260,10 +321,17 @@ pub fn run(cmd: &ModelCmd) -> Result<(), CliError> {
         AnyRobot::Three(r) => run_n(r, cmd)?,
         AnyRobot::Four(r) => run_n(r, cmd)?,
     };
-    if as_json {
-        println!("{}", Value::Object(out));
+    let text = if as_json {
+        format!("{}\n", Value::Object(out))
     } else {
-        print_table(&out);
+        table(&out)
+    };
+    // a closed pipe (`pkm model … | head`) is not an error of the model
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(CliError::Failed(format!("writing to stdout: {e}")))
+        }
+        _ => Ok(()),
     }
-    Ok(())
 }

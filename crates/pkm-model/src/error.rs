@@ -221,7 +221,16 @@ impl std::fmt::Display for SingularityKind {
 }
 
 fn fmt_pose(x: &[f64; 4], dof: usize) -> String {
-    let parts: Vec<String> = x[..dof.min(4)].iter().map(|v| format!("{v:.6}")).collect();
+    let parts: Vec<String> = x[..dof.min(4)]
+        .iter()
+        .map(|v| {
+            if v.abs() < 1e6 {
+                format!("{v:.6}")
+            } else {
+                format!("{v:.3e}")
+            }
+        })
+        .collect();
     format!("({})", parts.join(", "))
 }
 
