@@ -138,11 +138,19 @@ fn real_time_evaluations_do_not_allocate() {
     measure("plant.pose_dynamics", &mut |i| {
         plant.pose_dynamics(black_box(&pose(i)), &xd, &tau, &dist).unwrap().0[0]
     });
-    measure("plant.pose_acceleration", &mut |i| {
-        plant
-            .pose_acceleration_lanes(black_box(&pose(i)), &xd, &tau, &dist)
-            .unwrap()
-            .0[0]
+    let qd_state = Vector::<4>::new(0.3, -0.2, 0.5, 0.1);
+    measure("pose_acceleration (Ẍ = J q̈ + J̇ q̇)", &mut |i| {
+        let x = pose(i);
+        let kin = r.kinematics(&r.ik(&x).unwrap(), &x);
+        r.pose_acceleration(black_box(&kin), &qd_state, &qdd)[0]
+    });
+    measure("pose_geometry + joint_angles", &mut |i| {
+        r.pose_geometry(black_box(&pose(i))).unwrap().joint_angles()[0]
+    });
+    let mut geo = r.pose_geometry(&pose(0)).unwrap();
+    measure("pose_geometry_into + plant.pose_acceleration_at", &mut |i| {
+        r.pose_geometry_into(black_box(&pose(i)), &mut geo).unwrap();
+        plant.pose_acceleration_at(&geo, &xd, &tau, &dist).unwrap().0[0]
     });
     measure("plant.pose_acceleration_lanes", &mut |i| {
         plant
@@ -164,6 +172,15 @@ fn real_time_evaluations_do_not_allocate() {
         let x = d.fk(black_box(&q), &xd_prev).unwrap().x;
         xd_prev = x;
         x[0] + d.fk_closed_form(&q).unwrap()[1]
+    });
+    let dxd = Vector::<3>::new(0.1, -0.05, 0.02);
+    measure("delta: pose_geometry + plant.pose_acceleration_at", &mut |i| {
+        let g = d.pose_geometry(&dx(i)).unwrap();
+        plant_d
+            .pose_acceleration_at(&g, &dxd, &Vector::<3>::zeros(), &Vector::<3>::zeros())
+            .unwrap()
+            .0[0]
+            + g.joint_angles()[2]
     });
     measure("delta: nominal_terms + plant.forward_dynamics", &mut |i| {
         let x = dx(i);

@@ -991,11 +991,51 @@ proptest! {
         assert_vec_close(&qdd1, &qdd, 1e-10, 1e-6, "pose_dynamics q̈");
         assert_vec_close(&qd1, &qd, 1e-12, 1e-12, "pose_dynamics q̇");
         let (a2, qd2) = p.pose_acceleration_lanes(&x, &xd, &tau, &dist).unwrap();
-        assert_vec_close(&a2, &want, 1e-10, 1e-6, "pose_acceleration Ẍ");
-        assert_vec_close(&qd2, &qd, 1e-12, 1e-12, "pose_acceleration q̇");
-        let (a3, qd3) = p.pose_acceleration_lanes(&x, &xd, &tau, &dist).unwrap();
-        assert_vec_close(&a3, &want, 1e-10, 1e-6, "pose_acceleration_lanes Ẍ");
-        assert_vec_close(&qd3, &qd, 1e-12, 1e-12, "pose_acceleration_lanes q̇");
+        assert_vec_close(&a2, &want, 1e-10, 1e-6, "pose_acceleration_lanes Ẍ");
+        assert_vec_close(&qd2, &qd, 1e-12, 1e-12, "pose_acceleration_lanes q̇");
+        // the same through a geometry computed once (what the simulator reuses across stages)
+        let geo = r.pose_geometry(&x).unwrap();
+        let (a3, qd3) = p.pose_acceleration_at(&geo, &xd, &tau, &dist).unwrap();
+        assert_eq!((a3, qd3), (a2, qd2));
+    }
+
+    #[test]
+    fn delta_pose_space_plant_dynamics_match_the_joint_space_ones(
+        u in unit::<3>(),
+        xd in sym::<3>(1.0),
+        tau in sym::<3>(2.0),
+    ) {
+        let r = delta();
+        let p = Plant::new(r, &PlantConfig::default()).unwrap();
+        let x = in_box(r, u);
+        let q = r.ik(&x).unwrap();
+        let kin = r.kinematics(&q, &x);
+        let qd = r.joint_velocity(&kin, &xd);
+        let (qdd, _) = p.forward_dynamics(&q, &qd, &x, &tau, &Vector::<3>::zeros()).unwrap();
+        let want = r.pose_acceleration(&kin, &qd, &qdd);
+        let (a, qd2) = p.pose_acceleration_lanes(&x, &xd, &tau, &Vector::<3>::zeros()).unwrap();
+        assert_vec_close(&a, &want, 1e-10, 1e-6, "Delta pose_acceleration_lanes Ẍ");
+        assert_vec_close(&qd2, &qd, 1e-12, 1e-12, "Delta pose_acceleration_lanes q̇");
+    }
+
+    /// The lane form of the legs' geometry (all legs at once, one SIMD lane per leg) runs the
+    /// same leg primitives as the joint-space routines: bit for bit the same numbers.
+    #[test]
+    fn the_lane_geometry_is_the_joint_space_geometry_bit_for_bit(u in unit::<4>(), v in unit::<3>()) {
+        fn check<const N: usize>(r: &Robot<N>, x: &Vector<N>) {
+            let geo = r.pose_geometry(x).unwrap();
+            let kin = r.kinematics_at_pose(x, true).unwrap();
+            assert_eq!(geo.cos_q(), kin.cos_q);
+            assert_eq!(geo.jq(), kin.jq.map(|v| 1.0 / (1.0 / v)));
+            let q = r.ik(x).unwrap();
+            let qa = geo.joint_angles();
+            for i in 0..N {
+                // the vectorized atan2 is within 2 ulp of libm's
+                assert!((qa[i] - q[i]).abs() <= 4.5e-16 * (1.0 + q[i].abs()), "{} vs {}", qa[i], q[i]);
+            }
+        }
+        check(veloce(), &in_box(veloce(), u));
+        check(delta(), &in_box(delta(), v));
     }
 }
 
