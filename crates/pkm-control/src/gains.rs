@@ -392,9 +392,20 @@ impl Adaptation {
 }
 
 /// `sig(x)^a = |x|^a sign(x)`, element-wise (0 at 0, never NaN for finite x).
+///
+/// The exponent is classified once for the whole vector (see [`sig1`] for the fast paths),
+/// so that the per-joint work is straight-line code.
 #[inline(always)]
 pub fn sig<const N: usize>(x: &Vector<N>, a: f64) -> Vector<N> {
-    x.map(|v| sig1(v, a))
+    match Power::of(a) {
+        Power::ThreeQuarters => x.map(|v| signed(v, three_quarters)),
+        Power::FiveQuarters => x.map(|v| signed(v, five_quarters)),
+        Power::Half => x.map(|v| signed(v, f64::sqrt)),
+        Power::Quarter => x.map(|v| signed(v, quarter)),
+        Power::ThreeHalves => x.map(|v| signed(v, three_halves)),
+        Power::SevenQuarters => x.map(|v| signed(v, seven_quarters)),
+        Power::Other => x.map(|v| signed(v, |m| m.powf(a))),
+    }
 }
 
 /// Scalar `sig(x)^a`.
@@ -404,28 +415,84 @@ pub fn sig<const N: usize>(x: &Vector<N>, a: f64) -> Vector<N> {
 /// within 2 ulp of `powf`.
 #[inline(always)]
 pub fn sig1(x: f64, a: f64) -> f64 {
+    match Power::of(a) {
+        Power::ThreeQuarters => signed(x, three_quarters),
+        Power::FiveQuarters => signed(x, five_quarters),
+        Power::Half => signed(x, f64::sqrt),
+        Power::Quarter => signed(x, quarter),
+        Power::ThreeHalves => signed(x, three_halves),
+        Power::SevenQuarters => signed(x, seven_quarters),
+        Power::Other => signed(x, |m| m.powf(a)),
+    }
+}
+
+/// The exponents with a square-root form.
+#[derive(Clone, Copy)]
+enum Power {
+    ThreeQuarters,
+    FiveQuarters,
+    Half,
+    Quarter,
+    ThreeHalves,
+    SevenQuarters,
+    Other,
+}
+
+impl Power {
+    #[inline(always)]
+    fn of(a: f64) -> Self {
+        if a == 0.75 {
+            Self::ThreeQuarters
+        } else if a == 1.25 {
+            Self::FiveQuarters
+        } else if a == 0.5 {
+            Self::Half
+        } else if a == 0.25 {
+            Self::Quarter
+        } else if a == 1.5 {
+            Self::ThreeHalves
+        } else if a == 1.75 {
+            Self::SevenQuarters
+        } else {
+            Self::Other
+        }
+    }
+}
+
+/// `p(|x|)` with the sign of `x`, and 0 at 0.
+#[inline(always)]
+fn signed(x: f64, p: impl Fn(f64) -> f64) -> f64 {
     if x == 0.0 {
         return 0.0;
     }
-    let m = x.abs();
-    let p = if a == 0.75 {
-        let r = m.sqrt();
-        r * r.sqrt()
-    } else if a == 1.25 {
-        m * m.sqrt().sqrt()
-    } else if a == 0.5 {
-        m.sqrt()
-    } else if a == 0.25 {
-        m.sqrt().sqrt()
-    } else if a == 1.5 {
-        m * m.sqrt()
-    } else if a == 1.75 {
-        let r = m.sqrt();
-        m * r * r.sqrt()
-    } else {
-        m.powf(a)
-    };
-    p.copysign(x)
+    p(x.abs()).copysign(x)
+}
+
+#[inline(always)]
+fn three_quarters(m: f64) -> f64 {
+    let r = m.sqrt();
+    r * r.sqrt()
+}
+
+#[inline(always)]
+fn five_quarters(m: f64) -> f64 {
+    m * m.sqrt().sqrt()
+}
+
+#[inline(always)]
+fn quarter(m: f64) -> f64 {
+    m.sqrt().sqrt()
+}
+
+#[inline(always)]
+fn three_halves(m: f64) -> f64 {
+    m * m.sqrt()
+}
+
+#[inline(always)]
+fn seven_quarters(m: f64) -> f64 {
+    let r = m.sqrt();
+    m * r * r.sqrt()
 }
 
 /// Element-wise sign with `sign(0) = 0`.
