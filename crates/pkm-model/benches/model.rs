@@ -116,6 +116,29 @@ fn model(c: &mut Criterion) {
                 .unwrap()
         })
     });
+    // Its two halves: the legs' geometry at a pose (the inverse model of every leg, all legs
+    // at once), and the dynamics given the geometry (what an RK4 stage reusing it costs).
+    let mut geo = r.pose_geometry(&x).unwrap();
+    g.bench_function("pose_geometry (lane form, all legs)", |b| {
+        b.iter(|| {
+            r.pose_geometry_into(black_box(&x), &mut geo).unwrap();
+            black_box(&geo);
+        })
+    });
+    g.bench_function("pose_geometry + joint_angles (4 atan2)", |b| {
+        b.iter(|| {
+            r.pose_geometry_into(black_box(&x), &mut geo).unwrap();
+            geo.joint_angles()
+        })
+    });
+    let geo = r.pose_geometry(&x).unwrap();
+    g.bench_function("plant pose_acceleration_at (given the geometry)", |b| {
+        b.iter(|| {
+            plant
+                .pose_acceleration_at(black_box(&geo), black_box(&xd), black_box(&tau), &zero)
+                .unwrap()
+        })
+    });
 
     g.bench_function("plant forward_dynamics, payload + friction", |b| {
         b.iter(|| {

@@ -7,16 +7,24 @@
 //! Key types:
 //!
 //! * [`RobotDescription`]: plain data (built-ins [`RobotDescription::veloce`],
-//!   [`RobotDescription::delta`], or a TOML file); [`Robot<N>`](Robot) is its validated,
-//!   immutable form with `N` legs = `N` degrees of freedom (3 or 4).
+//!   [`RobotDescription::delta`], or a TOML file, which `pkm_sim::robot_file` reads: this crate
+//!   does no I/O); [`Robot<N>`](Robot) is its validated, immutable form with `N` legs = `N`
+//!   degrees of freedom (3 or 4).
 //! * [`KinState`]: everything about one configuration `(q, X)` — `J_x`, `J_q`, `J` and the
-//!   LU factors of `J_x` — computed once and reused by the dynamics (the model/data split).
+//!   LU factors of `J_x` — computed once and reused by the dynamics (the model/data split);
+//!   [`AssemblyMode`] says whether it is the robot's working mode.
+//! * [`PoseGeometry`]: the legs' geometry at a pose in lane form (all legs at once, one SIMD
+//!   lane per leg), what the task-space plant needs; the simulator reuses it across RK4 stages.
 //! * [`NominalTerms`], [`Robot::regressor`], [`Robot::inverse_dynamics_with`]: the paper's
 //!   model `M q̈ + C q̇ + G = Y Θ` (eq 5-13).
 //! * [`Plant`]: `M_t q̈ + h_t = Γ − Γ_f + Γ_d`, with exact forearm rods, the two-part plate,
 //!   payload, friction and parameter mismatch (spec §4).
 //!
-//! Every evaluation uses fixed-size nalgebra types and never allocates.
+//! Every per-leg computation (the leg's inverse model, its arm, its row of `J_x`, its rate
+//! terms) is written once, in the private module `leg`, and used by every model above. Every
+//! evaluation uses fixed-size nalgebra types and never allocates. Files: `kinematics/`
+//! (`inverse`, `state`, `rates`, `forward`), `dynamics.rs`, `plant/` (`config`, `joint`,
+//! `task`), `linalg.rs`, `robot.rs`, `error.rs`.
 //!
 //! ```
 //! use pkm_model::{Robot, RobotDescription, Vector};

@@ -3,7 +3,8 @@
 //! The simulated robot and the experiments: trajectories ([`trajectory`]), the checked joint
 //! reference table ([`reference`](mod@reference)) and the metrics ([`metrics`]) — these three
 //! live in `pkm-traj`, shared with the real-time runner — the high-fidelity plant behind sensors and actuators
-//! ([`robot`]), scenarios as TOML ([`scenario`]), closed-loop runs with their outcomes
+//! ([`robot`]), robot description files ([`robot_file`]: the model layer reads no files),
+//! scenarios as TOML ([`scenario`]), closed-loop runs with their outcomes
 //! ([`run`]), and the outputs — CSV series, `summary.json`,
 //! `tables.md`, plots and `report.md` ([`output`], [`plots`]).
 //!
