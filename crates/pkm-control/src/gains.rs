@@ -6,6 +6,7 @@ use std::fmt;
 use pkm_model::{Theta, Vector, PARAM_NAMES};
 use serde::de::{self, Deserializer, SeqAccess, Unexpected, Visitor};
 use serde::{Deserialize, Serialize};
+use wide::{f64x4, CmpEq};
 
 use crate::ConfigError;
 
@@ -393,17 +394,36 @@ impl Adaptation {
 
 /// `sig(x)^a = |x|^a sign(x)`, element-wise (0 at 0, never NaN for finite x).
 ///
-/// The exponent is classified once for the whole vector (see [`sig1`] for the fast paths),
-/// so that the per-joint work is straight-line code.
+/// The exponent is classified once for the whole vector (see [`sig1`] for the fast paths), and
+/// the square roots of up to four joints are taken together (`wide::f64x4`, lane by lane the
+/// same correctly rounded operations as [`sig1`], so the same bits).
 #[inline(always)]
 pub fn sig<const N: usize>(x: &Vector<N>, a: f64) -> Vector<N> {
+    if N > 4 {
+        return x.map(|v| sig1(v, a));
+    }
+    let lanes = |p: fn(f64x4) -> f64x4| {
+        let mut arr = [0.0; 4];
+        arr[..N].copy_from_slice(x.as_slice());
+        let v = f64x4::new(arr);
+        let y = p(v.abs()).copysign(v);
+        // sig(±0) = +0, as sig1
+        let y = v.cmp_eq(f64x4::ZERO).blend(f64x4::ZERO, y).to_array();
+        Vector::<N>::from_fn(|i, _| y[i])
+    };
     match Power::of(a) {
-        Power::ThreeQuarters => x.map(|v| signed(v, three_quarters)),
-        Power::FiveQuarters => x.map(|v| signed(v, five_quarters)),
-        Power::Half => x.map(|v| signed(v, f64::sqrt)),
-        Power::Quarter => x.map(|v| signed(v, quarter)),
-        Power::ThreeHalves => x.map(|v| signed(v, three_halves)),
-        Power::SevenQuarters => x.map(|v| signed(v, seven_quarters)),
+        Power::ThreeQuarters => lanes(|m| {
+            let r = m.sqrt();
+            r * r.sqrt()
+        }),
+        Power::FiveQuarters => lanes(|m| m * m.sqrt().sqrt()),
+        Power::Half => lanes(f64x4::sqrt),
+        Power::Quarter => lanes(|m| m.sqrt().sqrt()),
+        Power::ThreeHalves => lanes(|m| m * m.sqrt()),
+        Power::SevenQuarters => lanes(|m| {
+            let r = m.sqrt();
+            m * r * r.sqrt()
+        }),
         Power::Other => x.map(|v| signed(v, |m| m.powf(a))),
     }
 }
@@ -528,6 +548,23 @@ mod tests {
             }
         }
         assert_eq!(super::sig1(0.0, 0.75), 0.0);
+        // the vector form runs the same operations: the same bits, zeros included
+        for a in [0.25, 0.5, 0.75, 1.25, 1.5, 1.75, 0.6] {
+            let mut x = 1e-9f64;
+            while x < 1e3 {
+                let v = pkm_model::Vector::<4>::new(x, -x * 0.7, 0.0, -0.0);
+                let s = super::sig(&v, a);
+                for i in 0..4 {
+                    assert_eq!(s[i].to_bits(), super::sig1(v[i], a).to_bits(), "a={a} x={}", v[i]);
+                }
+                let v3 = pkm_model::Vector::<3>::new(x, -x, x * 3.0);
+                let s3 = super::sig(&v3, a);
+                for i in 0..3 {
+                    assert_eq!(s3[i].to_bits(), super::sig1(v3[i], a).to_bits());
+                }
+                x *= 1.9;
+            }
+        }
         assert!(super::sig1(f64::INFINITY, 0.75).is_infinite());
     }
 }

@@ -153,7 +153,7 @@ impl<const N: usize> Robot<N> {
 
     /// [`Robot::pose_geometry`] written into `geo` (no copy of the result). On an error `geo`
     /// holds no meaningful values.
-    #[inline]
+    #[inline(always)]
     pub fn pose_geometry_into(&self, x: &Vector<N>, geo: &mut PoseGeometry<N>) -> Result<(), KinematicsError> {
         check_finite(x)?;
         let g = &self.lanes.packed;

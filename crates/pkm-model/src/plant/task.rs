@@ -49,7 +49,7 @@ impl<const N: usize> Plant<N> {
 
     /// `Ẍ` and `q̇` from the legs' geometry at a pose (see [`PoseGeometry`]) and the pose rate
     /// `Ẋ` (the module's task-space equations), all legs at once. Returns `(Ẍ, q̇)`.
-    #[inline]
+    #[inline(always)]
     pub fn pose_acceleration_at(
         &self,
         geo: &PoseGeometry<N>,
