@@ -209,12 +209,18 @@ pub(crate) struct Closure<T> {
 }
 
 impl Closure<f64> {
-    /// The leg reaches the point: `K² ≤ r²`, with `r² > 0` and everything finite (a NaN or an
-    /// overflow is "not reachable", never a NaN angle).
+    /// The leg reaches the point (see [`reaches`]).
     #[inline(always)]
     pub fn reachable(&self) -> bool {
-        self.k * self.k <= self.r2 && self.r2 > 0.0 && self.r2 < f64::INFINITY
+        reaches(self.k, self.r2)
     }
+}
+
+/// A leg with loop-closure coefficients `K` and `r²` reaches its plate point: `K² ≤ r²`, with
+/// `r² > 0` and everything finite (a NaN or an overflow is "not reachable", never a NaN angle).
+#[inline(always)]
+pub(crate) fn reaches(k: f64, r2: f64) -> bool {
+    k * k <= r2 && r2 > 0.0 && r2 < f64::INFINITY
 }
 
 impl<T: Lane> Closure<T> {

@@ -162,13 +162,7 @@ impl<const N: usize> Robot<N> {
         let cl = g.closure(&self.lanes, &g.offset(&c));
         let (k, r2) = (cl.k.to_array(), cl.r2.to_array());
         for i in 0..N {
-            let one = leg::Closure {
-                a: 0.0,
-                b: 0.0,
-                k: k[i],
-                r2: r2[i],
-            };
-            if !one.reachable() {
+            if !leg::reaches(k[i], r2[i]) {
                 return Err(self.unreachable(i, x));
             }
         }
