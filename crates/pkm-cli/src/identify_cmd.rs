@@ -153,9 +153,9 @@ pub fn run(args: &IdentifyArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::Input(format!("{}: cannot read the log: {e}", args.log.display())))?;
     let source = source_scenario(&args.log);
     let robot = match (&args.robot, &source) {
-        (Some(r), _) => AnyRobot::load(r).map_err(input)?,
+        (Some(r), _) => pkm_sim::robot_file::load(r).map_err(input)?,
         (None, Some(s)) => pkm_sim::run::load_robot(&s.scenario, Some(&s.dir)).map_err(input)?,
-        (None, None) => AnyRobot::load("veloce").map_err(input)?,
+        (None, None) => pkm_sim::robot_file::load("veloce").map_err(input)?,
     };
     let (torque_delay, delay_note) = match (args.torque_delay, &source) {
         (Some(d), _) => (d, "given by --torque-delay.".to_string()),

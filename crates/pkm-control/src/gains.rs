@@ -1,19 +1,180 @@
 //! Gain types shared by the laws: scalar-or-per-joint diagonal gains, per-parameter maps, and
 //! the validation helpers that turn them into fixed-size vectors with typed errors.
 
+use std::fmt;
+
 use pkm_model::{Theta, Vector, PARAM_NAMES};
+use serde::de::{self, Deserializer, SeqAccess, Unexpected, Visitor};
 use serde::{Deserialize, Serialize};
+use wide::{f64x4, CmpEq};
 
 use crate::ConfigError;
 
 /// A diagonal gain: one value for every joint, or one per joint.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// In a scenario: `k1 = 1000.0` or `k1 = [1000.0, 900.0, 1000.0, 900.0]` (joints in order).
+/// Anything else is an error that says what was found, e.g. "expected a number or a list of
+/// numbers (one per joint), got a string \"big\"" (prefixed by the key, see [`keys`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum Diag {
     /// The same value on every joint.
     Scalar(f64),
     /// One value per joint (length must equal the number of joints).
     PerJoint(Vec<f64>),
+}
+
+/// What a value was, in words, for the type errors of gains.
+fn found(u: Unexpected<'_>) -> String {
+    match u {
+        Unexpected::Str(s) => format!("a string \"{s}\""),
+        Unexpected::Bool(b) => format!("a boolean ({b})"),
+        Unexpected::Map => "a table".into(),
+        Unexpected::Seq => "a list".into(),
+        Unexpected::Unit | Unexpected::Option => "nothing".into(),
+        other => other.to_string(),
+    }
+}
+
+impl<'de> Deserialize<'de> for Diag {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct DiagVisitor;
+        const WANT: &str = "a number or a list of numbers (one per joint)";
+        fn wrong<E: de::Error>(u: Unexpected<'_>) -> E {
+            E::custom(format!("expected {WANT}, got {}", found(u)))
+        }
+        impl<'de> Visitor<'de> for DiagVisitor {
+            type Value = Diag;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(WANT)
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<Diag, E> {
+                Ok(Diag::Scalar(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Diag, E> {
+                Ok(Diag::Scalar(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Diag, E> {
+                Ok(Diag::Scalar(v as f64))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<Diag, E> {
+                Err(wrong(Unexpected::Str(v)))
+            }
+            fn visit_bool<E: de::Error>(self, v: bool) -> Result<Diag, E> {
+                Err(wrong(Unexpected::Bool(v)))
+            }
+            fn visit_unit<E: de::Error>(self) -> Result<Diag, E> {
+                Err(wrong(Unexpected::Unit))
+            }
+            fn visit_map<A: de::MapAccess<'de>>(self, _: A) -> Result<Diag, A::Error> {
+                Err(wrong(Unexpected::Map))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Diag, A::Error> {
+                let mut v = Vec::new();
+                while let Some(Number(x)) = seq.next_element::<Number>().map_err(|e| {
+                    de::Error::custom(format!("expected {WANT}; joint {} of the list: {e}", v.len() + 1))
+                })? {
+                    v.push(x);
+                }
+                Ok(Diag::PerJoint(v))
+            }
+        }
+        d.deserialize_any(DiagVisitor)
+    }
+}
+
+/// One number of a list (integers are taken as reals).
+struct Number(f64);
+
+impl<'de> Deserialize<'de> for Number {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct NumberVisitor;
+        impl<'de> Visitor<'de> for NumberVisitor {
+            type Value = Number;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a number")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<Number, E> {
+                Ok(Number(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Number, E> {
+                Ok(Number(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Number, E> {
+                Ok(Number(v as f64))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<Number, E> {
+                Err(E::custom(format!(
+                    "expected a number, got {}",
+                    found(Unexpected::Str(v))
+                )))
+            }
+            fn visit_bool<E: de::Error>(self, v: bool) -> Result<Number, E> {
+                Err(E::custom(format!(
+                    "expected a number, got {}",
+                    found(Unexpected::Bool(v))
+                )))
+            }
+            fn visit_map<A: de::MapAccess<'de>>(self, _: A) -> Result<Number, A::Error> {
+                Err(de::Error::custom("expected a number, got a table"))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, _: A) -> Result<Number, A::Error> {
+                Err(de::Error::custom("expected a number, got a list"))
+            }
+        }
+        d.deserialize_any(NumberVisitor)
+    }
+}
+
+/// Deserializers that put the key in front of a type error: serde's messages do not say which
+/// field they are about, and a scenario's controller table is reported at its header line. Each
+/// gain field of the laws uses the function named after its key
+/// (`#[serde(deserialize_with = "keys::k1")]`), so `k1 = "big"` says
+/// "`k1`: expected a number or a list of numbers (one per joint), got a string \"big\"".
+pub mod keys {
+    use serde::{Deserialize, Deserializer};
+
+    /// `T` from `d`, its error prefixed with `` `key`: ``.
+    pub fn named<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D, key: &str) -> Result<T, D::Error> {
+        T::deserialize(d).map_err(|e| serde::de::Error::custom(format!("`{key}`: {e}")))
+    }
+
+    macro_rules! named_keys {
+        ($($k:ident),* $(,)?) => {
+            $(
+                #[doc = concat!("The gain `", stringify!($k), "`, named in its errors.")]
+                pub fn $k<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> Result<T, D::Error> {
+                    named(d, stringify!($k))
+                }
+            )*
+        };
+    }
+
+    named_keys!(
+        kp,
+        ki,
+        kd,
+        gravity_compensation,
+        integral_limit,
+        torque_limit,
+        theta,
+        beta,
+        r,
+        rho_s,
+        eta,
+        e_floor,
+        gamma,
+        rho,
+        k1,
+        k2,
+        k3,
+        k4,
+        xi,
+        gamma_a,
+        initial,
+        bounds,
+        lambda,
+    );
 }
 
 impl From<f64> for Diag {
@@ -66,7 +227,8 @@ pub fn check(field: &str, v: f64, bound: Bound) -> Result<f64, ConfigError> {
 }
 
 impl Diag {
-    /// The gain as an `N`-vector, every entry checked against `bound`.
+    /// The gain as an `N`-vector, every entry checked against `bound`. A bad entry of a list is
+    /// named by its joint, counted from 1.
     pub fn to_vector<const N: usize>(&self, field: &str, bound: Bound) -> Result<Vector<N>, ConfigError> {
         let v = match self {
             Diag::Scalar(s) => Vector::<N>::repeat(*s),
@@ -83,13 +245,12 @@ impl Diag {
         };
         for i in 0..N {
             if !bound.ok(v[i]) {
-                let f = match self {
-                    Diag::Scalar(_) => field.to_string(),
-                    Diag::PerJoint(_) => format!("{field}[{i}]"),
-                };
                 return Err(ConfigError::Invalid {
-                    field: f,
-                    value: format!("{}", v[i]),
+                    field: field.to_string(),
+                    value: match self {
+                        Diag::Scalar(_) => format!("{}", v[i]),
+                        Diag::PerJoint(_) => format!("{} at joint {}", v[i], i + 1),
+                    },
                     allowed: bound.describe(),
                 });
             }
@@ -143,10 +304,12 @@ pub struct Adaptation {
 }
 
 impl Adaptation {
-    /// Builds and validates from the configuration maps. Parameters without a rate keep their
-    /// nominal value; adapted ones start at `initial` (default 0, as in the paper).
+    /// Builds and validates from the configuration maps (`rate_key` names the rates' table in
+    /// errors: `xi` for adaptive TSM, `gamma_a` for Slotine-Li). Parameters without a rate keep
+    /// their nominal value; adapted ones start at `initial` (default 0, as in the paper).
     pub fn from_maps(
         prefix: &str,
+        rate_key: &str,
         rate: &ParamMap<f64>,
         initial: &ParamMap<f64>,
         bounds: &ParamMap<[f64; 2]>,
@@ -164,7 +327,11 @@ impl Adaptation {
         let mut any = false;
         for j in 0..4 {
             if let Some(v) = r[j] {
-                out.rate[j] = check(&format!("{prefix}.{}.{}", "xi", PARAM_NAMES[j]), v, Bound::NonNegative)?;
+                out.rate[j] = check(
+                    &format!("{prefix}.{rate_key}.{}", PARAM_NAMES[j]),
+                    v,
+                    Bound::NonNegative,
+                )?;
                 if v > 0.0 {
                     any = true;
                     out.initial[j] = 0.0;
@@ -201,7 +368,7 @@ impl Adaptation {
         }
         if !any {
             return Err(ConfigError::Invalid {
-                field: format!("{prefix}.xi"),
+                field: format!("{prefix}.{rate_key}"),
                 value: "no parameter with a positive rate".into(),
                 allowed: "at least one of m_p, I_p, I_a, m_a_r_Ga with a rate > 0".into(),
             });
@@ -226,9 +393,39 @@ impl Adaptation {
 }
 
 /// `sig(x)^a = |x|^a sign(x)`, element-wise (0 at 0, never NaN for finite x).
+///
+/// The exponent is classified once for the whole vector (see [`sig1`] for the fast paths), and
+/// the square roots of up to four joints are taken together (`wide::f64x4`, lane by lane the
+/// same correctly rounded operations as [`sig1`], so the same bits).
 #[inline(always)]
 pub fn sig<const N: usize>(x: &Vector<N>, a: f64) -> Vector<N> {
-    x.map(|v| sig1(v, a))
+    if N > 4 {
+        return x.map(|v| sig1(v, a));
+    }
+    let lanes = |p: fn(f64x4) -> f64x4| {
+        let mut arr = [0.0; 4];
+        arr[..N].copy_from_slice(x.as_slice());
+        let v = f64x4::new(arr);
+        let y = p(v.abs()).copysign(v);
+        // sig(±0) = +0, as sig1
+        let y = v.cmp_eq(f64x4::ZERO).blend(f64x4::ZERO, y).to_array();
+        Vector::<N>::from_fn(|i, _| y[i])
+    };
+    match Power::of(a) {
+        Power::ThreeQuarters => lanes(|m| {
+            let r = m.sqrt();
+            r * r.sqrt()
+        }),
+        Power::FiveQuarters => lanes(|m| m * m.sqrt().sqrt()),
+        Power::Half => lanes(f64x4::sqrt),
+        Power::Quarter => lanes(|m| m.sqrt().sqrt()),
+        Power::ThreeHalves => lanes(|m| m * m.sqrt()),
+        Power::SevenQuarters => lanes(|m| {
+            let r = m.sqrt();
+            m * r * r.sqrt()
+        }),
+        Power::Other => x.map(|v| signed(v, |m| m.powf(a))),
+    }
 }
 
 /// Scalar `sig(x)^a`.
@@ -238,28 +435,84 @@ pub fn sig<const N: usize>(x: &Vector<N>, a: f64) -> Vector<N> {
 /// within 2 ulp of `powf`.
 #[inline(always)]
 pub fn sig1(x: f64, a: f64) -> f64 {
+    match Power::of(a) {
+        Power::ThreeQuarters => signed(x, three_quarters),
+        Power::FiveQuarters => signed(x, five_quarters),
+        Power::Half => signed(x, f64::sqrt),
+        Power::Quarter => signed(x, quarter),
+        Power::ThreeHalves => signed(x, three_halves),
+        Power::SevenQuarters => signed(x, seven_quarters),
+        Power::Other => signed(x, |m| m.powf(a)),
+    }
+}
+
+/// The exponents with a square-root form.
+#[derive(Clone, Copy)]
+enum Power {
+    ThreeQuarters,
+    FiveQuarters,
+    Half,
+    Quarter,
+    ThreeHalves,
+    SevenQuarters,
+    Other,
+}
+
+impl Power {
+    #[inline(always)]
+    fn of(a: f64) -> Self {
+        if a == 0.75 {
+            Self::ThreeQuarters
+        } else if a == 1.25 {
+            Self::FiveQuarters
+        } else if a == 0.5 {
+            Self::Half
+        } else if a == 0.25 {
+            Self::Quarter
+        } else if a == 1.5 {
+            Self::ThreeHalves
+        } else if a == 1.75 {
+            Self::SevenQuarters
+        } else {
+            Self::Other
+        }
+    }
+}
+
+/// `p(|x|)` with the sign of `x`, and 0 at 0.
+#[inline(always)]
+fn signed(x: f64, p: impl Fn(f64) -> f64) -> f64 {
     if x == 0.0 {
         return 0.0;
     }
-    let m = x.abs();
-    let p = if a == 0.75 {
-        let r = m.sqrt();
-        r * r.sqrt()
-    } else if a == 1.25 {
-        m * m.sqrt().sqrt()
-    } else if a == 0.5 {
-        m.sqrt()
-    } else if a == 0.25 {
-        m.sqrt().sqrt()
-    } else if a == 1.5 {
-        m * m.sqrt()
-    } else if a == 1.75 {
-        let r = m.sqrt();
-        m * r * r.sqrt()
-    } else {
-        m.powf(a)
-    };
-    p.copysign(x)
+    p(x.abs()).copysign(x)
+}
+
+#[inline(always)]
+fn three_quarters(m: f64) -> f64 {
+    let r = m.sqrt();
+    r * r.sqrt()
+}
+
+#[inline(always)]
+fn five_quarters(m: f64) -> f64 {
+    m * m.sqrt().sqrt()
+}
+
+#[inline(always)]
+fn quarter(m: f64) -> f64 {
+    m.sqrt().sqrt()
+}
+
+#[inline(always)]
+fn three_halves(m: f64) -> f64 {
+    m * m.sqrt()
+}
+
+#[inline(always)]
+fn seven_quarters(m: f64) -> f64 {
+    let r = m.sqrt();
+    m * r * r.sqrt()
 }
 
 /// Element-wise sign with `sign(0) = 0`.
@@ -295,6 +548,23 @@ mod tests {
             }
         }
         assert_eq!(super::sig1(0.0, 0.75), 0.0);
+        // the vector form runs the same operations: the same bits, zeros included
+        for a in [0.25, 0.5, 0.75, 1.25, 1.5, 1.75, 0.6] {
+            let mut x = 1e-9f64;
+            while x < 1e3 {
+                let v = pkm_model::Vector::<4>::new(x, -x * 0.7, 0.0, -0.0);
+                let s = super::sig(&v, a);
+                for i in 0..4 {
+                    assert_eq!(s[i].to_bits(), super::sig1(v[i], a).to_bits(), "a={a} x={}", v[i]);
+                }
+                let v3 = pkm_model::Vector::<3>::new(x, -x, x * 3.0);
+                let s3 = super::sig(&v3, a);
+                for i in 0..3 {
+                    assert_eq!(s3[i].to_bits(), super::sig1(v3[i], a).to_bits());
+                }
+                x *= 1.9;
+            }
+        }
         assert!(super::sig1(f64::INFINITY, 0.75).is_infinite());
     }
 }

@@ -803,14 +803,13 @@ impl Scenario {
             if RobotDescription::builtin(name).is_none() {
                 let p = resolve_path(base, name);
                 let text = std::fs::read_to_string(&p).map_err(|e| unreadable("robot", &p, e))?;
-                let desc = RobotDescription::from_toml_str(&text, &p.display().to_string()).map_err(|e| {
-                    ScenarioError::Parse {
+                let desc =
+                    crate::robot_file::parse(&text, &p.display().to_string()).map_err(|e| ScenarioError::Parse {
                         file: p.display().to_string(),
                         line: None,
                         column: None,
                         message: one_line(&e.to_string()),
-                    }
-                })?;
+                    })?;
                 sc.robot = RobotSpec::Inline(Box::new(desc));
             }
         }

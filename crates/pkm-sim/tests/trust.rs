@@ -486,7 +486,7 @@ fn write(path: &Path, text: &str) {
 #[test]
 fn the_scenario_hash_covers_the_robot_file_and_the_trajectory_samples() {
     let dir = tempfile::tempdir().unwrap();
-    let robot_toml = RobotDescription::veloce().to_toml();
+    let robot_toml = pkm_sim::robot_file::to_toml(&RobotDescription::veloce());
     write(&dir.path().join("robot.toml"), &robot_toml);
     write(
         &dir.path().join("traj.csv"),
