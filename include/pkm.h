@@ -95,17 +95,16 @@ const char *pkm_status_name(int status);
 const char *pkm_last_error(void);
 
 /*
- Loads a robot: a built-in name (`"veloce"`, `"delta"`) or the path of a robot TOML file
- (`pkm robot show veloce` prints one to start from).
+ A built-in robot: `"veloce"` (the paper's 4-DOF robot) or `"delta"` (3-DOF).
 
  # Safety
  `name` must be null or a NUL-terminated string; `out` null or writable.
  */
-enum PkmStatus pkm_robot_load(const char *name, struct PkmRobot **out);
+enum PkmStatus pkm_robot_builtin(const char *name, struct PkmRobot **out);
 
 /*
  Creates a robot from the text of a robot TOML description (the format of
- `pkm robot show veloce`).
+ `pkm robot show veloce`, documented in `docs/model.md`; read a file into a string first).
 
  # Safety
  `toml` must be null or a NUL-terminated string; `out` null or writable.
@@ -117,7 +116,7 @@ enum PkmStatus pkm_robot_from_toml(const char *toml, struct PkmRobot **out);
  own copy of the model.
 
  # Safety
- `robot` must be null or a handle from `pkm_robot_load`/`pkm_robot_from_toml`, not yet freed.
+ `robot` must be null or a handle from `pkm_robot_builtin`/`pkm_robot_from_toml`, not yet freed.
  */
 void pkm_robot_free(struct PkmRobot *robot);
 

@@ -4,6 +4,7 @@
 //! its results could not all be written; 2 bad input (arguments, files, values, unreachable
 //! poses); 130 interrupted (Ctrl-C, SIGTERM), after writing what the runs recorded.
 
+mod identify_cmd;
 mod model_cmd;
 mod rt_cmd;
 
@@ -51,7 +52,7 @@ enum Cmd {
     },
     /// Run a scenario (a built-in name or a TOML file).
     Simulate {
-        /// Scenario: paper-s1, paper-s2, pick-and-place, or a file.
+        /// Scenario: a built-in (paper-s1, paper-s2, pick-and-place, excitation; `pkm scenario list`) or a file.
         scenario: String,
         /// Only these controllers (labels or law names), repeatable.
         #[arg(long = "controller")]
@@ -97,6 +98,9 @@ enum Cmd {
     /// The real-time control loop against a plant (in-process or UDP), with timing telemetry,
     /// a watchdog and a safety stop.
     Rt(rt_cmd::RtArgs),
+    /// Identify the robot's dynamic parameters Θ (and actuator friction) from a log of joint
+    /// positions and torques; writes a scenario snippet for TSM and a report.
+    Identify(identify_cmd::IdentifyArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -484,13 +488,14 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Robot {
             cmd: RobotCmd::Show { name },
         } => {
-            let r = pkm_model::AnyRobot::load(&name).map_err(|e| CliError::Input(e.to_string()))?;
-            print!("{}", r.description().to_toml());
+            let r = pkm_sim::robot_file::load(&name).map_err(|e| CliError::Input(e.to_string()))?;
+            print!("{}", pkm_sim::robot_file::to_toml(r.description()));
             Ok(())
         }
         Cmd::Model { cmd } => model_cmd::run(&cmd),
         Cmd::Plant { cmd } => rt_cmd::plant(&cmd),
         Cmd::Rt(args) => rt_cmd::rt(&args),
+        Cmd::Identify(args) => identify_cmd::run(&args),
     }
 }
 

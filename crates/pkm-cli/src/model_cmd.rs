@@ -1,5 +1,10 @@
 //! `pkm model`: the robot model on the command line.
 
+//!
+//! Every number printed is finite: a result that overflows or is NaN at the given inputs is an
+//! error (exit 2) naming the quantity, never a NaN in the output. The forward model answers in
+//! the robot's working mode only (see `Robot::fk_cold`) and says so.
+
 use clap::{Args, Subcommand};
 use pkm_model::{AnyRobot, Robot, Vector};
 use pkm_sim::model_report::{self, Configuration, PlantChoice};
@@ -89,6 +94,8 @@ fn input(e: impl std::fmt::Display) -> CliError {
     CliError::Input(e.to_string())
 }
 
+/// The answer of a subcommand: `pkm_sim::model_report` computes it (the Python package
+/// returns the same), this adds the robot's name.
 fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String, Value>, bool), CliError> {
     let mut out = Map::new();
     let (c, which) = match cmd {
@@ -105,7 +112,7 @@ fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String
                 .as_ref()
                 .ok_or_else(|| CliError::Input("ik needs --pose x,y,z[,alpha]".into()))?;
             let x = parse_vec::<N>("pose", p)?;
-            model_report::ik(robot, &x).map_err(input)?.json()
+            model_report::ik(robot, &x).map_err(input)?.json().map_err(input)?
         }
         1 => {
             let j = c
@@ -113,14 +120,15 @@ fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String
                 .as_ref()
                 .ok_or_else(|| CliError::Input("fk needs --joints q1,q2,...".into()))?;
             let q = parse_vec::<N>("joints", j)?;
-            model_report::fk(robot, &q).map_err(input)?.json()
+            model_report::fk(robot, &q).map_err(input)?.json().map_err(input)?
         }
         2 => model_report::jacobian(robot, &configuration::<N>(c)?)
             .map_err(input)?
-            .json(),
+            .json()
+            .map_err(input)?,
         _ => {
             let at = configuration::<N>(c)?;
-            // the configuration is checked before the other vectors, as before
+            // the configuration is checked before the other vectors
             at.solve(robot).map_err(input)?;
             let qd = match &c.velocities {
                 Some(s) => parse_vec::<N>("velocities", s)?,
@@ -147,6 +155,7 @@ fn run_n<const N: usize>(robot: &Robot<N>, cmd: &ModelCmd) -> Result<(Map<String
             model_report::dynamics(robot, &at, &qd, &qdd, torques.as_ref(), &plant)
                 .map_err(input)?
                 .json()
+                .map_err(input)?
         }
     };
     out.extend(report);
@@ -159,45 +168,66 @@ fn common(cmd: &ModelCmd) -> &Common {
     }
 }
 
-fn print_table(out: &Map<String, Value>) {
+/// A number for the table: nine decimals, or scientific notation when it is large; a JSON
+/// `null` (an infinite condition number at a singularity) prints as "inf".
+fn fmt_num(x: &Value) -> String {
+    match x.as_f64() {
+        Some(v) if v.abs() < 1e9 => format!("{v:.9}"),
+        Some(v) => format!("{v:.6e}"),
+        None => "inf".into(),
+    }
+}
+
+fn table(out: &Map<String, Value>) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
     for (k, v) in out {
         match v {
             Value::Array(rows) if rows.first().is_some_and(|r| r.is_array()) => {
-                println!("{k}:");
+                let _ = writeln!(t, "{k}:");
                 for r in rows {
                     let cells: Vec<String> = r
                         .as_array()
                         .into_iter()
                         .flatten()
-                        .map(|x| format!("{:>14.9}", x.as_f64().unwrap_or(f64::NAN)))
+                        .map(|x| format!("{:>14}", fmt_num(x)))
                         .collect();
-                    println!("  [{}]", cells.join(" "));
+                    let _ = writeln!(t, "  [{}]", cells.join(" "));
                 }
             }
             Value::Array(vals) => {
-                let cells: Vec<String> = vals
-                    .iter()
-                    .map(|x| format!("{:.9}", x.as_f64().unwrap_or(f64::NAN)))
-                    .collect();
-                println!("{k:<18} ({})", cells.join(", "));
+                let cells: Vec<String> = vals.iter().map(fmt_num).collect();
+                let _ = writeln!(t, "{k:<18} ({})", cells.join(", "));
             }
-            Value::String(s) => println!("{k:<18} {s}"),
-            other => println!("{k:<18} {other}"),
+            Value::String(s) => {
+                let _ = writeln!(t, "{k:<18} {s}");
+            }
+            other => {
+                let _ = writeln!(t, "{k:<18} {other}");
+            }
         }
     }
+    t
 }
 
 /// Runs a model subcommand.
 pub fn run(cmd: &ModelCmd) -> Result<(), CliError> {
-    let robot = AnyRobot::load(&common(cmd).robot).map_err(|e| CliError::Input(e.to_string()))?;
+    let robot = pkm_sim::robot_file::load(&common(cmd).robot).map_err(|e| CliError::Input(e.to_string()))?;
     let (out, as_json) = match &robot {
         AnyRobot::Three(r) => run_n(r, cmd)?,
         AnyRobot::Four(r) => run_n(r, cmd)?,
     };
-    if as_json {
-        println!("{}", Value::Object(out));
+    let text = if as_json {
+        format!("{}\n", Value::Object(out))
     } else {
-        print_table(&out);
+        table(&out)
+    };
+    // a closed pipe (`pkm model … | head`) is not an error of the model
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(CliError::Failed(format!("writing to stdout: {e}")))
+        }
+        _ => Ok(()),
     }
-    Ok(())
 }

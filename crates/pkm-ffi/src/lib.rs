@@ -10,7 +10,7 @@
 //!
 //! | C | Rust |
 //! |---|---|
-//! | `pkm_robot_load`, `pkm_robot_from_toml` | [`AnyRobot::load`], [`RobotDescription::from_toml_str`] + [`AnyRobot::from_description`] |
+//! | `pkm_robot_builtin`, `pkm_robot_from_toml` | [`AnyRobot::builtin`]; a [`RobotDescription`] from its TOML (as `pkm_sim::robot_file::parse` reads it) + [`AnyRobot::from_description`] |
 //! | `pkm_robot_ik`, `pkm_robot_fk`, `pkm_robot_inverse_models`, `pkm_robot_regressor` | [`Robot::ik`], [`Robot::fk`] / [`Robot::fk_cold`], [`Robot::inverse_models`], [`Robot::regressor`] |
 //! | `pkm_controller_new` | a `[controllers.*]` table of a scenario parsed as [`ControllerConfig`], then [`pkm_control::build`] |
 //! | `pkm_controller_step`, `_reset`, `_estimates` | [`Controller::step`], [`Controller::reset`], [`Controller::estimates`] |
@@ -38,7 +38,7 @@
 //! use std::ptr;
 //!
 //! let mut robot = ptr::null_mut();
-//! assert_eq!(unsafe { pkm_robot_load(c"veloce".as_ptr(), &mut robot) }, PkmStatus::Ok);
+//! assert_eq!(unsafe { pkm_robot_builtin(c"veloce".as_ptr(), &mut robot) }, PkmStatus::Ok);
 //! let mut ctrl = ptr::null_mut();
 //! let config = c"controller = \"adaptive-tsm\"";
 //! assert_eq!(unsafe { pkm_controller_new(robot, config.as_ptr(), 1e-4, &mut ctrl) }, PkmStatus::Ok);
@@ -307,18 +307,23 @@ pub extern "C" fn pkm_last_error() -> *const c_char {
     LAST_ERROR.with(|e| e.borrow().as_ptr())
 }
 
-/// Loads a robot: a built-in name (`"veloce"`, `"delta"`) or the path of a robot TOML file
-/// (`pkm robot show veloce` prints one to start from).
+/// A built-in robot: `"veloce"` (the paper's 4-DOF robot) or `"delta"` (3-DOF).
 ///
 /// # Safety
 /// `name` must be null or a NUL-terminated string; `out` null or writable.
 #[no_mangle]
-pub unsafe extern "C" fn pkm_robot_load(name: *const c_char, out: *mut *mut PkmRobot) -> PkmStatus {
+pub unsafe extern "C" fn pkm_robot_builtin(name: *const c_char, out: *mut *mut PkmRobot) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract.
         let name = unsafe { text(name, "name") }?;
         non_null(out, "out")?;
-        let inner = AnyRobot::load(name).map_err(model_failure)?;
+        let inner = AnyRobot::builtin(name).ok_or_else(|| {
+            model_failure(pkm_model::ModelError::Invalid {
+                field: "robot".into(),
+                value: name.to_string(),
+                allowed: RobotDescription::BUILTIN_NAMES.into(),
+            })
+        })?;
         // SAFETY: checked non-null above.
         unsafe { give(out, PkmRobot { inner }) };
         Ok(())
@@ -326,7 +331,7 @@ pub unsafe extern "C" fn pkm_robot_load(name: *const c_char, out: *mut *mut PkmR
 }
 
 /// Creates a robot from the text of a robot TOML description (the format of
-/// `pkm robot show veloce`).
+/// `pkm robot show veloce`, documented in `docs/model.md`; read a file into a string first).
 ///
 /// # Safety
 /// `toml` must be null or a NUL-terminated string; `out` null or writable.
@@ -336,7 +341,13 @@ pub unsafe extern "C" fn pkm_robot_from_toml(toml: *const c_char, out: *mut *mut
         // SAFETY: the caller's contract.
         let text = unsafe { text(toml, "toml") }?;
         non_null(out, "out")?;
-        let desc = RobotDescription::from_toml_str(text, "robot TOML").map_err(model_failure)?;
+        // the parse of `pkm_sim::robot_file::parse` (the C library does not link the simulator)
+        let desc: RobotDescription = toml::from_str(text).map_err(|e| {
+            model_failure(pkm_model::ModelError::Parse {
+                file: "robot TOML".into(),
+                message: e.to_string().trim_end().to_string(),
+            })
+        })?;
         let inner = AnyRobot::from_description(desc).map_err(|e| model_failure(e.in_file("robot TOML")))?;
         // SAFETY: checked non-null above.
         unsafe { give(out, PkmRobot { inner }) };
@@ -348,7 +359,7 @@ pub unsafe extern "C" fn pkm_robot_from_toml(toml: *const c_char, out: *mut *mut
 /// own copy of the model.
 ///
 /// # Safety
-/// `robot` must be null or a handle from `pkm_robot_load`/`pkm_robot_from_toml`, not yet freed.
+/// `robot` must be null or a handle from `pkm_robot_builtin`/`pkm_robot_from_toml`, not yet freed.
 #[no_mangle]
 pub unsafe extern "C" fn pkm_robot_free(robot: *mut PkmRobot) {
     if !robot.is_null() {

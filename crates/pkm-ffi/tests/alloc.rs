@@ -93,7 +93,10 @@ unsafe fn step(c: *mut PkmController, inp: &Inputs, with_yd: bool, tau: &mut [f6
 #[test]
 fn controller_step_through_the_c_abi_allocates_nothing() {
     let mut robot = ptr::null_mut();
-    assert_eq!(unsafe { pkm_robot_load(c"veloce".as_ptr(), &mut robot) }, PkmStatus::Ok);
+    assert_eq!(
+        unsafe { pkm_robot_builtin(c"veloce".as_ptr(), &mut robot) },
+        PkmStatus::Ok
+    );
     let samples: Vec<Inputs> = (0..100).map(|k| inputs(robot, k)).collect();
     for law in LAW_NAMES {
         for with_yd in [false, true] {
@@ -125,7 +128,10 @@ fn controller_step_through_the_c_abi_allocates_nothing() {
 #[test]
 fn a_failing_step_reports_without_touching_the_torque() {
     let mut robot = ptr::null_mut();
-    assert_eq!(unsafe { pkm_robot_load(c"veloce".as_ptr(), &mut robot) }, PkmStatus::Ok);
+    assert_eq!(
+        unsafe { pkm_robot_builtin(c"veloce".as_ptr(), &mut robot) },
+        PkmStatus::Ok
+    );
     let mut c = ptr::null_mut();
     let config = c"controller = \"tsm\"";
     assert_eq!(

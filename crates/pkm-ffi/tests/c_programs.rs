@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use pkm_control::{Controller, JointState, Reference};
-use pkm_model::{AnyRobot, Robot, RobotDescription, Vector, NPARAM};
+use pkm_model::{Robot, RobotDescription, Vector, NPARAM};
 use pkm_traj::trajectory::{Trajectory, T2};
 
 const CONFIG: &str = "controller = \"adaptive-tsm\"\nk1 = 1000.0\nxi = { m_p = 1.5, I_a = 0.015 }";
@@ -222,8 +222,12 @@ fn c99_program_with_the_static_library_matches_rust_to_the_last_bit() {
     check_bitwise(&out, &want, "C99, static");
 
     // the error messages are the Rust errors, in the same words
-    let unknown = AnyRobot::load("nonesuch").unwrap_err().to_string();
-    assert_eq!(message(&out, "unknown robot"), unknown);
+    let unknown = pkm_model::ModelError::Invalid {
+        field: "robot".into(),
+        value: "nonesuch".into(),
+        allowed: RobotDescription::BUILTIN_NAMES.into(),
+    };
+    assert_eq!(message(&out, "unknown robot"), unknown.to_string());
     let gain = pkm_ffi::parse_controller_config("controller = \"adaptive-tsm\"\nk1 = -1.0").unwrap();
     let gain_err = pkm_control::build(&gain, &robot, TS).err().unwrap().to_string();
     assert_eq!(message(&out, "negative gain"), gain_err);

@@ -1,10 +1,16 @@
-//! Small dense linear algebra on fixed-size matrices, generic over the size.
+//! Small dense linear algebra on fixed-size matrices, generic over the size `N`.
 //!
-//! nalgebra's decompositions need trait bounds (`DimMin`, `DimSub`) that do not hold for a
-//! generic `Const<N>`; these few routines work for any `N` without bounds, never allocate,
-//! and are what the hot paths use: an LU factorization with partial pivoting (for `J_x`),
-//! a Cholesky solve (for mass matrices) and a cyclic Jacobi eigen-solver for symmetric
-//! matrices (for singular values and condition numbers).
+//! The mass matrices are solved with `nalgebra::Cholesky`, which works for a generic
+//! `Const<N>` and never allocates. Two routines stay here, each for a reason:
+//!
+//! * [`Lu`]: nalgebra's `LU` needs the bound `Const<N>: DimMin<Const<N>>`, which a generic
+//!   `const N: usize` does not satisfy, so every function generic over the number of legs would
+//!   have to carry it. This LU with partial pivoting (for `J_x`) needs no bound, stores its
+//!   factors row-major in plain arrays and multiplies by the pivots' reciprocals, which makes a
+//!   4×4 factorization, its determinant and its inverse cost tens of nanoseconds.
+//! * [`symmetric_eigenvalues`] (cyclic Jacobi): nalgebra's `SymmetricEigen` and `SVD` need
+//!   `DimSub<U1>` (and `DimMin`) bounds that a generic `Const<N>` does not satisfy either. The
+//!   singular values and condition numbers of the singularity measures come from it.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -191,62 +197,79 @@ impl<const N: usize> Lu<N> {
     }
 }
 
-/// Cholesky factor `A = L Lᵀ` of a symmetric positive definite matrix.
+/// `A = L D Lᵀ` of a symmetric positive definite matrix, `L` unit lower triangular, with the
+/// pivots' reciprocals kept: a solve is multiplications and additions only.
+///
+/// Why not `nalgebra::Cholesky` (which the joint-space routes use): the simulator's RK4 stages
+/// wait for each other's `Ẍ`, so what a stage's 4×4 solve costs is its latency, and
+/// `nalgebra::Cholesky` has a square root and a division on the critical path of every column
+/// and a division in every step of both substitutions (twelve divisions and four square roots
+/// for 4×4). This factorization has four divisions and no square root.
 #[derive(Clone, Copy, Debug)]
-pub struct Cholesky<const N: usize> {
-    l: SMatrix<f64, N, N>,
-    inv_diag: SVector<f64, N>,
+pub struct Ldlt<const N: usize> {
+    l: [[f64; N]; N],
+    inv_d: [f64; N],
 }
 
-impl<const N: usize> Cholesky<N> {
-    /// Factorizes `a` (only its lower triangle is read); `None` when `a` is not (numerically)
-    /// positive definite.
-    #[inline]
+impl<const N: usize> Ldlt<N> {
+    /// Factorizes `a` (only its lower triangle is read); `None` when a pivot is not positive
+    /// and finite (`a` not numerically positive definite).
+    #[inline(always)]
     pub fn new(a: &SMatrix<f64, N, N>) -> Option<Self> {
-        let mut l = SMatrix::<f64, N, N>::zeros();
-        let mut inv_diag = SVector::<f64, N>::zeros();
+        let mut l = [[0.0; N]; N];
+        let mut inv_d = [0.0; N];
+        let mut d = [0.0; N];
         for j in 0..N {
-            let mut d = a[(j, j)];
+            // l[j][k] holds L_jk d_k for k < j until row j is finished
+            let mut djj = a[(j, j)];
             for k in 0..j {
-                d -= l[(j, k)] * l[(j, k)];
+                djj -= l[j][k] * l[j][k] * inv_d[k];
             }
-            if !(d > 0.0) || !d.is_finite() {
+            if !(djj > 0.0 && djj < f64::INFINITY) {
                 return None;
             }
-            let djj = d.sqrt();
-            l[(j, j)] = djj;
-            let inv = 1.0 / djj;
-            inv_diag[j] = inv;
+            d[j] = djj;
+            inv_d[j] = 1.0 / djj;
             for i in (j + 1)..N {
                 let mut s = a[(i, j)];
                 for k in 0..j {
-                    s -= l[(i, k)] * l[(j, k)];
+                    s -= l[i][k] * l[j][k] * inv_d[k];
                 }
-                l[(i, j)] = s * inv;
+                l[i][j] = s;
             }
         }
-        Some(Self { l, inv_diag })
+        // scale the columns: L_ij = (L_ij d_j) / d_j
+        for j in 0..N {
+            for i in (j + 1)..N {
+                l[i][j] *= inv_d[j];
+            }
+        }
+        let _ = d;
+        Some(Self { l, inv_d })
     }
 
     /// Solves `A x = b`.
-    #[inline]
+    #[inline(always)]
     pub fn solve(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
-        let mut y = *b;
+        let mut x = [0.0; N];
         for i in 0..N {
-            let mut s = y[i];
+            let mut s = b[i];
             for k in 0..i {
-                s -= self.l[(i, k)] * y[k];
+                s -= self.l[i][k] * x[k];
             }
-            y[i] = s * self.inv_diag[i];
+            x[i] = s;
+        }
+        for i in 0..N {
+            x[i] *= self.inv_d[i];
         }
         for i in (0..N).rev() {
-            let mut s = y[i];
+            let mut s = x[i];
             for k in (i + 1)..N {
-                s -= self.l[(k, i)] * y[k];
+                s -= self.l[k][i] * x[k];
             }
-            y[i] = s * self.inv_diag[i];
+            x[i] = s;
         }
-        y
+        SVector::<f64, N>::from(x)
     }
 }
 
@@ -366,15 +389,20 @@ mod tests {
     }
 
     #[test]
-    fn cholesky_solves_spd_and_rejects_indefinite() {
+    fn ldlt_solves_spd_like_nalgebra_cholesky_and_rejects_indefinite() {
         let a = sample();
         let spd = a.transpose() * a + Matrix4::identity();
         let b = Vector4::new(1.0, 2.0, 3.0, 4.0);
-        let x = Cholesky::new(&spd).expect("spd").solve(&b);
-        assert!((spd * x - b).norm() < 1e-11);
+        let x = Ldlt::new(&spd).expect("spd").solve(&b);
+        assert!((spd * x - b).norm() < 1e-12 * b.norm());
+        let x_ref = nalgebra::Cholesky::new(spd).unwrap().solve(&b);
+        assert!((x - x_ref).norm() < 1e-13 * x_ref.norm());
         let mut ind = spd;
         ind[(2, 2)] = -1.0;
-        assert!(Cholesky::new(&ind).is_none());
+        assert!(Ldlt::new(&ind).is_none());
+        let mut nan = spd;
+        nan[(1, 1)] = f64::NAN;
+        assert!(Ldlt::new(&nan).is_none());
     }
 
     #[test]

@@ -991,11 +991,51 @@ proptest! {
         assert_vec_close(&qdd1, &qdd, 1e-10, 1e-6, "pose_dynamics q̈");
         assert_vec_close(&qd1, &qd, 1e-12, 1e-12, "pose_dynamics q̇");
         let (a2, qd2) = p.pose_acceleration_lanes(&x, &xd, &tau, &dist).unwrap();
-        assert_vec_close(&a2, &want, 1e-10, 1e-6, "pose_acceleration Ẍ");
-        assert_vec_close(&qd2, &qd, 1e-12, 1e-12, "pose_acceleration q̇");
-        let (a3, qd3) = p.pose_acceleration_lanes(&x, &xd, &tau, &dist).unwrap();
-        assert_vec_close(&a3, &want, 1e-10, 1e-6, "pose_acceleration_lanes Ẍ");
-        assert_vec_close(&qd3, &qd, 1e-12, 1e-12, "pose_acceleration_lanes q̇");
+        assert_vec_close(&a2, &want, 1e-10, 1e-6, "pose_acceleration_lanes Ẍ");
+        assert_vec_close(&qd2, &qd, 1e-12, 1e-12, "pose_acceleration_lanes q̇");
+        // the same through a geometry computed once (what the simulator reuses across stages)
+        let geo = r.pose_geometry(&x).unwrap();
+        let (a3, qd3) = p.pose_acceleration_at(&geo, &xd, &tau, &dist).unwrap();
+        assert_eq!((a3, qd3), (a2, qd2));
+    }
+
+    #[test]
+    fn delta_pose_space_plant_dynamics_match_the_joint_space_ones(
+        u in unit::<3>(),
+        xd in sym::<3>(1.0),
+        tau in sym::<3>(2.0),
+    ) {
+        let r = delta();
+        let p = Plant::new(r, &PlantConfig::default()).unwrap();
+        let x = in_box(r, u);
+        let q = r.ik(&x).unwrap();
+        let kin = r.kinematics(&q, &x);
+        let qd = r.joint_velocity(&kin, &xd);
+        let (qdd, _) = p.forward_dynamics(&q, &qd, &x, &tau, &Vector::<3>::zeros()).unwrap();
+        let want = r.pose_acceleration(&kin, &qd, &qdd);
+        let (a, qd2) = p.pose_acceleration_lanes(&x, &xd, &tau, &Vector::<3>::zeros()).unwrap();
+        assert_vec_close(&a, &want, 1e-10, 1e-6, "Delta pose_acceleration_lanes Ẍ");
+        assert_vec_close(&qd2, &qd, 1e-12, 1e-12, "Delta pose_acceleration_lanes q̇");
+    }
+
+    /// The lane form of the legs' geometry (all legs at once, one SIMD lane per leg) runs the
+    /// same leg primitives as the joint-space routines: bit for bit the same numbers.
+    #[test]
+    fn the_lane_geometry_is_the_joint_space_geometry_bit_for_bit(u in unit::<4>(), v in unit::<3>()) {
+        fn check<const N: usize>(r: &Robot<N>, x: &Vector<N>) {
+            let geo = r.pose_geometry(x).unwrap();
+            let kin = r.kinematics_at_pose(x, true).unwrap();
+            assert_eq!(geo.cos_q(), kin.cos_q);
+            assert_eq!(geo.jq(), kin.jq.map(|v| 1.0 / (1.0 / v)));
+            let q = r.ik(x).unwrap();
+            let qa = geo.joint_angles();
+            for i in 0..N {
+                // the vectorized atan2 is within 2 ulp of libm's
+                assert!((qa[i] - q[i]).abs() <= 4.5e-16 * (1.0 + q[i].abs()), "{} vs {}", qa[i], q[i]);
+            }
+        }
+        check(veloce(), &in_box(veloce(), u));
+        check(delta(), &in_box(delta(), v));
     }
 }
 
@@ -1154,31 +1194,6 @@ fn expect_invalid<T: std::fmt::Debug>(r: Result<T, ModelError>, want_field: &str
 }
 
 #[test]
-fn toml_round_trip_of_the_builtins() {
-    let v = RobotDescription::veloce();
-    let back = RobotDescription::from_toml_str(&v.to_toml(), "veloce.toml").unwrap();
-    assert_eq!(back, v);
-    let (a, b) = (Robot::<4>::new(v).unwrap(), Robot::<4>::new(back).unwrap());
-    for x in [
-        a.home,
-        Vector::<4>::new(0.05, -0.08, -0.55, 0.7),
-        a.workspace_min,
-        a.workspace_max,
-    ] {
-        assert_eq!(a.ik(&x).unwrap(), b.ik(&x).unwrap());
-    }
-    assert_eq!(a.theta_nominal, b.theta_nominal);
-
-    let d = RobotDescription::delta();
-    let back = RobotDescription::from_toml_str(&d.to_toml(), "delta.toml").unwrap();
-    assert_eq!(back, d);
-    let (a, b) = (Robot::<3>::new(d).unwrap(), Robot::<3>::new(back).unwrap());
-    for x in [a.home, a.workspace_min, a.workspace_max] {
-        assert_eq!(a.ik(&x).unwrap(), b.ik(&x).unwrap());
-    }
-}
-
-#[test]
 fn invalid_descriptions_name_the_field() {
     let mut d = RobotDescription::veloce();
     d.forearm = -0.53;
@@ -1215,17 +1230,25 @@ fn invalid_descriptions_name_the_field() {
 
     let mut d = RobotDescription::veloce();
     d.legs[2].pivot[1] = f64::INFINITY;
-    expect_invalid(Robot::<4>::new(d), "leg[2].pivot[1]");
+    let msg = expect_invalid(Robot::<4>::new(d), "leg.pivot");
+    // legs are numbered from 1 in messages, coordinates by name
+    assert!(msg.contains("inf in y of leg 3"), "{msg}");
 
     let mut d = RobotDescription::delta();
     d.legs[1].part = pkm_model::PlatePart::B;
-    expect_invalid(Robot::<3>::new(d), "leg[1].part");
+    let msg = expect_invalid(Robot::<3>::new(d), "leg.part");
+    assert!(msg.contains("leg 2"), "{msg}");
+
+    let mut d = RobotDescription::veloce();
+    d.legs[3].azimuth_deg = f64::NAN;
+    let msg = expect_invalid(Robot::<4>::new(d), "leg.azimuth_deg");
+    assert!(msg.contains("leg 4"), "{msg}");
 
     let mut d = RobotDescription::veloce();
     for leg in &mut d.legs {
         leg.part = pkm_model::PlatePart::A;
     }
-    expect_invalid(Robot::<4>::new(d), "leg[*].part");
+    expect_invalid(Robot::<4>::new(d), "leg.part");
 
     let mut d = RobotDescription::veloce();
     d.home = vec![0.0, 0.0, -0.55];
@@ -1233,7 +1256,13 @@ fn invalid_descriptions_name_the_field() {
 
     let mut d = RobotDescription::veloce();
     d.workspace_min[2] = -0.4;
-    expect_invalid(Robot::<4>::new(d), "workspace_min[2]");
+    let msg = expect_invalid(Robot::<4>::new(d), "workspace_min");
+    assert!(msg.contains("in z"), "{msg}");
+
+    let mut d = RobotDescription::veloce();
+    d.home[3] = f64::NAN;
+    let msg = expect_invalid(Robot::<4>::new(d), "home");
+    assert!(msg.contains("NaN in alpha"), "{msg}");
 
     // a box that cannot be reached is an assembly error
     let mut d = RobotDescription::veloce();
@@ -1242,89 +1271,4 @@ fn invalid_descriptions_name_the_field() {
         Err(ModelError::Assembly { message }) => assert!(message.contains("corner"), "{message}"),
         other => panic!("unexpected {other:?}"),
     }
-}
-
-#[test]
-fn unknown_toml_key_is_a_parse_error_with_its_line() {
-    let mut text = RobotDescription::veloce().to_toml();
-    let line = text.lines().count() + 1;
-    text.push_str("unknown_key = 1\n");
-    match RobotDescription::from_toml_str(&text, "custom.toml") {
-        Err(ModelError::Parse { file, message }) => {
-            assert_eq!(file, "custom.toml");
-            assert!(message.contains(&format!("line {line}")), "{message}");
-            assert!(message.contains("unknown_key"), "{message}");
-        }
-        other => panic!("unexpected {other:?}"),
-    }
-    // a misspelt field inside a table
-    let text = RobotDescription::veloce()
-        .to_toml()
-        .replace("forearm_mass", "forearm_mas");
-    match RobotDescription::from_toml_str(&text, "custom.toml") {
-        Err(ModelError::Parse { message, .. }) => {
-            assert!(message.contains("forearm_mas"), "{message}");
-            assert!(message.contains("line"), "{message}");
-        }
-        other => panic!("unexpected {other:?}"),
-    }
-}
-
-#[test]
-fn any_robot_loads_builtins_and_files() {
-    assert!(matches!(AnyRobot::load("veloce"), Ok(AnyRobot::Four(_))));
-    assert!(matches!(AnyRobot::load("delta"), Ok(AnyRobot::Three(_))));
-    assert_eq!(
-        AnyRobot::load("delta").unwrap().description(),
-        &RobotDescription::delta()
-    );
-    expect_invalid(AnyRobot::load("/nonexistent/dir/robot.toml"), "robot");
-
-    let dir = std::env::temp_dir().join(format!("pkm-model-props-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    // a valid file: a Veloce with longer forearms
-    let mut d = RobotDescription::veloce();
-    d.name = "long".into();
-    d.forearm = 0.6;
-    d.home[2] = -0.6;
-    d.workspace_min[2] = -0.65;
-    d.workspace_max[2] = -0.55;
-    let good = dir.join("long.toml");
-    std::fs::write(&good, d.to_toml()).unwrap();
-    match AnyRobot::load(good.to_str().unwrap()) {
-        Ok(AnyRobot::Four(r)) => assert_eq!(r.description, d),
-        other => panic!("unexpected {other:?}"),
-    }
-    // an invalid value in a file: the error names the file and the field
-    let mut bad = d.clone();
-    bad.forearm = -1.0;
-    let bad_path = dir.join("bad.toml");
-    std::fs::write(&bad_path, bad.to_toml()).unwrap();
-    match AnyRobot::load(bad_path.to_str().unwrap()) {
-        Err(ModelError::InFile { file, source }) => {
-            assert!(file.ends_with("bad.toml"));
-            assert!(matches!(*source, ModelError::Invalid { ref field, .. } if field == "forearm"));
-        }
-        other => panic!("unexpected {other:?}"),
-    }
-    // a file that is not a robot description
-    let junk = dir.join("junk.toml");
-    std::fs::write(&junk, "name = \"x\"\nrear_arm = \"long\"\n").unwrap();
-    match AnyRobot::load(junk.to_str().unwrap()) {
-        Err(ModelError::Parse { file, message }) => {
-            assert!(file.ends_with("junk.toml"));
-            assert!(message.contains("line 2"), "{message}");
-        }
-        other => panic!("unexpected {other:?}"),
-    }
-    std::fs::remove_dir_all(&dir).unwrap();
-}
-
-/// Prints the TOML of the built-ins (pasted into `docs/model.md`):
-/// `cargo test -p pkm-model --test properties print_builtin_toml -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn print_builtin_toml() {
-    println!("{}", RobotDescription::veloce().to_toml());
-    println!("{}", RobotDescription::delta().to_toml());
 }

@@ -59,7 +59,10 @@ pub fn float_array(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResu
         .map_err(|e| input_err(format!("{what}: not an array of numbers ({e})")))?;
     let arr: PyReadonlyArrayDyn<'_, f64> = arr.extract()?;
     let shape = arr.shape().to_vec();
-    let data = arr.as_slice().map(|s| s.to_vec()).unwrap_or_else(|_| arr.as_array().iter().copied().collect());
+    let data = arr
+        .as_slice()
+        .map(|s| s.to_vec())
+        .unwrap_or_else(|_| arr.as_array().iter().copied().collect());
     Ok((data, shape))
 }
 
@@ -90,7 +93,9 @@ pub fn batch(py: Python<'_>, obj: &Bound<'_, PyAny>, width: usize, what: &str) -
 pub fn vector(py: Python<'_>, obj: &Bound<'_, PyAny>, width: usize, what: &str) -> PyResult<Vec<f64>> {
     let b = batch(py, obj, width, what)?;
     if !b.single {
-        return Err(input_err(format!("{what}: one vector of {width} values expected, got a batch")));
+        return Err(input_err(format!(
+            "{what}: one vector of {width} values expected, got a batch"
+        )));
     }
     Ok(b.data)
 }

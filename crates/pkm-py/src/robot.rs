@@ -5,6 +5,7 @@ use std::path::Path;
 use numpy::PyArrayDyn;
 use pkm_model::{AnyRobot, KinematicsError, ModelError, Robot, RobotDescription, Vector, NPARAM};
 use pkm_sim::model_report::{self, Configuration, PlantChoice};
+use pkm_sim::robot_file;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use serde_json::{Map, Value};
@@ -73,7 +74,12 @@ impl PyRobot {
     /// The reports of each row as a dict: one row gives numpy arrays and numbers, a batch stacks
     /// every key along a first axis of length m (a JSON null, a non-finite condition number,
     /// is NaN in a batch).
-    fn reports<'py>(&self, py: Python<'py>, rows: Vec<Map<String, Value>>, single: bool) -> PyResult<Bound<'py, PyDict>> {
+    fn reports<'py>(
+        &self,
+        py: Python<'py>,
+        rows: Vec<Map<String, Value>>,
+        single: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let np = py.import("numpy")?;
         let out = PyDict::new(py);
         out.set_item("robot", self.inner.description().name.as_str())?;
@@ -127,7 +133,11 @@ fn ik_rows<const N: usize>(r: &Robot<N>, data: &[f64]) -> Result<Vec<f64>, (usiz
     Ok(out)
 }
 
-fn fk_rows<const N: usize>(r: &Robot<N>, data: &[f64], guess: Option<&[f64]>) -> Result<Vec<f64>, (usize, KinematicsError)> {
+fn fk_rows<const N: usize>(
+    r: &Robot<N>,
+    data: &[f64],
+    guess: Option<&[f64]>,
+) -> Result<Vec<f64>, (usize, KinematicsError)> {
     let mut out = Vec::with_capacity(data.len());
     for (i, q) in data.chunks_exact(N).enumerate() {
         let q = Vector::<N>::from_column_slice(q);
@@ -163,9 +173,9 @@ impl PyRobot {
     #[staticmethod]
     fn from_toml(path_or_text: &str) -> PyResult<Self> {
         let inner = if !looks_like_toml(path_or_text) || Path::new(path_or_text).is_file() {
-            AnyRobot::load(path_or_text).map_err(model_err)?
+            robot_file::load(path_or_text).map_err(model_err)?
         } else {
-            let desc = RobotDescription::from_toml_str(path_or_text, "<string>").map_err(model_err)?;
+            let desc = robot_file::parse(path_or_text, "<string>").map_err(model_err)?;
             AnyRobot::from_description(desc).map_err(|e| model_err(e.in_file("<string>")))?
         };
         Ok(Self { inner })
@@ -173,7 +183,7 @@ impl PyRobot {
 
     /// The description as TOML (what ``pkm robot show`` prints; :meth:`from_toml` reads it).
     fn to_toml(&self) -> String {
-        self.inner.description().to_toml()
+        robot_file::to_toml(self.inner.description())
     }
 
     /// The robot's name.
@@ -206,7 +216,8 @@ impl PyRobot {
     /// The working box as ``(lower, upper)`` corners (m, rad).
     #[getter]
     fn workspace<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
-        let (lo, hi) = with_robot!(&self.inner, r => (r.workspace_min.as_slice().to_vec(), r.workspace_max.as_slice().to_vec()));
+        let (lo, hi) =
+            with_robot!(&self.inner, r => (r.workspace_min.as_slice().to_vec(), r.workspace_max.as_slice().to_vec()));
         Ok((array(py, lo, &[self.dof_n()])?, array(py, hi, &[self.dof_n()])?))
     }
 
@@ -254,8 +265,11 @@ impl PyRobot {
         let what = if is_pose { "pose" } else { "joints" };
         let mut rows = Vec::with_capacity(b.rows);
         for i in 0..b.rows {
-            let m = with_robot!(&self.inner, r => model_report::jacobian(r, &at(&b, i, is_pose)).map(|x| x.json()));
-            rows.push(m.map_err(|e| row_err(b.single, what, i, e))?);
+            let m = with_robot!(&self.inner, r => {
+                let rep = model_report::jacobian(r, &at(&b, i, is_pose)).map_err(|e| row_err(b.single, what, i, e))?;
+                rep.json().map_err(|e| row_err(b.single, what, i, e))?
+            });
+            rows.push(m);
         }
         self.reports(py, rows, b.single)
     }
@@ -303,7 +317,11 @@ impl PyRobot {
         let qdd = opt(accelerations, "accelerations")?;
         let tau = torques.map(|t| opt(Some(t), "torques")).transpose()?;
         let single = b.single && qd.single && qdd.single && tau.as_ref().is_none_or(|t| t.single);
-        let rows_n = b.rows.max(qd.rows).max(qdd.rows).max(tau.as_ref().map_or(1, |t| t.rows));
+        let rows_n = b
+            .rows
+            .max(qd.rows)
+            .max(qdd.rows)
+            .max(tau.as_ref().map_or(1, |t| t.rows));
         let choice = PlantChoice { friction, payload };
         let mut rows = Vec::with_capacity(rows_n);
         with_robot!(&self.inner, r => {
@@ -312,9 +330,8 @@ impl PyRobot {
                 let (q, x) = at(&b, i, is_pose).solve(r).map_err(|e| row_err(single, what, i, e))?;
                 let v = |bb: &Batch| Vector::from_column_slice(bb.row(i, r.dof()));
                 let t = tau.as_ref().map(v);
-                let rep = model_report::dynamics_with(r, &plant, &q, &x, &v(&qd), &v(&qdd), t.as_ref())
-                    .map_err(|e| row_err(single, what, i, e))?;
-                rows.push(rep.json());
+                let rep = model_report::dynamics_with(r, &plant, &q, &x, &v(&qd), &v(&qdd), t.as_ref());
+                rows.push(rep.json().map_err(|e| row_err(single, what, i, e))?);
             }
         });
         self.reports(py, rows, single)
@@ -340,8 +357,14 @@ impl PyRobot {
             rows: 1,
             single: true,
         };
-        let qd = velocities.map(|v| batch(py, v, n, "velocities")).transpose()?.unwrap_or_else(zero);
-        let qdd = accelerations.map(|v| batch(py, v, n, "accelerations")).transpose()?.unwrap_or_else(zero);
+        let qd = velocities
+            .map(|v| batch(py, v, n, "velocities"))
+            .transpose()?
+            .unwrap_or_else(zero);
+        let qdd = accelerations
+            .map(|v| batch(py, v, n, "accelerations"))
+            .transpose()?
+            .unwrap_or_else(zero);
         for (bb, name) in [(&qd, "velocities"), (&qdd, "accelerations")] {
             if bb.rows != 1 && bb.rows != b.rows {
                 return Err(input_err(format!(
@@ -366,7 +389,11 @@ impl PyRobot {
                 }
             }
         });
-        let shape = if single { vec![n, NPARAM] } else { vec![rows_n, n, NPARAM] };
+        let shape = if single {
+            vec![n, NPARAM]
+        } else {
+            vec![rows_n, n, NPARAM]
+        };
         array(py, out, &shape)
     }
 

@@ -68,7 +68,8 @@ impl PyScenario {
             });
         }
         let (sc, base) = scenario::load(spec).map_err(scenario_err)?;
-        let text = std::fs::read_to_string(spec).map_err(|e| input_err(format!("{spec}: {}", scenario::io_words(&e))))?;
+        let text =
+            std::fs::read_to_string(spec).map_err(|e| input_err(format!("{spec}: {}", scenario::io_words(&e))))?;
         Ok(State {
             text,
             origin: spec.to_string(),
@@ -122,7 +123,10 @@ impl PyScenario {
     #[staticmethod]
     fn builtin(name: &str) -> PyResult<Self> {
         let text = scenario::builtin_text(name).ok_or_else(|| {
-            scenario_err(scenario::ScenarioError::NotFound(name.into(), scenario::builtin_names()))
+            scenario_err(scenario::ScenarioError::NotFound(
+                name.into(),
+                scenario::builtin_names(),
+            ))
         })?;
         let origin = format!("builtin:{name}");
         let sc = scenario::load_str(text, &origin).map_err(scenario_err)?;
@@ -178,7 +182,8 @@ impl PyScenario {
     fn get<'py>(&self, py: Python<'py>, key: &str) -> PyResult<Bound<'py, PyAny>> {
         let st = self.state();
         let json = serde_json::to_value(&st.scenario).map_err(|e| input_err(e.to_string()))?;
-        let keys = toml_edit::Key::parse(key).map_err(|e| input_err(format!("`{key}`: not a dotted key path ({e})")))?;
+        let keys =
+            toml_edit::Key::parse(key).map_err(|e| input_err(format!("`{key}`: not a dotted key path ({e})")))?;
         let mut v = &json;
         for k in &keys {
             v = v.get(k.get()).ok_or_else(|| {

@@ -414,7 +414,12 @@ pub fn simulate(
         while g.is_none() {
             match timeout {
                 Some(t) if t0.elapsed() >= t => break,
-                Some(t) => g = cv.wait_timeout(g, t - t0.elapsed()).unwrap_or_else(|p| p.into_inner()).0,
+                Some(t) => {
+                    g = cv
+                        .wait_timeout(g, t - t0.elapsed())
+                        .unwrap_or_else(|p| p.into_inner())
+                        .0
+                }
                 None => g = cv.wait(g).unwrap_or_else(|p| p.into_inner()),
             }
         }

@@ -2,19 +2,64 @@
 //! and what the Python package's `Robot.ik`, `fk`, `jacobian` and `dynamics` return, computed
 //! in one place. Each report keeps the fixed-size values; [`IkReport::json`] and its siblings
 //! give the JSON object with the command line's keys.
+//!
+//! Every number in a JSON object is finite: a result that overflows or is NaN at the given
+//! inputs is a [`NonFinite`] error naming the quantity, never a NaN in the output (a condition
+//! number, and `J` at a parallel singularity, are `null` there: that is the answer).
 
 use nalgebra::SMatrix;
 use pkm_model::{Friction, KinematicsError, Matrix, ModelError, Payload, Plant, PlantConfig, Robot, Theta, Vector};
 use serde_json::{json, Map, Value};
 
-fn vj<const N: usize>(v: &Vector<N>) -> Value {
-    json!(v.iter().copied().collect::<Vec<f64>>())
+/// A quantity of a report is NaN or infinite at the given inputs.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the model's `{key}` is not finite (NaN or infinite) at these inputs: they are beyond what the model can evaluate in double precision"
+)]
+pub struct NonFinite {
+    /// The JSON key of the quantity.
+    pub key: &'static str,
 }
 
-fn mj<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> Value {
-    json!((0..R)
-        .map(|r| (0..C).map(|c| m[(r, c)]).collect::<Vec<f64>>())
-        .collect::<Vec<_>>())
+/// The output object; every vector, matrix and number put into it is checked to be finite.
+struct Out(Map<String, Value>);
+
+impl Out {
+    fn finite(key: &'static str, vals: &[f64]) -> Result<(), NonFinite> {
+        if vals.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(NonFinite { key })
+        }
+    }
+
+    fn vec<const N: usize>(&mut self, key: &'static str, v: &Vector<N>) -> Result<(), NonFinite> {
+        Self::finite(key, v.as_slice())?;
+        self.0
+            .insert(key.into(), json!(v.iter().copied().collect::<Vec<f64>>()));
+        Ok(())
+    }
+
+    fn mat<const R: usize, const C: usize>(
+        &mut self,
+        key: &'static str,
+        m: &SMatrix<f64, R, C>,
+    ) -> Result<(), NonFinite> {
+        Self::finite(key, m.as_slice())?;
+        let rows: Vec<Vec<f64>> = (0..R).map(|r| (0..C).map(|c| m[(r, c)]).collect()).collect();
+        self.0.insert(key.into(), json!(rows));
+        Ok(())
+    }
+
+    fn num(&mut self, key: &'static str, v: f64) -> Result<(), NonFinite> {
+        Self::finite(key, &[v])?;
+        self.0.insert(key.into(), json!(v));
+        Ok(())
+    }
+
+    fn put(&mut self, key: &'static str, v: Value) {
+        self.0.insert(key.into(), v);
+    }
 }
 
 fn finite_or_null(v: f64) -> Value {
@@ -26,7 +71,8 @@ fn finite_or_null(v: f64) -> Value {
 }
 
 /// Where the robot is: a pose (solved by the inverse model) or joint positions (solved by the
-/// forward model from a cold start).
+/// forward model from a cold start, in the robot's working mode only: another assembly mode is
+/// an error naming it).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Configuration<const N: usize> {
     /// A pose `X` (m, rad).
@@ -61,16 +107,16 @@ pub fn ik<const N: usize>(robot: &Robot<N>, x: &Vector<N>) -> Result<IkReport<N>
 
 impl<const N: usize> IkReport<N> {
     /// Keys `X`, `q`.
-    pub fn json(&self) -> Map<String, Value> {
-        let mut out = Map::new();
-        out.insert("X".into(), vj(&self.x));
-        out.insert("q".into(), vj(&self.q));
-        out
+    pub fn json(&self) -> Result<Map<String, Value>, NonFinite> {
+        let mut out = Out(Map::new());
+        out.vec("X", &self.x)?;
+        out.vec("q", &self.q)?;
+        Ok(out.0)
     }
 }
 
 /// The forward geometric model at one joint configuration (cold start).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct FkReport<const N: usize> {
     /// The joint positions (rad).
     pub q: Vector<N>,
@@ -80,28 +126,33 @@ pub struct FkReport<const N: usize> {
     pub iterations: usize,
     /// Final residual of the loop-closure equations (m).
     pub residual: f64,
+    /// The assembly mode of the solution, in words.
+    pub assembly_mode: String,
 }
 
 /// `X` of joint positions `q`.
 pub fn fk<const N: usize>(robot: &Robot<N>, q: &Vector<N>) -> Result<FkReport<N>, KinematicsError> {
     let sol = robot.fk_cold(q)?;
+    let mode = robot.assembly_mode(&robot.kinematics(q, &sol.x));
     Ok(FkReport {
         q: *q,
         x: sol.x,
         iterations: sol.iterations,
         residual: sol.residual,
+        assembly_mode: mode.describe(N),
     })
 }
 
 impl<const N: usize> FkReport<N> {
-    /// Keys `q`, `X`, `iterations`, `residual_m`.
-    pub fn json(&self) -> Map<String, Value> {
-        let mut out = Map::new();
-        out.insert("q".into(), vj(&self.q));
-        out.insert("X".into(), vj(&self.x));
-        out.insert("iterations".into(), json!(self.iterations));
-        out.insert("residual_m".into(), json!(self.residual));
-        out
+    /// Keys `q`, `X`, `assembly_mode`, `iterations`, `residual_m`.
+    pub fn json(&self) -> Result<Map<String, Value>, NonFinite> {
+        let mut out = Out(Map::new());
+        out.vec("q", &self.q)?;
+        out.vec("X", &self.x)?;
+        out.put("assembly_mode", json!(self.assembly_mode));
+        out.put("iterations", json!(self.iterations));
+        out.num("residual_m", self.residual)?;
+        Ok(out.0)
     }
 }
 
@@ -150,21 +201,26 @@ pub fn jacobian<const N: usize>(robot: &Robot<N>, at: &Configuration<N>) -> Resu
 }
 
 impl<const N: usize> JacobianReport<N> {
-    /// Keys `q`, `X`, `Jx`, `Jq`, `J`, `cond_Jx`, `cond_J` (null when infinite), `det_Jx`,
-    /// `serial_measure`, `parallel_measure`.
-    pub fn json(&self) -> Map<String, Value> {
-        let mut out = Map::new();
-        out.insert("q".into(), vj(&self.q));
-        out.insert("X".into(), vj(&self.x));
-        out.insert("Jx".into(), mj(&self.jx));
-        out.insert("Jq".into(), mj(&self.jq));
-        out.insert("J".into(), mj(&self.j));
-        out.insert("cond_Jx".into(), finite_or_null(self.cond_jx));
-        out.insert("cond_J".into(), finite_or_null(self.cond_j));
-        out.insert("det_Jx".into(), json!(self.det_jx));
-        out.insert("serial_measure".into(), json!(self.serial));
-        out.insert("parallel_measure".into(), json!(self.parallel));
-        out
+    /// Keys `q`, `X`, `Jx`, `Jq`, `J` (null at a parallel singularity, where it has no finite
+    /// value), `cond_Jx`, `cond_J` (null when infinite), `det_Jx`, `serial_measure`,
+    /// `parallel_measure`.
+    pub fn json(&self) -> Result<Map<String, Value>, NonFinite> {
+        let mut out = Out(Map::new());
+        out.vec("q", &self.q)?;
+        out.vec("X", &self.x)?;
+        out.mat("Jx", &self.jx)?;
+        out.mat("Jq", &self.jq)?;
+        if self.j.iter().all(|v| v.is_finite()) {
+            out.mat("J", &self.j)?;
+        } else {
+            out.put("J", Value::Null);
+        }
+        out.put("cond_Jx", finite_or_null(self.cond_jx));
+        out.put("cond_J", finite_or_null(self.cond_j));
+        out.num("det_Jx", self.det_jx)?;
+        out.num("serial_measure", self.serial)?;
+        out.num("parallel_measure", self.parallel)?;
+        Ok(out.0)
     }
 }
 
@@ -227,8 +283,8 @@ pub struct DynamicsReport<const N: usize> {
     pub h_plant: Vector<N>,
     /// Plant inverse dynamics `M_t q̈ + h_t + Γ_f`.
     pub tau_plant: Vector<N>,
-    /// With torques given: `(Γ, q̈)` of the plant's forward dynamics.
-    pub forward: Option<(Vector<N>, Vector<N>)>,
+    /// With torques given: `Γ` and the plant's forward dynamics `q̈` (or why it failed).
+    pub forward: Option<(Vector<N>, Result<Vector<N>, pkm_model::PlantError>)>,
 }
 
 /// Why a dynamics report could not be made.
@@ -243,6 +299,9 @@ pub enum DynamicsReportError {
     /// The plant's forward dynamics failed.
     #[error(transparent)]
     Plant(#[from] pkm_model::PlantError),
+    /// A quantity is not finite.
+    #[error(transparent)]
+    NonFinite(#[from] NonFinite),
 }
 
 /// Nominal dynamics (M, C q̇, G, Y, Y·Θ) and the plant's (M_t, h_t, Γ, and q̈ for given
@@ -257,7 +316,7 @@ pub fn dynamics<const N: usize>(
 ) -> Result<DynamicsReport<N>, DynamicsReportError> {
     let (q, x) = at.solve(robot)?;
     let plant = plant.plant(robot)?;
-    Ok(dynamics_with(robot, &plant, &q, &x, qd, qdd, torques)?)
+    Ok(dynamics_with(robot, &plant, &q, &x, qd, qdd, torques))
 }
 
 /// [`dynamics`] with the plant built once (for many states) and the configuration solved.
@@ -269,16 +328,13 @@ pub fn dynamics_with<const N: usize>(
     qd: &Vector<N>,
     qdd: &Vector<N>,
     torques: Option<&Vector<N>>,
-) -> Result<DynamicsReport<N>, pkm_model::PlantError> {
+) -> DynamicsReport<N> {
     let kin = robot.kinematics(q, x);
     let th = robot.theta_nominal;
     let terms = robot.nominal_terms(&kin, qd, qdd, &th);
     let pt = plant.terms(&kin, qd);
-    let forward = match torques {
-        Some(tau) => Some((*tau, plant.acceleration(&kin, qd, tau, &Vector::<N>::zeros())?)),
-        None => None,
-    };
-    Ok(DynamicsReport {
+    let forward = torques.map(|tau| (*tau, plant.acceleration(&kin, qd, tau, &Vector::<N>::zeros())));
+    DynamicsReport {
         q: *q,
         x: *x,
         qd: *qd,
@@ -294,32 +350,33 @@ pub fn dynamics_with<const N: usize>(
         h_plant: pt.h,
         tau_plant: plant.inverse_dynamics(&kin, qd, qdd),
         forward,
-    })
+    }
 }
 
 impl<const N: usize> DynamicsReport<N> {
     /// Keys `q`, `X`, `qd`, `qdd`, `Jdot_qd`, `M`, `C_qd`, `G`, `Y`, `theta`, `tau_nominal`,
-    /// `M_plant`, `h_plant`, `tau_plant`, and with torques `torques`, `qdd_plant`.
-    pub fn json(&self) -> Map<String, Value> {
-        let mut out = Map::new();
-        out.insert("q".into(), vj(&self.q));
-        out.insert("X".into(), vj(&self.x));
-        out.insert("qd".into(), vj(&self.qd));
-        out.insert("qdd".into(), vj(&self.qdd));
-        out.insert("Jdot_qd".into(), vj(&self.jdot_qd));
-        out.insert("M".into(), mj(&self.m));
-        out.insert("C_qd".into(), vj(&self.c_qd));
-        out.insert("G".into(), vj(&self.g));
-        out.insert("Y".into(), mj(&self.y));
-        out.insert("theta".into(), vj(&self.theta));
-        out.insert("tau_nominal".into(), vj(&self.tau_nominal));
-        out.insert("M_plant".into(), mj(&self.m_plant));
-        out.insert("h_plant".into(), vj(&self.h_plant));
-        out.insert("tau_plant".into(), vj(&self.tau_plant));
+    /// `M_plant`, `h_plant`, `tau_plant`, and with torques `torques`, `qdd_plant` (the
+    /// quantities are checked in this order; a failed forward dynamics is the error after them).
+    pub fn json(&self) -> Result<Map<String, Value>, DynamicsReportError> {
+        let mut out = Out(Map::new());
+        out.vec("q", &self.q)?;
+        out.vec("X", &self.x)?;
+        out.vec("qd", &self.qd)?;
+        out.vec("qdd", &self.qdd)?;
+        out.vec("Jdot_qd", &self.jdot_qd)?;
+        out.mat("M", &self.m)?;
+        out.vec("C_qd", &self.c_qd)?;
+        out.vec("G", &self.g)?;
+        out.mat("Y", &self.y)?;
+        out.vec("theta", &self.theta)?;
+        out.vec("tau_nominal", &self.tau_nominal)?;
+        out.mat("M_plant", &self.m_plant)?;
+        out.vec("h_plant", &self.h_plant)?;
+        out.vec("tau_plant", &self.tau_plant)?;
         if let Some((tau, qdd_p)) = &self.forward {
-            out.insert("torques".into(), vj(tau));
-            out.insert("qdd_plant".into(), vj(qdd_p));
+            out.vec("torques", tau)?;
+            out.vec("qdd_plant", qdd_p.as_ref().map_err(|e| e.clone())?)?;
         }
-        out
+        Ok(out.0)
     }
 }

@@ -148,7 +148,7 @@ fn scene_geometry_comes_from_the_robot_description() {
     // a user's TOML robot, referenced by a scenario file, changes the embedded scene
     let dir = tempfile::tempdir().unwrap();
     let desc = robot_toml_variant();
-    std::fs::write(dir.path().join("my-veloce.toml"), desc.to_toml()).unwrap();
+    std::fs::write(dir.path().join("my-veloce.toml"), pkm_sim::robot_file::to_toml(&desc)).unwrap();
     let mut sc = short_s1(0.1, &["PD"]);
     sc.robot = "my-veloce.toml".into();
     sc.outputs.csv = false;

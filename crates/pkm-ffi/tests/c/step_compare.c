@@ -72,8 +72,8 @@ static void error_paths(const PkmRobot *robot, PkmController *ctrl) {
     memcpy(nan_q, q, sizeof q);
     nan_q[2] = NAN;
 
-    expect(pkm_robot_load("nonesuch", &bad_robot), PKM_STATUS_INVALID_ARGUMENT, "unknown robot");
-    expect(pkm_robot_load(NULL, &bad_robot), PKM_STATUS_NULL_POINTER, "null robot name");
+    expect(pkm_robot_builtin("nonesuch", &bad_robot), PKM_STATUS_INVALID_ARGUMENT, "unknown robot");
+    expect(pkm_robot_builtin(NULL, &bad_robot), PKM_STATUS_NULL_POINTER, "null robot name");
     expect(pkm_robot_from_toml("name = 3", &bad_robot), PKM_STATUS_INVALID_ARGUMENT, "bad robot toml");
     expect(pkm_controller_new(robot, "controller = \"nonesuch\"", 1e-4, &bad_ctrl),
            PKM_STATUS_INVALID_ARGUMENT, "unknown law");
@@ -126,7 +126,7 @@ int main(void) {
         fprintf(stderr, "FAIL ABI version %u, header %u\n", pkm_abi_version(), (unsigned)PKM_ABI_VERSION);
         return 1;
     }
-    expect(pkm_robot_load("veloce", &robot), PKM_STATUS_OK, "load veloce");
+    expect(pkm_robot_builtin("veloce", &robot), PKM_STATUS_OK, "load veloce");
     /* the paper's adaptive TSM, Table II gains (the defaults), at 10 kHz */
     expect(pkm_controller_new(robot, "controller = \"adaptive-tsm\"\nk1 = 1000.0\nxi = { m_p = 1.5, I_a = 0.015 }",
                               1e-4, &ctrl),

@@ -56,7 +56,7 @@ void print_bits(double v) {
 int main() {
     try {
         PkmRobot *raw_robot = nullptr;
-        check(pkm_robot_load("veloce", &raw_robot), "load veloce");
+        check(pkm_robot_builtin("veloce", &raw_robot), "load veloce");
         const Robot robot(raw_robot);
         PkmController *raw_ctrl = nullptr;
         check(pkm_controller_new(robot.get(), "controller = \"adaptive-tsm\"\nk1 = 1000.0\nxi = { m_p = 1.5, I_a = 0.015 }",
