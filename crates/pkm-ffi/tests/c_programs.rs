@@ -43,13 +43,18 @@ fn source(name: &str) -> PathBuf {
 const NATIVE_LIBS: [&str; 6] = ["-lgcc_s", "-lutil", "-lrt", "-lpthread", "-lm", "-ldl"];
 
 fn compile(compiler: &str, std: &str, src: &str, link: &str) -> PathBuf {
-    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("{}-{link}-{compiler}", src.replace('.', "_")));
+    compile_path(compiler, std, &source(src), link)
+}
+
+fn compile_path(compiler: &str, std: &str, src: &Path, link: &str) -> PathBuf {
+    let name = src.file_name().unwrap().to_string_lossy().replace('.', "_");
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("{name}-{link}-{compiler}"));
     let lib = lib_dir();
     let mut cmd = Command::new(compiler);
     cmd.args([std, "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1"])
         .arg("-I")
         .arg(include_dir())
-        .arg(source(src))
+        .arg(src)
         .arg("-o")
         .arg(&out);
     if link == "static" {
@@ -65,7 +70,8 @@ fn compile(compiler: &str, std: &str, src: &str, link: &str) -> PathBuf {
         .unwrap_or_else(|e| panic!("cannot run the C/C++ compiler `{compiler}` ({e}): install gcc and g++"));
     assert!(
         res.status.success(),
-        "{compiler} {src} failed:\n{}",
+        "{compiler} {} failed:\n{}",
+        src.display(),
         String::from_utf8_lossy(&res.stderr)
     );
     out
@@ -274,4 +280,17 @@ fn cpp17_program_matches_rust_to_the_last_bit() {
     let out = run(&exe, &stdin_text(&s));
     check_bitwise(&out, &want, "C++17, static");
     assert!(out.contains("error NaN reference: PKM_STATUS_NON_FINITE: non-finite input: reference"));
+}
+
+/// The example controller process (`examples/c/pkm_controller.c`, run against `pkm plant
+/// serve` by `examples/c/run-against-plant.sh`) compiles without a warning against the header
+/// and links; running it needs the machine's real time, so it is not run here.
+#[test]
+fn the_example_controller_process_compiles_without_warnings() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/c/pkm_controller.c");
+    let exe = compile_path("cc", "-std=c99", &src, "static");
+    let out = Command::new(&exe).args(["127.0.0.1", "1", "-1"]).output().unwrap();
+    // a negative duration is refused with the usage line, exit code 2, before any network use
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("usage:"));
 }

@@ -12,7 +12,7 @@ use pkm_sim::run::Prepared;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{array, input_err, run_err, vector, vector_unchecked};
+use crate::convert::{array, input_err, run_err, vector, vector_unchecked, Array};
 use crate::robot::PyRobot;
 use crate::scenario::{controller_toml, PyScenario, State};
 
@@ -379,7 +379,7 @@ impl PyPlant {
 
     /// The measurement at the current sample: ``(q, qd)``, encoder-quantized positions and
     /// filtered velocity estimates (each call is one sample of the sensors).
-    fn measure<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
+    fn measure<'py>(&self, py: Python<'py>) -> PyResult<(Array<'py>, Array<'py>)> {
         match &mut *self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
             AnyPlant::Three(s, _) => {
                 let m = s.measure();

@@ -32,6 +32,9 @@ pub fn run_err(message: impl std::fmt::Display) -> PyErr {
     raise("RunError", message.to_string())
 }
 
+/// A numpy array of floats, bound to the interpreter.
+pub type Array<'py> = Bound<'py, PyArrayDyn<f64>>;
+
 /// Values of one vector or a batch of them, row-major.
 pub struct Batch {
     /// `rows × width` values.

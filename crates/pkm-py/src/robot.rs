@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use serde_json::{Map, Value};
 
-use crate::convert::{array, batch, input_err, json_to_py, Batch};
+use crate::convert::{array, batch, input_err, json_to_py, Array, Batch};
 
 /// Runs `$body` with `$r` bound to the robot at its size (`Robot<3>` or `Robot<4>`).
 macro_rules! with_robot {
@@ -215,7 +215,7 @@ impl PyRobot {
 
     /// The working box as ``(lower, upper)`` corners (m, rad).
     #[getter]
-    fn workspace<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
+    fn workspace<'py>(&self, py: Python<'py>) -> PyResult<(Array<'py>, Array<'py>)> {
         let (lo, hi) =
             with_robot!(&self.inner, r => (r.workspace_min.as_slice().to_vec(), r.workspace_max.as_slice().to_vec()));
         Ok((array(py, lo, &[self.dof_n()])?, array(py, hi, &[self.dof_n()])?))

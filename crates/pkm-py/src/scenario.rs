@@ -256,6 +256,7 @@ impl PyScenario {
     }
 
     /// Pickles through the TOML text (with its origin and base directory).
+    #[allow(clippy::type_complexity)]
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String, String, Option<PathBuf>))> {
         let st = slf.get().state();
         Ok((slf.get_type().getattr("_restore")?, (st.text, st.origin, st.base)))

@@ -298,7 +298,7 @@ fn sim_err(e: SimError) -> PyErr {
 }
 
 fn series<'py>(py: Python<'py>, data: Vec<f64>, width: usize) -> PyResult<Py<PyArrayDyn<f64>>> {
-    let rows = if width == 0 { 0 } else { data.len() / width };
+    let rows = data.len().checked_div(width).unwrap_or(0);
     Ok(array(py, data, &[rows, width])?.unbind())
 }
 

@@ -375,7 +375,7 @@ impl<const N: usize> DynamicsReport<N> {
         out.vec("tau_plant", &self.tau_plant)?;
         if let Some((tau, qdd_p)) = &self.forward {
             out.vec("torques", tau)?;
-            out.vec("qdd_plant", qdd_p.as_ref().map_err(|e| e.clone())?)?;
+            out.vec("qdd_plant", qdd_p.as_ref().map_err(|e| *e)?)?;
         }
         Ok(out.0)
     }
