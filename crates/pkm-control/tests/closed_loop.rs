@@ -70,29 +70,58 @@ fn stabilizes(name: &str, end_bound: f64) {
     assert!(o.max_torque < 127.0, "{name}: max |Γ| = {} N·m", o.max_torque);
 }
 
+/// The bound on max |e| over the last 0.5 s (rad) of each law. Measured when the tests were
+/// written: pd 8.1e-4, pid 1.2e-4, computed-torque 1.4e-5, augmented-pd 5.7e-6, slotine-li
+/// 6.5e-4, standard-tsm 3.2e-6 (default rho_s = 20; chattering grows with rho_s), tsm 4.7e-6,
+/// adaptive-tsm 8.6e-4 (the adaptive laws start from m̂_p = Î_a = 0 and are still learning).
+const END_BOUNDS: [(&str, f64); 8] = [
+    ("pd", 2e-3),
+    ("pid", 5e-4),
+    ("computed-torque", 5e-5),
+    ("augmented-pd", 2e-5),
+    ("slotine-li", 2e-3),
+    ("standard-tsm", 1e-5),
+    ("tsm", 2e-5),
+    ("adaptive-tsm", 2e-3),
+];
+
+fn bound(name: &str) -> f64 {
+    END_BOUNDS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, b)| *b)
+        .unwrap_or_else(|| panic!("no bound for {name}"))
+}
+
 macro_rules! law_test {
-    ($fn:ident, $name:literal, $bound:expr) => {
+    ($fn:ident, $name:literal) => {
         #[test]
         fn $fn() {
-            stabilizes($name, $bound);
+            stabilizes($name, bound($name));
         }
     };
 }
 
-// Measured (max |e| over the last 0.5 s): pd 8.1e-4, pid 1.2e-4, computed-torque 1.4e-5,
-// augmented-pd 5.7e-6, slotine-li 6.5e-4, standard-tsm 3.6e-7, tsm 4.7e-6, adaptive-tsm 8.6e-4
-// (the adaptive laws start from m̂_p = Î_a = 0 and are still learning).
-law_test!(pd_stabilizes_the_ideal_plant, "pd", 2e-3);
-law_test!(pid_stabilizes_the_ideal_plant, "pid", 5e-4);
-law_test!(computed_torque_stabilizes_the_ideal_plant, "computed-torque", 5e-5);
-law_test!(augmented_pd_stabilizes_the_ideal_plant, "augmented-pd", 2e-5);
-law_test!(slotine_li_stabilizes_the_ideal_plant, "slotine-li", 2e-3);
-// measured 3.2e-6 rad with the default rho_s = 20 (chattering grows with rho_s)
-law_test!(standard_tsm_stabilizes_the_ideal_plant, "standard-tsm", 1e-5);
-law_test!(tsm_stabilizes_the_ideal_plant, "tsm", 2e-5);
-law_test!(adaptive_tsm_stabilizes_the_ideal_plant, "adaptive-tsm", 2e-3);
+law_test!(pd_stabilizes_the_ideal_plant, "pd");
+law_test!(pid_stabilizes_the_ideal_plant, "pid");
+law_test!(computed_torque_stabilizes_the_ideal_plant, "computed-torque");
+law_test!(augmented_pd_stabilizes_the_ideal_plant, "augmented-pd");
+law_test!(slotine_li_stabilizes_the_ideal_plant, "slotine-li");
+law_test!(standard_tsm_stabilizes_the_ideal_plant, "standard-tsm");
+law_test!(tsm_stabilizes_the_ideal_plant, "tsm");
+law_test!(adaptive_tsm_stabilizes_the_ideal_plant, "adaptive-tsm");
 
+/// Every law of the factory's table has a closed-loop bound (and so a test above, which looks
+/// its bound up), and every bound belongs to a law.
 #[test]
-fn every_law_is_covered() {
-    assert_eq!(LAW_NAMES.len(), 8, "add a closed-loop test for the new law");
+fn every_law_has_a_closed_loop_test() {
+    for law in LAW_NAMES {
+        assert!(
+            END_BOUNDS.iter().any(|(n, _)| *n == law),
+            "law `{law}` has no closed-loop test: add it to END_BOUNDS and a law_test! line"
+        );
+    }
+    for (n, _) in END_BOUNDS {
+        assert!(LAW_NAMES.contains(&n), "`{n}` is not a law");
+    }
 }

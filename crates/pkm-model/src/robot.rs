@@ -483,6 +483,16 @@ impl<const N: usize> Robot<N> {
                     allowed: format!("≤ workspace_max's {} = {}", POSE_NAMES[i], wmax[i]),
                 });
             }
+            if !(home[i] >= wmin[i] && home[i] <= wmax[i]) {
+                return Err(ModelError::Invalid {
+                    field: "home".into(),
+                    value: format!("{} in {}", home[i], POSE_NAMES[i]),
+                    allowed: format!(
+                        "a pose inside the working box: {} in [{}, {}]",
+                        POSE_NAMES[i], wmin[i], wmax[i]
+                    ),
+                });
+            }
         }
         let l = desc.rear_arm;
         let m_fa = inert.forearm_mass;
