@@ -186,7 +186,7 @@ fn every_pose_of_the_working_box_is_in_the_working_mode_and_fk_cold_returns_it()
 fn a_home_pose_outside_the_working_box_is_refused() {
     let mut d = pkm_model::RobotDescription::veloce();
     d.home[2] = -0.45; // above the box's top, z ∈ [−0.6, −0.5]
-    let e = pkm_model::Robot::<4>::new(d).err().expect("refused");
+    let e = pkm_model::Robot::<4>::new(d).expect_err("refused");
     let msg = e.to_string();
     assert!(
         msg.contains("`home`") && msg.contains("-0.45") && msg.contains("[-0.6, -0.5]"),
