@@ -46,11 +46,11 @@ def main() -> None:
     end = tsm.t[-1]
     lo, hi = (85.0, 90.0) if end >= 90.0 else (max(0.0, end - 5.0), end)
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6))
-    for run, style in ((tsm, "-"), (ada, "-")):
+    for run in (tsm, ada):
         w = (run.t >= lo) & (run.t <= hi)
         err_mm = 1e3 * (run.x[w, :3] - run.x_des[w, :3])
         for i, ax in enumerate(axes):
-            ax.plot(run.t[w], err_mm[:, i], style, lw=0.8, label=run.label)
+            ax.plot(run.t[w], err_mm[:, i], lw=0.8, label=run.label)
     for ax, name in zip(axes, ("x", "y", "z")):
         ax.set_ylabel(f"e_{name} [mm]")
         ax.grid(alpha=0.3)
