@@ -56,6 +56,21 @@ impl AnyPrepared {
         [th[0], th[1], th[2], th[3]]
     }
 
+    fn nominal_theta(&self) -> [f64; 4] {
+        let th = match self {
+            AnyPrepared::Three(p) => p.robot.theta_nominal,
+            AnyPrepared::Four(p) => p.robot.theta_nominal,
+        };
+        [th[0], th[1], th[2], th[3]]
+    }
+
+    fn position_sensitivity(&self) -> Option<PositionSensitivity> {
+        match self {
+            AnyPrepared::Three(p) => position_sensitivity(&p.robot, &p.table),
+            AnyPrepared::Four(p) => position_sensitivity(&p.robot, &p.table),
+        }
+    }
+
     fn payload_events(&self) -> Vec<(f64, bool)> {
         match self {
             AnyPrepared::Three(p) => p.payload_events.clone(),
@@ -85,7 +100,85 @@ pub struct ScenarioReport {
     pub payload_events: Vec<(f64, bool)>,
     /// Files that could not be written: `(path, OS error in words)`.
     pub write_failures: Vec<(String, String)>,
+    /// The controllers' nominal Θ (the robot description's), for the ablation table.
+    pub nominal_theta: [f64; 4],
+    /// How joint errors map to plate position errors along the reference and over the
+    /// working box (the consistency bound of RMSE_c against RMSE_q).
+    pub position_sensitivity: Option<PositionSensitivity>,
 }
+
+/// The largest singular value `σ̄` of `∂p/∂q` (the plate position `p = (x, y, z)` against the
+/// joints: the first three rows of `J`), in m/rad. To first order `e_c = (∂p/∂q) e_q`, so over
+/// any set of samples `RMSE_c ≤ σ̄ · RMSE_q` (eq 23 and eq 25, in consistent units).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct PositionSensitivity {
+    /// `max σ̄` over the reference samples (m/rad).
+    pub along_reference: f64,
+    /// The time (s) of that maximum.
+    pub along_reference_t: f64,
+    /// `max σ̄` over a grid of the robot's working box, 7 points per coordinate (m/rad): a
+    /// bound for any trajectory inside the box.
+    pub over_box: Option<f64>,
+}
+
+/// Degrees per radian over millimetres per metre: `RMSE_c [mm] / RMSE_q [deg] ≤ σ̄ · MM_PER_DEG`.
+const MM_PER_DEG: f64 = 1e3 * std::f64::consts::PI / 180.0;
+
+fn sigma_max_position<const N: usize>(j: &pkm_model::Matrix<N>) -> f64 {
+    let jp = j.fixed_view::<3, N>(0, 0);
+    let jjt: nalgebra::Matrix3<f64> = jp * jp.transpose();
+    jjt.symmetric_eigenvalues().max().max(0.0).sqrt()
+}
+
+/// [`PositionSensitivity`] of a robot along a reference table (at most 50,000 of its stored
+/// samples, evenly spaced) and over its working box. `None` for a robot with fewer than three
+/// coordinates.
+pub fn position_sensitivity<const N: usize>(
+    robot: &pkm_model::Robot<N>,
+    table: &crate::reference::ReferenceTable<N>,
+) -> Option<PositionSensitivity> {
+    if N < 3 || table.stored() == 0 {
+        return None;
+    }
+    let stride = table.stored().div_ceil(50_000).max(1);
+    let (mut best, mut best_t) = (0.0f64, 0.0);
+    for k in (0..table.stored()).step_by(stride) {
+        let r = table.sample(k);
+        let kin = robot.kinematics(&r.q, &r.x);
+        let sv = sigma_max_position(&kin.j);
+        if sv > best {
+            best = sv;
+            best_t = k as f64 * table.ts;
+        }
+    }
+    const GRID: usize = 7;
+    let mut over_box: Option<f64> = None;
+    let total = GRID.pow(N as u32);
+    for idx in 0..total {
+        let mut rest = idx;
+        let x = pkm_model::Vector::<N>::from_fn(|i, _| {
+            let g = rest % GRID;
+            rest /= GRID;
+            let (lo, hi) = (robot.workspace_min[i], robot.workspace_max[i]);
+            lo + (hi - lo) * g as f64 / (GRID - 1) as f64
+        });
+        if let Ok(kin) = robot.kinematics_at_pose(&x, false) {
+            let sv = sigma_max_position(&kin.j);
+            over_box = Some(over_box.map_or(sv, |b| b.max(sv)));
+        }
+    }
+    Some(PositionSensitivity {
+        along_reference: best,
+        along_reference_t: best_t,
+        over_box,
+    })
+}
+
+/// The paper's RMSE_c (mm) and RMSE_q (deg) of TSM and adaptive TSM, per table (spec §7).
+const PAPER_ROWS: [(&str, [(&str, f64, f64); 2]); 2] = [
+    ("Table III", [("TSM", 0.2096, 0.0190), ("adaptive TSM", 0.0652, 0.0079)]),
+    ("Table IV", [("TSM", 0.1640, 0.0173), ("adaptive TSM", 0.0669, 0.0080)]),
+];
 
 /// A metric row of the tables: name, getter, format.
 type Row = (&'static str, fn(&Metrics) -> f64, fn(f64) -> String);
@@ -329,6 +422,314 @@ impl ScenarioReport {
                 ));
             }
         }
+        s.push_str(&self.ablation_markdown());
+        s.push_str(&self.consistency_markdown());
+        s
+    }
+
+    /// The ablation of the TSM → adaptive TSM comparison, when the scenario has TSM and at
+    /// least two adaptive TSM variants: the paper's step changes three things at once (the
+    /// model on the desired instead of the measured state, no `ė` term in the control, and
+    /// the adaptation); an adaptive TSM whose estimates are held at the nominal Θ (its bounds
+    /// pinned there) and one adapting from the nominal Θ separate them. Empty otherwise.
+    pub fn ablation_markdown(&self) -> String {
+        let Some(tsm) = self.find("tsm") else {
+            return String::new();
+        };
+        let variants: Vec<(&RunResult, &pkm_control::AdaptiveTsmGains)> = self
+            .results
+            .iter()
+            .filter_map(|r| match self.scenario.controllers.get(&r.label) {
+                Some(ControllerConfig::AdaptiveTsm(g)) => Some((r, g)),
+                _ => None,
+            })
+            .collect();
+        if variants.len() < 2 {
+            return String::new();
+        }
+        let nominal = self.nominal_theta;
+        let names = pkm_model::PARAM_NAMES;
+        // (pinned: adaptation off, initial estimate in words, order for the table)
+        let describe = |g: &pkm_control::AdaptiveTsmGains| {
+            let rate = g.xi.as_array();
+            let init = g.initial.as_array();
+            let bounds = g.bounds.as_array();
+            let adapted: Vec<usize> = (0..4).filter(|&j| rate[j].is_some_and(|v| v > 0.0)).collect();
+            let pinned = !adapted.is_empty() && adapted.iter().all(|&j| bounds[j].is_some_and(|[lo, hi]| lo == hi));
+            let start: Vec<f64> = adapted.iter().map(|&j| init[j].unwrap_or(0.0)).collect();
+            let is_nominal = adapted
+                .iter()
+                .zip(&start)
+                .all(|(&j, v)| (v - nominal[j]).abs() <= 1e-6 * nominal[j].abs().max(1e-12));
+            let is_zero = start.iter().all(|v| *v == 0.0);
+            let list: Vec<&str> = adapted.iter().map(|&j| names[j]).collect();
+            let start_words = if is_nominal {
+                "nominal Θ".to_string()
+            } else if is_zero {
+                format!("{} = 0", list.join(" = "))
+            } else {
+                adapted
+                    .iter()
+                    .zip(&start)
+                    .map(|(&j, v)| format!("{} = {v}", names[j]))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            let adaptation = if pinned {
+                "off (held by its bounds)".to_string()
+            } else {
+                format!("on ({})", list.join(", "))
+            };
+            let order = match (pinned, is_nominal, is_zero) {
+                (true, _, _) => 0,
+                (false, true, _) => 1,
+                (false, _, true) => 2,
+                _ => 3,
+            };
+            (adaptation, start_words, order)
+        };
+        let mut rows: Vec<(&RunResult, String, String, usize)> = variants
+            .iter()
+            .map(|(r, g)| {
+                let (a, st, o) = describe(g);
+                (*r, a, st, o)
+            })
+            .collect();
+        rows.sort_by_key(|(_, _, _, o)| *o);
+        let steady = self.scenario.metrics.steady_window;
+        let cell = |r: &RunResult, m: &Option<Metrics>, get: fn(&Metrics) -> f64| {
+            if !r.status.is_completed() {
+                r.status.short()
+            } else {
+                m.as_ref()
+                    .map(|m| format!("{:.4}", get(m)))
+                    .unwrap_or_else(|| "n/a".into())
+            }
+        };
+        let imp =
+            |a: &RunResult, ma: &Option<Metrics>, b: &RunResult, mb: &Option<Metrics>, get: fn(&Metrics) -> f64| {
+                match (ma, mb) {
+                    (Some(x), Some(y))
+                        if a.status.is_completed()
+                            && b.status.is_completed()
+                            && (x.span[0] - y.span[0]).abs() <= SPAN_TOL
+                            && (x.span[1] - y.span[1]).abs() <= SPAN_TOL =>
+                    {
+                        improvement(get(x), get(y)).map(|v| format!("{v:.2} %"))
+                    }
+                    _ => None,
+                }
+                .unwrap_or_else(|| "—".into())
+            };
+        let rmse_c: fn(&Metrics) -> f64 = |m| m.rmse_c_mm;
+        let rmse_q: fn(&Metrics) -> f64 = |m| m.rmse_q_deg;
+        let tv: fn(&Metrics) -> f64 = |m| m.torque_tv;
+        let mut s = String::from(
+            "\nAblation of the TSM → adaptive TSM step (TSM evaluates the model at the measured state and has an ė term in v; adaptive TSM evaluates it on the desired trajectory, has no ė term, and adapts):\n\n",
+        );
+        let (w0, w1) = match self.scenario.metrics.window {
+            Some([a, b]) => (a, b),
+            None => (0.0, self.scenario.duration),
+        };
+        let whole = format!("[{}, {}] s", fmt_s(w0), fmt_s(w1));
+        let mut head = format!(
+            "| controller | model evaluated at | ė term | adaptation | Θ̂(0) | RMSE_c {whole} [mm] | RMSE_q {whole} [deg] |"
+        );
+        let mut rule = String::from("|---|---|---|---|---|---|---|");
+        if let Some([a, b]) = steady {
+            head.push_str(&format!(
+                " RMSE_c [{}, {}] s [mm] | RMSE_q [{}, {}] s [deg] |",
+                fmt_s(a),
+                fmt_s(b),
+                fmt_s(a),
+                fmt_s(b)
+            ));
+            rule.push_str("---|---|");
+        }
+        head.push_str(" torque TV [N·m] |");
+        rule.push_str("---|");
+        s.push_str(&head);
+        s.push('\n');
+        s.push_str(&rule);
+        s.push('\n');
+        let line = |r: &RunResult, model: &str, ed: &str, ad: &str, st: &str| {
+            let mut l = format!(
+                "| {} | {model} | {ed} | {ad} | {st} | {} | {} |",
+                r.label,
+                cell(r, &r.metrics, rmse_c),
+                cell(r, &r.metrics, rmse_q)
+            );
+            if steady.is_some() {
+                l.push_str(&format!(
+                    " {} | {} |",
+                    cell(r, &r.steady, rmse_c),
+                    cell(r, &r.steady, rmse_q)
+                ));
+            }
+            l.push_str(&format!(
+                " {} |\n",
+                if r.status.is_completed() {
+                    r.metrics
+                        .as_ref()
+                        .map(|m| format!("{:.4e}", tv(m)))
+                        .unwrap_or_else(|| "n/a".into())
+                } else {
+                    r.status.short()
+                }
+            ));
+            l
+        };
+        s.push_str(&line(tsm, "measured state", "yes", "none", "nominal Θ"));
+        for (r, a, st, _) in &rows {
+            s.push_str(&line(r, "desired trajectory", "no", a, st));
+        }
+        s.push('\n');
+        // what each step changes, between consecutive rows of the canonical chain
+        let find = |o: usize| rows.iter().find(|(_, _, _, x)| *x == o).map(|(r, _, _, _)| *r);
+        let mut steps: Vec<(&str, &RunResult, &RunResult)> = Vec::new();
+        if let Some(off) = find(0) {
+            steps.push(("model on the desired trajectory and no ė term", tsm, off));
+            if let Some(nom) = find(1) {
+                steps.push(("adaptation, from the nominal Θ", off, nom));
+            }
+        }
+        if let (Some(nom), Some(zero)) = (find(1), find(2)) {
+            steps.push(("starting the adaptation from zero instead of the nominal Θ", nom, zero));
+        }
+        if let Some(zero) = find(2) {
+            steps.push(("all three at once (the paper's comparison)", tsm, zero));
+        }
+        if !steps.is_empty() {
+            s.push_str("Improvement in RMSE_c of each step (positive: the step lowers the error; only between completed runs over the same span):\n\n");
+            for (what, a, b) in steps {
+                let mut l = format!(
+                    "- {what} ({} → {}): {} over {whole}",
+                    a.label,
+                    b.label,
+                    imp(a, &a.metrics, b, &b.metrics, rmse_c)
+                );
+                if let Some([x, y]) = steady {
+                    l.push_str(&format!(
+                        ", {} over [{}, {}] s",
+                        imp(a, &a.steady, b, &b.steady, rmse_c),
+                        fmt_s(x),
+                        fmt_s(y)
+                    ));
+                }
+                s.push_str(&l);
+                s.push('\n');
+            }
+        }
+        s
+    }
+
+    /// The consistency of RMSE_c with RMSE_q: the bound `RMSE_c ≤ σ̄ RMSE_q` (see
+    /// [`PositionSensitivity`]) beside the ratio of each completed run and, for a scenario
+    /// that reproduces a paper table, of the paper's rows. Empty when the bound is unknown.
+    pub fn consistency_markdown(&self) -> String {
+        let Some(ps) = self.position_sensitivity else {
+            return String::new();
+        };
+        let n = self.dof as f64;
+        let bound_ref = ps.along_reference * MM_PER_DEG;
+        let mut s = format!(
+            "\nConsistency of RMSE_c with RMSE_q: to first order e_c = (∂p/∂q) e_q, so RMSE_c ≤ σ̄ · RMSE_q with σ̄ the largest singular value of ∂p/∂q (p the plate position). Along this reference σ̄ ≤ {:.4} m/rad (at t = {} s), so RMSE_c [mm] / RMSE_q [deg] ≤ **{bound_ref:.2}**",
+            ps.along_reference,
+            fmt_s(ps.along_reference_t)
+        );
+        if let Some(b) = ps.over_box {
+            s.push_str(&format!(
+                "; over the whole working box σ̄ ≤ {b:.4} m/rad, so any trajectory in it has a ratio ≤ **{:.2}**",
+                b * MM_PER_DEG
+            ));
+        }
+        s.push_str(&format!(
+            ". With RMSE_q read per joint (eq 25 / √{}), the bounds are √{} times larger ({:.2}{}).\n\n",
+            self.dof,
+            self.dof,
+            bound_ref * n.sqrt(),
+            ps.over_box
+                .map(|b| format!(", {:.2}", b * MM_PER_DEG * n.sqrt()))
+                .unwrap_or_default()
+        ));
+        let joints: String = (1..=self.dof).map(|j| format!(" RMSE_q{j} [deg] |")).collect();
+        s.push_str(&format!(
+            "| run | RMSE_c [mm] | RMSE_q eq 25 [deg] | ratio | RMSE_q per joint [deg] | ratio |{joints}\n|---|---|---|---|---|---|{}\n",
+            "---|".repeat(self.dof)
+        ));
+        for r in &self.results {
+            let Some(m) = r.metrics.as_ref().filter(|_| r.status.is_completed()) else {
+                s.push_str(&format!(
+                    "| {} | {} | | | | |{}\n",
+                    r.label,
+                    if r.status.is_completed() {
+                        "n/a".into()
+                    } else {
+                        r.status.short()
+                    },
+                    " |".repeat(self.dof)
+                ));
+                continue;
+            };
+            let ratio = |q: f64| {
+                if q > 0.0 {
+                    format!("{:.2}", m.rmse_c_mm / q)
+                } else {
+                    "—".into()
+                }
+            };
+            let per: String = m.rmse_q_joint_deg.iter().map(|v| format!(" {v:.4} |")).collect();
+            s.push_str(&format!(
+                "| {} | {:.4} | {:.4} | {} | {:.4} | {} |{per}\n",
+                r.label,
+                m.rmse_c_mm,
+                m.rmse_q_deg,
+                ratio(m.rmse_q_deg),
+                m.rmse_q_per_joint_deg,
+                ratio(m.rmse_q_per_joint_deg)
+            ));
+        }
+        let paper = self
+            .scenario
+            .paper
+            .as_deref()
+            .and_then(|p| PAPER_ROWS.iter().find(|(t, _)| *t == p))
+            .filter(|_| self.dof == 4);
+        if let Some((table, rows)) = paper {
+            let bound = ps.over_box.unwrap_or(ps.along_reference) * MM_PER_DEG;
+            for (who, c, q) in rows {
+                s.push_str(&format!(
+                    "| the paper's {table}, {who} | {c:.4} | {q:.4} | {:.2} | | |{}\n",
+                    c / q,
+                    " |".repeat(self.dof)
+                ));
+            }
+            s.push('\n');
+            let words: Vec<String> = rows
+                .iter()
+                .map(|(who, c, q)| {
+                    let r = c / q;
+                    let verdict = if r > bound * n.sqrt() {
+                        "above both bounds"
+                    } else if r > bound {
+                        "above the eq-25 bound, within the per-joint one"
+                    } else {
+                        "within both bounds"
+                    };
+                    format!("{who} {r:.2} ({verdict})")
+                })
+                .collect();
+            s.push_str(&format!(
+                "The paper's {table} ratios: {}, against {bound:.2} for eq 25 and {:.2} per joint{}.\n",
+                words.join(", "),
+                bound * n.sqrt(),
+                if ps.over_box.is_some() {
+                    " (working-box bounds, which hold for any trajectory inside the box)"
+                } else {
+                    ""
+                }
+            ));
+        }
         s
     }
 }
@@ -503,6 +904,8 @@ impl PreparedBatch {
                 plant_theta: p.plant_theta(),
                 payload_events: p.payload_events(),
                 write_failures: Vec::new(),
+                nominal_theta: p.nominal_theta(),
+                position_sensitivity: p.position_sensitivity(),
             })
             .collect();
         for (si, _, r) in results {

@@ -321,7 +321,8 @@ where
     root.present().map_err(|e| e.to_string())
 }
 
-fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, String> {
+/// Encodes an RGB buffer of `w × h` pixels as PNG bytes.
+pub fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, String> {
     use image::ImageEncoder;
     let mut out = Vec::new();
     image::codecs::png::PngEncoder::new(&mut out)
@@ -433,11 +434,11 @@ pub fn draw_all(rep: &ScenarioReport) -> Figures {
     let mut failures = Vec::new();
     let n = rep.dof;
     let name = &rep.scenario.name;
-    // The paper's figures compare TSM and adaptive TSM; other controllers go in their own.
-    let paper: Vec<&RunResult> = rep
-        .results
+    // The paper's figures compare TSM and adaptive TSM (the first run of each law: further
+    // variants, such as the ablation's, are in the tables); other controllers go in their own.
+    let paper: Vec<&RunResult> = ["tsm", "adaptive-tsm"]
         .iter()
-        .filter(|r| r.law == "tsm" || r.law == "adaptive-tsm")
+        .filter_map(|law| rep.results.iter().find(|r| r.law == *law))
         .collect();
     let main: Vec<&RunResult> = if paper.is_empty() {
         rep.results.iter().collect()

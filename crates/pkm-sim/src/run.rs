@@ -368,6 +368,22 @@ pub struct Prepared<const N: usize> {
     pub payload_events: Vec<(f64, bool)>,
 }
 
+/// What the reference table of a scenario depends on (robot, trajectory, control rate, number
+/// of steps, trajectory checks and the torque limit they use), as a string: two scenarios with
+/// the same key can share one table ([`Prepared::with_reference`]).
+pub fn reference_key(sc: &Scenario) -> String {
+    let mut checks = sc.checks;
+    checks.torque_limit = checks.torque_limit.min(sc.actuators.torque_limit);
+    serde_json::json!({
+        "robot": sc.robot,
+        "trajectory": sc.trajectory,
+        "control_rate": sc.control_rate,
+        "steps": sc.steps().max(1),
+        "checks": checks,
+    })
+    .to_string()
+}
+
 /// How often the run loop looks at the stop flag (control steps): every 0.1 s of simulated
 /// time at 10 kHz, about a millisecond of wall time.
 pub const STOP_CHECK_EVERY: usize = 1000;
@@ -451,6 +467,19 @@ fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Resul
 impl<const N: usize> Prepared<N> {
     /// Builds the plant and the checked reference table, and validates every controller.
     pub fn new(robot: Robot<N>, sc: &Scenario, base: Option<&Path>) -> Result<Self, SimError> {
+        Self::with_reference(robot, sc, base, None)
+    }
+
+    /// As [`Prepared::new`], reusing `table` when given instead of building the reference
+    /// table again: many runs of a study share one trajectory. The caller vouches that `table`
+    /// was built for a scenario with the same [`reference_key`] as `sc` (the table is the part
+    /// of the preparation that costs time and memory: 7.7 MB for T2 at 10 kHz).
+    pub fn with_reference(
+        robot: Robot<N>,
+        sc: &Scenario,
+        base: Option<&Path>,
+        table: Option<Arc<ReferenceTable<N>>>,
+    ) -> Result<Self, SimError> {
         let ts = 1.0 / sc.control_rate;
         for (label, c) in &sc.controllers {
             build(c, &robot, ts).map_err(|source| sc.controller_error(label, source))?;
@@ -469,7 +498,10 @@ impl<const N: usize> Prepared<N> {
         let mut checks = sc.checks;
         checks.torque_limit = checks.torque_limit.min(sc.actuators.torque_limit);
         let steps = sc.steps().max(1);
-        let table = ReferenceTable::build(&robot, traj.as_ref(), ts, steps, &checks)?;
+        let table = match table {
+            Some(t) => t,
+            None => Arc::new(ReferenceTable::build(&robot, traj.as_ref(), ts, steps, &checks)?),
+        };
         let mut payload_events = Vec::new();
         if plant_unloaded.is_some() {
             let mut prev = table.sample(0).carrying;
@@ -483,7 +515,7 @@ impl<const N: usize> Prepared<N> {
         }
         Ok(Self {
             robot,
-            table: Arc::new(table),
+            table,
             plant,
             plant_unloaded,
             scenario: sc.clone(),

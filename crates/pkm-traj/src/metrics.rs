@@ -6,8 +6,13 @@
 //! RMSE_c = √( (1/n) Σ (e_x² + e_y² + e_z²) )        (eq 23, reported in mm)
 //! RMSE_r = √( (1/n) Σ e_α² )                          (eq 24, deg)
 //! RMSE_q = √( (1/n) Σ Σ_j e_qj² )                     (eq 25, deg; the paper's "RMSE_i")
+//! RMSE_qj = √( (1/n) Σ e_qj² )                        (each joint, deg)
 //! E_τ    = Σ_j Σ_samples |τ_j|                        (eq 26, N·m)
 //! ```
+//!
+//! Eq 25 sums the squared errors of the N joints; the paper does not say whether its table
+//! reports that or the per-joint figure `RMSE_q / √N` (the quadratic mean of the joints'
+//! RMSEs): both are reported ([`Metrics::rmse_q_per_joint_deg`], [`Metrics::rmse_q_joint_deg`]).
 //!
 //! Cartesian errors are computed from the forward model of the *measured* joints (what a real
 //! robot sees) and, separately, from the true state. Also: maximum errors, the torque total
@@ -34,6 +39,7 @@ pub struct MetricsAccumulator<const N: usize> {
     sum_c: f64,
     sum_r: f64,
     sum_q: f64,
+    sum_q_joint: Vector<N>,
     sum_c_true: f64,
     sum_r_true: f64,
     e_tau: f64,
@@ -59,8 +65,14 @@ pub struct Metrics {
     pub rmse_c_mm: f64,
     /// RMSE_r (deg), measured.
     pub rmse_r_deg: f64,
-    /// RMSE_q (deg).
+    /// RMSE_q (deg), eq 25 as printed: the joints' squared errors summed.
     pub rmse_q_deg: f64,
+    /// RMSE_q per joint (deg): eq 25 divided by √N, the quadratic mean of the joints' RMSEs.
+    #[serde(default)]
+    pub rmse_q_per_joint_deg: f64,
+    /// Each joint's RMSE (deg), joint 1 first.
+    #[serde(default)]
+    pub rmse_q_joint_deg: Vec<f64>,
     /// E_τ (N·m), over the recorded samples.
     pub e_tau: f64,
     /// RMSE_c (mm) from the true state.
@@ -96,6 +108,7 @@ impl<const N: usize> MetricsAccumulator<N> {
             sum_c: 0.0,
             sum_r: 0.0,
             sum_q: 0.0,
+            sum_q_joint: Vector::<N>::zeros(),
             sum_c_true: 0.0,
             sum_r_true: 0.0,
             e_tau: 0.0,
@@ -143,6 +156,7 @@ impl<const N: usize> MetricsAccumulator<N> {
             self.max_r = self.max_r.max(ex_meas[3].abs());
         }
         self.sum_q += eq.norm_squared();
+        self.sum_q_joint += eq.component_mul(eq);
         self.e_tau += tau.abs().sum();
         self.max_c = self.max_c.max(c2.sqrt());
         self.max_q = self.max_q.max(eq.amax());
@@ -164,6 +178,8 @@ impl<const N: usize> MetricsAccumulator<N> {
             rmse_c_mm: (self.sum_c / n).sqrt() * 1e3,
             rmse_r_deg: (self.sum_r / n).sqrt().to_degrees(),
             rmse_q_deg: (self.sum_q / n).sqrt().to_degrees(),
+            rmse_q_per_joint_deg: (self.sum_q / (n * N as f64)).sqrt().to_degrees(),
+            rmse_q_joint_deg: self.sum_q_joint.iter().map(|s| (s / n).sqrt().to_degrees()).collect(),
             e_tau: self.e_tau,
             rmse_c_true_mm: (self.sum_c_true / n).sqrt() * 1e3,
             rmse_r_true_deg: (self.sum_r_true / n).sqrt().to_degrees(),
@@ -342,6 +358,11 @@ mod tests {
         assert!((r.rmse_c_mm - (12.5e-6f64).sqrt() * 1e3).abs() < 1e-12);
         assert!((r.rmse_r_deg - (0.0001f64 / 2.0).sqrt().to_degrees()).abs() < 1e-12);
         assert!((r.rmse_q_deg - (0.0001f64 / 2.0).sqrt().to_degrees()).abs() < 1e-12);
+        // per joint: eq 25 over √4; joint 1 carries the whole error
+        assert!((r.rmse_q_per_joint_deg - r.rmse_q_deg / 2.0).abs() < 1e-12);
+        assert_eq!(r.rmse_q_joint_deg.len(), 4);
+        assert!((r.rmse_q_joint_deg[0] - r.rmse_q_deg).abs() < 1e-12);
+        assert_eq!(&r.rmse_q_joint_deg[1..], &[0.0, 0.0, 0.0]);
         assert!((r.e_tau - 4.5).abs() < 1e-12);
         assert!((r.max_c_mm - 5.0).abs() < 1e-9);
         assert!((r.torque_tv - 3.0).abs() < 1e-12);
