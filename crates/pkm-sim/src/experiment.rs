@@ -699,7 +699,7 @@ impl ScenarioReport {
             let bound = ps.over_box.unwrap_or(ps.along_reference) * MM_PER_DEG;
             for (who, c, q) in rows {
                 s.push_str(&format!(
-                    "| the paper's {table}, {who} | {c:.4} | {q:.4} | {:.2} | | |{}\n",
+                    "| published {table}, {who} | {c:.4} | {q:.4} | {:.2} | | |{}\n",
                     c / q,
                     " |".repeat(self.dof)
                 ));
@@ -720,7 +720,7 @@ impl ScenarioReport {
                 })
                 .collect();
             s.push_str(&format!(
-                "The paper's {table} ratios: {}, against {bound:.2} for eq 25 and {:.2} per joint{}.\n",
+                "The published {table} ratios: {}, against {bound:.2} for eq 25 and {:.2} per joint{}.\n",
                 words.join(", "),
                 bound * n.sqrt(),
                 if ps.over_box.is_some() {

@@ -909,9 +909,11 @@ fn key_in_error_table(text: &str, span: std::ops::Range<usize>, message: &str) -
     None
 }
 
-/// Parses and validates a scenario text from `origin` (a file name or `builtin:NAME`).
-pub fn load_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
-    let mut sc: Scenario = toml::from_str(text).map_err(|e| {
+/// Parses a TOML text from `origin` into `T`, with errors located as the scenario loader
+/// locates them: `file:line:column`, an unknown key at its own line. Other TOML files of the
+/// project (study specifications) use it too.
+pub fn from_toml_located<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T, ScenarioError> {
+    toml::from_str(text).map_err(|e| {
         let mut offset = e.span().map(|s| s.start);
         if let Some(span) = e.span() {
             if let Some(k) = key_in_error_table(text, span, e.message()) {
@@ -931,7 +933,12 @@ pub fn load_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
             column,
             message: one_line(e.message()),
         }
-    })?;
+    })
+}
+
+/// Parses and validates a scenario text from `origin` (a file name or `builtin:NAME`).
+pub fn load_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+    let mut sc: Scenario = from_toml_located(text, origin)?;
     sc.source = Source::new(origin, text);
     sc.validate().map_err(|e| sc.located(e))?;
     Ok(sc)
