@@ -1,0 +1,723 @@
+//! Running a study: the runs of a shard on a thread pool, one progress bar, results streamed as
+//! they finish, resume from what a directory already holds, and the final `results.csv` and
+//! report; merging shard directories into the directory a single machine would have written.
+//!
+//! A study directory holds:
+//!
+//! * `study.toml` (the specification as given), `base.toml` (the resolved base scenario) and
+//!   `study.json` (name, hash, shard): enough to rebuild the study, for a resume or a merge;
+//! * `runs.partial.csv` while the study runs: one line per finished run, flushed at once (a
+//!   killed study loses at most the runs in flight);
+//! * `results.csv` (written at the end, atomically, in the study's order), `report.md` and its
+//!   figures; `runs/ID.json` and `runs/ID-series.csv` when asked for;
+//! * `.pkm-study.lock`, locked while a study writes into the directory.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use pkm_model::AnyRobot;
+use pkm_sim::experiment::ScenarioReport;
+use pkm_sim::reference::ReferenceTable;
+use pkm_sim::run::{Prepared, RunResult, SimError};
+use rayon::prelude::*;
+
+use crate::error::StudyError;
+use crate::results::{self, Record, Stream};
+use crate::study::{Study, StudyManifest};
+
+/// Options of [`run_study`].
+#[derive(Clone, Debug, Default)]
+pub struct SweepOptions {
+    /// The study directory (created if needed; an earlier run of the same study is resumed).
+    pub out: PathBuf,
+    /// Parallel runs (default: the available cores).
+    pub jobs: Option<usize>,
+    /// `(i, n)`: run shard `i` of `n` (1-based).
+    pub shard: Option<(usize, usize)>,
+    /// No progress bar.
+    pub quiet: bool,
+    /// When set, the runs in flight stop within a fraction of a second and what finished is
+    /// written.
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+/// What a study run did.
+#[derive(Clone, Debug, Default)]
+pub struct SweepOutcome {
+    /// The study directory.
+    pub dir: PathBuf,
+    /// Runs of this shard (all runs without `--shard`).
+    pub runs: usize,
+    /// Of those, already done by an earlier run of the study (resumed).
+    pub resumed: usize,
+    /// Of those, run now.
+    pub ran: usize,
+    /// Runs per final status.
+    pub statuses: Vec<(String, usize)>,
+    /// True if the study was interrupted before all its runs were done.
+    pub interrupted: bool,
+    /// Files that could not be written: `(path, OS error in words)`.
+    pub write_failures: Vec<(String, String)>,
+    /// CPU-seconds of the run loops done now (sum of their wall times).
+    pub run_seconds: f64,
+}
+
+/// A reference table shared by the runs that need the same one.
+#[derive(Clone)]
+pub(crate) enum SharedTable {
+    Three(Arc<ReferenceTable<3>>),
+    Four(Arc<ReferenceTable<4>>),
+}
+
+/// A prepared run.
+pub(crate) enum AnyPrep {
+    Three(Box<Prepared<3>>),
+    Four(Box<Prepared<4>>),
+}
+
+impl AnyPrep {
+    pub(crate) fn prepare(sc: &pkm_sim::scenario::Scenario, table: Option<&SharedTable>) -> Result<Self, SimError> {
+        Ok(match pkm_sim::run::load_robot(sc, None)? {
+            AnyRobot::Three(r) => {
+                let t = match table {
+                    Some(SharedTable::Three(t)) => Some(t.clone()),
+                    _ => None,
+                };
+                AnyPrep::Three(Box::new(Prepared::with_reference(*r, sc, None, t)?))
+            }
+            AnyRobot::Four(r) => {
+                let t = match table {
+                    Some(SharedTable::Four(t)) => Some(t.clone()),
+                    _ => None,
+                };
+                AnyPrep::Four(Box::new(Prepared::with_reference(*r, sc, None, t)?))
+            }
+        })
+    }
+
+    pub(crate) fn table(&self) -> SharedTable {
+        match self {
+            AnyPrep::Three(p) => SharedTable::Three(p.table.clone()),
+            AnyPrep::Four(p) => SharedTable::Four(p.table.clone()),
+        }
+    }
+
+    pub(crate) fn run(
+        &self,
+        label: &str,
+        series: Option<&Path>,
+        progress: &(dyn Fn(u64) + Sync),
+        stop: Option<&AtomicBool>,
+    ) -> Result<RunResult, SimError> {
+        match self {
+            AnyPrep::Three(p) => {
+                let c = &p.scenario.controllers[label];
+                p.run_until(label, c, series, progress, stop)
+            }
+            AnyPrep::Four(p) => {
+                let c = &p.scenario.controllers[label];
+                p.run_until(label, c, series, progress, stop)
+            }
+        }
+    }
+
+    fn plant_theta(&self) -> [f64; 4] {
+        let th = match self {
+            AnyPrep::Three(p) => p.plant.equivalent_theta(),
+            AnyPrep::Four(p) => p.plant.equivalent_theta(),
+        };
+        [th[0], th[1], th[2], th[3]]
+    }
+
+    fn nominal_theta(&self) -> [f64; 4] {
+        let th = match self {
+            AnyPrep::Three(p) => p.robot.theta_nominal,
+            AnyPrep::Four(p) => p.robot.theta_nominal,
+        };
+        [th[0], th[1], th[2], th[3]]
+    }
+
+    fn dof(&self) -> usize {
+        match self {
+            AnyPrep::Three(_) => 3,
+            AnyPrep::Four(_) => 4,
+        }
+    }
+}
+
+/// At most this many distinct reference tables are kept for the whole study (T2 at 10 kHz:
+/// 7.7 MB each); a study with more distinct trajectories builds each run's table in the run.
+const MAX_SHARED_TABLES: usize = 8;
+
+/// Prepares every run of `selected` once (the checks that need the robot and the trajectory:
+/// reachability, singularities, limits, every gain), in parallel, and keeps the reference
+/// tables the runs can share. A failure is reported at the spec line of the point's entry.
+pub(crate) fn check_runs(study: &Study, selected: &[usize]) -> Result<HashMap<String, SharedTable>, StudyError> {
+    let mut groups: HashMap<String, Vec<usize>> = HashMap::new();
+    let mut order: Vec<String> = Vec::new();
+    for &ri in selected {
+        let key = pkm_sim::run::reference_key(&study.runs[ri].scenario);
+        if !groups.contains_key(&key) {
+            order.push(key.clone());
+        }
+        groups.entry(key).or_default().push(ri);
+    }
+    let keep = order.len() <= MAX_SHARED_TABLES;
+    let checked: Vec<Result<(String, SharedTable), StudyError>> = order
+        .par_iter()
+        .map(|key| {
+            let members = &groups[key];
+            let first = AnyPrep::prepare(&study.runs[members[0]].scenario, None)
+                .map_err(|e| locate_run_error(study, members[0], e))?;
+            let table = first.table();
+            drop(first);
+            for &ri in &members[1..] {
+                AnyPrep::prepare(&study.runs[ri].scenario, Some(&table)).map_err(|e| locate_run_error(study, ri, e))?;
+            }
+            Ok((key.clone(), table))
+        })
+        .collect();
+    let mut out = HashMap::new();
+    for c in checked {
+        let (k, t) = c?;
+        if keep {
+            out.insert(k, t);
+        }
+    }
+    Ok(out)
+}
+
+/// A preparation error of a run, located at the spec entry that varies its point.
+fn locate_run_error(study: &Study, ri: usize, e: SimError) -> StudyError {
+    let run = &study.runs[ri];
+    let p = &study.points[run.points[0]];
+    let varied: Vec<String> = study
+        .columns
+        .iter()
+        .zip(&p.cells)
+        .filter(|(_, c)| !c.is_empty())
+        .map(|(col, c)| format!("{} = {c}", col.name))
+        .collect();
+    let (key, msg) = match &e {
+        SimError::Scenario(pkm_sim::scenario::ScenarioError::Invalid {
+            key, value, allowed, ..
+        }) => (
+            Some(key.clone()),
+            format!("invalid value for `{key}`: {value} (allowed: {allowed})"),
+        ),
+        other => (None, other.to_string()),
+    };
+    let line = key
+        .as_deref()
+        .and_then(|k| {
+            study
+                .columns
+                .iter()
+                .zip(&p.cells)
+                .find(|(c, cell)| !cell.is_empty() && c.keys.iter().any(|kp| kp.text == k))
+                .and_then(|(c, _)| c.line)
+        })
+        .or_else(|| {
+            study
+                .columns
+                .iter()
+                .zip(&p.cells)
+                .find(|(_, cell)| !cell.is_empty())
+                .and_then(|(c, _)| c.line)
+        });
+    StudyError::spec(
+        &study.origin,
+        line,
+        key.as_deref().unwrap_or("base"),
+        format!(
+            "point {}{}, {}: {msg}",
+            p.index,
+            if varied.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", varied.join(", "))
+            },
+            run.label
+        ),
+    )
+}
+
+/// Bytes per `results.csv` cell, measured on the shipped studies: about 12.
+const CSV_CELL_BYTES: u64 = 12;
+/// A per-run `summary.json` (no time series): about 12 kB.
+const SUMMARY_BYTES: u64 = 12_000;
+/// The report and its figures: about 3 MB.
+const REPORT_BYTES: u64 = 3_000_000;
+
+/// What the runs `selected` will write, and where the bytes go.
+pub fn estimate_bytes(study: &Study, selected: &[usize]) -> (u64, String) {
+    let rows: u64 = selected.iter().map(|&ri| study.runs[ri].points.len() as u64).sum();
+    let cols = results::header(study).len() as u64;
+    let csv = rows * cols * CSV_CELL_BYTES * 2; // the stream file and results.csv
+    let mut total = csv + REPORT_BYTES;
+    let mut parts = vec![format!("results: {}", pkm_sim::output::human_bytes(csv))];
+    if study.spec.outputs.summary {
+        let s = selected.len() as u64 * SUMMARY_BYTES;
+        total += s;
+        parts.push(format!("summaries: {}", pkm_sim::output::human_bytes(s)));
+    }
+    if study.spec.outputs.series {
+        let s: u64 = selected
+            .iter()
+            .map(|&ri| {
+                let sc = &study.runs[ri].scenario;
+                pkm_sim::output::estimate_outputs(sc, study.dof)
+                    .files
+                    .iter()
+                    .filter(|(f, _)| f.starts_with("series-"))
+                    .map(|(_, b)| *b)
+                    .sum::<u64>()
+            })
+            .sum();
+        total += s;
+        parts.push(format!(
+            "{} series files: {}",
+            selected.len(),
+            pkm_sim::output::human_bytes(s)
+        ));
+    }
+    (total, parts.join(", "))
+}
+
+/// The files that describe a study in its directory.
+pub const SPEC_FILE: &str = "study.toml";
+/// The resolved base scenario.
+pub const BASE_FILE: &str = "base.toml";
+/// The manifest.
+pub const MANIFEST_FILE: &str = "study.json";
+/// The stream of finished runs while a study runs.
+pub const STREAM_FILE: &str = "runs.partial.csv";
+/// The results.
+pub const RESULTS_FILE: &str = "results.csv";
+/// The lock file.
+pub const LOCK_FILE: &str = ".pkm-study.lock";
+
+/// Holds the directory's lock while a study writes into it.
+pub struct DirLock {
+    _file: std::fs::File,
+}
+
+/// Creates `dir` if needed and locks it (an advisory lock, released when the process ends,
+/// even if it is killed): two studies never write into one directory at once.
+pub fn lock_dir(dir: &Path) -> Result<DirLock, StudyError> {
+    std::fs::create_dir_all(dir).map_err(|e| {
+        StudyError::Options(format!(
+            "{}: cannot create: {}",
+            dir.display(),
+            pkm_sim::scenario::io_words(&e)
+        ))
+    })?;
+    let path = dir.join(LOCK_FILE);
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| {
+            StudyError::Options(format!(
+                "{}: cannot write into it: {}",
+                dir.display(),
+                pkm_sim::scenario::io_words(&e)
+            ))
+        })?;
+    match f.try_lock() {
+        Ok(()) => Ok(DirLock { _file: f }),
+        Err(std::fs::TryLockError::WouldBlock) => Err(StudyError::Options(format!(
+            "{}: another study is writing into this directory; wait for it or choose another --out",
+            dir.display()
+        ))),
+        Err(std::fs::TryLockError::Error(e)) => Err(StudyError::Options(format!(
+            "{}: cannot lock: {}",
+            dir.display(),
+            pkm_sim::scenario::io_words(&e)
+        ))),
+    }
+}
+
+/// Reads a directory's manifest, if it has one.
+pub fn read_manifest(dir: &Path) -> Result<Option<StudyManifest>, StudyError> {
+    let p = dir.join(MANIFEST_FILE);
+    match std::fs::read_to_string(&p) {
+        Ok(t) => serde_json::from_str(&t).map(Some).map_err(|e| StudyError::Read {
+            path: p.display().to_string(),
+            message: format!("not a study manifest: {e}"),
+        }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(StudyError::Read {
+            path: p.display().to_string(),
+            message: pkm_sim::scenario::io_words(&e),
+        }),
+    }
+}
+
+/// Checks that `dir` is fresh or holds this very study (and shard), so that it can be resumed.
+fn check_dir(study: &Study, dir: &Path, shard: Option<(usize, usize)>) -> Result<(), StudyError> {
+    if let Some(m) = read_manifest(dir)? {
+        if m.hash != study.hash {
+            return Err(StudyError::Options(format!(
+                "{}: holds another study (`{}`, hash {}); a study is resumed only into its own directory: choose another --out",
+                dir.display(),
+                m.name,
+                &m.hash[..12.min(m.hash.len())]
+            )));
+        }
+        let want = shard.map(|(i, n)| [i, n]);
+        if m.shard != want {
+            let say = |s: Option<[usize; 2]>| match s {
+                Some([i, n]) => format!("shard {i}/{n}"),
+                None => "the whole study".to_string(),
+            };
+            return Err(StudyError::Options(format!(
+                "{}: holds {} of this study, not {}: choose another --out",
+                dir.display(),
+                say(m.shard),
+                say(want)
+            )));
+        }
+        return Ok(());
+    }
+    let entries: Vec<_> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter(|e| e.file_name() != LOCK_FILE)
+                .collect()
+        })
+        .unwrap_or_default();
+    if !entries.is_empty() {
+        return Err(StudyError::Options(format!(
+            "{}: exists, is not empty and holds no study; choose another --out",
+            dir.display()
+        )));
+    }
+    Ok(())
+}
+
+fn write(path: &Path, bytes: &[u8], failures: &mut Vec<(String, String)>) {
+    if let Err(e) = pkm_sim::output::write_atomic(path, bytes) {
+        failures.extend(crate::error::write_failures(e));
+    }
+}
+
+/// Writes the files that describe the study into its directory.
+fn write_description(study: &Study, dir: &Path, shard: Option<(usize, usize)>) -> Vec<(String, String)> {
+    let mut failures = Vec::new();
+    write(&dir.join(SPEC_FILE), study.spec_text.as_bytes(), &mut failures);
+    write(&dir.join(BASE_FILE), study.base_text.as_bytes(), &mut failures);
+    let m = serde_json::to_string_pretty(&study.manifest(shard)).expect("a manifest serializes") + "\n";
+    write(&dir.join(MANIFEST_FILE), m.as_bytes(), &mut failures);
+    failures
+}
+
+/// Rebuilds the study a directory holds (from `study.toml` and `base.toml`).
+pub fn study_of_dir(dir: &Path) -> Result<(Study, StudyManifest), StudyError> {
+    let m = read_manifest(dir)?.ok_or_else(|| StudyError::Read {
+        path: dir.display().to_string(),
+        message: format!("no {MANIFEST_FILE}: not a study directory"),
+    })?;
+    let read = |f: &str| {
+        std::fs::read_to_string(dir.join(f)).map_err(|e| StudyError::Read {
+            path: dir.join(f).display().to_string(),
+            message: pkm_sim::scenario::io_words(&e),
+        })
+    };
+    let study = Study::from_texts(&read(SPEC_FILE)?, &m.origin, &read(BASE_FILE)?)?;
+    if study.hash != m.hash {
+        return Err(StudyError::Read {
+            path: dir.display().to_string(),
+            message: "its study.toml and base.toml do not give the study its manifest names (edited by hand?)".into(),
+        });
+    }
+    Ok((study, m))
+}
+
+/// Runs a study (or one shard of it) into `opts.out`, resuming what the directory already
+/// holds, and writes `results.csv` and the report. Everything is checked before any run or any
+/// file: the specification, every point as a scenario, every run's preparation, the shard and
+/// the directory, the size of the outputs.
+pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, StudyError> {
+    if let Some((i, n)) = opts.shard {
+        if n == 0 || i == 0 || i > n {
+            return Err(StudyError::Options(format!(
+                "--shard {i}/{n}: expected I/N with 1 ≤ I ≤ N"
+            )));
+        }
+    }
+    let jobs = match opts.jobs {
+        Some(0) => return Err(StudyError::Options("--jobs 0: at least 1".into())),
+        Some(j) => j,
+        None => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+    };
+    let selected = study.shard_runs(opts.shard);
+    let (bytes, detail) = estimate_bytes(study, &selected);
+    let limit = (study.spec.outputs.max_gb * 1e9) as u64;
+    if bytes > limit {
+        return Err(StudyError::TooLarge {
+            estimate_bytes: bytes,
+            limit_bytes: limit,
+            detail,
+        });
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| StudyError::Options(format!("--jobs {jobs}: {e}")))?;
+    let tables = pool.install(|| check_runs(study, &selected))?;
+    let dir = opts.out.clone();
+    let _lock = lock_dir(&dir)?;
+    check_dir(study, &dir, opts.shard)?;
+    let mut failures = write_description(study, &dir, opts.shard);
+    if !failures.is_empty() {
+        return Err(StudyError::Write { failures });
+    }
+    // what is already done
+    let mut store: HashMap<String, Record> = results::read_records(&dir.join(RESULTS_FILE), study.dof)?;
+    for (k, v) in results::read_records(&dir.join(STREAM_FILE), study.dof)? {
+        store.insert(k, v);
+    }
+    store.retain(|id, _| selected.iter().any(|&ri| study.runs[ri].id == *id));
+    let todo: Vec<usize> = selected
+        .iter()
+        .copied()
+        .filter(|&ri| !store.contains_key(&study.runs[ri].id))
+        .collect();
+    let resumed = selected.len() - todo.len();
+    if study.spec.outputs.summary || study.spec.outputs.series {
+        if let Err(e) = std::fs::create_dir_all(dir.join("runs")) {
+            return Err(StudyError::Write {
+                failures: vec![(dir.join("runs").display().to_string(), pkm_sim::scenario::io_words(&e))],
+            });
+        }
+    }
+    let stream = Mutex::new(Stream::open(&dir.join(STREAM_FILE), study.dof)?);
+    let store = Mutex::new(store);
+    let interrupted_records: Mutex<HashMap<String, Record>> = Mutex::new(HashMap::new());
+    let stream_failures: Mutex<Vec<(String, String)>> = Mutex::new(Vec::new());
+    // one progress bar: control steps of the runs to do, runs done in the message
+    let total_steps: u64 = todo.iter().map(|&ri| study.runs[ri].scenario.steps() as u64).sum();
+    let pb = ProgressBar::with_draw_target(
+        Some(total_steps),
+        if opts.quiet {
+            ProgressDrawTarget::hidden()
+        } else {
+            ProgressDrawTarget::stderr()
+        },
+    );
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} {msg:>13} [{bar:30}] {percent:>3}% {elapsed_precise} ETA {eta}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(study.spec.name.clone());
+    let done = AtomicUsize::new(0);
+    let steps_done = AtomicU64::new(0);
+    let run_seconds = Mutex::new(0.0f64);
+    pb.set_message(format!("0/{} runs", todo.len()));
+    let stop = opts.stop.as_deref();
+    pool.install(|| {
+        todo.par_iter().for_each(|&ri| {
+            let run = &study.runs[ri];
+            let last = AtomicU64::new(0);
+            let prog = |k: u64| {
+                let prev = last.swap(k, Ordering::Relaxed);
+                let now = steps_done.fetch_add(k.saturating_sub(prev), Ordering::Relaxed) + k.saturating_sub(prev);
+                pb.set_position(now);
+            };
+            let key = pkm_sim::run::reference_key(&run.scenario);
+            let prepared = AnyPrep::prepare(&run.scenario, tables.get(&key));
+            let series = study
+                .spec
+                .outputs
+                .series
+                .then(|| dir.join("runs").join(format!("{}-series.csv", run.id)));
+            let outcome = prepared.and_then(|p| {
+                let r = p.run(&run.label, series.as_deref(), &prog, stop)?;
+                Ok((p, r))
+            });
+            let (p, r) = match outcome {
+                Ok(x) => x,
+                Err(e) => {
+                    // checked before: a failure here is an output failure
+                    stream_failures
+                        .lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .push((run.id.clone(), e.to_string()));
+                    return;
+                }
+            };
+            if matches!(r.status, pkm_sim::run::RunStatus::NotStarted) {
+                return;
+            }
+            let rec = results::record(&r, study.dof);
+            *run_seconds.lock().unwrap_or_else(|p| p.into_inner()) += r.wall_s;
+            if r.status.is_interrupted() {
+                interrupted_records
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .insert(run.id.clone(), rec);
+                return;
+            }
+            if study.spec.outputs.summary {
+                let rep = ScenarioReport {
+                    scenario: run.scenario.clone(),
+                    file_duration: run.scenario.duration,
+                    dir: dir.join("runs"),
+                    dof: p.dof(),
+                    plant_theta: p.plant_theta(),
+                    payload_events: Vec::new(),
+                    write_failures: Vec::new(),
+                    nominal_theta: p.nominal_theta(),
+                    position_sensitivity: None,
+                    results: vec![r],
+                };
+                let mut j = pkm_sim::output::summary_json(&rep);
+                j["run_id"] = serde_json::Value::String(run.id.clone());
+                let text = serde_json::to_string_pretty(&j).expect("a summary serializes") + "\n";
+                let mut f = Vec::new();
+                write(
+                    &dir.join("runs").join(format!("{}.json", run.id)),
+                    text.as_bytes(),
+                    &mut f,
+                );
+                stream_failures.lock().unwrap_or_else(|p| p.into_inner()).extend(f);
+            }
+            if let Err(e) = stream.lock().unwrap_or_else(|p| p.into_inner()).push(&run.id, &rec) {
+                stream_failures.lock().unwrap_or_else(|p| p.into_inner()).push((
+                    dir.join(STREAM_FILE).display().to_string(),
+                    pkm_sim::scenario::io_words(&e),
+                ));
+            }
+            store
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .insert(run.id.clone(), rec);
+            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+            pb.set_message(format!("{n}/{} runs", todo.len()));
+        });
+    });
+    pb.finish_and_clear();
+    drop(stream);
+    let store = store.into_inner().unwrap_or_else(|p| p.into_inner());
+    let interrupted = interrupted_records.into_inner().unwrap_or_else(|p| p.into_inner());
+    let was_interrupted = stop.is_some_and(|s| s.load(Ordering::Relaxed))
+        && selected.iter().any(|&ri| !store.contains_key(&study.runs[ri].id));
+    failures.extend(stream_failures.into_inner().unwrap_or_else(|p| p.into_inner()));
+    // the final files: finished runs, plus the interrupted ones (status only) for the record
+    let mut all = store.clone();
+    for (k, v) in interrupted {
+        all.entry(k).or_insert(v);
+    }
+    failures.extend(finalize(study, &all, &dir));
+    if failures.is_empty() && !was_interrupted {
+        let _ = std::fs::remove_file(dir.join(STREAM_FILE));
+    }
+    let mut statuses: Vec<(String, usize)> = Vec::new();
+    for &ri in &selected {
+        if let Some(rec) = all.get(&study.runs[ri].id) {
+            let s = rec[2].clone();
+            match statuses.iter_mut().find(|(k, _)| *k == s) {
+                Some((_, n)) => *n += 1,
+                None => statuses.push((s, 1)),
+            }
+        }
+    }
+    Ok(SweepOutcome {
+        dir,
+        runs: selected.len(),
+        resumed,
+        ran: done.into_inner(),
+        statuses,
+        interrupted: was_interrupted,
+        write_failures: failures,
+        run_seconds: run_seconds.into_inner().unwrap_or_else(|p| p.into_inner()),
+    })
+}
+
+/// Writes `results.csv` (the study's order, atomically) and the report of the records known.
+pub fn finalize(study: &Study, store: &HashMap<String, Record>, dir: &Path) -> Vec<(String, String)> {
+    let mut failures = Vec::new();
+    let rows = results::rows(study, store);
+    write(
+        &dir.join(RESULTS_FILE),
+        &results::csv_bytes(study, &rows),
+        &mut failures,
+    );
+    failures.extend(crate::report::write_report(study, &rows, dir));
+    failures
+}
+
+/// What a merge did.
+#[derive(Clone, Debug, Default)]
+pub struct MergeOutcome {
+    /// Runs in the study.
+    pub runs: usize,
+    /// Runs found in the shards.
+    pub found: usize,
+    /// Shards seen (`[i, n]`), in order.
+    pub shards: Vec<[usize; 2]>,
+    /// Files that could not be written.
+    pub write_failures: Vec<(String, String)>,
+}
+
+/// Merges shard directories of one study into `out`: the `results.csv` and report a single
+/// machine would have written (a directory that can itself be resumed to run what is missing).
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<MergeOutcome, StudyError> {
+    if dirs.is_empty() {
+        return Err(StudyError::Options("merge: no shard directory given".into()));
+    }
+    let (study, first) = study_of_dir(&dirs[0])?;
+    let mut store: HashMap<String, Record> = HashMap::new();
+    let mut shards = Vec::new();
+    for d in dirs {
+        let m = read_manifest(d)?.ok_or_else(|| StudyError::Read {
+            path: d.display().to_string(),
+            message: format!("no {MANIFEST_FILE}: not a study directory"),
+        })?;
+        if m.hash != first.hash {
+            return Err(StudyError::Options(format!(
+                "{}: holds another study (`{}`) than {} (`{}`): shards of one study only",
+                d.display(),
+                m.name,
+                dirs[0].display(),
+                first.name
+            )));
+        }
+        if let Some(s) = m.shard {
+            if shards.contains(&s) {
+                return Err(StudyError::Options(format!(
+                    "{}: shard {}/{} is given twice",
+                    d.display(),
+                    s[0],
+                    s[1]
+                )));
+            }
+            shards.push(s);
+        }
+        let mut recs = results::read_records(&d.join(RESULTS_FILE), study.dof)?;
+        for (k, v) in results::read_records(&d.join(STREAM_FILE), study.dof)? {
+            recs.insert(k, v);
+        }
+        for (k, v) in recs {
+            store.entry(k).or_insert(v);
+        }
+    }
+    shards.sort();
+    store.retain(|id, _| study.runs.iter().any(|r| r.id == *id));
+    let _lock = lock_dir(out)?;
+    check_dir(&study, out, None)?;
+    let mut failures = write_description(&study, out, None);
+    failures.extend(finalize(&study, &store, out));
+    Ok(MergeOutcome {
+        runs: study.runs.len(),
+        found: store.len(),
+        shards,
+        write_failures: failures,
+    })
+}
