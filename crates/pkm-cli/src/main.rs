@@ -6,6 +6,7 @@
 
 mod model_cmd;
 mod rt_cmd;
+mod study_cmd;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -97,6 +98,11 @@ enum Cmd {
     /// The real-time control loop against a plant (in-process or UDP), with timing telemetry,
     /// a watchdog and a safety stop.
     Rt(rt_cmd::RtArgs),
+    /// A study: sweeps, Monte Carlo draws and replications over any scenario key, in
+    /// parallel, resumable, in shards (`pkm sweep merge` joins them); see docs/studies.md.
+    Sweep(study_cmd::SweepArgs),
+    /// Tune a controller's gains (Nelder-Mead) over one scenario, a grid or Monte Carlo draws.
+    Tune(study_cmd::TuneArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -164,7 +170,7 @@ fn sim_err(e: pkm_sim::run::SimError) -> CliError {
     }
 }
 
-/// The stop flag of `simulate` and `reproduce`: the first Ctrl-C or SIGTERM asks the runs to
+/// The stop flag of `simulate`, `reproduce`, `sweep` and `tune`: the first Ctrl-C or SIGTERM asks the runs to
 /// stop (they end within a fraction of a second and their outputs are written); a second one
 /// quits at once.
 fn stop_flag() -> Arc<AtomicBool> {
@@ -488,6 +494,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Model { cmd } => model_cmd::run(&cmd),
         Cmd::Plant { cmd } => rt_cmd::plant(&cmd),
         Cmd::Rt(args) => rt_cmd::rt(&args),
+        Cmd::Sweep(args) => study_cmd::sweep(args),
+        Cmd::Tune(args) => study_cmd::tune(args),
     }
 }
 

@@ -234,14 +234,14 @@ impl Chart {
                     return Ok(());
                 }
                 let (lo, hi) = finite_range(values.iter().flatten().flatten().copied()).unwrap_or((0.0, 1.0));
-                let (body, bar) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(90));
+                let (body, bar) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(120));
                 let mut cb = ChartBuilder::on(&body);
                 cb.margin(10);
                 if text {
                     cb.x_label_area_size(40).y_label_area_size(90);
                 }
                 let mut chart = cb
-                    .build_cartesian_2d((0..nx).into_segmented(), (0..ny).into_segmented())
+                    .build_cartesian_2d((0..nx - 1).into_segmented(), (0..ny - 1).into_segmented())
                     .map_err(e)?;
                 let xl = |v: &SegmentValue<usize>| match v {
                     SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => x_ticks.get(*i).cloned().unwrap_or_default(),
@@ -304,7 +304,7 @@ impl Chart {
                 let mut cb = ChartBuilder::on(&bar);
                 cb.margin_top(10).margin_bottom(50).margin_right(10);
                 if text {
-                    cb.y_label_area_size(55);
+                    cb.y_label_area_size(75);
                 }
                 let (b0, b1) = if hi > lo { (lo, hi) } else { (lo - 0.5, hi + 0.5) };
                 let mut c2 = cb.build_cartesian_2d(0.0..1.0, b0..b1).map_err(e)?;

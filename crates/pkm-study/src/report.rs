@@ -30,6 +30,11 @@ pub fn sig4(v: f64) -> String {
     format!("{v:.d$}")
 }
 
+/// Seconds and other plain numbers as written in a scenario: no trailing zeros.
+pub fn plain(v: f64) -> String {
+    crate::results::fmt_num(v)
+}
+
 /// The metrics a report shows: the spec's, or RMSE_c over the metric window (and the steady
 /// window, if the study has one) and the settle time of each adapted parameter.
 pub fn report_metrics(study: &Study, rows: &[Row]) -> Vec<String> {
@@ -38,7 +43,8 @@ pub fn report_metrics(study: &Study, rows: &[Row]) -> Vec<String> {
     }
     let cols = Columns::new(study.dof);
     let mut m = vec!["rmse_c_mm".to_string()];
-    if study.runs.iter().any(|r| r.scenario.metrics.steady_window.is_some()) {
+    // the steady window, when some run recorded samples in it
+    if rows.iter().any(|r| cols.num(r.record, "steady_rmse_c_mm").is_some()) {
         m.push("steady_rmse_c_mm".into());
     }
     for p in pkm_model::PARAM_NAMES {
@@ -212,13 +218,13 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
         study.points.len(),
         study.labels.len(),
         study.runs.len(),
-        sig4(sc0.duration),
-        sig4(sc0.control_rate),
-        sig4(window[0]),
-        sig4(window[1]),
+        plain(sc0.duration),
+        plain(sc0.control_rate),
+        plain(window[0]),
+        plain(window[1]),
         sc0.metrics
             .steady_window
-            .map(|[a, b]| format!(", steady window [{}, {}] s", sig4(a), sig4(b)))
+            .map(|[a, b]| format!(", steady window [{}, {}] s", plain(a), plain(b)))
             .unwrap_or_default()
     ));
     // status counts per controller
@@ -254,7 +260,13 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
 
     for (gi, g) in study.groups.iter().enumerate() {
         let grows: Vec<&Row> = rows.iter().filter(|r| r.point.group == gi).collect();
-        let gname = g.name.clone().unwrap_or_else(|| "grid".into());
+        let gname = g.name.clone().unwrap_or_else(|| {
+            if g.axes.is_empty() {
+                "draws".into()
+            } else {
+                "grid".into()
+            }
+        });
         let heading = match (&g.name, g.axes.len()) {
             (Some(n), _) => format!("## Sweep `{n}`"),
             (None, 0) if study.spec.monte_carlo.is_some() => "## Monte Carlo".to_string(),
@@ -558,6 +570,16 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
             continue;
         }
         mine.sort_by(|x, y| x.1.total_cmp(&y.1).then(x.0.point.index.cmp(&y.0.point.index)));
+        // a run shared by several points is listed once
+        let mut ids: Vec<&str> = Vec::new();
+        mine.retain(|(r, _)| {
+            if ids.contains(&r.run.id.as_str()) {
+                false
+            } else {
+                ids.push(r.run.id.as_str());
+                true
+            }
+        });
         md.push_str(&format!(
             "{l}:\n\n| | point | varied | {} | run id |\n|---|---|---|---|---|\n",
             metric_label(m0)
@@ -623,9 +645,12 @@ fn varied(study: &Study, r: &Row) -> String {
     let mut parts: Vec<String> = study
         .columns
         .iter()
-        .zip(&r.point.cells)
-        .filter(|(_, c)| !c.is_empty())
-        .map(|(col, c)| format!("{} = {c}", col.name))
+        .zip(r.point.cells.iter().zip(&r.point.numbers))
+        .filter(|(_, (c, _))| !c.is_empty())
+        .map(|(col, (c, n))| match n {
+            Some(x) if col.drawn => format!("{} = {}", col.name, sig4(*x)),
+            _ => format!("{} = {c}", col.name),
+        })
         .collect();
     if r.point.replication > 0 {
         parts.push(format!("seed = {}", r.point.seed));

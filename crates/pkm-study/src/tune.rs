@@ -1,9 +1,1085 @@
-//! Gain tuning (placeholder while the crate is assembled).
+//! `pkm tune`: the gains of one controller tuned by argmin's Nelder-Mead simplex over the
+//! points of a study (one scenario, a grid of variants, or Monte Carlo draws: robust tuning by
+//! the mean or the worst case).
+//!
+//! ```toml
+//! [tune]
+//! controller = "Adaptive TSM"          # a label of the base scenario
+//! objective = "steady_rmse_c_mm"       # a results.csv column, or a weighted sum:
+//! # objective = [{ metric = "rmse_c_mm", weight = 1.0 }, { metric = "torque_tv_Nm", weight = 1e-6 }]
+//! aggregate = "mean"                   # over the study's points: "mean" or "worst"
+//! budget = 200                         # runs (candidates × points)
+//! initial_step = 0.15                  # the first simplex, as a fraction of each gain's range
+//! tolerance = 1e-4                     # stop when the simplex' costs agree to this (relative)
+//!
+//! [[tune.gain]]
+//! key = "k1"                           # relative to the controller's table ("xi.m_p", …)
+//! low = 100.0
+//! high = 10000.0
+//! # start = 1000.0                     # default: the base scenario's value
+//! # log = true                         # default: true when low > 0 (the search is in log space)
+//!
+//! [[tune.constraint]]
+//! metric = "torque_share"              # any results.csv column, at every point
+//! max = 0.01
+//! ```
+//!
+//! The search runs in the unit box of each gain's range (logarithmic when `log`); a point
+//! outside the box is evaluated at its projection onto the box, with a penalty for the
+//! distance. A constraint adds `100 |J₀| Σ max(0, value / max − 1)` to the cost (`J₀` the
+//! start's objective); a candidate with a run that does not complete costs 1e30 and is never
+//! the result. The start and the first simplex are evaluated in parallel; each candidate's
+//! points run in parallel.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use argmin::core::{CostFunction, Executor, State};
+use argmin::solver::neldermead::NelderMead;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-/// Tuning specification.
+use toml_edit::DocumentMut;
+
+use crate::charts::{self, Chart, Line};
+use crate::edit::{self, KeyPath};
+use crate::error::StudyError;
+use crate::exec::{AnyPrep, SharedTable};
+use crate::report::{metric_label, sig4};
+use crate::results::{fmt_num, Columns, Record};
+use crate::spec::Seg;
+use crate::study::Study;
+
+/// The `[tune]` table.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TuneSpec {
-    /// The controller.
+    /// The controller to tune (a label of the base scenario).
     pub controller: String,
+    /// The gains.
+    pub gain: Vec<GainSpec>,
+    /// A `results.csv` column, or a weighted sum of columns, to minimize.
+    pub objective: Objective,
+    /// How the points' objectives are combined: `mean` (default) or `worst`.
+    #[serde(default)]
+    pub aggregate: Aggregate,
+    /// Upper limits on `results.csv` columns, at every point.
+    #[serde(default)]
+    pub constraint: Vec<ConstraintSpec>,
+    /// The run budget: candidates × points.
+    pub budget: usize,
+    /// The first simplex' step, as a fraction of each gain's range; default 0.15.
+    #[serde(default = "d_step")]
+    pub initial_step: f64,
+    /// Stop when the standard deviation of the simplex' costs falls below this fraction of
+    /// the start's objective; default 1e-4.
+    #[serde(default = "d_tol")]
+    pub tolerance: f64,
+}
+
+fn d_step() -> f64 {
+    0.15
+}
+fn d_tol() -> f64 {
+    1e-4
+}
+
+/// One gain.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainSpec {
+    /// Dotted key relative to the controller's table (`k1`, `xi.m_p`).
+    pub key: String,
+    /// Lower bound.
+    pub low: f64,
+    /// Upper bound.
+    pub high: f64,
+    /// Start (default: the base scenario's value).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<f64>,
+    /// Search in log space (default: when `low > 0`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log: Option<bool>,
+}
+
+/// The objective.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Objective {
+    /// One column.
+    Metric(String),
+    /// `Σ weight × column`.
+    Sum(Vec<Term>),
+}
+
+/// A term of a weighted objective.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Term {
+    /// A `results.csv` column.
+    pub metric: String,
+    /// Its weight.
+    pub weight: f64,
+}
+
+/// How the points are combined.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Aggregate {
+    /// The mean over the points.
+    #[default]
+    Mean,
+    /// The largest value over the points (robust tuning).
+    Worst,
+}
+
+/// A constraint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConstraintSpec {
+    /// A `results.csv` column.
+    pub metric: String,
+    /// Its upper limit, at every point.
+    pub max: f64,
+}
+
+/// The cost of a candidate with a run that did not complete.
+pub const FAIL_COST: f64 = 1e30;
+
+/// The tuned scenario's file name.
+pub const TUNED_FILE: &str = "tuned.toml";
+
+/// A tuning problem, checked.
+pub struct Tuning<'a> {
+    study: &'a Study,
+    spec: TuneSpec,
+    /// Index of the tuned controller in the study's labels.
+    label: String,
+    keys: Vec<KeyPath>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    log: Vec<bool>,
+    start: Vec<f64>,
+    /// The study's runs of the tuned controller, one per point.
+    runs: Vec<usize>,
+    terms: Vec<(String, f64)>,
+}
+
+/// Options of [`Tuning::run`].
+#[derive(Clone, Debug, Default)]
+pub struct TuneOptions {
+    /// Output directory (new or empty).
+    pub out: PathBuf,
+    /// Parallel runs.
+    pub jobs: Option<usize>,
+    /// No progress bar.
+    pub quiet: bool,
+    /// Stop flag (Ctrl-C).
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+/// What a tuning did.
+#[derive(Clone, Debug, Default)]
+pub struct TuneOutcome {
+    /// Candidates evaluated.
+    pub evaluations: usize,
+    /// The best gains (natural units), in the spec's order.
+    pub best: Vec<f64>,
+    /// The best cost.
+    pub best_cost: f64,
+    /// Interrupted before the end.
+    pub interrupted: bool,
+    /// Why it stopped, in words.
+    pub stopped: String,
+    /// A one-paragraph summary for the terminal.
+    pub summary: String,
+    /// Files that could not be written.
+    pub write_failures: Vec<(String, String)>,
+}
+
+/// One evaluated candidate.
+#[derive(Clone, Debug)]
+pub struct Evaluation {
+    /// Order of evaluation (0 = the start).
+    pub index: usize,
+    /// What asked for it.
+    pub source: &'static str,
+    /// The gains (natural units).
+    pub gains: Vec<f64>,
+    /// The aggregated objective, if every point completed.
+    pub objective: Option<f64>,
+    /// The aggregated value of each constraint's column (worst point).
+    pub constraints: Vec<Option<f64>>,
+    /// The cost the optimiser saw.
+    pub cost: f64,
+    /// Runs that did not complete: `(point, status)`.
+    pub failed: Vec<(usize, String)>,
+    /// Each point's record.
+    pub records: Vec<Record>,
+}
+
+impl<'a> Tuning<'a> {
+    /// Checks the `[tune]` table against the study (gains exist and are numbers, bounds,
+    /// start, objective and constraint columns, budget).
+    pub fn new(study: &'a Study) -> Result<Self, StudyError> {
+        let Some(spec) = study.spec.tune.clone() else {
+            return Err(StudyError::spec(&study.origin, None, "tune", "no [tune] table"));
+        };
+        let text = &study.spec_text;
+        let origin = &study.origin;
+        let err =
+            |path: &[Seg], key: &str, msg: String| StudyError::spec(origin, crate::spec::line_of(text, path), key, msg);
+        let Some(ci) = study.labels.iter().position(|l| *l == spec.controller) else {
+            return Err(err(
+                &[Seg::Key("tune"), Seg::Key("controller")],
+                "tune.controller",
+                format!(
+                    "`{}` is not a controller of the study (it runs: {})",
+                    spec.controller,
+                    study.labels.join(", ")
+                ),
+            ));
+        };
+        if spec.gain.is_empty() {
+            return Err(err(
+                &[Seg::Key("tune")],
+                "tune.gain",
+                "no [[tune.gain]]: nothing to tune".into(),
+            ));
+        }
+        let base_doc: DocumentMut = study.base_text.parse().expect("the base scenario parses");
+        let (mut keys, mut lo, mut hi, mut log, mut start) = (vec![], vec![], vec![], vec![], vec![]);
+        for (i, g) in spec.gain.iter().enumerate() {
+            let p = [Seg::Key("tune"), Seg::Key("gain"), Seg::Index(i)];
+            let rel = KeyPath::parse(&g.key).map_err(|m| err(&p, &g.key, m))?;
+            let key = KeyPath::under(&["controllers", &spec.controller], &rel);
+            if keys.contains(&key) {
+                return Err(err(&p, &key.text, format!("`{key}` is tuned twice")));
+            }
+            let base = edit::get_number(&base_doc, &key);
+            if !(g.low.is_finite() && g.high.is_finite() && g.low < g.high) {
+                return Err(err(
+                    &p,
+                    &key.text,
+                    format!("bounds [{}, {}]: finite, low < high", g.low, g.high),
+                ));
+            }
+            let lg = g.log.unwrap_or(g.low > 0.0);
+            if lg && g.low <= 0.0 {
+                return Err(err(
+                    &p,
+                    &key.text,
+                    format!("`log = true` needs low > 0 (got {})", g.low),
+                ));
+            }
+            let s =
+                match (g.start, base) {
+                    (Some(s), _) => s,
+                    (None, Some(b)) => b,
+                    (None, None) => return Err(err(
+                        &p,
+                        &key.text,
+                        format!(
+                            "`{key}` is not a number in the base scenario (a per-joint gain, or absent): give `start`"
+                        ),
+                    )),
+                };
+            if !(s >= g.low && s <= g.high) {
+                return Err(err(
+                    &p,
+                    &key.text,
+                    format!("the start {s} is outside [{}, {}]", g.low, g.high),
+                ));
+            }
+            keys.push(key);
+            lo.push(g.low);
+            hi.push(g.high);
+            log.push(lg);
+            start.push(s);
+        }
+        let terms: Vec<(String, f64)> = match &spec.objective {
+            Objective::Metric(m) => vec![(m.clone(), 1.0)],
+            Objective::Sum(t) => t.iter().map(|t| (t.metric.clone(), t.weight)).collect(),
+        };
+        let cols = Columns::new(study.dof);
+        let known =
+            |m: &str| cols.get(m).is_some() && !["label", "law", "status", "status_detail", "wall_s"].contains(&m);
+        if terms.is_empty() {
+            return Err(err(
+                &[Seg::Key("tune"), Seg::Key("objective")],
+                "tune.objective",
+                "an empty objective".into(),
+            ));
+        }
+        for (m, w) in &terms {
+            if !known(m) || !w.is_finite() {
+                return Err(err(
+                    &[Seg::Key("tune"), Seg::Key("objective")],
+                    "tune.objective",
+                    format!("`{m}` (weight {w}): not a numeric results.csv column with a finite weight (for example rmse_c_mm, steady_rmse_c_mm, torque_tv_Nm, settle_m_p_s)"),
+                ));
+            }
+        }
+        for (i, c) in spec.constraint.iter().enumerate() {
+            if !known(&c.metric) || !c.max.is_finite() {
+                return Err(err(
+                    &[Seg::Key("tune"), Seg::Key("constraint"), Seg::Index(i)],
+                    "tune.constraint",
+                    format!(
+                        "`{}` ≤ {}: not a numeric results.csv column with a finite limit",
+                        c.metric, c.max
+                    ),
+                ));
+            }
+        }
+        // one run per distinct scenario of the tuned controller (points that share a run are
+        // evaluated once)
+        let mut runs: Vec<usize> = Vec::new();
+        for p in &study.points {
+            if !runs.contains(&p.runs[ci]) {
+                runs.push(p.runs[ci]);
+            }
+        }
+        let need = (spec.gain.len() + 2) * runs.len();
+        if spec.budget < need {
+            return Err(err(
+                &[Seg::Key("tune"), Seg::Key("budget")],
+                "tune.budget",
+                format!(
+                    "`budget` = {} runs: at least {need} (the start and the first simplex of {} gains at {} point(s))",
+                    spec.budget,
+                    spec.gain.len(),
+                    runs.len()
+                ),
+            ));
+        }
+        if !(spec.initial_step > 0.0 && spec.initial_step <= 0.5) || !(spec.tolerance >= 0.0) {
+            return Err(err(
+                &[Seg::Key("tune")],
+                "tune.initial_step",
+                format!(
+                    "`initial_step` = {} (allowed: (0, 0.5]), `tolerance` = {} (allowed: ≥ 0)",
+                    spec.initial_step, spec.tolerance
+                ),
+            ));
+        }
+        Ok(Self {
+            study,
+            label: spec.controller.clone(),
+            spec,
+            keys,
+            lo,
+            hi,
+            log,
+            start,
+            runs,
+            terms,
+        })
+    }
+
+    /// Gains (natural units) of a point of the unit box.
+    pub fn gains_of(&self, u: &[f64]) -> Vec<f64> {
+        u.iter()
+            .enumerate()
+            .map(|(i, &x)| {
+                let x = x.clamp(0.0, 1.0);
+                if self.log[i] {
+                    (self.lo[i].ln() + x * (self.hi[i].ln() - self.lo[i].ln())).exp()
+                } else {
+                    self.lo[i] + x * (self.hi[i] - self.lo[i])
+                }
+            })
+            .collect()
+    }
+
+    fn unit_of(&self, g: &[f64]) -> Vec<f64> {
+        g.iter()
+            .enumerate()
+            .map(|(i, &x)| {
+                if self.log[i] {
+                    (x.ln() - self.lo[i].ln()) / (self.hi[i].ln() - self.lo[i].ln())
+                } else {
+                    (x - self.lo[i]) / (self.hi[i] - self.lo[i])
+                }
+            })
+            .collect()
+    }
+
+    /// The scenario of the tuned controller at study point `pi` with `gains`.
+    fn scenario(&self, ri: usize, gains: &[f64]) -> Result<pkm_sim::scenario::Scenario, StudyError> {
+        let run = &self.study.runs[ri];
+        let mut doc: DocumentMut = run.scenario.to_toml().parse().expect("a scenario's TOML parses");
+        for (k, g) in self.keys.iter().zip(gains) {
+            edit::set(&mut doc, k, &toml::Value::Float(*g))
+                .map_err(|m| StudyError::spec(&self.study.origin, None, &k.text, m))?;
+        }
+        let mut sc = pkm_sim::scenario::load_str(&doc.to_string(), &self.study.origin)?;
+        sc.outputs = run.scenario.outputs.clone();
+        Ok(sc)
+    }
+
+    /// Runs the tuning into `opts.out`.
+    pub fn run(&self, opts: &TuneOptions) -> Result<TuneOutcome, StudyError> {
+        let jobs = match opts.jobs {
+            Some(0) => return Err(StudyError::Options("--jobs 0: at least 1".into())),
+            Some(j) => j,
+            None => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(jobs)
+            .build()
+            .map_err(|e| StudyError::Options(format!("--jobs {jobs}: {e}")))?;
+        // every point is checked (and its reference table kept) before anything runs
+        let tables = pool.install(|| crate::exec::check_runs(self.study, &self.runs))?;
+        // the start and the bounds of the box must give valid gains
+        for g in [self.start.clone(), self.lo.clone(), self.hi.clone()] {
+            for &ri in &self.runs {
+                let sc = self.scenario(ri, &g)?;
+                AnyPrep::prepare(&sc, tables.get(&pkm_sim::run::reference_key(&sc))).map_err(|e| {
+                    StudyError::spec(
+                        &self.study.origin,
+                        crate::spec::line_of(&self.study.spec_text, &[Seg::Key("tune"), Seg::Key("gain")]),
+                        "tune.gain",
+                        format!("gains {g:?}: {e}"),
+                    )
+                })?;
+            }
+        }
+        let claim = pkm_sim::output::claim_run_dir(&opts.out)?;
+        let total_runs = self.spec.budget as u64;
+        let pb = ProgressBar::with_draw_target(
+            Some(total_runs),
+            if opts.quiet {
+                ProgressDrawTarget::hidden()
+            } else {
+                ProgressDrawTarget::stderr()
+            },
+        );
+        pb.set_style(
+            ProgressStyle::with_template("{prefix} {msg} [{bar:30}] {pos}/{len} runs {elapsed_precise} ETA {eta}")
+                .expect("template")
+                .progress_chars("=> "),
+        );
+        pb.set_prefix(format!("tune {}", self.label));
+        let ctx = Ctx {
+            t: self,
+            tables: &tables,
+            pool: &pool,
+            stop: opts.stop.as_deref(),
+            log: Mutex::new(Vec::new()),
+            cache: Mutex::new(HashMap::new()),
+            runs_done: AtomicU64::new(0),
+            pb: &pb,
+            j0: Mutex::new(None),
+            out_of_budget: AtomicBool::new(false),
+        };
+        // the start, then the first simplex, in parallel
+        let u0 = self.unit_of(&self.start);
+        let n = u0.len();
+        let mut simplex = vec![u0.clone()];
+        for i in 0..n {
+            let mut v = u0.clone();
+            let step = self.spec.initial_step;
+            v[i] = if v[i] + step <= 1.0 { v[i] + step } else { v[i] - step };
+            simplex.push(v);
+        }
+        let start_eval = ctx.evaluate_many(&simplex[..1], "start");
+        let mut stopped = String::new();
+        let mut interrupted = false;
+        match start_eval.first().and_then(|e| e.as_ref().ok()) {
+            Some(e) if e.objective.is_some() => {
+                *ctx.j0.lock().unwrap_or_else(|p| p.into_inner()) = e.objective;
+            }
+            Some(e) => {
+                let why = e
+                    .failed
+                    .iter()
+                    .map(|(p, s)| format!("point {p}: {s}"))
+                    .collect::<Vec<_>>()
+                    .join("; ");
+                return Err(StudyError::spec(
+                    &self.study.origin,
+                    crate::spec::line_of(&self.study.spec_text, &[Seg::Key("tune"), Seg::Key("gain")]),
+                    "tune.gain",
+                    format!(
+                        "the start {:?} has no objective value ({}): tuning needs a start whose runs complete",
+                        self.start,
+                        if why.is_empty() {
+                            "a window without samples".to_string()
+                        } else {
+                            why
+                        }
+                    ),
+                ));
+            }
+            None => interrupted = true,
+        }
+        if !interrupted {
+            let rest = ctx.evaluate_many(&simplex[1..], "simplex");
+            if rest.iter().any(|r| r.is_err()) {
+                interrupted = true;
+            }
+        }
+        if !interrupted {
+            let solver = NelderMead::new(simplex)
+                .with_sd_tolerance(self.spec.tolerance * ctx.j0().abs().max(1e-300))
+                .map_err(|e| StudyError::Options(format!("Nelder-Mead: {e}")))?;
+            let res = Executor::new(&ctx, solver).configure(|s| s.max_iters(100_000)).run();
+            match res {
+                Ok(r) => {
+                    stopped = match r.state().get_termination_status() {
+                        argmin::core::TerminationStatus::Terminated(reason) => format!("{reason}"),
+                        other => format!("{other:?}"),
+                    };
+                }
+                Err(_) if ctx.out_of_budget.load(Ordering::Relaxed) => {
+                    stopped = format!("the run budget ({} runs) is spent", self.spec.budget);
+                }
+                Err(e) => {
+                    if opts.stop.as_deref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+                        interrupted = true;
+                    } else {
+                        stopped = format!("the optimiser stopped: {e}");
+                    }
+                }
+            }
+        }
+        if interrupted {
+            stopped = "interrupted".into();
+        }
+        pb.finish_and_clear();
+        let log = ctx.log.into_inner().unwrap_or_else(|p| p.into_inner());
+        let failures = self.write_outputs(&opts.out, &log, &stopped);
+        drop(claim);
+        let best = best_of(&log);
+        let (best_gains, best_cost) = best.map(|e| (e.gains.clone(), e.cost)).unwrap_or_default();
+        let summary = match best {
+            Some(b) => format!(
+                "{} evaluations ({} runs); {stopped}; best {}: {} (start: {})",
+                log.len(),
+                log.len() * self.runs.len(),
+                self.keys
+                    .iter()
+                    .zip(&b.gains)
+                    .map(|(k, g)| format!("{k} = {}", sig4(*g)))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                objective_text(b),
+                log.first().map(objective_text).unwrap_or_default()
+            ),
+            None => format!("{} evaluations; {stopped}; no candidate completed", log.len()),
+        };
+        Ok(TuneOutcome {
+            evaluations: log.len(),
+            best: best_gains,
+            best_cost,
+            interrupted,
+            stopped,
+            summary,
+            write_failures: failures,
+        })
+    }
+
+    fn write_outputs(&self, dir: &Path, log: &[Evaluation], stopped: &str) -> Vec<(String, String)> {
+        let mut failures = Vec::new();
+        let write = |p: &Path, b: &[u8], f: &mut Vec<(String, String)>| {
+            if let Err(e) = pkm_sim::output::write_atomic(p, b) {
+                f.extend(crate::error::write_failures(e));
+            }
+        };
+        let cols = Columns::new(self.study.dof);
+        // evaluations.csv
+        let mut w = csv::WriterBuilder::new()
+            .terminator(csv::Terminator::Any(b'\n'))
+            .from_writer(Vec::new());
+        let mut head = vec!["evaluation".to_string(), "source".into()];
+        head.extend(self.keys.iter().map(|k| k.text.clone()));
+        head.extend(["objective".into(), "cost".into(), "feasible".into()]);
+        head.extend(
+            self.spec
+                .constraint
+                .iter()
+                .map(|c| format!("{} (worst point)", c.metric)),
+        );
+        head.push("runs_not_completed".into());
+        let _ = w.write_record(&head);
+        for e in log {
+            let mut r = vec![e.index.to_string(), e.source.to_string()];
+            r.extend(e.gains.iter().map(|g| fmt_num(*g)));
+            r.push(e.objective.map(fmt_num).unwrap_or_default());
+            r.push(if e.cost >= FAIL_COST {
+                String::new()
+            } else {
+                fmt_num(e.cost)
+            });
+            r.push(self.feasible(e).to_string());
+            r.extend(e.constraints.iter().map(|c| c.map(fmt_num).unwrap_or_default()));
+            r.push(
+                e.failed
+                    .iter()
+                    .map(|(p, s)| format!("point {p}: {s}"))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+            );
+            let _ = w.write_record(&r);
+        }
+        let bytes = w.into_inner().unwrap_or_default();
+        write(&dir.join("evaluations.csv"), &bytes, &mut failures);
+        let best = best_of(log);
+        // the tuned scenario: the base scenario's own text with the tuned gains
+        if let Some(b) = best {
+            match self.tuned_text(b, log.first()) {
+                Ok(t) => write(&dir.join(TUNED_FILE), t.as_bytes(), &mut failures),
+                Err(e) => failures.push((dir.join(TUNED_FILE).display().to_string(), e.to_string())),
+            }
+        }
+        // the convergence plot
+        let mut each = Line {
+            name: "each candidate (completed, within the constraints)".into(),
+            points: Vec::new(),
+        };
+        let mut best_line = Line {
+            name: "best so far".into(),
+            points: Vec::new(),
+        };
+        let mut best_so_far = f64::INFINITY;
+        for e in log {
+            if e.cost < FAIL_COST && self.feasible(e) {
+                if let Some(o) = e.objective {
+                    each.points.push((e.index as f64, o, o, o));
+                    best_so_far = best_so_far.min(o);
+                }
+            }
+            if best_so_far.is_finite() {
+                best_line
+                    .points
+                    .push((e.index as f64, best_so_far, best_so_far, best_so_far));
+            }
+        }
+        let fig = charts::save(
+            dir,
+            "convergence",
+            &format!("tune {}: objective per evaluation", self.label),
+            &Chart::Lines {
+                x_label: "evaluation".into(),
+                y_label: self.objective_label(),
+                log_x: false,
+                lines: vec![best_line, each],
+            },
+            &mut failures,
+        );
+        // report.md with the before/after table
+        let mut md = format!(
+            "# Tuning: {} of `{}`\n\n{}\n\nObjective: {} ({} over {} point(s)); {}; Nelder-Mead (argmin) in the unit box of the gains' ranges ({}), {} evaluations of at most {} runs; stopped: {stopped}.\n\n",
+            self.study.spec.name,
+            self.label,
+            self.study.spec.description,
+            self.objective_label(),
+            match self.spec.aggregate {
+                Aggregate::Mean => "mean",
+                Aggregate::Worst => "worst case",
+            },
+            self.runs.len(),
+            if self.spec.constraint.is_empty() {
+                "no constraint".to_string()
+            } else {
+                format!(
+                    "subject to {}",
+                    self.spec
+                        .constraint
+                        .iter()
+                        .map(|c| format!("{} ≤ {} at every point", c.metric, sig4(c.max)))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            },
+            self.log
+                .iter()
+                .zip(&self.keys)
+                .map(|(l, k)| format!("{k}: {}", if *l { "log" } else { "linear" }))
+                .collect::<Vec<_>>()
+                .join(", "),
+            log.len(),
+            self.spec.budget
+        );
+        if let (Some(b), Some(s)) = (best, log.first()) {
+            md.push_str("| gain | range | start | tuned |\n|---|---|---|---|\n");
+            for (i, k) in self.keys.iter().enumerate() {
+                md.push_str(&format!(
+                    "| `{k}` | [{}, {}] | {} | **{}** |\n",
+                    sig4(self.lo[i]),
+                    sig4(self.hi[i]),
+                    sig4(s.gains[i]),
+                    sig4(b.gains[i])
+                ));
+            }
+            md.push_str("\nBefore and after, per point (completed runs only; a run that did not complete shows its status):\n\n");
+            let mut shown: Vec<String> = self.terms.iter().map(|(m, _)| m.clone()).collect();
+            for c in &self.spec.constraint {
+                if !shown.contains(&c.metric) {
+                    shown.push(c.metric.clone());
+                }
+            }
+            for m in [
+                "rmse_c_mm",
+                "steady_rmse_c_mm",
+                "torque_share",
+                "max_tau_Nm",
+                "torque_tv_Nm",
+            ] {
+                if !shown.iter().any(|x| x == m) && cols.get(m).is_some() {
+                    shown.push(m.to_string());
+                }
+            }
+            md.push_str("| point | varied | metric | start | tuned | change |\n|---|---|---|---|---|---|\n");
+            for (k, &ri) in self.runs.iter().enumerate() {
+                let p = &self.study.points[self.study.runs[ri].points[0]];
+                let varied: Vec<String> = self
+                    .study
+                    .columns
+                    .iter()
+                    .zip(&p.cells)
+                    .filter(|(_, c)| !c.is_empty())
+                    .map(|(c, v)| format!("{} = {v}", c.name))
+                    .collect();
+                let varied = if varied.is_empty() {
+                    "base".to_string()
+                } else {
+                    varied.join(", ")
+                };
+                for m in &shown {
+                    let cell = |e: &Evaluation| {
+                        let rec = &e.records[k];
+                        if cols.text(rec, "status") != "completed" {
+                            cols.text(rec, "status").to_string()
+                        } else {
+                            cols.num(rec, m).map(sig4).unwrap_or_else(|| "n/a".into())
+                        }
+                    };
+                    let change = match (cols.num(&s.records[k], m), cols.num(&b.records[k], m)) {
+                        (Some(x), Some(y)) if x != 0.0 => format!("{:+.1} %", 100.0 * (y - x) / x.abs()),
+                        _ => "—".into(),
+                    };
+                    md.push_str(&format!(
+                        "| {} | {varied} | {} | {} | {} | {change} |\n",
+                        p.index,
+                        metric_label(m),
+                        cell(s),
+                        cell(b)
+                    ));
+                }
+            }
+            md.push_str(&format!(
+                "\nObjective: {} at the start, **{}** tuned.\n\n",
+                objective_text(s),
+                objective_text(b)
+            ));
+        } else {
+            md.push_str("No candidate completed every run: nothing to report.\n\n");
+        }
+        if let Some(f) = fig {
+            md.push_str(&format!("![convergence]({f})\n\n"));
+        }
+        md.push_str(&format!(
+            "Every evaluation is in `evaluations.csv`; the tuned scenario is `{TUNED_FILE}` (run it with `pkm simulate {TUNED_FILE}`).\n"
+        ));
+        write(&dir.join("report.md"), md.as_bytes(), &mut failures);
+        let j = serde_json::json!({
+            "study": self.study.spec.name,
+            "controller": self.label,
+            "gains": self.keys.iter().map(|k| k.text.clone()).collect::<Vec<_>>(),
+            "start": log.first().map(|e| e.gains.clone()),
+            "tuned": best.map(|e| e.gains.clone()),
+            "objective_start": log.first().and_then(|e| e.objective),
+            "objective_tuned": best.and_then(|e| e.objective),
+            "evaluations": log.len(),
+            "runs": log.len() * self.runs.len(),
+            "stopped": stopped,
+        });
+        write(
+            &dir.join("tune.json"),
+            (serde_json::to_string_pretty(&j).unwrap_or_default() + "\n").as_bytes(),
+            &mut failures,
+        );
+        failures
+    }
+
+    fn objective_label(&self) -> String {
+        self.terms
+            .iter()
+            .map(|(m, w)| {
+                if *w == 1.0 {
+                    metric_label(m)
+                } else {
+                    format!("{} × {}", sig4(*w), metric_label(m))
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(" + ")
+    }
+
+    fn feasible(&self, e: &Evaluation) -> bool {
+        self.spec
+            .constraint
+            .iter()
+            .zip(&e.constraints)
+            .all(|(c, v)| v.is_some_and(|v| v <= c.max))
+    }
+
+    /// The base scenario's text (its own file, comments kept) with the tuned gains.
+    fn tuned_text(&self, best: &Evaluation, start: Option<&Evaluation>) -> Result<String, StudyError> {
+        let spec_dir = Path::new(&self.study.origin).parent();
+        let text = match pkm_sim::scenario::builtin_text(&self.study.spec.base) {
+            Some(t) => t.to_string(),
+            None => {
+                let p = pkm_sim::scenario::resolve_path(spec_dir, &self.study.spec.base);
+                std::fs::read_to_string(&p).map_err(|e| StudyError::Read {
+                    path: p.display().to_string(),
+                    message: pkm_sim::scenario::io_words(&e),
+                })?
+            }
+        };
+        let mut doc: DocumentMut = text
+            .parse()
+            .map_err(|e: toml_edit::TomlError| StudyError::Options(format!("base scenario: {e}")))?;
+        for (k, g) in self.keys.iter().zip(&best.gains) {
+            edit::set(&mut doc, k, &toml::Value::Float(*g)).map_err(StudyError::Options)?;
+        }
+        let name = doc
+            .get("name")
+            .and_then(|v| v.as_str())
+            .unwrap_or("scenario")
+            .to_string();
+        doc["name"] = toml_edit::value(format!("{name}-tuned"));
+        let header = format!(
+            "# Tuned by `pkm tune {}`: {} of `{}` ({}: {} at the start, {} tuned, over the study's points).\n",
+            self.study.origin,
+            self.keys
+                .iter()
+                .zip(&best.gains)
+                .map(|(k, g)| format!("{} = {}", k, fmt_num(*g)))
+                .collect::<Vec<_>>()
+                .join(", "),
+            self.label,
+            self.objective_label(),
+            start.map(objective_text).unwrap_or_default(),
+            objective_text(best)
+        );
+        let out = format!("{header}{doc}");
+        // the result must be a valid scenario
+        pkm_sim::scenario::load_str(&out, TUNED_FILE)?;
+        Ok(out)
+    }
+}
+
+fn objective_text(e: &Evaluation) -> String {
+    match e.objective {
+        Some(o) => sig4(o),
+        None => "n/a (a run did not complete)".into(),
+    }
+}
+
+fn best_of(log: &[Evaluation]) -> Option<&Evaluation> {
+    log.iter()
+        .filter(|e| e.cost < FAIL_COST)
+        .min_by(|a, b| a.cost.total_cmp(&b.cost).then(a.index.cmp(&b.index)))
+}
+
+struct Ctx<'a, 'b> {
+    t: &'b Tuning<'a>,
+    tables: &'b HashMap<String, SharedTable>,
+    pool: &'b rayon::ThreadPool,
+    stop: Option<&'b AtomicBool>,
+    log: Mutex<Vec<Evaluation>>,
+    cache: Mutex<HashMap<Vec<u64>, f64>>,
+    runs_done: AtomicU64,
+    pb: &'b ProgressBar,
+    j0: Mutex<Option<f64>>,
+    out_of_budget: AtomicBool,
+}
+
+/// Why an evaluation did not happen.
+#[derive(Debug)]
+enum Skip {
+    Interrupted,
+    Budget,
+}
+
+impl Ctx<'_, '_> {
+    fn j0(&self) -> f64 {
+        self.j0.lock().unwrap_or_else(|p| p.into_inner()).unwrap_or(1.0)
+    }
+
+    /// The cost of a point of the unit box (cached by the gains it maps to).
+    fn cost_of(&self, u: &[f64], source: &'static str) -> Result<f64, Skip> {
+        let g = self.t.gains_of(u);
+        let key: Vec<u64> = g.iter().map(|x| x.to_bits()).collect();
+        let outside: f64 = u.iter().map(|x| (x - x.clamp(0.0, 1.0)).powi(2)).sum::<f64>().sqrt();
+        let cached = self.cache.lock().unwrap_or_else(|p| p.into_inner()).get(&key).copied();
+        let c = match cached {
+            Some(c) => c,
+            None => {
+                let e = self.evaluate(&g, source)?;
+                e.cost
+            }
+        };
+        Ok(if outside > 0.0 && c < FAIL_COST {
+            c + 10.0 * self.j0().abs().max(c.abs()) * outside
+        } else {
+            c
+        })
+    }
+
+    fn evaluate_many(&self, us: &[Vec<f64>], source: &'static str) -> Vec<Result<Evaluation, Skip>> {
+        self.pool.install(|| {
+            us.par_iter()
+                .map(|u| self.evaluate(&self.t.gains_of(u), source))
+                .collect()
+        })
+    }
+
+    /// Runs every point with `gains`, in parallel.
+    fn evaluate(&self, gains: &[f64], source: &'static str) -> Result<Evaluation, Skip> {
+        let npts = self.t.runs.len() as u64;
+        if self.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            return Err(Skip::Interrupted);
+        }
+        let before = self.runs_done.fetch_add(npts, Ordering::Relaxed);
+        if before + npts > self.t.spec.budget as u64 {
+            self.runs_done.fetch_sub(npts, Ordering::Relaxed);
+            self.out_of_budget.store(true, Ordering::Relaxed);
+            return Err(Skip::Budget);
+        }
+        let dof = self.t.study.dof;
+        let recs: Vec<Result<Record, String>> = self.pool.install(|| {
+            self.t
+                .runs
+                .par_iter()
+                .map(|&ri| {
+                    let sc = self.t.scenario(ri, gains).map_err(|e| e.to_string())?;
+                    let p = AnyPrep::prepare(&sc, self.tables.get(&pkm_sim::run::reference_key(&sc)))
+                        .map_err(|e| e.to_string())?;
+                    let r = p
+                        .run(&self.t.label, None, &|_| {}, self.stop)
+                        .map_err(|e| e.to_string())?;
+                    Ok(crate::results::record(&r, dof))
+                })
+                .collect()
+        });
+        self.pb.inc(npts);
+        if recs
+            .iter()
+            .any(|r| r.as_ref().is_ok_and(|r| !crate::results::is_final(r)))
+        {
+            return Err(Skip::Interrupted);
+        }
+        let cols = Columns::new(dof);
+        let width = crate::results::result_columns(dof).len();
+        let recs: Vec<Record> = recs
+            .into_iter()
+            .map(|r| {
+                r.unwrap_or_else(|e| {
+                    // a candidate the simulator refuses (gains out of a law's range): not a result
+                    let mut rec = vec![String::new(); width];
+                    rec[0] = self.t.label.clone();
+                    rec[2] = "refused".into();
+                    rec[3] = e;
+                    rec
+                })
+            })
+            .collect();
+        let mut failed = Vec::new();
+        let mut per_point: Vec<Option<f64>> = Vec::new();
+        for (k, rec) in recs.iter().enumerate() {
+            let st = cols.text(rec, "status");
+            if st != "completed" {
+                let point = self.t.study.runs[self.t.runs[k]].points[0];
+                failed.push((point, cols.text(rec, "status_detail").to_string()));
+                per_point.push(None);
+                continue;
+            }
+            let v: Option<f64> = self.t.terms.iter().map(|(m, w)| cols.num(rec, m).map(|x| w * x)).sum();
+            per_point.push(v);
+        }
+        let objective = if per_point.iter().all(|v| v.is_some()) {
+            let v: Vec<f64> = per_point.iter().flatten().copied().collect();
+            Some(match self.t.spec.aggregate {
+                Aggregate::Mean => v.iter().sum::<f64>() / v.len() as f64,
+                Aggregate::Worst => v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            })
+        } else {
+            None
+        };
+        let constraints: Vec<Option<f64>> = self
+            .t
+            .spec
+            .constraint
+            .iter()
+            .map(|c| {
+                let v: Vec<Option<f64>> = recs.iter().map(|r| cols.num(r, &c.metric)).collect();
+                if v.iter().all(|x| x.is_some()) {
+                    Some(v.iter().flatten().copied().fold(f64::NEG_INFINITY, f64::max))
+                } else {
+                    None
+                }
+            })
+            .collect();
+        let cost = match objective {
+            Some(j) => {
+                let j0 = self.j0.lock().unwrap_or_else(|p| p.into_inner()).unwrap_or(j);
+                let viol: f64 = self
+                    .t
+                    .spec
+                    .constraint
+                    .iter()
+                    .zip(&constraints)
+                    .map(|(c, v)| match v {
+                        Some(v) if c.max != 0.0 => (v / c.max - 1.0).max(0.0),
+                        Some(v) => v.max(0.0),
+                        None => 1.0,
+                    })
+                    .sum();
+                j + 100.0 * j0.abs().max(1e-300) * viol
+            }
+            None => FAIL_COST,
+        };
+        let mut log = self.log.lock().unwrap_or_else(|p| p.into_inner());
+        let e = Evaluation {
+            index: log.len(),
+            source,
+            gains: gains.to_vec(),
+            objective,
+            constraints,
+            cost,
+            failed,
+            records: recs,
+        };
+        log.push(e.clone());
+        let best = log
+            .iter()
+            .filter(|e| e.cost < FAIL_COST)
+            .map(|e| e.cost)
+            .fold(f64::INFINITY, f64::min);
+        drop(log);
+        self.cache
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(gains.iter().map(|x| x.to_bits()).collect(), cost);
+        if best.is_finite() {
+            self.pb.set_message(format!("best {}", sig4(best)));
+        }
+        Ok(e)
+    }
+}
+
+impl CostFunction for &Ctx<'_, '_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, u: &Self::Param) -> Result<Self::Output, argmin::core::Error> {
+        self.cost_of(u, "nelder-mead")
+            .map_err(|s| argmin::core::Error::msg(format!("{s:?}")))
+    }
 }
