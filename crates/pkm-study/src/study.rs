@@ -377,7 +377,17 @@ impl Study {
                     owner.insert(key.segments.clone(), what);
                     keys.push(key);
                 }
-                let av = axis_values(ax, &keys, &fixed_doc).map_err(|m| err(&p, &keys[0].text, m))?;
+                let mut key_path = p.clone();
+                key_path.push(Seg::Key(if ax.key.is_some() { "key" } else { "keys" }));
+                let av = axis_values(ax, &keys, &fixed_doc).map_err(|m| {
+                    let at = if m.starts_with("an axis needs") || m.starts_with("`values`") || m.starts_with("`range`")
+                    {
+                        &p
+                    } else {
+                        &key_path
+                    };
+                    err(at, &keys[0].text, m)
+                })?;
                 let name = ax.name.clone().unwrap_or_else(|| {
                     let k = keys_text.join(", ");
                     if ax.scale.is_some() {
@@ -386,7 +396,9 @@ impl Study {
                         k
                     }
                 });
-                let line = crate::spec::line_of(text, &p);
+                let mut kp = p.clone();
+                kp.push(Seg::Key(if ax.key.is_some() { "key" } else { "keys" }));
+                let line = crate::spec::line_of(text, &kp);
                 let col = match columns.iter().position(|c| c.name == name && !c.drawn) {
                     // the same axis name in several sweeps is one column
                     Some(ci) if columns[ci].keys == keys => ci,
@@ -446,7 +458,7 @@ impl Study {
                     keys: vec![key.clone()],
                     sweep: None,
                     drawn: true,
-                    line: crate::spec::line_of(text, &p[..3]),
+                    line: crate::spec::line_of(text, &p),
                 });
                 drawn.push((key, v, base_value, columns.len() - 1));
             }
@@ -487,7 +499,12 @@ impl Study {
         };
         // distributions: every value they can produce must be a valid scenario value
         for (di, (key, v, base_value, _)) in drawn.iter().enumerate() {
-            let p = [Seg::Key("monte_carlo"), Seg::Key("vary"), Seg::Index(di)];
+            let p = [
+                Seg::Key("monte_carlo"),
+                Seg::Key("vary"),
+                Seg::Index(di),
+                Seg::Key("distribution"),
+            ];
             let (lo, hi) = support(v);
             for end in [lo, hi] {
                 let x = if v.relative {
@@ -497,25 +514,27 @@ impl Study {
                 };
                 let mut doc = fixed_doc.clone();
                 edit::set(&mut doc, key, &toml::Value::Float(x)).map_err(|m| err(&p, &key.text, m))?;
-                let what = if end.is_infinite() || end.abs() >= 1e300 {
-                    format!(
-                        "unbounded values ({}); truncate it with `min` / `max`",
-                        if end < 0.0 { "−∞" } else { "+∞" }
-                    )
-                } else {
-                    format!("{x}")
-                };
+                let unbounded = end.is_infinite() || end.abs() >= 1e300;
                 let checked = scenario::load_str(&doc.to_string(), origin)
                     .map_err(|e| scenario_message(&e))
                     .and_then(|sc| check_robot(&sc));
                 if let Err((_, msg)) = checked {
+                    let allowed = msg
+                        .rsplit_once("(allowed: ")
+                        .map(|(_, a)| format!("allowed: {}", a.trim_end_matches(')')))
+                        .unwrap_or(msg.clone());
+                    let what = if unbounded {
+                        format!(
+                            "can produce unbounded values ({}), which `{key}` does not take ({allowed}); truncate it with `min` / `max`",
+                            if end < 0.0 { "−∞" } else { "+∞" }
+                        )
+                    } else {
+                        format!("can produce {x}, which is not a valid value: {msg}")
+                    };
                     return Err(err(
                         &p,
                         &key.text,
-                        format!(
-                            "the {} distribution of `{key}` can produce {what}, which is not a valid value: {msg}",
-                            dist_name(v.distribution)
-                        ),
+                        format!("the {} distribution of `{key}` {what}", dist_name(v.distribution)),
                     ));
                 }
             }
@@ -835,6 +854,8 @@ fn axis_values(ax: &AxisSpec, keys: &[KeyPath], doc: &DocumentMut) -> Result<Axi
             } else {
                 r.from + f * (r.to - r.from)
             };
+            // 12 significant digits: 1000, not 999.9999999999998
+            let x: f64 = format!("{x:.11e}").parse().unwrap_or(x);
             per_value.push((
                 vec![toml::Value::Float(x); keys.len()],
                 crate::results::fmt_num(x),
@@ -850,13 +871,17 @@ fn axis_values(ax: &AxisSpec, keys: &[KeyPath], doc: &DocumentMut) -> Result<Axi
             match edit::get_number(doc, k) {
                 Some(b) => bases.push(b),
                 None => {
-                    return Err(format!(
-                        "`scale` needs a number at `{k}` in the base scenario ({})",
-                        match edit::get(doc, k) {
-                            Some(_) => "it is not a number",
-                            None => "it is not there",
+                    let why = match edit::get(doc, k) {
+                        Some(_) => "it is not a number".to_string(),
+                        None => {
+                            let mut probe = doc.clone();
+                            match edit::set(&mut probe, k, &toml::Value::Float(0.0)) {
+                                Err(m) => m,
+                                Ok(()) => "it is not there".to_string(),
+                            }
                         }
-                    ))
+                    };
+                    return Err(format!("`scale` needs a number at `{k}` in the base scenario: {why}"));
                 }
             }
         }

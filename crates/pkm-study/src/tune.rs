@@ -274,18 +274,19 @@ impl<'a> Tuning<'a> {
                     format!("`log = true` needs low > 0 (got {})", g.low),
                 ));
             }
-            let s =
-                match (g.start, base) {
-                    (Some(s), _) => s,
-                    (None, Some(b)) => b,
-                    (None, None) => return Err(err(
+            let s = match (g.start, base) {
+                (Some(s), _) => s,
+                (None, Some(b)) => b,
+                (None, None) => {
+                    return Err(err(
                         &p,
                         &key.text,
                         format!(
                             "`{key}` is not a number in the base scenario (a per-joint gain, or absent): give `start`"
                         ),
-                    )),
-                };
+                    ))
+                }
+            };
             if !(s >= g.low && s <= g.high) {
                 return Err(err(
                     &p,
