@@ -24,10 +24,10 @@ pub enum StudyError {
     },
     /// The base scenario could not be loaded or is invalid.
     #[error(transparent)]
-    Scenario(#[from] ScenarioError),
+    Scenario(Box<ScenarioError>),
     /// A run could not be prepared, or results could not be written.
     #[error(transparent)]
-    Sim(#[from] SimError),
+    Sim(Box<SimError>),
     /// A command-line option is invalid (`--shard`, `--jobs`, an output directory in use).
     #[error("{0}")]
     Options(String),
@@ -78,9 +78,15 @@ impl StudyError {
     }
 }
 
-impl From<SimError> for Box<StudyError> {
+impl From<ScenarioError> for StudyError {
+    fn from(e: ScenarioError) -> Self {
+        StudyError::Scenario(Box::new(e))
+    }
+}
+
+impl From<SimError> for StudyError {
     fn from(e: SimError) -> Self {
-        Box::new(StudyError::Sim(e))
+        StudyError::Sim(Box::new(e))
     }
 }
 

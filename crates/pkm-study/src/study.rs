@@ -312,7 +312,7 @@ impl Study {
                 .or(fixed.first());
             return Err(match at {
                 Some((k, _, p)) => err(p, &k.text, msg),
-                None => StudyError::Scenario(e),
+                None => StudyError::from(e),
             });
         }
 

@@ -252,7 +252,8 @@ impl<'a> Tuning<'a> {
         let base_doc: DocumentMut = study.base_text.parse().expect("the base scenario parses");
         let (mut keys, mut lo, mut hi, mut log, mut start) = (vec![], vec![], vec![], vec![], vec![]);
         for (i, g) in spec.gain.iter().enumerate() {
-            let p = [Seg::Key("tune"), Seg::Key("gain"), Seg::Index(i)];
+            let at = |k: &'static str| [Seg::Key("tune"), Seg::Key("gain"), Seg::Index(i), Seg::Key(k)];
+            let p = at("key");
             let rel = KeyPath::parse(&g.key).map_err(|m| err(&p, &g.key, m))?;
             let key = KeyPath::under(&["controllers", &spec.controller], &rel);
             if keys.contains(&key) {
@@ -261,7 +262,7 @@ impl<'a> Tuning<'a> {
             let base = edit::get_number(&base_doc, &key);
             if !(g.low.is_finite() && g.high.is_finite() && g.low < g.high) {
                 return Err(err(
-                    &p,
+                    &at("low"),
                     &key.text,
                     format!("bounds [{}, {}]: finite, low < high", g.low, g.high),
                 ));
@@ -269,7 +270,7 @@ impl<'a> Tuning<'a> {
             let lg = g.log.unwrap_or(g.low > 0.0);
             if lg && g.low <= 0.0 {
                 return Err(err(
-                    &p,
+                    &at("log"),
                     &key.text,
                     format!("`log = true` needs low > 0 (got {})", g.low),
                 ));
@@ -289,7 +290,7 @@ impl<'a> Tuning<'a> {
             };
             if !(s >= g.low && s <= g.high) {
                 return Err(err(
-                    &p,
+                    &if g.start.is_some() { at("start") } else { at("low") },
                     &key.text,
                     format!("the start {s} is outside [{}, {}]", g.low, g.high),
                 ));
@@ -356,7 +357,8 @@ impl<'a> Tuning<'a> {
                 ),
             ));
         }
-        if !(spec.initial_step > 0.0 && spec.initial_step <= 0.5) || !(spec.tolerance >= 0.0) {
+        let step_ok = spec.initial_step > 0.0 && spec.initial_step <= 0.5;
+        if !step_ok || spec.tolerance.is_nan() || spec.tolerance < 0.0 {
             return Err(err(
                 &[Seg::Key("tune")],
                 "tune.initial_step",
