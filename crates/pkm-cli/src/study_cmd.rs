@@ -34,6 +34,10 @@ pub struct SweepArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Check everything (the specification, every point, every run's preparation, the
+    /// outputs' size) and print what the study would run, without running it.
+    #[arg(long)]
+    check: bool,
 }
 
 #[derive(Subcommand, Debug)]
@@ -139,6 +143,24 @@ pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
             spec.display(),
             spec.display()
         )));
+    }
+    if args.check {
+        let p = exec::plan(&study, shard).map_err(study_err)?;
+        println!(
+            "{}: valid. {} points × {} controllers ({}); {} distinct runs{}, {} control steps, {} trajector{}; writes about {} ({})",
+            study.spec.name,
+            p.points,
+            study.labels.len(),
+            study.labels.join(", "),
+            p.runs,
+            shard.map(|(i, n)| format!(" in shard {i}/{n}")).unwrap_or_default(),
+            p.steps,
+            p.tables,
+            if p.tables == 1 { "y" } else { "ies" },
+            pkm_sim::output::human_bytes(p.bytes.0),
+            p.bytes.1
+        );
+        return Ok(());
     }
     let out = args.out.unwrap_or_else(|| {
         let name = pkm_study::results::slug(&study.spec.name);

@@ -438,6 +438,47 @@ pub fn study_of_dir(dir: &Path) -> Result<(Study, StudyManifest), StudyError> {
     Ok((study, m))
 }
 
+/// What a study (or a shard) will run and write, checked completely (every run prepared) but
+/// not run.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// Points of the study.
+    pub points: usize,
+    /// Runs of the shard (all runs without a shard).
+    pub runs: usize,
+    /// Control steps of those runs.
+    pub steps: u64,
+    /// Estimated bytes written, and where they go.
+    pub bytes: (u64, String),
+    /// Distinct reference tables (trajectories) the runs need.
+    pub tables: usize,
+}
+
+/// Checks a study as [`run_study`] does before it runs anything, and says what it would do.
+pub fn plan(study: &Study, shard: Option<(usize, usize)>) -> Result<Plan, StudyError> {
+    if let Some((i, n)) = shard {
+        if n == 0 || i == 0 || i > n {
+            return Err(StudyError::Options(format!(
+                "--shard {i}/{n}: expected I/N with 1 ≤ I ≤ N"
+            )));
+        }
+    }
+    let selected = study.shard_runs(shard);
+    let tables = check_runs(study, &selected)?;
+    let distinct: std::collections::HashSet<String> = selected
+        .iter()
+        .map(|&ri| pkm_sim::run::reference_key(&study.runs[ri].scenario))
+        .collect();
+    drop(tables);
+    Ok(Plan {
+        points: study.points.len(),
+        runs: selected.len(),
+        steps: selected.iter().map(|&ri| study.runs[ri].scenario.steps() as u64).sum(),
+        bytes: estimate_bytes(study, &selected),
+        tables: distinct.len(),
+    })
+}
+
 /// Runs a study (or one shard of it) into `opts.out`, resuming what the directory already
 /// holds, and writes `results.csv` and the report. Everything is checked before any run or any
 /// file: the specification, every point as a scenario, every run's preparation, the shard and
