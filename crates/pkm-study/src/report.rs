@@ -88,6 +88,17 @@ pub fn metric_label(m: &str) -> String {
         Some((n, u)) if matches!(u, "mm" | "deg" | "Nm" | "s" | "pct") => (n, unit(u)),
         _ => (base, ""),
     };
+    for p in pkm_model::PARAM_NAMES {
+        if name == format!("settle_{p}") {
+            return format!("settle time of {p}{u}");
+        }
+        if name == format!("ripple_{p}") {
+            return format!("ripple of {p}{u}");
+        }
+        if base == format!("final_{p}") {
+            return format!("final {p}");
+        }
+    }
     let pretty = match name {
         "rmse_c" => "RMSE_c".to_string(),
         "rmse_r" => "RMSE_r".to_string(),
@@ -306,7 +317,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                         continue;
                     }
                     md.push_str(&format!("{}:\n\n| controller | n | mean | std | min | 5 % | median | 95 % | max |\n|---|---|---|---|---|---|---|---|---|\n", metric_label(m)));
-                    for (l, v) in &groups {
+                    for (l, v) in groups.iter().filter(|(_, v)| !v.is_empty()) {
                         md.push_str(&format!("| {l} | {} |\n", stats_cells(v)));
                     }
                     md.push('\n');
@@ -317,7 +328,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                         &format!("{}: {} over the draws", study.spec.name, metric_label(m)),
                         &Chart::Boxes {
                             y_label: metric_label(m),
-                            groups: groups.clone(),
+                            groups: groups.iter().filter(|(_, v)| !v.is_empty()).cloned().collect(),
                         },
                         &mut failures,
                     ) {
@@ -331,6 +342,20 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                 let numeric: Vec<Option<f64>> = g.numbers[0].clone();
                 let all_numeric = numeric.iter().all(|x| x.is_some());
                 for m in &metrics {
+                    // controllers that have no value of this metric anywhere (TSM has no settle
+                    // time) are left out of its table
+                    let shown: Vec<usize> = (0..study.labels.len())
+                        .filter(|&ci| {
+                            grows.iter().any(|r| {
+                                r.controller == ci
+                                    && (cols.num(r.record, m).is_some() || cols.text(r.record, "status") != "completed")
+                            })
+                        })
+                        .collect();
+                    if shown.is_empty() {
+                        continue;
+                    }
+                    let pair = pair.filter(|(a, b)| shown.contains(a) && shown.contains(b));
                     let mut table = format!(
                         "{} against `{}`:\n\n| {} |",
                         metric_label(m),
@@ -338,8 +363,8 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                         study.columns[col].name
                     );
                     let mut rule = String::from("|---|");
-                    for l in &study.labels {
-                        table.push_str(&format!(" {l} |"));
+                    for &ci in &shown {
+                        table.push_str(&format!(" {} |", study.labels[ci]));
                         rule.push_str("---|");
                     }
                     if let Some((a, b)) = pair {
@@ -360,7 +385,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                     let mut any = false;
                     for v in 0..n_values {
                         table.push_str(&format!("| {} |", g.cells[0][v]));
-                        for ci in 0..study.labels.len() {
+                        for &ci in &shown {
                             let mut agg = Agg::new();
                             for r in grows.iter().filter(|r| r.controller == ci && r.point.grid[0] == v) {
                                 agg.push(&cols, r, m);
@@ -520,7 +545,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
         for m in &metrics {
             let imps = paired(&cols, &rows.iter().collect::<Vec<_>>(), a, b, m, |_| true);
             if imps.is_empty() {
-                md.push_str(&format!("| {} | 0 | — | | | | | | | |\n", metric_label(m)));
+                // a metric one of the two does not have (TSM has no settle time)
                 continue;
             }
             let pos = imps.iter().filter(|v| **v > 0.0).count() as f64 / imps.len() as f64;
