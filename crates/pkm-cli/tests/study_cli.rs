@@ -158,7 +158,7 @@ fn ctrl_c_keeps_the_finished_runs_exits_130_and_the_same_command_finishes_the_st
     assert!(err.contains("interrupted"), "{err}");
     let results = std::fs::read_to_string(dir.path().join("o/results.csv")).unwrap();
     let finished = results.lines().filter(|l| l.contains(",completed,")).count();
-    assert!(finished >= 1 && finished < 16, "{results}");
+    assert!((1..16).contains(&finished), "{results}");
     // the same command does the rest
     let o = pkm_in(dir.path(), &["sweep", "s.toml", "--quiet", "--out", "o"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
