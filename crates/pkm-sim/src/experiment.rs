@@ -116,7 +116,7 @@ pub struct PositionSensitivity {
     pub along_reference: f64,
     /// The time (s) of that maximum.
     pub along_reference_t: f64,
-    /// `max σ̄` over a grid of the robot's working box, 7 points per coordinate (m/rad): a
+    /// `max σ̄` over a grid of the robot's working box, 11 points per coordinate (m/rad): a
     /// bound for any trajectory inside the box.
     pub over_box: Option<f64>,
 }
@@ -151,7 +151,7 @@ pub fn position_sensitivity<const N: usize>(
             best_t = k as f64 * table.ts;
         }
     }
-    const GRID: usize = 7;
+    const GRID: usize = 11;
     let mut over_box: Option<f64> = None;
     let total = GRID.pow(N as u32);
     for idx in 0..total {

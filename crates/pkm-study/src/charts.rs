@@ -175,7 +175,10 @@ impl Chart {
                 let xfmt_lin = tick_formatter(x0, x1, 8);
                 let xfmt = |v: &f64| {
                     if *log_x {
-                        short(10f64.powf(*v))
+                        // two significant digits: 0.25, 0.40, 1.0, 16
+                        let x = 10f64.powf(*v);
+                        let d = (1 - x.log10().floor() as i32).max(0) as usize;
+                        format!("{x:.d$}")
                     } else {
                         xfmt_lin(v)
                     }
