@@ -179,7 +179,7 @@ fn the_position_sensitivity_is_the_largest_singular_value_of_the_position_rows_o
         ps.along_reference
     );
     // the reference lies in the working box: the box's bound is at least close to it (the
-    // grid has 7 points per coordinate, so it may miss the exact maximum by a little)
+    // grid has 11 points per coordinate, so it may miss the exact maximum by a little)
     let over_box = ps.over_box.unwrap();
     assert!(over_box > 0.9 * ps.along_reference, "{over_box}");
 }
