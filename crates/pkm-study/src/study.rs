@@ -506,7 +506,12 @@ impl Study {
                 Seg::Key("distribution"),
             ];
             let (lo, hi) = support(v);
-            for end in [lo, hi] {
+            // a typical value first (the key itself is checked with it), then the support's ends
+            let typical = match v.distribution {
+                Distribution::Normal => v.mean.unwrap_or(0.0),
+                _ => v.low.unwrap_or(0.0),
+            };
+            for end in [typical, lo, hi] {
                 let x = if v.relative {
                     end * base_value.unwrap_or(1.0)
                 } else {
@@ -518,6 +523,20 @@ impl Study {
                 let checked = scenario::load_str(&doc.to_string(), origin)
                     .map_err(|e| scenario_message(&e))
                     .and_then(|sc| check_robot(&sc));
+                if let Err((None, msg)) = &checked {
+                    // not a value out of range: the key itself (unknown, or not a number)
+                    let at = [
+                        Seg::Key("monte_carlo"),
+                        Seg::Key("vary"),
+                        Seg::Index(di),
+                        Seg::Key("key"),
+                    ];
+                    return Err(err(
+                        &at,
+                        &key.text,
+                        format!("`{key}` cannot be drawn: {msg} (a Monte Carlo key takes a floating-point number; vary an integer or a text with an axis of `values`)"),
+                    ));
+                }
                 if let Err((_, msg)) = checked {
                     let allowed = msg
                         .rsplit_once("(allowed: ")

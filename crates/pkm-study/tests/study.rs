@@ -228,6 +228,12 @@ fn a_distribution_that_can_produce_invalid_values_is_refused() {
         e.contains("spec.toml:12") && e.contains("can produce -0.2") && e.contains("≥ 0"),
         "{e}"
     );
+    // a key that is not a scenario key, or not a number
+    let e = err(dir.path(), &MC.replace("plant.payload.mass", "plant.payload.mas"));
+    assert!(
+        e.contains("spec.toml:11") && e.contains("cannot be drawn: unknown field `mas`"),
+        "{e}"
+    );
     // parameters that do not belong to the distribution, or are missing
     let e = err(dir.path(), &MC.replace("low = 0.2", "mean = 0.2"));
     assert!(e.contains("needs `low`") || e.contains("not a parameter"), "{e}");
