@@ -1,4 +1,5 @@
-//! `pkm`: reproduce the paper's experiments, simulate scenarios, query the robot model.
+//! `pkm`: reproduce the paper's experiments, simulate scenarios, run studies (sweeps, Monte Carlo,
+//! shards, gain tuning), query the robot model.
 //!
 //! Exit codes: 0 success; 1 a run did not complete (diverged, plant or controller failure) or
 //! its results could not all be written; 2 bad input (arguments, files, values, unreachable

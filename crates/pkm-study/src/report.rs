@@ -334,6 +334,54 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                     ) {
                         md.push_str(&format!("![{}]({f})\n\n", metric_label(m)));
                     }
+                    // and against each drawn value: where a controller gains or loses
+                    for (ci, col) in study.columns.iter().enumerate().filter(|(_, c)| c.drawn) {
+                        let lines: Vec<Line> = study
+                            .labels
+                            .iter()
+                            .enumerate()
+                            .map(|(k, l)| {
+                                let mut pts: Vec<(f64, f64, f64, f64)> = grows
+                                    .iter()
+                                    .filter(|r| r.controller == k && cols.text(r.record, "status") == "completed")
+                                    .filter_map(|r| {
+                                        let x = r.point.numbers[ci]?;
+                                        let y = cols.num(r.record, m)?;
+                                        Some((x, y, y, y))
+                                    })
+                                    .collect();
+                                pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+                                Line {
+                                    name: l.clone(),
+                                    points: pts,
+                                }
+                            })
+                            .filter(|l| !l.points.is_empty())
+                            .collect();
+                        if lines.is_empty() {
+                            continue;
+                        }
+                        let stem = format!("{}-{}-by-{}", slug(&gname), slug(m), slug(&col.name));
+                        if let Some(f) = charts::save(
+                            dir,
+                            &stem,
+                            &format!(
+                                "{}: {} against {} (each draw)",
+                                study.spec.name,
+                                metric_label(m),
+                                col.name
+                            ),
+                            &Chart::Lines {
+                                x_label: col.name.clone(),
+                                y_label: metric_label(m),
+                                log_x: false,
+                                lines,
+                            },
+                            &mut failures,
+                        ) {
+                            md.push_str(&format!("![{} against {}]({f})\n\n", metric_label(m), col.name));
+                        }
+                    }
                 }
             }
             1 => {
