@@ -28,7 +28,8 @@
 //! outside the box is evaluated at its projection onto the box, with a penalty for the
 //! distance. A constraint adds `100 |J₀| Σ max(0, value / max − 1)` to the cost (`J₀` the
 //! start's objective); a candidate with a run that does not complete costs 1e30 and is never
-//! the result. The start and the first simplex are evaluated in parallel; each candidate's
+//! the result. The start is evaluated first (its objective scales the penalties), then the
+//! first simplex's vertices in parallel; each candidate's
 //! points run in parallel.
 
 use std::collections::HashMap;
