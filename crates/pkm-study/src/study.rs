@@ -463,6 +463,34 @@ impl Study {
                 drawn.push((key, v, base_value, columns.len() - 1));
             }
         }
+        // what the report shows must exist
+        let numeric: Vec<String> = crate::results::result_columns(dof)
+            .into_iter()
+            .filter(|c| !["label", "law", "status", "status_detail"].contains(&c.as_str()))
+            .collect();
+        for (i, m) in spec.report.metrics.iter().enumerate() {
+            if !numeric.contains(m) {
+                return Err(err(
+                    &[Seg::Key("report"), Seg::Key("metrics"), Seg::Index(i)],
+                    "report.metrics",
+                    format!(
+                        "`{m}` is not a numeric column of results.csv (for example rmse_c_mm, steady_rmse_c_mm, rmse_q_deg, torque_tv_Nm, settle_m_p_s; docs/studies.md lists them)"
+                    ),
+                ));
+            }
+        }
+        for (i, l) in spec.report.compare.iter().enumerate() {
+            if !labels.contains(l) {
+                return Err(err(
+                    &[Seg::Key("report"), Seg::Key("compare"), Seg::Index(i)],
+                    "report.compare",
+                    format!(
+                        "`{l}` is not a controller of the study (it runs: {})",
+                        labels.join(", ")
+                    ),
+                ));
+            }
+        }
         for c in &columns {
             if FIXED_COLUMNS.contains(&c.name.as_str()) || crate::results::result_columns(dof).contains(&c.name) {
                 return Err(StudyError::spec(

@@ -183,6 +183,14 @@ fn bad_specs_are_refused_before_any_run_with_file_line_and_key() {
         &format!("{SWEEPS}\n[[set]]\nkey = \"plant.friction.coulomb\"\nvalue = 0.1\n"),
     );
     assert!(e.contains("edited twice"), "{e}");
+    // what the report is asked to show must exist
+    let e = err(d, &format!("{SWEEPS}\n[report]\nmetrics = [\"rmse_cc\"]\n"));
+    assert!(
+        e.contains("spec.toml:20") && e.contains("`rmse_cc` is not a numeric column"),
+        "{e}"
+    );
+    let e = err(d, &format!("{SWEEPS}\n[report]\ncompare = [\"TSM\", \"PD\"]\n"));
+    assert!(e.contains("`PD` is not a controller of the study"), "{e}");
     // a base that does not exist
     let e = err(d, &SWEEPS.replace("base = \"paper-s1\"", "base = \"nope.toml\""));
     assert!(e.contains("spec.toml:2") && e.contains("nope.toml"), "{e}");
