@@ -523,3 +523,20 @@ values = [1.5, 1e12]
     let report = std::fs::read_to_string(dir.path().join("o/report.md")).unwrap();
     assert!(report.contains("1 diverged"), "{report}");
 }
+
+#[test]
+fn replications_run_every_point_with_the_next_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = SWEEPS.replace("duration = 0.2", "duration = 0.2\nreplications = 3");
+    let s = load(dir.path(), &text).unwrap();
+    assert_eq!(s.points.len(), 6 * 3);
+    let seeds: Vec<u64> = s.points[..3].iter().map(|p| p.seed).collect();
+    assert_eq!(seeds, [1, 2, 3], "paper-s1's seed, then the next ones");
+    assert_eq!(s.points[1].replication, 1);
+    // a replication is another run (its seed is in the scenario), the first one is the
+    // unreplicated study's run
+    let plain = load(dir.path(), SWEEPS).unwrap();
+    assert_eq!(s.runs[s.points[0].runs[0]].id, plain.runs[plain.points[0].runs[0]].id);
+    assert_ne!(s.points[0].runs[0], s.points[1].runs[0]);
+    assert_eq!(s.runs[s.points[2].runs[1]].scenario.seed, 3);
+}
