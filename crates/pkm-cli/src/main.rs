@@ -1,4 +1,5 @@
-//! `pkm`: reproduce the paper's experiments, simulate scenarios, query the robot model.
+//! `pkm`: reproduce the paper's experiments, simulate scenarios, run studies (sweeps, Monte Carlo,
+//! shards, gain tuning), query the robot model.
 //!
 //! Exit codes: 0 success; 1 a run did not complete (diverged, plant or controller failure) or
 //! its results could not all be written; 2 bad input (arguments, files, values, unreachable
@@ -7,6 +8,7 @@
 mod identify_cmd;
 mod model_cmd;
 mod rt_cmd;
+mod study_cmd;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -101,6 +103,11 @@ enum Cmd {
     /// Identify the robot's dynamic parameters Θ (and actuator friction) from a log of joint
     /// positions and torques; writes a scenario snippet for TSM and a report.
     Identify(identify_cmd::IdentifyArgs),
+    /// A study: sweeps, Monte Carlo draws and replications over any scenario key, in
+    /// parallel, resumable, in shards (`pkm sweep merge` joins them); see docs/studies.md.
+    Sweep(study_cmd::SweepArgs),
+    /// Tune a controller's gains (Nelder-Mead) over one scenario, a grid or Monte Carlo draws.
+    Tune(study_cmd::TuneArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -168,7 +175,7 @@ fn sim_err(e: pkm_sim::run::SimError) -> CliError {
     }
 }
 
-/// The stop flag of `simulate` and `reproduce`: the first Ctrl-C or SIGTERM asks the runs to
+/// The stop flag of `simulate`, `reproduce`, `sweep` and `tune`: the first Ctrl-C or SIGTERM asks the runs to
 /// stop (they end within a fraction of a second and their outputs are written); a second one
 /// quits at once.
 fn stop_flag() -> Arc<AtomicBool> {
@@ -496,6 +503,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Plant { cmd } => rt_cmd::plant(&cmd),
         Cmd::Rt(args) => rt_cmd::rt(&args),
         Cmd::Identify(args) => identify_cmd::run(&args),
+        Cmd::Sweep(args) => study_cmd::sweep(args),
+        Cmd::Tune(args) => study_cmd::tune(args),
     }
 }
 
