@@ -338,17 +338,17 @@ fn identify_n<const N: usize>(
         eprintln!("warning: {w}");
     }
     if args.json {
-        println!("{json}");
+        out!("{json}");
     } else {
         print_summary(&id, &ctx);
-        println!("snippet: {}", dir.join("identified.toml").display());
-        println!("report: {}", dir.join("report.md").display());
+        out!("snippet: {}", dir.join("identified.toml").display());
+        out!("report: {}", dir.join("report.md").display());
     }
     Ok(())
 }
 
 fn print_summary(id: &Identification, ctx: &ReportContext) {
-    println!(
+    out!(
         "{}: {} samples at {:.1} Hz, {} kept ({:.1} Hz); condition number {:.2}",
         ctx.log,
         ctx.log_samples,
@@ -372,7 +372,7 @@ fn print_summary(id: &Identification, ctx: &ReportContext) {
                 })
             })
             .collect();
-        println!(
+        out!(
             "  {:<9} = {:>12} ± {:<9} {}{}{}",
             e.name,
             report::significant(e.value, 6),
@@ -392,15 +392,18 @@ fn print_summary(id: &Identification, ctx: &ReportContext) {
     }
     let r = id.residual_autocorrelation;
     if r > 0.5 {
-        println!(
+        out!(
             "residuals correlated from sample to sample (lag-one autocorrelation {r:.2}): the standard errors are optimistic, by about {:.1}×",
             ((1.0 + r) / (1.0 - r).max(1e-12)).sqrt()
         );
     }
     if let (Some(v), Some(vn)) = (&id.validation, &id.validation_nominal) {
-        println!(
+        out!(
             "held-out torque RMSE: {:.4} N·m ({:.2} % of the RMS torque); nominal model: {:.4} N·m ({:.2} %)",
-            v.rmse_all, v.relative_percent, vn.rmse_all, vn.relative_percent
+            v.rmse_all,
+            v.relative_percent,
+            vn.rmse_all,
+            vn.relative_percent
         );
     }
 }

@@ -5,6 +5,14 @@
 //! its results could not all be written; 2 bad input (arguments, files, values, unreachable
 //! poses); 130 interrupted (Ctrl-C, SIGTERM), after writing what the runs recorded.
 
+/// `println!` that survives a closed pipe (`pkm simulate … --json | head`): once stdout is
+/// closed, further output is dropped and the command goes on to its real exit status.
+macro_rules! out {
+    ($($t:tt)*) => {
+        $crate::write_stdout(&format!($($t)*))
+    };
+}
+
 mod identify_cmd;
 mod model_cmd;
 mod rt_cmd;
@@ -158,6 +166,23 @@ pub enum CliError {
     Failed(String),
     /// Interrupted by Ctrl-C or SIGTERM (what was recorded is written): exit code 130.
     Interrupted(String),
+}
+
+static STDOUT_CLOSED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Writes a line to stdout; a closed pipe is not an error of the command (see `out!`).
+fn write_stdout(line: &str) {
+    use std::io::Write;
+    if STDOUT_CLOSED.load(Ordering::Relaxed) {
+        return;
+    }
+    let mut o = std::io::stdout().lock();
+    if let Err(e) = writeln!(o, "{line}") {
+        STDOUT_CLOSED.store(true, Ordering::Relaxed);
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("warning: writing to stdout: {e}");
+        }
+    }
 }
 
 fn unix_time() -> u64 {
@@ -315,8 +340,8 @@ fn reproduce(
     md.push_str("Table III is scenario paper-s1 (nominal), Table IV is paper-s2 (0.5 kg payload). Each scenario's directory holds its report with the figures, the CSV series and summary.json.\n\n");
     for (rep, table) in reports.iter().zip(["Table III", "Table IV"]) {
         let t = rep.tables_markdown();
-        println!("{table} ({}):\n", rep.scenario.name);
-        println!("{t}");
+        out!("{table} ({}):\n", rep.scenario.name);
+        out!("{t}");
         md.push_str(&format!(
             "## {table}\n\n{t}\n[full report]({}/report.md)\n\n",
             rep.scenario.name
@@ -336,7 +361,7 @@ fn reproduce(
             wall
         );
     }
-    println!("report: {}", report.display());
+    out!("report: {}", report.display());
     report_status(&reports, &extra)
 }
 
@@ -371,13 +396,13 @@ fn simulate(
     let reports = batch.run().map_err(sim_err)?;
     let rep = &reports[0];
     if json {
-        println!("{}", pkm_sim::output::summary_json(rep));
+        out!("{}", pkm_sim::output::summary_json(rep));
     } else {
-        println!("{}", rep.tables_markdown());
-        println!("report: {}", Path::new(&dir).join("report.md").display());
+        out!("{}", rep.tables_markdown());
+        out!("report: {}", Path::new(&dir).join("report.md").display());
         let replay = Path::new(&dir).join("replay.html");
         if replay.exists() {
-            println!("replay: {}", replay.display());
+            out!("replay: {}", replay.display());
         }
     }
     report_status(&reports, &[])
@@ -402,42 +427,47 @@ fn check(
     let batch = prepare_scenarios(&[(sc, base, PathBuf::from("runs").join(&name))], &opts).map_err(sim_err)?;
     let plans = batch.plan(!no_trial);
     if json {
-        println!("{}", serde_json::to_string_pretty(&plans).unwrap_or_default());
+        out!("{}", serde_json::to_string_pretty(&plans).unwrap_or_default());
         return Ok(());
     }
     for p in &plans {
-        println!("{}: valid.", p.name);
-        println!(
+        out!("{}: valid.", p.name);
+        out!(
             "  robot {} ({} DOF); {} s at {} Hz = {} control steps per run, {} recorded samples",
-            p.robot, p.dof, p.duration_s, p.control_rate_hz, p.steps, p.recorded_samples
+            p.robot,
+            p.dof,
+            p.duration_s,
+            p.control_rate_hz,
+            p.steps,
+            p.recorded_samples
         );
-        println!("  controllers:");
+        out!("  controllers:");
         for (i, (label, law)) in p.controllers.iter().enumerate() {
             let cost = match p.step_cost_us[i] {
                 Some(us) => format!("{us:.2} µs per step, ≈ {:.1} s for the run", us * 1e-6 * p.steps as f64),
                 None => "not timed".into(),
             };
-            println!("    {label} ({law}): {cost}");
+            out!("    {label} ({law}): {cost}");
         }
         if let Some(cpu) = p.cpu_time_s() {
             let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
             let par = p.controllers.len().min(cores).max(1);
-            println!(
+            out!(
                 "  estimated run time: ≈ {:.1} s of CPU, ≈ {:.1} s on {par} core(s), plus writing the files (from a 1 s trial of each controller on this machine)",
                 cpu,
                 cpu / par as f64
             );
         }
-        println!(
+        out!(
             "  outputs (estimated), in a new directory such as runs/{}-YYYYMMDD-HHMMSS:",
             output::slug(&p.name)
         );
         for (f, b) in &p.outputs.files {
-            println!("    {f}: {}", output::human_bytes(*b));
+            out!("    {f}: {}", output::human_bytes(*b));
         }
-        println!("    total: {}", output::human_bytes(p.outputs.total_bytes));
+        out!("    total: {}", output::human_bytes(p.outputs.total_bytes));
         if p.outputs.total_bytes > output::LARGE_OUTPUT_BYTES {
-            println!(
+            out!(
                 "  warning: more than {}: set outputs.csv = false or lower metrics.record_rate to write less",
                 output::human_bytes(output::LARGE_OUTPUT_BYTES)
             );
@@ -470,7 +500,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
                     let desc = scenario::load_str(text, name)
                         .map(|s| s.description)
                         .unwrap_or_default();
-                    println!("{name:<16} {desc}");
+                    out!("{name:<16} {desc}");
                 }
                 Ok(())
             }
@@ -483,7 +513,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             } => check(&scenario, duration, controllers, no_trial, json),
             ScenarioCmd::Show { name } => match scenario::builtin_text(&name) {
                 Some(t) => {
-                    print!("{t}");
+                    out!("{}", t.trim_end_matches('\n'));
                     Ok(())
                 }
                 None => Err(CliError::Input(format!(
@@ -496,7 +526,10 @@ fn run(cli: Cli) -> Result<(), CliError> {
             cmd: RobotCmd::Show { name },
         } => {
             let r = pkm_sim::robot_file::load(&name).map_err(|e| CliError::Input(e.to_string()))?;
-            print!("{}", pkm_sim::robot_file::to_toml(r.description()));
+            out!(
+                "{}",
+                pkm_sim::robot_file::to_toml(r.description()).trim_end_matches('\n')
+            );
             Ok(())
         }
         Cmd::Model { cmd } => model_cmd::run(&cmd),

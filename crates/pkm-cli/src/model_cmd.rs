@@ -223,11 +223,6 @@ pub fn run(cmd: &ModelCmd) -> Result<(), CliError> {
         table(&out)
     };
     // a closed pipe (`pkm model … | head`) is not an error of the model
-    use std::io::Write;
-    match std::io::stdout().lock().write_all(text.as_bytes()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
-            Err(CliError::Failed(format!("writing to stdout: {e}")))
-        }
-        _ => Ok(()),
-    }
+    out!("{}", text.trim_end_matches('\n'));
+    Ok(())
 }

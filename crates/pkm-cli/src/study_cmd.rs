@@ -103,7 +103,7 @@ fn failures_text(f: &[(String, String)]) -> String {
 pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
     if let Some(SweepCmd::Merge { dirs, out }) = args.cmd {
         let m = exec::merge(&dirs, &out).map_err(study_err)?;
-        println!(
+        out!(
             "merged {} shard(s): {} of {} runs; results: {}, report: {}",
             dirs.len(),
             m.found,
@@ -146,7 +146,7 @@ pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
     }
     if args.check {
         let p = exec::plan(&study, shard).map_err(study_err)?;
-        println!(
+        out!(
             "{}: valid. {} points × {} controllers ({}); {} distinct runs{}, {} control steps, {} trajector{}; writes about {} ({})",
             study.spec.name,
             p.points,
@@ -192,8 +192,8 @@ pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
             statuses.join(", ")
         }
     );
-    println!("results: {}", Path::new(&out).join(exec::RESULTS_FILE).display());
-    println!("report: {}", Path::new(&out).join("report.md").display());
+    out!("results: {}", Path::new(&out).join(exec::RESULTS_FILE).display());
+    out!("report: {}", Path::new(&out).join("report.md").display());
     if o.interrupted {
         return Err(CliError::Interrupted(format!(
             "interrupted; what finished is in {} (run the same command again to do the rest)",
@@ -234,9 +234,9 @@ pub fn tune(args: TuneArgs) -> Result<(), CliError> {
         stop: Some(crate::stop_flag()),
     };
     let o = problem.run(&opts).map_err(study_err)?;
-    println!("{}", o.summary);
-    println!("tuned scenario: {}", out.join(pkm_study::tune::TUNED_FILE).display());
-    println!("report: {}", out.join("report.md").display());
+    out!("{}", o.summary);
+    out!("tuned scenario: {}", out.join(pkm_study::tune::TUNED_FILE).display());
+    out!("report: {}", out.join("report.md").display());
     if o.interrupted {
         return Err(CliError::Interrupted(format!(
             "interrupted after {} evaluations; the best so far is written in {}",

@@ -304,3 +304,37 @@ fn a_full_disk_exits_1_with_the_os_error_in_words_and_keeps_what_was_written() {
         assert!(j["runs"].is_array());
     }
 }
+
+#[test]
+fn a_closed_stdout_pipe_is_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    for args in [
+        vec![
+            "simulate",
+            "paper-s1",
+            "--duration",
+            "0.05",
+            "--controller",
+            "pd",
+            "--json",
+            "--quiet",
+            "--out",
+            "run",
+        ],
+        vec!["scenario", "show", "paper-s1"],
+        vec!["scenario", "check", "paper-s1", "--no-trial"],
+    ] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_pkm"))
+            .current_dir(dir.path())
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take()); // the reader is gone before anything is written
+        let o = child.wait_with_output().unwrap();
+        let e = stderr(&o);
+        assert!(!e.contains("panicked"), "{args:?}: {e}");
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {e}");
+    }
+}
