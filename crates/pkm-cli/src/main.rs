@@ -294,7 +294,7 @@ fn report_status(reports: &[ScenarioReport], extra_failures: &[(String, String)]
 }
 
 /// Applies `--replay` to a scenario's outputs.
-fn set_replay(sc: &mut scenario::Scenario, replay: Option<&str>) -> Result<(), CliError> {
+pub(crate) fn set_replay(sc: &mut scenario::Scenario, replay: Option<&str>) -> Result<(), CliError> {
     if let Some(r) = replay {
         sc.outputs.replay = r
             .parse()

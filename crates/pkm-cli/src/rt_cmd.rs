@@ -1,5 +1,8 @@
-//! `pkm plant serve` and `pkm rt`: the simulated robot as a real-time UDP plant, and the
-//! real-time control loop against it (or against the in-process simulation).
+//! `pkm plant serve` and `pkm rt`: the simulated robot as a UDP plant (real time or lockstep),
+//! and the control loop against it (or against the in-process simulation). Every value is
+//! checked by the library type it configures (`Limits`, `RunnerConfig`, `ServerConfig`, the
+//! conversions of `pkm_rt::config`); this file maps the options onto them and names the option
+//! in the error.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -7,12 +10,16 @@ use std::time::Duration;
 
 use clap::{Args, Subcommand, ValueEnum};
 use pkm_control::{build, ControllerConfig};
-use pkm_model::{AnyRobot, Robot, Vector};
+use pkm_model::{AnyRobot, Robot};
+use pkm_rt::config::{self as rtconfig, ConfigError};
 use pkm_rt::rt_setup::{self, RtItem, RtRequest};
+use pkm_rt::wait::{self, WaitChoice, WaitMode, WaitRequest};
 use pkm_rt::{
-    report, BrakeMode, Limits, MonotonicClock, OverrunAction, OverrunPolicy, PlantServer, RobotInterface, RtReport,
-    RunStatus, Runner, RunnerConfig, SafeTorque, ServerConfig, SimPlant, Supervisor, UdpClient, UdpClientConfig,
+    BrakeMode, Limits, MonotonicClock, OverrunAction, OverrunPolicy, PlantServer, RobotInterface, RtReport, RunOutcome,
+    RunStatus, Runner, RunnerConfig, SafeTorque, ServerConfig, SimPlant, Supervisor, TrackingReport, UdpClient,
+    UdpClientConfig,
 };
+use pkm_sim::replay::{write_replay, ReplayError, ReplayFormat, ReplayMeta, ReplayRun};
 use pkm_sim::run::{load_robot, Prepared};
 use pkm_sim::scenario::{self, Scenario};
 
@@ -21,8 +28,8 @@ use crate::CliError;
 /// `pkm plant …`.
 #[derive(Subcommand, Debug)]
 pub enum PlantCmd {
-    /// Serve a scenario's simulated robot over UDP, advancing in real time, answering each
-    /// command with a measurement (protocol: docs/protocol.md).
+    /// Serve a scenario's simulated robot over UDP, in real time or in lockstep, answering
+    /// each command with a measurement (protocol: docs/protocol.md).
     Serve(ServeArgs),
 }
 
@@ -37,7 +44,7 @@ pub enum BrakeArg {
     Hold,
 }
 
-/// Options of the real-time setup, shared by both commands.
+/// Options of the real-time setup and of the waiting, shared by both commands.
 #[derive(Args, Debug, Clone)]
 pub struct RtSetupArgs {
     /// Skip the real-time setup entirely (no memory lock, no SCHED_FIFO, no affinity, default
@@ -51,6 +58,14 @@ pub struct RtSetupArgs {
     /// serve`).
     #[arg(long)]
     pub cpu: Option<usize>,
+    /// How to wait between periods: `auto` (measure this machine's wake-up lateness at
+    /// start-up and choose), `sleep`, `spin=US` (sleep until US µs before each deadline, then
+    /// busy-wait) or `poll` (busy-wait all the time).
+    #[arg(long, default_value = "auto")]
+    pub wait: String,
+    /// Length of the start-up calibration of `--wait auto` (ms).
+    #[arg(long, default_value_t = 200.0)]
+    pub calibration_ms: f64,
 }
 
 impl RtSetupArgs {
@@ -66,12 +81,52 @@ impl RtSetupArgs {
                 cpus.first().copied()
             }
         });
+        // lockstep too: it does not depend on timing, but SCHED_FIFO keeps other tasks from
+        // taking the CPU of a busy-polling exchange (the kernel's RT throttling costs it 50 ms
+        // a second; a normal thread loses far more to a busy machine)
         RtRequest {
             lock_memory: true,
             fifo_priority: Some(self.priority),
             cpu,
             timer_slack_ns: Some(1),
         }
+    }
+
+    fn wait_request(&self, spin_us: f64) -> Result<WaitRequest, CliError> {
+        rtconfig::to_ns("--calibration-ms", self.calibration_ms, 1e6, false).map_err(input)?;
+        if spin_us != 0.0 {
+            let ns = rtconfig::to_ns("--spin-us", spin_us, 1e3, false).map_err(input)?;
+            return Ok(WaitRequest::Forced(WaitMode::Spin { margin_ns: ns }));
+        }
+        WaitRequest::parse(&self.wait)
+            .map_err(|e| CliError::Input(format!("--wait {}: allowed {}", self.wait, e.allowed)))
+    }
+
+    /// The RT setup, then (real time) the calibration and the choice of the wait mode; a
+    /// busy-polling thread leaves SCHED_FIFO. Returns the items and the choice.
+    fn apply(
+        &self,
+        default_cpu_last: bool,
+        lockstep: bool,
+        period_ns: u64,
+        request: WaitRequest,
+    ) -> Result<(RtRequest, Vec<RtItem>, Option<WaitChoice>), CliError> {
+        let req = self.request(default_cpu_last);
+        let mut items = rt_setup::apply(&req);
+        if lockstep {
+            return Ok((req, items, None));
+        }
+        let cal_ns = rtconfig::to_ns("--calibration-ms", self.calibration_ms, 1e6, false).map_err(input)?;
+        let calibration = match request {
+            WaitRequest::Auto => Some(wait::calibrate(period_ns, cal_ns)),
+            WaitRequest::Forced(_) => None,
+        };
+        let fifo = items.iter().any(|i| i.applied && i.item.starts_with("SCHED_FIFO"));
+        let choice = wait::choose(request, calibration, period_ns, fifo);
+        if choice.mode == WaitMode::Poll {
+            items.extend(rt_setup::relax_for_polling(&items));
+        }
+        Ok((req, items, Some(choice)))
     }
 }
 
@@ -84,6 +139,10 @@ pub struct ServeArgs {
     /// Address to listen on (port 0: any free port; the chosen one is printed).
     #[arg(long, default_value = "127.0.0.1:5500")]
     pub bind: String,
+    /// Lockstep: no clock; the plant advances exactly one period per applied command (with
+    /// the scenario's computation delay, as `pkm simulate`). For `pkm rt --lockstep`.
+    #[arg(long)]
+    pub lockstep: bool,
     /// What the plant does when commands stop arriving (or the session ends).
     #[arg(long, value_enum, default_value = "zero")]
     pub brake: BrakeArg,
@@ -93,10 +152,12 @@ pub struct ServeArgs {
     /// Plant rate (Hz); default the scenario's control_rate.
     #[arg(long)]
     pub rate: Option<u32>,
-    /// Brake after this long without a valid command (ms).
-    #[arg(long, default_value_t = 10.0)]
-    pub command_timeout_ms: f64,
-    /// Commands computed from a measurement older than this are stale: not applied (ms).
+    /// End the session after this long without a valid command (ms); default 10 (real time:
+    /// then the brake engages) or 1000 (lockstep).
+    #[arg(long)]
+    pub command_timeout_ms: Option<f64>,
+    /// Commands computed from a measurement older than this are stale: answered with the
+    /// STALE flag, not applied (ms).
     #[arg(long, default_value_t = 10.0)]
     pub stale_ms: f64,
     /// Exit when the first session ends (controller STOP or command timeout).
@@ -105,7 +166,7 @@ pub struct ServeArgs {
     /// Exit after this many seconds in any case.
     #[arg(long)]
     pub max_run: Option<f64>,
-    /// Print the final counters as JSON on stdout.
+    /// Print the final counters and the session reports as JSON on stdout.
     #[arg(long)]
     pub json: bool,
     /// Fault injection: drop every N-th reply.
@@ -152,25 +213,34 @@ pub struct RtArgs {
     /// The robot: `sim` (in-process simulation) or `udp://HOST:PORT` (`pkm plant serve`).
     #[arg(long, default_value = "sim")]
     pub plant: String,
+    /// Lockstep: no clock; each command is sent once the previous period's measurement has
+    /// arrived (against `pkm plant serve --lockstep`, or the in-process plant). Gives the
+    /// numbers of `pkm simulate`, bit for bit.
+    #[arg(long)]
+    pub lockstep: bool,
     /// Loop rate (Hz); default the scenario's control_rate (10000 for the built-ins).
     #[arg(long)]
     pub rate: Option<u32>,
     /// Run length (s); default the scenario's duration.
     #[arg(long)]
     pub duration: Option<f64>,
-    /// JSON report (default runs/rt-SCENARIO-UNIXTIME.json).
+    /// JSON report (default runs/rt-SCENARIO-UNIXTIME-PID.json).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print the report as JSON on stdout (the summary then goes to stderr).
     #[arg(long)]
     pub json: bool,
+    /// Write the run's 3D replay beside the report (`html`: `REPORT.replay.html`) or not
+    /// (`none`); default: the scenario's `outputs.replay`.
+    #[arg(long)]
+    pub replay: Option<String>,
     /// Fail unless every real-time setup item is applied.
     #[arg(long)]
     pub require_rt: bool,
     /// Real-time setup.
     #[command(flatten)]
     pub rt: RtSetupArgs,
-    /// Busy-wait the last microseconds before each deadline (0: sleep only).
+    /// Same as `--wait spin=US` (0: as --wait says).
     #[arg(long, default_value_t = 0.0)]
     pub spin_us: f64,
     /// What to do after the grace period when cycles overrun.
@@ -190,7 +260,8 @@ pub struct RtArgs {
     /// UDP: a measurement answering a command more than this many commands old is stale.
     #[arg(long, default_value_t = 10)]
     pub stale_after: u32,
-    /// UDP: how long each write waits for the answer (µs); default half a period.
+    /// UDP, real time: how long each write waits for the answer (µs); default half a period,
+    /// or less with a spin margin: what the margin leaves of the period, less 5 %.
     #[arg(long)]
     pub reply_wait_us: Option<f64>,
     /// Torque after a safe stop.
@@ -219,7 +290,8 @@ pub struct RtArgs {
     /// Joint tracking error limit (rad); default the scenario's divergence threshold.
     #[arg(long)]
     pub tracking_limit: Option<f64>,
-    /// How long to wait for the plant's first answer (s).
+    /// How long to wait for the plant's first answer (s) and, with --lockstep, for every
+    /// answer.
     #[arg(long, default_value_t = 2.0)]
     pub connect_timeout: f64,
     /// Only the final summary.
@@ -231,15 +303,25 @@ fn input(e: impl std::fmt::Display) -> CliError {
     CliError::Input(e.to_string())
 }
 
+/// A configuration error of the library, named by the option it came from.
+fn option_error(e: ConfigError, options: &[(&str, &str)]) -> CliError {
+    match options
+        .iter()
+        .find(|(f, _)| e.field == *f || e.field.starts_with(&format!("{f}.")))
+    {
+        Some((_, flag)) => CliError::Input(format!("{flag}: {e}")),
+        None if e.field.ends_with("position window") => CliError::Input(format!("--position-margin: {e}")),
+        None => CliError::Input(e.to_string()),
+    }
+}
+
 fn load(spec: &str) -> Result<(Scenario, Option<PathBuf>), CliError> {
     scenario::load(spec).map_err(input)
 }
 
-fn apply_rate(sc: &mut Scenario, rate: Option<u32>, duration: Option<f64>) -> Result<(), CliError> {
+fn apply_rate(sc: &mut Scenario, rate: Option<u32>, duration: Option<f64>) -> Result<u32, CliError> {
     if let Some(r) = rate {
-        if r == 0 || r > 100_000 {
-            return Err(CliError::Input(format!("--rate {r}: allowed 1 to 100000 Hz")));
-        }
+        rtconfig::check_rate("--rate", r).map_err(input)?;
         sc.control_rate = r as f64;
         sc.metrics.record_rate = sc.metrics.record_rate.min(r as f64);
     }
@@ -248,23 +330,30 @@ fn apply_rate(sc: &mut Scenario, rate: Option<u32>, duration: Option<f64>) -> Re
     }
     sc.validate()
         .map_err(|e| CliError::Input(format!("{}: {} (allowed: {})", e.key, e.value, e.allowed)))?;
-    let r = sc.control_rate;
-    if r.fract() != 0.0 || r < 1.0 {
-        return Err(CliError::Input(format!(
-            "control_rate {r} Hz: the real-time loop needs a whole number of Hz (use --rate)"
-        )));
-    }
-    Ok(())
+    rtconfig::whole_rate("control_rate", sc.control_rate).map_err(|e| {
+        CliError::Input(format!(
+            "{e} (the real-time loop needs a whole number of Hz: use --rate)"
+        ))
+    })
 }
 
-fn print_rt_items(items: &[RtItem], who: &str) {
+fn print_rt_items(items: &[RtItem], choice: Option<&WaitChoice>, lockstep: bool, who: &str) {
     if items.is_empty() {
         eprintln!("{who}: real-time setup skipped (--no-rt)");
-        return;
+    } else {
+        eprintln!("{who}: real-time setup:");
+        for i in items {
+            eprintln!("  {:<40} {}", i.item, i.detail);
+        }
     }
-    eprintln!("{who}: real-time setup:");
-    for i in items {
-        eprintln!("  {:<40} {}", i.item, i.detail);
+    if lockstep {
+        eprintln!("  {:<40} lockstep: no clock, no waiting for deadlines", "wait");
+    }
+    if let Some(c) = choice {
+        if let Some(cal) = &c.calibration {
+            eprintln!("  {:<40} {}", "calibration", cal.line());
+        }
+        eprintln!("  {:<40} {} ({}): {}", "wait", c.chosen, c.requested, c.reason);
     }
 }
 
@@ -286,41 +375,65 @@ fn serve(a: &ServeArgs) -> Result<(), CliError> {
     }
 }
 
+const SERVE_OPTIONS: &[(&str, &str)] = &[
+    ("rate_hz", "--rate"),
+    ("command_timeout_ns", "--command-timeout-ms"),
+    ("stale_ns", "--stale-ms"),
+    ("brake", "--damping"),
+    ("delay_ns", "--delay-us"),
+    ("max_run_s", "--max-run"),
+    ("wait", "--wait"),
+];
+
 fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: &ServeArgs) -> Result<(), CliError> {
-    if !(a.command_timeout_ms > 0.0 && a.stale_ms > 0.0 && a.delay_us >= 0.0 && a.damping >= 0.0) {
-        return Err(CliError::Input(
-            "--command-timeout-ms and --stale-ms must be > 0, --delay-us and --damping ≥ 0".into(),
-        ));
-    }
-    let prepared = Prepared::<N>::new(robot, sc, base).map_err(input)?;
+    let rate = rtconfig::whole_rate("control_rate", sc.control_rate).map_err(input)?;
+    let timeout_ms = a.command_timeout_ms.unwrap_or(if a.lockstep { 1000.0 } else { 10.0 });
+    let wait_request = a.rt.wait_request(0.0)?;
     let cfg = ServerConfig {
         bind: a.bind.clone(),
-        rate_hz: sc.control_rate as u32,
+        rate_hz: rate,
         brake: match a.brake {
             BrakeArg::Zero => BrakeMode::Zero,
             BrakeArg::Damping => BrakeMode::Damping { gain: a.damping },
             BrakeArg::Hold => BrakeMode::Hold,
         },
-        command_timeout_ns: (a.command_timeout_ms * 1e6) as u64,
-        stale_ns: (a.stale_ms * 1e6) as u64,
+        command_timeout_ns: rtconfig::to_ns("--command-timeout-ms", timeout_ms, 1e6, false).map_err(input)?,
+        stale_ns: rtconfig::to_ns("--stale-ms", a.stale_ms, 1e6, false).map_err(input)?,
         drop_every: a.drop_every,
         delay_every: a.delay_every,
-        delay_ns: (a.delay_us * 1e3) as u64,
+        delay_ns: rtconfig::to_ns("--delay-us", a.delay_us, 1e3, true).map_err(input)?,
         once: a.once,
         max_run_s: a.max_run,
+        lockstep: a.lockstep,
+        wait: WaitMode::Sleep,
     };
+    cfg.validate().map_err(|e| option_error(e, SERVE_OPTIONS))?;
+    let prepared = Prepared::<N>::new(robot, sc, base).map_err(input)?;
     let brake = cfg.brake.describe();
-    let mut server =
-        PlantServer::bind(&prepared, cfg).map_err(|e| CliError::Input(format!("--bind {}: {e}", a.bind)))?;
+    let period_ns = 1_000_000_000 / rate as u64;
+
+    // the socket first (a busy port is bad input), then the RT setup, the calibration and
+    // the choice of the wait mode on the serving thread
+    let mut server = PlantServer::bind(&prepared, cfg).map_err(input)?;
+    let (_, items, choice) = a.rt.apply(false, a.lockstep, period_ns, wait_request)?;
+    if let Some(c) = &choice {
+        server.set_wait(c.mode).map_err(|e| option_error(e, SERVE_OPTIONS))?;
+    }
     pkm_rt::install_stop_signals();
-    let items = rt_setup::apply(&a.rt.request(false));
-    print_rt_items(&items, "plant");
+    print_rt_items(&items, choice.as_ref(), a.lockstep, "plant");
     let addr = server.local_addr();
-    println!("listening on udp://{addr}");
+    out!("listening on udp://{addr}");
     let _ = std::io::stdout().flush();
     eprintln!(
-        "plant: {} ({}) at {} Hz; brake behaviour: {brake}; command timeout {} ms; Ctrl-C to stop",
-        sc.name, sc.robot, sc.control_rate, a.command_timeout_ms
+        "plant: {} ({}) at {} Hz, {}; brake behaviour: {brake}; command timeout {timeout_ms} ms; Ctrl-C to stop",
+        sc.name,
+        sc.robot,
+        sc.control_rate,
+        if a.lockstep {
+            "lockstep (one period per command)"
+        } else {
+            "real time"
+        }
     );
     let t0 = pkm_rt::monotonic_ns();
     let mut log = |m: &str| eprintln!("[plant +{:.3} s] {m}", (pkm_rt::monotonic_ns() - t0) as f64 * 1e-9);
@@ -341,11 +454,43 @@ fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, 
         summary.faults,
         summary.rejected.describe()
     );
-    eprintln!("plant: tick lateness {}", summary.tick_lateness.line());
+    if !a.lockstep {
+        eprintln!("plant: tick lateness {}", summary.tick_lateness.line());
+    }
+    if let Some(b) = &summary.spin_budget {
+        eprintln!(
+            "plant: spin margin {:.0} µs, down to {:.0} µs to stay in the real-time budget (highest running share {:.0} %)",
+            b.margin_us,
+            b.min_margin_us,
+            100.0 * b.max_running_share
+        );
+    }
+    for s in &summary.session_reports {
+        let tracking = match &s.metrics {
+            Some(m) => format!(
+                "RMSE_q {:.4} deg, RMSE_c {:.4} mm (true {:.4} mm) over {} samples",
+                m.rmse_q_deg, m.rmse_c_mm, m.rmse_c_true_mm, m.samples
+            ),
+            None => "tracking n/a (no sample recorded)".to_string(),
+        };
+        eprintln!(
+            "plant: session {} ({}): {} ticks, {} commands applied, {}; {}{}",
+            s.session,
+            s.client,
+            s.ticks,
+            s.applied,
+            s.end,
+            tracking,
+            s.diverged_at_s
+                .map(|t| format!("; diverged at t = {t:.4} s"))
+                .unwrap_or_default()
+        );
+    }
     if a.json {
-        println!(
+        out!(
             "{}",
-            serde_json::to_string(&serde_json::json!({ "plant_server": summary })).expect("serializable")
+            serde_json::to_string(&serde_json::json!({ "plant_server": summary, "wait": choice }))
+                .map_err(|e| CliError::Failed(format!("the plant summary could not be written as JSON: {e}")))?
         );
     }
     Ok(())
@@ -357,6 +502,7 @@ fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, 
 pub fn rt(a: &RtArgs) -> Result<(), CliError> {
     let (mut sc, base) = load(&a.scenario)?;
     apply_rate(&mut sc, a.rate, a.duration)?;
+    crate::set_replay(&mut sc, a.replay.as_deref())?;
     match load_robot(&sc, base.as_deref()).map_err(input)? {
         AnyRobot::Three(r) => rt_n::<3>(*r, &sc, base.as_deref(), a),
         AnyRobot::Four(r) => rt_n::<4>(*r, &sc, base.as_deref(), a),
@@ -388,99 +534,55 @@ fn select_controller(sc: &Scenario, name: &str) -> Result<(String, ControllerCon
     }
 }
 
+const RT_OPTIONS: &[(&str, &str)] = &[
+    ("rate_hz", "--rate"),
+    ("record_every", "metrics.record_rate"),
+    ("watchdog_periods", "--watchdog"),
+    ("overrun", "--max-misses"),
+    ("start_timeout", "--connect-timeout"),
+    ("wait", "--wait"),
+    ("position_margin", "--position-margin"),
+    ("qd_max", "--velocity-limit"),
+    ("torque_max", "--torque-limit"),
+    ("torque_rate_max", "--torque-rate-limit"),
+    ("tracking_max", "--tracking-limit"),
+    ("safe_torque", "--damping"),
+    ("reply_wait_ns", "--connect-timeout"),
+];
+
 fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: &RtArgs) -> Result<(), CliError> {
-    let rate = sc.control_rate as u32;
+    let rate = rtconfig::whole_rate("control_rate", sc.control_rate).map_err(input)?;
     let ts = 1.0 / rate as f64;
+    let period_ns = 1_000_000_000 / rate as u64;
     let (label, config) = select_controller(sc, &a.controller)?;
-    let nonneg = |n: &str, v: f64| {
-        if v.is_finite() && v >= 0.0 {
-            Ok(())
-        } else {
-            Err(CliError::Input(format!("--{n} {v}: allowed a finite value ≥ 0")))
-        }
-    };
-    nonneg("spin-us", a.spin_us)?;
-    nonneg("grace", a.grace)?;
-    nonneg("damping", a.damping)?;
-    nonneg("stop-hold", a.stop_hold)?;
-    nonneg("position-margin", a.position_margin)?;
-    nonneg("connect-timeout", a.connect_timeout)?;
-    if a.watchdog == 0 || a.max_misses == 0 {
-        return Err(CliError::Input("--watchdog and --max-misses must be ≥ 1".into()));
-    }
+    let wait_request = a.rt.wait_request(a.spin_us)?;
     let prepared = Prepared::<N>::new(robot, sc, base).map_err(input)?;
     let mut ctrl = build(&config, &prepared.robot, ts).map_err(|e| CliError::Input(format!("{label}: {e}")))?;
     let cycles = prepared.table.steps as u64;
 
-    // limits
-    let mut q_min = Vector::<N>::repeat(f64::INFINITY);
-    let mut q_max = Vector::<N>::repeat(f64::NEG_INFINITY);
-    for k in 0..prepared.table.steps {
-        let q = prepared.table.sample(k).q;
-        q_min = q_min.inf(&q);
-        q_max = q_max.sup(&q);
-    }
+    // the supervisor
     let torque_max = a.torque_limit.unwrap_or(sc.actuators.torque_limit);
-    let limits = Limits {
-        q_min: q_min.add_scalar(-a.position_margin),
-        q_max: q_max.add_scalar(a.position_margin),
-        qd_max: a
-            .velocity_limit
+    let limits = Limits::around_reference(
+        (0..prepared.table.steps).map(|k| prepared.table.sample(k).q),
+        a.position_margin,
+        a.velocity_limit
             .unwrap_or(sc.actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0),
         torque_max,
-        torque_rate_max: a.torque_rate_limit.unwrap_or(torque_max / 1e-4),
-        tracking_max: a.tracking_limit.unwrap_or(sc.metrics.divergence_joint_error),
-    };
-    for (n, v) in [
-        ("torque-limit", limits.torque_max),
-        ("torque-rate-limit", limits.torque_rate_max),
-        ("velocity-limit", limits.qd_max),
-        ("tracking-limit", limits.tracking_max),
-    ] {
-        if v.is_nan() || v <= 0.0 {
-            return Err(CliError::Input(format!("--{n} {v}: allowed a value > 0")));
-        }
-    }
+        a.torque_rate_limit.unwrap_or(torque_max / 1e-4),
+        a.tracking_limit.unwrap_or(sc.metrics.divergence_joint_error),
+    )
+    .map_err(|e| option_error(e, RT_OPTIONS))?;
     let safe = match a.safe_stop {
         SafeArg::Zero => SafeTorque::Zero,
         SafeArg::Damping => SafeTorque::Damping { gain: a.damping },
     };
-    let supervisor = Supervisor::new(limits, safe, ts);
+    let supervisor = Supervisor::new(limits, safe, ts).map_err(|e| option_error(e, RT_OPTIONS))?;
 
-    // the robot
-    let period_ns = 1_000_000_000 / rate as u64;
-    let reply_wait_ns = match a.reply_wait_us {
-        Some(us) => {
-            nonneg("reply-wait-us", us)?;
-            (us * 1e3) as u64
-        }
-        None => period_ns / 2,
-    };
-    let robot_if: Box<dyn RobotInterface<N>> = if a.plant == "sim" {
-        Box::new(SimPlant::new(&prepared))
-    } else if let Some(hp) = a.plant.strip_prefix("udp://") {
-        Box::new(
-            UdpClient::<N>::connect(
-                hp,
-                UdpClientConfig {
-                    reply_wait_ns,
-                    stale_after: a.stale_after,
-                },
-            )
-            .map_err(input)?,
-        )
-    } else {
-        return Err(CliError::Input(format!(
-            "--plant {}: allowed `sim` or `udp://HOST:PORT`",
-            a.plant
-        )));
-    };
-    let plant_name = robot_if.describe();
-
+    // the loop's settings
     let mut cfg = RunnerConfig::new(rate, cycles);
-    cfg.spin_ns = (a.spin_us * 1e3) as u64;
+    cfg.lockstep = a.lockstep;
     cfg.overrun = OverrunPolicy {
-        grace_cycles: (a.grace * rate as f64).round() as u64,
+        grace_cycles: rtconfig::to_cycles("--grace", a.grace, rate).map_err(input)?,
         action: match a.overrun {
             OverrunArg::Continue => OverrunAction::Continue,
             OverrunArg::Stop => OverrunAction::Stop {
@@ -489,22 +591,86 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         },
     };
     cfg.watchdog_periods = a.watchdog;
-    cfg.stop_hold_cycles = (a.stop_hold * rate as f64).round() as u64;
+    cfg.stop_hold_cycles = rtconfig::to_cycles("--stop-hold", a.stop_hold, rate).map_err(input)?;
     cfg.record_every = ((rate as f64 / sc.metrics.record_rate).round() as u64).max(1);
-    cfg.start_timeout = Duration::from_secs_f64(a.connect_timeout);
+    let connect_ns = rtconfig::to_ns("--connect-timeout", a.connect_timeout, 1e9, false).map_err(input)?;
+    cfg.start_timeout = Duration::from_nanos(connect_ns);
     cfg.watch_signals = true;
+    if let WaitRequest::Forced(m) = wait_request {
+        cfg.wait = m;
+    }
+    cfg.validate().map_err(|e| option_error(e, RT_OPTIONS))?;
+    let reply_wait_given = match a.reply_wait_us {
+        Some(us) => Some(rtconfig::to_ns("--reply-wait-us", us, 1e3, true).map_err(input)?),
+        None => None,
+    };
 
-    let out_path = a
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("runs/rt-{}-{}.json", sc.name, crate::unix_time())));
+    // the robot (the socket before the RT setup; its waiting strategy after the calibration)
+    let udp_target = if a.plant == "sim" {
+        None
+    } else if let Some(hp) = a.plant.strip_prefix("udp://") {
+        Some(hp)
+    } else {
+        return Err(CliError::Input(format!(
+            "--plant {}: allowed `sim` or `udp://HOST:PORT`",
+            a.plant
+        )));
+    };
+    let out_path = a.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "runs/rt-{}-{}-{}.json",
+            sc.name,
+            crate::unix_time(),
+            std::process::id()
+        ))
+    });
 
-    // real-time setup (the environment is read before it, so that it shows every CPU)
+    // real-time setup (the environment is read before it, so that it shows every CPU), then
+    // the calibration on this thread
     let environment = rt_setup::environment();
-    let request = a.rt.request(true);
-    let items = rt_setup::apply(&request);
+    let (request, items, choice) = a.rt.apply(true, a.lockstep, period_ns, wait_request)?;
+    if let Some(c) = &choice {
+        cfg.wait = c.mode;
+    }
+    // the answer is waited for within the period: half of it, and with a spin margin no more
+    // than what the margin leaves (a cycle that waits into the next deadline's margin would
+    // turn a silent plant into an overrun instead of a watchdog stop)
+    let reply_wait_ns = reply_wait_given.unwrap_or(match cfg.wait {
+        WaitMode::Spin { margin_ns } => (period_ns / 2).min(period_ns.saturating_sub(margin_ns + period_ns / 20)),
+        _ => period_ns / 2,
+    });
+    let robot_if: Box<dyn RobotInterface<N>> = match udp_target {
+        None => Box::new(SimPlant::new(&prepared)),
+        Some(hp) => {
+            let ucfg = if a.lockstep {
+                UdpClientConfig {
+                    stale_after: a.stale_after,
+                    ..UdpClientConfig::lockstep(connect_ns)
+                }
+            } else {
+                UdpClientConfig {
+                    reply_wait_ns,
+                    stale_after: a.stale_after,
+                    // a sleeping receiver adds its wake-up latency to every round trip
+                    spin_ns: cfg.wait.answer_poll_ns(reply_wait_ns),
+                    lockstep: false,
+                }
+            };
+            let client = UdpClient::<N>::connect_checked(hp, ucfg)
+                .map_err(|e| option_error(e, RT_OPTIONS))?
+                .map_err(|e| CliError::Input(format!("--plant {}: {e}", a.plant)));
+            match client {
+                Ok(c) => Box::new(c),
+                Err(e) => {
+                    rt_setup::relax();
+                    return Err(e);
+                }
+            }
+        }
+    };
+    let plant_name = robot_if.describe();
     if !a.quiet {
-        print_rt_items(&items, "rt");
+        print_rt_items(&items, choice.as_ref(), a.lockstep, "rt");
     }
     if a.require_rt {
         let refused: Vec<String> = items
@@ -528,43 +694,51 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     pkm_rt::install_stop_signals();
     if !a.quiet {
         eprintln!(
-            "rt: {} / {label} ({}) at {rate} Hz for {} s against {plant_name}; Ctrl-C stops safely",
+            "rt: {} / {label} ({}) at {rate} Hz for {} s against {plant_name}{}; Ctrl-C stops safely",
             sc.name,
             config.law(),
-            sc.duration
+            sc.duration,
+            if a.lockstep { ", lockstep" } else { "" }
         );
     }
 
+    // the metrics, recorded as the simulator records them
+    let recorder = prepared.recorder(&config, ctrl.estimates().is_some(), cfg.record_every);
     let refs = prepared.table.clone();
-    let mut runner = Runner::new(cfg, ctrl.as_mut(), robot_if, MonotonicClock, refs.as_ref(), supervisor);
-    let outcome = runner.run();
+    let runner = Runner::new(cfg, ctrl.as_mut(), robot_if, MonotonicClock, refs.as_ref(), supervisor);
+    let outcome = runner
+        .map_err(|e| option_error(e, RT_OPTIONS))
+        .map(|r| r.with_tracking(&prepared.robot, recorder))
+        .and_then(|mut r| r.run().map_err(|e| CliError::Failed(format!("{plant_name}: {e}"))));
     rt_setup::relax();
-    let outcome = outcome.map_err(|e| CliError::Failed(format!("{plant_name}: {e}")))?;
+    let outcome = outcome?;
 
-    let tracking = report::tracking(
-        &prepared.robot,
-        &outcome.records,
-        rate,
-        cfg.record_every,
-        outcome.torque_tv,
-    );
+    let record_rate = rate as f64 / cfg.record_every as f64;
     let mut rep = RtReport::from_outcome(
         &outcome,
         rate,
         cfg.overrun.grace_cycles,
         cfg.watchdog_periods,
         cfg.overrun.describe(),
-        tracking,
+        outcome
+            .metrics
+            .as_ref()
+            .map(|m| TrackingReport::from_metrics(m, record_rate)),
     );
+    rep.tracking_steady = outcome
+        .steady_metrics
+        .as_ref()
+        .map(|m| TrackingReport::from_metrics(m, record_rate));
     rep.scenario = sc.name.clone();
     rep.controller = label.clone();
     rep.law = config.law().to_string();
     rep.plant = plant_name;
+    rep.lockstep = a.lockstep;
+    rep.wait = choice;
     rep.duration_s = sc.duration;
     rep.rt_setup = items;
     rep.environment = Some(environment);
     rep.settings = serde_json::json!({
-        "spin_us": a.spin_us,
         "rt_requested": request,
         "limits": limits,
         "safe_torque": safe,
@@ -573,21 +747,40 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         "stale_after_commands": a.stale_after,
         "record_every_cycles": cfg.record_every,
     });
-    let json = serde_json::to_string_pretty(&rep).expect("serializable");
     if let Some(dir) = out_path.parent() {
         if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir).map_err(|e| CliError::Input(format!("{}: {e}", dir.display())))?;
+            std::fs::create_dir_all(dir).map_err(|e| CliError::Failed(format!("{}: {e}", dir.display())))?;
         }
     }
-    pkm_sim::output::write_atomic(&out_path, json.as_bytes()).map_err(|e| CliError::Input(e.to_string()))?;
+    // the 3D replay of the recorded motion, beside the report (a failure to write it is
+    // reported after the report is safe)
+    let mut replay_error = None;
+    if sc.outputs.replay == ReplayFormat::Html && !outcome.records.is_empty() {
+        let path = out_path.with_extension("replay.html");
+        match write_rt_replay(&path, &prepared, &outcome, &rep, rate) {
+            Ok(_) => rep.replay = Some(path.display().to_string()),
+            Err(e) => replay_error = Some(e.to_string()),
+        }
+    }
+    let json = serde_json::to_string_pretty(&rep)
+        .map_err(|e| CliError::Failed(format!("the report could not be written as JSON: {e}")))?;
+    pkm_sim::output::write_atomic(&out_path, json.as_bytes()).map_err(|e| CliError::Failed(e.to_string()))?;
     let summary = rep.summary();
     if a.json {
-        println!("{json}");
+        out!("{json}");
         eprint!("{summary}");
     } else {
-        print!("{summary}");
+        out!("{}", summary.trim_end_matches('\n'));
     }
     eprintln!("report: {}", out_path.display());
+    if let Some(r) = &rep.replay {
+        eprintln!("replay: {r}");
+    }
+    if let Some(e) = replay_error {
+        return Err(CliError::Failed(format!(
+            "the replay was not written: {e} (the report was)"
+        )));
+    }
     match &outcome.status {
         RunStatus::Completed => Ok(()),
         RunStatus::Stopped(e) => Err(CliError::Failed(format!(
@@ -598,4 +791,50 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
             e.cause.describe(ts)
         ))),
     }
+}
+
+/// Writes the replay page of a `pkm rt` run: its recorded motion at 100 Hz (the measured
+/// joints and their forward model; the true pose is the plant's, not shown), labelled with the
+/// controller and how the run ended.
+fn write_rt_replay<const N: usize>(
+    path: &Path,
+    prepared: &Prepared<N>,
+    outcome: &RunOutcome<N>,
+    rep: &RtReport,
+    rate: u32,
+) -> Result<u64, ReplayError> {
+    let sc = &prepared.scenario;
+    let motion = pkm_rt::replay::motion_track(&prepared.robot, &outcome.records, rate);
+    let description = format!(
+        "{} ({}) in {} against {}",
+        rep.controller,
+        rep.law,
+        if rep.lockstep { "lockstep" } else { "real time" },
+        rep.plant
+    );
+    let source = format!(
+        "pkm {} rt · scenario hash {} · {} s at {rate} Hz",
+        env!("CARGO_PKG_VERSION"),
+        &sc.hash()[..16],
+        sc.duration
+    );
+    let meta = ReplayMeta {
+        title: &sc.name,
+        description: &description,
+        source: &source,
+    };
+    let completed = matches!(outcome.status, RunStatus::Completed);
+    let outcome_text = match (&rep.status.cause, rep.status.t_s) {
+        (Some(c), Some(t)) => format!("safe stop at t = {t:.4} s: {c}"),
+        _ => rep.status.status.clone(),
+    };
+    let run = ReplayRun {
+        label: &rep.controller,
+        law: &rep.law,
+        outcome: outcome_text,
+        completed,
+        metrics: None,
+        motion: &motion,
+    };
+    write_replay(path, &meta, motion.robot(), &[run])
 }

@@ -162,13 +162,7 @@ pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
         );
         return Ok(());
     }
-    let out = args.out.unwrap_or_else(|| {
-        let name = pkm_study::results::slug(&study.spec.name);
-        PathBuf::from("runs").join(match shard {
-            Some((i, n)) => format!("sweep-{name}-shard-{i}-of-{n}"),
-            None => format!("sweep-{name}"),
-        })
-    });
+    let out = args.out.unwrap_or_else(|| exec::default_dir(&study, shard));
     let opts = SweepOptions {
         out: out.clone(),
         jobs: args.jobs,

@@ -120,7 +120,7 @@ fn bench(c: &mut Criterion) {
     });
 
     let mut zero = Zero;
-    let sup = Supervisor::new(s.limits, SafeTorque::Zero, 1.0 / RATE as f64);
+    let sup = Supervisor::new(s.limits, SafeTorque::Zero, 1.0 / RATE as f64).unwrap();
     let mut runner = Runner::new(
         config(),
         &mut zero,
@@ -128,7 +128,8 @@ fn bench(c: &mut Criterion) {
         NoSleepClock,
         &s.reference,
         sup.clone(),
-    );
+    )
+    .unwrap();
     runner.start().unwrap();
     g.bench_function("cycle/null_controller", |b| {
         b.iter(|| {
@@ -144,7 +145,8 @@ fn bench(c: &mut Criterion) {
         NoSleepClock,
         &s.reference,
         sup,
-    );
+    )
+    .unwrap();
     runner.start().unwrap();
     g.bench_function("cycle/tsm", |b| {
         b.iter(|| {

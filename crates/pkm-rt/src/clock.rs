@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use crate::sys;
+use crate::wait::WaitMode;
 
 /// A monotonic time source that can sleep until an absolute time.
 pub trait Clock {
@@ -121,24 +122,43 @@ impl<C: Clock + ?Sized> Clock for Arc<C> {
     }
 }
 
-/// Absolute-deadline periodic schedule with an optional final spin.
+/// Absolute-deadline periodic schedule, waiting as its [`WaitMode`] says.
 #[derive(Clone, Copy, Debug)]
 pub struct Scheduler {
     start_ns: u64,
     rate_hz: u64,
-    spin_ns: u64,
+    wait: WaitMode,
 }
 
 impl Scheduler {
     /// A schedule at `rate_hz` whose deadline 0 is `start_ns`; each wait sleeps until
     /// `deadline − spin_ns` and busy-waits the rest (`spin_ns = 0`: sleep only).
+    ///
+    /// Panics if `rate_hz` is 0 (a validated [`crate::RunnerConfig`] never is).
     pub fn new(start_ns: u64, rate_hz: u32, spin_ns: u64) -> Self {
+        let wait = if spin_ns == 0 {
+            WaitMode::Sleep
+        } else {
+            WaitMode::Spin { margin_ns: spin_ns }
+        };
+        Self::with_wait(start_ns, rate_hz, wait)
+    }
+
+    /// A schedule at `rate_hz` from `start_ns` that waits as `wait` says.
+    ///
+    /// Panics if `rate_hz` is 0 (a validated [`crate::RunnerConfig`] never is).
+    pub fn with_wait(start_ns: u64, rate_hz: u32, wait: WaitMode) -> Self {
         assert!(rate_hz > 0, "rate must be positive");
         Self {
             start_ns,
             rate_hz: rate_hz as u64,
-            spin_ns,
+            wait,
         }
+    }
+
+    /// How it waits.
+    pub fn wait_mode(&self) -> WaitMode {
+        self.wait
     }
 
     /// Deadline 0 (ns).
@@ -183,24 +203,37 @@ impl Scheduler {
     /// real clock.
     #[inline]
     pub fn wait<C: Clock>(&self, clock: &C, k: u64) -> u64 {
+        self.wait_with_margin(clock, k, self.wait.margin_ns()).0
+    }
+
+    /// Waits for deadline `k`, sleeping until `margin_ns` before it and busy-waiting the rest
+    /// (0: sleep only, `u64::MAX`: busy-wait only); returns the wake-up time and how long the
+    /// thread slept (ns).
+    #[inline]
+    pub fn wait_with_margin<C: Clock>(&self, clock: &C, k: u64, margin_ns: u64) -> (u64, u64) {
         let d = self.deadline(k);
-        if self.spin_ns > 0 {
-            let coarse = d.saturating_sub(self.spin_ns);
-            if clock.now_ns() < coarse {
+        let mut slept = 0;
+        if margin_ns > 0 {
+            let coarse = d.saturating_sub(margin_ns);
+            let before = clock.now_ns();
+            if margin_ns != u64::MAX && before < coarse {
                 clock.sleep_until_ns(coarse);
+                slept = clock.now_ns().saturating_sub(before);
             }
             loop {
                 let now = clock.now_ns();
                 if now >= d {
-                    return now;
+                    return (now, slept);
                 }
                 std::hint::spin_loop();
             }
         }
         // the clock's contract: never returns before the deadline (MonotonicClock resumes its
         // sleep after signals); NoSleepClock runs ahead on purpose
+        let before = clock.now_ns();
         clock.sleep_until_ns(d);
-        clock.now_ns()
+        let now = clock.now_ns();
+        (now, now.saturating_sub(before))
     }
 }
 
@@ -289,6 +322,15 @@ mod tests {
         let wake = s.wait(&clock, 3);
         assert!((3_000_000..3_001_000).contains(&wake), "{wake}");
         assert_eq!(clock.wakes(), 1, "one coarse sleep, then the spin");
+    }
+
+    #[test]
+    fn poll_never_sleeps() {
+        let clock = MockClock::new(0, |_| 0).with_read_cost(1_000);
+        let s = Scheduler::with_wait(0, 1_000, WaitMode::Poll);
+        let wake = s.wait(&clock, 2);
+        assert!((2_000_000..2_001_000).contains(&wake), "{wake}");
+        assert_eq!(clock.wakes(), 0, "busy-waited the whole way");
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The hardware boundary: [`RobotInterface`], what the real-time loop talks to.
 //!
-//! Implementations here: [`crate::SimPlant`] (the simulated robot in-process, one period per
-//! command), [`crate::UdpClient`] (a remote plant over the [`crate::protocol`]) and
+//! Implementations here: `SimPlant` (feature `sim`: the simulated robot in-process, one
+//! period per command), [`crate::UdpClient`] (a remote plant over the [`crate::protocol`]) and
 //! [`NullRobot`] (constant measurement, for benchmarks). A user wraps their own drives
 //! (EtherCAT, a vendor SDK) by implementing the trait: `read` must not block, `write` may wait
 //! a bounded time (for example for the drive's answer), and neither may allocate in steady
@@ -58,25 +58,95 @@ pub struct Command<const N: usize> {
     pub safe: bool,
 }
 
-/// An interface failure (the loop stops safely on it).
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+/// What the link was doing when it failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LinkOp {
+    /// Resolving the plant's address.
+    Resolve,
+    /// Binding the local socket.
+    Bind,
+    /// Connecting the socket to the plant's address.
+    Connect,
+    /// Setting a socket option.
+    Configure,
+    /// Sending a datagram.
+    Send,
+    /// Receiving or waiting for a datagram.
+    Receive,
+}
+
+impl std::fmt::Display for LinkOp {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LinkOp::Resolve => "cannot resolve the plant's address (HOST:PORT)",
+            LinkOp::Bind => "cannot bind a local UDP socket",
+            LinkOp::Connect => "cannot connect the UDP socket",
+            LinkOp::Configure => "cannot configure the UDP socket",
+            LinkOp::Send => "cannot send",
+            LinkOp::Receive => "cannot receive",
+        })
+    }
+}
+
+/// An OS error in words (`None`: the error kind's words).
+fn os_words(kind: std::io::ErrorKind, os_code: Option<i32>) -> String {
+    match os_code {
+        Some(c) => std::io::Error::from_raw_os_error(c).to_string(),
+        None => kind.to_string(),
+    }
+}
+
+/// An interface failure (the loop stops safely on it). `Copy` and allocation-free, like
+/// [`crate::StopCause`]: the words are produced when it is displayed.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum RobotError {
     /// The plant did not answer the session start.
-    #[error("no answer from the plant at {target} within {waited_ms} ms ({hint})")]
+    #[error("no answer from the plant within {waited_ms} ms ({rejected} datagrams received and rejected): is `pkm plant serve` running there, not busy with another controller, for a robot with {joints} joints?")]
     NoAnswer {
-        /// Address or name.
-        target: String,
         /// How long it waited.
         waited_ms: u64,
-        /// What to check.
-        hint: String,
+        /// Datagrams received meanwhile but rejected (another session, another robot, …).
+        rejected: u64,
+        /// The robot's joints.
+        joints: usize,
+    },
+    /// Lockstep: a command was not answered in time (a lockstep run never retries).
+    #[error("no answer to command {seq} within {waited_ms} ms (lockstep: every command must be answered)")]
+    NoReply {
+        /// The command's sequence number.
+        seq: u32,
+        /// How long it waited.
+        waited_ms: u64,
     },
     /// The simulated plant could not be integrated.
-    #[error("plant failure: {0}")]
-    Plant(String),
+    #[error("plant failure at t = {t:.4} s: {error}")]
+    Plant {
+        /// Plant time (s).
+        t: f64,
+        /// Why.
+        error: pkm_model::PlantError,
+    },
     /// A socket or device error that the interface cannot ride out.
-    #[error("link: {0}")]
-    Link(String),
+    #[error("{op}: {}", os_words(*kind, *os_code))]
+    Link {
+        /// What failed.
+        op: LinkOp,
+        /// The OS error's kind.
+        kind: std::io::ErrorKind,
+        /// The OS error number, if any.
+        os_code: Option<i32>,
+    },
+}
+
+impl RobotError {
+    /// A link error from an I/O error.
+    pub fn link(op: LinkOp, e: &std::io::Error) -> Self {
+        RobotError::Link {
+            op,
+            kind: e.kind(),
+            os_code: e.raw_os_error(),
+        }
+    }
 }
 
 /// Counters of a communication link.
@@ -96,6 +166,9 @@ pub struct LinkStats {
     pub repeated: u64,
     /// Replies that arrived after the bounded wait of the cycle that sent the command.
     pub late_replies: u64,
+    /// Answers flagged STALE by the plant: the command they answer was not applied.
+    #[serde(default)]
+    pub stale_commands: u64,
     /// Rejected datagrams by reason.
     pub rejected: RejectCounts,
 }

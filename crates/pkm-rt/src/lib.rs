@@ -7,18 +7,26 @@
 //! Key types:
 //!
 //! * [`RobotInterface`]: the hardware boundary (read a measurement without blocking, write a
-//!   command within a bounded time). Implementations: [`SimPlant`] (the simulated robot of
-//!   `pkm-sim`, in-process), [`UdpClient`] (a remote plant speaking the [`protocol`]),
-//!   [`NullRobot`]. Wrap your own drives by implementing the trait.
-//! * [`Runner`]: the loop — absolute-deadline [`Scheduler`] on a mockable [`Clock`], the
-//!   [`Supervisor`] between controller and robot (limits, watchdog, safe stop), the
-//!   [`OverrunPolicy`], and [`Telemetry`] (lateness, period, compute time, plant I/O and round
-//!   trip histograms, deadline misses).
-//! * [`PlantServer`]: the simulated robot as a real-time UDP server (`pkm plant serve`).
+//!   command within a bounded time). Implementations: `SimPlant` (the simulated robot of
+//!   `pkm-sim`, in-process; feature `sim`), [`UdpClient`] (a remote plant speaking the
+//!   [`protocol`]), [`NullRobot`]. Wrap your own drives by implementing the trait.
+//! * [`Runner`]: the loop — absolute-deadline [`Scheduler`] on a mockable [`Clock`], waiting
+//!   as the [`wait`] calibration chose for this machine, or in lockstep (no clock, one plant
+//!   period per answered command); the [`Supervisor`] between controller and robot (limits,
+//!   watchdog, safe stop), the [`OverrunPolicy`], [`Telemetry`] (lateness, period, compute
+//!   time, plant I/O and round-trip histograms, deadline misses) and the simulator's tracking
+//!   metrics ([`pkm_traj::recorder`]).
+//! * `PlantServer` (feature `sim`): the simulated robot as a UDP server, real time or
+//!   lockstep (`pkm plant serve`); `replay` (feature `sim`): a run's records as the motion
+//!   of the 3D replay page.
 //! * [`rt_setup`]: memory locking, SCHED_FIFO, CPU affinity and timer slack, each reported as
-//!   applied or refused; [`report`]: the JSON report and the exit summary.
+//!   applied or refused; [`report`]: the JSON report and the exit summary; [`config`]: the
+//!   checks every configuration goes through.
 //!
-//! The OS calls live in one private module, the only one allowed `unsafe`.
+//! Without the `sim` feature the crate depends on neither the simulator nor its plotting and
+//! progress-bar dependencies (`cargo tree -p pkm-rt -e normal` lists under 60 crates): a
+//! runner that drives real motors compiles only what it needs. The OS calls live in one
+//! private module, the only one allowed `unsafe`.
 //!
 //! ```
 //! use pkm_control::{build, ControllerConfig, JointState, Reference};
@@ -37,10 +45,10 @@
 //!     torque_rate_max: 1e7,
 //!     tracking_max: 0.2,
 //! };
-//! let supervisor = Supervisor::new(limits, SafeTorque::Damping { gain: 2.0 }, 1e-4);
+//! let supervisor = Supervisor::new(limits, SafeTorque::Damping { gain: 2.0 }, 1e-4).unwrap();
 //! let plant = NullRobot::new(JointState { q, qd: Vector::<4>::zeros() });
 //! // 1000 cycles at 10 kHz, as fast as possible (NoSleepClock): the loop's own cost
-//! let mut runner = Runner::new(RunnerConfig::new(10_000, 1_000), ctrl.as_mut(), plant, NoSleepClock, &reference, supervisor);
+//! let mut runner = Runner::new(RunnerConfig::new(10_000, 1_000), ctrl.as_mut(), plant, NoSleepClock, &reference, supervisor).unwrap();
 //! let outcome = runner.run().unwrap();
 //! assert_eq!(outcome.status, RunStatus::Completed);
 //! println!("compute p99 {:.2} µs", outcome.telemetry.compute.summary().p99_us);
@@ -48,31 +56,41 @@
 #![deny(missing_docs)]
 
 pub mod clock;
+pub mod config;
 pub mod histogram;
 pub mod interface;
 pub mod protocol;
+#[cfg(feature = "sim")]
+pub mod replay;
 pub mod report;
 pub mod rt_setup;
 pub mod runner;
+#[cfg(feature = "sim")]
 pub mod server;
+#[cfg(feature = "sim")]
 pub mod sim_plant;
 pub mod supervisor;
 mod sys;
 pub mod udp;
+pub mod wait;
 
 pub use clock::{Clock, MockClock, MonotonicClock, NoSleepClock, Scheduler};
+pub use config::ConfigError;
 pub use histogram::{HistogramSummary, LogHistogram};
-pub use interface::{Command, LinkStats, Measurement, NullRobot, RobotError, RobotInterface};
+pub use interface::{Command, LinkOp, LinkStats, Measurement, NullRobot, RobotError, RobotInterface};
 pub use report::{RtReport, TrackingReport};
 pub use rt_setup::{RtItem, RtRequest};
 pub use runner::{
     ConstantReference, OverrunAction, OverrunPolicy, Record, ReferenceSource, RunOutcome, RunStatus, Runner,
     RunnerConfig, StopEvent, Telemetry,
 };
-pub use server::{BrakeMode, PlantServer, ServerConfig, ServerSummary};
+#[cfg(feature = "sim")]
+pub use server::{BindError, BrakeMode, PlantServer, ServerConfig, ServerSummary, SessionReport};
+#[cfg(feature = "sim")]
 pub use sim_plant::SimPlant;
-pub use supervisor::{Limits, SafeTorque, StopCause, Supervisor};
+pub use supervisor::{Limits, PlantFault, SafeTorque, StopCause, Supervisor};
 pub use udp::{UdpClient, UdpClientConfig};
+pub use wait::{WaitChoice, WaitMode, WaitRequest};
 
 /// Installs the SIGINT / SIGTERM handler: the loop (with `RunnerConfig::watch_signals`) and
 /// the plant server stop cleanly on the next cycle.

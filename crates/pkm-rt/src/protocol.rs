@@ -26,7 +26,8 @@
 //! velocities (rad/s).
 //!
 //! Decoding checks, in this order, and rejects with a [`Reject`]: length at least the
-//! smallest datagram, magic, version, kind, joint count, exact length, checksum, finite reals.
+//! smallest datagram ([`MIN_DATAGRAM`], 44 bytes), magic, version, kind, joint count, then the
+//! exact length of that kind for that joint count, checksum, finite reals.
 //! Session, sequence and staleness are checked by the receiver (they need its state):
 //! [`SeqTracker`] for duplicates and out-of-order datagrams.
 
@@ -43,6 +44,9 @@ pub const HEADER_LEN: usize = 24;
 pub const CRC_LEN: usize = 4;
 /// Largest joint count.
 pub const MAX_JOINTS: usize = 8;
+/// The smallest datagram of this protocol (a command for one joint, 44 bytes): anything
+/// shorter is rejected as `bad_length` before any other check.
+pub const MIN_DATAGRAM: usize = command_len(1);
 /// A buffer large enough for any datagram of this protocol.
 pub const MAX_DATAGRAM: usize = HEADER_LEN + 16 + 16 * MAX_JOINTS + CRC_LEN;
 
@@ -69,6 +73,9 @@ pub const MEAS_BRAKE: u8 = 0x01;
 pub const MEAS_FAULT: u8 = 0x02;
 /// Measurement flag: first measurement of a session (answer to START).
 pub const MEAS_RESET: u8 = 0x04;
+/// Measurement flag: the command this answers was *not applied*: it was computed from a
+/// measurement older than the plant's staleness bound (its sequence number is used up).
+pub const MEAS_STALE: u8 = 0x08;
 
 /// Length of a command datagram for `n` joints.
 pub const fn command_len(n: usize) -> usize {
@@ -354,7 +361,7 @@ pub fn encode_measurement<const N: usize>(m: &MeasurementMsg<N>, buf: &mut [u8])
 
 /// Checks everything that does not depend on the receiver's state and returns the header.
 pub fn decode_header(buf: &[u8], want: Kind, joints: usize) -> Result<Header, Reject> {
-    if buf.len() < command_len(1).min(measurement_len(1)) {
+    if buf.len() < MIN_DATAGRAM {
         return Err(Reject::BadLength);
     }
     if buf[0..4] != MAGIC {
@@ -532,6 +539,8 @@ mod tests {
         assert_eq!(n, 108);
         assert_eq!(decode_measurement::<4>(&buf[..n]).unwrap(), meas());
         assert_eq!(command_len(3), 60);
+        assert_eq!(MIN_DATAGRAM, 44);
+        assert!(MIN_DATAGRAM <= measurement_len(1));
         assert_eq!(measurement_len(3), 92);
     }
 
@@ -578,6 +587,13 @@ mod tests {
         let mut b = good.clone();
         b[0] = b'X';
         assert_eq!(reject(&b), Reject::BadMagic);
+        // the first five checks need only the header: a wrong magic on a datagram of the wrong
+        // length is bad_magic; anything shorter than the smallest datagram is bad_length
+        assert_eq!(reject(&b[..50]), Reject::BadMagic);
+        assert_eq!(reject(&b[..MIN_DATAGRAM - 1]), Reject::BadLength);
+        let mut b = good.clone();
+        b[6] = 3;
+        assert_eq!(reject(&b[..50]), Reject::BadJoints, "joints before the exact length");
         let mut b = good.clone();
         b[4] = 2;
         assert_eq!(reject(&b), Reject::BadVersion);

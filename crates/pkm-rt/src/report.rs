@@ -2,18 +2,29 @@
 //! RT setup and the tracking metrics, as JSON (`--out FILE.json`) and as a text summary.
 
 use pkm_model::Robot;
-use pkm_traj::metrics::MetricsAccumulator;
+use pkm_traj::metrics::Metrics;
+use pkm_traj::recorder::{RecorderConfig, TrackingRecorder};
 use serde::{Deserialize, Serialize};
 
 use crate::histogram::HistogramSummary;
 use crate::interface::LinkStats;
 use crate::rt_setup::{RtEnvironment, RtItem};
 use crate::runner::{Record, RunOutcome, RunStatus};
+use crate::wait::WaitChoice;
 
-/// Tracking metrics over the recorded samples (from the measured joints; the Cartesian
-/// errors use the forward model of the measured joints, as `pkm simulate` does).
+/// Tracking metrics as the controller sees them: the paper's criteria from the measured
+/// joints and their forward model (as `pkm simulate` computes them), over a window; the
+/// estimates of an adaptive law. The true-state errors are the plant's to report
+/// (`pkm plant serve --json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrackingReport {
+    /// The requested window `[start, end]` (s); `None` for the records of the whole run.
+    #[serde(default)]
+    pub window_s: Option<[f64; 2]>,
+    /// The part of the window the run covered, `[start, min(end, t_end)]` (s): shorter than
+    /// the window for a run that stopped inside it.
+    #[serde(default)]
+    pub span_s: Option<[f64; 2]>,
     /// Recorded samples.
     pub samples: u64,
     /// Record rate (Hz).
@@ -34,49 +45,56 @@ pub struct TrackingReport {
     pub e_tau: f64,
     /// Max |τ| (N·m).
     pub max_tau: f64,
-    /// Torque total variation over every cycle (N·m).
+    /// Torque total variation over every cycle in the window (N·m).
     pub torque_tv: f64,
 }
 
-/// Computes the tracking metrics of a run (after it, not in the loop).
+impl TrackingReport {
+    /// The controller's part of `m` (every field but the true-state errors).
+    pub fn from_metrics(m: &Metrics, record_rate_hz: f64) -> Self {
+        TrackingReport {
+            window_s: m.window[1].is_finite().then_some(m.window),
+            span_s: Some(m.span),
+            samples: m.samples,
+            record_rate_hz,
+            rmse_q_deg: m.rmse_q_deg,
+            max_q_deg: m.max_q_deg,
+            rmse_c_mm: m.rmse_c_mm,
+            max_c_mm: m.max_c_mm,
+            rmse_r_deg: m.rmse_r_deg,
+            max_r_deg: m.max_r_deg,
+            e_tau: m.e_tau,
+            max_tau: m.max_tau,
+            torque_tv: m.torque_tv,
+        }
+    }
+}
+
+/// Computes the tracking metrics of a run from its records, after it (every record in one
+/// window; the torque total variation of every cycle is `torque_tv`). A run with
+/// [`crate::Runner::with_tracking`] has the metrics of the simulator's recorder in
+/// [`RunOutcome::metrics`] instead (windows, estimates).
 pub fn tracking<const N: usize>(
     robot: &Robot<N>,
     records: &[Record<N>],
     rate_hz: u32,
     record_every: u64,
     torque_tv: f64,
-) -> TrackingReport {
-    let mut acc = MetricsAccumulator::<N>::new((0.0, f64::INFINITY));
-    let mut guess = records.first().map(|r| r.x_d).unwrap_or(robot.home);
+) -> Option<TrackingReport> {
+    let x0 = records.first().map(|r| r.x_d).unwrap_or(robot.home);
+    let cfg = RecorderConfig::for_run((0.0, f64::INFINITY), None, 1, records.len() as u64, None);
+    let mut rec = TrackingRecorder::<N>::new(cfg, x0);
+    let ts = 1.0 / rate_hz as f64;
     for r in records {
-        let t = r.cycle as f64 / rate_hz as f64;
-        let eq = r.q - r.q_d;
-        let ex = match robot.fk(&r.q, &guess) {
-            Ok(s) => {
-                guess = s.x;
-                s.x - r.x_d
-            }
-            Err(_) => {
-                // far from the reference (after a fault): use the joint error only
-                pkm_model::Vector::<N>::zeros()
-            }
-        };
-        acc.record(t, &ex, &ex, &eq, &r.tau);
+        // a pose the forward model cannot place (after a fault) is left out
+        let _ = rec.record(robot, r.cycle as f64 * ts, &r.q, &r.q_d, &r.x_d, None, &r.tau, None);
     }
-    let m = acc.finish(f64::INFINITY).unwrap_or_default();
-    TrackingReport {
-        samples: m.samples,
-        record_rate_hz: rate_hz as f64 / record_every.max(1) as f64,
-        rmse_q_deg: m.rmse_q_deg,
-        max_q_deg: m.max_q_deg,
-        rmse_c_mm: m.rmse_c_mm,
-        max_c_mm: m.max_c_mm,
-        rmse_r_deg: m.rmse_r_deg,
-        max_r_deg: m.max_r_deg,
-        e_tau: m.e_tau,
-        max_tau: m.max_tau,
+    let t_end = records.last().map(|r| (r.cycle + 1) as f64 * ts).unwrap_or(0.0);
+    let m = rec.finish(t_end).metrics?;
+    Some(TrackingReport {
         torque_tv,
-    }
+        ..TrackingReport::from_metrics(&m, rate_hz as f64 / record_every.max(1) as f64)
+    })
 }
 
 /// The stop, if any.
@@ -116,6 +134,20 @@ pub struct TimingReport {
     pub round_trip: Option<HistogramSummary>,
     /// Wake-up to end of the cycle's work.
     pub cycle_busy: HistogramSummary,
+    /// The spin margin's budget, with a spin margin under SCHED_FIFO.
+    #[serde(default)]
+    pub spin_budget: Option<SpinBudgetReport>,
+}
+
+/// How the [`crate::wait::SpinBudget`] handled the spin margin.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SpinBudgetReport {
+    /// The margin chosen (µs).
+    pub margin_us: f64,
+    /// The smallest margin the budget used (µs).
+    pub min_margin_us: f64,
+    /// The highest running share of a 100 ms window.
+    pub max_running_share: f64,
 }
 
 /// Deadline misses.
@@ -159,6 +191,12 @@ pub struct RtReport {
     pub plant: String,
     /// Loop rate (Hz).
     pub rate_hz: u32,
+    /// Lockstep (no clock) or real time.
+    #[serde(default)]
+    pub lockstep: bool,
+    /// How the loop waited, and why (real time).
+    #[serde(default)]
+    pub wait: Option<WaitChoice>,
     /// Requested duration (s).
     pub duration_s: f64,
     /// Cycles executed.
@@ -181,10 +219,21 @@ pub struct RtReport {
     pub measurements: FreshnessReport,
     /// Link counters (UDP).
     pub link: Option<LinkStats>,
-    /// Tracking metrics.
-    pub tracking: TrackingReport,
+    /// Tracking metrics over the scenario's metric window; `null` when no sample was recorded
+    /// in it.
+    pub tracking: Option<TrackingReport>,
+    /// The same over the scenario's steady window, if it has one and it holds samples.
+    #[serde(default)]
+    pub tracking_steady: Option<TrackingReport>,
+    /// How the adaptive estimates converged (adaptive laws): final value, running-mean settle
+    /// time, ripple, as `pkm simulate` reports them.
+    #[serde(default)]
+    pub estimates: Option<pkm_traj::metrics::EstimateSummary>,
     /// The settings of the run (limits, safe torque, spin, …), free-form.
     pub settings: serde_json::Value,
+    /// The 3D replay page of the recorded motion written beside the report (`pkm rt`), if any.
+    #[serde(default)]
+    pub replay: Option<String>,
 }
 
 impl RtReport {
@@ -195,7 +244,7 @@ impl RtReport {
         grace_cycles: u64,
         watchdog_periods: u32,
         policy: String,
-        tracking: TrackingReport,
+        tracking: Option<TrackingReport>,
     ) -> Self {
         let period = 1.0 / rate_hz as f64;
         let tel = &out.telemetry;
@@ -233,6 +282,11 @@ impl RtReport {
                     None
                 },
                 cycle_busy: tel.busy.summary(),
+                spin_budget: tel.spin_budget.map(|(m, min, share)| SpinBudgetReport {
+                    margin_us: m as f64 / 1e3,
+                    min_margin_us: min as f64 / 1e3,
+                    max_running_share: share,
+                }),
             },
             deadlines: DeadlineReport {
                 misses: tel.misses,
@@ -249,6 +303,7 @@ impl RtReport {
             },
             link: out.link,
             tracking,
+            estimates: out.estimates.clone(),
             ..Default::default()
         }
     }
@@ -258,8 +313,13 @@ impl RtReport {
         let mut s = String::new();
         let t = &self.timing;
         s.push_str(&format!(
-            "pkm rt: {} / {} ({}) on {} at {} Hz\n",
-            self.scenario, self.controller, self.law, self.plant, self.rate_hz
+            "pkm rt: {} / {} ({}) on {} at {} Hz{}\n",
+            self.scenario,
+            self.controller,
+            self.law,
+            self.plant,
+            self.rate_hz,
+            if self.lockstep { ", lockstep" } else { "" }
         ));
         match self.status.status.as_str() {
             "completed" => s.push_str(&format!(
@@ -283,38 +343,92 @@ impl RtReport {
                 .map(|i| format!("; {}: {}", i.item, i.detail))
                 .collect::<String>()
         ));
-        s.push_str(&format!("  lateness   {}\n", t.lateness.line()));
-        s.push_str(&format!("  period     {}\n", t.period.line()));
+        if let Some(w) = &self.wait {
+            s.push_str(&format!("  wait       {} ({}): {}\n", w.chosen, w.requested, w.reason));
+        }
+        if let Some(b) = &t.spin_budget {
+            s.push_str(&format!(
+                "  spin       margin {:.0} µs, down to {:.0} µs to stay in the real-time budget (highest running share {:.0} %)\n",
+                b.margin_us,
+                b.min_margin_us,
+                100.0 * b.max_running_share
+            ));
+        }
+        if self.lockstep {
+            s.push_str(&format!("  exchange   {}\n", t.period.line()));
+        } else {
+            s.push_str(&format!("  lateness   {}\n", t.lateness.line()));
+            s.push_str(&format!("  period     {}\n", t.period.line()));
+        }
         s.push_str(&format!("  compute    {}\n", t.compute.line()));
         s.push_str(&format!("  plant i/o  {}\n", t.plant_io.line()));
         if let Some(r) = &t.round_trip {
             s.push_str(&format!("  round trip {}\n", r.line()));
         }
         let d = &self.deadlines;
-        s.push_str(&format!(
-            "  deadlines  {} missed after the {}-cycle grace ({} during it), longest run {}, {} cycles skipped; policy: {}\n",
-            d.misses, t.grace_cycles, d.misses_in_grace, d.max_consecutive_misses, d.skipped_cycles, d.overrun_policy
-        ));
+        if !self.lockstep {
+            s.push_str(&format!(
+                "  deadlines  {} missed after the {}-cycle grace ({} during it), longest run {}, {} cycles skipped; policy: {}\n",
+                d.misses, t.grace_cycles, d.misses_in_grace, d.max_consecutive_misses, d.skipped_cycles, d.overrun_policy
+            ));
+        }
         s.push_str(&format!(
             "  freshness  {} cycles without a fresh measurement (longest run {}; watchdog {} periods)\n",
             self.measurements.missing_cycles, self.measurements.max_missing_run, self.measurements.watchdog_periods
         ));
         if let Some(l) = &self.link {
             s.push_str(&format!(
-                "  link       sent {}, received {}, accepted {}, late replies {}, socket errors {}; rejected: {}\n",
+                "  link       sent {}, received {}, accepted {}, late replies {}, not applied (stale) {}, socket errors {}; rejected: {}\n",
                 l.sent,
                 l.received,
                 l.accepted,
                 l.late_replies,
+                l.stale_commands,
                 l.link_errors,
                 l.rejected.describe()
             ));
         }
-        let tr = &self.tracking;
-        s.push_str(&format!(
-            "  tracking   RMSE_q {:.4} deg (max {:.4}), RMSE_c {:.4} mm (max {:.4}), RMSE_r {:.4} deg, E_τ {:.4e} N·m, max |τ| {:.3} N·m over {} samples\n",
-            tr.rmse_q_deg, tr.max_q_deg, tr.rmse_c_mm, tr.max_c_mm, tr.rmse_r_deg, tr.e_tau, tr.max_tau, tr.samples
-        ));
+        for (name, tr) in [
+            ("tracking", self.tracking.as_ref()),
+            ("steady", self.tracking_steady.as_ref()),
+        ] {
+            let Some(tr) = tr else {
+                if name == "tracking" {
+                    s.push_str(&format!("  {name:<10} n/a: no recorded sample in the window\n"));
+                }
+                continue;
+            };
+            let w = match (tr.window_s, tr.span_s) {
+                (Some(w), Some(sp)) if sp != w => {
+                    format!(
+                        " in [{}, {}] s (the part of [{}, {}] s the run covered)",
+                        sp[0], sp[1], w[0], w[1]
+                    )
+                }
+                (Some([a, b]), _) => format!(" in [{a}, {b}] s"),
+                _ => String::new(),
+            };
+            if tr.samples == 0 {
+                s.push_str(&format!("  {name:<10} n/a: no recorded sample{w}\n"));
+                continue;
+            }
+            s.push_str(&format!(
+                "  {name:<10} RMSE_q {:.4} deg (max {:.4}), RMSE_c {:.4} mm (max {:.4}), RMSE_r {:.4} deg, E_τ {:.4e} N·m, max |τ| {:.3} N·m over {} samples{w}\n",
+                tr.rmse_q_deg, tr.max_q_deg, tr.rmse_c_mm, tr.max_c_mm, tr.rmse_r_deg, tr.e_tau, tr.max_tau, tr.samples
+            ));
+        }
+        if let Some(e) = &self.estimates {
+            let v: Vec<String> = (0..e.final_value.len())
+                .filter(|&j| e.adapted[j])
+                .map(|j| {
+                    let settle = e.settle_s[j]
+                        .map(|t| format!("settled from t = {t:.1} s"))
+                        .unwrap_or_else(|| "not settled".into());
+                    format!("{} → {:.5} ({settle})", e.names[j], e.final_value[j])
+                })
+                .collect();
+            s.push_str(&format!("  estimates  {}\n", v.join("; ")));
+        }
         s
     }
 }

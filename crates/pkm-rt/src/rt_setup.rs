@@ -176,6 +176,47 @@ pub fn relax() {
     let _ = sys::set_other();
 }
 
+/// For a thread that will busy-poll without ever sleeping ([`crate::WaitMode::Poll`]): back
+/// to SCHED_OTHER, since the kernel's real-time throttling (`sched_rt_runtime_us`, 95 % by
+/// default) would stop a SCHED_FIFO thread that never sleeps for 50 ms every second, and the
+/// highest normal priority (nice −20), so that other normal tasks rarely take its CPU.
+/// Returns the item to report, if SCHED_FIFO had been applied.
+pub fn relax_for_polling(applied: &[RtItem]) -> Option<RtItem> {
+    let fifo = applied.iter().any(|i| i.applied && i.item.starts_with("SCHED_FIFO"));
+    if !fifo {
+        return None;
+    }
+    let item = "SCHED_FIFO dropped for busy-polling".to_string();
+    Some(match sys::set_other() {
+        Ok(()) => {
+            let nice = match sys::set_nice(-20) {
+                Ok(()) => "SCHED_OTHER at nice -20".to_string(),
+                Err(e) => format!("SCHED_OTHER (nice -20 refused: {})", os_reason(&e)),
+            };
+            RtItem::ok(
+                item,
+                format!(
+                    "a real-time thread that never sleeps is throttled 50 ms per second; polling runs under {nice}"
+                ),
+            )
+        }
+        Err(e) => RtItem::refused(item, os_reason(&e)),
+    })
+}
+
+/// Whether the kernel throttles real-time threads (`sched_rt_runtime_us` is not -1) and its
+/// budget (µs per `sched_rt_period_us`).
+pub fn rt_throttling() -> Option<(i64, i64)> {
+    let read = |f: &str| {
+        std::fs::read_to_string(f)
+            .ok()
+            .and_then(|s| s.trim().parse::<i64>().ok())
+    };
+    let runtime = read("/proc/sys/kernel/sched_rt_runtime_us")?;
+    let period = read("/proc/sys/kernel/sched_rt_period_us")?;
+    (runtime >= 0).then_some((runtime, period))
+}
+
 /// The environment that matters for timing: kernel, preemption model, isolated CPUs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RtEnvironment {

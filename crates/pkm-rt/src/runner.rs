@@ -22,19 +22,37 @@
 //!
 //! On any stop cause (and at the end of the run) the loop sends the supervisor's safe torque
 //! for `stop_hold_cycles` more cycles, then ends the session ([`RobotInterface::stop`]).
-//! Nothing in a cycle allocates: histograms and the tracking record are allocated up front.
+//! Nothing in a cycle allocates: histograms, the tracking record and the metrics recorder
+//! are allocated up front, and the stop causes are `Copy` (test: `tests/alloc.rs`).
+//!
+//! **Lockstep** ([`RunnerConfig::lockstep`]): no deadlines. Each cycle runs as soon as the
+//! previous one ended; the interface's `write` returns only once the plant has answered (the
+//! plant advances exactly one period per command), so cycle `k` always has the measurement of
+//! plant sample `k` and nothing depends on the wall clock: a lockstep run gives the same
+//! numbers as the simulator, bit for bit. Lateness and deadline misses are not recorded; the
+//! period histogram is then the cost of one exchange.
+//!
+//! **Metrics** ([`Runner::with_tracking`]): the loop feeds a
+//! [`pkm_traj::recorder::TrackingRecorder`] exactly as the simulator does — the applied torque
+//! every cycle, and at each record cycle the measured joints, the reference and the
+//! estimates — so that [`RunOutcome::metrics`] are the simulator's metrics of the same run
+//! (the controller does not see the true state: the true-state fields are NaN).
 
 use std::time::Duration;
 
 use pkm_control::{Controller, Reference};
-use pkm_model::Vector;
+use pkm_model::{Robot, Theta, Vector};
+use pkm_traj::metrics::{EstimateSummary, Metrics};
+use pkm_traj::recorder::TrackingRecorder;
 use pkm_traj::reference::ReferenceTable;
 
 use crate::clock::{Clock, Scheduler};
+use crate::config::{check_rate, ConfigError};
 use crate::histogram::LogHistogram;
 use crate::interface::{Command, LinkStats, Measurement, RobotError, RobotInterface};
-use crate::supervisor::{StopCause, Supervisor};
+use crate::supervisor::{PlantFault, StopCause, Supervisor};
 use crate::sys;
+use crate::wait::{SpinBudget, WaitMode};
 
 /// Most tracking samples kept (10⁶: 1000 s at a 1 kHz record rate); later ones are not
 /// recorded, so that the record never reallocates (or locks much memory) in the loop.
@@ -108,8 +126,10 @@ pub struct RunnerConfig {
     pub rate_hz: u32,
     /// Cycles to run.
     pub cycles: u64,
-    /// Busy-wait the last `spin_ns` before each deadline (0: sleep only).
-    pub spin_ns: u64,
+    /// How to wait for each deadline ([`crate::wait::choose`] picks it for this machine).
+    pub wait: WaitMode,
+    /// Lockstep: no deadlines, one plant period per answered command (see the module doc).
+    pub lockstep: bool,
     /// Overrun policy.
     pub overrun: OverrunPolicy,
     /// Watchdog budget: periods without a fresh measurement before a safe stop.
@@ -125,15 +145,17 @@ pub struct RunnerConfig {
 }
 
 impl RunnerConfig {
-    /// Defaults for `rate_hz` and `cycles`: sleep only, stop after 10 consecutive misses
-    /// after a 0.2 s grace, watchdog 100 periods, 0.05 s of safe torque after a stop, 1 kHz
-    /// tracking record.
+    /// Defaults for `rate_hz` and `cycles`: sleep only, real time, stop after 10 consecutive
+    /// misses after a 0.2 s grace, watchdog 100 periods, 0.05 s of safe torque after a stop,
+    /// 1 kHz tracking record. Check the result with [`RunnerConfig::validate`] (the runner
+    /// does).
     pub fn new(rate_hz: u32, cycles: u64) -> Self {
         let r = rate_hz as u64;
         Self {
             rate_hz,
             cycles,
-            spin_ns: 0,
+            wait: WaitMode::Sleep,
+            lockstep: false,
             overrun: OverrunPolicy {
                 grace_cycles: r / 5,
                 action: OverrunAction::Stop { consecutive: 10 },
@@ -146,9 +168,31 @@ impl RunnerConfig {
         }
     }
 
-    /// The period (s).
+    /// The period (s), `1 / rate` (as the simulator's `T_s`).
     pub fn period_s(&self) -> f64 {
         1.0 / self.rate_hz as f64
+    }
+
+    /// Checks every setting: rate 1 to 100 000 Hz, `record_every` ≥ 1, watchdog ≥ 1 period,
+    /// ≥ 1 consecutive miss to stop, a start timeout > 0, a spin margin > 0.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check_rate("rate_hz", self.rate_hz)?;
+        if self.record_every == 0 {
+            return Err(ConfigError::new("record_every", 0, "≥ 1 cycle"));
+        }
+        if self.watchdog_periods == 0 {
+            return Err(ConfigError::new("watchdog_periods", 0, "≥ 1 period"));
+        }
+        if let OverrunAction::Stop { consecutive: 0 } = self.overrun.action {
+            return Err(ConfigError::new("overrun.consecutive", 0, "≥ 1 consecutive miss"));
+        }
+        if self.start_timeout.is_zero() {
+            return Err(ConfigError::new("start_timeout", "0 s", "a timeout > 0"));
+        }
+        if let WaitMode::Spin { margin_ns: 0 } = self.wait {
+            return Err(ConfigError::new("wait", "spin=0", "a spin margin > 0 (or sleep)"));
+        }
+        Ok(())
     }
 }
 
@@ -181,6 +225,10 @@ pub struct Telemetry {
     pub missing_measurements: u64,
     /// Longest run of cycles without a fresh measurement.
     pub max_missing_run: u64,
+    /// With a spin margin under SCHED_FIFO: the margin it started with, the smallest the
+    /// [`SpinBudget`] brought it to, and the highest running share of a 100 ms window (ns, ns,
+    /// share).
+    pub spin_budget: Option<(u64, u64, f64)>,
 }
 
 /// One tracking sample (at the record rate).
@@ -196,10 +244,12 @@ pub struct Record<const N: usize> {
     pub x_d: Vector<N>,
     /// Command sent.
     pub tau: Vector<N>,
+    /// The controller's estimates after its step (adaptive laws).
+    pub theta: Option<Theta>,
 }
 
 /// A safe stop.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StopEvent {
     /// Why.
     pub cause: StopCause,
@@ -241,11 +291,29 @@ pub struct RunOutcome<const N: usize> {
     pub link: Option<LinkStats>,
     /// The safe torque of the stop hold.
     pub stop_torque: Vector<N>,
+    /// The tracking metrics over the metric window (with [`Runner::with_tracking`]; `None`
+    /// without it, or when no sample was recorded in the window); the true-state fields are NaN
+    /// (the controller does not see the true state).
+    pub metrics: Option<Metrics>,
+    /// The same over the steady window, if the recorder has one and it holds samples.
+    pub steady_metrics: Option<Metrics>,
+    /// How the adaptive estimates converged (adaptive laws, with [`Runner::with_tracking`]).
+    pub estimates: Option<EstimateSummary>,
+}
+
+/// The metrics recorder and the robot model it needs for the forward model of the measured
+/// joints.
+struct Tracking<'a, const N: usize> {
+    robot: &'a Robot<N>,
+    rec: TrackingRecorder<N>,
+    /// Control time reached by the recorded cycles (s): the last one's `t + T_s`.
+    until: f64,
 }
 
 /// The loop: controller, robot, clock, reference and supervisor.
 pub struct Runner<'a, const N: usize, R: RobotInterface<N>, C: Clock> {
     cfg: RunnerConfig,
+    ts: f64,
     ctrl: &'a mut dyn Controller<N>,
     robot: R,
     clock: C,
@@ -254,6 +322,8 @@ pub struct Runner<'a, const N: usize, R: RobotInterface<N>, C: Clock> {
     sched: Scheduler,
     tel: Telemetry,
     records: Vec<Record<N>>,
+    tracking: Option<Tracking<'a, N>>,
+    budget: Option<SpinBudget>,
     k: u64,
     cycles_run: u64,
     meas: Measurement<N>,
@@ -270,7 +340,7 @@ pub struct Runner<'a, const N: usize, R: RobotInterface<N>, C: Clock> {
 }
 
 impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
-    /// A loop (allocates its histograms and the tracking record).
+    /// A loop (allocates its histograms and the tracking record); checks the configuration.
     pub fn new(
         cfg: RunnerConfig,
         ctrl: &'a mut dyn Controller<N>,
@@ -278,11 +348,13 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
         clock: C,
         refs: &'a dyn ReferenceSource<N>,
         sup: Supervisor<N>,
-    ) -> Self {
-        let cap = (cfg.cycles / cfg.record_every.max(1) + 2).min(MAX_RECORDS) as usize;
+    ) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let cap = (cfg.cycles / cfg.record_every + 2).min(MAX_RECORDS) as usize;
         let now = clock.now_ns();
-        Self {
-            sched: Scheduler::new(now, cfg.rate_hz, cfg.spin_ns),
+        Ok(Self {
+            sched: Scheduler::with_wait(now, cfg.rate_hz, cfg.wait),
+            ts: cfg.period_s(),
             cfg,
             ctrl,
             robot,
@@ -291,6 +363,8 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             sup,
             tel: Telemetry::default(),
             records: Vec::with_capacity(cap),
+            tracking: None,
+            budget: None,
             k: 0,
             cycles_run: 0,
             meas: Measurement::new(
@@ -310,7 +384,19 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             next_record: 0,
             unused: false,
             started: false,
-        }
+        })
+    }
+
+    /// Also records the tracking metrics, as the simulator does: `robot` is the controller's
+    /// model (for the forward model of the measured joints). The recorder's `record_every`
+    /// should be the loop's.
+    pub fn with_tracking(mut self, robot: &'a Robot<N>, recorder: TrackingRecorder<N>) -> Self {
+        self.tracking = Some(Tracking {
+            robot,
+            rec: recorder,
+            until: 0.0,
+        });
+        self
     }
 
     /// The robot interface.
@@ -328,6 +414,11 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
         &self.sched
     }
 
+    /// The next cycle's index.
+    pub fn cycle_index(&self) -> u64 {
+        self.k
+    }
+
     /// Starts the robot's session and anchors the schedule: deadline 0 is now.
     pub fn start(&mut self) -> Result<(), RobotError> {
         let m0 = self.robot.start(self.cfg.start_timeout)?;
@@ -335,7 +426,13 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
         self.unused = true;
         self.fresh_cycle = 0;
         self.k = 0;
-        self.sched = Scheduler::new(self.clock.now_ns(), self.cfg.rate_hz, self.cfg.spin_ns);
+        self.sched = Scheduler::with_wait(self.clock.now_ns(), self.cfg.rate_hz, self.cfg.wait);
+        self.budget = match self.cfg.wait {
+            WaitMode::Spin { margin_ns } if !self.cfg.lockstep => {
+                Some(SpinBudget::new(margin_ns, self.sched.period_ns()))
+            }
+            _ => None,
+        };
         self.started = true;
         Ok(())
     }
@@ -344,13 +441,23 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
     #[inline]
     pub fn cycle(&mut self) -> Option<StopCause> {
         let k = self.k;
-        let wake = self.sched.wait(&self.clock, k);
-        let deadline = self.sched.deadline(k);
+        let lockstep = self.cfg.lockstep;
+        let wake = if lockstep {
+            self.clock.now_ns()
+        } else if let Some(b) = self.budget.as_mut() {
+            let (w, slept) = self.sched.wait_with_margin(&self.clock, k, b.margin_ns());
+            b.note(slept, self.prev_wake.map(|p| w.saturating_sub(p)).unwrap_or(0));
+            w
+        } else {
+            self.sched.wait(&self.clock, k)
+        };
         let timed = k >= self.cfg.overrun.grace_cycles;
         if timed {
-            self.tel.lateness.record(wake.saturating_sub(deadline));
+            if !lockstep {
+                self.tel.lateness.record(wake.saturating_sub(self.sched.deadline(k)));
+            }
             if let Some(p) = self.prev_wake {
-                self.tel.period.record(wake - p);
+                self.tel.period.record(wake.saturating_sub(p));
             }
         }
         self.prev_wake = Some(wake);
@@ -365,7 +472,7 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
                 let fresh = m.tick > self.meas.tick;
                 if m.fault {
                     self.meas = m;
-                    return Some(StopCause::PlantFault("the plant reported a fault".into()));
+                    return Some(StopCause::PlantFault(PlantFault::Reported));
                 }
                 if m.brake {
                     self.meas = m;
@@ -422,9 +529,9 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             self.unused = true;
         }
         let stepped = self.unused;
+        let t = k as f64 * self.ts;
         if stepped {
             self.unused = false;
-            let t = k as f64 / self.cfg.rate_hz as f64;
             if let Err(e) = self.ctrl.step(t, &self.meas.state, &reference, &mut self.tau) {
                 return Some(StopCause::Controller(e));
             }
@@ -453,16 +560,38 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             self.tv += (self.tau - p).abs().sum();
         }
         self.prev_tau = Some(self.tau);
-        if k >= self.next_record && self.records.len() < self.records.capacity() {
+        if let Some(tr) = self.tracking.as_mut() {
+            tr.rec.control_step(t, &self.tau);
+            tr.until = t + self.ts;
+        }
+        if k >= self.next_record {
             // at the first executed cycle of each record interval (skipped cycles lose none)
             self.next_record = (k / self.cfg.record_every + 1) * self.cfg.record_every;
-            self.records.push(Record {
-                cycle: k,
-                q: self.meas.state.q,
-                q_d: reference.q,
-                x_d: reference.x,
-                tau: self.tau,
-            });
+            let theta = self.ctrl.estimates();
+            if let Some(tr) = self.tracking.as_mut() {
+                // a measured pose the forward model cannot place is left out of the metrics
+                // (the supervisor's position window is what guards the robot)
+                let _ = tr.rec.record(
+                    tr.robot,
+                    t,
+                    &self.meas.state.q,
+                    &reference.q,
+                    &reference.x,
+                    None,
+                    &self.tau,
+                    theta,
+                );
+            }
+            if self.records.len() < self.records.capacity() {
+                self.records.push(Record {
+                    cycle: k,
+                    q: self.meas.state.q,
+                    q_d: reference.q,
+                    x_d: reference.x,
+                    tau: self.tau,
+                    theta,
+                });
+            }
         }
         if timed {
             if stepped {
@@ -472,7 +601,11 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             self.tel.busy.record(end - wake);
         }
 
-        // 6. overruns
+        // 6. overruns (real time only)
+        if lockstep {
+            self.k = k + 1;
+            return None;
+        }
         let next = self.sched.deadline(k + 1);
         if end > next {
             if !timed {
@@ -495,7 +628,8 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
                 }
             }
             if end >= self.sched.deadline(k + 2) {
-                let j = self.sched.index_at(end);
+                // (never past the end of the run)
+                let j = self.sched.index_at(end).min(self.cfg.cycles.max(k + 1));
                 self.tel.skipped_cycles += j - (k + 1);
                 self.k = j;
                 return None;
@@ -521,7 +655,7 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
                 status = RunStatus::Stopped(StopEvent {
                     cause,
                     cycle: self.k,
-                    t: self.k as f64 / self.cfg.rate_hz as f64,
+                    t: self.k as f64 * self.ts,
                     wall_s: (now - t0) as f64 * 1e-9,
                 });
                 break;
@@ -529,7 +663,15 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
         }
         let elapsed_s = (self.clock.now_ns() - t0) as f64 * 1e-9;
         let last_cycle = self.k;
-        let stop_torque = self.hold_safe_torque(&status);
+        if let (Some(b), WaitMode::Spin { margin_ns }) = (&self.budget, self.cfg.wait) {
+            self.tel.spin_budget = Some((margin_ns, b.min_margin_ns(), b.max_running_share()));
+        }
+        let stop_torque = self.safe_stop(&status);
+        let recorded = self
+            .tracking
+            .as_ref()
+            .map(|tr| tr.rec.finish(tr.until))
+            .unwrap_or_default();
         Ok(RunOutcome {
             status,
             cycles_run: self.cycles_run,
@@ -540,11 +682,16 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             torque_tv: self.tv,
             link: self.robot.link_stats(),
             stop_torque,
+            metrics: recorded.metrics,
+            steady_metrics: recorded.steady,
+            estimates: recorded.estimates,
         })
     }
 
-    /// The stop sequence: safe torque for `stop_hold_cycles` cycles, then the session's end.
-    fn hold_safe_torque(&mut self, status: &RunStatus) -> Vector<N> {
+    /// The stop sequence after the loop ended with `status`: the supervisor's safe torque for
+    /// `stop_hold_cycles` cycles (none when the link or the plant is gone), then the session's
+    /// end ([`RobotInterface::stop`]). Returns the safe torque sent last. Allocates nothing.
+    pub fn safe_stop(&mut self, status: &RunStatus) -> Vector<N> {
         let link_dead = matches!(
             status,
             RunStatus::Stopped(StopEvent {
@@ -558,7 +705,9 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             if link_dead {
                 break;
             }
-            self.sched.wait(&self.clock, k);
+            if !self.cfg.lockstep {
+                self.sched.wait(&self.clock, k);
+            }
             if let Ok(Some(m)) = self.robot.read(k) {
                 if m.tick > self.meas.tick {
                     self.fresh_cycle = k;
@@ -591,8 +740,8 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
 
 fn cause_of(e: RobotError) -> StopCause {
     match e {
-        RobotError::Plant(m) => StopCause::PlantFault(m),
-        other => StopCause::Link(other.to_string()),
+        RobotError::Plant { t, error } => StopCause::PlantFault(PlantFault::Simulation { t, error }),
+        other => StopCause::Link(other),
     }
 }
 
@@ -692,8 +841,9 @@ mod tests {
             NullRobot::new(state()),
             clock.clone(),
             &refs,
-            Supervisor::new(limits(), SafeTorque::Zero, 1e-4),
-        );
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-4).unwrap(),
+        )
+        .unwrap();
         let out = r.run().unwrap();
         assert_eq!(out.status, RunStatus::Completed);
         assert_eq!(out.cycles_run, 5_000);
@@ -728,8 +878,9 @@ mod tests {
             NullRobot::new(state()),
             clock.clone(),
             &refs,
-            Supervisor::new(limits(), SafeTorque::Zero, 1e-4),
-        );
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-4).unwrap(),
+        )
+        .unwrap();
         let out = r.run().unwrap();
         match &out.status {
             RunStatus::Stopped(e) => assert_eq!(e.cause, StopCause::Overrun { consecutive: 5 }),
@@ -754,13 +905,39 @@ mod tests {
             NullRobot::new(state()),
             clock.clone(),
             &refs,
-            Supervisor::new(limits(), SafeTorque::Zero, 1e-4),
-        );
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-4).unwrap(),
+        )
+        .unwrap();
         let out = r.run().unwrap();
         assert_eq!(out.status, RunStatus::Completed);
         assert!(out.telemetry.skipped_cycles > 500, "{:?}", out.telemetry.skipped_cycles);
         assert!(out.cycles_run < 450, "{}", out.cycles_run);
         assert_eq!(out.cycles_run + out.telemetry.skipped_cycles, 1_000);
+
+        // whatever the run's length, the skips never count past its end
+        for cycles in 1_000..1_004 {
+            let clock = Arc::new(MockClock::new(0, |_| 0));
+            let mut ctrl = Fixed {
+                tau: 1.0,
+                fail_at: None,
+                steps: 0,
+                work_ns: 350_000,
+                clock: Some(clock.clone()),
+            };
+            let cfg = RunnerConfig { cycles, ..cfg };
+            let mut r = Runner::new(
+                cfg,
+                &mut ctrl,
+                NullRobot::new(state()),
+                clock.clone(),
+                &refs,
+                Supervisor::new(limits(), SafeTorque::Zero, 1e-4).unwrap(),
+            )
+            .unwrap();
+            let out = r.run().unwrap();
+            assert_eq!(out.cycles_run + out.telemetry.skipped_cycles, cycles);
+            assert_eq!(out.last_cycle, cycles);
+        }
     }
 
     #[test]
@@ -781,8 +958,9 @@ mod tests {
             NullRobot::new(state()),
             clock.clone(),
             &refs,
-            Supervisor::new(limits(), SafeTorque::Zero, 1e-3),
-        );
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-3).unwrap(),
+        )
+        .unwrap();
         let out = r.run().unwrap();
         match &out.status {
             RunStatus::Stopped(e) => {
@@ -806,8 +984,9 @@ mod tests {
             NullRobot::new(state()),
             clock.clone(),
             &refs,
-            Supervisor::new(limits(), SafeTorque::Zero, 1e-3),
-        );
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-3).unwrap(),
+        )
+        .unwrap();
         let out = r.run().unwrap();
         match &out.status {
             RunStatus::Stopped(e) => {
@@ -871,8 +1050,9 @@ mod tests {
             robot,
             clock.clone(),
             &refs,
-            Supervisor::new(limits(), SafeTorque::Damping { gain: 1.0 }, 1e-3),
-        );
+            Supervisor::new(limits(), SafeTorque::Damping { gain: 1.0 }, 1e-3).unwrap(),
+        )
+        .unwrap();
         let out = r.run().unwrap();
         match &out.status {
             RunStatus::Stopped(e) => {
@@ -891,5 +1071,132 @@ mod tests {
         assert_eq!(out.telemetry.max_missing_run, 8);
         // damping falls back to zero torque without fresh measurements
         assert_eq!(out.stop_torque, Vector::<2>::zeros());
+    }
+
+    #[test]
+    fn bad_settings_are_errors_not_panics() {
+        let refs = reference();
+        let mk = |cfg: RunnerConfig| {
+            let mut ctrl = Fixed {
+                tau: 1.0,
+                fail_at: None,
+                steps: 0,
+                work_ns: 0,
+                clock: None,
+            };
+            let sup = Supervisor::new(limits(), SafeTorque::Zero, 1e-3).unwrap();
+            Runner::new(
+                cfg,
+                &mut ctrl,
+                NullRobot::new(state()),
+                NoSleepClockForTests,
+                &refs,
+                sup,
+            )
+            .err()
+            .map(|e| e.field)
+        };
+        let base = RunnerConfig::new(1_000, 10);
+        assert_eq!(mk(base), None);
+        let cases: Vec<(RunnerConfig, &str)> = vec![
+            (RunnerConfig { rate_hz: 0, ..base }, "rate_hz"),
+            (
+                RunnerConfig {
+                    rate_hz: 200_000,
+                    ..base
+                },
+                "rate_hz",
+            ),
+            (
+                RunnerConfig {
+                    record_every: 0,
+                    ..base
+                },
+                "record_every",
+            ),
+            (
+                RunnerConfig {
+                    watchdog_periods: 0,
+                    ..base
+                },
+                "watchdog_periods",
+            ),
+            (
+                RunnerConfig {
+                    overrun: OverrunPolicy {
+                        grace_cycles: 0,
+                        action: OverrunAction::Stop { consecutive: 0 },
+                    },
+                    ..base
+                },
+                "overrun.consecutive",
+            ),
+            (
+                RunnerConfig {
+                    start_timeout: Duration::ZERO,
+                    ..base
+                },
+                "start_timeout",
+            ),
+            (
+                RunnerConfig {
+                    wait: WaitMode::Spin { margin_ns: 0 },
+                    ..base
+                },
+                "wait",
+            ),
+        ];
+        for (cfg, field) in cases {
+            assert_eq!(mk(cfg).as_deref(), Some(field));
+        }
+        // `RunnerConfig::new(0, …)` itself does not divide by zero either
+        assert_eq!(RunnerConfig::new(0, 10).validate().unwrap_err().field, "rate_hz");
+    }
+
+    /// A clock for tests that never sleeps and never moves.
+    #[derive(Clone, Copy)]
+    struct NoSleepClockForTests;
+
+    impl Clock for NoSleepClockForTests {
+        fn now_ns(&self) -> u64 {
+            0
+        }
+        fn sleep_until_ns(&self, _deadline_ns: u64) {}
+    }
+
+    #[test]
+    fn lockstep_never_waits_and_never_misses() {
+        // work far longer than the period: in real time every cycle would miss
+        let clock = Arc::new(MockClock::new(0, |_| 0));
+        let mut ctrl = Fixed {
+            tau: 1.0,
+            fail_at: None,
+            steps: 0,
+            work_ns: 1_000_000,
+            clock: Some(clock.clone()),
+        };
+        let refs = reference();
+        let mut cfg = RunnerConfig::new(10_000, 2_000);
+        cfg.lockstep = true;
+        cfg.overrun.grace_cycles = 0;
+        let mut r = Runner::new(
+            cfg,
+            &mut ctrl,
+            NullRobot::new(state()),
+            clock.clone(),
+            &refs,
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-4).unwrap(),
+        )
+        .unwrap();
+        let out = r.run().unwrap();
+        assert_eq!(out.status, RunStatus::Completed);
+        assert_eq!(out.cycles_run, 2_000);
+        assert_eq!(clock.wakes(), 0, "lockstep never sleeps");
+        let t = &out.telemetry;
+        assert_eq!((t.misses, t.skipped_cycles, t.lateness.count()), (0, 0, 0));
+        // the period histogram is the cost of one exchange: here the controller's 1 ms
+        assert_eq!(t.period.count(), 1_999);
+        assert_eq!(t.period.quantile(0.5), 1_000_000);
+        assert_eq!(out.records.len(), 200);
     }
 }

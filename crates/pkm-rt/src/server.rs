@@ -1,18 +1,43 @@
-//! The plant server behind `pkm plant serve`: the simulated robot of a scenario, advancing in
-//! real time on its own absolute-deadline clock, answering every command datagram with a
-//! measurement.
+//! The plant server behind `pkm plant serve`: the simulated robot of a scenario answering
+//! every command datagram with a measurement, in real time or in lockstep. (Needs the `sim`
+//! feature.)
 //!
-//! Per plant period (tick) the held torque is applied (zero-order hold) and the plant is
-//! integrated over the period; a command received during a period is applied from the next
-//! tick. Each accepted command is answered at once with the measurement of the last tick.
+//! **Real time** (default). The plant advances on its own absolute-deadline clock, one tick
+//! per period: the held torque is applied (zero-order hold) and the plant is integrated over
+//! the period; a command received during a period is applied from the next tick. Each
+//! accepted command is answered at once with the measurement of the last tick. How the
+//! server waits between ticks is its [`WaitMode`]: `sleep` sleeps in `ppoll` on the socket
+//! until the next tick; `spin=M` expects the next command one period after the last one (the
+//! controller sends on its own absolute schedule), sleeps until `M` before it and busy-polls
+//! the socket until it has been answered, so that the answer does not wait for the server's
+//! own wake-up (a silent controller ends the session after the command timeout, so the
+//! polling never outlasts the kernel's real-time budget); `poll` busy-polls all the time while a session is active. Before a
+//! command is handled, the ticks that are due are processed, so that its answer carries the
+//! latest state however late the server woke; the tick stays on its absolute schedule in
+//! every mode.
 //!
-//! Sessions: a command with the START flag (a new session id) resets the plant to its initial
-//! state (at rest at the reference's first sample) and starts a session; STOP ends it. If no
-//! valid command arrives for `command_timeout`, the plant applies its brake behaviour
-//! ([`BrakeMode`]), says so, and stays braked (answering with the BRAKE flag, applying
-//! nothing) until a new session starts. Rejected commands are counted by reason and never
+//! **Lockstep** ([`ServerConfig::lockstep`]). No clock: the plant advances exactly one period
+//! for each applied command and answers with the new state; the simulated robot has the
+//! scenario's computation delay, so a lockstep session reproduces `pkm simulate` bit for bit.
+//!
+//! Sessions: a command with the START flag starts a session (the plant resets to its initial
+//! state, at rest at the reference's first sample; START's torque is not applied: the plant
+//! holds zero torque until the first command). A session belongs to its id (never 0) *and*
+//! the sender's address. While a session is live (commands within `command_timeout`), a START
+//! from another address is rejected (`wrong_session`); one from the same address replaces it
+//! (a new id, or the same id with a newer sequence number — an old or duplicated START is
+//! rejected as `duplicate` / `out_of_order`, so a delayed copy can never reset the plant). STOP
+//! ends the session (its torque is not applied). If no valid command arrives for
+//! `command_timeout`, the plant applies its brake behaviour ([`BrakeMode`]), says so, and
+//! stays braked (answering with the BRAKE flag, applying nothing) until a new session starts
+//! (in lockstep it simply stops advancing). Rejected datagrams are counted by reason and never
 //! applied; a stale command (computed from a measurement more than `stale` old) is not
-//! applied but still answered, so that the controller gets a fresh measurement.
+//! applied but still answered, with the STALE flag, so that the controller sees it in-band and
+//! gets a fresh measurement.
+//!
+//! Per session the server records the tracking metrics of the true plant with the
+//! [`TrackingRecorder`] (the same recorder as the simulator's), from the session's start to
+//! its end or the controller's first SAFE command (its safe stop): [`SessionReport`].
 
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
@@ -22,16 +47,20 @@ use pkm_control::JointState;
 use pkm_model::Vector;
 use pkm_sim::robot::SimRobot;
 use pkm_sim::run::Prepared;
+use pkm_traj::metrics::Metrics;
+use pkm_traj::recorder::{RecorderConfig, TrackingRecorder};
 use serde::{Deserialize, Serialize};
 
 use crate::clock::Scheduler;
+use crate::config::{check_rate, ConfigError};
 use crate::histogram::{HistogramSummary, LogHistogram};
 use crate::protocol::{
-    decode_command, encode_measurement, MeasurementMsg, Reject, RejectCounts, SeqTracker, CMD_START, CMD_STOP,
-    MAX_DATAGRAM, MEAS_BRAKE, MEAS_FAULT, MEAS_RESET,
+    decode_command, encode_measurement, MeasurementMsg, Reject, RejectCounts, SeqTracker, CMD_SAFE, CMD_START,
+    CMD_STOP, MAX_DATAGRAM, MEAS_BRAKE, MEAS_FAULT, MEAS_RESET, MEAS_STALE,
 };
 use crate::sim_plant::new_sim_robot;
 use crate::sys;
+use crate::wait::{SpinBudget, WaitMode};
 
 /// What the plant does when commands stop arriving (or the session ends).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -72,9 +101,9 @@ pub struct ServerConfig {
     pub command_timeout_ns: u64,
     /// A command computed from a measurement older than this is stale (ns).
     pub stale_ns: u64,
-    /// Test hook: drop every n-th reply (0 = never).
+    /// Fault injection: drop every n-th reply (0 = never).
     pub drop_every: u64,
-    /// Test hook: delay every n-th reply (0 = never) by `delay_ns`.
+    /// Fault injection: delay every n-th reply (0 = never) by `delay_ns`.
     pub delay_every: u64,
     /// Delay of the delayed replies (ns).
     pub delay_ns: u64,
@@ -82,6 +111,10 @@ pub struct ServerConfig {
     pub once: bool,
     /// Exit after this long (s) in any case.
     pub max_run_s: Option<f64>,
+    /// Lockstep: one plant period per applied command, no clock.
+    pub lockstep: bool,
+    /// How to wait between ticks (real time only).
+    pub wait: WaitMode,
 }
 
 impl Default for ServerConfig {
@@ -97,8 +130,68 @@ impl Default for ServerConfig {
             delay_ns: 0,
             once: false,
             max_run_s: None,
+            lockstep: false,
+            wait: WaitMode::Sleep,
         }
     }
+}
+
+impl ServerConfig {
+    /// Checks every setting: rate 1 to 100 000 Hz, command timeout and staleness bound > 0,
+    /// a finite damping gain ≥ 0, a delay for delayed replies, a finite `max_run_s` > 0, a
+    /// spin margin > 0.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check_rate("rate_hz", self.rate_hz)?;
+        if self.command_timeout_ns == 0 {
+            return Err(ConfigError::new("command_timeout_ns", 0, "a timeout > 0"));
+        }
+        if self.stale_ns == 0 {
+            return Err(ConfigError::new("stale_ns", 0, "a bound > 0"));
+        }
+        if let BrakeMode::Damping { gain } = self.brake {
+            if !(gain.is_finite() && gain >= 0.0) {
+                return Err(ConfigError::new(
+                    "brake.gain",
+                    gain,
+                    "a finite damping gain ≥ 0 N·m·s/rad",
+                ));
+            }
+        }
+        if self.delay_every > 0 && self.delay_ns == 0 {
+            return Err(ConfigError::new("delay_ns", 0, "a delay > 0 when delay_every is set"));
+        }
+        if let Some(m) = self.max_run_s {
+            if !(m.is_finite() && m > 0.0) {
+                return Err(ConfigError::new("max_run_s", m, "a finite duration > 0 s"));
+            }
+        }
+        if let WaitMode::Spin { margin_ns: 0 } = self.wait {
+            return Err(ConfigError::new("wait", "spin=0", "a spin margin > 0 (or sleep)"));
+        }
+        Ok(())
+    }
+}
+
+/// The tracking metrics of one session, from the true plant.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SessionReport {
+    /// Session id (hexadecimal).
+    pub session: String,
+    /// The controller's address.
+    pub client: String,
+    /// Plant periods simulated in the session.
+    pub ticks: u64,
+    /// Commands applied in the session.
+    pub applied: u64,
+    /// How it ended.
+    pub end: String,
+    /// First time (s) the true joint error exceeded the scenario's divergence threshold.
+    pub diverged_at_s: Option<f64>,
+    /// The metrics over the scenario's metric window, from the measured and the true state
+    /// (the plant does not see the controller's estimates); `None` if no sample was recorded.
+    pub metrics: Option<Metrics>,
+    /// The same over the scenario's steady window, if it has one and it holds samples.
+    pub steady_metrics: Option<Metrics>,
 }
 
 /// Counters of a server run.
@@ -108,6 +201,10 @@ pub struct ServerSummary {
     pub addr: String,
     /// Plant rate (Hz).
     pub rate_hz: u32,
+    /// Lockstep or real time.
+    pub lockstep: bool,
+    /// How the server waited (`sleep`, `spin=M`, `poll`).
+    pub wait: String,
     /// Sessions started.
     pub sessions: u64,
     /// Plant periods simulated.
@@ -116,17 +213,18 @@ pub struct ServerSummary {
     pub late_ticks: u64,
     /// Times the schedule was resynchronised after falling more than 100 ms behind.
     pub resyncs: u64,
-    /// Datagrams received.
+    /// Datagrams received (valid or not).
     pub received: u64,
     /// Commands applied.
     pub applied: u64,
-    /// Rejected datagrams by reason.
+    /// Rejected datagrams by reason (stale commands are answered, with the STALE flag, but
+    /// not applied).
     pub rejected: RejectCounts,
     /// Replies sent.
     pub replies: u64,
-    /// Replies dropped by the `drop_every` test hook.
+    /// Replies dropped by the `drop_every` fault injection.
     pub dropped: u64,
-    /// Replies delayed by the `delay_every` test hook.
+    /// Replies delayed by the `delay_every` fault injection.
     pub delayed: u64,
     /// Times the command timeout engaged the brake.
     pub brake_events: u64,
@@ -134,8 +232,13 @@ pub struct ServerSummary {
     pub stops: u64,
     /// Plant failures.
     pub faults: u64,
-    /// Tick lateness.
+    /// Tick lateness (real time).
     pub tick_lateness: HistogramSummary,
+    /// The spin margin's budget (real time, spin mode).
+    #[serde(default)]
+    pub spin_budget: Option<crate::report::SpinBudgetReport>,
+    /// One report per session.
+    pub session_reports: Vec<SessionReport>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -161,6 +264,9 @@ pub struct PlantServer<'p, const N: usize> {
 /// One log line of the server (events, not per-datagram traffic).
 pub type Log<'a> = &'a mut dyn FnMut(&str);
 
+/// How long a lockstep server busy-polls after a datagram before it sleeps in `ppoll`.
+const LOCKSTEP_SPIN_NS: u64 = 100_000;
+
 struct State<const N: usize> {
     sim: SimRobot<N>,
     mode: Mode,
@@ -176,14 +282,31 @@ struct State<const N: usize> {
     delayed: VecDeque<(u64, SocketAddr, usize, [u8; MAX_DATAGRAM])>,
     logged_rejects: u64,
     ended: bool,
+    reported: bool,
+    rec: TrackingRecorder<N>,
+    /// Control time reached by the recorded periods (s).
+    rec_until: f64,
+    session_ticks: u64,
+    session_applied: u64,
+    diverged_at: Option<f64>,
+    /// The session's metrics are being recorded (until the controller's safe stop).
+    recording: bool,
 }
 
 impl<'p, const N: usize> PlantServer<'p, N> {
-    /// Binds the socket.
-    pub fn bind(prepared: &'p Prepared<N>, cfg: ServerConfig) -> std::io::Result<Self> {
-        let sock = UdpSocket::bind(&cfg.bind)?;
-        sock.set_nonblocking(true)?;
-        let addr = sock.local_addr()?;
+    /// Checks the configuration and binds the socket.
+    pub fn bind(prepared: &'p Prepared<N>, cfg: ServerConfig) -> Result<Self, BindError> {
+        cfg.validate()?;
+        let sock = UdpSocket::bind(&cfg.bind).map_err(|e| BindError::Io {
+            bind: cfg.bind.clone(),
+            source: e,
+        })?;
+        let io = |e: std::io::Error| BindError::Io {
+            bind: cfg.bind.clone(),
+            source: e,
+        };
+        sock.set_nonblocking(true).map_err(io)?;
+        let addr = sock.local_addr().map_err(io)?;
         Ok(Self {
             prepared,
             cfg,
@@ -197,8 +320,34 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         self.addr
     }
 
+    /// Sets how to wait between ticks (chosen after binding, once the serving thread's
+    /// real-time setup is done and its wake-up lateness measured).
+    pub fn set_wait(&mut self, wait: WaitMode) -> Result<(), ConfigError> {
+        let cfg = ServerConfig {
+            wait,
+            ..self.cfg.clone()
+        };
+        cfg.validate()?;
+        self.cfg = cfg;
+        Ok(())
+    }
+
     fn period_s(&self) -> f64 {
         1.0 / self.cfg.rate_hz as f64
+    }
+
+    fn recorder(&self) -> TrackingRecorder<N> {
+        let sc = &self.prepared.scenario;
+        let every = ((self.cfg.rate_hz as f64 / sc.metrics.record_rate).round() as u64).max(1);
+        let window = sc.metrics.window.map(|[a, b]| (a, b)).unwrap_or((0.0, sc.duration));
+        let cfg = RecorderConfig::for_run(window, sc.metrics.steady_window.map(|[a, b]| (a, b)), every, 0, None);
+        TrackingRecorder::new(cfg, self.prepared.table.sample(0).x)
+    }
+
+    fn fresh_robot(&self) -> SimRobot<N> {
+        // lockstep reproduces the simulator, computation delay included; in real time the
+        // delay is real (the network and the zero-order hold)
+        new_sim_robot(self.prepared, if self.cfg.lockstep { None } else { Some(0) })
     }
 
     /// Serves until SIGINT/SIGTERM (with [`crate::install_stop_signals`]), the end of the
@@ -207,10 +356,16 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         let mut sum = ServerSummary {
             addr: self.addr.to_string(),
             rate_hz: self.cfg.rate_hz,
+            lockstep: self.cfg.lockstep,
+            wait: if self.cfg.lockstep {
+                "lockstep".into()
+            } else {
+                self.cfg.wait.describe()
+            },
             ..Default::default()
         };
         let mut lateness = LogHistogram::new();
-        let sim = new_sim_robot(self.prepared, Some(0));
+        let sim = self.fresh_robot();
         let mut st = State {
             meas: JointState { q: sim.q, qd: sim.qd },
             sim,
@@ -226,12 +381,32 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             delayed: VecDeque::with_capacity(256),
             logged_rejects: 0,
             ended: false,
+            reported: true,
+            rec: self.recorder(),
+            rec_until: 0.0,
+            session_ticks: 0,
+            session_applied: 0,
+            diverged_at: None,
+            recording: false,
         };
         let t_start = sys::monotonic_ns();
         let mut sched = Scheduler::new(t_start, self.cfg.rate_hz, 0);
         let mut k: u64 = 1;
         let period_ns = sched.period_ns();
+        // a SCHED_FIFO server keeps its spin margin within the kernel's real-time budget
+        let mut budget = match self.cfg.wait {
+            WaitMode::Spin { margin_ns } if !self.cfg.lockstep => Some(SpinBudget::new(margin_ns, period_ns)),
+            _ => None,
+        };
+        let mut last_note = t_start;
+        let mut last_datagram: u64 = 0;
         let mut buf = [0u8; 512];
+        // real time, spin mode: the controller sends on its own absolute schedule, so its
+        // commands arrive at a fixed phase of the plant's period; the earliest phase of the
+        // last 16 (the later ones were received late) predicts the next, and the server
+        // busy-polls from `margin` before it until it has been answered
+        let mut phases = PhaseTracker::default();
+        let mut expected_cmd: Option<u64> = None;
         loop {
             if sys::signal_pending() {
                 if st.mode == Mode::Active {
@@ -259,55 +434,38 @@ impl<'p, const N: usize> PlantServer<'p, N> {
                 if *rel > now {
                     break;
                 }
-                let (_, to, len, b) = st.delayed.pop_front().expect("front exists");
-                let _ = self.sock.send_to(&b[..len], to);
-                sum.replies += 1;
-            }
-            let ticking = st.mode == Mode::Active || (st.mode == Mode::Braking && self.cfg.brake != BrakeMode::Hold);
-            let mut ticked = false;
-            if ticking {
-                let d = sched.deadline(k);
-                if now >= d {
-                    ticked = true;
-                    let late = now - d;
-                    lateness.record(late);
-                    if late > period_ns {
-                        sum.late_ticks += 1;
-                    }
-                    self.tick(&mut st, &mut sum, now, log);
-                    k += 1;
-                    if now > sched.deadline(k) + 100_000_000 {
-                        sum.resyncs += 1;
-                        log(&format!(
-                            "the plant fell {:.1} ms behind real time: resynchronised (the simulated time now lags the wall clock)",
-                            (now - sched.deadline(k)) as f64 * 1e-6
-                        ));
-                        k = sched.index_at(now) + 1;
+                if let Some((_, to, len, b)) = st.delayed.pop_front() {
+                    if self.sock.send_to(&b[..len], to).is_ok() {
+                        sum.replies += 1;
                     }
                 }
             }
-            if !ticked {
-                let mut wake = if ticking { sched.deadline(k) } else { now + 50_000_000 };
-                if let Some((rel, _, _, _)) = st.delayed.front() {
-                    wake = wake.min(*rel);
-                }
-                let readable = sys::wait_readable(self.sock.as_raw_fd(), wake.saturating_sub(now)).unwrap_or(false);
-                if !readable {
-                    continue;
-                }
-            }
-            // after a tick too: a plant catching up on late ticks keeps answering
+            // every datagram queued, first: before each, the ticks that are due (so that the
+            // answer carries the latest state); a plant that was itself descheduled finds the
+            // controller's commands waiting, which are not a silence of the controller
             loop {
                 match self.sock.recv_from(&mut buf) {
                     Ok((len, from)) => {
                         let now = sys::monotonic_ns();
-                        let was_ticking =
-                            st.mode == Mode::Active || (st.mode == Mode::Braking && self.cfg.brake != BrakeMode::Hold);
-                        self.handle(&mut st, &mut sum, &buf[..len], from, now, log);
-                        if !was_ticking && st.mode == Mode::Active {
+                        last_datagram = now;
+                        if !self.cfg.lockstep {
+                            while self.ticking(&st) && now >= sched.deadline(k) {
+                                self.timed_tick(&mut st, &mut sum, &mut lateness, &sched, &mut k, now, false, log);
+                            }
+                        }
+                        let was_ticking = self.ticking(&st);
+                        let applied = sum.applied;
+                        let started = self.handle(&mut st, &mut sum, &buf[..len], from, now, log);
+                        if started || (!was_ticking && st.mode == Mode::Active) {
                             // a session started: tick 0 is now
                             sched = Scheduler::new(now, self.cfg.rate_hz, 0);
                             k = 1;
+                            expected_cmd = None;
+                            phases = PhaseTracker::default();
+                        } else if sum.applied > applied && k > 0 {
+                            let last_tick = sched.deadline(k - 1);
+                            phases.note(now.saturating_sub(last_tick) % period_ns);
+                            expected_cmd = Some(sched.deadline(k) + phases.earliest());
                         }
                     }
                     Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
@@ -315,14 +473,149 @@ impl<'p, const N: usize> PlantServer<'p, N> {
                     Err(_) => break, // ICMP errors from a vanished client
                 }
             }
+            if self.cfg.once && st.ended {
+                continue;
+            }
+            let now = sys::monotonic_ns();
+            let next_delayed = st.delayed.front().map(|d| d.0);
+            if self.cfg.lockstep {
+                if st.mode == Mode::Active && now.saturating_sub(st.last_cmd_ns) > self.cfg.command_timeout_ns {
+                    st.mode = Mode::Braking;
+                    sum.brake_events += 1;
+                    log(&format!(
+                        "no valid command for {:.1} ms at plant t = {:.4} s: session {:08x} is over (lockstep: the plant stays where it is)",
+                        (now - st.last_cmd_ns) as f64 * 1e-6,
+                        st.tick as f64 * self.period_s(),
+                        st.session.unwrap_or(0)
+                    ));
+                    self.end_session(&mut st, &mut sum, "command timeout");
+                    continue;
+                }
+                if now.saturating_sub(last_datagram) < LOCKSTEP_SPIN_NS {
+                    std::hint::spin_loop();
+                } else {
+                    let mut wake = now + 50_000_000;
+                    if let Some(d) = next_delayed {
+                        wake = wake.min(d);
+                    }
+                    let _ = sys::wait_readable(self.sock.as_raw_fd(), wake.saturating_sub(now));
+                }
+                continue;
+            }
+            let ticking = self.ticking(&st);
+            if ticking && now >= sched.deadline(k) {
+                // the socket is empty: a silence of the controller is real now
+                self.timed_tick(&mut st, &mut sum, &mut lateness, &sched, &mut k, now, true, log);
+                if now > sched.deadline(k) + 100_000_000 {
+                    sum.resyncs += 1;
+                    log(&format!(
+                        "the plant fell {:.1} ms behind real time: resynchronised (the simulated time now lags the wall clock)",
+                        (now - sched.deadline(k)) as f64 * 1e-6
+                    ));
+                    k = sched.index_at(now) + 1;
+                }
+                // a plant catching up on late ticks keeps answering in between
+                continue;
+            }
+            let mut target = if ticking { sched.deadline(k) } else { now + 50_000_000 };
+            if let Some(d) = next_delayed {
+                target = target.min(d);
+            }
+            let expected = if st.mode == Mode::Active { expected_cmd } else { None };
+            let margin = budget.map(|b| b.margin_ns()).unwrap_or(self.cfg.wait.margin_ns());
+            let (busy, until) = match (ticking, self.cfg.wait) {
+                (false, _) | (true, WaitMode::Sleep) => (false, target),
+                (true, WaitMode::Poll) => (true, now),
+                (true, WaitMode::Spin { .. }) => match expected {
+                    // from `margin` before the expected command until it has been answered
+                    // (a silent controller ends the session after the command timeout);
+                    // otherwise sleep until then, or until the tick, whose lateness the
+                    // next command's catch-up absorbs
+                    Some(e) if now + margin >= e => (true, now),
+                    Some(e) => (false, target.min(e - margin)),
+                    // no command expected yet: spin up to the tick
+                    None => (now.saturating_add(margin) >= target, target.saturating_sub(margin)),
+                },
+            };
+            if busy {
+                std::hint::spin_loop();
+            } else {
+                let _ = sys::wait_readable(self.sock.as_raw_fd(), until.saturating_sub(now));
+                if let Some(b) = budget.as_mut() {
+                    if ticking {
+                        let after = sys::monotonic_ns();
+                        b.note(after.saturating_sub(now), after.saturating_sub(last_note));
+                        last_note = after;
+                    } else {
+                        last_note = sys::monotonic_ns();
+                    }
+                }
+            }
+        }
+        if let (Some(b), WaitMode::Spin { margin_ns }) = (budget, self.cfg.wait) {
+            sum.spin_budget = Some(crate::report::SpinBudgetReport {
+                margin_us: margin_ns as f64 / 1e3,
+                min_margin_us: b.min_margin_ns() as f64 / 1e3,
+                max_running_share: b.max_running_share(),
+            });
         }
         // flush the delayed replies
         while let Some((_, to, len, b)) = st.delayed.pop_front() {
-            let _ = self.sock.send_to(&b[..len], to);
-            sum.replies += 1;
+            if self.sock.send_to(&b[..len], to).is_ok() {
+                sum.replies += 1;
+            }
+        }
+        if !st.reported {
+            self.end_session(&mut st, &mut sum, "the server stopped");
         }
         sum.tick_lateness = lateness.summary();
         sum
+    }
+
+    /// Whether the plant integrates: a live session, or braking with a torque.
+    fn ticking(&self, st: &State<N>) -> bool {
+        st.mode == Mode::Active || (st.mode == Mode::Braking && self.cfg.brake != BrakeMode::Hold)
+    }
+
+    /// Tick `k` of the real-time schedule, processed at `now`; `timeouts`: whether a silence
+    /// of the controller may end the session here (not while a datagram is in hand).
+    fn timed_tick(
+        &self,
+        st: &mut State<N>,
+        sum: &mut ServerSummary,
+        lateness: &mut LogHistogram,
+        sched: &Scheduler,
+        k: &mut u64,
+        now: u64,
+        timeouts: bool,
+        log: Log<'_>,
+    ) {
+        let late = now - sched.deadline(*k);
+        lateness.record(late);
+        if late > sched.period_ns() {
+            sum.late_ticks += 1;
+        }
+        if timeouts {
+            self.check_timeout(st, sum, now, log);
+        }
+        self.tick(st, sum, log);
+        *k += 1;
+    }
+
+    /// Real time: no valid command for the command timeout ends the session with the brake.
+    fn check_timeout(&self, st: &mut State<N>, sum: &mut ServerSummary, now: u64, log: Log<'_>) {
+        if st.mode == Mode::Active && now.saturating_sub(st.last_cmd_ns) > self.cfg.command_timeout_ns {
+            st.mode = Mode::Braking;
+            sum.brake_events += 1;
+            log(&format!(
+                "no valid command for {:.1} ms at plant t = {:.4} s: applying the brake ({}); session {:08x} is over",
+                (now - st.last_cmd_ns) as f64 * 1e-6,
+                st.tick as f64 * self.period_s(),
+                self.cfg.brake.describe(),
+                st.session.unwrap_or(0)
+            ));
+            self.end_session(st, sum, "command timeout");
+        }
     }
 
     fn brake_torque(&self, st: &State<N>) -> Vector<N> {
@@ -335,19 +628,31 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         }
     }
 
-    fn tick(&self, st: &mut State<N>, sum: &mut ServerSummary, now: u64, log: Log<'_>) {
-        let t = st.tick as f64 * self.period_s();
-        if st.mode == Mode::Active && now.saturating_sub(st.last_cmd_ns) > self.cfg.command_timeout_ns {
-            st.mode = Mode::Braking;
-            sum.brake_events += 1;
-            log(&format!(
-                "no valid command for {:.1} ms at plant t = {t:.4} s: applying the brake ({}); session {:08x} is over",
-                (now - st.last_cmd_ns) as f64 * 1e-6,
-                self.cfg.brake.describe(),
-                st.session.unwrap_or(0)
-            ));
-            st.ended = true;
+    /// Closes the session's report (once).
+    fn end_session(&self, st: &mut State<N>, sum: &mut ServerSummary, how: &str) {
+        st.ended = true;
+        if st.reported {
+            return;
         }
+        st.reported = true;
+        let recorded = st.rec.finish(st.rec_until);
+        let (metrics, steady_metrics) = (recorded.metrics, recorded.steady);
+        sum.session_reports.push(SessionReport {
+            session: format!("{:08x}", st.session.unwrap_or(0)),
+            client: st.client.map(|a| a.to_string()).unwrap_or_default(),
+            ticks: st.session_ticks,
+            applied: st.session_applied,
+            end: how.to_string(),
+            diverged_at_s: st.diverged_at,
+            metrics,
+            steady_metrics,
+        });
+    }
+
+    /// One plant period: the held torque (or the brake's) over `[t_k, t_{k+1}]`, then the
+    /// measurement of `t_{k+1}`.
+    fn tick(&self, st: &mut State<N>, sum: &mut ServerSummary, log: Log<'_>) {
+        let t = st.tick as f64 * self.period_s();
         if st.mode == Mode::Braking && self.cfg.brake == BrakeMode::Hold {
             // joints locked: nothing moves any more (and the plant stops ticking)
             st.sim.qd = Vector::<N>::zeros();
@@ -362,24 +667,51 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             Mode::Braking => self.brake_torque(st),
             _ => return,
         };
-        st.sim
-            .set_carrying(self.prepared.table.sample(st.tick as usize).carrying);
-        st.sim.command(&torque);
+        let rs = self.prepared.table.sample(st.tick as usize);
+        st.sim.set_carrying(rs.carrying);
+        let applied = st.sim.command(&torque);
+        if st.mode == Mode::Active && st.recording {
+            // the metrics of the session, exactly as the simulator records them
+            st.rec.control_step(t, &applied);
+            st.rec_until = t + self.period_s();
+            if st.rec.is_record_step(st.tick) {
+                let x_true = st.sim.true_pose();
+                let _ = st.rec.record(
+                    &self.prepared.robot,
+                    t,
+                    &st.meas.q,
+                    &rs.q,
+                    &rs.x,
+                    Some(&x_true),
+                    &applied,
+                    None,
+                );
+            }
+            let div = self.prepared.scenario.metrics.divergence_joint_error;
+            if st.diverged_at.is_none() && (st.sim.q - rs.q).amax() > div {
+                st.diverged_at = Some(t);
+                log(&format!(
+                    "session {:08x}: the true joint error exceeds the divergence threshold ({div} rad) at plant t = {t:.4} s",
+                    st.session.unwrap_or(0)
+                ));
+            }
+        }
         if let Err(e) = st.sim.advance(t) {
             st.mode = Mode::Faulted;
             sum.faults += 1;
-            st.ended = true;
             log(&format!(
                 "plant failure at plant t = {t:.4} s: {e}; state frozen until a new session"
             ));
+            self.end_session(st, sum, "plant failure");
             return;
         }
         st.tick += 1;
+        st.session_ticks += 1;
         sum.ticks += 1;
         st.meas = st.sim.measure();
     }
 
-    fn reject(&self, st: &mut State<N>, sum: &mut ServerSummary, r: Reject, from: SocketAddr, log: Log<'_>) {
+    fn reject(&self, st: &mut State<N>, sum: &mut ServerSummary, r: Reject, from: SocketAddr, log: Log<'_>) -> bool {
         sum.rejected.add(r);
         st.logged_rejects += 1;
         if st.logged_rejects <= 5 {
@@ -391,46 +723,72 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         } else if st.logged_rejects == 6 {
             log("further rejections are only counted");
         }
+        false
     }
 
-    fn handle(&self, st: &mut State<N>, sum: &mut ServerSummary, b: &[u8], from: SocketAddr, now: u64, log: Log<'_>) {
+    /// Handles one datagram; returns whether it started a session.
+    fn handle(
+        &self,
+        st: &mut State<N>,
+        sum: &mut ServerSummary,
+        b: &[u8],
+        from: SocketAddr,
+        now: u64,
+        log: Log<'_>,
+    ) -> bool {
         sum.received += 1;
         let c = match decode_command::<N>(b) {
             Ok(c) => c,
             Err(r) => return self.reject(st, sum, r, from, log),
         };
+        if c.session == 0 {
+            // 0 is not a session id
+            return self.reject(st, sum, Reject::WrongSession, from, log);
+        }
         if c.flags & CMD_START != 0 {
             let live = st.mode == Mode::Active && now.saturating_sub(st.last_cmd_ns) <= self.cfg.command_timeout_ns;
-            if live && st.session != Some(c.session) {
-                return self.reject(st, sum, Reject::WrongSession, from, log);
-            }
-            if st.session == Some(c.session) {
-                if let Err(r) = st.rx.check(c.seq) {
-                    return self.reject(st, sum, r, from, log);
+            if live {
+                if st.client != Some(from) {
+                    // busy with another controller
+                    return self.reject(st, sum, Reject::WrongSession, from, log);
+                }
+                if st.session == Some(c.session) {
+                    if let Err(r) = st.rx.check(c.seq) {
+                        return self.reject(st, sum, r, from, log);
+                    }
                 }
             }
-            st.sim = new_sim_robot(self.prepared, Some(0));
+            if !st.reported {
+                self.end_session(st, sum, "replaced by a new session");
+            }
+            st.sim = self.fresh_robot();
             st.tick = 0;
             st.meas = st.sim.measure();
             st.rx.reset();
             st.rx.accept(c.seq);
-            if st.session != Some(c.session) {
-                sum.sessions += 1;
-                log(&format!(
-                    "session {:08x} started by {from}: plant reset to its initial state",
-                    c.session
-                ));
-            }
+            sum.sessions += 1;
+            log(&format!(
+                "session {:08x} started by {from}: plant reset to its initial state",
+                c.session
+            ));
             st.session = Some(c.session);
             st.client = Some(from);
-            st.held = c.torque;
+            st.held = Vector::<N>::zeros(); // START's torque is not applied
             st.last_cmd_ns = now;
             st.mode = Mode::Active;
             st.ended = false;
+            st.reported = false;
+            st.rec = self.recorder();
+            st.rec_until = 0.0;
+            st.session_ticks = 0;
+            st.session_applied = 0;
+            st.diverged_at = None;
+            st.recording = true;
             st.reply_seq = 0;
-            return self.reply(st, sum, MEAS_RESET, c.seq, from, now);
+            self.reply(st, sum, MEAS_RESET, c.seq, from, now);
+            return true;
         }
-        if st.session != Some(c.session) {
+        if st.session != Some(c.session) || st.client != Some(from) {
             return self.reject(st, sum, Reject::WrongSession, from, log);
         }
         if let Err(r) = st.rx.check(c.seq) {
@@ -438,14 +796,19 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         }
         st.rx.accept(c.seq);
         match st.mode {
-            Mode::Braking => return self.reply(st, sum, MEAS_BRAKE, c.seq, from, now),
-            Mode::Faulted => return self.reply(st, sum, MEAS_FAULT | MEAS_BRAKE, c.seq, from, now),
+            Mode::Braking => {
+                self.reply(st, sum, MEAS_BRAKE, c.seq, from, now);
+                return false;
+            }
+            Mode::Faulted => {
+                self.reply(st, sum, MEAS_FAULT | MEAS_BRAKE, c.seq, from, now);
+                return false;
+            }
             Mode::Parked => return self.reject(st, sum, Reject::WrongSession, from, log),
             Mode::Active => {}
         }
         if c.flags & CMD_STOP != 0 {
             st.mode = Mode::Braking;
-            st.ended = true;
             sum.stops += 1;
             log(&format!(
                 "session {:08x} ended by the controller at plant t = {:.4} s: applying the brake ({})",
@@ -453,18 +816,35 @@ impl<'p, const N: usize> PlantServer<'p, N> {
                 st.tick as f64 * self.period_s(),
                 self.cfg.brake.describe()
             ));
-            return self.reply(st, sum, MEAS_BRAKE, c.seq, from, now);
+            self.end_session(st, sum, "stopped by the controller");
+            self.reply(st, sum, MEAS_BRAKE, c.seq, from, now);
+            return false;
         }
         let stale_ticks = (self.cfg.stale_ns as u128 * self.cfg.rate_hz as u128 / 1_000_000_000) as u64;
         if c.ack_tick > st.tick || st.tick - c.ack_tick > stale_ticks {
-            // not applied, but answered: the controller needs a fresh measurement
+            // not applied, but answered: the controller needs a fresh measurement, and sees
+            // in-band that its command was dropped
             sum.rejected.add(Reject::Stale);
-            return self.reply(st, sum, 0, c.seq, from, now);
+            self.reply(st, sum, MEAS_STALE, c.seq, from, now);
+            return false;
+        }
+        if c.flags & CMD_SAFE != 0 {
+            // the controller's safe stop: its run is over, the metrics are too
+            st.recording = false;
         }
         st.held = c.torque;
         st.last_cmd_ns = now;
         sum.applied += 1;
-        self.reply(st, sum, 0, c.seq, from, now)
+        st.session_applied += 1;
+        if self.cfg.lockstep {
+            self.tick(st, sum, log);
+            if st.mode == Mode::Faulted {
+                self.reply(st, sum, MEAS_FAULT | MEAS_BRAKE, c.seq, from, now);
+                return false;
+            }
+        }
+        self.reply(st, sum, 0, c.seq, from, now);
+        false
     }
 
     fn reply(&self, st: &mut State<N>, sum: &mut ServerSummary, flags: u8, ack: u32, to: SocketAddr, now: u64) {
@@ -497,6 +877,107 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         }
         if self.sock.send_to(&b[..len], to).is_ok() {
             sum.replies += 1;
+        }
+    }
+}
+
+/// The phases (ns into the plant's period) at which the last commands arrived.
+#[derive(Default)]
+struct PhaseTracker {
+    last: [u64; 16],
+    n: usize,
+}
+
+impl PhaseTracker {
+    fn note(&mut self, phase: u64) {
+        self.last[self.n % 16] = phase;
+        self.n += 1;
+    }
+
+    /// The earliest of the last 16 (0 before any).
+    fn earliest(&self) -> u64 {
+        self.last[..self.n.min(16)].iter().copied().min().unwrap_or(0)
+    }
+}
+
+/// Why the server could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum BindError {
+    /// A setting is out of range.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The socket could not be bound or configured.
+    #[error("{bind}: {source}")]
+    Io {
+        /// The address asked for.
+        bind: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_settings_are_rejected_by_name() {
+        let good = ServerConfig::default();
+        assert!(good.validate().is_ok());
+        let cases: Vec<(ServerConfig, &str)> = vec![
+            (
+                ServerConfig {
+                    rate_hz: 0,
+                    ..good.clone()
+                },
+                "rate_hz",
+            ),
+            (
+                ServerConfig {
+                    command_timeout_ns: 0,
+                    ..good.clone()
+                },
+                "command_timeout_ns",
+            ),
+            (
+                ServerConfig {
+                    stale_ns: 0,
+                    ..good.clone()
+                },
+                "stale_ns",
+            ),
+            (
+                ServerConfig {
+                    brake: BrakeMode::Damping { gain: -2.0 },
+                    ..good.clone()
+                },
+                "brake.gain",
+            ),
+            (
+                ServerConfig {
+                    delay_every: 3,
+                    delay_ns: 0,
+                    ..good.clone()
+                },
+                "delay_ns",
+            ),
+            (
+                ServerConfig {
+                    max_run_s: Some(f64::NAN),
+                    ..good.clone()
+                },
+                "max_run_s",
+            ),
+            (
+                ServerConfig {
+                    wait: WaitMode::Spin { margin_ns: 0 },
+                    ..good.clone()
+                },
+                "wait",
+            ),
+        ];
+        for (cfg, field) in cases {
+            assert_eq!(cfg.validate().unwrap_err().field, field);
         }
     }
 }

@@ -1,7 +1,8 @@
 //! The simulated robot of `pkm-sim` behind [`RobotInterface`], in-process: one control
 //! period of the plant per command, the same sequence as the simulator (measure, command,
-//! advance). When the loop skips cycles (overruns) the plant still advances through them with
-//! the last torque held, as a real robot would.
+//! advance), so that a lockstep run against it reproduces `pkm simulate` bit for bit. When the
+//! loop skips cycles (overruns) the plant still advances through them with the last torque
+//! held, as a real robot would. (Needs the `sim` feature.)
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -75,9 +76,8 @@ impl<const N: usize> SimPlant<N> {
         let k = self.step as usize;
         self.sim.set_carrying(self.table.sample(k).carrying);
         self.sim.command(torque);
-        self.sim
-            .advance(self.step as f64 * self.ts)
-            .map_err(|e| RobotError::Plant(format!("at t = {:.4} s: {e}", self.step as f64 * self.ts)))?;
+        let t = self.step as f64 * self.ts;
+        self.sim.advance(t).map_err(|error| RobotError::Plant { t, error })?;
         self.step += 1;
         Ok(())
     }
@@ -89,7 +89,8 @@ impl<const N: usize> RobotInterface<N> for SimPlant<N> {
     }
 
     fn start(&mut self, _timeout: Duration) -> Result<Measurement<N>, RobotError> {
-        Ok(self.read(0)?.expect("a simulated plant always measures"))
+        self.measured = Some(0);
+        Ok(Measurement::new(self.sim.measure(), 0))
     }
 
     #[inline]

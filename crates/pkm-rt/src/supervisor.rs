@@ -7,8 +7,11 @@
 //! ([`SafeTorque`]) for a short hold time and ends the session.
 
 use pkm_control::{ControlError, JointState};
-use pkm_model::Vector;
+use pkm_model::{PlantError, Vector};
 use serde::{Deserialize, Serialize};
+
+use crate::config::ConfigError;
+use crate::interface::RobotError;
 
 /// What the robot gets after a safe stop.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -43,6 +46,102 @@ pub struct Limits<const N: usize> {
     pub tracking_max: f64,
 }
 
+impl SafeTorque {
+    /// Checks the damping gain (finite, ≥ 0).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        match self {
+            SafeTorque::Zero => Ok(()),
+            SafeTorque::Damping { gain } => {
+                if gain.is_finite() && *gain >= 0.0 {
+                    Ok(())
+                } else {
+                    Err(ConfigError::new(
+                        "safe_torque.gain",
+                        gain,
+                        "a finite damping gain ≥ 0 N·m·s/rad",
+                    ))
+                }
+            }
+        }
+    }
+}
+
+impl<const N: usize> Limits<N> {
+    /// Checks every limit: a finite, non-empty position window per joint, positive speed
+    /// and torque limits (finite), positive torque-rate and tracking limits (infinite turns
+    /// them off).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        for j in 0..N {
+            let (lo, hi) = (self.q_min[j], self.q_max[j]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(ConfigError::new(
+                    format!("joint {} position window", j + 1),
+                    format!("[{lo}, {hi}] rad"),
+                    "finite bounds with q_min < q_max",
+                ));
+            }
+        }
+        let finite = |name: &str, v: f64, unit: &'static str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::new(name, v, unit))
+            }
+        };
+        finite("qd_max", self.qd_max, "a finite speed limit > 0 rad/s")?;
+        finite("torque_max", self.torque_max, "a finite torque limit > 0 N·m")?;
+        let positive = |name: &str, v: f64, unit: &'static str| {
+            if v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::new(name, v, unit))
+            }
+        };
+        positive(
+            "torque_rate_max",
+            self.torque_rate_max,
+            "a torque-rate limit > 0 N·m/s (infinite: off)",
+        )?;
+        positive(
+            "tracking_max",
+            self.tracking_max,
+            "a tracking limit > 0 rad (infinite: off)",
+        )?;
+        Ok(())
+    }
+
+    /// Limits around a reference: the joint range of `q_refs` widened by `margin` rad on
+    /// each side, and the other limits as given; checked.
+    pub fn around_reference(
+        q_refs: impl IntoIterator<Item = Vector<N>>,
+        margin: f64,
+        qd_max: f64,
+        torque_max: f64,
+        torque_rate_max: f64,
+        tracking_max: f64,
+    ) -> Result<Self, ConfigError> {
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(ConfigError::new("position_margin", margin, "a finite margin ≥ 0 rad"));
+        }
+        let mut q_min = Vector::<N>::repeat(f64::INFINITY);
+        let mut q_max = Vector::<N>::repeat(f64::NEG_INFINITY);
+        for q in q_refs {
+            q_min = q_min.inf(&q);
+            q_max = q_max.sup(&q);
+        }
+        let l = Limits {
+            q_min: q_min.add_scalar(-margin),
+            q_max: q_max.add_scalar(margin),
+            qd_max,
+            torque_max,
+            torque_rate_max,
+            tracking_max,
+        };
+        l.validate()?;
+        Ok(l)
+    }
+}
+
 mod vec_serde {
     use pkm_model::Vector;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -63,8 +162,23 @@ mod vec_serde {
     }
 }
 
-/// Why the loop stopped safely.
-#[derive(Clone, Debug, PartialEq)]
+/// What failed at the plant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PlantFault {
+    /// The plant set the FAULT flag (simulation error, drive fault).
+    Reported,
+    /// The in-process simulation could not be integrated.
+    Simulation {
+        /// Plant time (s).
+        t: f64,
+        /// Why.
+        error: PlantError,
+    },
+}
+
+/// Why the loop stopped safely. `Copy` and allocation-free: the loop returns it from the
+/// cycle that found it; the words are produced when reporting ([`StopCause::describe`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum StopCause {
     /// No fresh measurement for more than the watchdog budget.
     Watchdog {
@@ -137,9 +251,9 @@ pub enum StopCause {
     /// The plant reported that it is braking (its own command timeout).
     PlantBrake,
     /// The plant reported a failure, or could not be simulated.
-    PlantFault(String),
-    /// The link to the plant failed.
-    Link(String),
+    PlantFault(PlantFault),
+    /// The link to the plant failed (socket error; in lockstep, a command not answered).
+    Link(RobotError),
     /// SIGINT / SIGTERM.
     Interrupted,
 }
@@ -208,8 +322,11 @@ impl StopCause {
                 "the plant reported that it is braking (it stopped applying commands: its command timeout or session end)"
                     .into()
             }
-            StopCause::PlantFault(m) => format!("plant fault: {m}"),
-            StopCause::Link(m) => format!("link failure: {m}"),
+            StopCause::PlantFault(PlantFault::Reported) => "plant fault: the plant reported a fault".into(),
+            StopCause::PlantFault(PlantFault::Simulation { t, error }) => {
+                format!("plant fault: simulation failed at t = {t:.4} s: {error}")
+            }
+            StopCause::Link(e) => format!("link failure: {e}"),
             StopCause::Interrupted => "interrupted (SIGINT/SIGTERM)".into(),
         }
     }
@@ -227,14 +344,20 @@ pub struct Supervisor<const N: usize> {
 }
 
 impl<const N: usize> Supervisor<N> {
-    /// A supervisor for a loop of period `period_s`.
-    pub fn new(limits: Limits<N>, safe: SafeTorque, period_s: f64) -> Self {
-        Self {
+    /// A supervisor for a loop of period `period_s`; checks the limits, the safe torque and
+    /// the period.
+    pub fn new(limits: Limits<N>, safe: SafeTorque, period_s: f64) -> Result<Self, ConfigError> {
+        limits.validate()?;
+        safe.validate()?;
+        if !(period_s.is_finite() && period_s > 0.0) {
+            return Err(ConfigError::new("period_s", period_s, "a finite period > 0 s"));
+        }
+        Ok(Self {
             limits,
             safe,
             prev: None,
             period_s,
-        }
+        })
     }
 
     /// Position window and speed of a fresh measurement.
@@ -357,6 +480,7 @@ mod tests {
             SafeTorque::Damping { gain: 2.0 },
             1e-4,
         )
+        .unwrap()
     }
 
     fn js(q: f64, qd: f64) -> JointState<4> {
@@ -411,13 +535,114 @@ mod tests {
     }
 
     #[test]
+    fn every_bad_limit_is_rejected_with_its_name() {
+        let good = sup().limits;
+        assert!(good.validate().is_ok());
+        let cases: Vec<(Limits<4>, &str)> = vec![
+            (
+                Limits {
+                    q_min: Vector4::repeat(1.0),
+                    ..good
+                },
+                "joint 1 position window",
+            ),
+            (
+                Limits {
+                    q_max: Vector4::new(1.0, 1.0, f64::NAN, 1.0),
+                    ..good
+                },
+                "joint 3 position window",
+            ),
+            (Limits { qd_max: 0.0, ..good }, "qd_max"),
+            (
+                Limits {
+                    qd_max: f64::INFINITY,
+                    ..good
+                },
+                "qd_max",
+            ),
+            (
+                Limits {
+                    torque_max: -1.0,
+                    ..good
+                },
+                "torque_max",
+            ),
+            (
+                Limits {
+                    torque_max: f64::NAN,
+                    ..good
+                },
+                "torque_max",
+            ),
+            (
+                Limits {
+                    torque_rate_max: 0.0,
+                    ..good
+                },
+                "torque_rate_max",
+            ),
+            (
+                Limits {
+                    torque_rate_max: f64::NAN,
+                    ..good
+                },
+                "torque_rate_max",
+            ),
+            (
+                Limits {
+                    tracking_max: -0.1,
+                    ..good
+                },
+                "tracking_max",
+            ),
+        ];
+        for (l, field) in cases {
+            let e = l.validate().unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+            let e = Supervisor::new(l, SafeTorque::Zero, 1e-4).unwrap_err();
+            assert_eq!(e.field, field);
+        }
+        // off switches
+        let off = Limits {
+            torque_rate_max: f64::INFINITY,
+            tracking_max: f64::INFINITY,
+            ..good
+        };
+        assert!(off.validate().is_ok());
+        for g in [-1.0, f64::NAN, f64::INFINITY] {
+            let e = Supervisor::new(good, SafeTorque::Damping { gain: g }, 1e-4).unwrap_err();
+            assert_eq!(e.field, "safe_torque.gain");
+        }
+        for p in [0.0, -1e-4, f64::NAN] {
+            assert_eq!(
+                Supervisor::new(good, SafeTorque::Zero, p).unwrap_err().field,
+                "period_s"
+            );
+        }
+        // the window around a reference
+        let refs = [Vector4::new(0.0, 0.1, 0.2, 0.3), Vector4::new(0.5, -0.1, 0.2, 0.0)];
+        let l = Limits::around_reference(refs, 0.3, 10.0, 50.0, 1e6, 0.2).unwrap();
+        assert!((l.q_min - Vector4::new(-0.3, -0.4, -0.1, -0.3)).amax() < 1e-15);
+        assert!((l.q_max - Vector4::new(0.8, 0.4, 0.5, 0.6)).amax() < 1e-15);
+        for m in [-0.1, f64::NAN] {
+            let e = Limits::around_reference(refs, m, 10.0, 50.0, 1e6, 0.2).unwrap_err();
+            assert_eq!(e.field, "position_margin");
+        }
+        assert!(
+            Limits::<4>::around_reference([], 0.3, 10.0, 50.0, 1e6, 0.2).is_err(),
+            "no reference"
+        );
+    }
+
+    #[test]
     fn safe_torque_damps_fresh_velocities_only() {
         let s = sup();
         let t = s.safe_torque(&js(0.0, 3.0), true);
         assert_eq!(t, Vector4::repeat(-6.0));
         assert_eq!(s.safe_torque(&js(0.0, 3.0), false), Vector4::zeros());
         assert_eq!(s.safe_torque(&js(0.0, 1e9), true), Vector4::repeat(-50.0));
-        let z = Supervisor::new(s.limits, SafeTorque::Zero, 1e-4);
+        let z = Supervisor::new(s.limits, SafeTorque::Zero, 1e-4).unwrap();
         assert_eq!(z.safe_torque(&js(0.0, 3.0), true), Vector4::zeros());
     }
 }

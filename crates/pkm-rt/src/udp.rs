@@ -1,4 +1,4 @@
-//! The UDP client: a remote plant ([`crate::server`], a robot bridge, a Simulink UDP block)
+//! The UDP client: a remote plant (`pkm plant serve`, a robot bridge, a Simulink UDP block)
 //! behind [`RobotInterface`].
 //!
 //! Per cycle the loop calls [`UdpClient::read`] (drains the socket without blocking and keeps
@@ -11,7 +11,13 @@
 //! codec's checks (length, magic, version, kind, joints, checksum, finite values), then the
 //! session id, the sequence number (duplicates and out-of-order datagrams), and staleness: a
 //! measurement is stale when it answers a command more than `stale_after` commands older
-//! than the last one sent.
+//! than the last one sent. An answer flagged STALE by the plant (its command was not
+//! applied) is used, and counted in [`LinkStats::stale_commands`].
+//!
+//! Waiting for an answer busy-polls the socket for up to `spin_ns`, then sleeps in `ppoll`
+//! for the rest of the bound: on a machine whose wake-ups are slow, a sleeping receiver adds
+//! its wake-up latency to every round trip. In lockstep, `write` fails
+//! ([`RobotError::NoReply`]) when its command is not answered within `reply_wait_ns`.
 
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::os::fd::AsRawFd;
@@ -20,10 +26,11 @@ use std::time::Duration;
 use pkm_control::JointState;
 use pkm_model::Vector;
 
-use crate::interface::{Command, LinkStats, Measurement, RobotError, RobotInterface};
+use crate::config::ConfigError;
+use crate::interface::{Command, LinkOp, LinkStats, Measurement, RobotError, RobotInterface};
 use crate::protocol::{
     decode_measurement, encode_command, CommandMsg, Reject, SeqTracker, CMD_SAFE, CMD_START, CMD_STOP, MAX_DATAGRAM,
-    MEAS_BRAKE, MEAS_FAULT,
+    MEAS_BRAKE, MEAS_FAULT, MEAS_STALE,
 };
 use crate::sys;
 
@@ -37,16 +44,41 @@ pub struct UdpClientConfig {
     /// A measurement answering a command more than this many commands older than the last
     /// one sent is stale.
     pub stale_after: u32,
+    /// Busy-poll the socket this long (ns) before sleeping while waiting for an answer.
+    pub spin_ns: u64,
+    /// Lockstep: a write fails unless its answer arrives within `reply_wait_ns`.
+    pub lockstep: bool,
 }
 
 impl UdpClientConfig {
-    /// Defaults for a loop of period `period_ns`: wait up to half a period, stale after 10
-    /// commands.
+    /// Defaults for a real-time loop of period `period_ns`: wait up to half a period,
+    /// sleeping, stale after 10 commands.
     pub fn for_period(period_ns: u64) -> Self {
         Self {
             reply_wait_ns: period_ns / 2,
             stale_after: 10,
+            spin_ns: 0,
+            lockstep: false,
         }
+    }
+
+    /// Defaults for lockstep: every answer within `timeout_ns`, busy-polling the first 50 µs
+    /// of each wait.
+    pub fn lockstep(timeout_ns: u64) -> Self {
+        Self {
+            reply_wait_ns: timeout_ns,
+            stale_after: 10,
+            spin_ns: 50_000,
+            lockstep: true,
+        }
+    }
+
+    /// Checks the settings: lockstep needs an answer timeout > 0.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.lockstep && self.reply_wait_ns == 0 {
+            return Err(ConfigError::new("reply_wait_ns", 0, "a timeout > 0 in lockstep"));
+        }
+        Ok(())
     }
 }
 
@@ -77,22 +109,29 @@ fn session_id() -> u32 {
 }
 
 impl<const N: usize> UdpClient<N> {
-    /// A client for the plant at `target` (`HOST:PORT`).
+    /// A client for the plant at `target` (`HOST:PORT`). The configuration must be valid
+    /// ([`UdpClientConfig::validate`]); an invalid one is reported as a [`ConfigError`] by
+    /// [`UdpClient::connect_checked`].
     pub fn connect(target: &str, cfg: UdpClientConfig) -> Result<Self, RobotError> {
+        let unresolved = |e: Option<std::io::Error>| RobotError::Link {
+            op: LinkOp::Resolve,
+            kind: e.as_ref().map(|e| e.kind()).unwrap_or(std::io::ErrorKind::NotFound),
+            os_code: e.and_then(|e| e.raw_os_error()),
+        };
         let addr = target
             .to_socket_addrs()
-            .map_err(|e| RobotError::Link(format!("cannot resolve {target}: {e}")))?
+            .map_err(|e| unresolved(Some(e)))?
             .next()
-            .ok_or_else(|| RobotError::Link(format!("cannot resolve {target}")))?;
+            .ok_or_else(|| unresolved(None))?;
         let local: SocketAddr = if addr.is_ipv4() {
-            "0.0.0.0:0".parse().expect("literal")
+            SocketAddr::from(([0, 0, 0, 0], 0))
         } else {
-            "[::]:0".parse().expect("literal")
+            SocketAddr::from(([0u16; 8], 0))
         };
-        let link = |e: std::io::Error| RobotError::Link(format!("udp://{addr}: {e}"));
-        let sock = UdpSocket::bind(local).map_err(link)?;
-        sock.connect(addr).map_err(link)?;
-        sock.set_nonblocking(true).map_err(link)?;
+        let sock = UdpSocket::bind(local).map_err(|e| RobotError::link(LinkOp::Bind, &e))?;
+        sock.connect(addr).map_err(|e| RobotError::link(LinkOp::Connect, &e))?;
+        sock.set_nonblocking(true)
+            .map_err(|e| RobotError::link(LinkOp::Configure, &e))?;
         Ok(Self {
             sock,
             target: addr,
@@ -108,6 +147,12 @@ impl<const N: usize> UdpClient<N> {
             stats: LinkStats::default(),
             buf: [0; 512],
         })
+    }
+
+    /// [`UdpClient::connect`] after checking the configuration.
+    pub fn connect_checked(target: &str, cfg: UdpClientConfig) -> Result<Result<Self, RobotError>, ConfigError> {
+        cfg.validate()?;
+        Ok(Self::connect(target, cfg))
     }
 
     /// The local address (for tests that play the plant).
@@ -183,6 +228,9 @@ impl<const N: usize> UdpClient<N> {
         } else {
             None
         };
+        if m.flags & MEAS_STALE != 0 {
+            self.stats.stale_commands += 1;
+        }
         Some(Measurement {
             state: JointState { q: m.q, qd: m.qd },
             tick: m.tick,
@@ -242,12 +290,23 @@ impl<const N: usize> UdpClient<N> {
         }
     }
 
+    /// Waits for the answer to `seq`, at most `wait_ns`: busy-polls the first `spin_ns`,
+    /// then sleeps in `ppoll`.
     fn wait_for(&mut self, seq: u32, wait_ns: u64) -> bool {
-        let end = sys::monotonic_ns() + wait_ns;
+        let t0 = sys::monotonic_ns();
+        let end = t0 + wait_ns;
+        let spin_end = t0 + self.cfg.spin_ns.min(wait_ns);
         loop {
             let now = sys::monotonic_ns();
             if now >= end {
                 return false;
+            }
+            if now < spin_end {
+                if self.drain(Some(seq)) {
+                    return true;
+                }
+                std::hint::spin_loop();
+                continue;
             }
             match sys::wait_readable(self.sock.as_raw_fd(), end - now) {
                 Ok(true) => {
@@ -292,12 +351,9 @@ impl<const N: usize> RobotInterface<N> for UdpClient<N> {
             let waited = sys::monotonic_ns() - t0;
             if waited >= limit || sys::signal_pending() {
                 return Err(RobotError::NoAnswer {
-                    target: self.describe(),
                     waited_ms: waited / 1_000_000,
-                    hint: format!(
-                        "is `pkm plant serve` running there, not busy with another controller, for a robot with {N} joints? link: {}",
-                        self.stats.rejected.describe()
-                    ),
+                    rejected: self.stats.rejected.total(),
+                    joints: N,
                 });
             }
         }
@@ -324,6 +380,12 @@ impl<const N: usize> RobotInterface<N> for UdpClient<N> {
         let seq = self.send(&cmd.torque, flags, cmd.ack_tick);
         if self.cfg.reply_wait_ns > 0 && !self.wait_for(seq, self.cfg.reply_wait_ns) {
             self.stats.late_replies += 1;
+            if self.cfg.lockstep {
+                return Err(RobotError::NoReply {
+                    seq,
+                    waited_ms: self.cfg.reply_wait_ns / 1_000_000,
+                });
+            }
         }
         Ok(())
     }

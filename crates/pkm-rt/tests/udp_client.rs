@@ -7,9 +7,9 @@ use std::time::Duration;
 
 use nalgebra::Vector4;
 use pkm_rt::protocol::{
-    decode_command, encode_measurement, MeasurementMsg, CMD_START, CMD_STOP, MAX_DATAGRAM, MEAS_RESET,
+    decode_command, encode_measurement, MeasurementMsg, CMD_START, CMD_STOP, MAX_DATAGRAM, MEAS_RESET, MEAS_STALE,
 };
-use pkm_rt::{Command, RobotInterface, UdpClient, UdpClientConfig};
+use pkm_rt::{Command, RobotError, RobotInterface, UdpClient, UdpClientConfig};
 
 fn meas(session: u32, seq: u32, ack: u32, tick: u64, flags: u8) -> Vec<u8> {
     let m = MeasurementMsg::<4> {
@@ -46,6 +46,8 @@ fn client_rejects_and_counts_bad_measurements() {
         UdpClientConfig {
             reply_wait_ns: 0,
             stale_after: 3,
+            spin_ns: 0,
+            lockstep: false,
         },
     )
     .unwrap();
@@ -106,12 +108,13 @@ fn client_rejects_and_counts_bad_measurements() {
             b[..n].to_vec()
         };
         for d in [
-            meas(s, 1, last, 1, 0),     // accepted
-            meas(s, 1, last, 1, 0),     // duplicate
-            meas(s, 0, last, 1, 0),     // out of order
-            meas(s, 2, last - 4, 2, 0), // answers a command 4 > 3 commands old: stale
-            nan,                        // non-finite
-            meas(s, 4, last, 3, 0),     // accepted, newest
+            meas(s, 1, last, 1, 0),          // accepted
+            meas(s, 1, last, 1, 0),          // duplicate
+            meas(s, 0, last, 1, 0),          // out of order
+            meas(s, 2, last - 4, 2, 0),      // answers a command 4 > 3 commands old: stale
+            nan,                             // non-finite
+            meas(s, 4, last, 3, 0),          // accepted, newest
+            meas(s, 5, last, 3, MEAS_STALE), // accepted: says the command was not applied
         ] {
             plant.send_to(&d, from).unwrap();
         }
@@ -149,7 +152,7 @@ fn client_rejects_and_counts_bad_measurements() {
             got = Some(m);
         }
         let st = client.link_stats().unwrap();
-        if st.received >= 13 {
+        if st.received >= 14 {
             break;
         }
     }
@@ -160,8 +163,9 @@ fn client_rejects_and_counts_bad_measurements() {
     assert_eq!(m.tick, 3);
     let st = client.link_stats().unwrap();
     let r = st.rejected;
-    assert_eq!(st.received, 13, "{st:?}");
-    assert_eq!(st.accepted, 3, "{st:?}");
+    assert_eq!(st.received, 14, "{st:?}");
+    assert_eq!(st.accepted, 4, "{st:?}");
+    assert_eq!(st.stale_commands, 1, "the STALE flag is seen in-band");
     assert_eq!(
         (r.duplicate, r.out_of_order, r.stale, r.non_finite),
         (1, 1, 1, 1),
@@ -182,7 +186,62 @@ fn no_plant_means_a_clear_error() {
     )
     .unwrap();
     let e = client.start(Duration::from_millis(200)).unwrap_err();
+    assert!(matches!(e, RobotError::NoAnswer { joints: 4, .. }), "{e:?}");
     let msg = e.to_string();
     assert!(msg.contains("no answer from the plant"), "{msg}");
     assert!(msg.contains("pkm plant serve"), "{msg}");
+}
+
+/// In lockstep a command that is not answered is an error of the write, at once: never a
+/// retry, never a silent hold.
+#[test]
+fn lockstep_write_without_an_answer_fails() {
+    let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
+    plant.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let addr = plant.local_addr().unwrap();
+    let mut client = UdpClient::<4>::connect(&addr.to_string(), UdpClientConfig::lockstep(100_000_000)).unwrap();
+    let fake = thread::spawn(move || {
+        let mut buf = [0u8; 512];
+        let (n, from) = plant.recv_from(&mut buf).unwrap();
+        let start = decode_command::<4>(&buf[..n]).unwrap();
+        plant
+            .send_to(&meas(start.session, 0, start.seq, 0, MEAS_RESET), from)
+            .unwrap();
+        // the first command is received and never answered
+        let (n, _) = plant.recv_from(&mut buf).unwrap();
+        decode_command::<4>(&buf[..n]).unwrap().seq
+    });
+    client.start(Duration::from_secs(3)).unwrap();
+    let e = client.write(&cmd(0)).unwrap_err();
+    let seq = fake.join().unwrap();
+    assert_eq!(e, RobotError::NoReply { seq, waited_ms: 100 });
+    assert_eq!(client.link_stats().unwrap().late_replies, 1);
+}
+
+#[test]
+fn an_unresolvable_address_is_a_link_error_in_words() {
+    let e = UdpClient::<4>::connect("127.0.0.1", UdpClientConfig::for_period(100_000))
+        .err()
+        .expect("no port: not an address");
+    assert!(
+        matches!(
+            e,
+            RobotError::Link {
+                op: pkm_rt::LinkOp::Resolve,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(e.to_string().starts_with("cannot resolve the plant's address"), "{e}");
+    let e = UdpClient::<4>::connect_checked(
+        "127.0.0.1:1",
+        UdpClientConfig {
+            reply_wait_ns: 0,
+            ..UdpClientConfig::lockstep(1)
+        },
+    )
+    .err()
+    .expect("lockstep without a timeout");
+    assert_eq!(e.field, "reply_wait_ns");
 }

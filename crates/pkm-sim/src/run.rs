@@ -9,15 +9,16 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use pkm_control::{build, ControllerConfig, Reference};
-use pkm_model::{AnyRobot, Plant, Robot, RobotDescription, Theta, Vector, PARAM_NAMES};
+use pkm_model::{AnyRobot, Plant, Robot, RobotDescription, Vector, PARAM_NAMES};
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::{EstimateSummary, Metrics, MetricsAccumulator};
+use crate::metrics::{EstimateSummary, Metrics};
 use crate::reference::{ReferenceError, ReferenceTable};
 use crate::replay::{JointSource, MotionTrack};
 use crate::robot::SimRobot;
 use crate::scenario::{RobotSpec, Scenario, TrajectoryConfig};
 use crate::trajectory::{parse_csv, Fourier, PickAndPlace, Spline, Trajectory, Waypoints, T2};
+use pkm_traj::recorder::{RecorderConfig, TrackingRecorder};
 
 /// How a run ended.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -569,6 +570,27 @@ fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Resul
 }
 
 impl<const N: usize> Prepared<N> {
+    /// The tracking recorder of one run of `config` recorded every `record_every` control
+    /// steps, as every loop that runs a controller on this scenario records it (the simulator,
+    /// `pkm rt`): the scenario's metric window (default the whole run) and steady window, the
+    /// adapted parameters' history when the law adapts (`adaptive`), averaged over one
+    /// trajectory period (1 s when the trajectory has none). The forward model starts from the
+    /// reference's first pose.
+    pub fn recorder(&self, config: &ControllerConfig, adaptive: bool, record_every: u64) -> TrackingRecorder<N> {
+        let sc = &self.scenario;
+        TrackingRecorder::new(
+            RecorderConfig::for_run(
+                sc.metrics.window.map(|[a, b]| (a, b)).unwrap_or((0.0, sc.duration)),
+                sc.metrics.steady_window.map(|[a, b]| (a, b)),
+                record_every,
+                self.table.steps as u64,
+                adaptive.then(|| config.adapted()),
+            )
+            .with_period(self.period.unwrap_or(1.0)),
+            self.table.sample(0).x,
+        )
+    }
+
     /// Builds the plant and the checked reference table, and validates every controller.
     pub fn new(robot: Robot<N>, sc: &Scenario, base: Option<&Path>) -> Result<Self, SimError> {
         Self::with_reference(robot, sc, base, None)
@@ -711,16 +733,13 @@ impl<const N: usize> Prepared<N> {
             &sc.plant.disturbance,
             sc.seed,
         );
-        let window = sc.metrics.window.map(|[a, b]| (a, b)).unwrap_or((0.0, sc.duration));
-        let mut acc = MetricsAccumulator::<N>::new(window);
-        let mut steady = sc
-            .metrics
-            .steady_window
-            .map(|[a, b]| MetricsAccumulator::<N>::new((a, b)));
-        let rec_every = ((sc.control_rate / sc.metrics.record_rate).round() as usize).max(1);
+        let rec_every = sc.record_every();
         let bucket_every = ((sc.control_rate / 100.0).round() as usize).max(1);
         let log_every = if sc.outputs.full_rate { 1 } else { rec_every };
         let adaptive = ctrl.estimates().is_some();
+        // the metrics, the estimates' history and the forward model of the measured joints,
+        // as every loop that runs a controller records them
+        let mut rec = self.recorder(config, adaptive, rec_every as u64);
         let mut writer = None;
         let mut series_error = None;
         if let Some(p) = series.filter(|_| sc.outputs.csv) {
@@ -741,12 +760,9 @@ impl<const N: usize> Prepared<N> {
         let ring_len = (((z1 - z0) * sc.metrics.record_rate).ceil() as usize + 1).min(1 << 22);
         let mut ring: VecDeque<(f64, Vector<N>, Vector<N>)> = VecDeque::with_capacity(ring_len);
         let recorded = steps / rec_every + 1;
-        let mut theta_t: Vec<f64> = Vec::with_capacity(if adaptive { recorded } else { 0 });
-        let mut theta_h: Vec<Theta> = Vec::with_capacity(if adaptive { recorded } else { 0 });
         let mut kept = control
             .keep_series
             .then(|| SeriesData::with_capacity(N, recorded, adaptive));
-        let mut x_meas_guess = r0.x;
         let mut torque = Vector::<N>::zeros();
         let mut status = RunStatus::Completed;
         let div = sc.metrics.divergence_joint_error;
@@ -782,10 +798,7 @@ impl<const N: usize> Prepared<N> {
                 sat.torque_first_s.get_or_insert(t);
             }
             let applied = sim.command(&torque);
-            acc.control_step(t, &applied);
-            if let Some(s) = steady.as_mut() {
-                s.control_step(t, &applied);
-            }
+            rec.control_step(t, &applied);
             let eq_true = sim.q - rs.q;
             if eq_true.amax() > div {
                 let j = eq_true.iamax();
@@ -805,8 +818,8 @@ impl<const N: usize> Prepared<N> {
             let record = k.is_multiple_of(rec_every);
             let log = writer.is_some() && k.is_multiple_of(log_every);
             if record || log || k.is_multiple_of(bucket_every) {
-                let xm = match self.robot.fk(&meas.q, &x_meas_guess) {
-                    Ok(s) => s.x,
+                let xm = match rec.measured_pose(&self.robot, &meas.q) {
+                    Ok(x) => x,
                     Err(e) => {
                         status = RunStatus::PlantFailure {
                             t,
@@ -815,7 +828,6 @@ impl<const N: usize> Prepared<N> {
                         break;
                     }
                 };
-                x_meas_guess = xm;
                 let ex = xm - rs.x;
                 let xt = sim.true_pose();
                 let ext = xt - rs.x;
@@ -831,10 +843,7 @@ impl<const N: usize> Prepared<N> {
                             v.extend(th.iter());
                         }
                     }
-                    acc.record(t, &ex, &ext, &eq, &applied);
-                    if let Some(s) = steady.as_mut() {
-                        s.record(t, &ex, &ext, &eq, &applied);
-                    }
+                    rec.record_errors(t, &ex, Some(&ext), &eq, &applied, theta);
                     let ex_disp = Vector::<N>::from_fn(|i, _| if i < 3 { ex[i] * 1e3 } else { ex[i].to_degrees() });
                     if t >= z0 - 1e-12 && t <= z1 + 1e-12 {
                         plots.zoom_t.push(t);
@@ -845,10 +854,6 @@ impl<const N: usize> Prepared<N> {
                             ring.pop_front();
                         }
                         ring.push_back((t, ex_disp, applied));
-                    }
-                    if let Some(th) = theta {
-                        theta_t.push(t);
-                        theta_h.push(th);
                     }
                 }
                 if k.is_multiple_of(bucket_every) {
@@ -918,16 +923,7 @@ impl<const N: usize> Prepared<N> {
             sat.torque_share = 0.0;
             sat.speed_share = 0.0;
         }
-        let estimates = if adaptive {
-            EstimateSummary::from_history(
-                &theta_t,
-                &theta_h,
-                adapted_mask(config),
-                self.period.filter(|p| *p > 0.0).unwrap_or(1.0),
-            )
-        } else {
-            None
-        };
+        let recorded = rec.finish(t_end);
         let mut series_path = None;
         if let Some(w) = writer {
             match w.finish(status.is_completed()) {
@@ -939,9 +935,9 @@ impl<const N: usize> Prepared<N> {
             label: label.to_string(),
             law: config.law().to_string(),
             status,
-            metrics: acc.finish(t_end),
-            steady: steady.and_then(|s| s.finish(t_end)),
-            estimates,
+            metrics: recorded.metrics,
+            steady: recorded.steady,
+            estimates: recorded.estimates,
             steps: k as u64,
             t_end,
             wall_s,
@@ -953,10 +949,6 @@ impl<const N: usize> Prepared<N> {
             series_data: kept,
         })
     }
-}
-
-fn adapted_mask(c: &ControllerConfig) -> [bool; 4] {
-    c.adapted()
 }
 
 fn csv_header<const N: usize>(adaptive: bool) -> String {

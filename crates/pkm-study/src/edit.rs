@@ -76,8 +76,14 @@ pub fn get_number(doc: &DocumentMut, path: &KeyPath) -> Option<f64> {
 
 /// Sets `path` to `value`. Every table on the way must exist (a misspelt controller label or
 /// section is an error naming what exists); the last key may be new (the scenario loader then
-/// says whether it is a known field).
+/// says whether it is a known field). An existing value keeps its comment and layout.
 pub fn set(doc: &mut DocumentMut, path: &KeyPath, value: &toml::Value) -> Result<(), String> {
+    set_value(doc, path, to_edit_value(value))
+}
+
+/// As [`set`], with a `toml_edit` value (the edit behind every dotted-key change of a
+/// scenario: a study's points, a tuning's gains, `pkm.Scenario.set` in Python).
+pub fn set_value(doc: &mut DocumentMut, path: &KeyPath, mut value: toml_edit::Value) -> Result<(), String> {
     let (last, parents) = path.segments.split_last().expect("a non-empty path");
     let mut item = doc.as_item_mut();
     let mut walked: Vec<&str> = Vec::new();
@@ -110,7 +116,10 @@ pub fn set(doc: &mut DocumentMut, path: &KeyPath, value: &toml::Value) -> Result
             pkm_sim::scenario::dotted(&walked)
         ));
     };
-    tbl.insert(last, Item::Value(to_edit_value(value)));
+    if let Some(old) = tbl.get(last).and_then(|i| i.as_value()) {
+        *value.decor_mut() = old.decor().clone();
+    }
+    tbl.insert(last, Item::Value(value));
     Ok(())
 }
 

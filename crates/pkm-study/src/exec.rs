@@ -28,6 +28,17 @@ use crate::error::StudyError;
 use crate::results::{self, Record, Stream};
 use crate::study::{Study, StudyManifest};
 
+/// The directory a study writes into when none is given: `runs/sweep-NAME`, and
+/// `runs/sweep-NAME-shard-I-of-N` for a shard (relative to the working directory; `NAME` is
+/// the study's name as a file name).
+pub fn default_dir(study: &Study, shard: Option<(usize, usize)>) -> PathBuf {
+    let name = results::slug(&study.spec.name);
+    PathBuf::from("runs").join(match shard {
+        Some((i, n)) => format!("sweep-{name}-shard-{i}-of-{n}"),
+        None => format!("sweep-{name}"),
+    })
+}
+
 /// Options of [`run_study`].
 #[derive(Clone, Debug, Default)]
 pub struct SweepOptions {

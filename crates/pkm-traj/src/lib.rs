@@ -7,7 +7,10 @@
 //!   waypoints, splines through CSV samples; spec §6);
 //! * [`reference`](mod@reference): the trajectory turned, before a run, into a checked table of
 //!   `q_d, q̇_d, q̈_d, X_d, Y_d` at the control rate ([`ReferenceTable`]);
-//! * [`metrics`]: the paper's performance criteria (eq 23-26) accumulated as a run streams.
+//! * [`metrics`]: the paper's performance criteria (eq 23-26) accumulated as a run streams;
+//! * [`recorder`]: what a closed loop records per sample for those metrics
+//!   ([`TrackingRecorder`]), the same for the simulator, the real-time runner and the plant
+//!   server.
 //!
 //! ```
 //! use pkm_model::{Robot, RobotDescription};
@@ -22,9 +25,11 @@
 #![deny(missing_docs)]
 
 pub mod metrics;
+pub mod recorder;
 pub mod reference;
 pub mod trajectory;
 
 pub use metrics::{improvement, EstimateSummary, Metrics, MetricsAccumulator};
+pub use recorder::{Recorded, RecorderConfig, TrackingRecorder};
 pub use reference::{RefSample, ReferenceError, ReferenceTable, TrajectoryChecks};
 pub use trajectory::{PickAndPlace, Spline, Trajectory, Waypoints, T2};
