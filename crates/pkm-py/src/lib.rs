@@ -9,16 +9,18 @@
 //! |---|---|
 //! | `Robot.builtin`, `Robot.from_toml`, `ik`, `fk` | `pkm_model::{RobotDescription, AnyRobot}`, `Robot::ik`, `Robot::fk_cold` |
 //! | `Robot.jacobian`, `dynamics` | `pkm_sim::model_report` (what `pkm model … --json` prints) |
-//! | `Scenario.builtin`, `from_toml`, `set`, `to_toml` | `pkm_sim::scenario::{builtin_text, load, load_str}` (an edit goes through `toml_edit`, then `load_str` validates it) |
+//! | `Scenario.builtin`, `from_toml`, `set`, `to_toml` | `pkm_sim::scenario::{builtin_text, load, load_str}` (an edit goes through `pkm_study::edit::set_value`, the studies' own, then `load_str` validates it) |
 //! | `simulate` | `pkm_sim::experiment::prepare_scenarios` + `PreparedBatch::run_in_memory`, `pkm_sim::output::summary_json` |
 //! | `Controller` | `pkm_control::{build, Controller}` |
 //! | `Plant` | `pkm_sim::run::Prepared` + `pkm_sim::robot::SimRobot` |
+//! | `sweep` (with `python/pkm/_sweep.py`) | `pkm_study::study::Study`, `pkm_study::exec::{run_study, merge}` |
 
 mod control;
 mod convert;
 mod robot;
 mod scenario;
 mod sim;
+mod study;
 
 use pyo3::prelude::*;
 
@@ -32,6 +34,10 @@ fn _pkm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<control::PyController>()?;
     m.add_class::<control::PyPlant>()?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(study::_study_load, m)?)?;
+    m.add_function(wrap_pyfunction!(study::_sweep_run, m)?)?;
+    m.add_function(wrap_pyfunction!(study::_sweep_merge, m)?)?;
+    m.add_function(wrap_pyfunction!(study::_shard_files, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use pkm_sim::scenario::{self, Scenario};
+use pkm_study::edit;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -79,43 +80,6 @@ impl PyScenario {
     }
 }
 
-/// Sets `value` at the dotted key path in a TOML document.
-fn set_in(doc: &mut toml_edit::DocumentMut, path: &str, value: toml_edit::Value) -> PyResult<()> {
-    let keys = toml_edit::Key::parse(path)
-        .map_err(|e| input_err(format!("`{path}`: not a dotted key path ({})", e.to_string().trim())))?;
-    let (last, parents) = keys.split_last().ok_or_else(|| input_err("an empty key path"))?;
-    let mut item = doc.as_item_mut();
-    let mut walked: Vec<&str> = Vec::new();
-    let not_table = |walked: &[&str]| {
-        input_err(format!(
-            "`{}` is a value, not a table: cannot set `{path}`",
-            scenario::dotted(walked)
-        ))
-    };
-    for k in parents {
-        if !(item.is_none() || item.is_table_like()) {
-            return Err(not_table(&walked));
-        }
-        walked.push(k.get());
-        item = item.get_mut(k.get()).ok_or_else(|| not_table(&walked))?;
-    }
-    if !(item.is_none() || item.is_table_like()) {
-        return Err(not_table(&walked));
-    }
-    let slot = item
-        .get_mut(last.get())
-        .ok_or_else(|| input_err(format!("cannot set `{path}`: its parent is not a table")))?;
-    // keep the comment and layout of an existing value
-    if let Some(old) = slot.as_value() {
-        let mut v = value;
-        *v.decor_mut() = old.decor().clone();
-        *slot = toml_edit::Item::Value(v);
-    } else {
-        *slot = toml_edit::value(value);
-    }
-    Ok(())
-}
-
 #[pymethods]
 impl PyScenario {
     /// A built-in scenario: ``"paper-s1"`` (Table III), ``"paper-s2"`` (Table IV, 0.5 kg
@@ -169,7 +133,8 @@ impl PyScenario {
             .text
             .parse()
             .map_err(|e: toml_edit::TomlError| input_err(format!("{}: {}", st.origin, e.message())))?;
-        set_in(&mut doc, key, v)?;
+        let path = edit::KeyPath::parse(key).map_err(input_err)?;
+        edit::set_value(&mut doc, &path, v).map_err(|e| input_err(format!("cannot set `{key}`: {e}")))?;
         let text = doc.to_string();
         let sc = scenario::load_str(&text, &st.origin).map_err(scenario_err)?;
         st.text = text;

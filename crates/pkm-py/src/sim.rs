@@ -397,56 +397,69 @@ pub fn simulate(
     let dir = out.clone().unwrap_or_default();
     let batch = prepare_scenarios(&[(st.scenario, st.base, dir)], &opts).map_err(sim_err)?;
     let write = out.is_some();
-    // the runs go on a thread of their own; this one waits with the GIL released and looks
-    // at Python's signals (Ctrl-C) every 100 ms
-    type Outcome = Result<Vec<ScenarioReport>, SimError>;
-    let done: Arc<(Mutex<Option<Outcome>>, Condvar)> = Arc::new((Mutex::new(None), Condvar::new()));
-    let slot = done.clone();
-    let worker = std::thread::spawn(move || {
-        let r = if write { batch.run() } else { batch.run_in_memory() };
-        *slot.0.lock().unwrap_or_else(|p| p.into_inner()) = Some(r);
-        slot.1.notify_all();
-    });
-    let wait = |timeout: Option<Duration>| {
-        let (lock, cv) = &*done;
-        let mut g = lock.lock().unwrap_or_else(|p| p.into_inner());
-        let t0 = std::time::Instant::now();
-        while g.is_none() {
-            match timeout {
-                Some(t) if t0.elapsed() >= t => break,
-                Some(t) => {
-                    g = cv
-                        .wait_timeout(g, t - t0.elapsed())
-                        .unwrap_or_else(|p| p.into_inner())
-                        .0
-                }
-                None => g = cv.wait(g).unwrap_or_else(|p| p.into_inner()),
+    let outcome = run_detached(
+        py,
+        &stop,
+        move || {
+            if write {
+                batch.run()
+            } else {
+                batch.run_in_memory()
             }
-        }
-        g.take()
-    };
-    let outcome = loop {
-        if let Some(r) = py.detach(|| wait(Some(Duration::from_millis(100)))) {
-            break r;
-        }
-        if worker.is_finished() {
-            match done.0.lock().unwrap_or_else(|p| p.into_inner()).take() {
-                Some(r) => break r,
-                // finished without a result: it panicked
-                None => return Err(run_err("internal error: the simulation thread stopped unexpectedly")),
-            }
-        }
-        if let Err(e) = py.check_signals() {
-            stop.store(true, Ordering::Relaxed);
-            let _ = py.detach(|| worker.join());
-            return Err(e);
-        }
-    };
-    let _ = worker.join();
+        },
+    )?;
     let reports = outcome.map_err(sim_err)?;
     let rep = reports
         .into_iter()
         .next()
         .ok_or_else(|| run_err("internal error: no report"))?;
     build(py, rep, out)
+}
+
+/// Runs `work` on a thread of its own while this one waits with the GIL released, looking at
+/// Python's signals every 100 ms: on Ctrl-C it sets `stop` (the runs stop within a fraction of
+/// a second and write what they finished), waits for the thread and raises
+/// ``KeyboardInterrupt``. A thread that ends without a result (a panic) is a `RunError`.
+pub fn run_detached<T: Send + 'static>(
+    py: Python<'_>,
+    stop: &Arc<AtomicBool>,
+    work: impl FnOnce() -> T + Send + 'static,
+) -> PyResult<T> {
+    let done: Arc<(Mutex<Option<T>>, Condvar)> = Arc::new((Mutex::new(None), Condvar::new()));
+    let slot = done.clone();
+    let worker = std::thread::spawn(move || {
+        let r = work();
+        *slot.0.lock().unwrap_or_else(|p| p.into_inner()) = Some(r);
+        slot.1.notify_all();
+    });
+    let wait = |timeout: Duration| {
+        let (lock, cv) = &*done;
+        let mut g = lock.lock().unwrap_or_else(|p| p.into_inner());
+        let t0 = std::time::Instant::now();
+        while g.is_none() && t0.elapsed() < timeout {
+            g = cv
+                .wait_timeout(g, timeout - t0.elapsed())
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
+        }
+        g.take()
+    };
+    loop {
+        if let Some(r) = py.detach(|| wait(Duration::from_millis(100))) {
+            let _ = worker.join();
+            return Ok(r);
+        }
+        if worker.is_finished() {
+            return match done.0.lock().unwrap_or_else(|p| p.into_inner()).take() {
+                Some(r) => Ok(r),
+                // finished without a result: it panicked
+                None => Err(run_err("internal error: the worker thread stopped unexpectedly")),
+            };
+        }
+        if let Err(e) = py.check_signals() {
+            stop.store(true, Ordering::Relaxed);
+            let _ = py.detach(|| worker.join());
+            return Err(e);
+        }
+    }
 }

@@ -11,6 +11,8 @@ The same Rust code as the ``pkm`` command, with the same names and the same erro
   the time series ``t``, ``q_des``, ``q``, ``x_des``, ``x``, ``tau``, ``theta``.
 * :class:`Controller`, :class:`Plant` — a control law and the simulated robot, for your own
   loop.
+* :func:`sweep` — a study specification (sweeps, Monte Carlo) run here on all cores, or as
+  Dask tasks given a ``dask.distributed.Client``; a :class:`SweepResult` with ``results.csv``.
 
 Errors are :class:`InputError` (bad input, a ``ValueError``) and :class:`RunError` (a
 failure while running); every object pickles, so it travels to Dask workers.
@@ -18,6 +20,7 @@ failure while running); every object pickles, so it travels to Dask workers.
 
 from ._errors import Error, InputError, RunError
 from ._pkm import Controller, Plant, Robot, Run, Scenario, Simulation, __version__, simulate
+from ._sweep import SweepResult, sweep
 
 __all__ = [
     "Controller",
@@ -29,6 +32,8 @@ __all__ = [
     "RunError",
     "Scenario",
     "Simulation",
+    "SweepResult",
     "__version__",
     "simulate",
+    "sweep",
 ]

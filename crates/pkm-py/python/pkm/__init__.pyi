@@ -1,5 +1,7 @@
 """Type stubs of the `pkm` package (the native classes live in `pkm._pkm`)."""
 
+import os
+import pathlib
 from os import PathLike
 from typing import Any, Iterator, Literal, Mapping, Sequence
 
@@ -204,3 +206,32 @@ class Plant:
     def q(self) -> Array: ...
     @property
     def true_pose(self) -> Array: ...
+
+class SweepResult:
+    """What a study wrote: ``dir``, ``results_csv``, ``report``, the header ``columns`` and
+    one dict per run × controller in ``rows`` (numbers as floats, "n/a" cells as ``None``)."""
+
+    dir: pathlib.Path
+    results_csv: pathlib.Path
+    report: pathlib.Path
+    runs: int
+    ran: int
+    resumed: int
+    tasks: int
+    statuses: dict[str, int]
+    columns: list[str]
+    rows: list[dict[str, Any]]
+    def column(self, name: str) -> list[Any]: ...
+    def __len__(self) -> int: ...
+
+def sweep(
+    spec: str | os.PathLike[str],
+    client: Any = None,
+    out: str | os.PathLike[str] | None = None,
+    jobs: int | None = None,
+    tasks: int | None = None,
+    quiet: bool = True,
+) -> SweepResult:
+    """Runs a study specification here (``jobs`` at a time) or, given a
+    ``dask.distributed.Client``, as ``tasks`` Dask tasks of several runs each; the results of
+    ``pkm sweep`` for the same spec."""
