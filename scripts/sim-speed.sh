@@ -8,7 +8,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 n=${1:-3}
-ctrl=${2:-adaptive-tsm}
+# the label, not the law name: paper-s1 has three adaptive-tsm rows (the ablation), which would
+# run side by side and share the cores
+ctrl=${2:-Adaptive TSM}
 cargo build -p pkm-cli --release --quiet
 echo "load before: $(cut -d' ' -f1-3 /proc/loadavg)"
 best=""

@@ -465,7 +465,11 @@ impl<'p, const N: usize> PlantServer<'p, N> {
                         } else if sum.applied > applied && k > 0 {
                             let last_tick = sched.deadline(k - 1);
                             phases.note(now.saturating_sub(last_tick) % period_ns);
-                            expected_cmd = Some(sched.deadline(k) + phases.earliest());
+                            phases.note_command(now, period_ns);
+                            // the next command: one controller period after this one's plant
+                            // period (a 1 kHz controller against the 10 kHz plant: 10 periods),
+                            // at the earliest phase seen
+                            expected_cmd = Some(sched.deadline(k - 1 + phases.cadence()) + phases.earliest());
                         }
                     }
                     Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
@@ -532,6 +536,9 @@ impl<'p, const N: usize> PlantServer<'p, N> {
                     // otherwise sleep until then, or until the tick, whose lateness the
                     // next command's catch-up absorbs
                     Some(e) if now + margin >= e => (true, now),
+                    // before it: sleep until the tick or `margin` before the command, whichever
+                    // comes first (the ticks between the commands of a slower controller are
+                    // not waited for with a margin: nothing waits for them)
                     Some(e) => (false, target.min(e - margin)),
                     // no command expected yet: spin up to the tick
                     None => (now.saturating_add(margin) >= target, target.saturating_sub(margin)),
@@ -882,16 +889,41 @@ impl<'p, const N: usize> PlantServer<'p, N> {
 }
 
 /// The phases (ns into the plant's period) at which the last commands arrived.
+///
+/// And the controller's cadence: how many plant periods apart its commands come (1 for a
+/// controller at the plant's rate, 10 for a 1 kHz controller against a 10 kHz plant), the
+/// smallest of the last 8 intervals. The plant spins for the next command from just before it
+/// is due, not from the next plant period: a plant that spun through the nine silent periods
+/// of a slower controller would run over the kernel's real-time budget (95 % of each second)
+/// and be throttled for 50 ms, a silence both sides would take for the other's death.
 #[derive(Default)]
 struct PhaseTracker {
     last: [u64; 16],
     n: usize,
+    last_cmd_ns: Option<u64>,
+    intervals: [u64; 8],
+    m: usize,
 }
 
 impl PhaseTracker {
     fn note(&mut self, phase: u64) {
         self.last[self.n % 16] = phase;
         self.n += 1;
+    }
+
+    /// A command applied at `now`.
+    fn note_command(&mut self, now: u64, period_ns: u64) {
+        if let Some(prev) = self.last_cmd_ns {
+            let periods = (now.saturating_sub(prev) + period_ns / 2) / period_ns.max(1);
+            self.intervals[self.m % 8] = periods.max(1);
+            self.m += 1;
+        }
+        self.last_cmd_ns = Some(now);
+    }
+
+    /// Plant periods between two commands (1 before two commands were seen).
+    fn cadence(&self) -> u64 {
+        self.intervals[..self.m.min(8)].iter().copied().min().unwrap_or(1)
     }
 
     /// The earliest of the last 16 (0 before any).
@@ -919,6 +951,26 @@ pub enum BindError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_plant_learns_the_controllers_cadence() {
+        let period = 100_000; // 10 kHz plant
+        let mut p = PhaseTracker::default();
+        assert_eq!(p.cadence(), 1, "before two commands: every period");
+        p.note_command(5_000, period);
+        assert_eq!(p.cadence(), 1);
+        // a 1 kHz controller, with ±30 µs of jitter: every 10 periods
+        for (i, jitter) in [30_000i64, -30_000, 10_000, 0].iter().enumerate() {
+            p.note_command((5_000 + (i as i64 + 1) * 1_000_000 + jitter) as u64, period);
+        }
+        assert_eq!(p.cadence(), 9, "the smallest interval, rounded: 0.94 ms = 9 periods");
+        // a controller at the plant's rate, and two commands in one period (a catch-up)
+        let mut q = PhaseTracker::default();
+        for t in [0u64, 100_000, 200_000, 230_000, 300_000] {
+            q.note_command(t, period);
+        }
+        assert_eq!(q.cadence(), 1, "never less than one period");
+    }
 
     #[test]
     fn bad_settings_are_rejected_by_name() {
