@@ -640,7 +640,7 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         _ => period_ns / 2,
     });
     let robot_if: Box<dyn RobotInterface<N>> = match udp_target {
-        None => Box::new(SimPlant::new(&prepared)),
+        None => Box::new(SimPlant::new(&prepared).map_err(input)?),
         Some(hp) => {
             let ucfg = if a.lockstep {
                 UdpClientConfig {

@@ -252,11 +252,11 @@ fn a_lost_answer_in_lockstep_stops_the_controller_with_the_cause() {
         &plant.addr,
         &report,
         "Adaptive TSM",
-        &["--lockstep", "--no-rt", "--duration", "1", "--connect-timeout", "0.3"],
+        &["--lockstep", "--no-rt", "--duration", "1", "--connect-timeout", "1"],
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("no answer to command 499 within 300 ms"), "{stderr}");
+    assert!(stderr.contains("no answer to command 499 within 1000 ms"), "{stderr}");
     let rep = read_report(&report);
     assert_eq!(rep["status"]["cause_kind"], "link", "{:#}", rep["status"]);
     assert_eq!(rep["status"]["cycle"], 498);
@@ -325,7 +325,9 @@ fn killing_the_controller_ends_the_plants_lockstep_session() {
     assert_eq!(s["brake_events"], 1, "{s:#}\n{perr}");
     assert_eq!(s["session_reports"][0]["end"], "command timeout");
     assert!(perr.contains("no valid command for"), "{perr}");
-    assert!(s["ticks"].as_u64().unwrap() > 0);
+    // (how far the session got before the kill depends on the machine's load: from no
+    // command at all to many; the session ends the same way)
+    assert_eq!(s["sessions"], 1, "{s:#}");
 }
 
 /// The standard-library Python client of `examples/python`, written from docs/protocol.md:

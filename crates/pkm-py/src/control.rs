@@ -313,7 +313,8 @@ impl PyPlant {
                     sc.integrator,
                     &sc.plant.disturbance,
                     sc.seed,
-                );
+                )
+                .map_err(|e| input_err(sc.located(e)))?;
                 AnyPlant::$variant(Box::new(sim), p.table.clone())
             }};
         }

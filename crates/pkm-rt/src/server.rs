@@ -47,6 +47,7 @@ use pkm_control::JointState;
 use pkm_model::Vector;
 use pkm_sim::robot::SimRobot;
 use pkm_sim::run::Prepared;
+use pkm_sim::scenario::ScenarioError;
 use pkm_traj::metrics::Metrics;
 use pkm_traj::recorder::{RecorderConfig, TrackingRecorder};
 use serde::{Deserialize, Serialize};
@@ -297,6 +298,9 @@ impl<'p, const N: usize> PlantServer<'p, N> {
     /// Checks the configuration and binds the socket.
     pub fn bind(prepared: &'p Prepared<N>, cfg: ServerConfig) -> Result<Self, BindError> {
         cfg.validate()?;
+        // the simulated robot's settings, checked once (the prepared scenario is borrowed
+        // for the server's life: every later session builds the same robot)
+        new_sim_robot(prepared, None)?;
         let sock = UdpSocket::bind(&cfg.bind).map_err(|e| BindError::Io {
             bind: cfg.bind.clone(),
             source: e,
@@ -348,6 +352,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         // lockstep reproduces the simulator, computation delay included; in real time the
         // delay is real (the network and the zero-order hold)
         new_sim_robot(self.prepared, if self.cfg.lockstep { None } else { Some(0) })
+            .expect("checked by PlantServer::bind; delay 0 is always valid")
     }
 
     /// Serves until SIGINT/SIGTERM (with [`crate::install_stop_signals`]), the end of the
@@ -774,10 +779,6 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             st.rx.reset();
             st.rx.accept(c.seq);
             sum.sessions += 1;
-            log(&format!(
-                "session {:08x} started by {from}: plant reset to its initial state",
-                c.session
-            ));
             st.session = Some(c.session);
             st.client = Some(from);
             st.held = Vector::<N>::zeros(); // START's torque is not applied
@@ -793,6 +794,12 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             st.recording = true;
             st.reply_seq = 0;
             self.reply(st, sum, MEAS_RESET, c.seq, from, now);
+            // logged once answered: the answer is not delayed by the log, and whoever reads
+            // the log knows the controller has been answered
+            log(&format!(
+                "session {:08x} started by {from}: plant reset to its initial state",
+                c.session
+            ));
             return true;
         }
         if st.session != Some(c.session) || st.client != Some(from) {
@@ -938,6 +945,10 @@ pub enum BindError {
     /// A setting is out of range.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// A setting of the simulated robot (sensors, actuators, integrator, disturbance) is out
+    /// of range.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
     /// The socket could not be bound or configured.
     #[error("{bind}: {source}")]
     Io {

@@ -10,14 +10,19 @@ use std::time::Duration;
 use pkm_model::Vector;
 use pkm_sim::robot::SimRobot;
 use pkm_sim::run::Prepared;
+use pkm_sim::scenario::ScenarioError;
 use pkm_traj::reference::ReferenceTable;
 
 use crate::interface::{Command, Measurement, RobotError, RobotInterface};
 
 /// A fresh simulated robot for a prepared scenario, at rest at the reference's first sample.
 /// `delay_samples` overrides the scenario's computation delay (the plant server uses 0: over
-/// a network the delay is real).
-pub fn new_sim_robot<const N: usize>(p: &Prepared<N>, delay_samples: Option<usize>) -> SimRobot<N> {
+/// a network the delay is real). A setting out of range (a scenario changed after it was
+/// prepared) is the scenario's located error.
+pub fn new_sim_robot<const N: usize>(
+    p: &Prepared<N>,
+    delay_samples: Option<usize>,
+) -> Result<SimRobot<N>, ScenarioError> {
     let sc = &p.scenario;
     let r0 = p.table.sample(0);
     let mut actuators = sc.actuators;
@@ -36,6 +41,7 @@ pub fn new_sim_robot<const N: usize>(p: &Prepared<N>, delay_samples: Option<usiz
         &sc.plant.disturbance,
         sc.seed,
     )
+    .map_err(|e| sc.located(e))
 }
 
 /// The in-process simulated plant.
@@ -51,16 +57,17 @@ pub struct SimPlant<const N: usize> {
 }
 
 impl<const N: usize> SimPlant<N> {
-    /// The scenario's simulated robot (sensors, actuators, delay as configured).
-    pub fn new(p: &Prepared<N>) -> Self {
-        Self {
-            sim: new_sim_robot(p, None),
+    /// The scenario's simulated robot (sensors, actuators, delay as configured); a setting out
+    /// of range is the scenario's located error.
+    pub fn new(p: &Prepared<N>) -> Result<Self, ScenarioError> {
+        Ok(Self {
+            sim: new_sim_robot(p, None)?,
             table: p.table.clone(),
             ts: p.table.ts,
             step: 0,
             measured: None,
             held: Vector::<N>::zeros(),
-        }
+        })
     }
 
     /// The simulated robot (true state, speed-limit counters).

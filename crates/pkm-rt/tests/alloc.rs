@@ -99,8 +99,8 @@ fn real_time_cycles_and_the_safe_stop_allocate_nothing() {
     let p = prepared();
 
     // in-process plant, lockstep and real time
-    count_cycles(&p, SimPlant::new(&p), true, "in-process plant, lockstep");
-    count_cycles(&p, SimPlant::new(&p), false, "in-process plant, real time");
+    count_cycles(&p, SimPlant::new(&p).unwrap(), true, "in-process plant, lockstep");
+    count_cycles(&p, SimPlant::new(&p).unwrap(), false, "in-process plant, real time");
 
     // UDP client against the plant server in another thread
     let cfg = ServerConfig {
@@ -129,7 +129,7 @@ fn real_time_cycles_and_the_safe_stop_allocate_nothing() {
     let mut runner = Runner::new(
         cfg,
         ctrl.as_mut(),
-        SimPlant::new(&p),
+        SimPlant::new(&p).unwrap(),
         NoSleepClock,
         p.table.as_ref(),
         supervisor(&p, 0.2),

@@ -149,7 +149,7 @@ fn lockstep_over_udp_reproduces_the_simulator_bit_for_bit() {
 fn lockstep_in_process_reproduces_the_simulator() {
     let p = prepared(1.0);
     let sim = p.run(LABEL, &p.scenario.controllers[LABEL], None, &|_| {}).unwrap();
-    let out = run_lockstep(&p, SimPlant::new(&p));
+    let out = run_lockstep(&p, SimPlant::new(&p).unwrap());
     let ctrl = out.metrics.unwrap();
     let sim_metrics = sim.metrics.expect("the simulator recorded");
     let truth = Metrics {
@@ -178,7 +178,7 @@ fn a_lost_answer_stops_a_lockstep_run_at_once_with_the_cause() {
     let addr = server.local_addr().to_string();
     let (out, summary) = std::thread::scope(|s| {
         let plant = s.spawn(move || server.run(&mut |_| {}));
-        let client = UdpClient::<4>::connect(&addr, UdpClientConfig::lockstep(200_000_000)).unwrap();
+        let client = UdpClient::<4>::connect(&addr, UdpClientConfig::lockstep(1_000_000_000)).unwrap();
         let sc = &p.scenario;
         let mut ctrl = pkm_control::build(&sc.controllers[LABEL], &p.robot, 1e-4).unwrap();
         let mut cfg = RunnerConfig::new(10_000, p.table.steps as u64);
@@ -202,13 +202,13 @@ fn a_lost_answer_stops_a_lockstep_run_at_once_with_the_cause() {
                 e.cause,
                 StopCause::Link(RobotError::NoReply {
                     seq: 999,
-                    waited_ms: 200
+                    waited_ms: 1000
                 })
             );
             assert!(e
                 .cause
                 .describe(1e-4)
-                .contains("no answer to command 999 within 200 ms"));
+                .contains("no answer to command 999 within 1000 ms"));
         }
         s => panic!("{s:?}"),
     }

@@ -45,7 +45,7 @@ fn tracks_the_reference_in_lockstep() {
     let mut r = Runner::new(
         cfg,
         ctrl.as_mut(),
-        SimPlant::new(&p),
+        SimPlant::new(&p).unwrap(),
         NoSleepClock,
         p.table.as_ref(),
         sup,
@@ -76,7 +76,7 @@ fn a_limit_violation_stops_safely_with_its_cause() {
     let mut r = Runner::new(
         cfg,
         ctrl.as_mut(),
-        SimPlant::new(&p),
+        SimPlant::new(&p).unwrap(),
         NoSleepClock,
         p.table.as_ref(),
         sup,
@@ -108,7 +108,7 @@ fn a_limit_violation_stops_safely_with_its_cause() {
     let mut r = Runner::new(
         cfg,
         ctrl.as_mut(),
-        SimPlant::new(&p),
+        SimPlant::new(&p).unwrap(),
         NoSleepClock,
         p.table.as_ref(),
         sup,
@@ -145,7 +145,7 @@ fn real_time_run_keeps_its_schedule() {
     let mut r = Runner::new(
         cfg,
         ctrl.as_mut(),
-        SimPlant::new(&p),
+        SimPlant::new(&p).unwrap(),
         MonotonicClock,
         p.table.as_ref(),
         sup,

@@ -30,6 +30,7 @@ fn benches(c: &mut Criterion) {
             &sc.plant.disturbance,
             1,
         )
+        .unwrap()
     };
     // open loop: restart every 0.1 s before the robot drifts out of its workspace
     c.bench_function("plant period (RK4, friction on)", |b| {

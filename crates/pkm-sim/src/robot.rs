@@ -26,6 +26,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
+use crate::scenario::{inv, Invalid};
+
 /// Sensor models.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -39,6 +41,34 @@ pub struct SensorConfig {
     /// Standard deviation of Gaussian position noise (rad), added before quantization;
     /// default 0 (off).
     pub noise_std: f64,
+}
+
+/// `Ok` for a finite value > 0, else the error for `key`.
+fn positive(key: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(inv(key, v, "a finite value > 0"))
+    }
+}
+
+/// `Ok` for a finite value ≥ 0, else the error for `key`.
+fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(inv(key, v, "a finite value ≥ 0"))
+    }
+}
+
+impl SensorConfig {
+    /// Checks every value (errors name the scenario key, `sensors.…`): counts per revolution
+    /// finite and > 0, cut-off and noise finite and ≥ 0.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        positive("sensors.counts_per_rev", self.counts_per_rev)?;
+        non_negative("sensors.velocity_cutoff_hz", self.velocity_cutoff_hz)?;
+        non_negative("sensors.noise_std", self.noise_std)
+    }
 }
 
 impl Default for SensorConfig {
@@ -68,6 +98,24 @@ pub struct ActuatorConfig {
     pub current_lag: f64,
 }
 
+impl ActuatorConfig {
+    /// Checks every value (errors name the scenario key, `actuators.…`): torque and speed
+    /// limits finite and > 0, current lag finite and ≥ 0, delay at most [`MAX_DELAY`] samples.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        positive("actuators.torque_limit", self.torque_limit)?;
+        positive("actuators.speed_limit_rpm", self.speed_limit_rpm)?;
+        non_negative("actuators.current_lag", self.current_lag)?;
+        if self.delay_samples > MAX_DELAY {
+            return Err(inv(
+                "actuators.delay_samples",
+                self.delay_samples,
+                &format!("0 to {MAX_DELAY}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for ActuatorConfig {
     fn default() -> Self {
         Self {
@@ -94,12 +142,52 @@ pub struct DisturbanceConfig {
     pub frequency_hz: f64,
 }
 
+impl DisturbanceConfig {
+    /// Checks every value (errors name the scenario key, `plant.disturbance.…`): finite
+    /// constants and amplitudes, a finite frequency ≥ 0, and with `dof` given, vectors that are
+    /// empty or have one value per joint.
+    pub fn validate(&self, dof: Option<usize>) -> Result<(), Invalid> {
+        for (k, v) in [
+            ("plant.disturbance.constant", &self.constant),
+            ("plant.disturbance.amplitude", &self.amplitude),
+        ] {
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(inv(
+                    &format!("{k}[{}]", i + 1),
+                    v[i],
+                    "finite values (N·m), one per joint",
+                ));
+            }
+            if let Some(n) = dof {
+                if !v.is_empty() && v.len() != n {
+                    return Err(inv(
+                        k,
+                        format!("{v:?} ({} values)", v.len()),
+                        &format!("empty (no disturbance) or {n} values, one per joint"),
+                    ));
+                }
+            }
+        }
+        non_negative("plant.disturbance.frequency_hz", self.frequency_hz)
+    }
+}
+
 /// Integration settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct IntegratorConfig {
     /// RK4 substeps per control period; default 1.
     pub substeps: usize,
+}
+
+impl IntegratorConfig {
+    /// Checks the number of substeps: 1 to 1000.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        if self.substeps == 0 || self.substeps > 1000 {
+            return Err(inv("integrator.substeps", self.substeps, "1 to 1000"));
+        }
+        Ok(())
+    }
 }
 
 impl Default for IntegratorConfig {
@@ -191,6 +279,12 @@ pub const MAX_DELAY: usize = 8;
 impl<const N: usize> SimRobot<N> {
     /// A robot at rest at `q0` (pose `x0`). `plant_unloaded` is the plant without the payload,
     /// used when a pick-and-place trajectory says the payload is not carried.
+    ///
+    /// Every setting is checked first ([`SensorConfig::validate`], [`ActuatorConfig::validate`],
+    /// [`IntegratorConfig::validate`], [`DisturbanceConfig::validate`] with `N` joints, a
+    /// sample time `ts` finite and > 0, finite initial joints and pose): a value out of range is an
+    /// error naming its scenario key, never a division by zero or a NaN later.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         plant: Plant<N>,
         plant_unloaded: Option<Plant<N>>,
@@ -202,7 +296,23 @@ impl<const N: usize> SimRobot<N> {
         integrator: IntegratorConfig,
         disturbance: &DisturbanceConfig,
         seed: u64,
-    ) -> Self {
+    ) -> Result<Self, Invalid> {
+        sensors.validate()?;
+        actuators.validate()?;
+        integrator.validate()?;
+        disturbance.validate(Some(N))?;
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(inv("ts", ts, "a finite sample time > 0 (s): 1 / control_rate"));
+        }
+        for (key, v) in [("q0", &q0), ("x0", &x0)] {
+            if let Some(i) = v.iter().position(|v| !v.is_finite()) {
+                return Err(inv(
+                    &format!("{key}[{}]", i + 1),
+                    v[i],
+                    "a finite initial joint position and pose",
+                ));
+            }
+        }
         let vec = |v: &Vec<f64>| {
             let mut out = Vector::<N>::zeros();
             for i in 0..N.min(v.len()) {
@@ -248,7 +358,7 @@ impl<const N: usize> SimRobot<N> {
         };
         let q_meas = s.measure_positions();
         s.vel = VelocityEstimator::new(q_meas, ts, sensors.velocity_cutoff_hz);
-        s
+        Ok(s)
     }
 
     fn measure_positions(&mut self) -> Vector<N> {

@@ -732,7 +732,8 @@ impl<const N: usize> Prepared<N> {
             sc.integrator,
             &sc.plant.disturbance,
             sc.seed,
-        );
+        )
+        .map_err(|e| SimError::Scenario(sc.located(e)))?;
         let rec_every = sc.record_every();
         let bucket_every = ((sc.control_rate / 100.0).round() as usize).max(1);
         let log_every = if sc.outputs.full_rate { 1 } else { rec_every };

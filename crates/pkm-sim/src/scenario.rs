@@ -461,6 +461,18 @@ pub struct Invalid {
     pub path: Vec<String>,
 }
 
+impl std::fmt::Display for Invalid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "invalid value for `{}`: {} (allowed: {})",
+            self.key, self.value, self.allowed
+        )
+    }
+}
+
+impl std::error::Error for Invalid {}
+
 /// Joins key segments as a TOML dotted key, quoting those that are not bare keys.
 pub fn dotted(path: &[&str]) -> String {
     path.iter()
@@ -480,7 +492,7 @@ pub fn dotted(path: &[&str]) -> String {
         .join(".")
 }
 
-fn inv(key: &str, value: impl std::fmt::Display, allowed: &str) -> Invalid {
+pub(crate) fn inv(key: &str, value: impl std::fmt::Display, allowed: &str) -> Invalid {
     inv_path(&key.split('.').collect::<Vec<_>>(), value, allowed)
 }
 
@@ -542,22 +554,9 @@ impl Scenario {
                 ),
             ));
         }
-        pos("sensors.counts_per_rev", self.sensors.counts_per_rev)?;
-        nonneg("sensors.velocity_cutoff_hz", self.sensors.velocity_cutoff_hz)?;
-        nonneg("sensors.noise_std", self.sensors.noise_std)?;
-        pos("actuators.torque_limit", self.actuators.torque_limit)?;
-        pos("actuators.speed_limit_rpm", self.actuators.speed_limit_rpm)?;
-        nonneg("actuators.current_lag", self.actuators.current_lag)?;
-        if self.actuators.delay_samples > crate::robot::MAX_DELAY {
-            return Err(inv(
-                "actuators.delay_samples",
-                self.actuators.delay_samples,
-                &format!("0 to {}", crate::robot::MAX_DELAY),
-            ));
-        }
-        if self.integrator.substeps == 0 || self.integrator.substeps > 1000 {
-            return Err(inv("integrator.substeps", self.integrator.substeps, "1 to 1000"));
-        }
+        self.sensors.validate()?;
+        self.actuators.validate()?;
+        self.integrator.validate()?;
         nonneg("checks.serial_min", self.checks.serial_min)?;
         nonneg("checks.parallel_min", self.checks.parallel_min)?;
         pos("checks.speed_limit", self.checks.speed_limit)?;
@@ -589,19 +588,7 @@ impl Scenario {
             "plant.friction.smoothing_velocity",
             self.plant.friction.smoothing_velocity,
         )?;
-        for (k, v) in [
-            ("plant.disturbance.constant", &self.plant.disturbance.constant),
-            ("plant.disturbance.amplitude", &self.plant.disturbance.amplitude),
-        ] {
-            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-                return Err(inv(
-                    &format!("{k}[{}]", i + 1),
-                    v[i],
-                    "finite values (N·m), one per joint",
-                ));
-            }
-        }
-        nonneg("plant.disturbance.frequency_hz", self.plant.disturbance.frequency_hz)?;
+        self.plant.disturbance.validate(None)?;
         match &self.trajectory {
             TrajectoryConfig::T2 {
                 a,
@@ -709,20 +696,8 @@ impl Scenario {
     /// The checks that need the robot's number of degrees of freedom `n`: lengths of the
     /// disturbance vectors and of the trajectory's poses.
     pub fn validate_for_dof(&self, n: usize) -> Result<(), ScenarioError> {
-        let len = |k: &str, v: &[f64]| {
-            if v.is_empty() || v.len() == n {
-                Ok(())
-            } else {
-                Err(inv(
-                    k,
-                    format!("{v:?} ({} values)", v.len()),
-                    &format!("empty (no disturbance) or {n} values, one per joint"),
-                ))
-            }
-        };
         let check = || -> Result<(), Invalid> {
-            len("plant.disturbance.constant", &self.plant.disturbance.constant)?;
-            len("plant.disturbance.amplitude", &self.plant.disturbance.amplitude)?;
+            self.plant.disturbance.validate(Some(n))?;
             if let TrajectoryConfig::Waypoints { poses, .. } | TrajectoryConfig::Spline { poses, .. } = &self.trajectory
             {
                 if let Some(i) = poses.iter().position(|p| p.len() != n) {

@@ -49,7 +49,8 @@ fn a_simulated_control_period_allocates_nothing() {
             frequency_hz: 3.0,
         },
         1,
-    );
+    )
+    .unwrap();
     for label in ["Adaptive TSM", "TSM"] {
         let mut ctrl = build(&sc.controllers[label], &robot, ts).unwrap();
         let mut torque = Vector::<4>::zeros();

@@ -202,6 +202,123 @@ fn sim_robot(delay: usize, noise: f64) -> SimRobot<4> {
         &DisturbanceConfig::default(),
         7,
     )
+    .unwrap()
+}
+
+/// A library user building the simulated robot by hand gets the scenario's errors, by key,
+/// instead of a division by zero or a NaN later.
+#[test]
+fn the_simulated_robot_refuses_settings_out_of_range_by_key() {
+    let r = veloce();
+    let home = r.home;
+    let q0 = r.ik(&home).unwrap();
+    let plant = Plant::new(&r, &PlantConfig::ideal()).unwrap();
+    let build = |ts: f64, sensors: SensorConfig, actuators: ActuatorConfig, substeps: usize, d: DisturbanceConfig| {
+        SimRobot::new(
+            plant.clone(),
+            None,
+            q0,
+            home,
+            ts,
+            sensors,
+            actuators,
+            IntegratorConfig { substeps },
+            &d,
+            1,
+        )
+        .err()
+        .map(|e| e.to_string())
+    };
+    let s0 = SensorConfig::default();
+    let a0 = ActuatorConfig::default();
+    let d0 = DisturbanceConfig::default();
+    assert_eq!(build(1e-4, s0, a0, 1, d0.clone()), None);
+    for (got, key) in [
+        (
+            build(
+                1e-4,
+                SensorConfig {
+                    counts_per_rev: 0.0,
+                    ..s0
+                },
+                a0,
+                1,
+                d0.clone(),
+            ),
+            "sensors.counts_per_rev",
+        ),
+        (
+            build(
+                1e-4,
+                SensorConfig {
+                    noise_std: f64::NAN,
+                    ..s0
+                },
+                a0,
+                1,
+                d0.clone(),
+            ),
+            "sensors.noise_std",
+        ),
+        (
+            build(
+                1e-4,
+                s0,
+                ActuatorConfig {
+                    torque_limit: -1.0,
+                    ..a0
+                },
+                1,
+                d0.clone(),
+            ),
+            "actuators.torque_limit",
+        ),
+        (
+            build(
+                1e-4,
+                s0,
+                ActuatorConfig {
+                    delay_samples: 99,
+                    ..a0
+                },
+                1,
+                d0.clone(),
+            ),
+            "actuators.delay_samples",
+        ),
+        (build(1e-4, s0, a0, 0, d0.clone()), "integrator.substeps"),
+        (build(0.0, s0, a0, 1, d0.clone()), "ts"),
+        (
+            build(
+                1e-4,
+                s0,
+                a0,
+                1,
+                DisturbanceConfig {
+                    constant: vec![1.0, 2.0],
+                    ..d0.clone()
+                },
+            ),
+            "plant.disturbance.constant",
+        ),
+        (
+            build(
+                1e-4,
+                s0,
+                a0,
+                1,
+                DisturbanceConfig {
+                    frequency_hz: f64::INFINITY,
+                    ..d0.clone()
+                },
+            ),
+            "plant.disturbance.frequency_hz",
+        ),
+    ] {
+        let msg = got.unwrap_or_else(|| panic!("{key}: accepted"));
+        assert!(msg.starts_with(&format!("invalid value for `{key}")), "{msg}");
+        assert!(msg.contains("allowed: "), "{msg}");
+    }
 }
 
 #[test]
