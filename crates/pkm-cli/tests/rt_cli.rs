@@ -4,6 +4,8 @@
 //! input named and rejected with exit code 2, and the plant's protocol rules (malformed,
 //! foreign, duplicated, out-of-order, stale and non-finite datagrams; sessions, restarts).
 
+mod common;
+
 use std::io::{BufRead, BufReader, Read};
 use std::net::UdpSocket;
 use std::process::{Command, Stdio};
@@ -107,20 +109,6 @@ fn velocity_limit_violation_stops_safely_with_the_cause() {
     assert_eq!(h.frames as f64, (t_stop * 100.0).floor() + 1.0, "frames up to the stop");
 }
 
-/// The metric fields the controller reports, as `pkm simulate` names them.
-const CONTROLLER_FIELDS: [&str; 10] = [
-    "samples",
-    "rmse_q_deg",
-    "max_q_deg",
-    "rmse_c_mm",
-    "max_c_mm",
-    "rmse_r_deg",
-    "max_r_deg",
-    "e_tau",
-    "max_tau",
-    "torque_tv",
-];
-
 #[test]
 fn in_process_lockstep_writes_the_report_with_the_simulators_metrics() {
     let dir = tempfile::tempdir().unwrap();
@@ -170,8 +158,8 @@ fn in_process_lockstep_writes_the_report_with_the_simulators_metrics() {
     assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
     let s: Value = serde_json::from_slice(&sim.stdout).unwrap();
     let m = &s["runs"][0]["metrics"];
-    for f in CONTROLLER_FIELDS {
-        assert_eq!(r["tracking"][f], m[f], "{f}");
+    for f in common::controller_fields() {
+        assert_eq!(r["tracking"][&f], m[&f], "{f}");
     }
     assert_eq!(r["tracking"]["samples"], 1_000);
     assert_eq!(r["tracking"]["window_s"], serde_json::json!([0.0, 1.0]));

@@ -12,6 +12,8 @@
 //! thrown at the plant while it serves, the overrun policy — needs a quiet machine: those
 //! tests are `#[ignore]`d and run by `scripts/rt-timing.sh`.
 
+mod common;
+
 use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
@@ -197,20 +199,8 @@ fn lockstep_over_udp_gives_the_simulators_metrics_and_estimates() {
     let m = &sim["metrics"];
 
     // the controller's view: every field it can see, equal to the simulator's
-    let fields = [
-        "samples",
-        "rmse_q_deg",
-        "max_q_deg",
-        "rmse_c_mm",
-        "max_c_mm",
-        "rmse_r_deg",
-        "max_r_deg",
-        "e_tau",
-        "max_tau",
-        "torque_tv",
-    ];
-    for k in fields {
-        assert_eq!(rep["tracking"][k], m[k], "controller side {k}");
+    for k in common::controller_fields() {
+        assert_eq!(rep["tracking"][&k], m[&k], "controller side {k}");
     }
     // ... and the estimates, which only the controller sees
     assert_eq!(rep["estimates"], sim["estimates"]);

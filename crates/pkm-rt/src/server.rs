@@ -488,16 +488,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             let now = sys::monotonic_ns();
             let next_delayed = st.delayed.front().map(|d| d.0);
             if self.cfg.lockstep {
-                if st.mode == Mode::Active && now.saturating_sub(st.last_cmd_ns) > self.cfg.command_timeout_ns {
-                    st.mode = Mode::Braking;
-                    sum.brake_events += 1;
-                    log(&format!(
-                        "no valid command for {:.1} ms at plant t = {:.4} s: session {:08x} is over (lockstep: the plant stays where it is)",
-                        (now - st.last_cmd_ns) as f64 * 1e-6,
-                        st.tick as f64 * self.period_s(),
-                        st.session.unwrap_or(0)
-                    ));
-                    self.end_session(&mut st, &mut sum, "command timeout");
+                if self.check_timeout(&mut st, &mut sum, now, log) {
                     continue;
                 }
                 if now.saturating_sub(last_datagram) < LOCKSTEP_SPIN_NS {
@@ -614,20 +605,27 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         *k += 1;
     }
 
-    /// Real time: no valid command for the command timeout ends the session with the brake.
-    fn check_timeout(&self, st: &mut State<N>, sum: &mut ServerSummary, now: u64, log: Log<'_>) {
-        if st.mode == Mode::Active && now.saturating_sub(st.last_cmd_ns) > self.cfg.command_timeout_ns {
-            st.mode = Mode::Braking;
-            sum.brake_events += 1;
-            log(&format!(
-                "no valid command for {:.1} ms at plant t = {:.4} s: applying the brake ({}); session {:08x} is over",
-                (now - st.last_cmd_ns) as f64 * 1e-6,
-                st.tick as f64 * self.period_s(),
-                self.cfg.brake.describe(),
-                st.session.unwrap_or(0)
-            ));
-            self.end_session(st, sum, "command timeout");
+    /// No valid command for the command timeout ends the session: with the brake in real
+    /// time; in lockstep the plant stays where it is (no command, no time). True if it ended.
+    fn check_timeout(&self, st: &mut State<N>, sum: &mut ServerSummary, now: u64, log: Log<'_>) -> bool {
+        if !(st.mode == Mode::Active && now.saturating_sub(st.last_cmd_ns) > self.cfg.command_timeout_ns) {
+            return false;
         }
+        st.mode = Mode::Braking;
+        sum.brake_events += 1;
+        let what = if self.cfg.lockstep {
+            "lockstep: the plant stays where it is".to_string()
+        } else {
+            format!("applying the brake ({})", self.cfg.brake.describe())
+        };
+        log(&format!(
+            "no valid command for {:.1} ms at plant t = {:.4} s: {what}; session {:08x} is over",
+            (now - st.last_cmd_ns) as f64 * 1e-6,
+            st.tick as f64 * self.period_s(),
+            st.session.unwrap_or(0)
+        ));
+        self.end_session(st, sum, "command timeout");
+        true
     }
 
     fn brake_torque(&self, st: &State<N>) -> Vector<N> {
