@@ -703,7 +703,7 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     }
 
     // the metrics, recorded as the simulator records them
-    let recorder = prepared.recorder(&config, ctrl.estimates().is_some(), cfg.record_every);
+    let recorder = prepared.recorder(ctrl.estimates().map(|_| config.adapted()), cfg.record_every);
     let refs = prepared.table.clone();
     let runner = Runner::new(cfg, ctrl.as_mut(), robot_if, MonotonicClock, refs.as_ref(), supervisor);
     let outcome = runner

@@ -505,3 +505,11 @@ fn build_rejects_a_bad_sample_time() {
         }
     }
 }
+
+#[test]
+fn the_adapted_set_follows_the_adaptation_gains() {
+    let c = ControllerConfig::default_for("pd").unwrap();
+    assert_eq!(c.adapted(), [false; 4]);
+    let a = ControllerConfig::default_for("adaptive-tsm").unwrap();
+    assert!(a.adapted().iter().any(|&b| b));
+}

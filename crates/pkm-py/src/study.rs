@@ -18,6 +18,7 @@ use pyo3::prelude::*;
 use serde_json::json;
 
 use crate::convert::{input_err, json_to_py, run_err};
+use crate::robot::looks_like_toml;
 use crate::sim::run_detached;
 
 fn study_err(e: StudyError) -> PyErr {
@@ -28,18 +29,11 @@ fn study_err(e: StudyError) -> PyErr {
     }
 }
 
-fn failures_text(f: &[(String, String)]) -> String {
-    f.iter()
-        .map(|(p, m)| format!("{p}: {m}"))
-        .collect::<Vec<_>>()
-        .join("; ")
-}
-
 /// A study from a file path or TOML text (a text's relative `base` is resolved from the
 /// working directory). A study with a `[tune]` table is refused, as `pkm sweep` refuses it.
 fn load(spec: &str) -> Result<Study, PyErr> {
     let path = std::path::Path::new(spec);
-    let study = if !spec.contains('\n') && !spec.contains('=') {
+    let study = if !looks_like_toml(spec) || path.is_file() {
         if !path.is_file() {
             return Err(input_err(format!(
                 "{spec}: not a readable file (give a study file's path or its TOML text)"
@@ -109,7 +103,9 @@ pub fn _sweep_run<'py>(
     };
     let o = run_detached(py, &stop, move || exec::run_study(&study, &opts))?.map_err(study_err)?;
     if !o.write_failures.is_empty() {
-        return Err(run_err(format!("could not write {}", failures_text(&o.write_failures))));
+        return Err(run_err(StudyError::Write {
+            failures: o.write_failures,
+        }));
     }
     let statuses: serde_json::Map<String, serde_json::Value> =
         o.statuses.iter().map(|(s, n)| (s.clone(), json!(n))).collect();
@@ -134,7 +130,9 @@ pub fn _sweep_run<'py>(
 pub fn _sweep_merge<'py>(py: Python<'py>, dirs: Vec<PathBuf>, out: PathBuf) -> PyResult<Bound<'py, PyAny>> {
     let m = py.detach(|| exec::merge(&dirs, &out)).map_err(study_err)?;
     if !m.write_failures.is_empty() {
-        return Err(run_err(format!("could not write {}", failures_text(&m.write_failures))));
+        return Err(run_err(StudyError::Write {
+            failures: m.write_failures,
+        }));
     }
     json_to_py(py, &json!({ "runs": m.runs, "found": m.found, "shards": m.shards }))
 }

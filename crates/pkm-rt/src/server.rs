@@ -49,7 +49,7 @@ use pkm_sim::robot::SimRobot;
 use pkm_sim::run::Prepared;
 use pkm_sim::scenario::ScenarioError;
 use pkm_traj::metrics::Metrics;
-use pkm_traj::recorder::{RecorderConfig, TrackingRecorder};
+use pkm_traj::recorder::TrackingRecorder;
 use serde::{Deserialize, Serialize};
 
 use crate::clock::Scheduler;
@@ -340,12 +340,11 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         1.0 / self.cfg.rate_hz as f64
     }
 
+    /// The plant's recorder: the simulator's, without estimates (the plant does not see them).
     fn recorder(&self) -> TrackingRecorder<N> {
         let sc = &self.prepared.scenario;
         let every = ((self.cfg.rate_hz as f64 / sc.metrics.record_rate).round() as u64).max(1);
-        let window = sc.metrics.window.map(|[a, b]| (a, b)).unwrap_or((0.0, sc.duration));
-        let cfg = RecorderConfig::for_run(window, sc.metrics.steady_window.map(|[a, b]| (a, b)), every, 0, None);
-        TrackingRecorder::new(cfg, self.prepared.table.sample(0).x)
+        self.prepared.recorder(None, every)
     }
 
     fn fresh_robot(&self) -> SimRobot<N> {

@@ -17,7 +17,7 @@ use pkm_rt::{
 };
 use pkm_sim::run::{load_robot, Prepared};
 use pkm_testkit::allocations;
-use pkm_traj::recorder::{adapted_mask, RecorderConfig, TrackingRecorder};
+use pkm_traj::recorder::{RecorderConfig, TrackingRecorder};
 
 #[global_allocator]
 static GLOBAL: pkm_testkit::CountingAllocator = pkm_testkit::CountingAllocator;
@@ -57,7 +57,7 @@ fn count_cycles<R: RobotInterface<4>>(p: &Prepared<4>, robot: R, lockstep: bool,
     cfg.lockstep = lockstep;
     cfg.overrun.grace_cycles = 0;
     let rec = TrackingRecorder::new(
-        RecorderConfig::for_run((0.0, 1.0), Some((0.5, 1.0)), 10, 10_000, Some(adapted_mask(config))),
+        RecorderConfig::for_run((0.0, 1.0), Some((0.5, 1.0)), 10, 10_000, Some(config.adapted())),
         p.table.sample(0).x,
     );
     let mut runner = Runner::new(

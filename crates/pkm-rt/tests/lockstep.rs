@@ -62,7 +62,7 @@ fn run_lockstep<R: RobotInterface<4>>(p: &Prepared<4>, robot: R) -> RunOutcome<4
     let mut cfg = RunnerConfig::new(rate, cycles);
     cfg.lockstep = true;
     cfg.record_every = (sc.control_rate / sc.metrics.record_rate).round() as u64;
-    let rec = p.recorder(config, ctrl.estimates().is_some(), cfg.record_every);
+    let rec = p.recorder(ctrl.estimates().map(|_| config.adapted()), cfg.record_every);
     let mut runner = Runner::new(
         cfg,
         ctrl.as_mut(),

@@ -570,13 +570,13 @@ fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Resul
 }
 
 impl<const N: usize> Prepared<N> {
-    /// The tracking recorder of one run of `config` recorded every `record_every` control
-    /// steps, as every loop that runs a controller on this scenario records it (the simulator,
-    /// `pkm rt`): the scenario's metric window (default the whole run) and steady window, the
-    /// adapted parameters' history when the law adapts (`adaptive`), averaged over one
-    /// trajectory period (1 s when the trajectory has none). The forward model starts from the
-    /// reference's first pose.
-    pub fn recorder(&self, config: &ControllerConfig, adaptive: bool, record_every: u64) -> TrackingRecorder<N> {
+    /// The tracking recorder of one run recorded every `record_every` control steps, as every
+    /// loop on this scenario records it (the simulator, `pkm rt`, the plant server): the
+    /// scenario's metric window (default the whole run) and steady window, and for an adaptive
+    /// law the history of the `adapted` parameters ([`ControllerConfig::adapted`]; `None`
+    /// without estimates), averaged over one trajectory period (1 s when the trajectory has
+    /// none). The forward model starts from the reference's first pose.
+    pub fn recorder(&self, adapted: Option<[bool; 4]>, record_every: u64) -> TrackingRecorder<N> {
         let sc = &self.scenario;
         TrackingRecorder::new(
             RecorderConfig::for_run(
@@ -584,7 +584,7 @@ impl<const N: usize> Prepared<N> {
                 sc.metrics.steady_window.map(|[a, b]| (a, b)),
                 record_every,
                 self.table.steps as u64,
-                adaptive.then(|| config.adapted()),
+                adapted,
             )
             .with_period(self.period.unwrap_or(1.0)),
             self.table.sample(0).x,
@@ -740,7 +740,7 @@ impl<const N: usize> Prepared<N> {
         let adaptive = ctrl.estimates().is_some();
         // the metrics, the estimates' history and the forward model of the measured joints,
         // as every loop that runs a controller records them
-        let mut rec = self.recorder(config, adaptive, rec_every as u64);
+        let mut rec = self.recorder(adaptive.then(|| config.adapted()), rec_every as u64);
         let mut writer = None;
         let mut series_error = None;
         if let Some(p) = series.filter(|_| sc.outputs.csv) {

@@ -24,7 +24,6 @@
 //! After [`TrackingRecorder::new`] nothing allocates: the estimate history has its capacity
 //! up front (samples beyond it are not kept).
 
-use pkm_control::ControllerConfig;
 use pkm_model::{KinematicsError, Robot, Theta, Vector};
 
 use crate::metrics::{EstimateSummary, Metrics, MetricsAccumulator};
@@ -86,12 +85,6 @@ pub struct Recorded {
     pub steady: Option<Metrics>,
     /// How the adaptive estimates converged (adaptive laws with a recorded history).
     pub estimates: Option<EstimateSummary>,
-}
-
-/// Which of the four parameters of `Θ` a controller configuration adapts (an adaptation
-/// gain `> 0`); all `false` for the laws without adaptation ([`ControllerConfig::adapted`]).
-pub fn adapted_mask(c: &ControllerConfig) -> [bool; 4] {
-    c.adapted()
 }
 
 /// The recorder of one run.
@@ -308,13 +301,5 @@ mod tests {
         let m = combine(&c, &p);
         assert_eq!((m.rmse_c_mm, m.rmse_c_true_mm, m.rmse_r_true_deg), (1.0, 0.9, 0.1));
         assert_eq!(m.samples, 7);
-    }
-
-    #[test]
-    fn adapted_mask_follows_the_adaptation_gains() {
-        let c = ControllerConfig::default_for("pd").unwrap();
-        assert_eq!(adapted_mask(&c), [false; 4]);
-        let a = ControllerConfig::default_for("adaptive-tsm").unwrap();
-        assert!(adapted_mask(&a).iter().any(|&b| b));
     }
 }
