@@ -92,13 +92,6 @@ fn parse_shard(s: &str) -> Result<(usize, usize), CliError> {
     Ok((i, n))
 }
 
-fn failures_text(f: &[(String, String)]) -> String {
-    f.iter()
-        .map(|(p, m)| format!("{p}: {m}"))
-        .collect::<Vec<_>>()
-        .join("; ")
-}
-
 /// `pkm sweep SPEC` and `pkm sweep merge DIR... --out OUT`.
 pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
     if let Some(SweepCmd::Merge { dirs, out }) = args.cmd {
@@ -112,10 +105,12 @@ pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
             out.join("report.md").display()
         );
         if !m.write_failures.is_empty() {
-            return Err(CliError::Failed(format!(
-                "could not write {}",
-                failures_text(&m.write_failures)
-            )));
+            return Err(CliError::Failed(
+                StudyError::Write {
+                    failures: m.write_failures,
+                }
+                .to_string(),
+            ));
         }
         if m.found < m.runs {
             return Err(CliError::Failed(format!(
@@ -195,10 +190,12 @@ pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
         )));
     }
     if !o.write_failures.is_empty() {
-        return Err(CliError::Failed(format!(
-            "could not write {}",
-            failures_text(&o.write_failures)
-        )));
+        return Err(CliError::Failed(
+            StudyError::Write {
+                failures: o.write_failures,
+            }
+            .to_string(),
+        ));
     }
     Ok(())
 }
@@ -239,10 +236,12 @@ pub fn tune(args: TuneArgs) -> Result<(), CliError> {
         )));
     }
     if !o.write_failures.is_empty() {
-        return Err(CliError::Failed(format!(
-            "could not write {}",
-            failures_text(&o.write_failures)
-        )));
+        return Err(CliError::Failed(
+            StudyError::Write {
+                failures: o.write_failures,
+            }
+            .to_string(),
+        ));
     }
     Ok(())
 }
