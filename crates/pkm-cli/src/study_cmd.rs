@@ -24,7 +24,8 @@ pub struct SweepArgs {
     /// directory holding an earlier run of the same study is resumed.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Parallel runs (default: the available cores).
+    /// Parallel runs (default: the available cores; at most 256, or the cores if there are
+    /// more).
     #[arg(long)]
     jobs: Option<usize>,
     /// Run shard I of N (1 ≤ I ≤ N): every N-th run from the I-th; merge the shards with
@@ -63,7 +64,8 @@ pub struct TuneArgs {
     /// be empty.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Parallel runs (default: the available cores).
+    /// Parallel runs (default: the available cores; at most 256, or the cores if there are
+    /// more).
     #[arg(long)]
     jobs: Option<usize>,
     /// No progress bar.
@@ -72,7 +74,9 @@ pub struct TuneArgs {
 }
 
 fn study_err(e: StudyError) -> CliError {
-    if e.is_input() {
+    if matches!(e, StudyError::Interrupted) {
+        CliError::Interrupted(e.to_string())
+    } else if e.is_input() {
         CliError::Input(e.to_string())
     } else {
         CliError::Failed(e.to_string())
@@ -112,6 +116,13 @@ pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
                 .to_string(),
             ));
         }
+        if m.without_files > 0 {
+            return Err(CliError::Failed(format!(
+                "{} merged run(s) have no per-run files (runs/ID.json, runs/ID-series.csv) in the directories given; resume the merged directory (`pkm sweep SPEC --out {}`) to run them again",
+                m.without_files,
+                out.display()
+            )));
+        }
         if m.found < m.runs {
             return Err(CliError::Failed(format!(
                 "{} of {} runs are missing (shards not run or not finished: {}); run them into their directories and merge again, or resume the merged directory",
@@ -140,7 +151,7 @@ pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
         )));
     }
     if args.check {
-        let p = exec::plan(&study, shard).map_err(study_err)?;
+        let p = exec::plan(&study, shard, args.jobs).map_err(study_err)?;
         out!(
             "{}: valid. {} points × {} controllers ({}); {} distinct runs{}, {} control steps, {} trajector{}; writes about {} ({})",
             study.spec.name,
@@ -210,13 +221,11 @@ pub fn tune(args: TuneArgs) -> Result<(), CliError> {
         )));
     };
     let problem = pkm_study::tune::Tuning::new(&study).map_err(study_err)?;
+    exec::jobs(args.jobs).map_err(study_err)?;
     let out = match args.out {
         Some(o) => o,
-        None => pkm_sim::output::new_run_dir(
-            Path::new("runs"),
-            &format!("tune-{}", pkm_study::results::slug(&study.spec.name)),
-        )
-        .map_err(|e| CliError::Input(e.to_string()))?,
+        None => pkm_sim::output::new_run_dir(Path::new("runs"), &pkm_study::tune::default_dir_stem(&study))
+            .map_err(|e| CliError::Input(e.to_string()))?,
     };
     let opts = pkm_study::tune::TuneOptions {
         out: out.clone(),

@@ -171,3 +171,90 @@ fn ctrl_c_keeps_the_finished_runs_exits_130_and_the_same_command_finishes_the_st
     assert_eq!(results.lines().filter(|l| l.contains(",completed,")).count(), 16);
     assert!(!dir.path().join("o/runs.partial.csv").exists());
 }
+
+#[test]
+fn jobs_and_output_size_are_refused_by_the_check_as_by_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("s.toml"), SPEC).unwrap();
+    for args in [
+        &["sweep", "s.toml", "--quiet", "--jobs", "100000", "--out", "o"][..],
+        &["sweep", "s.toml", "--check", "--jobs", "100000"][..],
+    ] {
+        let o = pkm_in(dir.path(), args);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains("--jobs 100000: at most"), "{}", stderr(&o));
+    }
+    let big = format!("{SPEC}\n[outputs]\nseries = true\nmax_gb = 0.0001\n");
+    std::fs::write(dir.path().join("big.toml"), big).unwrap();
+    for args in [
+        &["sweep", "big.toml", "--check"][..],
+        &["sweep", "big.toml", "--quiet", "--out", "o"][..],
+    ] {
+        let o = pkm_in(dir.path(), args);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains("outputs.max_gb"), "{}", stderr(&o));
+    }
+    assert!(!dir.path().join("o").exists());
+}
+
+const TUNE_SPEC: &str = r#"name = "tune-pd"
+base = "paper-s1"
+controllers = ["PD"]
+duration = 0.2
+
+[tune]
+controller = "PD"
+objective = "rmse_q_deg"
+budget = 400
+tolerance = 0.0
+
+[[tune.gain]]
+key = "kp"
+low = 1000.0
+high = 100000.0
+"#;
+
+#[cfg(unix)]
+#[test]
+fn a_tuning_killed_with_sigkill_does_not_block_the_next_one() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("t.toml"), TUNE_SPEC).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pkm"))
+        .current_dir(dir.path())
+        .args(["tune", "t.toml", "--quiet", "--jobs", "1", "--out", "o"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // kill it once it holds its directory (the order of events matters, not their timing)
+    let start = Instant::now();
+    while !dir.path().join("o/.pkm-study.lock").exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(600),
+            "the tuning never claimed its directory"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !dir.path().join("o/tuned.toml").exists(),
+        "killed before the end (400 runs)"
+    );
+    let small = TUNE_SPEC.replace("budget = 400", "budget = 3");
+    std::fs::write(dir.path().join("t.toml"), small).unwrap();
+    let o = pkm_in(dir.path(), &["tune", "t.toml", "--quiet", "--out", "o"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(dir.path().join("o/tuned.toml").is_file());
+    // the default directory is runs/tune-NAME-…, with `tune-` once
+    let o = pkm_in(dir.path(), &["tune", "t.toml", "--quiet"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let made: Vec<String> = std::fs::read_dir(dir.path().join("runs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert!(
+        made.len() == 1 && made[0].starts_with("tune-pd-") && !made[0].starts_with("tune-tune-"),
+        "{made:?}"
+    );
+}

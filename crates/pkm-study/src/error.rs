@@ -49,6 +49,10 @@ pub enum StudyError {
         /// The OS or format error, in words.
         message: String,
     },
+    /// Ctrl-C or SIGTERM while the study was being checked, before any run: nothing was
+    /// written.
+    #[error("interrupted while checking the study, before any run: nothing was written")]
+    Interrupted,
     /// Files could not be written; the others were.
     #[error("could not write {}", failures.iter().map(|(p, m)| format!("{p}: {m}")).collect::<Vec<_>>().join("; "))]
     Write {
@@ -61,7 +65,7 @@ impl StudyError {
     /// True for bad input (nothing was run or written); false for a failure while writing.
     pub fn is_input(&self) -> bool {
         match self {
-            StudyError::Write { .. } => false,
+            StudyError::Write { .. } | StudyError::Interrupted => false,
             StudyError::Sim(e) => e.is_input(),
             _ => true,
         }

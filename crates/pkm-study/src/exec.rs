@@ -166,7 +166,12 @@ const MAX_SHARED_TABLES: usize = 8;
 /// Prepares every run of `selected` once (the checks that need the robot and the trajectory:
 /// reachability, singularities, limits, every gain), in parallel, and keeps the reference
 /// tables the runs can share. A failure is reported at the spec line of the point's entry.
-pub(crate) fn check_runs(study: &Study, selected: &[usize]) -> Result<HashMap<String, SharedTable>, StudyError> {
+pub(crate) fn check_runs(
+    study: &Study,
+    selected: &[usize],
+    stop: Option<&AtomicBool>,
+) -> Result<HashMap<String, SharedTable>, StudyError> {
+    let stopped = || stop.is_some_and(|s| s.load(Ordering::Relaxed));
     let mut groups: HashMap<String, Vec<usize>> = HashMap::new();
     let mut order: Vec<String> = Vec::new();
     for &ri in selected {
@@ -181,16 +186,25 @@ pub(crate) fn check_runs(study: &Study, selected: &[usize]) -> Result<HashMap<St
         .par_iter()
         .map(|key| {
             let members = &groups[key];
+            if stopped() {
+                return Err(StudyError::Interrupted);
+            }
             let first = AnyPrep::prepare(&study.runs[members[0]].scenario, None)
                 .map_err(|e| locate_run_error(study, members[0], e))?;
             let table = first.table();
             drop(first);
             for &ri in &members[1..] {
+                if stopped() {
+                    return Err(StudyError::Interrupted);
+                }
                 AnyPrep::prepare(&study.runs[ri].scenario, Some(&table)).map_err(|e| locate_run_error(study, ri, e))?;
             }
             Ok((key.clone(), table))
         })
         .collect();
+    if stopped() {
+        return Err(StudyError::Interrupted);
+    }
     let mut out = HashMap::new();
     for c in checked {
         let (k, t) = c?;
@@ -199,6 +213,15 @@ pub(crate) fn check_runs(study: &Study, selected: &[usize]) -> Result<HashMap<St
         }
     }
     Ok(out)
+}
+
+/// A simulator error in words, without the file and line of the generated scenario it came
+/// from (the specification's line is given by the caller).
+pub(crate) fn unlocated(e: &SimError) -> String {
+    match e {
+        SimError::Scenario(se) => crate::study::scenario_message(se).1,
+        other => other.to_string(),
+    }
 }
 
 /// A preparation error of a run, located at the spec entry that varies its point.
@@ -213,12 +236,7 @@ fn locate_run_error(study: &Study, ri: usize, e: SimError) -> StudyError {
         .map(|(col, c)| format!("{} = {c}", col.name))
         .collect();
     let (key, msg) = match &e {
-        SimError::Scenario(pkm_sim::scenario::ScenarioError::Invalid {
-            key, value, allowed, ..
-        }) => (
-            Some(key.clone()),
-            format!("invalid value for `{key}`: {value} (allowed: {allowed})"),
-        ),
+        SimError::Scenario(se) => crate::study::scenario_message(se),
         other => (None, other.to_string()),
     };
     let line = key
@@ -465,8 +483,27 @@ pub struct Plan {
     pub tables: usize,
 }
 
-/// Checks a study as [`run_study`] does before it runs anything, and says what it would do.
-pub fn plan(study: &Study, shard: Option<(usize, usize)>) -> Result<Plan, StudyError> {
+/// The most parallel runs a study or a tuning takes: `--jobs` above this (or above the
+/// machine's cores, if it has more) is refused. Every job is a thread with its own run's
+/// memory; more threads than this only make a machine thrash.
+pub const MAX_JOBS: usize = 256;
+
+/// The parallel runs for `--jobs` (`None`: the available cores), or why the value is refused.
+pub fn jobs(requested: Option<usize>) -> Result<usize, StudyError> {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let limit = MAX_JOBS.max(cores);
+    match requested {
+        None => Ok(cores),
+        Some(0) => Err(StudyError::Options("--jobs 0: at least 1".into())),
+        Some(j) if j > limit => Err(StudyError::Options(format!(
+            "--jobs {j}: at most {limit} parallel runs (this machine has {cores} core{})",
+            if cores == 1 { "" } else { "s" }
+        ))),
+        Some(j) => Ok(j),
+    }
+}
+
+fn check_shard(shard: Option<(usize, usize)>) -> Result<(), StudyError> {
     if let Some((i, n)) = shard {
         if n == 0 || i == 0 || i > n {
             return Err(StudyError::Options(format!(
@@ -474,8 +511,32 @@ pub fn plan(study: &Study, shard: Option<(usize, usize)>) -> Result<Plan, StudyE
             )));
         }
     }
+    Ok(())
+}
+
+/// The estimate of what the runs `selected` write, refused above `outputs.max_gb`.
+fn check_size(study: &Study, selected: &[usize]) -> Result<(u64, String), StudyError> {
+    let (bytes, detail) = estimate_bytes(study, selected);
+    let limit = (study.spec.outputs.max_gb * 1e9) as u64;
+    if bytes > limit {
+        return Err(StudyError::TooLarge {
+            estimate_bytes: bytes,
+            limit_bytes: limit,
+            detail,
+        });
+    }
+    Ok((bytes, detail))
+}
+
+/// Checks a study as [`run_study`] does before it runs anything (the shard, `jobs`, the size
+/// of the outputs against `outputs.max_gb`, every run's preparation), and says what it would
+/// do.
+pub fn plan(study: &Study, shard: Option<(usize, usize)>, jobs_requested: Option<usize>) -> Result<Plan, StudyError> {
+    check_shard(shard)?;
+    jobs(jobs_requested)?;
     let selected = study.shard_runs(shard);
-    let tables = check_runs(study, &selected)?;
+    let bytes = check_size(study, &selected)?;
+    let tables = check_runs(study, &selected, None)?;
     let distinct: std::collections::HashSet<String> = selected
         .iter()
         .map(|&ri| pkm_sim::run::reference_key(&study.runs[ri].scenario))
@@ -485,7 +546,7 @@ pub fn plan(study: &Study, shard: Option<(usize, usize)>) -> Result<Plan, StudyE
         points: study.points.len(),
         runs: selected.len(),
         steps: selected.iter().map(|&ri| study.runs[ri].scenario.steps() as u64).sum(),
-        bytes: estimate_bytes(study, &selected),
+        bytes,
         tables: distinct.len(),
     })
 }
@@ -495,33 +556,16 @@ pub fn plan(study: &Study, shard: Option<(usize, usize)>) -> Result<Plan, StudyE
 /// file: the specification, every point as a scenario, every run's preparation, the shard and
 /// the directory, the size of the outputs.
 pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, StudyError> {
-    if let Some((i, n)) = opts.shard {
-        if n == 0 || i == 0 || i > n {
-            return Err(StudyError::Options(format!(
-                "--shard {i}/{n}: expected I/N with 1 ≤ I ≤ N"
-            )));
-        }
-    }
-    let jobs = match opts.jobs {
-        Some(0) => return Err(StudyError::Options("--jobs 0: at least 1".into())),
-        Some(j) => j,
-        None => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
-    };
+    check_shard(opts.shard)?;
+    let jobs = jobs(opts.jobs)?;
     let selected = study.shard_runs(opts.shard);
-    let (bytes, detail) = estimate_bytes(study, &selected);
-    let limit = (study.spec.outputs.max_gb * 1e9) as u64;
-    if bytes > limit {
-        return Err(StudyError::TooLarge {
-            estimate_bytes: bytes,
-            limit_bytes: limit,
-            detail,
-        });
-    }
+    check_size(study, &selected)?;
+    let stop = opts.stop.as_deref();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs)
         .build()
         .map_err(|e| StudyError::Options(format!("--jobs {jobs}: {e}")))?;
-    let tables = pool.install(|| check_runs(study, &selected))?;
+    let tables = pool.install(|| check_runs(study, &selected, stop))?;
     let dir = opts.out.clone();
     let _lock = lock_dir(&dir)?;
     check_dir(study, &dir, opts.shard)?;
@@ -534,7 +578,9 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
     for (k, v) in results::read_records(&dir.join(STREAM_FILE), study.dof)? {
         store.insert(k, v);
     }
-    store.retain(|id, _| selected.iter().any(|&ri| study.runs[ri].id == *id));
+    // a run is done when its row and all its files are there (a full disk, or a merge of
+    // directories without them, leaves rows whose files are missing: those runs run again)
+    store.retain(|id, rec| selected.iter().any(|&ri| study.runs[ri].id == *id) && has_run_files(study, &dir, id, rec));
     let todo: Vec<usize> = selected
         .iter()
         .copied()
@@ -550,6 +596,8 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
     }
     let stream = Mutex::new(Stream::open(&dir.join(STREAM_FILE), study.dof)?);
     let store = Mutex::new(store);
+    // interrupted runs, and runs whose files could not all be written: in results.csv for the
+    // record, not done (a resume runs them again)
     let interrupted_records: Mutex<HashMap<String, Record>> = Mutex::new(HashMap::new());
     let stream_failures: Mutex<Vec<(String, String)>> = Mutex::new(Vec::new());
     // one progress bar: control steps of the runs to do, runs done in the message
@@ -572,7 +620,6 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
     let steps_done = AtomicU64::new(0);
     let run_seconds = Mutex::new(0.0f64);
     pb.set_message(format!("0/{} runs", todo.len()));
-    let stop = opts.stop.as_deref();
     pool.install(|| {
         todo.par_iter().for_each(|&ri| {
             let run = &study.runs[ri];
@@ -616,6 +663,13 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
                     .insert(run.id.clone(), rec);
                 return;
             }
+            let mut files_failed: Vec<(String, String)> = Vec::new();
+            if let (Some(e), Some(path)) = (&r.series_error, &series) {
+                let shown = path.display().to_string();
+                let msg = e.strip_prefix(&format!("{shown}: ")).unwrap_or(e).to_string();
+                files_failed.push((shown, msg));
+            }
+            let completed = r.status.is_completed();
             if study.spec.outputs.summary {
                 let rep = ScenarioReport {
                     scenario: run.scenario.clone(),
@@ -632,13 +686,26 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
                 let mut j = pkm_sim::output::summary_json(&rep);
                 j["run_id"] = serde_json::Value::String(run.id.clone());
                 let text = serde_json::to_string_pretty(&j).expect("a summary serializes") + "\n";
-                let mut f = Vec::new();
                 write(
                     &dir.join("runs").join(format!("{}.json", run.id)),
                     text.as_bytes(),
-                    &mut f,
+                    &mut files_failed,
                 );
-                stream_failures.lock().unwrap_or_else(|p| p.into_inner()).extend(f);
+            }
+            if !files_failed.is_empty() {
+                stream_failures
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .extend(files_failed);
+                interrupted_records
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .insert(run.id.clone(), rec);
+                return;
+            }
+            if completed && series.is_some() {
+                // the rows of an earlier attempt that could not write its series
+                let _ = std::fs::remove_file(dir.join("runs").join(format!("{}-series.partial.csv", run.id)));
             }
             if let Err(e) = stream.lock().unwrap_or_else(|p| p.into_inner()).push(&run.id, &rec) {
                 stream_failures.lock().unwrap_or_else(|p| p.into_inner()).push((
@@ -692,6 +759,30 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
     })
 }
 
+/// The files of a finished run in the study directory's `runs/` (by its record's status):
+/// `ID.json` with `outputs.summary`; with `outputs.series`, `ID-series.csv` for a completed run
+/// and `ID-series.partial.csv` for one that stopped early (diverged, failed).
+pub fn run_files(study: &Study, id: &str, rec: &Record) -> Vec<String> {
+    let mut f = Vec::new();
+    if study.spec.outputs.summary {
+        f.push(format!("{id}.json"));
+    }
+    if study.spec.outputs.series {
+        f.push(if rec.get(2).is_some_and(|s| s == "completed") {
+            format!("{id}-series.csv")
+        } else {
+            format!("{id}-series.partial.csv")
+        });
+    }
+    f
+}
+
+fn has_run_files(study: &Study, dir: &Path, id: &str, rec: &Record) -> bool {
+    run_files(study, id, rec)
+        .iter()
+        .all(|f| dir.join("runs").join(f).is_file())
+}
+
 /// Writes `results.csv` (the study's order, atomically) and the report of the records known.
 pub fn finalize(study: &Study, store: &HashMap<String, Record>, dir: &Path) -> Vec<(String, String)> {
     let mut failures = Vec::new();
@@ -710,23 +801,42 @@ pub fn finalize(study: &Study, store: &HashMap<String, Record>, dir: &Path) -> V
 pub struct MergeOutcome {
     /// Runs in the study.
     pub runs: usize,
-    /// Runs found in the shards.
+    /// Runs found (in the directories merged, and in `out` when it is an earlier merge).
     pub found: usize,
+    /// Of those, runs whose per-run files (`runs/ID.json`, `runs/ID-series.csv`, when the
+    /// study writes them) are in none of the directories: a resume of `out` runs them again.
+    pub without_files: usize,
     /// Shards seen (`[i, n]`), in order.
     pub shards: Vec<[usize; 2]>,
     /// Files that could not be written.
     pub write_failures: Vec<(String, String)>,
 }
 
+/// Copies `from` to `to` through a temporary file and a rename (a copy cut short is never
+/// taken for the file).
+fn copy_atomic(from: &Path, to: &Path) -> std::io::Result<()> {
+    let tmp = to.with_extension("merge.tmp");
+    let r = std::fs::copy(from, &tmp).and_then(|_| std::fs::rename(&tmp, to));
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
+}
+
 /// Merges shard directories of one study into `out`: the `results.csv` and report a single
 /// machine would have written (a directory that can itself be resumed to run what is missing).
+///
+/// `out` may be new, empty, or an earlier merge (or a whole-study directory) of the same
+/// study: the runs it holds are kept, so that merging shards one at a time, or again after a
+/// resume of `out`, never loses a run. The per-run files (`runs/ID.json`,
+/// `runs/ID-series.csv`) of the merged runs are copied into `out/runs/`.
 pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<MergeOutcome, StudyError> {
     if dirs.is_empty() {
         return Err(StudyError::Options("merge: no shard directory given".into()));
     }
     let (study, first) = study_of_dir(&dirs[0])?;
-    let mut store: HashMap<String, Record> = HashMap::new();
     let mut shards = Vec::new();
+    let mut sources: Vec<PathBuf> = Vec::new();
     for d in dirs {
         let m = read_manifest(d)?.ok_or_else(|| StudyError::Read {
             path: d.display().to_string(),
@@ -752,23 +862,77 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<MergeOutcome, StudyError> {
             }
             shards.push(s);
         }
+        sources.push(d.clone());
+    }
+    shards.sort();
+    let _lock = lock_dir(out)?;
+    check_dir(&study, out, None)?;
+    // `out` first: an earlier merge keeps what it holds (it passed check_dir: this study)
+    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    };
+    let mut all_sources = vec![out.to_path_buf()];
+    all_sources.extend(sources.into_iter().filter(|d| !same(d, out)));
+    // each run from the first source that has its row and its files (else the first row)
+    let mut store: HashMap<String, (Record, usize, bool)> = HashMap::new();
+    for (si, d) in all_sources.iter().enumerate() {
         let mut recs = results::read_records(&d.join(RESULTS_FILE), study.dof)?;
         for (k, v) in results::read_records(&d.join(STREAM_FILE), study.dof)? {
             recs.insert(k, v);
         }
         for (k, v) in recs {
-            store.entry(k).or_insert(v);
+            if !study.runs.iter().any(|r| r.id == k) {
+                continue;
+            }
+            let complete = has_run_files(&study, d, &k, &v);
+            match store.get(&k) {
+                Some((_, _, true)) => {}
+                Some((_, _, false)) if !complete => {}
+                _ => {
+                    store.insert(k, (v, si, complete));
+                }
+            }
         }
     }
-    shards.sort();
-    store.retain(|id, _| study.runs.iter().any(|r| r.id == *id));
-    let _lock = lock_dir(out)?;
-    check_dir(&study, out, None)?;
     let mut failures = write_description(&study, out, None);
-    failures.extend(finalize(&study, &store, out));
+    // the per-run files
+    let mut ids: Vec<&String> = store.keys().collect();
+    ids.sort();
+    let mut made_runs_dir = false;
+    for id in ids {
+        let (rec, si, complete) = &store[id];
+        if *si == 0 || !*complete {
+            continue;
+        }
+        if !made_runs_dir {
+            if let Err(e) = std::fs::create_dir_all(out.join("runs")) {
+                failures.push((out.join("runs").display().to_string(), pkm_sim::scenario::io_words(&e)));
+                break;
+            }
+            made_runs_dir = true;
+        }
+        for f in run_files(&study, id, rec) {
+            let to = out.join("runs").join(&f);
+            if let Err(e) = copy_atomic(&all_sources[*si].join("runs").join(&f), &to) {
+                failures.push((to.display().to_string(), pkm_sim::scenario::io_words(&e)));
+            }
+        }
+    }
+    let without_files = store
+        .iter()
+        .filter(|(id, (rec, _, _))| !has_run_files(&study, out, id, rec))
+        .count();
+    let records: HashMap<String, Record> = store.into_iter().map(|(k, (v, _, _))| (k, v)).collect();
+    failures.extend(finalize(&study, &records, out));
+    if failures.is_empty() {
+        // the stream of an earlier merge that was resumed and killed is in results.csv now
+        let _ = std::fs::remove_file(out.join(STREAM_FILE));
+    }
     Ok(MergeOutcome {
         runs: study.runs.len(),
-        found: store.len(),
+        found: records.len(),
+        without_files,
         shards,
         write_failures: failures,
     })

@@ -296,6 +296,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                     .join(" × ")
             ));
         }
+        let mut skipped: Vec<String> = Vec::new();
         match g.axes.len() {
             0 => {
                 // distributions
@@ -314,6 +315,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                         })
                         .collect();
                     if groups.iter().all(|(_, v)| v.is_empty()) {
+                        skipped.push(m.clone());
                         continue;
                     }
                     md.push_str(&format!("{}:\n\n| controller | n | mean | std | min | 5 % | median | 95 % | max |\n|---|---|---|---|---|---|---|---|---|\n", metric_label(m)));
@@ -401,6 +403,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                         })
                         .collect();
                     if shown.is_empty() {
+                        skipped.push(m.clone());
                         continue;
                     }
                     let pair = pair.filter(|(a, b)| shown.contains(a) && shown.contains(b));
@@ -495,7 +498,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
             }
             2 => {
                 let (cx, cy) = (g.axes[1], g.axes[0]);
-                for m in metrics.iter().take(2) {
+                for m in &metrics {
                     for (ci, l) in study.labels.iter().enumerate() {
                         let mut values = vec![vec![None; g.cells[1].len()]; g.cells[0].len()];
                         let mut table = format!(
@@ -547,39 +550,50 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                 }
             }
             _ => {
-                let m = &metrics[0];
-                md.push_str(&format!("{} at each point of the grid:\n\n|", metric_label(m)));
-                for &c in &g.axes {
-                    md.push_str(&format!(" {} |", study.columns[c].name));
-                }
-                for l in &study.labels {
-                    md.push_str(&format!(" {l} |"));
-                }
-                md.push_str(&format!("\n|{}\n", "---|".repeat(g.axes.len() + study.labels.len())));
-                let mut seen: Vec<Vec<usize>> = Vec::new();
-                for r in &grows {
-                    if seen.contains(&r.point.grid) {
-                        continue;
+                for m in &metrics {
+                    md.push_str(&format!("{} at each point of the grid:\n\n|", metric_label(m)));
+                    for &c in &g.axes {
+                        md.push_str(&format!(" {} |", study.columns[c].name));
                     }
-                    seen.push(r.point.grid.clone());
-                    md.push('|');
-                    for (a, &vi) in r.point.grid.iter().enumerate() {
-                        md.push_str(&format!(" {} |", g.cells[a][vi]));
+                    for l in &study.labels {
+                        md.push_str(&format!(" {l} |"));
                     }
-                    for ci in 0..study.labels.len() {
-                        let mut agg = Agg::new();
-                        for x in grows
-                            .iter()
-                            .filter(|x| x.controller == ci && x.point.grid == r.point.grid)
-                        {
-                            agg.push(&cols, x, m);
+                    md.push_str(&format!("\n|{}\n", "---|".repeat(g.axes.len() + study.labels.len())));
+                    let mut seen: Vec<Vec<usize>> = Vec::new();
+                    for r in &grows {
+                        if seen.contains(&r.point.grid) {
+                            continue;
                         }
-                        md.push_str(&format!(" {} |", agg.cell()));
+                        seen.push(r.point.grid.clone());
+                        md.push('|');
+                        for (a, &vi) in r.point.grid.iter().enumerate() {
+                            md.push_str(&format!(" {} |", g.cells[a][vi]));
+                        }
+                        for ci in 0..study.labels.len() {
+                            let mut agg = Agg::new();
+                            for x in grows
+                                .iter()
+                                .filter(|x| x.controller == ci && x.point.grid == r.point.grid)
+                            {
+                                agg.push(&cols, x, m);
+                            }
+                            md.push_str(&format!(" {} |", agg.cell()));
+                        }
+                        md.push('\n');
                     }
                     md.push('\n');
                 }
-                md.push('\n');
             }
+        }
+        if !skipped.is_empty() {
+            md.push_str(&format!(
+                "Not shown above, since no run here has a value of it: {} (a column of `results.csv`).\n\n",
+                skipped
+                    .iter()
+                    .map(|m| format!("{} (`{m}`)", metric_label(m)))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
         }
     }
 
@@ -590,10 +604,12 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
             study.labels[b], study.labels[a], study.labels[a], study.labels[b], study.labels[b]
         ));
         let mut first: Option<(String, Vec<f64>)> = None;
+        let mut not_paired: Vec<String> = Vec::new();
         for m in &metrics {
             let imps = paired(&cols, &rows.iter().collect::<Vec<_>>(), a, b, m, |_| true);
             if imps.is_empty() {
                 // a metric one of the two does not have (TSM has no settle time)
+                not_paired.push(format!("{} (`{m}`)", metric_label(m)));
                 continue;
             }
             let pos = imps.iter().filter(|v| **v > 0.0).count() as f64 / imps.len() as f64;
@@ -608,6 +624,12 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
             }
         }
         md.push('\n');
+        if !not_paired.is_empty() {
+            md.push_str(&format!(
+                "Not compared, since no point has a value of it for both: {}.\n\n",
+                not_paired.join(", ")
+            ));
+        }
         if let Some((m, imps)) = first {
             if let Some(f) = charts::save(
                 dir,
@@ -654,29 +676,33 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
             }
         });
         md.push_str(&format!(
-            "{l}:\n\n| | point | varied | {} | run id |\n|---|---|---|---|---|\n",
+            "{l} (ranked from the lowest value):\n\n| rank | point | varied | {} | run id |\n|---|---|---|---|---|\n",
             metric_label(m0)
         ));
-        let k = 5.min(mine.len());
-        let mut listed = Vec::new();
-        for (i, (r, v)) in mine.iter().take(k).enumerate() {
+        // the five best and the five worst; a short list is ranked whole, best first
+        let n = mine.len();
+        let listed: Vec<(String, usize)> = if n <= 10 {
+            (0..n)
+                .map(|i| {
+                    let label = match (i, n) {
+                        (_, 1) => "only".to_string(),
+                        (0, _) => "1 (best)".to_string(),
+                        (i, n) if i + 1 == n => format!("{n} (worst)"),
+                        (i, _) => format!("{}", i + 1),
+                    };
+                    (label, i)
+                })
+                .collect()
+        } else {
+            (0..5)
+                .map(|i| (format!("best {}", i + 1), i))
+                .chain((0..5).map(|i| (format!("worst {}", i + 1), n - 1 - i)))
+                .collect()
+        };
+        for (label, i) in listed {
+            let (r, v) = &mine[i];
             md.push_str(&format!(
-                "| best {} | {} | {} | {} | `{}` |\n",
-                i + 1,
-                r.point.index,
-                varied(study, r),
-                sig4(*v),
-                r.run.id
-            ));
-            listed.push(r.point.index);
-        }
-        for (i, (r, v)) in mine.iter().rev().take(k).enumerate() {
-            if listed.contains(&r.point.index) {
-                break;
-            }
-            md.push_str(&format!(
-                "| worst {} | {} | {} | {} | `{}` |\n",
-                i + 1,
+                "| {label} | {} | {} | {} | `{}` |\n",
                 r.point.index,
                 varied(study, r),
                 sig4(*v),

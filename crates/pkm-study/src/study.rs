@@ -150,7 +150,9 @@ fn spec_err(study_text: &str, origin: &str, path: &[Seg], key: &str, message: im
     StudyError::spec(origin, crate::spec::line_of(study_text, path), key, message)
 }
 
-fn scenario_message(e: &ScenarioError) -> (Option<String>, String) {
+/// A scenario error's key and its message without a file and line (those of a generated
+/// scenario's text, not of the specification).
+pub(crate) fn scenario_message(e: &ScenarioError) -> (Option<String>, String) {
     match e {
         ScenarioError::Invalid {
             key, value, allowed, ..
@@ -209,6 +211,7 @@ impl Study {
     fn from_parts(spec: StudySpec, text: &str, origin: &str, base_text: &str) -> Result<Study, StudyError> {
         let err = |path: &[Seg], key: &str, msg: String| spec_err(text, origin, path, key, msg);
         check_spec_values(&spec, text, origin)?;
+        let point_count = check_counts(&spec, text, origin)?;
         let base = scenario::load_str(base_text, &format!("{origin}: base {}", spec.base))?;
         let robot = pkm_sim::run::load_robot(&base, None)?;
         let dof = match &robot {
@@ -250,6 +253,17 @@ impl Study {
         }
         // keep the base's order
         labels.sort_by_key(|l| base.controllers.get_index_of(l));
+        let run_count = point_count.saturating_mul(labels.len() as u64);
+        if run_count > MAX_RUNS {
+            return Err(err(
+                &[Seg::Key("controllers")],
+                "controllers",
+                format!(
+                    "the study has {run_count} runs ({point_count} points × {} controllers), more than the limit of {MAX_RUNS} runs of a study; run fewer controllers or points",
+                    labels.len()
+                ),
+            ));
+        }
         let laws: Vec<String> = labels.iter().map(|l| base.controllers[l].law().to_string()).collect();
 
         let base_doc: DocumentMut = base_text
@@ -941,6 +955,83 @@ fn axis_values(ax: &AxisSpec, keys: &[KeyPath], doc: &DocumentMut) -> Result<Axi
         }
     }
     Ok(AxisValues { per_value })
+}
+
+/// The most points a study may have (grid points × Monte Carlo draws × replications, summed
+/// over its sweeps), and the most values an axis may have: a larger study is refused before
+/// anything is built, with its count. Every point is a scenario checked and kept in memory.
+pub const MAX_POINTS: u64 = 50_000;
+
+/// The most runs (points × controllers) a study may have.
+pub const MAX_RUNS: u64 = 100_000;
+
+/// The number of values an axis asks for, as written (before any is made).
+fn axis_len(ax: &AxisSpec) -> u64 {
+    [
+        ax.values.as_ref().map_or(0, |v| v.len() as u64),
+        ax.range.as_ref().map_or(0, |r| r.steps as u64),
+        ax.scale.as_ref().map_or(0, |v| v.len() as u64),
+    ]
+    .into_iter()
+    .max()
+    .unwrap_or(0)
+}
+
+/// Counts the points of a specification from its numbers alone and refuses one above
+/// [`MAX_POINTS`] (or an axis above it), located at the entry that makes it large.
+fn check_counts(spec: &StudySpec, text: &str, origin: &str) -> Result<u64, StudyError> {
+    let err = |path: &[Seg], key: &str, msg: String| spec_err(text, origin, path, key, msg);
+    let grids: Vec<(Vec<Seg>, &[AxisSpec])> = if spec.sweep.is_empty() {
+        vec![(vec![], &spec.axis[..])]
+    } else {
+        spec.sweep
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (vec![Seg::Key("sweep"), Seg::Index(i)], &s.axis[..]))
+            .collect()
+    };
+    let mut grid_points: u128 = 0;
+    let mut largest: (u64, Vec<Seg>) = (0, vec![Seg::Key("axis")]);
+    for (prefix, axes) in &grids {
+        let mut product: u128 = 1;
+        for (ai, ax) in axes.iter().enumerate() {
+            let n = axis_len(ax);
+            let mut p = prefix.clone();
+            p.extend([Seg::Key("axis"), Seg::Index(ai)]);
+            if n > MAX_POINTS {
+                return Err(err(
+                    &p,
+                    "axis",
+                    format!("this axis has {n} values, more than the limit of {MAX_POINTS} values of an axis (and points of a study)"),
+                ));
+            }
+            if n > largest.0 {
+                largest = (n, p);
+            }
+            product = product.saturating_mul(n as u128);
+        }
+        grid_points = grid_points.saturating_add(product);
+    }
+    let draws = spec.monte_carlo.as_ref().map_or(1, |m| m.draws as u64);
+    let reps = u64::from(spec.replications);
+    let total = grid_points.saturating_mul(draws as u128).saturating_mul(reps as u128);
+    if total > MAX_POINTS as u128 {
+        let at: Vec<Seg> = if reps >= draws && reps as u128 >= grid_points {
+            vec![Seg::Key("replications")]
+        } else if draws as u128 >= grid_points {
+            vec![Seg::Key("monte_carlo"), Seg::Key("draws")]
+        } else {
+            largest.1
+        };
+        return Err(err(
+            &at,
+            "points",
+            format!(
+                "the study has {total} points ({grid_points} grid point(s) × {draws} draw(s) × {reps} replication(s)), more than the limit of {MAX_POINTS} points of a study; split it into smaller studies"
+            ),
+        ));
+    }
+    Ok(total as u64)
 }
 
 /// A distribution parameter's name and value.

@@ -260,6 +260,42 @@ impl<'a> Tuning<'a> {
             if keys.contains(&key) {
                 return Err(err(&p, &key.text, format!("`{key}` is tuned twice")));
             }
+            // the study must not set or vary what the tuning sets (it would be overridden)
+            let overlaps = |other: &[String]| {
+                let n = other.len().min(key.segments.len());
+                other[..n] == key.segments[..n]
+            };
+            let gain_line = crate::spec::line_of(text, &p);
+            for (si, st) in study.spec.set.iter().enumerate() {
+                if let Ok(k) = KeyPath::parse(&st.key) {
+                    if overlaps(&k.segments) {
+                        let at = crate::spec::line_of(text, &[Seg::Key("set"), Seg::Index(si), Seg::Key("key")]);
+                        return Err(err(
+                            &p,
+                            &key.text,
+                            format!(
+                                "`{key}` is tuned here and set by [[set]] `{}`{}: a tuned gain cannot also be set or varied by the study (the tuning would override it); remove one of them",
+                                st.key,
+                                at.map(|l| format!(" (line {l})")).unwrap_or_default()
+                            ),
+                        ));
+                    }
+                }
+            }
+            for c in &study.columns {
+                if let Some(k) = c.keys.iter().find(|k| overlaps(&k.segments)) {
+                    return Err(err(
+                        &p,
+                        &key.text,
+                        format!(
+                            "`{key}` is tuned here and {} `{}`{}: a tuned gain cannot also be set or varied by the study (the tuning would override it); remove one of them",
+                            if c.drawn { "drawn by [[monte_carlo.vary]]" } else { "varied by the axis" },
+                            k.text,
+                            c.line.filter(|l| Some(*l) != gain_line).map(|l| format!(" (line {l})")).unwrap_or_default()
+                        ),
+                    ));
+                }
+            }
             let base = edit::get_number(&base_doc, &key);
             if !(g.low.is_finite() && g.high.is_finite() && g.low < g.high) {
                 return Err(err(
@@ -326,6 +362,16 @@ impl<'a> Tuning<'a> {
             }
         }
         for (i, c) in spec.constraint.iter().enumerate() {
+            if known(&c.metric) && c.max.is_finite() && c.max <= 0.0 {
+                return Err(err(
+                    &[Seg::Key("tune"), Seg::Key("constraint"), Seg::Index(i), Seg::Key("max")],
+                    "tune.constraint.max",
+                    format!(
+                        "`{}` ≤ {}: a limit must be > 0 (the penalty is relative to it); to ask for (nearly) none, give a small positive limit such as 1e-6",
+                        c.metric, c.max
+                    ),
+                ));
+            }
             if !known(&c.metric) || !c.max.is_finite() {
                 return Err(err(
                     &[Seg::Key("tune"), Seg::Key("constraint"), Seg::Index(i)],
@@ -419,24 +465,36 @@ impl<'a> Tuning<'a> {
             edit::set(&mut doc, k, &toml::Value::Float(*g))
                 .map_err(|m| StudyError::spec(&self.study.origin, None, &k.text, m))?;
         }
-        let mut sc = pkm_sim::scenario::load_str(&doc.to_string(), &self.study.origin)?;
+        let mut sc = pkm_sim::scenario::load_str(&doc.to_string(), &self.study.origin).map_err(|e| {
+            let (key, msg) = crate::study::scenario_message(&e);
+            StudyError::spec(
+                &self.study.origin,
+                crate::spec::line_of(&self.study.spec_text, &[Seg::Key("tune"), Seg::Key("gain")]),
+                key.as_deref().unwrap_or("tune.gain"),
+                format!(
+                    "gains {}: {msg}",
+                    self.keys
+                        .iter()
+                        .zip(gains)
+                        .map(|(k, g)| format!("{k} = {}", fmt_num(*g)))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            )
+        })?;
         sc.outputs = run.scenario.outputs.clone();
         Ok(sc)
     }
 
     /// Runs the tuning into `opts.out`.
     pub fn run(&self, opts: &TuneOptions) -> Result<TuneOutcome, StudyError> {
-        let jobs = match opts.jobs {
-            Some(0) => return Err(StudyError::Options("--jobs 0: at least 1".into())),
-            Some(j) => j,
-            None => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
-        };
+        let jobs = crate::exec::jobs(opts.jobs)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(jobs)
             .build()
             .map_err(|e| StudyError::Options(format!("--jobs {jobs}: {e}")))?;
         // every point is checked (and its reference table kept) before anything runs
-        let tables = pool.install(|| crate::exec::check_runs(self.study, &self.runs))?;
+        let tables = pool.install(|| crate::exec::check_runs(self.study, &self.runs, opts.stop.as_deref()))?;
         // the start and the bounds of the box must give valid gains
         for g in [self.start.clone(), self.lo.clone(), self.hi.clone()] {
             for &ri in &self.runs {
@@ -446,12 +504,12 @@ impl<'a> Tuning<'a> {
                         &self.study.origin,
                         crate::spec::line_of(&self.study.spec_text, &[Seg::Key("tune"), Seg::Key("gain")]),
                         "tune.gain",
-                        format!("gains {g:?}: {e}"),
+                        format!("gains {g:?}: {}", crate::exec::unlocated(&e)),
                     )
                 })?;
             }
         }
-        let claim = pkm_sim::output::claim_run_dir(&opts.out)?;
+        let claim = claim_dir(&opts.out)?;
         let total_runs = self.spec.budget as u64;
         let pb = ProgressBar::with_draw_target(
             Some(total_runs),
@@ -556,6 +614,8 @@ impl<'a> Tuning<'a> {
         pb.finish_and_clear();
         let log = ctx.log.into_inner().unwrap_or_else(|p| p.into_inner());
         let failures = self.write_outputs(&opts.out, &log, &stopped);
+        // the lock's file goes with the lock: the directory holds the tuning's files only
+        let _ = std::fs::remove_file(opts.out.join(crate::exec::LOCK_FILE));
         drop(claim);
         let best = best_of(&log);
         let (best_gains, best_cost) = best.map(|e| (e.gains.clone(), e.cost)).unwrap_or_default();
@@ -871,11 +931,110 @@ impl<'a> Tuning<'a> {
             start.map(objective_text).unwrap_or_default(),
             objective_text(best)
         );
-        let out = format!("{header}{doc}");
+        let out = format!("{header}{}{doc}", self.conditions_header());
         // the result must be a valid scenario
         pkm_sim::scenario::load_str(&out, TUNED_FILE)?;
         Ok(out)
     }
+}
+
+impl Tuning<'_> {
+    /// Comment lines saying under which conditions the tuned objective holds: the study's
+    /// settings, which the tuned scenario (the base's own text) does not carry.
+    fn conditions_header(&self) -> String {
+        let spec = &self.study.spec;
+        let mut fixed: Vec<String> = Vec::new();
+        if let Some(d) = spec.duration {
+            fixed.push(format!("duration = {}", fmt_num(d)));
+        }
+        for (name, w) in [
+            ("metrics.window", &spec.window),
+            ("metrics.steady_window", &spec.steady_window),
+        ] {
+            if let Some(w) = w {
+                fixed.push(format!(
+                    "{name} = [{}]",
+                    w.iter().map(|v| fmt_num(*v)).collect::<Vec<_>>().join(", ")
+                ));
+            }
+        }
+        for st in &spec.set {
+            fixed.push(format!("{} = {}", st.key, st.value));
+        }
+        let varied: Vec<String> = self
+            .study
+            .columns
+            .iter()
+            .map(|c| format!("{}{}", c.name, if c.drawn { " (drawn)" } else { "" }))
+            .collect();
+        let mut h = format!(
+            "# That objective is the {} over {} point(s) of the study{}, with the study's settings{}.\n",
+            match self.spec.aggregate {
+                Aggregate::Mean => "mean",
+                Aggregate::Worst => "worst value",
+            },
+            self.runs.len(),
+            if varied.is_empty() {
+                String::new()
+            } else {
+                format!(" (varying {})", varied.join(", "))
+            },
+            if fixed.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", fixed.join("; "))
+            }
+        );
+        if !fixed.is_empty() || !varied.is_empty() || self.study.spec.replications > 1 {
+            h.push_str("# This file is the base scenario with the tuned gains only: it does not carry those settings, and\n# `pkm simulate` of it gives the base scenario's numbers, not that objective.\n");
+        }
+        h
+    }
+}
+
+/// The default output directory of a tuning: `runs/tune-NAME-YYYYMMDD-HHMMSS` (UTC), `NAME`
+/// the study's name as a file name, without a second `tune-` when the name starts with it.
+pub fn default_dir_stem(study: &Study) -> String {
+    let name = crate::results::slug(&study.spec.name);
+    if name == "tune" || name.starts_with("tune-") {
+        name
+    } else {
+        format!("tune-{name}")
+    }
+}
+
+/// Claims a tuning's output directory: it is created if needed and locked (an advisory lock,
+/// released when the process ends, even by `kill -9`), and it must hold nothing else. A
+/// directory left by a killed tuning holds only the lock's file, which is not locked: it is
+/// taken again; one a live tuning writes into is refused.
+fn claim_dir(dir: &Path) -> Result<crate::exec::DirLock, StudyError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(StudyError::Options(format!(
+            "{}: exists and is not a directory; choose another --out",
+            dir.display()
+        )));
+    }
+    let lock = crate::exec::lock_dir(dir).map_err(|e| match e {
+        StudyError::Options(m) if m.contains("another study is writing") => StudyError::Options(format!(
+            "{}: another tuning or study is writing into this directory; wait for it or choose another --out",
+            dir.display()
+        )),
+        other => other,
+    })?;
+    let others = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter(|e| e.file_name() != crate::exec::LOCK_FILE)
+                .count()
+        })
+        .unwrap_or(0);
+    if others > 0 {
+        return Err(StudyError::Options(format!(
+            "{}: exists and is not empty; choose another --out (a tuning never writes over other files)",
+            dir.display()
+        )));
+    }
+    Ok(lock)
 }
 
 fn objective_text(e: &Evaluation) -> String {
@@ -964,7 +1123,7 @@ impl Ctx<'_, '_> {
                 .map(|&ri| {
                     let sc = self.t.scenario(ri, gains).map_err(|e| e.to_string())?;
                     let p = AnyPrep::prepare(&sc, self.tables.get(&pkm_sim::run::reference_key(&sc)))
-                        .map_err(|e| e.to_string())?;
+                        .map_err(|e| crate::exec::unlocated(&e))?;
                     let r = p
                         .run(&self.t.label, None, &|_| {}, self.stop)
                         .map_err(|e| e.to_string())?;

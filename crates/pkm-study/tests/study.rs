@@ -357,7 +357,7 @@ fn an_interrupted_study_keeps_nothing_false_and_resumes() {
     let s = load(dir.path(), SWEEPS).unwrap();
     let out = dir.path().join("stopped");
     let stop = Arc::new(AtomicBool::new(true));
-    let o = exec::run_study(
+    let e = exec::run_study(
         &s,
         &SweepOptions {
             out: out.clone(),
@@ -367,11 +367,9 @@ fn an_interrupted_study_keeps_nothing_false_and_resumes() {
             stop: Some(stop),
         },
     )
-    .unwrap();
-    assert!(o.interrupted);
-    assert_eq!(o.ran, 0);
-    let rows = without_wall(&out.join("results.csv"));
-    assert_eq!(rows.len(), 1, "no run finished: a header and no row");
+    .unwrap_err();
+    assert!(matches!(e, StudyError::Interrupted), "stopped while checking: {e}");
+    assert!(!out.exists(), "nothing written before any run");
     let o = run(&s, &out, None);
     assert_eq!((o.resumed, o.ran), (0, s.runs.len()));
 }

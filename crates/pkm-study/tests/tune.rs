@@ -111,6 +111,13 @@ fn the_tuned_gain_of_a_one_gain_problem_agrees_with_the_best_point_of_a_fine_swe
         tuned.contains("# Scenario 1 of the paper"),
         "the base's comments are kept"
     );
+    // and it says under which settings the tuned objective holds (the study's, not its own)
+    assert!(
+        tuned.contains("duration = 0.2") && tuned.contains("sensors.quantize = false"),
+        "{tuned}"
+    );
+    assert!(tuned.contains("does not carry those settings"), "{tuned}");
+    assert!(!tuned_dir.join(exec::LOCK_FILE).exists(), "the lock's file is gone");
     let sc = pkm_sim::scenario::load_str(&tuned, "tuned.toml").unwrap();
     match &sc.controllers["PD"] {
         pkm_control::ControllerConfig::Pd(g) => assert_eq!(g.kp, pkm_control::Diag::Scalar(kp)),
@@ -156,4 +163,95 @@ fn bad_tuning_specs_are_refused_with_their_line() {
     );
     let e = bad("key = \"kp\"", "key = \"kq\"");
     assert!(e.contains("kq") && e.contains("give `start`"), "{e}");
+}
+
+#[test]
+fn a_tuning_refuses_what_it_would_ignore_and_cites_lines_the_spec_has() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = format!("{BASE}{TUNE}");
+    let refuse = |text: &str| {
+        let p = dir.path().join("t.toml");
+        std::fs::write(&p, text).unwrap();
+        let e = match Study::load(&p).and_then(|s| Tuning::new(&s).map(|_| ())) {
+            Ok(()) => panic!("accepted:\n{text}"),
+            Err(e) => e.to_string(),
+        };
+        // every line cited is a line of the file
+        let lines = text.lines().count();
+        let cited: usize = e
+            .strip_prefix(&format!("{}:", p.display()))
+            .and_then(|r| r.split(':').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no line: {e}"));
+        assert!(cited >= 1 && cited <= lines, "line {cited} of {lines}: {e}");
+        (cited, e)
+    };
+    // a constraint with max ≤ 0 would have no effect
+    for max in ["0.0", "-1.0"] {
+        let (line, e) = refuse(&format!(
+            "{spec}\n[[tune.constraint]]\nmetric = \"torque_share\"\nmax = {max}\n"
+        ));
+        assert!(e.contains("must be > 0"), "{e}");
+        assert_eq!(line, spec.lines().count() + 4, "{e}");
+    }
+    // a [[set]] of the tuned gain, an axis on it, a draw of it
+    let (line, e) = refuse(&spec.replace(
+        "[[set]]",
+        "[[set]]\nkey = \"controllers.PD.kp\"\nvalue = 5000.0\n\n[[set]]",
+    ));
+    assert!(e.contains("set by [[set]] `controllers.PD.kp` (line 7)"), "{e}");
+    assert_eq!(line, 21, "at the gain: {e}");
+    let (_, e) = refuse(&format!(
+        "{spec}\n[[axis]]\nkey = \"controllers.PD.kp\"\nvalues = [2000.0, 3000.0]\n"
+    ));
+    assert!(e.contains("varied by the axis `controllers.PD.kp`"), "{e}");
+    let (_, e) = refuse(&format!(
+        "{spec}\n[monte_carlo]\ndraws = 2\nseed = 1\n[[monte_carlo.vary]]\nkey = \"controllers.PD.kp\"\ndistribution = \"uniform\"\nlow = 1000.0\nhigh = 3000.0\n"
+    ));
+    assert!(e.contains("drawn by [[monte_carlo.vary]]"), "{e}");
+}
+
+#[test]
+fn a_directory_left_by_a_killed_tuning_is_taken_again_and_a_live_one_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = load(
+        dir.path(),
+        "tune.toml",
+        &format!("{BASE}{TUNE}").replace("budget = 60", "budget = 3"),
+    );
+    let problem = Tuning::new(&t).unwrap();
+    let out = dir.path().join("out");
+    // what `kill -9` leaves: the lock's file, no longer locked by anyone
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join(exec::LOCK_FILE), "").unwrap();
+    let opts = TuneOptions {
+        out: out.clone(),
+        jobs: Some(2),
+        quiet: true,
+        stop: None,
+    };
+    problem.run(&opts).unwrap();
+    assert!(out.join(TUNED_FILE).is_file());
+    // a directory a live writer holds is refused, in words
+    let busy = dir.path().join("busy");
+    let _held = exec::lock_dir(&busy).unwrap();
+    let e = problem
+        .run(&TuneOptions {
+            out: busy.clone(),
+            ..opts.clone()
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("another tuning or study is writing"), "{e}");
+    // a finished tuning is never written over
+    let e = problem.run(&opts).unwrap_err().to_string();
+    assert!(e.contains("not empty"), "{e}");
+    // the default directory does not repeat `tune-`
+    assert_eq!(pkm_study::tune::default_dir_stem(&t), "tune-pd-kp");
+    let named = load(
+        dir.path(),
+        "tune2.toml",
+        &format!("{BASE}{TUNE}").replace("name = \"pd-kp\"", "name = \"tune-pd-kp\""),
+    );
+    assert_eq!(pkm_study::tune::default_dir_stem(&named), "tune-pd-kp");
 }
