@@ -48,7 +48,8 @@ static GLOBAL: Peak = Peak;
 /// A count: small, at the limits, or huge.
 fn count() -> impl Strategy<Value = String> {
     prop_oneof![
-        4 => (0u64..4).prop_map(|n| n.to_string()),
+        12 => (1u64..4).prop_map(|n| n.to_string()),
+        1 => Just("0".to_string()),
         1 => Just("50001".to_string()),
         1 => Just("1000000000".to_string()),
         1 => Just("4294967295".to_string()),
@@ -61,7 +62,8 @@ fn count() -> impl Strategy<Value = String> {
 
 fn number() -> impl Strategy<Value = String> {
     prop_oneof![
-        4 => (-2.0f64..2.0).prop_map(|x| format!("{x:?}")),
+        12 => (0.0f64..0.1).prop_map(|x| format!("{x:?}")),
+        2 => (-2.0f64..2.0).prop_map(|x| format!("{x:?}")),
         1 => Just("0.0".to_string()),
         1 => Just("1e300".to_string()),
         1 => Just("-1e300".to_string()),
@@ -73,27 +75,27 @@ fn number() -> impl Strategy<Value = String> {
 
 fn key() -> impl Strategy<Value = String> {
     prop_oneof![
-        Just("plant.friction.coulomb"),
-        Just("plant.friction.viscous"),
-        Just("plant.payload.mass"),
-        Just("sensors.noise_std"),
-        Just("actuators.delay_samples"),
-        Just("controllers.PD.kp"),
-        Just("controllers.\"Adaptive TSM\".k3"),
-        Just("plant.nothing"),
-        Just("duration"),
-        Just("..."),
-        Just(""),
+        4 => Just("plant.friction.coulomb"),
+        4 => Just("plant.friction.viscous"),
+        4 => Just("plant.payload.mass"),
+        2 => Just("sensors.noise_std"),
+        1 => Just("actuators.delay_samples"),
+        1 => Just("controllers.PD.kp"),
+        1 => Just("controllers.\"Adaptive TSM\".k3"),
+        1 => Just("plant.nothing"),
+        1 => Just("duration"),
+        1 => Just("..."),
+        1 => Just(""),
     ]
     .prop_map(|k| k.replace('"', "\\\""))
 }
 
 fn axis() -> impl Strategy<Value = String> {
     let values = prop_oneof![
-        proptest::collection::vec(number(), 0..4).prop_map(|v| format!("values = [{}]", v.join(", "))),
-        (number(), number(), count(), any::<bool>())
+        3 => proptest::collection::vec(number(), 0..4).prop_map(|v| format!("values = [{}]", v.join(", "))),
+        2 => (number(), number(), count(), any::<bool>())
             .prop_map(|(a, b, n, l)| format!("range = {{ from = {a}, to = {b}, steps = {n}, log = {l} }}")),
-        proptest::collection::vec(number(), 0..3).prop_map(|v| format!("scale = [{}]", v.join(", "))),
+        1 => proptest::collection::vec(number(), 0..3).prop_map(|v| format!("scale = [{}]", v.join(", "))),
     ];
     (key(), values).prop_map(|(k, v)| format!("[[axis]]\nkey = \"{k}\"\n{v}\n"))
 }
@@ -123,8 +125,8 @@ fn tune() -> impl Strategy<Value = String> {
 
 fn spec() -> impl Strategy<Value = String> {
     (
-        prop_oneof![Just("[\"PD\"]"), Just("[\"PD\", \"TSM\"]"), Just("[]"), Just("[\"nope\"]")],
-        prop_oneof![Just("0.05"), Just("0.0"), Just("-1.0"), Just("1e12"), Just("nan")],
+        prop_oneof![4 => Just("[\"PD\"]"), 2 => Just("[\"PD\", \"TSM\"]"), 1 => Just("[]"), 1 => Just("[\"nope\"]")],
+        prop_oneof![8 => Just("0.05"), 1 => Just("0.0"), 1 => Just("-1.0"), 1 => Just("1e12"), 1 => Just("nan")],
         count(),
         proptest::collection::vec(axis(), 0..3),
         proptest::option::of(monte_carlo()),
@@ -154,7 +156,7 @@ fn spec() -> impl Strategy<Value = String> {
 const PEAK_BYTES: usize = 1 << 30;
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
     fn random_specs_are_checked_without_panic_hang_or_large_allocation(text in spec()) {
