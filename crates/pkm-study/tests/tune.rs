@@ -209,6 +209,26 @@ fn a_tuning_refuses_what_it_would_ignore_and_cites_lines_the_spec_has() {
         "{spec}\n[monte_carlo]\ndraws = 2\nseed = 1\n[[monte_carlo.vary]]\nkey = \"controllers.PD.kp\"\ndistribution = \"uniform\"\nlow = 1000.0\nhigh = 3000.0\n"
     ));
     assert!(e.contains("drawn by [[monte_carlo.vary]]"), "{e}");
+    // a bound the scenario refuses: located at the gain, not at a line of the generated scenario
+    let text = spec.replace("low = 1000.0", "low = -5.0\nlog = false");
+    let p = dir.path().join("neg.toml");
+    std::fs::write(&p, &text).unwrap();
+    let t = Study::load(&p).unwrap();
+    let e = Tuning::new(&t)
+        .unwrap()
+        .run(&TuneOptions {
+            out: dir.path().join("neg"),
+            jobs: Some(1),
+            quiet: true,
+            stop: None,
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with(&format!("{}:16: gains [-5.0]: invalid value for `controllers.PD.kp`", p.display())),
+        "{e}"
+    );
+    assert!(!dir.path().join("neg").exists());
 }
 
 #[test]
