@@ -225,7 +225,10 @@ fn a_tuning_refuses_what_it_would_ignore_and_cites_lines_the_spec_has() {
         .unwrap_err()
         .to_string();
     assert!(
-        e.starts_with(&format!("{}:16: gains [-5.0]: invalid value for `controllers.PD.kp`", p.display())),
+        e.starts_with(&format!(
+            "{}:16: gains [-5.0]: invalid value for `controllers.PD.kp`",
+            p.display()
+        )),
         "{e}"
     );
     assert!(!dir.path().join("neg").exists());
