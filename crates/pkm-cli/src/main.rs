@@ -13,6 +13,7 @@ macro_rules! out {
     };
 }
 
+mod export_cmd;
 mod identify_cmd;
 mod model_cmd;
 mod rt_cmd;
@@ -116,6 +117,12 @@ enum Cmd {
     Sweep(study_cmd::SweepArgs),
     /// Tune a controller's gains (Nelder-Mead) over one scenario, a grid or Monte Carlo draws.
     Tune(study_cmd::TuneArgs),
+    /// Export a controller or the simulated robot as an FMI 3.0 co-simulation FMU, for
+    /// Simulink, OpenModelica, Dymola or FMPy (docs/fmi.md).
+    Export {
+        #[command(subcommand)]
+        cmd: export_cmd::ExportCmd,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -538,6 +545,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Identify(args) => identify_cmd::run(&args),
         Cmd::Sweep(args) => study_cmd::sweep(args),
         Cmd::Tune(args) => study_cmd::tune(args),
+        Cmd::Export { cmd } => export_cmd::run(&cmd),
     }
 }
 
