@@ -263,7 +263,7 @@ impl Instance {
         }
         if let Some(stop) = stop_time {
             let end = self.steps as f64 * self.ts;
-            if !(stop <= end * (1.0 + 1e-12)) {
+            if stop.is_nan() || stop > end * (1.0 + 1e-12) {
                 return Err(fail(format!(
                     "stopTime = {stop} s: the FMU's reference ends at {end} s (export it with a longer --duration)"
                 )));
