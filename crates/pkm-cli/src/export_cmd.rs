@@ -31,7 +31,7 @@ pub struct FmuArgs {
     #[arg(long)]
     plant: bool,
     /// Override the scenario's duration (s): the FMU's reference covers [0, duration].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
     /// The FMU file to write (default: NAME.fmu in the current directory, NAME from the
     /// scenario and the controller or "plant").
