@@ -40,10 +40,11 @@ plant_start() {
   "$PKM" plant serve --scenario paper-s1 --bind 127.0.0.1:0 "$@" >"$OUT/$name.out" 2>"$OUT/$name.err" &
   PLANT_PID=$!
   for _ in $(seq 200); do
-    if grep -q '^listening on' "$OUT/$name.out" 2>/dev/null; then break; fi
+    # on stdout, or on stderr with --json (stdout is then the JSON document only)
+    if cat "$OUT/$name.out" "$OUT/$name.err" 2>/dev/null | grep -q '^listening on'; then break; fi
     sleep 0.05
   done
-  ADDR=$(sed -n 's/^listening on //p' "$OUT/$name.out")
+  ADDR=$(cat "$OUT/$name.out" "$OUT/$name.err" | sed -n 's/^listening on //p' | head -1)
   [ -n "$ADDR" ] || { echo "the plant did not start:"; cat "$OUT/$name.err"; exit 1; }
 }
 

@@ -59,6 +59,14 @@ enum Cmd {
         /// Write each scenario's 3D replay (`html`, the default) or not (`none`).
         #[arg(long, value_parser = ["html", "none"])]
         replay: Option<String>,
+        /// Rate of the CSV series (Hz): default 50, a row every 20 ms (about 3 MB per run);
+        /// 1000 writes every recorded sample (about 70 MB per run, 1.2 GB in all). The
+        /// metrics, tables, plots and replays use every 1 kHz sample whatever this says.
+        #[arg(long, value_name = "HZ")]
+        series_rate: Option<f64>,
+        /// Write no CSV series at all.
+        #[arg(long, conflicts_with = "series_rate")]
+        no_series: bool,
     },
     /// Run a scenario (a built-in name or a TOML file).
     Simulate {
@@ -84,6 +92,13 @@ enum Cmd {
         /// `outputs.replay`.
         #[arg(long, value_parser = ["html", "none"])]
         replay: Option<String>,
+        /// Rate of the CSV series (Hz), a divisor of the scenario's record rate; default the
+        /// record rate (every recorded sample). The metrics use every sample regardless.
+        #[arg(long, value_name = "HZ")]
+        series_rate: Option<f64>,
+        /// Write no CSV series at all (the scenario's `outputs.csv = false`).
+        #[arg(long, conflicts_with = "series_rate")]
+        no_series: bool,
     },
     /// Built-in scenarios.
     Scenario {
@@ -303,18 +318,38 @@ pub(crate) fn set_replay(sc: &mut scenario::Scenario, replay: Option<&str>) -> R
     Ok(())
 }
 
+/// The rate of `pkm reproduce`'s CSV series unless `--series-rate` says otherwise (Hz): 18
+/// runs of 100 s at 50 Hz write about 60 MB of CSV, at the 1 kHz record rate 1.2 GB.
+const REPRODUCE_SERIES_RATE_HZ: f64 = 50.0;
+
+/// What the CSV series of a command are: none, or at a rate (`None`: the record rate).
+#[derive(Clone, Copy, Debug)]
+struct SeriesChoice {
+    write: bool,
+    rate_hz: Option<f64>,
+}
+
+/// Applies `--series-rate` (checked by the library: a divisor of each scenario's record rate).
+fn set_series(batch: &mut PreparedBatch, series: SeriesChoice) -> Result<(), CliError> {
+    batch
+        .set_series_rate(series.rate_hz)
+        .map_err(|e| CliError::Input(format!("--series-rate: {e}")))
+}
+
 fn reproduce(
     out: Option<PathBuf>,
     duration: Option<f64>,
     controllers: Vec<String>,
     quiet: bool,
     replay: Option<&str>,
+    series: SeriesChoice,
 ) -> Result<(), CliError> {
     let names = ["paper-s1", "paper-s2"];
     let mut items = Vec::new();
     for name in names {
         let (mut sc, base) = scenario::load(name).map_err(|e| CliError::Input(e.to_string()))?;
         set_replay(&mut sc, replay)?;
+        sc.outputs.csv &= series.write;
         items.push((sc, base, PathBuf::from(name)));
     }
     let opts = RunOptions {
@@ -326,6 +361,7 @@ fn reproduce(
     };
     // everything is checked before the output directory is made
     let mut batch = prepare_scenarios(&items, &opts).map_err(sim_err)?;
+    set_series(&mut batch, series)?;
     warn_large_outputs(&batch);
     let root = match out {
         Some(o) => o,
@@ -337,13 +373,19 @@ fn reproduce(
     }
     let reports = batch.run().map_err(sim_err)?;
     let mut md = String::from("# pkm reproduce: the paper's Tables III and IV\n\n");
-    md.push_str("Table III is scenario paper-s1 (nominal), Table IV is paper-s2 (0.5 kg payload). Each scenario's directory holds its report with the figures, the CSV series and summary.json.\n\n");
+    md.push_str("Table III is scenario paper-s1 (nominal), Table IV is paper-s2 (0.5 kg payload). Each scenario's directory holds its report with the figures (the paper's Fig. 3-5 for paper-s1, Fig. 6-8 for paper-s2), the CSV series and summary.json.\n\n");
+    md.push_str(&match (series.write, series.rate_hz) {
+        (false, _) => "No CSV series were written (`--no-series`).\n\n".to_string(),
+        (true, Some(hz)) => format!("The CSV series `series-LABEL.csv` hold a row every {} ms ({hz} Hz); the metrics, tables, plots and replays use every sample of the 1 kHz record (`--series-rate 1000` writes them all).\n\n", 1e3 / hz),
+        (true, None) => "The CSV series `series-LABEL.csv` hold every recorded sample (the record rate).\n\n".to_string(),
+    });
     for (rep, table) in reports.iter().zip(["Table III", "Table IV"]) {
         let t = rep.tables_markdown();
         out!("{table} ({}):\n", rep.scenario.name);
         out!("{t}");
         md.push_str(&format!(
-            "## {table}\n\n{t}\n[full report]({}/report.md)\n\n",
+            "## {table}\n\n{t}\n{}[full report]({}/report.md)\n\n",
+            rep.paper_comparison_markdown(),
             rep.scenario.name
         ));
     }
@@ -373,9 +415,11 @@ fn simulate(
     json: bool,
     quiet: bool,
     replay: Option<&str>,
+    series: SeriesChoice,
 ) -> Result<(), CliError> {
     let (mut sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
     set_replay(&mut sc, replay)?;
+    sc.outputs.csv &= series.write;
     let name = sc.name.clone();
     let opts = RunOptions {
         controllers,
@@ -387,6 +431,7 @@ fn simulate(
     let placeholder = out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&name));
     // everything is checked before the output directory is made
     let mut batch = prepare_scenarios(&[(sc, base, placeholder)], &opts).map_err(sim_err)?;
+    set_series(&mut batch, series)?;
     warn_large_outputs(&batch);
     let dir = match out {
         Some(o) => o,
@@ -484,7 +529,19 @@ fn run(cli: Cli) -> Result<(), CliError> {
             controllers,
             quiet,
             replay,
-        } => reproduce(out, duration, controllers, quiet, replay.as_deref()),
+            series_rate,
+            no_series,
+        } => reproduce(
+            out,
+            duration,
+            controllers,
+            quiet,
+            replay.as_deref(),
+            SeriesChoice {
+                write: !no_series,
+                rate_hz: Some(series_rate.unwrap_or(REPRODUCE_SERIES_RATE_HZ)),
+            },
+        ),
         Cmd::Simulate {
             scenario,
             controllers,
@@ -493,7 +550,21 @@ fn run(cli: Cli) -> Result<(), CliError> {
             json,
             quiet,
             replay,
-        } => simulate(&scenario, controllers, duration, out, json, quiet, replay.as_deref()),
+            series_rate,
+            no_series,
+        } => simulate(
+            &scenario,
+            controllers,
+            duration,
+            out,
+            json,
+            quiet,
+            replay.as_deref(),
+            SeriesChoice {
+                write: !no_series,
+                rate_hz: series_rate,
+            },
+        ),
         Cmd::Scenario { cmd } => match cmd {
             ScenarioCmd::List => {
                 for (name, text) in scenario::BUILTIN {

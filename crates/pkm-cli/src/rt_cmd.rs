@@ -33,14 +33,15 @@ pub enum PlantCmd {
     Serve(ServeArgs),
 }
 
-/// Brake behaviour of the plant when commands stop arriving.
+/// Brake behaviour of the plant when commands stop arriving or the session ends.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum BrakeArg {
-    /// Zero torque (the robot falls under gravity).
+    /// Zero torque: the arms fall under gravity (motors without brakes) until the simulation
+    /// cannot go on.
     Zero,
-    /// Damping torque −D q̇ (see --damping).
+    /// Damping torque −D q̇ (see --damping): the arms sink.
     Damping,
-    /// Holding brakes: joints locked.
+    /// Holding brakes: joints locked where they are, as the robot's drives do when disabled.
     Hold,
 }
 
@@ -144,7 +145,7 @@ pub struct ServeArgs {
     #[arg(long)]
     pub lockstep: bool,
     /// What the plant does when commands stop arriving (or the session ends).
-    #[arg(long, value_enum, default_value = "zero")]
+    #[arg(long, value_enum, default_value = "hold")]
     pub brake: BrakeArg,
     /// Damping gain of `--brake damping` (N·m·s/rad).
     #[arg(long, default_value_t = 2.0)]
@@ -422,8 +423,13 @@ fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, 
     pkm_rt::install_stop_signals();
     print_rt_items(&items, choice.as_ref(), a.lockstep, "plant");
     let addr = server.local_addr();
-    out!("listening on udp://{addr}");
-    let _ = std::io::stdout().flush();
+    if a.json {
+        // stdout is the JSON document only
+        eprintln!("listening on udp://{addr}");
+    } else {
+        out!("listening on udp://{addr}");
+        let _ = std::io::stdout().flush();
+    }
     eprintln!(
         "plant: {} ({}) at {} Hz, {}; brake behaviour: {brake}; command timeout {timeout_ms} ms; Ctrl-C to stop",
         sc.name,
@@ -440,7 +446,7 @@ fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, 
     let summary = server.run(&mut log);
     rt_setup::relax();
     eprintln!(
-        "plant: {} sessions, {} ticks ({} late, {} resyncs), {} datagrams received, {} commands applied, {} replies ({} dropped, {} delayed by fault injection), {} brake events, {} faults; rejected: {}",
+        "plant: {} sessions, {} ticks ({} late, {} resyncs), {} datagrams received, {} commands applied, {} replies ({} dropped, {} delayed by fault injection), {} brake events, {} faults, {} falls after the brake; rejected: {}",
         summary.sessions,
         summary.ticks,
         summary.late_ticks,
@@ -452,6 +458,7 @@ fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, 
         summary.delayed,
         summary.brake_events,
         summary.faults,
+        summary.falls_after_brake,
         summary.rejected.describe()
     );
     if !a.lockstep {

@@ -1,8 +1,9 @@
 //! The `pkm` command end to end: model queries, scenario printing, simulate and reproduce,
 //! error messages and exit codes.
 
-use std::path::Path;
 use std::process::{Command, Output};
+
+use pkm_testkit::markdown::check_tables;
 
 fn pkm(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pkm"))
@@ -257,6 +258,91 @@ fn reproduce_prints_both_tables_and_writes_the_report() {
         }
         let md = std::fs::read_to_string(d.join("report.md")).unwrap();
         assert!(md.contains("![") && md.contains("cartesian-errors.png"));
+        let tables = std::fs::read_to_string(d.join("tables.md")).unwrap();
+        for (what, text) in [("report.md", &md), ("tables.md", &tables)] {
+            let n = check_tables(text).unwrap_or_else(|e| panic!("{sc}/{what}: {e}\n{text}"));
+            assert!(n >= 5, "{sc}/{what}: {n} tables");
+        }
+        // shortened: no comparison with the paper's 100 s, no paper figure numbers
+        assert!(md.contains("No comparison: the paper's Table"), "{md}");
+        // the default series: a row every 20 ms (50 Hz), the metrics from every 1 kHz sample
+        let series = std::fs::read_to_string(d.join("series-tsm.csv")).unwrap();
+        let t: Vec<f64> = series
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap().parse().unwrap())
+            .collect();
+        assert_eq!(&t[..3], &[0.0, 0.02, 0.04], "{sc}");
+        assert_eq!(t.len(), 15, "{sc}: 0.3 s at 50 Hz");
     }
-    assert!(Path::new(&out.join("report.md")).exists());
+    let root = std::fs::read_to_string(out.join("report.md")).unwrap();
+    check_tables(&root).unwrap_or_else(|e| panic!("report.md: {e}\n{root}"));
+    assert!(root.contains("a row every 20 ms (50 Hz)"), "{root}");
+}
+
+#[test]
+fn the_series_rate_is_an_option_checked_before_anything_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bad");
+    let o = pkm(&[
+        "simulate",
+        "paper-s1",
+        "--controller",
+        "PD",
+        "--duration",
+        "0.1",
+        "--series-rate",
+        "300",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(
+            "--series-rate: series rate 300 Hz: allowed a rate that divides scenario paper-s1's record rate of 1000 Hz"
+        ),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists(), "bad input leaves nothing behind");
+    let out = dir.path().join("none");
+    let o = pkm(&[
+        "simulate",
+        "paper-s1",
+        "--controller",
+        "PD",
+        "--duration",
+        "0.1",
+        "--no-series",
+        "--replay",
+        "none",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.join("summary.json").is_file() && !out.join("series-pd.csv").exists());
+    let out = dir.path().join("100hz");
+    let o = pkm(&[
+        "simulate",
+        "paper-s1",
+        "--controller",
+        "PD",
+        "--duration",
+        "0.1",
+        "--series-rate",
+        "100",
+        "--replay",
+        "none",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows = std::fs::read_to_string(out.join("series-pd.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert_eq!(rows, 1 + 10, "0.1 s at 100 Hz");
 }

@@ -87,6 +87,7 @@ fn an_excitation_run_is_identified_into_a_snippet_that_runs_tsm_with_the_estimat
         other => panic!("not TSM: {other:?}"),
     }
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    pkm_testkit::markdown::check_tables(&report).unwrap_or_else(|e| panic!("{e}\n{report}"));
     assert!(report.contains("Condition number of the weighted, column-normalized regressor"));
     assert!(report.contains("![Torques on the held-out samples: measured vs predicted](prediction.png)"));
     // a second identification into the same directory is refused, the first kept

@@ -370,20 +370,26 @@ fn the_plant_applies_the_protocol_rules() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut stderr_pipe = child.stderr.take().unwrap();
+    // with --json the address is on stderr: stdout holds the JSON document only
+    let mut err_lines = BufReader::new(child.stderr.take().unwrap());
+    let mut head = String::new();
+    let addr = loop {
+        let mut line = String::new();
+        assert!(
+            err_lines.read_line(&mut line).unwrap() > 0,
+            "no address on stderr:\n{head}"
+        );
+        if let Some(a) = line.trim().strip_prefix("listening on udp://") {
+            break a.to_string();
+        }
+        head.push_str(&line);
+    };
     let err = std::thread::spawn(move || {
         let mut s = String::new();
-        let _ = stderr_pipe.read_to_string(&mut s);
+        let _ = err_lines.read_to_string(&mut s);
         s
     });
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on udp://")
-        .expect("address")
-        .to_string();
+    let mut out = child.stdout.take().unwrap();
 
     let mut a = Raw::new(&addr);
     let b = Raw::new(&addr);
@@ -486,7 +492,8 @@ fn the_plant_applies_the_protocol_rules() {
     let mut rest = String::new();
     out.read_to_string(&mut rest).unwrap();
     let stderr = err.join().unwrap();
-    let summary: Value = serde_json::from_str(rest.lines().find(|l| l.starts_with('{')).expect("summary")).unwrap();
+    let summary: Value = serde_json::from_str(&rest)
+        .unwrap_or_else(|e| panic!("stdout of `pkm plant serve --json` is not one JSON document ({e}):\n{rest}"));
     let p = &summary["plant_server"];
     let r = &p["rejected"];
     for (k, v) in [

@@ -59,7 +59,21 @@ fn spawn_plant(extra: &[&str]) -> Plant {
     });
     let mut out = BufReader::new(child.stdout.take().unwrap());
     let mut line = String::new();
-    out.read_line(&mut line).unwrap();
+    if extra.contains(&"--json") {
+        // the address is on stderr then: stdout holds the JSON document only
+        let t0 = Instant::now();
+        while !stderr.lock().unwrap().contains("listening on udp://") && t0.elapsed() < Duration::from_secs(30) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let log = stderr.lock().unwrap().clone();
+        line = log
+            .lines()
+            .find(|l| l.starts_with("listening on udp://"))
+            .unwrap_or_default()
+            .to_string();
+    } else {
+        out.read_line(&mut line).unwrap();
+    }
     let addr = match line.trim().strip_prefix("listening on udp://") {
         Some(a) => a.to_string(),
         None => {
@@ -110,12 +124,11 @@ impl Plant {
         }
     }
 
+    /// The plant's summary: with `--json`, stdout is exactly this one JSON document.
     fn summary(out: &str) -> Value {
-        let line = out
-            .lines()
-            .find(|l| l.starts_with("{\"plant_server\""))
-            .unwrap_or_else(|| panic!("no plant summary in {out:?}"));
-        serde_json::from_str::<Value>(line).unwrap()["plant_server"].clone()
+        serde_json::from_str::<Value>(out).unwrap_or_else(|e| panic!("stdout is not one JSON document ({e}): {out:?}"))
+            ["plant_server"]
+            .clone()
     }
 }
 

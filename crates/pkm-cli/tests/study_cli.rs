@@ -86,6 +86,8 @@ fn a_study_runs_resumes_and_merges_from_the_command_line() {
         stderr(&o)
     );
     assert!(dir.path().join("runs/sweep-cli/results.csv").is_file());
+    let report = std::fs::read_to_string(dir.path().join("runs/sweep-cli/report.md")).unwrap();
+    pkm_testkit::markdown::check_tables(&report).unwrap_or_else(|e| panic!("{e}\n{report}"));
     let o = pkm_in(dir.path(), &["sweep", "s.toml", "--quiet"]);
     assert!(stderr(&o).contains("6 already done, 0 run now"), "{}", stderr(&o));
     for i in 1..=2 {

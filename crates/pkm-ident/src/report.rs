@@ -214,7 +214,7 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
     s.push_str("## Parameters\n\n");
     s.push_str("| parameter | estimate | std. error | rel. | nominal |");
     for c in &ctx.comparisons {
-        s.push_str(&format!(" {} | error |", c.label));
+        s.push_str(&format!(" {} | error |", pkm_model::markdown::cell(&c.label)));
     }
     s.push_str(" determined |\n|---|---|---|---|---|");
     s.push_str(&"---|---|".repeat(ctx.comparisons.len()));
@@ -229,9 +229,8 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
             ("—".to_string(), "—".to_string())
         };
         s.push_str(&format!(
-            "| {} [{}] | {} | {se} | {rel} | {} |",
-            e.name,
-            e.unit,
+            "| {} | {} | {se} | {rel} | {} |",
+            pkm_model::markdown::cell(&format!("{} [{}]", e.name, e.unit)),
             significant(e.value, 6),
             significant(e.prior, 6)
         ));

@@ -51,6 +51,7 @@ pub mod error;
 pub mod kinematics;
 mod leg;
 pub mod linalg;
+pub mod markdown;
 pub mod plant;
 pub mod robot;
 

@@ -308,6 +308,37 @@ impl RtReport {
         }
     }
 
+    /// How a completed run went, in words: the cycles, and in real time how many of them
+    /// missed their deadline (as a share of the timed cycles, after the grace) and how many
+    /// periods were skipped: "completed with 0.62 % deadline misses: …".
+    pub fn completed_words(&self) -> String {
+        let d = &self.deadlines;
+        let head = format!("{} cycles in {:.3} s", self.cycles_run, self.elapsed_s);
+        if self.lockstep {
+            return format!("completed: {head} (lockstep: no deadlines)");
+        }
+        if d.misses == 0 && d.skipped_cycles == 0 {
+            return format!("completed: {head}, every deadline met after the grace");
+        }
+        let timed = self.cycles_run.saturating_sub(self.timing.grace_cycles).max(1);
+        let share = 100.0 * d.misses as f64 / timed as f64;
+        let share = if share > 0.0 && share < 0.01 {
+            "< 0.01".to_string()
+        } else {
+            format!("{share:.2}")
+        };
+        let skipped = match d.skipped_cycles {
+            0 => String::new(),
+            n => format!(
+                "; {n} periods were skipped after late cycles (the reference stays on the clock: the controller's command was held over them)"
+            ),
+        };
+        format!(
+            "completed with {share} % deadline misses: {head}; {} of the {timed} cycles after the grace ended after their next deadline{skipped}",
+            d.misses
+        )
+    }
+
     /// The text summary printed on exit.
     pub fn summary(&self) -> String {
         let mut s = String::new();
@@ -322,10 +353,7 @@ impl RtReport {
             if self.lockstep { ", lockstep" } else { "" }
         ));
         match self.status.status.as_str() {
-            "completed" => s.push_str(&format!(
-                "  status     completed: {} cycles in {:.3} s\n",
-                self.cycles_run, self.elapsed_s
-            )),
+            "completed" => s.push_str(&format!("  status     {}\n", self.completed_words())),
             _ => s.push_str(&format!(
                 "  status     SAFE STOP at t = {:.4} s (cycle {}): {}\n",
                 self.status.t_s.unwrap_or(0.0),
@@ -430,5 +458,53 @@ impl RtReport {
             s.push_str(&format!("  estimates  {}\n", v.join("; ")));
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn completed(misses: u64, skipped: u64, lockstep: bool) -> RtReport {
+        RtReport {
+            lockstep,
+            cycles_run: 100_000 - skipped,
+            elapsed_s: 10.0,
+            status: StatusReport {
+                status: "completed".into(),
+                ..Default::default()
+            },
+            timing: TimingReport {
+                grace_cycles: 2_000,
+                ..Default::default()
+            },
+            deadlines: DeadlineReport {
+                misses,
+                skipped_cycles: skipped,
+                ..Default::default()
+            },
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_completed_run_says_how_many_deadlines_it_missed() {
+        let r = completed(617, 160, false);
+        let w = r.completed_words();
+        assert!(
+            w.starts_with("completed with 0.63 % deadline misses: 99840 cycles"),
+            "{w}"
+        );
+        assert!(w.contains("617 of the 97840 cycles after the grace"), "{w}");
+        assert!(w.contains("160 periods were skipped"), "{w}");
+        assert!(r.summary().contains(&format!("  status     {w}\n")));
+        let w = completed(0, 0, false).completed_words();
+        assert!(w.contains("every deadline met"), "{w}");
+        assert!(!w.contains("misses"), "{w}");
+        let w = completed(0, 0, true).completed_words();
+        assert!(w.contains("lockstep: no deadlines"), "{w}");
+        assert!(completed(3, 0, false)
+            .completed_words()
+            .starts_with("completed with < 0.01 %"));
     }
 }

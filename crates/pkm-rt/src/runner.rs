@@ -50,7 +50,7 @@ use crate::clock::{Clock, Scheduler};
 use crate::config::{check_rate, ConfigError};
 use crate::histogram::LogHistogram;
 use crate::interface::{Command, LinkStats, Measurement, RobotError, RobotInterface};
-use crate::supervisor::{PlantFault, StopCause, Supervisor};
+use crate::supervisor::{own_stall, PlantFault, StopCause, Supervisor};
 use crate::sys;
 use crate::wait::{SpinBudget, WaitMode};
 
@@ -331,6 +331,9 @@ pub struct Runner<'a, const N: usize, R: RobotInterface<N>, C: Clock> {
     missing_run: u64,
     consecutive: u32,
     prev_wake: Option<u64>,
+    /// The longest interval between two wake-ups since the last fresh measurement (ns, real
+    /// time only): a stall of this process, told apart from a silent plant.
+    gap_since_fresh: u64,
     tau: Vector<N>,
     prev_tau: Option<Vector<N>>,
     tv: f64,
@@ -378,6 +381,7 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             missing_run: 0,
             consecutive: 0,
             prev_wake: None,
+            gap_since_fresh: 0,
             tau: Vector::<N>::zeros(),
             prev_tau: None,
             tv: 0.0,
@@ -460,6 +464,9 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
                 self.tel.period.record(wake.saturating_sub(p));
             }
         }
+        if let (Some(p), false) = (self.prev_wake, lockstep) {
+            self.gap_since_fresh = self.gap_since_fresh.max(wake.saturating_sub(p));
+        }
         self.prev_wake = Some(wake);
         if self.cfg.watch_signals && sys::signal_pending() {
             return Some(StopCause::Interrupted);
@@ -476,7 +483,9 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
                 }
                 if m.brake {
                     self.meas = m;
-                    return Some(StopCause::PlantBrake);
+                    return Some(StopCause::PlantBrake {
+                        own_stall_ns: self.own_stall(),
+                    });
                 }
                 if let Some(rtt) = m.round_trip_ns {
                     if timed {
@@ -495,6 +504,7 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
         if fresh {
             self.fresh_cycle = k;
             self.missing_run = 0;
+            self.gap_since_fresh = 0;
         } else if k > self.fresh_cycle {
             self.tel.missing_measurements += 1;
             self.missing_run += 1;
@@ -508,6 +518,7 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
                     periods: self.missing_run,
                     budget: self.cfg.watchdog_periods,
                     last_fresh_cycle: self.fresh_cycle,
+                    own_stall_ns: self.own_stall(),
                 });
             }
         }
@@ -639,6 +650,17 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
         }
         self.k = k + 1;
         None
+    }
+
+    /// A stall of this process since the last fresh measurement longer than the watchdog
+    /// budget ([`crate::supervisor::own_stall`] on the loop's own wake-up times); `None` in
+    /// lockstep (no clock).
+    fn own_stall(&self) -> Option<u64> {
+        if self.cfg.lockstep {
+            return None;
+        }
+        let period = self.sched.period_ns();
+        own_stall(self.gap_since_fresh, period, period * self.cfg.watchdog_periods as u64)
     }
 
     /// Runs the loop to the end or to a safe stop, then holds the safe torque and ends the
@@ -1061,7 +1083,8 @@ mod tests {
                     StopCause::Watchdog {
                         periods: 8,
                         budget: 7,
-                        last_fresh_cycle: 99
+                        last_fresh_cycle: 99,
+                        own_stall_ns: None
                     }
                 );
                 assert_eq!(e.cycle, 107);
@@ -1071,6 +1094,103 @@ mod tests {
         assert_eq!(out.telemetry.max_missing_run, 8);
         // damping falls back to zero torque without fresh measurements
         assert_eq!(out.stop_torque, Vector::<2>::zeros());
+    }
+
+    /// A clock that stalls once: the first wake-up due at or after `stall_at` ns comes
+    /// `stall` ns late (this process not being run), every other one on time.
+    struct StallClock {
+        now: std::sync::atomic::AtomicU64,
+        stall_at: u64,
+        stall: u64,
+        stalled: std::sync::atomic::AtomicBool,
+    }
+
+    impl Clock for StallClock {
+        fn now_ns(&self) -> u64 {
+            self.now.load(std::sync::atomic::Ordering::Relaxed)
+        }
+        fn sleep_until_ns(&self, deadline_ns: u64) {
+            use std::sync::atomic::Ordering::Relaxed;
+            let mut t = self.now.load(Relaxed).max(deadline_ns);
+            if deadline_ns >= self.stall_at && !self.stalled.swap(true, Relaxed) {
+                t += self.stall;
+            }
+            self.now.store(t, Relaxed);
+        }
+    }
+
+    /// The watchdog stop of a robot that died at cycle 100 (1 kHz, budget 7 periods), with
+    /// this process stalled for `stall_ms` at 105 ms.
+    fn watchdog_after_stall(stall_ms: u64) -> StopCause {
+        let clock = StallClock {
+            now: std::sync::atomic::AtomicU64::new(0),
+            stall_at: 105_000_000,
+            stall: stall_ms * 1_000_000,
+            stalled: std::sync::atomic::AtomicBool::new(false),
+        };
+        let refs = reference();
+        let mut ctrl = Fixed {
+            tau: 1.0,
+            fail_at: None,
+            steps: 0,
+            work_ns: 0,
+            clock: None,
+        };
+        let mut cfg = RunnerConfig::new(1_000, 1_000);
+        cfg.watchdog_periods = 7;
+        let robot = Dying {
+            inner: NullRobot::new(state()),
+            alive_until: 100,
+        };
+        let mut r = Runner::new(
+            cfg,
+            &mut ctrl,
+            robot,
+            &clock,
+            &refs,
+            Supervisor::new(limits(), SafeTorque::Zero, 1e-3).unwrap(),
+        )
+        .unwrap();
+        match r.run().unwrap().status {
+            RunStatus::Stopped(e) => e.cause,
+            s => panic!("{s:?}"),
+        }
+    }
+
+    #[test]
+    fn a_watchdog_stop_after_a_stall_of_this_process_says_so() {
+        // 13 ms without running, longer than the 7 ms budget: the gap between two wake-ups
+        // (104 ms → 118 ms) is 14 ms, one period of which was due
+        let cause = watchdog_after_stall(13);
+        assert!(
+            matches!(
+                cause,
+                StopCause::Watchdog {
+                    budget: 7,
+                    last_fresh_cycle: 99,
+                    own_stall_ns: Some(13_000_000),
+                    ..
+                }
+            ),
+            "{cause:?}"
+        );
+        let words = cause.describe(1e-3);
+        assert!(words.contains("this machine did not run pkm for 13.0 ms"), "{words}");
+        // a stall within the budget is not the reason: the plant went silent
+        let cause = watchdog_after_stall(5);
+        assert!(
+            matches!(cause, StopCause::Watchdog { own_stall_ns: None, .. }),
+            "{cause:?}"
+        );
+        assert!(
+            cause.describe(1e-3).contains("the plant went silent"),
+            "{}",
+            cause.describe(1e-3)
+        );
+        // the classification itself: the gap beyond one period, against the budget
+        assert_eq!(own_stall(14_000_000, 1_000_000, 7_000_000), Some(13_000_000));
+        assert_eq!(own_stall(8_000_000, 1_000_000, 7_000_000), None);
+        assert_eq!(own_stall(0, 1_000_000, 7_000_000), None);
     }
 
     #[test]

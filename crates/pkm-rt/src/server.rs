@@ -63,8 +63,13 @@ use crate::sim_plant::new_sim_robot;
 use crate::sys;
 use crate::wait::{SpinBudget, WaitMode};
 
-/// What the plant does when commands stop arriving (or the session ends).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// What the plant does when commands stop arriving (or the session ends). The default is
+/// [`BrakeMode::Hold`]: what a robot's servo drives do when they are disabled (their holding
+/// brakes engage), so that the end of every session — a finished run, a safe stop, a
+/// controller gone — leaves the arms where they were, as on the real robot. [`BrakeMode::Zero`]
+/// lets the simulated arms fall under gravity until the simulation reaches a pose it cannot
+/// evaluate: a configured fall, reported as such, never a fault of the run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum BrakeMode {
     /// Zero torque: the robot falls under gravity (motors without holding brakes).
@@ -74,7 +79,8 @@ pub enum BrakeMode {
         /// D (N·m·s/rad).
         gain: f64,
     },
-    /// Holding brakes: the joints are locked where they are.
+    /// Holding brakes: the joints are locked where they are (the default).
+    #[default]
     Hold,
 }
 
@@ -123,7 +129,7 @@ impl Default for ServerConfig {
         Self {
             bind: "127.0.0.1:5500".into(),
             rate_hz: 10_000,
-            brake: BrakeMode::Zero,
+            brake: BrakeMode::Hold,
             command_timeout_ns: 10_000_000,
             stale_ns: 10_000_000,
             drop_every: 0,
@@ -231,8 +237,14 @@ pub struct ServerSummary {
     pub brake_events: u64,
     /// Sessions ended by the controller (STOP).
     pub stops: u64,
-    /// Plant failures.
+    /// Plant failures during a session (the simulation could not go on while commands were
+    /// applied).
     pub faults: u64,
+    /// Simulations that stopped after a session ended, the brake (`zero` or `damping`)
+    /// having let the arms fall until the simulated robot could not be evaluated: the brake
+    /// behaviour as configured, not a fault.
+    #[serde(default)]
+    pub falls_after_brake: u64,
     /// Tick lateness (real time).
     pub tick_lateness: HistogramSummary,
     /// The spin margin's budget (real time, spin mode).
@@ -706,11 +718,22 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             }
         }
         if let Err(e) = st.sim.advance(t) {
+            let braking = st.mode == Mode::Braking;
             st.mode = Mode::Faulted;
-            sum.faults += 1;
-            log(&format!(
-                "plant failure at plant t = {t:.4} s: {e}; state frozen until a new session"
-            ));
+            if braking {
+                // the session was over: this is the brake behaviour, not a failure of the run
+                sum.falls_after_brake += 1;
+                log(&format!(
+                    "after session {:08x} ended, the brake ({}) let the arms fall under gravity, as configured: at plant t = {t:.4} s the simulated robot reached a pose it cannot evaluate ({e}) and stops there until a new session; the session's results are not affected (`--brake hold`, the default, locks the joints instead)",
+                    st.session.unwrap_or(0),
+                    self.cfg.brake.describe()
+                ));
+            } else {
+                sum.faults += 1;
+                log(&format!(
+                    "plant failure at plant t = {t:.4} s: {e}; state frozen until a new session"
+                ));
+            }
             self.end_session(st, sum, "plant failure");
             return;
         }

@@ -188,6 +188,9 @@ pub enum StopCause {
         budget: u32,
         /// Cycle of the last fresh measurement.
         last_fresh_cycle: u64,
+        /// A stall of this process since then, when longer than the budget (see
+        /// [`own_stall`]): the plant may have been fine, this side did not run (ns).
+        own_stall_ns: Option<u64>,
     },
     /// A joint left its position window.
     PositionLimit {
@@ -249,7 +252,11 @@ pub enum StopCause {
         consecutive: u32,
     },
     /// The plant reported that it is braking (its own command timeout).
-    PlantBrake,
+    PlantBrake {
+        /// A stall of this process before the plant braked, when longer than the watchdog
+        /// budget (see [`own_stall`]): the likely reason the plant stopped hearing from it (ns).
+        own_stall_ns: Option<u64>,
+    },
     /// The plant reported a failure, or could not be simulated.
     PlantFault(PlantFault),
     /// The link to the plant failed (socket error; in lockstep, a command not answered).
@@ -271,7 +278,7 @@ impl StopCause {
             StopCause::NonFiniteTorque { .. } => "non-finite-torque",
             StopCause::Controller(_) => "controller-error",
             StopCause::Overrun { .. } => "overrun",
-            StopCause::PlantBrake => "plant-brake",
+            StopCause::PlantBrake { .. } => "plant-brake",
             StopCause::PlantFault(_) => "plant-fault",
             StopCause::Link(_) => "link",
             StopCause::Interrupted => "interrupted",
@@ -285,12 +292,23 @@ impl StopCause {
                 periods,
                 budget,
                 last_fresh_cycle,
-            } => format!(
-                "watchdog: no fresh measurement for {periods} periods ({:.1} ms; budget {budget} periods = {:.1} ms), last fresh at t = {:.4} s",
-                *periods as f64 * period_s * 1e3,
-                *budget as f64 * period_s * 1e3,
-                *last_fresh_cycle as f64 * period_s
-            ),
+                own_stall_ns,
+            } => {
+                let mut s = format!(
+                    "watchdog: no fresh measurement for {periods} periods ({:.1} ms; budget {budget} periods = {:.1} ms), last fresh at t = {:.4} s",
+                    *periods as f64 * period_s * 1e3,
+                    *budget as f64 * period_s * 1e3,
+                    *last_fresh_cycle as f64 * period_s
+                );
+                match own_stall_ns {
+                    Some(ns) => s.push_str(&format!(
+                        ": this machine did not run pkm for {:.1} ms in that time (a stall of this process, longer than the watchdog budget), so the silence is not necessarily the plant's",
+                        *ns as f64 * 1e-6
+                    )),
+                    None => s.push_str(": the plant went silent (this process ran on time)"),
+                }
+                s
+            }
             StopCause::PositionLimit { joint, value, min, max } => format!(
                 "position limit: joint {} at {value:.4} rad is outside [{min:.4}, {max:.4}] rad",
                 joint + 1
@@ -318,9 +336,17 @@ impl StopCause {
             StopCause::Overrun { consecutive } => {
                 format!("overrun: {consecutive} consecutive deadline misses (overrun policy: stop)")
             }
-            StopCause::PlantBrake => {
-                "the plant reported that it is braking (it stopped applying commands: its command timeout or session end)"
-                    .into()
+            StopCause::PlantBrake { own_stall_ns } => {
+                let mut s = String::from(
+                    "the plant reported that it is braking (it stopped applying commands: its command timeout or session end)",
+                );
+                if let Some(ns) = own_stall_ns {
+                    s.push_str(&format!(
+                        ": this machine did not run pkm for {:.1} ms just before (a stall of this process, longer than the watchdog budget), so the plant's command timeout (`pkm plant serve --command-timeout-ms`, 10 ms by default) likely ran out while this side sent nothing",
+                        *ns as f64 * 1e-6
+                    ));
+                }
+                s
             }
             StopCause::PlantFault(PlantFault::Reported) => "plant fault: the plant reported a fault".into(),
             StopCause::PlantFault(PlantFault::Simulation { t, error }) => {
@@ -330,6 +356,16 @@ impl StopCause {
             StopCause::Interrupted => "interrupted (SIGINT/SIGTERM)".into(),
         }
     }
+}
+
+/// A stall of this process, from the loop's own timestamps: `longest_gap_ns` is the longest
+/// interval between two consecutive wake-ups of the loop (since the last fresh measurement),
+/// `period_ns` the loop's period. The time the process did not run beyond its period,
+/// `longest_gap_ns − period_ns`, is a stall when it exceeds `budget_ns` (the watchdog budget):
+/// then a silence of the plant over that time may be nothing but this side not listening.
+pub fn own_stall(longest_gap_ns: u64, period_ns: u64, budget_ns: u64) -> Option<u64> {
+    let stall = longest_gap_ns.saturating_sub(period_ns);
+    (stall > budget_ns).then_some(stall)
 }
 
 /// The supervisor: limits, the safe torque, and the last command for the rate check.

@@ -13,6 +13,7 @@ use std::sync::{Arc, Mutex};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use pkm_control::ControllerConfig;
+use pkm_model::markdown as md;
 use pkm_model::AnyRobot;
 use rayon::prelude::*;
 
@@ -176,6 +177,35 @@ const PAPER_ROWS: [(&str, [PaperRow; 2]); 2] = [
     ("Table IV", [("TSM", 0.1640, 0.0173), ("adaptive TSM", 0.0669, 0.0080)]),
 ];
 
+/// The published Tables III and IV, as printed in the paper: per metric row of [`ROWS`]
+/// (RMSE_c [mm], RMSE_r [deg], RMSE_q [deg], E_τ [N·m]) the values of TSM and adaptive TSM and
+/// the improvement (%) the paper prints (Table IV's RMSE_r improvement, 9.49 %, is not the one
+/// its two values give, 8.67 %: the printed one is kept).
+const PAPER_TABLES: [(&str, [[f64; 3]; 4]); 2] = [
+    (
+        "Table III",
+        [
+            [0.2096, 0.0652, 68.89],
+            [0.0211, 0.0173, 18.01],
+            [0.0190, 0.0079, 58.42],
+            [4.2731e5, 4.0539e5, 5.13],
+        ],
+    ),
+    (
+        "Table IV",
+        [
+            [0.1640, 0.0669, 59.21],
+            [0.0173, 0.0158, 9.49],
+            [0.0173, 0.0080, 53.76],
+            [4.2249e5, 4.2139e5, 0.26],
+        ],
+    ),
+];
+
+/// The paper's figure numbers of a paper table's scenario: Cartesian errors, torques,
+/// estimates (the mapping of docs/simulation.md).
+const PAPER_FIGURES: [(&str, [u32; 3]); 2] = [("Table III", [3, 4, 5]), ("Table IV", [6, 7, 8])];
+
 /// A metric row of the tables: name, getter, format.
 type Row = (&'static str, fn(&Metrics) -> f64, fn(f64) -> String);
 
@@ -301,10 +331,8 @@ impl ScenarioReport {
                         fmt_s(a.t_end.max(b.t_end))
                     ));
                 }
-                s.push_str(&format!(
-                    "{title}:\n\n| | {} | {} | Improvement |\n|---|---|---|---|\n",
-                    a.label, b.label
-                ));
+                s.push_str(&format!("{title}:\n\n"));
+                s.push_str(&md::header(["", &a.label, &b.label, "Improvement"]));
                 for (name, get, f) in &rows {
                     let cell = |m: &Option<Metrics>, r: &RunResult| {
                         if !r.status.is_completed() {
@@ -324,18 +352,31 @@ impl ScenarioReport {
                         }
                         _ => None,
                     };
-                    s.push_str(&format!(
-                        "| {name} | {} | {} | {} |\n",
+                    s.push_str(&md::row([
+                        name.to_string(),
                         cell(ma, a),
                         cell(mb, b),
-                        imp.unwrap_or_else(|| "—".into())
-                    ));
+                        imp.unwrap_or_else(|| "—".into()),
+                    ]));
                 }
                 s.push('\n');
             }
         }
         s.push_str("All controllers (Cartesian errors from the forward model of the measured joints; \"true\" from the simulated state; shares of the control steps with a command beyond the torque limit and a joint beyond the speed limit):\n\n");
-        s.push_str("| controller | status | RMSE_c [mm] | RMSE_r [deg] | RMSE_q [deg] | E_τ [N·m] | RMSE_c true [mm] | max e_c [mm] | max |τ| [N·m] | torque TV [N·m] | at τ limit | over speed limit |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+        s.push_str(&md::header([
+            "controller",
+            "status",
+            "RMSE_c [mm]",
+            "RMSE_r [deg]",
+            "RMSE_q [deg]",
+            "E_τ [N·m]",
+            "RMSE_c true [mm]",
+            "max e_c [mm]",
+            "max |τ| [N·m]",
+            "torque TV [N·m]",
+            "at τ limit",
+            "over speed limit",
+        ]));
         let mut partial_note = false;
         for r in &self.results {
             let mark = if r.status.is_completed() { "" } else { " *" };
@@ -370,15 +411,11 @@ impl ScenarioReport {
                     "0 %".to_string()
                 }
             };
-            s.push_str(&format!(
-                "| {} (`{}`) | {} | {} | {} | {} |\n",
-                r.label,
-                r.law,
-                r.status.short(),
-                cells.join(" | "),
-                share(r.saturation.torque_share, r.saturation.torque_steps),
-                share(r.saturation.speed_share, r.saturation.speed_steps),
-            ));
+            let mut line = vec![format!("{} (`{}`)", r.label, r.law), r.status.short()];
+            line.extend(cells);
+            line.push(share(r.saturation.torque_share, r.saturation.torque_steps));
+            line.push(share(r.saturation.speed_share, r.saturation.speed_steps));
+            s.push_str(&md::row(line));
         }
         s.push('\n');
         if partial_note {
@@ -420,6 +457,122 @@ impl ScenarioReport {
         }
         s.push_str(&self.ablation_markdown());
         s.push_str(&self.consistency_markdown());
+        s
+    }
+
+    /// True if this is a paper scenario run as the paper ran it (its whole duration, a 4-DOF
+    /// robot): only then are its results set beside the published table and its figures
+    /// labelled with the paper's numbers.
+    fn is_paper_run(&self) -> bool {
+        self.scenario.paper.is_some() && !self.duration_overridden() && self.dof == 4
+    }
+
+    /// The paper's figure a figure file of this run reproduces (`"Fig. 3"`), if any: for a
+    /// paper run, `cartesian-errors.png` and `torques.png` are the paper's error and torque
+    /// figures, and the estimates of the adaptive TSM run in the tables its estimates figure.
+    pub fn paper_figure(&self, file: &str) -> Option<String> {
+        if !self.is_paper_run() {
+            return None;
+        }
+        let table = self.scenario.paper.as_deref()?;
+        let [errors, torques, estimates] = PAPER_FIGURES.iter().find(|(t, _)| *t == table)?.1;
+        let stem = file.rsplit_once('.').map_or(file, |(s, _)| s);
+        let adaptive = self
+            .find("adaptive-tsm")
+            .map(|r| format!("estimates-{}", output::slug(&r.label)));
+        let n = match stem {
+            "cartesian-errors" => errors,
+            "torques" => torques,
+            s if adaptive.as_deref() == Some(s) => estimates,
+            _ => return None,
+        };
+        Some(format!("Fig. {n}"))
+    }
+
+    /// TSM and adaptive TSM beside the paper's published table (III or IV), with the
+    /// differences, for a paper scenario run over its whole duration; for a shortened run a
+    /// sentence saying why there is no comparison; empty for other scenarios.
+    pub fn paper_comparison_markdown(&self) -> String {
+        let Some(table) = self.scenario.paper.as_deref() else {
+            return String::new();
+        };
+        let Some((_, published)) = PAPER_TABLES.iter().find(|(t, _)| *t == table) else {
+            return String::new();
+        };
+        let mut s = format!("### Beside the paper's {table}\n\n");
+        if !self.is_paper_run() {
+            s.push_str(&format!(
+                "No comparison: the paper's {table} is over the whole {} s run of a 4-DOF robot, and this run {}.\n\n",
+                fmt_s(self.file_duration),
+                if self.duration_overridden() {
+                    format!("lasted {} s", fmt_s(self.scenario.duration))
+                } else {
+                    format!("is of a {}-DOF robot", self.dof)
+                }
+            ));
+            return s;
+        }
+        let (Some(a), Some(b)) = (self.find("tsm"), self.find("adaptive-tsm")) else {
+            s.push_str(
+                "No comparison: the paper's table needs a TSM and an adaptive TSM run; this run has not both.\n\n",
+            );
+            return s;
+        };
+        let w = self.scenario.metrics.window.unwrap_or([0.0, self.scenario.duration]);
+        s.push_str(&format!(
+            "pkm's {} and {} over [{}, {}] s beside the published values; \"difference\" is pkm − paper, relative to the paper's value (for the improvement, in percentage points).\n\n",
+            a.label,
+            b.label,
+            fmt_s(w[0]),
+            fmt_s(w[1])
+        ));
+        s.push_str(&md::header([
+            "",
+            &a.label,
+            "paper",
+            "difference",
+            &b.label,
+            "paper",
+            "difference",
+            "Improvement",
+            "paper",
+            "difference",
+        ]));
+        let value = |r: &RunResult, get: fn(&Metrics) -> f64| -> Option<f64> {
+            r.metrics
+                .as_ref()
+                .filter(|m| r.status.is_completed() && m.covers_window(SPAN_TOL))
+                .map(get)
+        };
+        let shown = |r: &RunResult, v: Option<f64>, f: fn(f64) -> String| match v {
+            Some(v) => f(v),
+            None if !r.status.is_completed() => r.status.short(),
+            None => "n/a".into(),
+        };
+        let rel = |v: Option<f64>, paper: f64| match v {
+            Some(v) => format!("{:+.1} %", 100.0 * (v - paper) / paper),
+            None => "—".into(),
+        };
+        for ((name, get, f), [pa, pb, pi]) in ROWS.iter().zip(published) {
+            let (va, vb) = (value(a, *get), value(b, *get));
+            let imp = match (va, vb) {
+                (Some(x), Some(y)) => improvement(x, y),
+                _ => None,
+            };
+            s.push_str(&md::row([
+                name.to_string(),
+                shown(a, va, *f),
+                f(*pa),
+                rel(va, *pa),
+                shown(b, vb, *f),
+                f(*pb),
+                rel(vb, *pb),
+                imp.map(|v| format!("{v:.2} %")).unwrap_or_else(|| "—".into()),
+                format!("{pi:.2} %"),
+                imp.map(|v| format!("{:+.2} pts", v - pi)).unwrap_or_else(|| "—".into()),
+            ]));
+        }
+        s.push('\n');
         s
     }
 
@@ -528,52 +681,44 @@ impl ScenarioReport {
             None => (0.0, self.scenario.duration),
         };
         let whole = format!("[{}, {}] s", fmt_s(w0), fmt_s(w1));
-        let mut head = format!(
-            "| controller | model evaluated at | ė term | adaptation | Θ̂(0) | RMSE_c {whole} [mm] | RMSE_q {whole} [deg] |"
-        );
-        let mut rule = String::from("|---|---|---|---|---|---|---|");
+        let mut head = vec![
+            "controller".to_string(),
+            "model evaluated at".into(),
+            "ė term".into(),
+            "adaptation".into(),
+            "Θ̂(0)".into(),
+            format!("RMSE_c {whole} [mm]"),
+            format!("RMSE_q {whole} [deg]"),
+        ];
         if let Some([a, b]) = steady {
-            head.push_str(&format!(
-                " RMSE_c [{}, {}] s [mm] | RMSE_q [{}, {}] s [deg] |",
-                fmt_s(a),
-                fmt_s(b),
-                fmt_s(a),
-                fmt_s(b)
-            ));
-            rule.push_str("---|---|");
+            head.push(format!("RMSE_c [{}, {}] s [mm]", fmt_s(a), fmt_s(b)));
+            head.push(format!("RMSE_q [{}, {}] s [deg]", fmt_s(a), fmt_s(b)));
         }
-        head.push_str(" torque TV [N·m] |");
-        rule.push_str("---|");
-        s.push_str(&head);
-        s.push('\n');
-        s.push_str(&rule);
-        s.push('\n');
+        head.push("torque TV [N·m]".into());
+        s.push_str(&md::header(head));
         let line = |r: &RunResult, model: &str, ed: &str, ad: &str, st: &str| {
-            let mut l = format!(
-                "| {} | {model} | {ed} | {ad} | {st} | {} | {} |",
-                r.label,
+            let mut l = vec![
+                r.label.clone(),
+                model.to_string(),
+                ed.to_string(),
+                ad.to_string(),
+                st.to_string(),
                 cell(r, &r.metrics, rmse_c),
-                cell(r, &r.metrics, rmse_q)
-            );
+                cell(r, &r.metrics, rmse_q),
+            ];
             if steady.is_some() {
-                l.push_str(&format!(
-                    " {} | {} |",
-                    cell(r, &r.steady, rmse_c),
-                    cell(r, &r.steady, rmse_q)
-                ));
+                l.push(cell(r, &r.steady, rmse_c));
+                l.push(cell(r, &r.steady, rmse_q));
             }
-            l.push_str(&format!(
-                " {} |\n",
-                if r.status.is_completed() {
-                    r.metrics
-                        .as_ref()
-                        .map(|m| format!("{:.4e}", tv(m)))
-                        .unwrap_or_else(|| "n/a".into())
-                } else {
-                    r.status.short()
-                }
-            ));
-            l
+            l.push(if r.status.is_completed() {
+                r.metrics
+                    .as_ref()
+                    .map(|m| format!("{:.4e}", tv(m)))
+                    .unwrap_or_else(|| "n/a".into())
+            } else {
+                r.status.short()
+            });
+            md::row(l)
         };
         s.push_str(&line(tsm, "measured state", "yes", "none", "nominal Θ"));
         for (r, a, st, _) in &rows {
@@ -648,23 +793,33 @@ impl ScenarioReport {
                 .map(|b| format!(", {:.2}", b * MM_PER_DEG * n.sqrt()))
                 .unwrap_or_default()
         ));
-        let joints: String = (1..=self.dof).map(|j| format!(" RMSE_q{j} [deg] |")).collect();
-        s.push_str(&format!(
-            "| run | RMSE_c [mm] | RMSE_q eq 25 [deg] | ratio | RMSE_q per joint [deg] | ratio |{joints}\n|---|---|---|---|---|---|{}\n",
-            "---|".repeat(self.dof)
-        ));
+        let mut head: Vec<String> = [
+            "run",
+            "RMSE_c [mm]",
+            "RMSE_q eq 25 [deg]",
+            "ratio",
+            "RMSE_q per joint [deg]",
+            "ratio",
+        ]
+        .map(String::from)
+        .to_vec();
+        head.extend((1..=self.dof).map(|j| format!("RMSE_q{j} [deg]")));
+        s.push_str(&md::header(head));
+        let blank = |first: Vec<String>| {
+            let mut l = first;
+            l.resize(6 + self.dof, String::new());
+            md::row(l)
+        };
         for r in &self.results {
             let Some(m) = r.metrics.as_ref().filter(|_| r.status.is_completed()) else {
-                s.push_str(&format!(
-                    "| {} | {} | | | | |{}\n",
-                    r.label,
+                s.push_str(&blank(vec![
+                    r.label.clone(),
                     if r.status.is_completed() {
                         "n/a".into()
                     } else {
                         r.status.short()
                     },
-                    " |".repeat(self.dof)
-                ));
+                ]));
                 continue;
             };
             let ratio = |q: f64| {
@@ -674,16 +829,16 @@ impl ScenarioReport {
                     "—".into()
                 }
             };
-            let per: String = m.rmse_q_joint_deg.iter().map(|v| format!(" {v:.4} |")).collect();
-            s.push_str(&format!(
-                "| {} | {:.4} | {:.4} | {} | {:.4} | {} |{per}\n",
-                r.label,
-                m.rmse_c_mm,
-                m.rmse_q_deg,
+            let mut l = vec![
+                r.label.clone(),
+                format!("{:.4}", m.rmse_c_mm),
+                format!("{:.4}", m.rmse_q_deg),
                 ratio(m.rmse_q_deg),
-                m.rmse_q_per_joint_deg,
-                ratio(m.rmse_q_per_joint_deg)
-            ));
+                format!("{:.4}", m.rmse_q_per_joint_deg),
+                ratio(m.rmse_q_per_joint_deg),
+            ];
+            l.extend(m.rmse_q_joint_deg.iter().map(|v| format!("{v:.4}")));
+            s.push_str(&md::row(l));
         }
         let paper = self
             .scenario
@@ -694,11 +849,12 @@ impl ScenarioReport {
         if let Some((table, rows)) = paper {
             let bound = ps.over_box.unwrap_or(ps.along_reference) * MM_PER_DEG;
             for (who, c, q) in rows {
-                s.push_str(&format!(
-                    "| published {table}, {who} | {c:.4} | {q:.4} | {:.2} | | |{}\n",
-                    c / q,
-                    " |".repeat(self.dof)
-                ));
+                s.push_str(&blank(vec![
+                    format!("published {table}, {who}"),
+                    format!("{c:.4}"),
+                    format!("{q:.4}"),
+                    format!("{:.2}", c / q),
+                ]));
             }
             s.push('\n');
             let words: Vec<String> = rows
@@ -750,6 +906,8 @@ pub struct RunOptions {
 pub struct PreparedBatch {
     items: Vec<(Scenario, f64, AnyPrepared, PathBuf)>,
     opts: RunOptions,
+    /// One recorded sample in this many goes to each scenario's CSV series.
+    series_strides: Vec<usize>,
 }
 
 /// What a scenario's run will be, before it runs (`pkm scenario check`).
@@ -803,12 +961,43 @@ impl PreparedBatch {
         }
     }
 
+    /// Writes the CSV series at `rate_hz` instead of the record rate (`None`: the record rate,
+    /// every recorded sample): a row every `record_rate / rate_hz` recorded samples. The
+    /// metrics, plots and replays use every recorded sample regardless, so the results do not
+    /// change. The rate must divide every scenario's `metrics.record_rate` (1000 Hz in the
+    /// built-ins: 500, 200, 100, 50, … Hz); a scenario with `outputs.full_rate` keeps every
+    /// control step.
+    pub fn set_series_rate(&mut self, rate_hz: Option<f64>) -> Result<(), SimError> {
+        let mut strides = Vec::with_capacity(self.items.len());
+        for (sc, _, _, _) in &self.items {
+            let Some(hz) = rate_hz else {
+                strides.push(1);
+                continue;
+            };
+            let record = sc.metrics.record_rate;
+            let ratio = record / hz;
+            let stride = ratio.round();
+            if !(hz.is_finite() && hz > 0.0 && stride >= 1.0 && (ratio - stride).abs() <= 1e-9 * ratio) {
+                return Err(SimError::Options(format!(
+                    "series rate {hz} Hz: allowed a rate that divides scenario {}'s record rate of {record} Hz ({record} Hz itself, {} Hz, {} Hz, …)",
+                    sc.name,
+                    record / 2.0,
+                    record / 10.0
+                )));
+            }
+            strides.push(stride as usize);
+        }
+        self.series_strides = strides;
+        Ok(())
+    }
+
     /// What each scenario's run will be. With `trial`, every controller runs 1 s of simulated
     /// time (10,000 steps at 10 kHz, no file written) to measure its step cost.
     pub fn plan(&self, trial: bool) -> Vec<ScenarioPlan> {
         self.items
             .iter()
-            .map(|(sc, _, p, dir)| {
+            .enumerate()
+            .map(|(i, (sc, _, p, dir))| {
                 let step_cost_us = sc
                     .controllers
                     .iter()
@@ -845,7 +1034,7 @@ impl PreparedBatch {
                         .map(|(l, c)| (l.clone(), c.law().to_string()))
                         .collect(),
                     dir: dir.clone(),
-                    outputs: output::estimate_outputs(sc, p.dof()),
+                    outputs: output::estimate_outputs_with_stride(sc, p.dof(), self.stride(i)),
                     step_cost_us,
                 }
             })
@@ -873,6 +1062,10 @@ impl PreparedBatch {
     /// `simulate` does; ask for the series in memory with [`RunOptions::keep_series`]).
     pub fn run_in_memory(self) -> Result<Vec<ScenarioReport>, SimError> {
         self.execute(false)
+    }
+
+    fn stride(&self, i: usize) -> usize {
+        self.series_strides.get(i).copied().unwrap_or(1)
     }
 
     fn execute(&self, write: bool) -> Result<Vec<ScenarioReport>, SimError> {
@@ -910,6 +1103,7 @@ impl PreparedBatch {
                     progress: &prog,
                     stop,
                     keep_series: self.opts.keep_series,
+                    series_stride: self.stride(*si),
                 };
                 let r = self.items[*si].2.run(label, c, &control);
                 pb.finish();
@@ -999,6 +1193,7 @@ pub fn prepare_scenarios(
     Ok(PreparedBatch {
         items: prepared,
         opts: opts.clone(),
+        series_strides: Vec::new(),
     })
 }
 

@@ -285,6 +285,7 @@ pub fn write_scenario_outputs(rep: &ScenarioReport) -> Vec<(String, String)> {
     ));
     md.push_str(&tables);
     md.push('\n');
+    md.push_str(&rep.paper_comparison_markdown());
     for r in &rep.results {
         if !r.status.is_completed() {
             md.push_str(&format!(
@@ -304,7 +305,12 @@ pub fn write_scenario_outputs(rep: &ScenarioReport) -> Vec<(String, String)> {
         md.push_str("No figure could be drawn (see the errors the command printed).\n\n");
     }
     for (title, file) in &figures {
-        md.push_str(&format!("### {title}\n\n![{title}]({file})\n\n"));
+        match rep.paper_figure(file) {
+            Some(fig) => md.push_str(&format!(
+                "### {fig}: {title}\n\nThe paper's {fig}, reproduced.\n\n![{fig}: {title}]({file})\n\n"
+            )),
+            None => md.push_str(&format!("### {title}\n\n![{title}]({file})\n\n")),
+        }
     }
     note(&mut failures, write_atomic(&dir.join("report.md"), md.as_bytes()));
     failures
@@ -344,9 +350,23 @@ pub const LARGE_OUTPUT_BYTES: u64 = 2_000_000_000;
 /// What a scenario's run will write: the series CSV per controller (at the record rate, or
 /// the control rate with `outputs.full_rate`) and the report files.
 pub fn estimate_outputs(sc: &crate::scenario::Scenario, dof: usize) -> OutputEstimate {
+    estimate_outputs_with_stride(sc, dof, 1)
+}
+
+/// [`estimate_outputs`] for series that keep one recorded sample in `series_stride`
+/// ([`crate::run::RunControl::series_stride`]).
+pub fn estimate_outputs_with_stride(
+    sc: &crate::scenario::Scenario,
+    dof: usize,
+    series_stride: usize,
+) -> OutputEstimate {
     let mut files = Vec::new();
     if sc.outputs.csv {
-        let every = if sc.outputs.full_rate { 1 } else { sc.record_every() };
+        let every = if sc.outputs.full_rate {
+            1
+        } else {
+            sc.record_every() * series_stride.max(1)
+        };
         let rows = (sc.steps() as u64).div_ceil(every as u64) + 1;
         for (label, c) in &sc.controllers {
             let adaptive = matches!(c.law(), "adaptive-tsm" | "slotine-li");

@@ -333,6 +333,11 @@ pub struct RunControl<'a> {
     pub stop: Option<&'a AtomicBool>,
     /// Keep the series in memory at the record rate.
     pub keep_series: bool,
+    /// Write one recorded sample in `series_stride` to the CSV series (1, the default: every
+    /// recorded sample; 20 at a 1 kHz record rate: a row every 20 ms). The metrics, the plots
+    /// and the series kept in memory use every recorded sample regardless. Ignored with
+    /// `outputs.full_rate` (every control step); 0 counts as 1.
+    pub series_stride: usize,
 }
 
 fn no_progress(_: u64) {}
@@ -344,6 +349,7 @@ impl Default for RunControl<'_> {
             progress: &no_progress,
             stop: None,
             keep_series: false,
+            series_stride: 1,
         }
     }
 }
@@ -683,7 +689,7 @@ impl<const N: usize> Prepared<N> {
                 series,
                 progress,
                 stop,
-                keep_series: false,
+                ..RunControl::default()
             },
         )
     }
@@ -736,7 +742,13 @@ impl<const N: usize> Prepared<N> {
         .map_err(|e| SimError::Scenario(sc.located(e)))?;
         let rec_every = sc.record_every();
         let bucket_every = ((sc.control_rate / 100.0).round() as usize).max(1);
-        let log_every = if sc.outputs.full_rate { 1 } else { rec_every };
+        // the series rows are a subset of the record steps (or every step with full_rate), so
+        // that the forward model is evaluated at the same steps whatever the series' rate
+        let log_every = if sc.outputs.full_rate {
+            1
+        } else {
+            rec_every * control.series_stride.max(1)
+        };
         let adaptive = ctrl.estimates().is_some();
         // the metrics, the estimates' history and the forward model of the measured joints,
         // as every loop that runs a controller records them

@@ -10,6 +10,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use pkm_model::markdown::cell;
+
 use crate::charts::{self, quantile, Chart, Line};
 use crate::results::{slug, Columns, Row};
 use crate::study::Study;
@@ -256,7 +258,8 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
         }
         let other: Vec<String> = other.iter().map(|(k, n)| format!("{n} {k}")).collect();
         md.push_str(&format!(
-            "| {l} (`{}`) | {} | {done} | {} | {} |\n",
+            "| {} (`{}`) | {} | {done} | {} | {} |\n",
+            cell(l),
             study.laws[ci],
             mine.len(),
             if other.is_empty() {
@@ -318,7 +321,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                     }
                     md.push_str(&format!("{}:\n\n| controller | n | mean | std | min | 5 % | median | 95 % | max |\n|---|---|---|---|---|---|---|---|---|\n", metric_label(m)));
                     for (l, v) in groups.iter().filter(|(_, v)| !v.is_empty()) {
-                        md.push_str(&format!("| {l} | {} |\n", stats_cells(v)));
+                        md.push_str(&format!("| {} | {} |\n", cell(l), stats_cells(v)));
                     }
                     md.push('\n');
                     let stem = format!("{}-{}", slug(&gname), slug(m));
@@ -408,15 +411,18 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                         "{} against `{}`:\n\n| {} |",
                         metric_label(m),
                         study.columns[col].name,
-                        study.columns[col].name
+                        cell(&study.columns[col].name)
                     );
                     let mut rule = String::from("|---|");
                     for &ci in &shown {
-                        table.push_str(&format!(" {} |", study.labels[ci]));
+                        table.push_str(&format!(" {} |", cell(&study.labels[ci])));
                         rule.push_str("---|");
                     }
                     if let Some((a, b)) = pair {
-                        table.push_str(&format!(" {} over {} |", study.labels[b], study.labels[a]));
+                        table.push_str(&format!(
+                            " {} |",
+                            cell(&format!("{} over {}", study.labels[b], study.labels[a]))
+                        ));
                         rule.push_str("---|");
                     }
                     table.push('\n');
@@ -432,7 +438,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                         .collect();
                     let mut any = false;
                     for v in 0..n_values {
-                        table.push_str(&format!("| {} |", g.cells[0][v]));
+                        table.push_str(&format!("| {} |", cell(&g.cells[0][v])));
                         for &ci in &shown {
                             let mut agg = Agg::new();
                             for r in grows.iter().filter(|r| r.controller == ci && r.point.grid[0] == v) {
@@ -505,11 +511,11 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                             study.columns[cx].name
                         );
                         for c in &g.cells[1] {
-                            table.push_str(&format!(" {c} |"));
+                            table.push_str(&format!(" {} |", cell(c)));
                         }
                         table.push_str(&format!("\n|---|{}\n", "---|".repeat(g.cells[1].len())));
                         for (yi, ylab) in g.cells[0].iter().enumerate() {
-                            table.push_str(&format!("| {ylab} |"));
+                            table.push_str(&format!("| {} |", cell(ylab)));
                             for xi in 0..g.cells[1].len() {
                                 let mut agg = Agg::new();
                                 for r in grows
@@ -599,7 +605,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
             let pos = imps.iter().filter(|v| **v > 0.0).count() as f64 / imps.len() as f64;
             md.push_str(&format!(
                 "| {} | {} | {:.0} % |\n",
-                metric_label(m),
+                cell(&metric_label(m)),
                 stats_cells(&imps),
                 100.0 * pos
             ));
@@ -655,7 +661,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
         });
         md.push_str(&format!(
             "{l}:\n\n| | point | varied | {} | run id |\n|---|---|---|---|---|\n",
-            metric_label(m0)
+            cell(&metric_label(m0))
         ));
         let k = 5.min(mine.len());
         let mut listed = Vec::new();
@@ -664,7 +670,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                 "| best {} | {} | {} | {} | `{}` |\n",
                 i + 1,
                 r.point.index,
-                varied(study, r),
+                cell(&varied(study, r)),
                 sig4(*v),
                 r.run.id
             ));
@@ -678,7 +684,7 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
                 "| worst {} | {} | {} | {} | `{}` |\n",
                 i + 1,
                 r.point.index,
-                varied(study, r),
+                cell(&varied(study, r)),
                 sig4(*v),
                 r.run.id
             ));
@@ -697,9 +703,9 @@ pub fn write_report(study: &Study, rows: &[Row], dir: &Path) -> Vec<(String, Str
             md.push_str(&format!(
                 "| {} | {} | {} | {} | `{}` |\n",
                 r.point.index,
-                study.labels[r.controller],
-                varied(study, r),
-                cols.text(r.record, "status_detail"),
+                cell(&study.labels[r.controller]),
+                cell(&varied(study, r)),
+                cell(cols.text(r.record, "status_detail")),
                 r.run.id
             ));
         }

@@ -40,6 +40,7 @@ use std::sync::{Arc, Mutex};
 use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use pkm_model::markdown as md;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use toml_edit::DocumentMut;
@@ -709,15 +710,14 @@ impl<'a> Tuning<'a> {
             self.spec.budget
         );
         if let (Some(b), Some(s)) = (best, log.first()) {
-            md.push_str("| gain | range | start | tuned |\n|---|---|---|---|\n");
+            md.push_str(&md::header(["gain", "range", "start", "tuned"]));
             for (i, k) in self.keys.iter().enumerate() {
-                md.push_str(&format!(
-                    "| `{k}` | [{}, {}] | {} | **{}** |\n",
-                    sig4(self.lo[i]),
-                    sig4(self.hi[i]),
+                md.push_str(&md::row([
+                    format!("`{k}`"),
+                    format!("[{}, {}]", sig4(self.lo[i]), sig4(self.hi[i])),
                     sig4(s.gains[i]),
-                    sig4(b.gains[i])
-                ));
+                    format!("**{}**", sig4(b.gains[i])),
+                ]));
             }
             md.push_str("\nBefore and after, per point (completed runs only; a run that did not complete shows its status):\n\n");
             let mut shown: Vec<String> = self.terms.iter().map(|(m, _)| m.clone()).collect();
@@ -737,7 +737,7 @@ impl<'a> Tuning<'a> {
                     shown.push(m.to_string());
                 }
             }
-            md.push_str("| point | varied | metric | start | tuned | change |\n|---|---|---|---|---|---|\n");
+            md.push_str(&md::header(["point", "varied", "metric", "start", "tuned", "change"]));
             for (k, &ri) in self.runs.iter().enumerate() {
                 let p = &self.study.points[self.study.runs[ri].points[0]];
                 let varied: Vec<String> = self
@@ -766,13 +766,14 @@ impl<'a> Tuning<'a> {
                         (Some(x), Some(y)) if x != 0.0 => format!("{:+.1} %", 100.0 * (y - x) / x.abs()),
                         _ => "—".into(),
                     };
-                    md.push_str(&format!(
-                        "| {} | {varied} | {} | {} | {} | {change} |\n",
-                        p.index,
+                    md.push_str(&md::row([
+                        p.index.to_string(),
+                        varied.clone(),
                         metric_label(m),
                         cell(s),
-                        cell(b)
-                    ));
+                        cell(b),
+                        change,
+                    ]));
                 }
             }
             md.push_str(&format!(

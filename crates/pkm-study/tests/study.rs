@@ -290,6 +290,7 @@ fn the_same_run_gives_the_same_results_and_the_report_its_figures() {
     assert_eq!(ra.len(), 1 + 12);
     assert!(column(&ra, "status").iter().all(|s| s == "completed"));
     let report = std::fs::read_to_string(dir.path().join("a/report.md")).unwrap();
+    pkm_testkit::markdown::check_tables(&report).unwrap_or_else(|e| panic!("{e}\n{report}"));
     assert!(report.contains("## Monte Carlo"), "{report}");
     assert!(report.contains("## Improvement of Adaptive TSM over TSM"), "{report}");
     assert!(report.contains("draws-rmse-c-mm.png"), "{report}");
@@ -521,6 +522,7 @@ values = [1.5, 1e12]
     assert!(good[steady].is_empty() && !good[head.iter().position(|h| h == "rmse_c_mm").unwrap()].is_empty());
     // and the report never averages the diverged run in
     let report = std::fs::read_to_string(dir.path().join("o/report.md")).unwrap();
+    pkm_testkit::markdown::check_tables(&report).unwrap_or_else(|e| panic!("{e}\n{report}"));
     assert!(report.contains("1 diverged"), "{report}");
 }
 

@@ -118,6 +118,7 @@ fn the_tuned_gain_of_a_one_gain_problem_agrees_with_the_best_point_of_a_fine_swe
     }
     assert_eq!(sc.name, "paper-s1-tuned");
     let report = std::fs::read_to_string(tuned_dir.join("report.md")).unwrap();
+    pkm_testkit::markdown::check_tables(&report).unwrap_or_else(|e| panic!("{e}\n{report}"));
     assert!(
         report.contains("| `controllers.PD.kp` | [1000, 1.000e5] | 2000 |"),
         "{report}"

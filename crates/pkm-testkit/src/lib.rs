@@ -1,6 +1,7 @@
 //! # pkm-testkit
 //!
-//! Test support shared by the pkm crates: [`CountingAllocator`], a global allocator that
+//! Test support shared by the pkm crates: [`markdown::check_tables`], which parses generated
+//! Markdown and checks every table's cell counts, and [`CountingAllocator`], a global allocator that
 //! forwards to the system allocator and counts the allocations of the current thread while
 //! [`allocations`] measures a closure. The hot paths of pkm (a model evaluation, a controller
 //! step, a simulated control period) are proved allocation-free with it.
@@ -19,6 +20,8 @@
 #![deny(missing_docs)]
 // A global allocator is `unsafe` by nature: this crate is the one place it is written.
 #![allow(unsafe_code)]
+
+pub mod markdown;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
