@@ -249,8 +249,19 @@ fn lockstep_over_udp_gives_the_simulators_metrics_and_estimates() {
 fn a_lost_answer_in_lockstep_stops_the_controller_with_the_cause() {
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("r.json");
-    // the 500th reply is lost (the START's answer is the first): cycle 498's
-    let plant = spawn_plant(&["--lockstep", "--no-rt", "--once", "--json", "--drop-every", "500"]);
+    // the 500th reply is lost (the START's answer is the first): cycle 498's. The plant waits
+    // longer than the controller's 1 s for an answer, so that it is the controller's STOP
+    // that ends the session, however loaded the machine
+    let plant = spawn_plant(&[
+        "--lockstep",
+        "--no-rt",
+        "--once",
+        "--json",
+        "--drop-every",
+        "500",
+        "--command-timeout-ms",
+        "30000",
+    ]);
     let out = rt(
         &plant.addr,
         &report,
