@@ -36,7 +36,7 @@ fn is_delimiter_row(line: &str) -> bool {
         && t.chars().all(|c| matches!(c, '|' | '-' | ':' | ' '))
         && t.trim_matches('|')
             .split('|')
-            .all(|c| c.trim().trim_matches(':').len() >= 1)
+            .all(|c| !c.trim().trim_matches(':').is_empty())
 }
 
 /// Checks every table of `md`: it parses as a table, and each of its rows (header and body)
