@@ -59,7 +59,21 @@ fn spawn_plant(extra: &[&str]) -> Plant {
     });
     let mut out = BufReader::new(child.stdout.take().unwrap());
     let mut line = String::new();
-    out.read_line(&mut line).unwrap();
+    if extra.contains(&"--json") {
+        // the address is on stderr then: stdout holds the JSON document only
+        let t0 = Instant::now();
+        while !stderr.lock().unwrap().contains("listening on udp://") && t0.elapsed() < Duration::from_secs(30) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let log = stderr.lock().unwrap().clone();
+        line = log
+            .lines()
+            .find(|l| l.starts_with("listening on udp://"))
+            .unwrap_or_default()
+            .to_string();
+    } else {
+        out.read_line(&mut line).unwrap();
+    }
     let addr = match line.trim().strip_prefix("listening on udp://") {
         Some(a) => a.to_string(),
         None => {
@@ -110,12 +124,11 @@ impl Plant {
         }
     }
 
+    /// The plant's summary: with `--json`, stdout is exactly this one JSON document.
     fn summary(out: &str) -> Value {
-        let line = out
-            .lines()
-            .find(|l| l.starts_with("{\"plant_server\""))
-            .unwrap_or_else(|| panic!("no plant summary in {out:?}"));
-        serde_json::from_str::<Value>(line).unwrap()["plant_server"].clone()
+        serde_json::from_str::<Value>(out).unwrap_or_else(|e| panic!("stdout is not one JSON document ({e}): {out:?}"))
+            ["plant_server"]
+            .clone()
     }
 }
 
@@ -236,8 +249,19 @@ fn lockstep_over_udp_gives_the_simulators_metrics_and_estimates() {
 fn a_lost_answer_in_lockstep_stops_the_controller_with_the_cause() {
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("r.json");
-    // the 500th reply is lost (the START's answer is the first): cycle 498's
-    let plant = spawn_plant(&["--lockstep", "--no-rt", "--once", "--json", "--drop-every", "500"]);
+    // the 500th reply is lost (the START's answer is the first): cycle 498's. The plant waits
+    // longer than the controller's 1 s for an answer, so that it is the controller's STOP
+    // that ends the session, however loaded the machine
+    let plant = spawn_plant(&[
+        "--lockstep",
+        "--no-rt",
+        "--once",
+        "--json",
+        "--drop-every",
+        "500",
+        "--command-timeout-ms",
+        "30000",
+    ]);
     let out = rt(
         &plant.addr,
         &report,
