@@ -7,10 +7,14 @@ matplotlib.
     python examples/python/table3_rmse_c.py                  # 100 s, about 3 s of CPU per controller
     python examples/python/table3_rmse_c.py --duration 10    # quicker, not the paper's window
 
+The figure goes to runs/table3-cartesian-error.png (runs/ is made if missing; `--out PATH`
+writes it elsewhere).
+
 The numbers are those of `pkm reproduce` (the same simulator, the same summary.json values).
 """
 
 import argparse
+import pathlib
 
 import numpy as np
 
@@ -22,7 +26,11 @@ PAPER = {"TSM": 0.2096, "Adaptive TSM": 0.0652, "improvement": 68.89}  # Table I
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=None, help="override the 100 s (s)")
-    ap.add_argument("--out", default="table3-cartesian-error.png", help="the figure (PNG)")
+    ap.add_argument(
+        "--out",
+        default="runs/table3-cartesian-error.png",
+        help="the figure (PNG; default: runs/table3-cartesian-error.png)",
+    )
     args = ap.parse_args()
 
     sc = pkm.Scenario.builtin("paper-s1")
@@ -58,7 +66,9 @@ def main() -> None:
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"paper-s1: Cartesian error (from the measured joints), [{lo:g}, {hi:g}] s")
     fig.tight_layout()
-    fig.savefig(args.out, dpi=120)
+    out = pathlib.Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
     print(f"figure: {args.out}")
     # the same errors as summary.json's RMSE_c, from the arrays (a check of what is plotted)
     w = (tsm.t >= span[0]) & (tsm.t <= span[1])

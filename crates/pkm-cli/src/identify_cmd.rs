@@ -27,7 +27,7 @@ pub enum FrictionArg {
     None,
     /// Viscous friction per actuator.
     Viscous,
-    /// Viscous and Coulomb friction per actuator (the spec's model).
+    /// Viscous and Coulomb friction per actuator (the simulated robot's model, docs/model.md §4).
     ViscousCoulomb,
 }
 

@@ -1,5 +1,6 @@
 //! `pkm`: reproduce the paper's experiments, simulate scenarios, run studies (sweeps, Monte Carlo,
-//! shards, gain tuning), query the robot model.
+//! shards) and tune gains, identify a robot's parameters from its logs, run the real-time loop
+//! against a plant (`pkm rt`, `pkm plant serve`), query the robot model.
 //!
 //! Exit codes: 0 success; 1 a run did not complete (diverged, plant or controller failure) or
 //! its results could not all be written; 2 bad input (arguments, files, values, unreachable
@@ -30,9 +31,14 @@ use pkm_sim::experiment::{
 use pkm_sim::output::{self, write_atomic};
 use pkm_sim::scenario;
 
-/// Model-based robust and adaptive control of parallel kinematic manipulators.
+/// Model-based robust and adaptive control of parallel kinematic manipulators: reproduce the
+/// paper's experiments, simulate scenarios, sweep and tune over studies, identify parameters from
+/// logs, run the real-time loop against a plant, query the robot model.
+///
+/// Documentation: README.md and docs/ in the source tree. Exit codes: 0 success; 1 a run did not
+/// complete or a file could not be written; 2 bad input; 130 interrupted.
 #[derive(Parser, Debug)]
-#[command(name = "pkm", version, about)]
+#[command(name = "pkm", version)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

@@ -46,7 +46,7 @@ pub struct Common {
     /// Joint torques Γ (N·m) for the plant's forward dynamics (dynamics).
     #[arg(long, allow_hyphen_values = true)]
     torques: Option<String>,
-    /// Plant: add the spec's default actuator friction (f_v = 0.05, f_c = 0.1, v_s = 1e-3).
+    /// Plant: add the default actuator friction of the simulated robot (f_v = 0.05, f_c = 0.1, v_s = 1e-3).
     #[arg(long)]
     friction: bool,
     /// Plant: payload mass on the tool (kg).

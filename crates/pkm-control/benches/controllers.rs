@@ -1,6 +1,6 @@
 //! One Veloce control step per law (criterion).
 //!
-//! The reference moves (check pose of the spec with non-zero `Ẋ_d`, `Ẍ_d`), and the measured
+//! The reference moves (the check pose of docs/paper.md's test vectors with non-zero `Ẋ_d`, `Ẍ_d`), and the measured
 //! state alternates between two states 1e-5 rad apart on every iteration, so that the laws that
 //! evaluate the model at the measured state do real warm-started Newton work on the forward
 //! model, as in a 10 kHz loop. Every law goes through the factory and the `Controller` trait

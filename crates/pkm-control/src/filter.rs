@@ -1,6 +1,6 @@
 //! Sensor-side signal processing that a real-time loop needs as much as the simulator: the
 //! joint velocity estimate from quantized encoder positions (backward difference through a
-//! first-order low-pass filter, spec §4).
+//! first-order low-pass filter; docs/simulation.md, "One control period").
 //!
 //! ```text
 //! v_k = (q_k − q_{k−1}) / T_s,   y_k = y_{k−1} + g (v_k − y_{k−1}),   g = 1 − exp(−2π f_c T_s)

@@ -3,7 +3,7 @@
 //! Joint-space controllers for Delta-like parallel robots, written for a sampled loop at
 //! 10 kHz: every [`Controller::step`] works on fixed-size values and allocates nothing.
 //!
-//! The paper's family (`shared/spec/veloce.md` §5):
+//! The paper's family (docs/controllers.md; the paper's reference in docs/paper.md):
 //!
 //! | name in configs | law | module |
 //! |---|---|---|

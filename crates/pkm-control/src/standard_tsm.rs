@@ -9,7 +9,7 @@
 //! With the exact model, `ṡ = ë + β r |e|^{r−1} ė = −(ρ_s + η) sign(s)`, so
 //! `(1/2) d/dt sᵀs ≤ −η |s|` whenever the uncertainty is bounded by `ρ_s` (in acceleration
 //! units). The paper prints the exponent as `p/q` and garbles the signs of eq 16; the form
-//! above is the one that makes the reaching condition hold (see `shared/spec/veloce.md` §5).
+//! above is the one that makes the reaching condition hold (docs/paper.md, "Where the paper is ambiguous").
 //!
 //! **The singularity.** `|e|^{r−1}` is unbounded as `e → 0` while `ė ≠ 0`: this is the flaw
 //! that motivates the non-singular surface of [`crate::tsm`]. Here it is guarded: `|e|` is

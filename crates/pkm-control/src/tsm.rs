@@ -15,7 +15,7 @@
 //! exponential (measured in `tests/tsm_surfaces.rs`), with `ρ = 0.5` it is finite-time.
 //!
 //! Eq 17 as printed multiplies by `sign(e)`; the surface of reference \[21\] and the derivative
-//! the paper states both need `sign(ė)`, which is what is implemented (spec §5). All fractional
+//! the paper states both need `sign(ė)`, which is what is implemented (docs/paper.md). All fractional
 //! powers use `sig(x)^a = |x|^a sign(x)`, defined and finite for every real `x`. The model
 //! (`Θ`, nominal by default) is evaluated at the measured state, forward model included.
 

@@ -3,7 +3,7 @@
 //! The reference sits at the check pose `X_d = (0.05, −0.08, −0.55, 0.7)` and moves
 //! (`q̇_d`, `q̈_d` from the inverse models of a non-zero `Ẋ_d`, `Ẍ_d`); the measured state is
 //! the reference plus known offsets. The expected torques are formed in the test from the
-//! equations of `shared/spec/veloce.md` §5, with the model terms taken from pkm-model's
+//! equations of docs/controllers.md, with the model terms taken from pkm-model's
 //! `mass_matrix`, `coriolis_matrix` and `gravity` (not the `inverse_dynamics_with` /
 //! `regressor` paths the laws use), and the regressor assembled column by column from the
 //! model's linearity in Θ.
@@ -53,7 +53,7 @@ fn measured_pose(robot: &Robot<4>, m: &JointState<4>, r: &Reference<4>) -> Vecto
 
 #[test]
 fn the_tests_model_helpers_reproduce_the_spec_check_values() {
-    // spec §3: Y Θ_nominal at X = (0.05, −0.08, −0.55, 0.7), q̇ = (0.3, −0.2, 0.5, 0.1),
+    // docs/paper.md's test vector: Y Θ_nominal at X = (0.05, −0.08, −0.55, 0.7), q̇ = (0.3, −0.2, 0.5, 0.1),
     // q̈ = (10, −5, 3, 2).
     let robot = veloce();
     let x = x_check();

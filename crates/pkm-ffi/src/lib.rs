@@ -750,7 +750,7 @@ pub unsafe extern "C" fn pkm_controller_law(controller: *const PkmController, la
     })
 }
 
-/// The closed-form periodic trajectory T2 of the paper scenarios (spec §6):
+/// The closed-form periodic trajectory T2 of the paper scenarios (docs/paper.md, "The trajectories"):
 /// `x = a cos φ, y = b sin φ, z = z0 + c sin 2φ, α = alpha_amp sin φ`, `φ̇ = 2π frequency_hz`
 /// after a start-up time warp of `ramp` seconds (velocity and acceleration start at 0). The
 /// built-in scenarios use a = b = 0.1, c = 0.025, z0 = −0.55 (m), alpha_amp = π/4 (rad),

@@ -1,7 +1,7 @@
 //! Identification of the nominal model's parameters Θ (and, optionally, actuator friction)
 //! from the regressor's signals.
 //!
-//! The model is the controllers' (spec §3) plus friction per actuator `i`:
+//! The model is the controllers' (docs/model.md §3) plus friction per actuator `i`:
 //!
 //! ```text
 //! τ_i = [Y(q, q̇, q̈) Θ]_i + f_v,i q̇_i + f_c,i tanh(q̇_i / v_s)
@@ -42,7 +42,7 @@ pub enum FrictionModel {
     None,
     /// Viscous `f_v,i q̇_i` per actuator.
     Viscous,
-    /// Viscous plus Coulomb `f_c,i tanh(q̇_i / v_s)` per actuator (spec §4's model; the
+    /// Viscous plus Coulomb `f_c,i tanh(q̇_i / v_s)` per actuator (the simulated robot's model, docs/model.md §4; the
     /// smoothing velocity `v_s` is [`crate::Preprocessing::coulomb_smoothing`], since the
     /// Coulomb regressor is formed and filtered with the signals).
     ViscousCoulomb,

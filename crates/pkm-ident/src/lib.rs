@@ -1,7 +1,7 @@
 //! # pkm-ident
 //!
 //! Identification of a parallel robot's dynamic parameters from its logs, with the
-//! regressor of the controllers' model (`Y(q, q̇, q̈) Θ = τ`, spec §3) put to work: the
+//! regressor of the controllers' model (`Y(q, q̇, q̈) Θ = τ`, docs/model.md §3) put to work: the
 //! parameters `Θ = (m_p, I_p, I_a, m_a r_Ga)` that the model-based laws (`tsm`,
 //! `computed-torque`, …) take, plus viscous and Coulomb friction per actuator.
 //!

@@ -320,7 +320,7 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         ((1.0 + id.residual_autocorrelation) / (1.0 - id.residual_autocorrelation).max(1e-12)).sqrt()
     ));
     s.push_str("## What the model can and cannot represent\n\n");
-    s.push_str("The identified model is the controllers' nominal model (spec §3) with friction. Its structure is fixed: the share ρ of the translating mass carried by plate part B, and the forearms as two point masses at their ends. A robot with another share (a payload on part A changes it) or with forearm rotational inertia is fitted by the Θ that best explains its torques; that Θ is what a model-based law can use, and it differs from the robot's physical \"equivalent\" parameters by a structural bias that no log removes.\n\n");
+    s.push_str("The identified model is the controllers' nominal model (docs/model.md §3) with friction. Its structure is fixed: the share ρ of the translating mass carried by plate part B, and the forearms as two point masses at their ends. A robot with another share (a payload on part A changes it) or with forearm rotational inertia is fitted by the Θ that best explains its torques; that Θ is what a model-based law can use, and it differs from the robot's physical \"equivalent\" parameters by a structural bias that no log removes.\n\n");
     if !figures.is_empty() {
         s.push_str("## Figures\n\n");
         for (title, file) in figures {

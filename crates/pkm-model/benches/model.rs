@@ -4,7 +4,7 @@
 //! cargo bench -p pkm-model -- --warm-up-time 1 --measurement-time 2
 //! ```
 //!
-//! The state is the check state of the spec (X = (0.05, −0.08, −0.55, 0.7),
+//! The state is the check state of docs/paper.md's test vectors (X = (0.05, −0.08, −0.55, 0.7),
 //! q̇ = (0.3, −0.2, 0.5, 0.1), q̈ = (10, −5, 3, 2)). The warm-started forward model starts from
 //! the pose of a neighbouring joint position 1e-4 rad away on every joint, what a 10 kHz loop
 //! sees at ~1 rad/s. Figures are recorded in `docs/model.md`.

@@ -1,4 +1,4 @@
-//! The nominal dynamic model used by the controllers (spec §3; paper eq 5-13).
+//! The nominal dynamic model used by the controllers (docs/model.md §3; paper eq 5-13).
 //!
 //! Under the paper's Assumptions 1-2 (no friction; each forearm's mass split into halves at its
 //! ends):

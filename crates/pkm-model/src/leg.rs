@@ -1,4 +1,4 @@
-//! One leg's primitives, each written once (spec §2).
+//! One leg's primitives, each written once (docs/model.md §1-§2).
 //!
 //! Every model of the crate works leg by leg, and every per-leg computation lives here:
 //!

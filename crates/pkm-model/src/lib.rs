@@ -18,7 +18,7 @@
 //! * [`NominalTerms`], [`Robot::regressor`], [`Robot::inverse_dynamics_with`]: the paper's
 //!   model `M q̈ + C q̇ + G = Y Θ` (eq 5-13).
 //! * [`Plant`]: `M_t q̈ + h_t = Γ − Γ_f + Γ_d`, with exact forearm rods, the two-part plate,
-//!   payload, friction and parameter mismatch (spec §4).
+//!   payload, friction and parameter mismatch (docs/model.md §4).
 //!
 //! Every per-leg computation (the leg's inverse model, its arm, its row of `J_x`, its rate
 //! terms) is written once, in the private module `leg`, and used by every model above. Every

@@ -22,7 +22,7 @@ use crate::{Theta, Vector};
 /// Gravity constant used everywhere (m/s², along −z).
 pub const GRAVITY: f64 = 9.81;
 
-/// Which plate part a leg drives (the `σ_i` of the spec).
+/// Which plate part a leg drives (the `σ_i` of docs/model.md §1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum PlatePart {
     /// Part A: carries the tool shaft and the screw; `σ_i = 0`.
@@ -66,7 +66,7 @@ pub enum PlateDescription {
     },
 }
 
-/// Inertial parameters of the physical robot (§3-§4 of the spec).
+/// Inertial parameters of the physical robot (docs/model.md §3-§4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct InertiaDescription {
@@ -116,7 +116,7 @@ pub struct RobotDescription {
 }
 
 impl RobotDescription {
-    /// Veloce as specified in `shared/spec/veloce.md` §1 and §3: Table I values plus the
+    /// Veloce as in docs/model.md §1 and §5 (docs/paper.md): Table I values plus the
     /// reconstructed geometry (R_b = 0.16 m, r_p = 0.06 m, lead 0.1 m/rev, h0 = 0.04 m,
     /// σ = (0, 1, 0, 1)), plate split 0.600/0.399 kg and tool inertia 2e-4 kg·m².
     pub fn veloce() -> Self {
@@ -157,7 +157,7 @@ impl RobotDescription {
         }
     }
 
-    /// The 3-leg Delta of spec §8 (the widely used tutorial geometry: base triangle side
+    /// The 3-leg Delta of docs/model.md §5 (the widely used tutorial geometry: base triangle side
     /// 457.3 mm, effector side 115 mm, arm 112 mm, forearm 232 mm). Its inertial parameters
     /// are **reconstructed** (the source gives none): values of a small desktop Delta
     /// (0.05 kg arms, 0.02 kg forearms, 0.1 kg plate), listed in `docs/model.md`.

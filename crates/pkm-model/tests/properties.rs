@@ -453,7 +453,7 @@ fn regressor_columns_are_the_documented_ones() {
 // High-fidelity plant: first-principles Lagrangian
 // ---------------------------------------------------------------------------------------------
 
-/// Kinetic energy of the plant written from its physical description (spec §4), independently
+/// Kinetic energy of the plant written from its physical description (docs/model.md §4), independently
 /// of `Plant`: rotors and rear arms about their axes, forearms as uniform rods
 /// (`m/6 (v_B² + v_B·v_C + v_C²)`), parts A (with the payload) and B as point masses, and the
 /// tool shaft (with the payload's inertia) rotating with α.
@@ -1081,7 +1081,7 @@ fn friction_torque_follows_the_formula() {
     // odd, and bounded by the Coulomb level plus the viscous part
     assert_eq!(p.friction_torque(&-qd), -tf);
     assert!((tf[0] - (0.07 * 0.5 + 0.3)).abs() < 1e-12);
-    // the defaults of the spec
+    // the default friction of the simulated robot
     let d = Friction::default();
     assert_eq!((d.viscous, d.coulomb, d.smoothing_velocity), (0.05, 0.10, 1e-3));
     assert_eq!(ideal_veloce().friction_torque(&qd), Vector::<4>::zeros());

@@ -1,4 +1,5 @@
-//! The independent test vectors of `shared/spec/veloce.md` (§2, §3, §4, §8), to 1e-9.
+//! The independent test vectors of docs/paper.md ("The test vectors": kinematics, nominal model,
+//! plant, Delta), to 1e-9.
 
 use pkm_model::{Plant, PlantConfig, Robot, RobotDescription, Vector};
 use std::f64::consts::FRAC_PI_2;

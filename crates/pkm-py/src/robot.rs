@@ -277,7 +277,7 @@ impl PyRobot {
     /// Nominal dynamics (``M``, ``C_qd``, ``G``, ``Y``, ``tau_nominal``) and the plant's
     /// (``M_plant``, ``h_plant``, ``tau_plant``, and ``qdd_plant`` for given ``torques``) at a
     /// pose or joint configuration with joint velocities and accelerations (default 0): a dict
-    /// with the keys of ``pkm model dynamics --json``. ``friction`` adds the spec's default
+    /// with the keys of ``pkm model dynamics --json``. ``friction`` adds the simulated robot's default
     /// actuator friction to the plant, ``payload`` a mass on the tool (kg). In a batch, each of
     /// ``velocities``, ``accelerations``, ``torques`` is one vector for all rows or one per row.
     #[pyo3(signature = (pose=None, joints=None, velocities=None, accelerations=None, torques=None, friction=false, payload=0.0))]

@@ -83,7 +83,7 @@ impl PyScenario {
 #[pymethods]
 impl PyScenario {
     /// A built-in scenario: ``"paper-s1"`` (Table III), ``"paper-s2"`` (Table IV, 0.5 kg
-    /// payload) or ``"pick-and-place"``.
+    /// payload), ``"pick-and-place"`` or ``"excitation"`` (the identification experiment).
     #[staticmethod]
     fn builtin(name: &str) -> PyResult<Self> {
         let text = scenario::builtin_text(name).ok_or_else(|| {

@@ -352,9 +352,10 @@ pub(crate) fn scenario_state(scenario: &Bound<'_, PyAny>) -> PyResult<State> {
     if let Ok(spec) = scenario.extract::<String>() {
         return PyScenario::load(&spec);
     }
-    Err(input_err(
-        "scenario: a pkm.Scenario, or a built-in name (paper-s1, paper-s2, pick-and-place), a file path or TOML text",
-    ))
+    Err(input_err(format!(
+        "scenario: a pkm.Scenario, or a built-in name ({}), a file path or TOML text",
+        pkm_sim::scenario::builtin_names()
+    )))
 }
 
 /// Runs every controller of a scenario on the Rust simulator, as ``pkm simulate`` does (in

@@ -26,7 +26,7 @@ def test_ik_is_the_command_lines_to_the_last_bit(veloce, pkm_json):
     q = veloce.ik(POSE)
     assert q.shape == (4,)
     assert q.tolist() == cli["q"]
-    # the spec's independent test vector
+    # the independent test vector of docs/paper.md
     np.testing.assert_allclose(q, [0.415480205, 0.549727071, 0.674354962, 0.094479633], atol=1e-9)
 
 
@@ -54,7 +54,7 @@ def test_fk_jacobian_and_dynamics_dicts_have_the_command_lines_keys_and_values(v
             assert np.asarray(d[k]).tolist() == v, k
         else:
             assert d[k] == v, k
-    # the spec's check values: Y Θ_nominal at the check state
+    # the check values of docs/paper.md: Y Θ_nominal at the check state
     np.testing.assert_allclose(
         d["tau_nominal"], [-0.823466413, -1.286531021, -0.971810255, -1.315605766], atol=1e-8
     )

@@ -170,7 +170,7 @@ pub fn position_sensitivity<const N: usize>(
 /// A published row: who, RMSE_c (mm), RMSE_q (deg).
 type PaperRow = (&'static str, f64, f64);
 
-/// The paper's RMSE_c (mm) and RMSE_q (deg) of TSM and adaptive TSM, per table (spec §7).
+/// The paper's RMSE_c (mm) and RMSE_q (deg) of TSM and adaptive TSM, per table (docs/paper.md, "The paper's figures").
 const PAPER_ROWS: [(&str, [PaperRow; 2]); 2] = [
     ("Table III", [("TSM", 0.2096, 0.0190), ("adaptive TSM", 0.0652, 0.0079)]),
     ("Table IV", [("TSM", 0.1640, 0.0173), ("adaptive TSM", 0.0669, 0.0080)]),

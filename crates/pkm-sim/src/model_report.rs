@@ -227,7 +227,7 @@ impl<const N: usize> JacobianReport<N> {
 /// The plant the dynamics report evaluates besides the nominal model.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PlantChoice {
-    /// Add the spec's default actuator friction (f_v = 0.05, f_c = 0.1, v_s = 1e-3).
+    /// Add the simulated robot's default actuator friction (f_v = 0.05, f_c = 0.1, v_s = 1e-3).
     pub friction: bool,
     /// Payload mass on the tool (kg).
     pub payload: f64,

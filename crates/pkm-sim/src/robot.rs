@@ -1,4 +1,4 @@
-//! The simulated robot: the high-fidelity plant behind the sensors and actuators of spec §4.
+//! The simulated robot: the high-fidelity plant behind the sensors and actuators of docs/simulation.md ("One control period").
 //!
 //! Per control period `T_s` (sample `k` at `t_k = k T_s`):
 //!

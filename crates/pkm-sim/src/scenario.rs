@@ -29,7 +29,7 @@ pub const BUILTIN: [(&str, &str); 4] = [
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum TrajectoryConfig {
-    /// T2: closed-form periodic (spec §6).
+    /// T2: closed-form periodic (docs/paper.md, "The trajectories").
     T2 {
         /// Semi-axis x (m).
         #[serde(default = "d_a")]
@@ -288,7 +288,7 @@ pub struct PlantSection {
     pub mismatch: pkm_model::InertiaAdjust,
     /// Payload on the tool (unknown to the controllers).
     pub payload: pkm_model::Payload,
-    /// Actuator friction (spec §4 defaults).
+    /// Actuator friction (the defaults of docs/paper.md).
     pub friction: pkm_model::Friction,
     /// Additive disturbance Γ_d.
     pub disturbance: DisturbanceConfig,

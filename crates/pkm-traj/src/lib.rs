@@ -4,7 +4,7 @@
 //! (`pkm-sim`) and the real-time runner (`pkm-rt`), with no I/O and no heavy dependencies:
 //!
 //! * [`trajectory`]: Cartesian references `X(t)` with analytic `Ẋ`, `Ẍ` (T2, pick-and-place,
-//!   waypoints, splines through CSV samples; spec §6);
+//!   waypoints, splines through CSV samples; docs/simulation.md);
 //! * [`reference`](mod@reference): the trajectory turned, before a run, into a checked table of
 //!   `q_d, q̇_d, q̈_d, X_d, Y_d` at the control rate ([`ReferenceTable`]);
 //! * [`metrics`]: the paper's performance criteria (eq 23-26) accumulated as a run streams;

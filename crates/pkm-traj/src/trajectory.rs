@@ -1,4 +1,4 @@
-//! Cartesian trajectories `X(t)` with analytic `Ẋ(t)`, `Ẍ(t)` (spec §6).
+//! Cartesian trajectories `X(t)` with analytic `Ẋ(t)`, `Ẍ(t)` (docs/simulation.md, "Trajectories").
 //!
 //! * [`T2`]: closed-form periodic path `x = a cos φ, y = b sin φ, z = z0 + c sin 2φ,
 //!   α = α_a sin φ` with the start-up time warp `φ̇ = ω r(t/T_r)`, `r(τ) = 10τ³ − 15τ⁴ + 6τ⁵`.
@@ -48,7 +48,7 @@ pub fn quintic(tau: f64) -> (f64, f64, f64) {
     )
 }
 
-/// T2: closed-form periodic trajectory with a start-up time warp (spec §6).
+/// T2: closed-form periodic trajectory with a start-up time warp (docs/paper.md, "The trajectories").
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct T2 {
     /// Semi-axis along x (m).
@@ -138,7 +138,7 @@ impl<const N: usize> Trajectory<N> for T2 {
     }
 }
 
-/// T1: pick-and-place cycle (spec §6). One cycle: dwell at the pick point, travel out
+/// T1: pick-and-place cycle (docs/paper.md, "The trajectories"). One cycle: dwell at the pick point, travel out
 /// (rising `height`, moving `travel` along y, turning α by `turn`, descending, the vertical
 /// moves blended into the travel), dwell at the place point, travel back.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,4 +1,4 @@
-// The few kinematic formulas the drawing needs (spec §1-§2, the same conventions as
+// The few kinematic formulas the drawing needs (docs/model.md §1-§2, the same conventions as
 // pkm-model): elbow B_i(q_i) = A_i + l (cos q_i e_i − sin q_i e_z); plate point
 // C_i(X) = P + c_i + σ_i (h0 + k α) e_z; and the closed-form inverse model (elbow-out branch)
 // for the magnified ghost poses. Positions are {x, y, z} objects (three.js Vector3).

@@ -34,7 +34,7 @@ pub fn signv(x: &Vector<4>) -> Vector<4> {
     x.map(|v| if v == 0.0 { 0.0 } else { v.signum() })
 }
 
-/// The check pose of the spec, `X_d = (0.05, −0.08, −0.55, 0.7)`.
+/// The check pose of the independent test vectors (docs/paper.md), `X_d = (0.05, −0.08, −0.55, 0.7)`.
 pub fn x_check() -> Vector<4> {
     Vector::<4>::new(0.05, -0.08, -0.55, 0.7)
 }

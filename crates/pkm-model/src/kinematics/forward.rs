@@ -1,4 +1,4 @@
-//! The forward geometric model (spec §2): joints to pose.
+//! The forward geometric model (docs/model.md §2.2): joints to pose.
 //!
 //! Newton's method on the loop closures `f_i(q, X) = ‖B_i − C_i‖² − L² = 0` in `X`. Since
 //! `∂f_i/∂X = 2 d_iᵀ E_i = 2 J_x,i` (row `i` of `J_x`, `d_i = C_i − B_i`), the step is

@@ -1,4 +1,4 @@
-//! The inverse geometric model: closed form, per leg, elbow-out branch (spec §2).
+//! The inverse geometric model: closed form, per leg, elbow-out branch (docs/model.md §2.1).
 //!
 //! `D_i = C_i − A_i`, `a_i = D_i·e_i`, `b_i = −D_i·e_z`, `K_i = (l² + ‖D_i‖² − L²)/(2l)`,
 //! `q_i = atan2(b_i, a_i) − acos(K_i / √(a_i² + b_i²))`, evaluated through the leg primitive

@@ -1,4 +1,4 @@
-//! Kinematics of the Delta-like family (spec §2; paper eq 1-4), one idea per file:
+//! Kinematics of the Delta-like family (docs/model.md §2; paper eq 1-4), one idea per file:
 //!
 //! * [`inverse`]: the inverse geometric model, closed form per leg, elbow-out branch
 //!   (`q_i = atan2(b_i, a_i) − acos(K_i / √(a_i² + b_i²))`), and the reachability diagnosis;

@@ -1,4 +1,4 @@
-//! Velocities and accelerations (spec §2, eq 3-4).
+//! Velocities and accelerations (docs/model.md §2.3-2.4, eq 3-4).
 //!
 //! * Velocities: `J_x Ẋ + J_q q̇ = 0`, so `Ẋ = J q̇` and `q̇ = −J_q⁻¹ J_x Ẋ`.
 //! * Accelerations: `Ẍ = J q̈ + J̇ q̇`, `J̇ q̇ = −J_x⁻¹ (J̇_x Ẋ + J̇_q q̇)`, and

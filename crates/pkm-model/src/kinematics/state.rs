@@ -1,5 +1,5 @@
 //! The kinematic state at one configuration `(q, X)`, the singularity measures and the
-//! assembly mode (spec §2).
+//! assembly mode (docs/model.md §2).
 //!
 //! `J_x`, row `i` = `[d_iᵀ, σ_i k d_i·e_z]`, `J_q = diag(−d_i·∂B_i/∂q_i)`, `d_i = C_i − B_i`,
 //! `J = −J_x⁻¹ J_q` from the LU factors of `J_x`.

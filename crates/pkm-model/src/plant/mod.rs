@@ -1,4 +1,4 @@
-//! The high-fidelity plant: the simulated robot's dynamics (spec §4).
+//! The high-fidelity plant: the simulated robot's dynamics (docs/model.md §4).
 //!
 //! Deliberately richer than the controllers' model:
 //!
