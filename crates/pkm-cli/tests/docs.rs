@@ -800,3 +800,45 @@ fn nothing_points_outside_the_repository() {
         hits.join("\n")
     );
 }
+
+/// `pkm -h`'s summary says what every command is for: each command of its list has a word of
+/// the summary (a new command must be added to the summary and to this table).
+#[test]
+fn the_help_summary_names_every_command() {
+    const WORDS: &[(&str, &str)] = &[
+        ("reproduce", "reproduce"),
+        ("simulate", "simulate"),
+        ("scenario", "scenario"),
+        ("robot", "robot"),
+        ("model", "model"),
+        ("plant", "plant"),
+        ("rt", "real-time loop"),
+        ("identify", "identify"),
+        ("sweep", "sweep"),
+        ("tune", "tune"),
+        ("help", ""),
+    ];
+    let out = Command::new(env!("CARGO_BIN_EXE_pkm")).arg("-h").output().unwrap();
+    assert!(out.status.success());
+    let help = String::from_utf8_lossy(&out.stdout);
+    let summary = help.lines().next().unwrap();
+    let commands: Vec<&str> = help
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| l.starts_with("  "))
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert!(commands.len() >= 10, "{help}");
+    for c in commands {
+        let word = WORDS
+            .iter()
+            .find(|(name, _)| *name == c)
+            .unwrap_or_else(|| panic!("`pkm {c}` is new: name it in the summary (main.rs) and here"))
+            .1;
+        assert!(
+            summary.contains(word),
+            "`pkm -h`'s summary does not mention {c} ({word:?}): {summary}"
+        );
+    }
+}
