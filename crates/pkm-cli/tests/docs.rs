@@ -11,7 +11,8 @@
 //! - `pkm reproduce`, `pkm simulate` and `pkm rt` run for [`DURATION`] seconds of simulated time
 //!   (their `--duration` is set, or replaced), or for the duration [`DURATIONS`] gives a command
 //!   that needs more (a log for `pkm identify`);
-//! - the studies in `studies/` run with `duration = DURATION` (a line added to each copy) and
+//! - the studies in `studies/` run with `duration = DURATION` (set in each copy; a study that is
+//!   already shorter keeps its own) and
 //!   their windows cut to it.
 //!
 //! A line is a **synopsis**, not a command, when it holds `[`, `|`, `...` or `…` (the README's
@@ -389,7 +390,13 @@ fn shortened_study(text: &str) -> String {
         if top && (t.starts_with("duration") || t.starts_with("window") || t.starts_with("steady_window")) {
             let key = t.split(['=', ' ']).next().unwrap();
             if key == "duration" {
-                out.push_str(&format!("duration = {DURATION}\n"));
+                // a study shorter than DURATION keeps its own
+                let own: f64 = t
+                    .split('=')
+                    .nth(1)
+                    .and_then(|v| v.trim().parse().ok())
+                    .unwrap_or(f64::MAX);
+                out.push_str(&format!("duration = {}\n", own.min(DURATION)));
                 set = true;
                 continue;
             }
