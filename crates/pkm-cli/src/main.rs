@@ -155,6 +155,62 @@ enum RobotCmd {
         /// Robot.
         name: String,
     },
+    /// Write a robot as a model for another simulator: `--format mjcf`, MuJoCo's MJCF (the
+    /// plant: actuated hinges, rear arms, forearm rods closed to the plate by equality
+    /// constraints, the plate parts, torque motors, gravity; see docs/mujoco.md).
+    Export {
+        /// Robot: `veloce`, `delta` or a robot TOML file.
+        name: String,
+        /// Output format.
+        #[arg(long, value_parser = ["mjcf"])]
+        format: String,
+        /// Write to FILE (temporary file, then renamed) instead of stdout.
+        #[arg(short = 'o', long = "output", value_name = "FILE")]
+        output: Option<std::path::PathBuf>,
+        /// The motors' torque limit, their ctrlrange (N·m); default: the simulator's
+        /// `actuators.torque_limit`.
+        #[arg(long)]
+        torque_limit: Option<f64>,
+        /// MuJoCo's timestep (s).
+        #[arg(long, default_value_t = 1e-4)]
+        timestep: f64,
+        /// Add the simulator's default actuator friction (hinge damping f_v = 0.05 and
+        /// frictionloss f_c = 0.1).
+        #[arg(long)]
+        friction: bool,
+    },
+}
+
+/// `pkm robot export`: the library writes the text, this only puts it where it was asked.
+fn robot_export(
+    name: &str,
+    output: Option<&std::path::Path>,
+    torque_limit: Option<f64>,
+    timestep: f64,
+    friction: bool,
+) -> Result<(), CliError> {
+    let robot = pkm_sim::robot_file::load(name).map_err(|e| CliError::Input(e.to_string()))?;
+    let options = pkm_model::MjcfOptions {
+        torque_limit: torque_limit.unwrap_or(pkm_sim::robot::ActuatorConfig::default().torque_limit),
+        timestep,
+        friction: if friction {
+            pkm_model::Friction::default()
+        } else {
+            pkm_model::Friction::NONE
+        },
+    };
+    let xml = match &robot {
+        pkm_model::AnyRobot::Three(r) => r.to_mjcf(&options),
+        pkm_model::AnyRobot::Four(r) => r.to_mjcf(&options),
+    }
+    .map_err(|e| CliError::Input(format!("{name}: {e}")))?;
+    match output {
+        None => {
+            out!("{}", xml.trim_end_matches('\n'));
+            Ok(())
+        }
+        Some(path) => pkm_sim::output::write_atomic(path, xml.as_bytes()).map_err(|e| CliError::Failed(e.to_string())),
+    }
 }
 
 /// CLI errors.
@@ -532,6 +588,17 @@ fn run(cli: Cli) -> Result<(), CliError> {
             );
             Ok(())
         }
+        Cmd::Robot {
+            cmd:
+                RobotCmd::Export {
+                    name,
+                    format: _,
+                    output,
+                    torque_limit,
+                    timestep,
+                    friction,
+                },
+        } => robot_export(&name, output.as_deref(), torque_limit, timestep, friction),
         Cmd::Model { cmd } => model_cmd::run(&cmd),
         Cmd::Plant { cmd } => rt_cmd::plant(&cmd),
         Cmd::Rt(args) => rt_cmd::rt(&args),

@@ -51,6 +51,7 @@ pub mod error;
 pub mod kinematics;
 mod leg;
 pub mod linalg;
+pub mod mjcf;
 pub mod plant;
 pub mod robot;
 
@@ -58,6 +59,7 @@ pub use dynamics::{NominalTerms, PARAM_NAMES, PARAM_UNITS};
 pub use error::{KinematicsError, ModelError, Reach, SingularityKind};
 pub use kinematics::{AssemblyMode, FkSolution, KinState, PoseGeometry, SingularityMeasures, FK_TOLERANCE};
 pub use plant::{Adjust, Friction, InertiaAdjust, Payload, Plant, PlantConfig, PlantError, PlantTerms};
+pub use mjcf::MjcfOptions;
 pub use robot::{AnyRobot, Inertia, Leg, PlateDescription, PlatePart, Robot, RobotDescription, GRAVITY};
 
 /// A column vector of `N` reals (joint or pose space).
