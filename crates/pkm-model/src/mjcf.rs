@@ -7,12 +7,14 @@
 //! * **plate part A**: a body on three slide joints `x`, `y`, `z` (the plate translates only:
 //!   that is what the forearm parallelograms do, and the plant models it that way, so the
 //!   parallelograms are not rebuilt rod by rod);
-//! * **tool shaft** (4-leg screw plate): a body on a hinge `alpha` about z in part A, inertia
-//!   `tool_inertia` about its axis; part A's mass is split in halves between the plate body and
-//!   the shaft (both translate together and the shaft's centre of mass is on its axis, so the
-//!   split does not change the dynamics; MuJoCo wants a mass on every moving body);
-//! * **plate part B** (screw plate): a body on a slide joint `lift` along z in part A, held at
-//!   `h0 + k α` by a `joint` equality constraint `lift − lift₀ = k (α − α₀)` (the screw);
+//! * **plate part B** (screw plate): a body on a slide joint `lift` along z in part A, its
+//!   height above part A. The screw makes the tool rotation a function of it,
+//!   `α = (lift − h0)/k`, so the tool shaft is no body of its own: its kinetic energy
+//!   `½ I_p α̇² = ½ (I_p/k²) lifṫ²` is the `armature` `I_p/k²` of the `lift` joint, exactly.
+//!   (A tool hinge tied to `lift` by a `joint` equality constraint is the other way to write
+//!   it; with MuJoCo's soft constraints it gave joint accelerations 10 % off pkm's at the
+//!   working box's corner, against 1e-3 this way, and costs one constraint more.) `k` and `h0`
+//!   are in the model as the custom numerics `screw_k` and `screw_h0`;
 //! * **rear arm `i`**: a body on the actuated hinge `q{i}` at `A_i`, axis `e_z × e_i` (so that
 //!   `q > 0` turns the arm down, as in pkm), `armature` = the rotor inertia, the arm's mass at
 //!   `rear_arm_com` along it with the rest of `rear_arm_inertia` about its centre of mass;
@@ -30,12 +32,12 @@
 //!   for viewing only).
 //!
 //! Every body is written at the robot's home pose (the inverse model's joint angles), with the
-//! joints' `ref` set so that MuJoCo's joint values are pkm's: `q{i}` is `q_i`, `x`, `y`, `z`,
-//! `alpha` are `X`, `lift` is the height of part B above part A; the forearm hinges are 0 at
-//! home. Frames are aligned with the base frame at home.
+//! joints' `ref` set so that MuJoCo's joint values are pkm's: `q{i}` is `q_i`, `x`, `y`, `z`
+//! are `P`, `lift` is the height of part B above part A (`h0 + k α`); the forearm hinges are
+//! 0 at home. Frames are aligned with the base frame at home.
 //!
-//! **Constraint settings.** The equality constraints are soft in MuJoCo: `solref = "2e-4 1"`
-//! (a time constant of twice the timestep, the smallest MuJoCo accepts, critically damped) and
+//! **Constraint settings.** The equality constraints are soft in MuJoCo: `solref = "2e-4 1"` at
+//! dt = 1e-4 (a time constant of twice the timestep, the smallest MuJoCo accepts, critically damped) and
 //! `solimp = "0.9999 0.9999 0.001 0.5 2"` (the largest impedance it accepts, at every
 //! violation). With impedance `d`, the constraint forces leave a fraction about `(1 − d)/d`
 //! (1e-4) of the unconstrained acceleration along the constrained directions: MuJoCo's joint
@@ -76,8 +78,11 @@ impl MjcfOptions {
     }
 }
 
-/// `solref` of the equality constraints (time constant, damping ratio).
-pub const SOLREF: &str = "2e-4 1";
+/// `solref` of the equality constraints at timestep `dt`: a time constant of `2 dt` (the
+/// smallest MuJoCo accepts), damping ratio 1.
+pub fn solref(dt: f64) -> String {
+    format!("{} 1", num(2.0 * dt))
+}
 /// `solimp` of the equality constraints (d0, d_width, width, midpoint, power).
 pub const SOLIMP: &str = "0.9999 0.9999 0.001 0.5 2";
 /// The smallest mass written for a moving body (kg): MuJoCo rejects a moving body without
@@ -185,7 +190,7 @@ impl<const N: usize> Robot<N> {
             "<!-- {}: the pkm plant as a MuJoCo model (pkm robot export). Joint values are pkm's: q1..q{N} the actuated joints (rad){}. -->",
             xml_escape(self.name()).replace("--", "- -"),
             if screw {
-                ", x y z alpha the pose (m, rad), lift the height of plate part B above part A (m)"
+                ", x y z the position of plate part A (m), lift the height of part B above it (m): the tool angle is alpha = (lift - screw_h0) / screw_k"
             } else {
                 ", x y z the plate's position (m)"
             }
@@ -205,7 +210,11 @@ impl<const N: usize> Robot<N> {
         let _ = writeln!(w, "  </option>");
         let _ = writeln!(w, "  <default>");
         let _ = writeln!(w, "    <geom contype=\"0\" conaffinity=\"0\" group=\"1\"/>");
-        let _ = writeln!(w, "    <equality solref=\"{SOLREF}\" solimp=\"{SOLIMP}\"/>");
+        let _ = writeln!(
+            w,
+            "    <equality solref=\"{}\" solimp=\"{SOLIMP}\"/>",
+            solref(o.timestep)
+        );
         let _ = writeln!(w, "  </default>");
         let _ = writeln!(w, "  <worldbody>");
         let _ = writeln!(w, "    <light pos=\"0 0 1.5\" dir=\"0 0 -1\"/>");
@@ -223,7 +232,7 @@ impl<const N: usize> Robot<N> {
             format!("{} {} {}", num(i), num(i), num(2.0 * i))
         };
         let m_a = inr.plate_a_mass.max(MASS_FLOOR);
-        let (m_plate, m_tool) = if screw { (m_a / 2.0, m_a / 2.0) } else { (m_a, 0.0) };
+        let m_plate = m_a;
         let _ = writeln!(w, "    <body name=\"plate_a\" pos=\"{}\">", v3(&p));
         for (c, name) in ["x", "y", "z"].iter().enumerate() {
             let mut axis = Vector3::zeros();
@@ -247,33 +256,14 @@ impl<const N: usize> Robot<N> {
             num(r_plate)
         );
         if screw {
-            let ip = inr.tool_inertia.max(1e-12);
-            let _ = writeln!(w, "      <body name=\"tool\">");
-            let _ = writeln!(
-                w,
-                "        <joint name=\"alpha\" type=\"hinge\" axis=\"0 0 1\" ref=\"{}\"/>",
-                num(alpha)
-            );
-            let _ = writeln!(
-                w,
-                "        <inertial pos=\"0 0 0\" mass=\"{}\" diaginertia=\"{} {} {}\"/>",
-                num(m_tool),
-                num(ip / 2.0),
-                num(ip / 2.0),
-                num(ip)
-            );
-            let _ = writeln!(
-                w,
-                "        <geom type=\"box\" size=\"{} 0.004 0.03\" pos=\"0 0 -0.03\" rgba=\"0.9 0.6 0.1 1\"/>",
-                num(r_plate * 0.8)
-            );
-            let _ = writeln!(w, "      </body>");
             let m_b = inr.plate_b_mass.max(MASS_FLOOR);
             let _ = writeln!(w, "      <body name=\"plate_b\" pos=\"0 0 {}\">", num(lift));
+            // the tool shaft turns with α = (lift − h0)/k: its ½ I_p α̇² is ½ (I_p/k²) lifṫ²
             let _ = writeln!(
                 w,
-                "        <joint name=\"lift\" type=\"slide\" axis=\"0 0 1\" ref=\"{}\"/>",
-                num(lift)
+                "        <joint name=\"lift\" type=\"slide\" axis=\"0 0 1\" ref=\"{}\" armature=\"{}\"/>",
+                num(lift),
+                num(inr.tool_inertia / (self.k * self.k))
             );
             let _ = writeln!(
                 w,
@@ -388,13 +378,6 @@ impl<const N: usize> Robot<N> {
         for c in &closures {
             let _ = writeln!(w, "{c}");
         }
-        if screw {
-            let _ = writeln!(
-                w,
-                "    <joint name=\"screw\" joint1=\"lift\" joint2=\"alpha\" polycoef=\"0 {} 0 0 0\"/>",
-                num(self.k)
-            );
-        }
         let _ = writeln!(w, "  </equality>");
         let _ = writeln!(w, "  <actuator>");
         for n in 1..=N {
@@ -406,6 +389,13 @@ impl<const N: usize> Robot<N> {
             );
         }
         let _ = writeln!(w, "  </actuator>");
+        if screw {
+            // the screw's constants, for α = (lift − h0)/k
+            let _ = writeln!(w, "  <custom>");
+            let _ = writeln!(w, "    <numeric name=\"screw_k\" data=\"{}\"/>", num(self.k));
+            let _ = writeln!(w, "    <numeric name=\"screw_h0\" data=\"{}\"/>", num(self.h0));
+            let _ = writeln!(w, "  </custom>");
+        }
         let _ = writeln!(w, "</mujoco>");
         Ok(x)
     }
@@ -482,19 +472,37 @@ mod tests {
         let xml = robot.to_mjcf(&MjcfOptions::new(127.0)).unwrap();
         let els = elements(&xml);
         let screw = N == 4;
-        // plate A, tool and part B (screw plate), one arm and one forearm per leg
-        assert_eq!(count(&els, "body", None), 1 + if screw { 2 } else { 0 } + 2 * N);
-        // actuated hinges, two per universal joint, the tool rotation
-        assert_eq!(count(&els, "joint", Some("hinge")), 3 * N + usize::from(screw));
+        // plate A and part B (screw plate), one arm and one forearm per leg
+        assert_eq!(count(&els, "body", None), 1 + usize::from(screw) + 2 * N);
+        // actuated hinges and two per universal joint
+        assert_eq!(count(&els, "joint", Some("hinge")), 3 * N);
         assert_eq!(count(&els, "joint", Some("slide")), 3 + usize::from(screw));
-        // one ball-joint closure per leg, and the screw
+        // one ball-joint closure per leg, nothing else
         let connects: Vec<_> = els.iter().filter(|e| e.0 == "connect").collect();
         assert_eq!(connects.len(), N);
-        let screws = els
-            .iter()
-            .filter(|e| e.0 == "joint" && attr(e, "joint1").is_some())
-            .count();
-        assert_eq!(screws, usize::from(screw));
+        let equality = els.iter().rposition(|e| e.0 == "equality").unwrap();
+        let actuator = els.iter().position(|e| e.0 == "actuator").unwrap();
+        assert_eq!(
+            actuator - equality - 1,
+            N,
+            "the equality section holds the closures only"
+        );
+        if screw {
+            // the tool shaft's inertia on the lift, and the screw's constants
+            let lift = els.iter().find(|e| attr(e, "name") == Some("lift")).unwrap();
+            let armature = nums(attr(lift, "armature").unwrap())[0];
+            let k = robot.k;
+            assert!((armature - robot.inertia.tool_inertia / (k * k)).abs() < 1e-15 * armature);
+            let numeric = |n: &str| {
+                let e = els
+                    .iter()
+                    .find(|e| e.0 == "numeric" && attr(e, "name") == Some(n))
+                    .unwrap();
+                nums(attr(e, "data").unwrap())[0]
+            };
+            assert_eq!(numeric("screw_k"), k);
+            assert_eq!(numeric("screw_h0"), robot.h0);
+        }
         let q_home = robot.ik(&robot.home).unwrap();
         for (i, leg) in robot.legs.iter().enumerate() {
             let n = i + 1;
@@ -551,7 +559,7 @@ mod tests {
     }
 
     #[test]
-    fn the_models_have_one_closure_per_leg_and_the_screw() {
+    fn the_models_have_one_closure_per_leg() {
         structure(&Robot::<4>::new(RobotDescription::veloce()).unwrap());
         structure(&Robot::<3>::new(RobotDescription::delta()).unwrap());
     }

@@ -61,7 +61,7 @@ class Names:
         self.n = sum(1 for a in range(m.nu))
         self.arm = [m.joint(f"q{i + 1}").qposadr[0] for i in range(self.n)]
         self.arm_dof = [m.joint(f"q{i + 1}").dofadr[0] for i in range(self.n)]
-        self.pose = [m.joint(c).qposadr[0] for c in ("x", "y", "z", "alpha")[: self.n]]
+        self.pose = [m.joint(c).qposadr[0] for c in ("x", "y", "z")]
         self.screw = self.n == 4
         self.closure = [m.equality(f"closure{i + 1}").id for i in range(self.n)]
 
@@ -73,12 +73,12 @@ def set_state(m, d, q, x, qd=None):
     d.qpos[:] = m.qpos0
     for i in range(nm.n):
         d.qpos[nm.arm[i]] = q[i]
-    for c in range(nm.n):
+    for c in range(3):
         d.qpos[nm.pose[c]] = x[c]
     if nm.screw:
-        lift, alpha = m.joint("lift").qposadr[0], m.joint("alpha").qposadr[0]
-        k = m.eq_data[m.equality("screw").id][1]
-        d.qpos[lift] = m.qpos0[lift] + k * (x[3] - m.qpos0[alpha])
+        # the tool angle is seen through the screw: lift = h0 + k alpha
+        k, h0 = m.numeric("screw_k").data[0], m.numeric("screw_h0").data[0]
+        d.qpos[m.joint("lift").qposadr[0]] = h0 + k * x[3]
     mujoco.mj_kinematics(m, d)
     for i in range(nm.n):
         e = nm.closure[i]
@@ -143,7 +143,10 @@ def exact_acceleration(m, d, h=1e-6):
 
     jdot_v = (jv(h) - jv(-h)) / (2 * h)
     full = np.zeros((m.nv, m.nv))
-    mujoco.mj_fullM(m, full, d.qM)
+    try:
+        mujoco.mj_fullM(m, d, full)  # MuJoCo 4
+    except TypeError:
+        mujoco.mj_fullM(m, full, d.qM)
     f = d.qfrc_actuator + d.qfrc_passive - d.qfrc_bias
     k = jac.shape[0]
     kkt = np.block([[full, jac.T], [jac, np.zeros((k, k))]])
@@ -164,7 +167,7 @@ def test_the_model_loads_with_its_parts(robot, tmp_path):
     m = export(robot, tmp_path)
     n = 4 if robot == "veloce" else 3
     assert m.nu == n
-    assert m.neq == n + (1 if n == 4 else 0)
+    assert m.neq == n
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     assert m.opt.timestep == 1e-4
     np.testing.assert_array_equal(m.opt.gravity, [0.0, 0.0, -9.81])
