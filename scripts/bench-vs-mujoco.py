@@ -36,6 +36,8 @@ def main():
     ap.add_argument("--steps", type=int, default=1_000_000,
                     help="MuJoCo steps per turn (fewer on a slow machine: the time is scaled to 10^6)")
     ap.add_argument("--pkm", default=str(ROOT / "target" / "release" / "pkm"), help="the pkm binary")
+    ap.add_argument("--export-with", default=None,
+                    help="the pkm binary that writes the MuJoCo model (default: --pkm)")
     a = ap.parse_args()
     if not 1 <= a.rounds <= 100 or not 1000 <= a.steps <= 10_000_000:
         sys.exit("error: --rounds is 1 to 100 and --steps 1000 to 10^7")
@@ -46,7 +48,8 @@ def main():
 
     tmp = pathlib.Path(tempfile.mkdtemp())
     xml = tmp / "veloce.xml"
-    subprocess.run([a.pkm, "robot", "export", "veloce", "--format", "mjcf", "-o", str(xml)], check=True)
+    subprocess.run([a.export_with or a.pkm, "robot", "export", "veloce", "--format", "mjcf", "-o", str(xml)],
+                   check=True)
     m = mujoco.MjModel.from_xml_path(str(xml))
     d = mujoco.MjData(m)
     home = json.loads(subprocess.run(
@@ -65,7 +68,7 @@ def main():
         out = tmp / f"run{i}"
         subprocess.run([a.pkm, "simulate", "paper-s1", "--controller", "Adaptive TSM", "--quiet", "--out", str(out)],
                        check=True, stdout=subprocess.DEVNULL)
-        return json.loads((out / "timing.json").read_text())["wall_time_s"]
+        return json.loads((out / "timing.json").read_text())["runs"][0]["wall_time_s"]
 
     print(f"MuJoCo {mujoco.__version__}, {m.nv} degrees of freedom, {m.neq} equality constraints, "
           f"timestep {m.opt.timestep} s; {os.cpu_count()} CPUs; load before {load()}")

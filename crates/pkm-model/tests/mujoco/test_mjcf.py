@@ -12,6 +12,7 @@ import json
 import os
 import pathlib
 import subprocess
+import sys
 
 import mujoco
 import numpy as np
@@ -232,3 +233,31 @@ def test_the_soft_constraint_error_scales_with_the_impedance(tmp_path):
     print(f"error at impedance 0.9999: {errs[0]:.2e}, at 0.999: {errs[1]:.2e} (ratio {ratio:.1f})")
     # (1 − d)/d grows tenfold
     assert 7.0 < ratio < 13.0
+
+
+def test_the_command_writes_stdout_and_refuses_bad_input(tmp_path):
+    out = subprocess.run([PKM, "robot", "export", "delta", "--format", "mjcf", "--torque-limit", "5"],
+                         check=True, capture_output=True, text=True).stdout
+    m = mujoco.MjModel.from_xml_string(out)
+    np.testing.assert_array_equal(m.actuator_ctrlrange, [[-5.0, 5.0]] * 3)
+    for args, words in [
+        (["nosuchrobot"], "no such file"),
+        (["veloce", "--torque-limit", "0"], "torque_limit"),
+        (["veloce", "--timestep=-1"], "timestep"),
+    ]:
+        target = tmp_path / "never.xml"
+        r = subprocess.run([PKM, "robot", "export", *args, "--format", "mjcf", "-o", str(target)],
+                           capture_output=True, text=True)
+        assert r.returncode == 2, r
+        assert words in r.stderr and r.stderr.count("\n") == 1, r.stderr
+        assert not target.exists() and not list(tmp_path.iterdir())
+
+
+def test_the_python_block_of_docs_mujoco_runs():
+    text = (ROOT / "docs" / "mujoco.md").read_text()
+    block = text.split("```python\n", 1)[1].split("```", 1)[0]
+    block = block.replace('"target/debug/pkm"', repr(PKM))
+    r = subprocess.run([sys.executable, "-c", block], cwd=ROOT, check=True, capture_output=True, text=True)
+    z, alpha = map(float, r.stdout.split())
+    # held near home: part A near z = -0.55, the tool near alpha = 0
+    assert abs(z + 0.55) < 5e-3 and abs(alpha) < 0.05, r.stdout
