@@ -24,7 +24,8 @@
 //! terms) is written once, in the private module `leg`, and used by every model above. Every
 //! evaluation uses fixed-size nalgebra types and never allocates. Files: `kinematics/`
 //! (`inverse`, `state`, `rates`, `forward`), `dynamics.rs`, `plant/` (`config`, `joint`,
-//! `task`), `linalg.rs`, `robot.rs`, `error.rs`.
+//! `task`), `linalg.rs`, `robot.rs`, `error.rs`, and `mjcf.rs` ([`Robot::to_mjcf`]: the
+//! plant as MuJoCo MJCF text).
 //!
 //! ```
 //! use pkm_model::{Robot, RobotDescription, Vector};
