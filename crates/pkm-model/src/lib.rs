@@ -59,8 +59,8 @@ pub mod robot;
 pub use dynamics::{NominalTerms, PARAM_NAMES, PARAM_UNITS};
 pub use error::{KinematicsError, ModelError, Reach, SingularityKind};
 pub use kinematics::{AssemblyMode, FkSolution, KinState, PoseGeometry, SingularityMeasures, FK_TOLERANCE};
-pub use plant::{Adjust, Friction, InertiaAdjust, Payload, Plant, PlantConfig, PlantError, PlantTerms};
 pub use mjcf::MjcfOptions;
+pub use plant::{Adjust, Friction, InertiaAdjust, Payload, Plant, PlantConfig, PlantError, PlantTerms};
 pub use robot::{AnyRobot, Inertia, Leg, PlateDescription, PlatePart, Robot, RobotDescription, GRAVITY};
 
 /// A column vector of `N` reals (joint or pose space).
