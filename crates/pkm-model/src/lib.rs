@@ -24,7 +24,8 @@
 //! terms) is written once, in the private module `leg`, and used by every model above. Every
 //! evaluation uses fixed-size nalgebra types and never allocates. Files: `kinematics/`
 //! (`inverse`, `state`, `rates`, `forward`), `dynamics.rs`, `plant/` (`config`, `joint`,
-//! `task`), `linalg.rs`, `robot.rs`, `error.rs`.
+//! `task`), `linalg.rs`, `robot.rs`, `error.rs`, and `mjcf.rs` ([`Robot::to_mjcf`]: the
+//! plant as MuJoCo MJCF text).
 //!
 //! ```
 //! use pkm_model::{Robot, RobotDescription, Vector};
@@ -52,12 +53,14 @@ pub mod kinematics;
 mod leg;
 pub mod linalg;
 pub mod markdown;
+pub mod mjcf;
 pub mod plant;
 pub mod robot;
 
 pub use dynamics::{NominalTerms, PARAM_NAMES, PARAM_UNITS};
 pub use error::{KinematicsError, ModelError, Reach, SingularityKind};
 pub use kinematics::{AssemblyMode, FkSolution, KinState, PoseGeometry, SingularityMeasures, FK_TOLERANCE};
+pub use mjcf::MjcfOptions;
 pub use plant::{Adjust, Friction, InertiaAdjust, Payload, Plant, PlantConfig, PlantError, PlantTerms};
 pub use robot::{AnyRobot, Inertia, Leg, PlateDescription, PlatePart, Robot, RobotDescription, GRAVITY};
 
