@@ -62,6 +62,10 @@ pub struct Settings {
     pub rank_tol: f64,
     /// Weight each joint by the inverse of its residual standard deviation; default true.
     pub weighted: bool,
+    /// Identify a constant torque offset per joint (`tau0_i`, N·m: a current sensor's or a
+    /// drive's bias) along with the rest; default false. Without it, a fit with the offsets is
+    /// still made to detect them ([`Identification::detected_offsets`]).
+    pub offsets: bool,
 }
 
 impl Default for Settings {
@@ -71,6 +75,7 @@ impl Default for Settings {
             holdout: 0.25,
             rank_tol: 1e-4,
             weighted: true,
+            offsets: false,
         }
     }
 }
@@ -106,17 +111,26 @@ pub struct Columns {
     pub viscous: Vec<usize>,
     /// Column of each joint's Coulomb level.
     pub coulomb: Vec<usize>,
+    /// Column of each joint's torque offset, if identified.
+    pub offsets: Vec<usize>,
 }
 
 impl Columns {
     /// The unknowns for an `dof`-joint robot and a friction model.
     pub fn new(dof: usize, friction: FrictionModel) -> Self {
+        Self::with_offsets(dof, friction, false)
+    }
+
+    /// The unknowns for an `dof`-joint robot and a friction model, with a torque offset per
+    /// joint (`tau0_1` …, last) if `offsets`.
+    pub fn with_offsets(dof: usize, friction: FrictionModel, offsets: bool) -> Self {
         let mut c = Self {
             names: Vec::new(),
             units: Vec::new(),
             theta: [None; 4],
             viscous: Vec::new(),
             coulomb: Vec::new(),
+            offsets: Vec::new(),
         };
         for j in 0..4 {
             if dof == 3 && j == 1 {
@@ -143,6 +157,13 @@ impl Columns {
                 c.units.push("N·m");
             }
         }
+        if offsets {
+            for i in 1..=dof {
+                c.offsets.push(c.names.len());
+                c.names.push(format!("tau0_{i}"));
+                c.units.push("N·m");
+            }
+        }
         c
     }
 
@@ -165,7 +186,16 @@ pub fn regressor_matrix<const N: usize>(
     sig: &Signals<N>,
     friction: FrictionModel,
 ) -> Result<(DMatrix<f64>, DVector<f64>), IdentError> {
-    let cols = Columns::new(N, friction);
+    regressor_matrix_of(robot, sig, &Columns::new(N, friction))
+}
+
+/// [`regressor_matrix`] for any set of unknowns (a torque offset's column is 1 on its joint's
+/// rows).
+pub fn regressor_matrix_of<const N: usize>(
+    robot: &Robot<N>,
+    sig: &Signals<N>,
+    cols: &Columns,
+) -> Result<(DMatrix<f64>, DVector<f64>), IdentError> {
     let n = sig.len();
     let mut a = DMatrix::<f64>::zeros(n * N, cols.len());
     let mut b = DVector::<f64>::zeros(n * N);
@@ -199,6 +229,9 @@ pub fn regressor_matrix<const N: usize>(
             if let Some(&c) = cols.coulomb.get(i) {
                 a[(r, c)] = sig.coulomb[k][i];
             }
+            if let Some(&c) = cols.offsets.get(i) {
+                a[(r, c)] = 1.0;
+            }
             b[r] = sig.tau[k][i];
         }
     }
@@ -220,18 +253,152 @@ pub struct Estimate {
     pub prior: f64,
     /// Share of this unknown's axis the data leave undetermined (0 = fully determined).
     pub undetermined: f64,
+    /// How much the log excites this unknown, in normalised units (see [`Excitation`]).
+    pub excitation: Excitation,
+    /// Whether the log determines this unknown: identifiable, excited, a standard error at
+    /// most [`MAX_RELATIVE_STD_ERROR`] of the estimate, and a physical value.
+    pub determined: bool,
+    /// Why it is not determined (one phrase), `None` when it is.
+    pub why_not: Option<String>,
 }
 
+/// How much a log excites an unknown, in normalised units: what the verdict "determined" and the
+/// refusal of a log without excitation rest on.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Excitation {
+    /// A parameter of Θ: the RMS torque its column carries at the robot description's value,
+    /// relative to the RMS measured torque over the fitted samples (a share; at least
+    /// [`MIN_EXCITATION`] to count as excited).
+    Torque {
+        /// The share.
+        share: f64,
+    },
+    /// A friction coefficient of joint `i`: the share of the fitted samples where the joint
+    /// moves faster than [`MOVING_SPEED`] (at least [`MIN_MOVING_SHARE`] to count as excited).
+    Motion {
+        /// The share.
+        share: f64,
+    },
+    /// A torque offset: always excited (its column is 1).
+    Constant,
+}
+
+impl Excitation {
+    /// The share (1 for a constant).
+    pub fn share(&self) -> f64 {
+        match self {
+            Excitation::Torque { share } | Excitation::Motion { share } => *share,
+            Excitation::Constant => 1.0,
+        }
+    }
+}
+
+impl Excitation {
+    /// Whether it is enough to determine the unknown.
+    pub fn is_excited(&self) -> bool {
+        match self {
+            Excitation::Torque { share } => *share >= MIN_EXCITATION,
+            Excitation::Motion { share } => *share >= MIN_MOVING_SHARE,
+            Excitation::Constant => true,
+        }
+    }
+
+    /// In words, e.g. "carries 0.012 % of the torque".
+    pub fn describe(&self) -> String {
+        match self {
+            Excitation::Torque { share } => format!(
+                "carries {} % of the torque",
+                crate::report::significant(100.0 * share, 2)
+            ),
+            Excitation::Motion { share } => format!(
+                "the joint moves (faster than {MOVING_SPEED} rad/s) on {:.0} % of the samples",
+                100.0 * share
+            ),
+            Excitation::Constant => "a constant".into(),
+        }
+    }
+}
+
+/// A parameter of Θ is excited when its column, at the robot description's value, carries at
+/// least this share of the RMS measured torque (0.1 %).
+pub const MIN_EXCITATION: f64 = 1e-3;
+/// A joint counts as moving faster than this (rad/s).
+pub const MOVING_SPEED: f64 = 0.01;
+/// A joint's friction is excited when the joint moves on at least this share of the samples.
+pub const MIN_MOVING_SHARE: f64 = 0.1;
+/// An estimate whose standard error exceeds this share of its magnitude is not determined.
+pub const MAX_RELATIVE_STD_ERROR: f64 = 0.5;
+/// A torque offset is reported (detected) when it exceeds this many standard errors, these
+/// corrected for the residuals' correlation (`√((1+r)/(1−r))`) …
+pub const OFFSET_SIGMAS: f64 = 4.0;
+/// … and this share of its joint's RMS torque.
+pub const OFFSET_SHARE: f64 = 0.02;
+
 impl Estimate {
-    /// Whether the data determine this unknown (less than 10 % of its axis undetermined).
+    /// Whether the data determine this unknown's axis (less than 10 % of it undetermined):
+    /// necessary, not sufficient, for [`Estimate::determined`].
     pub fn identifiable(&self) -> bool {
         self.undetermined < 0.1
     }
 
-    /// The standard error relative to the estimate (%).
+    /// The standard error relative to the estimate (%); infinite for a zero estimate.
     pub fn relative_std_error_percent(&self) -> f64 {
+        if self.value == 0.0 {
+            return if self.std_error == 0.0 { 0.0 } else { f64::INFINITY };
+        }
         100.0 * self.std_error / self.value.abs()
     }
+
+    /// Whether no physical robot can have this value (a mass or inertia ≤ 0, a negative
+    /// friction coefficient or tool inertia, a negative `m_a r_Ga`).
+    pub fn is_unphysical(&self) -> bool {
+        match self.name.as_str() {
+            "m_p" | "I_a" => !(self.value > 0.0),
+            n if n.starts_with("tau0_") => false,
+            _ => !(self.value >= 0.0),
+        }
+    }
+
+    /// Sets [`Estimate::determined`] and [`Estimate::why_not`]; `zero_scale` is, for an unknown
+    /// whose value may well be zero (a torque offset), the magnitude below which its standard
+    /// error counts as small whatever the estimate.
+    fn verdict(&mut self, zero_scale: f64) {
+        let se_limit = MAX_RELATIVE_STD_ERROR * self.value.abs().max(zero_scale);
+        self.why_not = if !self.identifiable() {
+            Some(format!(
+                "not identifiable from this log ({:.0} % of it along undetermined directions, kept at the nominal value there)",
+                100.0 * self.undetermined
+            ))
+        } else if !self.excitation.is_excited() {
+            Some(format!("not excited: {}", self.excitation.describe()))
+        } else if !(self.std_error <= se_limit) {
+            Some(format!(
+                "standard error {:.0} % of the estimate (allowed: at most {:.0} %)",
+                self.relative_std_error_percent(),
+                100.0 * MAX_RELATIVE_STD_ERROR
+            ))
+        } else if self.is_unphysical() {
+            Some("not physical".into())
+        } else {
+            None
+        };
+        self.determined = self.why_not.is_none();
+    }
+}
+
+/// A torque offset the log shows although it was not identified: the fit with an offset per
+/// joint found it significant. The estimates without it are biased.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DetectedOffset {
+    /// The joint (1-based).
+    pub joint: usize,
+    /// The offset (N·m).
+    pub value: f64,
+    /// Its standard error (N·m), uncorrected for the residuals' correlation.
+    pub std_error: f64,
+    /// Its share of the joint's RMS torque.
+    pub share: f64,
 }
 
 /// A direction of parameter space the log does not determine, in words.
@@ -317,7 +484,13 @@ impl FitStats {
             rmse: se.iter().map(|v| (v / n).sqrt()).collect(),
             rms_torque: ss.iter().map(|v| (v / n).sqrt()).collect(),
             rmse_all: (all_se / (n * N as f64)).sqrt(),
-            relative_percent: 100.0 * (all_se / all_ss).sqrt(),
+            relative_percent: if all_ss > 0.0 {
+                100.0 * (all_se / all_ss).sqrt()
+            } else if all_se == 0.0 {
+                0.0
+            } else {
+                f64::INFINITY
+            },
         }
     }
 }
@@ -355,6 +528,19 @@ pub struct Identification {
     pub viscous: Option<Vec<f64>>,
     /// Coulomb levels per joint (N·m), if identified.
     pub coulomb: Option<Vec<f64>>,
+    /// Torque offsets per joint (N·m), if identified ([`Settings::offsets`]).
+    pub offsets: Option<Vec<f64>>,
+    /// Offsets not identified but significant in a fit with them: the estimates are biased
+    /// (identify them with [`Settings::offsets`]). Empty when offsets are identified.
+    pub detected_offsets: Vec<DetectedOffset>,
+    /// Θ with the offsets identified, when offsets were detected (for the report: how much
+    /// they move the estimates).
+    pub theta_with_offsets: Option<[f64; 4]>,
+    /// Whether Θ can be used by a model-based law: no Θ entry is unphysical and no undetected
+    /// offset biases it ([`Identification::unusable_because`] says why not).
+    pub usable: bool,
+    /// Why Θ is not usable, one sentence each (empty when usable).
+    pub unusable_because: Vec<String>,
     /// Condition number of the weighted, column-normalized regressor.
     pub condition_number: f64,
     /// Its singular values, descending, relative to the largest.
@@ -397,57 +583,147 @@ impl Identification {
 
     /// Estimates no physical robot can have (a mass or inertia ≤ 0, a negative friction
     /// coefficient), one sentence each: the nominal model's best compromise for a robot it
-    /// cannot represent, or a log that does not excite the parameter. A model-based law can
-    /// still use them (the torque prediction is what the fit optimizes), with care.
+    /// cannot represent, or a log that does not excite the parameter.
     pub fn physical_warnings(&self) -> Vec<String> {
         self.estimates
             .iter()
-            .filter(|e| e.identifiable())
-            .filter_map(|e| {
-                let bad = match e.name.as_str() {
-                    "m_p" | "I_a" => e.value <= 0.0,
-                    _ => e.value < 0.0,
-                };
-                bad.then(|| {
-                    format!(
-                        "{} = {} {} is not physical (a {} cannot be {})",
-                        e.name,
-                        crate::report::significant(e.value, 4),
-                        e.unit,
-                        if e.name.starts_with("f_") {
-                            "friction coefficient"
-                        } else {
-                            "mass or inertia"
-                        },
-                        if e.name == "m_p" || e.name == "I_a" {
-                            "≤ 0"
-                        } else {
-                            "< 0"
-                        }
-                    )
-                })
+            .filter(|e| e.identifiable() && e.is_unphysical())
+            .map(|e| {
+                format!(
+                    "{} = {} {} is not physical (a {} cannot be {})",
+                    e.name,
+                    crate::report::significant(e.value, 4),
+                    e.unit,
+                    if e.name.starts_with("f_") {
+                        "friction coefficient"
+                    } else {
+                        "mass or inertia"
+                    },
+                    if e.name == "m_p" || e.name == "I_a" {
+                        "≤ 0"
+                    } else {
+                        "< 0"
+                    }
+                )
+            })
+            .collect()
+    }
+
+    /// The detected offsets in words, one sentence each.
+    pub fn offset_warnings(&self) -> Vec<String> {
+        self.detected_offsets
+            .iter()
+            .map(|d| {
+                let shift = self
+                    .theta_with_offsets
+                    .map(|t| {
+                        let moved: Vec<String> = (0..4)
+                            .filter(|&j| self.theta[j] != 0.0 && self.estimates.iter().any(|e| e.name == PARAM_NAMES[j]))
+                            .map(|j| {
+                                format!(
+                                    "{} {:+.0} %",
+                                    PARAM_NAMES[j],
+                                    100.0 * (t[j] - self.theta[j]) / self.theta[j].abs()
+                                )
+                            })
+                            .collect();
+                        format!(" (identified with the offsets, Θ moves: {})", moved.join(", "))
+                    })
+                    .unwrap_or_default();
+                format!(
+                    "joint {} has a constant torque offset of {} ± {} N·m ({:.1} % of its RMS torque) that the model without offsets cannot explain: the estimates are biased{shift}; identify the offsets too (`--offsets`)",
+                    d.joint,
+                    crate::report::significant(d.value, 3),
+                    crate::report::significant(d.std_error, 2),
+                    100.0 * d.share
+                )
             })
             .collect()
     }
 }
 
-/// Identifies Θ (and friction) from the signals of a log of `robot`.
+/// RMS of the entries of `v`, 0 for none.
+fn rms(v: impl Iterator<Item = f64>) -> f64 {
+    let (mut ss, mut n) = (0.0, 0usize);
+    for x in v {
+        ss += x * x;
+        n += 1;
+    }
+    if n == 0 {
+        0.0
+    } else {
+        (ss / n as f64).sqrt()
+    }
+}
+
+/// The two-step (ordinary, then per-joint weighted) least squares on the fitted rows.
+fn two_step<const N: usize>(
+    a_est: &DMatrix<f64>,
+    b_est: &DVector<f64>,
+    prior: &DVector<f64>,
+    settings: &Settings,
+) -> Result<(lsq::LsSolution, Vec<f64>, Vec<f64>), IdentError> {
+    let rows = a_est.nrows();
+    let n_est = rows / N;
+    let ones = DVector::<f64>::repeat(rows, 1.0);
+    let first = lsq::solve(a_est, b_est, &ones, prior, settings.rank_tol)?;
+    let mut joint_std = vec![0.0; N];
+    for (r, v) in first.residual.iter().enumerate() {
+        joint_std[r % N] += v * v;
+    }
+    for s in joint_std.iter_mut() {
+        *s = (*s / n_est as f64).sqrt();
+    }
+    // weights 1/σ_i, scaled so that the largest is 1 (the solution does not depend on a
+    // common factor; keeping the weighted torques at the torques' scale keeps round-off
+    // there too)
+    let floor = joint_std.iter().fold(0.0f64, |m, v| m.max(*v)) * 1e-6 + 1e-300;
+    let smallest = joint_std.iter().fold(f64::INFINITY, |m, v| m.min(v.max(floor)));
+    let joint_weights: Vec<f64> = if settings.weighted {
+        joint_std.iter().map(|s| smallest / s.max(floor)).collect()
+    } else {
+        vec![1.0; N]
+    };
+    let w = DVector::from_fn(rows, |r, _| joint_weights[r % N]);
+    let sol = lsq::solve(a_est, b_est, &w, prior, settings.rank_tol)?;
+    Ok((sol, joint_std, joint_weights))
+}
+
+/// Lag-one autocorrelation of the residuals `(k N + i)`, per joint, averaged.
+fn autocorrelation<const N: usize>(residual: &DVector<f64>, n_est: usize) -> f64 {
+    let mut rho = 0.0;
+    for i in 0..N {
+        let r: Vec<f64> = (0..n_est).map(|k| residual[k * N + i]).collect();
+        let den: f64 = r.iter().map(|v| v * v).sum();
+        let num: f64 = r.windows(2).map(|w| w[0] * w[1]).sum();
+        rho += if den > 0.0 { num / den } else { 0.0 };
+    }
+    rho / N as f64
+}
+
+/// Identifies Θ (and friction, and the torque offsets if asked) from the signals of a log of
+/// `robot`.
+///
+/// A log that does not excite the dynamics — the actuator inertia's column, at the robot
+/// description's value, carries less than [`MIN_EXCITATION`] of the measured torque: a robot
+/// at rest, or one moving too gently for its accelerations to show — is refused
+/// ([`IdentError::NotExcited`]), with the figures that say why.
 pub fn identify<const N: usize>(
     robot: &Robot<N>,
     sig: &Signals<N>,
     settings: &Settings,
 ) -> Result<Identification, IdentError> {
     settings.validate()?;
-    let cols = Columns::new(N, settings.friction);
+    let cols = Columns::with_offsets(N, settings.friction, settings.offsets);
     let p = cols.len();
-    let (a, b) = regressor_matrix(robot, sig, settings.friction)?;
+    let (a, b) = regressor_matrix_of(robot, sig, &cols)?;
     let n = sig.len();
     let n_est = if settings.holdout > 0.0 {
         ((1.0 - settings.holdout) * n as f64).round() as usize
     } else {
         n
     };
-    let needed = (2 * p).div_ceil(N).max(4);
+    let needed = (2 * (p + N)).div_ceil(N).max(4);
     if n_est < needed || (settings.holdout > 0.0 && n - n_est < 2) {
         return Err(IdentError::TooShort {
             samples: n,
@@ -471,34 +747,97 @@ pub fn identify<const N: usize>(
             prior[c] = robot.theta_nominal[j];
         }
     }
-    let ones = DVector::<f64>::repeat(rows, 1.0);
-    let first = lsq::solve(&a_est, &b_est, &ones, &prior, settings.rank_tol)?;
-    let mut joint_std = vec![0.0; N];
-    for (r, v) in first.residual.iter().enumerate() {
-        joint_std[r % N] += v * v;
+    // excitation, in normalised units
+    let rms_torque = rms(b_est.iter().copied());
+    let joint_rms_torque: Vec<f64> = (0..N).map(|i| rms((0..n_est).map(|k| b_est[k * N + i]))).collect();
+    let mut excitation = vec![Excitation::Constant; p];
+    for j in 0..4 {
+        if let Some(c) = cols.theta[j] {
+            let carried = robot.theta_nominal[j].abs() * rms(a_est.column(c).iter().copied());
+            excitation[c] = Excitation::Torque {
+                share: if rms_torque > 0.0 { carried / rms_torque } else { 0.0 },
+            };
+        }
     }
-    for s in joint_std.iter_mut() {
-        *s = (*s / n_est as f64).sqrt();
+    for i in 0..N {
+        let moving = (0..n_est).filter(|&k| sig.qd[k][i].abs() > MOVING_SPEED).count() as f64 / n_est as f64;
+        for c in [cols.viscous.get(i), cols.coulomb.get(i)].into_iter().flatten() {
+            excitation[*c] = Excitation::Motion { share: moving };
+        }
     }
-    // weights 1/σ_i, scaled so that the largest is 1 (the solution does not depend on a
-    // common factor; keeping the weighted torques at the torques' scale keeps round-off
-    // there too)
-    let floor = joint_std.iter().fold(0.0f64, |m, v| m.max(*v)) * 1e-6 + 1e-300;
-    let smallest = joint_std.iter().fold(f64::INFINITY, |m, v| m.min(v.max(floor)));
-    let joint_weights: Vec<f64> = if settings.weighted {
-        joint_std.iter().map(|s| smallest / s.max(floor)).collect()
+    let ia = cols.theta[2].expect("every robot has I_a");
+    if !excitation[ia].is_excited() {
+        let qdd_rms = rms((0..n_est).flat_map(|k| sig.qdd[k].iter().copied().collect::<Vec<_>>()));
+        let qd_rms = rms((0..n_est).flat_map(|k| sig.qd[k].iter().copied().collect::<Vec<_>>()));
+        return Err(IdentError::NotExcited {
+            origin: sig.origin.clone(),
+            why: if rms_torque > 0.0 {
+                format!(
+                    "the joints move at {qd_rms:.2e} rad/s and accelerate at {qdd_rms:.2e} rad/s² (RMS over the fitted samples): at the robot description's actuator inertia I_a = {} kg·m² the accelerations carry {:.2e} % of the measured torque (RMS {rms_torque:.3e} N·m)",
+                    crate::report::significant(robot.theta_nominal[2], 4),
+                    100.0 * excitation[ia].share(),
+                )
+            } else {
+                "every torque of the fitted samples is zero".to_string()
+            },
+        });
+    }
+    let (sol, joint_std, joint_weights) = two_step::<N>(&a_est, &b_est, &prior, settings)?;
+    let residual_autocorrelation = autocorrelation::<N>(&sol.residual, n_est);
+    // offsets: identified, or looked for in a fit with them
+    let (detected_offsets, theta_with_offsets) = if settings.offsets {
+        (Vec::new(), None)
     } else {
-        vec![1.0; N]
+        let ext = Columns::with_offsets(N, settings.friction, true);
+        let q = ext.len();
+        let mut a_ext = DMatrix::<f64>::zeros(rows, q);
+        a_ext.columns_mut(0, p).copy_from(&a_est);
+        for r in 0..rows {
+            a_ext[(r, ext.offsets[r % N])] = 1.0;
+        }
+        let mut prior_ext = DVector::<f64>::zeros(q);
+        prior_ext.rows_mut(0, p).copy_from(&prior);
+        let (with, _, _) = two_step::<N>(&a_ext, &b_est, &prior_ext, settings)?;
+        let r = autocorrelation::<N>(&with.residual, n_est).clamp(0.0, 0.999);
+        let inflation = ((1.0 + r) / (1.0 - r)).sqrt();
+        let found: Vec<DetectedOffset> = (0..N)
+            .filter_map(|i| {
+                let c = ext.offsets[i];
+                let (v, se) = (with.x[c], with.std_error[c]);
+                let share = if joint_rms_torque[i] > 0.0 {
+                    v.abs() / joint_rms_torque[i]
+                } else {
+                    0.0
+                };
+                let determined = with.undetermined[c] < 0.1;
+                (determined && v.abs() > OFFSET_SIGMAS * se * inflation && share > OFFSET_SHARE).then_some(
+                    DetectedOffset {
+                        joint: i + 1,
+                        value: v,
+                        std_error: se,
+                        share,
+                    },
+                )
+            })
+            .collect();
+        let theta = (!found.is_empty()).then(|| {
+            let mut t = robot.theta_nominal;
+            for j in 0..4 {
+                if let Some(c) = ext.theta[j] {
+                    t[j] = with.x[c];
+                }
+            }
+            t.into()
+        });
+        (found, theta)
     };
-    let w = DVector::from_fn(rows, |r, _| joint_weights[r % N]);
-    let sol = lsq::solve(&a_est, &b_est, &w, &prior, settings.rank_tol)?;
     // predictions
     let pred = &a * &sol.x;
     let as_vectors =
         |v: &DVector<f64>| -> Vec<Vector<N>> { (0..n).map(|k| Vector::<N>::from_fn(|i, _| v[k * N + i])).collect() };
     let measured = as_vectors(&b);
     let identified = as_vectors(&pred);
-    // the prior is the nominal model: the description's Θ, no friction
+    // the prior is the nominal model: the description's Θ, no friction, no offsets
     let nominal = as_vectors(&(&a * &prior));
     let estimation = FitStats::new(&sig.t[..n_est], &measured[..n_est], &identified[..n_est]);
     let (validation, validation_nominal) = if n_est < n {
@@ -509,14 +848,6 @@ pub fn identify<const N: usize>(
     } else {
         (None, None)
     };
-    // residual autocorrelation at lag one, per joint, averaged
-    let mut rho = 0.0;
-    for i in 0..N {
-        let r: Vec<f64> = (0..n_est).map(|k| sol.residual[k * N + i]).collect();
-        let den: f64 = r.iter().map(|v| v * v).sum();
-        let num: f64 = r.windows(2).map(|w| w[0] * w[1]).sum();
-        rho += if den > 0.0 { num / den } else { 0.0 };
-    }
     let mut theta = robot.theta_nominal;
     for j in 0..4 {
         if let Some(c) = cols.theta[j] {
@@ -538,23 +869,63 @@ pub fn identify<const N: usize>(
         nominal: (0..N).map(|i| nominal.iter().map(|v| v[i]).collect()).collect(),
         split: n_est,
     };
-    Ok(Identification {
-        dof: N,
-        estimates: (0..p)
-            .map(|c| Estimate {
+    let estimates: Vec<Estimate> = (0..p)
+        .map(|c| {
+            let mut e = Estimate {
                 name: cols.names[c].clone(),
                 unit: cols.units[c].to_string(),
                 value: sol.x[c],
                 std_error: sol.std_error[c],
                 prior: prior[c],
                 undetermined: sol.undetermined[c],
-            })
-            .collect(),
+                excitation: excitation[c].clone(),
+                determined: false,
+                why_not: None,
+            };
+            let zero_scale = match cols.offsets.iter().position(|&o| o == c) {
+                Some(i) => OFFSET_SHARE * joint_rms_torque[i],
+                None => 0.0,
+            };
+            e.verdict(zero_scale);
+            e
+        })
+        .collect();
+    let mut unusable_because: Vec<String> = estimates
+        .iter()
+        .filter(|e| !e.name.starts_with("f_") && !e.name.starts_with("tau0_"))
+        .filter(|e| e.identifiable() && e.is_unphysical())
+        .map(|e| {
+            format!(
+                "{} = {} {} is not physical: a model-based law given it would be unstable or saturate",
+                e.name,
+                crate::report::significant(e.value, 4),
+                e.unit
+            )
+        })
+        .collect();
+    if !detected_offsets.is_empty() {
+        unusable_because.push(format!(
+            "a torque offset on joint(s) {} biases the estimates: identify the offsets too (`--offsets`)",
+            detected_offsets
+                .iter()
+                .map(|d| d.joint.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    Ok(Identification {
+        dof: N,
+        estimates,
         theta: theta.into(),
         theta_nominal: robot.theta_nominal.into(),
         friction: settings.friction,
         viscous: pick(&cols.viscous),
         coulomb: pick(&cols.coulomb),
+        offsets: pick(&cols.offsets),
+        usable: unusable_because.is_empty(),
+        unusable_because,
+        detected_offsets,
+        theta_with_offsets,
         condition_number: sol.condition_number,
         singular_values: sol.singular_values.iter().map(|s| s / smax).collect(),
         rank: sol.rank,
@@ -566,7 +937,7 @@ pub fn identify<const N: usize>(
             .collect(),
         joint_residual_std: joint_std,
         joint_weights,
-        residual_autocorrelation: rho / N as f64,
+        residual_autocorrelation,
         estimation,
         validation,
         validation_nominal,

@@ -57,8 +57,8 @@ pub mod report;
 pub mod signals;
 
 pub use identify::{
-    identify, plant_signals, Columns, Estimate, FitSeries, FitStats, FrictionModel, Identification, Settings,
-    Unidentifiable,
+    identify, plant_signals, Columns, DetectedOffset, Estimate, Excitation, FitSeries, FitStats, FrictionModel,
+    Identification, Settings, Unidentifiable,
 };
 pub use log::{parse_log, JointLog, LogError};
 pub use report::{Comparison, ReportContext};
@@ -101,6 +101,14 @@ pub enum IdentError {
         t: f64,
         /// The kinematic failure.
         source: pkm_model::KinematicsError,
+    },
+    /// The log does not excite the robot's dynamics: nothing in it can be identified.
+    #[error("{origin}: the log does not excite the robot's dynamics, nothing can be identified from it: {why} (allowed: a motion whose accelerations carry at least 0.1 % of the torque, e.g. `pkm simulate excitation`)")]
+    NotExcited {
+        /// The log.
+        origin: String,
+        /// The figures that say why.
+        why: String,
     },
     /// The least squares failed.
     #[error(transparent)]

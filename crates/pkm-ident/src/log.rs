@@ -160,8 +160,10 @@ fn is_skipped(line: &str) -> bool {
     l.is_empty() || l.starts_with('#')
 }
 
-/// Parses a log of an `N`-joint robot; `origin` names the source in errors.
+/// Parses a log of an `N`-joint robot; `origin` names the source in errors. A UTF-8 byte
+/// order mark at the start of the text (what some spreadsheet programs write) is skipped.
 pub fn parse_log<const N: usize>(text: &str, origin: &str) -> Result<JointLog<N>, LogError> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let required = required_columns::<N>();
     let req_list = required.join(", ");
     let file = || origin.to_string();
@@ -356,6 +358,21 @@ mod tests {
             e.to_string(),
             "f.csv: 1 sample(s) (allowed: at least 2 lines of data after the header)"
         );
+    }
+
+    #[test]
+    fn a_byte_order_mark_before_the_header_is_skipped() {
+        let with_bom = format!("\u{feff}{GOOD}");
+        assert_eq!(
+            parse_log::<3>(&with_bom, "bom.csv").unwrap(),
+            parse_log::<3>(GOOD, "bom.csv").unwrap()
+        );
+        // on a header that is the first line, too
+        let log = parse_log::<1>("\u{feff}t,q1,tau1\n0,0,0\n0.5,1,2\n", "bom.csv").unwrap();
+        assert_eq!(log.t, vec![0.0, 0.5]);
+        // a mark anywhere else is part of a name or value, as before
+        let e = parse_log::<1>("t,\u{feff}q1,tau1\n0,0,0\n0.5,1,2\n", "bom.csv").unwrap_err();
+        assert!(matches!(e, LogError::MissingColumn { .. }), "{e}");
     }
 
     #[test]

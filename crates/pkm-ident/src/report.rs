@@ -95,7 +95,44 @@ fn list(v: &[f64], digits: usize) -> String {
 /// The identified parameters as a scenario snippet: a `[controllers."TSM (identified)"]`
 /// table with `controller = "tsm"` and `theta = [m_p, I_p, I_a, m_a_r_Ga]`, the figures
 /// behind it as comments. Appended to a scenario file, it adds TSM with these parameters.
+///
+/// When Θ is not usable ([`Identification::usable`]: a non-physical entry, an undetected torque
+/// offset) the snippet says so first and every line of it is a comment: appended to a
+/// scenario it adds nothing, and asking for `TSM (identified)` fails instead of running a
+/// law on a model no robot has.
 pub fn snippet_toml(id: &Identification, ctx: &ReportContext) -> String {
+    let body = snippet_body(id, ctx);
+    if id.usable {
+        return body;
+    }
+    let mut s = String::from(
+        "# NOT USABLE: these parameters must not be given to a model-based law:
+",
+    );
+    for why in &id.unusable_because {
+        s.push_str(&format!(
+            "#   - {why}
+"
+        ));
+    }
+    s.push_str(
+        "# The snippet below is commented out; appended to a scenario it adds no controller.
+#
+",
+    );
+    for line in body.lines() {
+        if line.starts_with('#') {
+            s.push_str(line);
+        } else {
+            s.push_str("# ");
+            s.push_str(line);
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn snippet_body(id: &Identification, ctx: &ReportContext) -> String {
     let mut s = String::new();
     s.push_str(&format!(
         "# Identified by `pkm identify` from {} (robot {}).\n",
@@ -117,14 +154,22 @@ pub fn snippet_toml(id: &Identification, ctx: &ReportContext) -> String {
     s.push_str("# Append to a scenario (`pkm scenario show NAME > FILE`, then this) to run TSM with these\n");
     s.push_str("# parameters; the same `theta` key sets the model of `computed-torque` and `augmented-pd`.\n#\n");
     s.push_str("# Θ (estimate ± standard error):\n");
-    for e in id.estimates.iter().filter(|e| !e.name.starts_with("f_")) {
+    for e in id
+        .estimates
+        .iter()
+        .filter(|e| !e.name.starts_with("f_") && !e.name.starts_with("tau0_"))
+    {
         if e.identifiable() {
             s.push_str(&format!(
-                "#   {:<9} = {} ± {} {}\n",
+                "#   {:<9} = {} ± {} {}{}\n",
                 e.name,
                 significant(e.value, 6),
                 significant(e.std_error, 2),
-                e.unit
+                e.unit,
+                match &e.why_not {
+                    Some(w) => format!(" (not determined: {w})"),
+                    None => String::new(),
+                }
             ));
         } else {
             s.push_str(&format!(
@@ -143,6 +188,12 @@ pub fn snippet_toml(id: &Identification, ctx: &ReportContext) -> String {
     }
     if let Some(c) = &id.coulomb {
         s.push_str(&format!("#   Coulomb f_c = {} N·m\n", list(c, 4)));
+    }
+    if let Some(o) = &id.offsets {
+        s.push_str(&format!(
+            "# Torque offsets (the log's bias, not part of the model): tau0 = {} N·m\n",
+            list(o, 4)
+        ));
     }
     s.push_str("[controllers.\"TSM (identified)\"]\ncontroller = \"tsm\"\n");
     s.push_str(&format!("theta = {}\n", list(&id.theta, 6)));
@@ -200,7 +251,7 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
             .unwrap_or_default()
     ));
     s.push_str(&format!(
-        "- Friction model: {}. The last {:.0} % of the samples are held out for the cross-validation.\n\n",
+        "- Friction model: {}{}. The last {:.0} % of the samples are held out for the cross-validation.\n\n",
         match ctx.settings.friction {
             FrictionModel::None => "none".to_string(),
             FrictionModel::Viscous => "viscous f_v,i q̇_i per actuator".to_string(),
@@ -209,9 +260,21 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
                 p.coulomb_smoothing
             ),
         },
+        if ctx.settings.offsets {
+            "; a constant torque offset per joint identified too"
+        } else {
+            ""
+        },
         100.0 * ctx.settings.holdout
     ));
     s.push_str("## Parameters\n\n");
+    s.push_str(&format!(
+        "\"Determined\" means: identifiable (the log's directions), excited (a parameter of Θ carries at least {} % of the torque at its nominal value; a joint's friction needs the joint moving faster than {} rad/s on at least {} % of the samples), a standard error at most {} % of the estimate, and a physical value.\n\n",
+        100.0 * crate::identify::MIN_EXCITATION,
+        crate::identify::MOVING_SPEED,
+        100.0 * crate::identify::MIN_MOVING_SHARE,
+        100.0 * crate::identify::MAX_RELATIVE_STD_ERROR
+    ));
     s.push_str("| parameter | estimate | std. error | rel. | nominal |");
     for c in &ctx.comparisons {
         s.push_str(&format!(" {} | error |", c.label));
@@ -247,10 +310,9 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         }
         s.push_str(&format!(
             " {} |\n",
-            if e.identifiable() {
-                "yes".to_string()
-            } else {
-                format!("no ({:.0} % undetermined)", 100.0 * e.undetermined)
+            match &e.why_not {
+                None => "yes".to_string(),
+                Some(w) => format!("no: {w}"),
             }
         ));
     }
@@ -268,7 +330,7 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         id.singular_values.iter().map(|v| format!("{v:.3e}")).collect::<Vec<_>>().join(", ")
     ));
     if id.unidentifiable.is_empty() {
-        s.push_str("Every direction of parameter space is determined by this log.\n\n");
+        s.push_str("Every direction of parameter space is identifiable from this log (whether each estimate is determined is in the last column above).\n\n");
     } else {
         s.push_str("Not determined by this log (moving the parameters along these directions does not change the predicted torques):\n\n");
         for u in &id.unidentifiable {
@@ -279,6 +341,16 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
             ));
         }
         s.push('\n');
+    }
+    if !id.usable {
+        s.push_str("**Θ is not usable by a model-based law** (`identified.toml` is commented out):\n\n");
+        for w in &id.unusable_because {
+            s.push_str(&format!("- {w}\n"));
+        }
+        s.push('\n');
+    }
+    for w in id.offset_warnings() {
+        s.push_str(&format!("Torque offset: {w}.\n\n"));
     }
     let warnings = id.physical_warnings();
     if !warnings.is_empty() {
@@ -291,7 +363,9 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
     let poor: Vec<String> = id
         .estimates
         .iter()
-        .filter(|e| e.identifiable() && e.relative_std_error_percent() > 50.0)
+        .filter(|e| {
+            e.identifiable() && e.relative_std_error_percent() > 100.0 * crate::identify::MAX_RELATIVE_STD_ERROR
+        })
         .map(|e| format!("{} (± {:.0} %)", e.name, e.relative_std_error_percent()))
         .collect();
     if !poor.is_empty() {

@@ -100,6 +100,18 @@ impl Preprocessing {
                 return Err(setting("trim_s", t, "a finite value ≥ 0 (s)"));
             }
         }
+        // the torque of a kept sample is read `torque_delay_s` earlier: inside the log only if
+        // the delay is at most the time dropped at the start
+        if self.torque_delay_s > self.trim() {
+            return Err(setting(
+                "torque_delay_s",
+                self.torque_delay_s,
+                format!(
+                    "0 to {} s, the time dropped at each end of the log (`trim_s`), so that every kept sample's torque was logged; a real actuator delay is a few control periods",
+                    self.trim()
+                ),
+            ));
+        }
         if !(self.coulomb_smoothing.is_finite() && self.coulomb_smoothing > 0.0) {
             return Err(setting(
                 "coulomb_smoothing",
@@ -329,6 +341,22 @@ mod tests {
             ..Preprocessing::default()
         })
         .contains("`decimate`"));
+        // a delay longer than the trimmed end would read torques before the log began
+        assert_eq!(
+            bad(Preprocessing {
+                torque_delay_s: 11.0,
+                ..Preprocessing::default()
+            }),
+            "invalid value for `torque_delay_s`: 11 (allowed: 0 to 0.15 s, the time dropped at each end of the log (`trim_s`), so that every kept sample's torque was logged; a real actuator delay is a few control periods)"
+        );
+        assert!(preprocess(
+            &lg,
+            &Preprocessing {
+                torque_delay_s: 0.15,
+                ..Preprocessing::default()
+            }
+        )
+        .is_ok());
         assert!(bad(Preprocessing {
             window: Some([2.0, 1.0]),
             ..Preprocessing::default()

@@ -1,7 +1,7 @@
 //! Identification on synthetic data whose answer is known: torques computed from the nominal
 //! model `Y Θ` (plus friction) along smooth trajectories.
 
-use pkm_ident::{identify, parse_log, preprocess, FrictionModel, Preprocessing, Settings, Signals};
+use pkm_ident::{identify, parse_log, preprocess, FrictionModel, IdentError, Preprocessing, Settings, Signals};
 use pkm_model::{Robot, RobotDescription, Theta, Vector};
 use pkm_traj::trajectory::Fourier;
 use pkm_traj::{Trajectory, T2};
@@ -171,28 +171,206 @@ fn a_trajectory_without_rotation_names_the_tool_inertia_unidentifiable_and_keeps
 }
 
 #[test]
-fn a_robot_at_rest_names_everything_but_the_gravity_parameters() {
+fn a_robot_at_rest_is_refused_saying_why() {
     let robot = veloce();
     let x = Vector::<4>::new(0.05, -0.03, -0.56, 0.2);
     let still = pkm_traj::Waypoints::new(vec![0.0, 10.0], vec![x, x]).unwrap();
     let truth = Theta::new(1.5, 5e-4, 0.014, 0.07);
     let sig = exact(&robot, &still, 100.0, 2.0, &truth, 0.05, 0.1);
-    let id = identify(&robot, &sig, &Settings::default()).unwrap();
-    // at rest the torques are gravity alone: m_p and m_a r_Ga are determined, not the
-    // inertias (no acceleration) nor the friction (no velocity)
-    let undetermined: Vec<&str> = id
-        .estimates
-        .iter()
-        .filter(|e| !e.identifiable())
-        .map(|e| e.name.as_str())
-        .collect();
-    assert_eq!(
-        undetermined,
-        ["I_p", "I_a", "f_v1", "f_c1", "f_v2", "f_c2", "f_v3", "f_c3", "f_v4", "f_c4"]
+    let e = identify(&robot, &sig, &Settings::default()).unwrap_err();
+    assert!(matches!(e, IdentError::NotExcited { .. }), "{e}");
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("exact: the log does not excite the robot's dynamics, nothing can be identified from it: the joints move at 0.00e0 rad/s and accelerate at 0.00e0 rad/s²"),
+        "{msg}"
     );
-    assert_eq!(id.rank, 2);
-    assert!((id.theta[0] - truth[0]).abs() < 1e-9 && (id.theta[3] - truth[3]).abs() < 1e-9);
-    assert_eq!(id.condition_number, f64::INFINITY);
+    assert!(msg.contains("carry 0.00e0 % of the measured torque"), "{msg}");
+}
+
+/// A log of the robot at rest with µrad noise on the encoders, as a CSV: the noise, filtered
+/// and differentiated twice, is no excitation.
+#[test]
+fn a_robot_at_rest_with_encoder_noise_is_refused_too() {
+    let robot = veloce();
+    let (kin, _, _) = robot
+        .inverse_models(&robot.home, &Vector::<4>::zeros(), &Vector::<4>::zeros())
+        .unwrap();
+    let tau = robot.regressor(&kin, &Vector::<4>::zeros(), &Vector::<4>::zeros()) * robot.theta_nominal;
+    let mut s = 12345u64;
+    let mut noise = || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2e-6
+    };
+    let mut csv = String::from("t,q1,q2,q3,q4,tau1,tau2,tau3,tau4\n");
+    for k in 0..12_000 {
+        let q: Vec<String> = (0..4).map(|i| format!("{}", kin.q[i] + noise())).collect();
+        let t: Vec<String> = (0..4).map(|i| format!("{}", tau[i])).collect();
+        csv += &format!("{},{},{}\n", k as f64 * 1e-3, q.join(","), t.join(","));
+    }
+    let log = parse_log::<4>(&csv, "rest.csv").unwrap();
+    let sig = preprocess(&log, &Preprocessing::default()).unwrap();
+    let e = identify(&robot, &sig, &Settings::default()).unwrap_err().to_string();
+    assert!(
+        e.starts_with("rest.csv: the log does not excite the robot's dynamics"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_torque_offset_is_detected_and_reported_and_identified_when_asked() {
+    let robot = veloce();
+    let truth = Theta::new(1.7, 3.1e-4, 0.0155, 0.071);
+    let mut sig = exact(&robot, &rich(), 100.0, 8.0, &truth, 0.05, 0.1);
+    // a constant 0.5 N·m bias on joint 2's torque
+    for tau in sig.tau.iter_mut() {
+        tau[1] += 0.5;
+    }
+    let id = identify(&robot, &sig, &Settings::default()).unwrap();
+    assert_eq!(id.detected_offsets.len(), 1, "{:?}", id.detected_offsets);
+    let d = &id.detected_offsets[0];
+    assert_eq!(d.joint, 2);
+    assert!((d.value - 0.5).abs() < 1e-6, "{d:?}");
+    assert!(!id.usable);
+    assert!(
+        id.unusable_because[0].contains("torque offset on joint(s) 2"),
+        "{:?}",
+        id.unusable_because
+    );
+    let w = id.offset_warnings();
+    assert!(
+        w[0].starts_with("joint 2 has a constant torque offset of 0.500 ± "),
+        "{w:?}"
+    );
+    // the fit with the offsets gives back the truth
+    let with = id.theta_with_offsets.unwrap();
+    for j in 0..4 {
+        assert!(
+            (with[j] - truth[j]).abs() < 1e-6 * truth[j],
+            "Θ[{j}] {} vs {}",
+            with[j],
+            truth[j]
+        );
+    }
+    // identified as unknowns: Θ, friction and the offset exact, nothing detected besides
+    let id = identify(
+        &robot,
+        &sig,
+        &Settings {
+            offsets: true,
+            ..Settings::default()
+        },
+    )
+    .unwrap();
+    assert!(id.detected_offsets.is_empty() && id.usable);
+    let o = id.offsets.as_ref().unwrap();
+    for (i, v) in o.iter().enumerate() {
+        let want = if i == 1 { 0.5 } else { 0.0 };
+        assert!((v - want).abs() < 1e-8, "offset {i}: {v}");
+    }
+    for j in 0..4 {
+        assert!((id.theta[j] - truth[j]).abs() < 1e-8 * truth[j], "Θ[{j}]");
+    }
+    assert!(id.estimates.iter().all(|e| e.determined), "{:#?}", id.estimates);
+    // without a bias, nothing is detected
+    let clean = exact(&robot, &rich(), 100.0, 8.0, &truth, 0.05, 0.1);
+    let id = identify(&robot, &clean, &Settings::default()).unwrap();
+    assert!(id.detected_offsets.is_empty() && id.usable, "{:?}", id.detected_offsets);
+}
+
+#[test]
+fn a_non_physical_estimate_is_not_determined_and_its_snippet_not_usable() {
+    let robot = veloce();
+    // torques of a "robot" with a negative tool inertia: the fit finds it exactly
+    let truth = Theta::new(1.7, -3.1e-4, 0.0155, 0.071);
+    let sig = exact(&robot, &rich(), 100.0, 6.0, &truth, 0.0, 0.0);
+    let id = identify(
+        &robot,
+        &sig,
+        &Settings {
+            friction: FrictionModel::None,
+            ..Settings::default()
+        },
+    )
+    .unwrap();
+    let ip = id.estimate("I_p").unwrap();
+    assert!(ip.identifiable() && !ip.determined);
+    assert_eq!(ip.why_not.as_deref(), Some("not physical"));
+    assert!(!id.usable);
+    assert!(
+        id.unusable_because[0].starts_with("I_p = -0.0003100 kg·m² is not physical"),
+        "{:?}",
+        id.unusable_because
+    );
+    let ctx = pkm_ident::ReportContext {
+        log: "exact".into(),
+        robot: "veloce".into(),
+        log_samples: sig.len(),
+        log_rate_hz: 100.0,
+        log_span: [0.0, 6.0],
+        kept_samples: sig.len(),
+        decimation: 1,
+        preprocessing: Preprocessing::default(),
+        settings: Settings::default(),
+        torque_delay_note: String::new(),
+        comparisons: Vec::new(),
+    };
+    let snippet = pkm_ident::report::snippet_toml(&id, &ctx);
+    assert!(snippet.starts_with("# NOT USABLE"), "{snippet}");
+    assert!(snippet.lines().all(|l| l.starts_with('#')), "{snippet}");
+    // appended to a scenario it adds no controller
+    let text = format!("{}\n{snippet}", pkm_sim::scenario::builtin_text("paper-s2").unwrap());
+    let sc = pkm_sim::scenario::load_str(&text, "paper-s2 + identified.toml").unwrap();
+    assert!(!sc.controllers.contains_key("TSM (identified)"));
+    let md = pkm_ident::report::markdown(&id, &ctx, &[]);
+    assert!(md.contains("**Θ is not usable by a model-based law**"), "{md}");
+}
+
+#[test]
+fn an_estimate_with_a_large_standard_error_is_not_determined() {
+    let robot = veloce();
+    let truth = Theta::new(1.7, 3.1e-4, 0.0155, 0.071);
+    let mut sig = exact(&robot, &rich(), 100.0, 4.0, &truth, 0.0, 0.0);
+    // large torque noise: the tool inertia's small torques drown in it
+    let mut s = 7u64;
+    for tau in sig.tau.iter_mut() {
+        for i in 0..4 {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            tau[i] += ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 20.0;
+        }
+    }
+    let settings = Settings {
+        friction: FrictionModel::None,
+        ..Settings::default()
+    };
+    let id = identify(&robot, &sig, &settings).unwrap();
+    // the tool inertia carries too little of these torques to count as excited; the actuator
+    // inertia is excited, but its estimate is all noise
+    let ip = id.estimate("I_p").unwrap();
+    assert!(!ip.excitation.is_excited() && !ip.determined, "{ip:?}");
+    assert!(
+        ip.why_not.as_ref().unwrap().starts_with("not excited: carries 0.0"),
+        "{ip:?}"
+    );
+    let ia = id.estimate("I_a").unwrap();
+    assert!(ia.identifiable() && ia.excitation.is_excited(), "{ia:?}");
+    assert!(ia.relative_std_error_percent() > 50.0, "{ia:?}");
+    assert!(!ia.determined);
+    assert!(ia.why_not.as_ref().unwrap().starts_with("standard error "), "{ia:?}");
+    // and whatever is said determined has a standard error within half its estimate
+    for e in id.estimates.iter().filter(|e| e.determined) {
+        assert!(e.relative_std_error_percent() <= 50.0, "{e:?}");
+    }
+    // with a tenth of the noise the masses are determined again
+    let mut quiet = exact(&robot, &rich(), 100.0, 4.0, &truth, 0.0, 0.0);
+    let mut s = 7u64;
+    for tau in quiet.tau.iter_mut() {
+        for i in 0..4 {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            tau[i] += ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0;
+        }
+    }
+    let id = identify(&robot, &quiet, &settings).unwrap();
+    assert!(id.estimate("m_p").unwrap().determined, "{:#?}", id.estimates);
 }
 
 #[test]

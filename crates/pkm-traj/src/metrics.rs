@@ -25,7 +25,8 @@
 //!
 //! [`EstimateSummary`] describes how adaptive estimates converged: the final value (mean over
 //! the last trajectory period), the settle time (from when the running mean over one period
-//! stays within 5 % of the final value) and the ripple band around it.
+//! stays within 5 % of the final value, provided it has stopped moving by the end of the run)
+//! and the ripple band around it.
 
 use pkm_model::{Theta, Vector, PARAM_NAMES};
 use serde::{Deserialize, Serialize};
@@ -204,9 +205,15 @@ impl<const N: usize> MetricsAccumulator<N> {
 ///
 /// * `final_value[j]` = `m_j(t_end)`, the mean over the last period (the value a ripple
 ///   oscillates about);
-/// * `settle_s[j]` = the earliest `t` from which `|m_j(t') − final| ≤ 5 % |final|` for every
-///   later `t'`; `None` ("not settled") when that holds only over the last period, or the run
-///   is shorter than two periods;
+/// * `settle_s[j]` = the earliest `t_s` from which `|m_j(t') − final| ≤ 5 % |final|` (the
+///   band) for every later `t'`, provided the estimate has stopped moving: the band held for
+///   more than one period before the end, and over the second half of `[t_s, t_end]` the running
+///   mean moved by at most a third of the band ([`SETTLE_DRIFT`]). Otherwise `None` ("not
+///   settled"), and also when the run is shorter than two periods. A value that approaches its
+///   limit (exponentially, say) moves at most a quarter of the band over that second half,
+///   whatever the run's length, and keeps its settle time in a longer run; one still ramping
+///   at the end moves half the band there (it entered the band at its edge) and is not settled,
+///   whatever the run's length;
 /// * `ripple_pct[j]` = the largest `|Θ̂_j − final| / |final|` (in %) after the settle time:
 ///   the band the estimate stays in once settled.
 ///
@@ -233,6 +240,10 @@ pub struct EstimateSummary {
 
 /// The settle tolerance of [`EstimateSummary`]: 5 % of the final value.
 pub const SETTLE_TOLERANCE: f64 = 0.05;
+
+/// The largest move of the running mean over the second half of the settled stretch, as a
+/// fraction of the settle band, for an estimate to count as settled ([`EstimateSummary`]).
+pub const SETTLE_DRIFT: f64 = 1.0 / 3.0;
 
 impl EstimateSummary {
     /// Summarizes an estimate history `(t_k, Θ̂_k)` sampled at a fixed rate; `period` is the
@@ -286,8 +297,12 @@ impl EstimateSummary {
                     break;
                 }
             }
-            // settled only if the band held for at least one period before the last one
-            if first_ok + w < n {
+            // settled only if the band held for at least one period before the last one, and
+            // the running mean has stopped moving: over the second half of the settled
+            // stretch it moved by at most SETTLE_DRIFT of the band (a ramp moves half of it)
+            let mid = ((first_ok + n - 1) / 2).max(w - 1);
+            let drift = (fin - mean_at(mid)).abs();
+            if first_ok + w < n && drift <= SETTLE_DRIFT * tol {
                 let t_settle = ts[first_ok];
                 settle_s[j] = Some(t_settle);
                 let band = th[first_ok..].iter().map(|v| (v[j] - fin).abs()).fold(0.0, f64::max);
@@ -418,16 +433,54 @@ mod tests {
     }
 
     #[test]
+    fn the_settle_time_of_a_settled_estimate_does_not_depend_on_the_run_length() {
+        // exponential convergence with a ripple: once settled, a longer run gives the same
+        // settle time (the final value, hence the band, barely moves)
+        let f = |t: f64| 1.0 - (-t / 2.0).exp() + 0.06 * (2.0 * std::f64::consts::PI * t).sin();
+        let mut times = Vec::new();
+        for t_end in [20.0, 30.0, 60.0, 100.0, 200.0] {
+            let (ts, th) = history(f, t_end, 1e-2);
+            let e = EstimateSummary::from_history(&ts, &th, [true, false, false, false], 1.0).unwrap();
+            times.push(e.settle_s[0].expect("settled"));
+        }
+        for t in &times {
+            assert!((t - times[0]).abs() <= 0.02, "{times:?}");
+        }
+        // the same estimate cut while still converging steeply is not settled: 7.5 s is just
+        // inside the band, still moving
+        let (ts, th) = history(f, 7.5, 1e-2);
+        let e = EstimateSummary::from_history(&ts, &th, [true, false, false, false], 1.0).unwrap();
+        assert_eq!(e.settle_s[0], None);
+        // approaching from above, a negative value: the same rule
+        let g = |t: f64| -2.0 - 3.0 * (-t / 3.0).exp();
+        let mut times = Vec::new();
+        for t_end in [40.0, 80.0, 160.0] {
+            let (ts, th) = history(g, t_end, 1e-2);
+            let e = EstimateSummary::from_history(&ts, &th, [true, false, false, false], 1.0).unwrap();
+            times.push(e.settle_s[0].expect("settled"));
+        }
+        assert!((times[0] - times[2]).abs() <= 0.02, "{times:?}");
+    }
+
+    #[test]
     fn an_estimate_still_moving_at_the_end_has_not_settled() {
         // still accelerating: within 5 % of its final mean only over the last period
         let (ts, th) = history(|t| t * t, 10.0, 1e-2);
         let e = EstimateSummary::from_history(&ts, &th, [true, false, false, false], 1.0).unwrap();
         assert_eq!(e.settle_s[0], None);
         assert_eq!(e.ripple_pct[0], None);
-        // a slow drift is "settled" only in its last few percent
-        let (ts, th) = history(|t| 0.1 * t, 50.0, 1e-2);
+        // a slow drift, however long the run: within 5 % of its last value over the last few
+        // percent of the run, but still moving
+        for t_end in [10.0, 30.0, 50.0, 200.0] {
+            let (ts, th) = history(|t| 0.1 * t, t_end, 1e-2);
+            let e = EstimateSummary::from_history(&ts, &th, [true, false, false, false], 1.0).unwrap();
+            assert_eq!(e.settle_s[0], None, "ramp over {t_end} s");
+        }
+        // a slow approach still rising at the end of the run (the ramp, bent): not settled
+        // until it flattens
+        let (ts, th) = history(|t| 0.9 - 0.4 * (-t / 40.0).exp(), 30.0, 1e-2);
         let e = EstimateSummary::from_history(&ts, &th, [true, false, false, false], 1.0).unwrap();
-        assert!(e.settle_s[0].unwrap() > 47.0);
+        assert_eq!(e.settle_s[0], None);
         // a run shorter than two periods cannot say either
         let (ts, th) = history(|_| 1.0, 1.5, 1e-2);
         let e = EstimateSummary::from_history(&ts, &th, [true, false, false, false], 1.0).unwrap();
