@@ -89,10 +89,91 @@ fn an_excitation_run_is_identified_into_a_snippet_that_runs_tsm_with_the_estimat
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("Condition number of the weighted, column-normalized regressor"));
     assert!(report.contains("![Torques on the held-out samples: measured vs predicted](prediction.png)"));
+    // nothing wrong with this log: no offset stands out, Θ usable
+    assert_eq!(json["identification"]["usable"], true, "{}", stderr(&o));
+    assert!(json["identification"]["detected_offsets"]
+        .as_array()
+        .unwrap()
+        .is_empty());
+    let floats =
+        |v: &serde_json::Value| -> Vec<f64> { v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect() };
+    let clean_offsets = floats(&json["identification"]["offsets_of_that_fit"]);
+    let clean_with = floats(&json["identification"]["theta_with_offsets"]);
     // a second identification into the same directory is refused, the first kept
     let o = pkm(&["identify", path(&log), "--out", path(&out)]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("not empty"), "{}", stderr(&o));
+
+    // the same log with a constant 0.5 N·m bias on joint 1's torque (a current sensor's
+    // offset): Θ moves with the offsets, and that is reported
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    let col = header.split(',').position(|c| c == "tau1").unwrap();
+    let mut biased = format!("{header}\n");
+    for l in lines {
+        let mut f: Vec<String> = l.split(',').map(String::from).collect();
+        f[col] = format!("{}", f[col].parse::<f64>().unwrap() + 0.5);
+        biased += &f.join(",");
+        biased.push('\n');
+    }
+    let bdir = dir.path().join("biased");
+    std::fs::create_dir(&bdir).unwrap();
+    let blog = bdir.join("log.csv");
+    std::fs::write(&blog, biased).unwrap();
+    let bout = dir.path().join("identify-biased");
+    let o = pkm(&[
+        "identify",
+        path(&blog),
+        "--torque-delay",
+        "0.00015",
+        "--no-plots",
+        "--out",
+        path(&bout),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("warning: Θ depends on torque offsets"), "{e}");
+    assert!(e.contains("I_a moves +"), "{e}");
+    // with --offsets the bias is identified and Θ is that of the unbiased log
+    let oout = dir.path().join("identify-offsets");
+    let o = pkm(&[
+        "identify",
+        path(&blog),
+        "--torque-delay",
+        "0.00015",
+        "--offsets",
+        "--no-plots",
+        "--json",
+        "--out",
+        path(&oout),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let off: Vec<f64> = j["identification"]["offsets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    // the bias is identified: 0.5 N·m more on joint 1 than the clean log's offsets (which
+    // absorb what the model cannot represent), and Θ is the clean log's with offsets
+    assert!(
+        (off[0] - clean_offsets[0] - 0.5).abs() < 1e-3,
+        "{off:?} vs {clean_offsets:?}"
+    );
+    for i in 1..4 {
+        assert!((off[i] - clean_offsets[i]).abs() < 1e-3, "{off:?} vs {clean_offsets:?}");
+    }
+    assert_eq!(j["identification"]["usable"], true);
+    for jj in 0..4 {
+        let t = j["identification"]["theta"][jj].as_f64().unwrap();
+        assert!(
+            (t - clean_with[jj]).abs() < 1e-3 * clean_with[jj].abs(),
+            "Θ[{jj}] {t} vs {}",
+            clean_with[jj]
+        );
+    }
 }
 
 fn plain_log(dir: &Path) -> std::path::PathBuf {
@@ -108,32 +189,27 @@ fn plain_log(dir: &Path) -> std::path::PathBuf {
 }
 
 #[test]
-fn a_plain_log_without_motion_names_what_it_cannot_identify() {
+fn a_log_of_the_robot_at_rest_is_refused_saying_why_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let log = plain_log(dir.path());
     let out = dir.path().join("id");
-    let o = pkm(&[
-        "identify",
-        path(&log),
-        "--out",
-        path(&out),
-        "--json",
-        "--no-plots",
-        "--friction",
-        "none",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let id = &json["identification"];
-    assert!(!id["unidentifiable"].as_array().unwrap().is_empty());
+    let o = pkm(&["identify", path(&log), "--out", path(&out)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert_eq!(e.lines().count(), 1, "{e}");
     assert!(
-        stderr(&o).contains("warning: not identifiable from this log"),
-        "{}",
-        stderr(&o)
+        e.contains("log.csv: the log does not excite the robot's dynamics, nothing can be identified from it: the joints move at "),
+        "{e}"
     );
-    assert_eq!(json["context"]["preprocessing"]["torque_delay_s"].as_f64(), Some(0.0));
-    assert!(json["context"]["comparisons"].as_array().unwrap().is_empty());
-    assert!(!out.join("fit.png").exists());
+    assert!(!out.exists());
+    // the same with a byte order mark before the header (what some spreadsheets write): the
+    // header is read, the refusal is the same
+    let text = std::fs::read_to_string(&log).unwrap();
+    let bom = dir.path().join("bom.csv");
+    std::fs::write(&bom, format!("\u{feff}{text}")).unwrap();
+    let o = pkm(&["identify", path(&bom), "--out", path(&out)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("does not excite"), "{}", stderr(&o));
 }
 
 #[test]
@@ -192,6 +268,21 @@ fn bad_logs_and_settings_exit_2_with_one_line_naming_the_place() {
     assert_eq!(o.status.code(), Some(2));
     assert!(
         stderr(&o).contains("log.csv:2: column 5 `q4`: a joint the robot does not have"),
+        "{}",
+        stderr(&o)
+    );
+    // a torque delay longer than the trimmed end of the log
+    let o = pkm(&[
+        "identify",
+        path(&log),
+        "--torque-delay",
+        "11",
+        "--out",
+        path(&dir.path().join("e")),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("--torque-delay: 11 (allowed: 0 to 0.15 s, the time dropped at each end of the log"),
         "{}",
         stderr(&o)
     );

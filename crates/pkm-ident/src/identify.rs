@@ -533,9 +533,16 @@ pub struct Identification {
     /// Offsets not identified but significant in a fit with them: the estimates are biased
     /// (identify them with [`Settings::offsets`]). Empty when offsets are identified.
     pub detected_offsets: Vec<DetectedOffset>,
-    /// Θ with the offsets identified, when offsets were detected (for the report: how much
-    /// they move the estimates).
+    /// Θ of the fit with an offset per joint, when offsets are not identified (how much they
+    /// move the estimates).
     pub theta_with_offsets: Option<[f64; 4]>,
+    /// The offsets of that fit (N·m).
+    pub offsets_of_that_fit: Option<Vec<f64>>,
+    /// The entries of Θ that the fit with offsets moves beyond four of their standard errors
+    /// (inflated for the residuals' correlation) and 10 %: `(name, relative change)`. A log
+    /// cannot tell a torque sensor's bias from what the model cannot represent (a payload on
+    /// plate part A gives offsets too); the report says so.
+    pub offset_sensitive: Vec<(String, f64)>,
     /// Whether Θ can be used by a model-based law: no Θ entry is unphysical and no undetected
     /// offset biases it ([`Identification::unusable_because`] says why not).
     pub usable: bool,
@@ -609,8 +616,25 @@ impl Identification {
             .collect()
     }
 
-    /// The detected offsets in words, one sentence each.
+    /// The detected offsets in words, one sentence each; or, without a detected one, how much
+    /// Θ depends on offsets when it does.
     pub fn offset_warnings(&self) -> Vec<String> {
+        if self.detected_offsets.is_empty() && !self.offset_sensitive.is_empty() {
+            let largest =
+                self.offsets_of_that_fit
+                    .iter()
+                    .flatten()
+                    .fold(0.0f64, |m, v| if v.abs() > m.abs() { *v } else { m });
+            return vec![format!(
+                "Θ depends on torque offsets: identified with a constant offset per joint (up to {} N·m here), {}; this log cannot tell a torque sensor's bias from what the model cannot represent (a payload on plate part A gives such offsets too): check the torques' zero, or compare with `--offsets`",
+                crate::report::significant(largest, 3),
+                self.offset_sensitive
+                    .iter()
+                    .map(|(n, r)| format!("{n} moves {:+.0} %", 100.0 * r))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )];
+        }
         self.detected_offsets
             .iter()
             .map(|d| {
@@ -785,8 +809,8 @@ pub fn identify<const N: usize>(
     let (sol, joint_std, joint_weights) = two_step::<N>(&a_est, &b_est, &prior, settings)?;
     let residual_autocorrelation = autocorrelation::<N>(&sol.residual, n_est);
     // offsets: identified, or looked for in a fit with them
-    let (detected_offsets, theta_with_offsets) = if settings.offsets {
-        (Vec::new(), None)
+    let (detected_offsets, theta_with_offsets, offsets_of_that_fit, offset_sensitive) = if settings.offsets {
+        (Vec::new(), None, None, Vec::new())
     } else {
         let ext = Columns::with_offsets(N, settings.friction, true);
         let q = ext.len();
@@ -820,16 +844,29 @@ pub fn identify<const N: usize>(
                 )
             })
             .collect();
-        let theta = (!found.is_empty()).then(|| {
-            let mut t = robot.theta_nominal;
-            for j in 0..4 {
-                if let Some(c) = ext.theta[j] {
-                    t[j] = with.x[c];
+        let mut t = robot.theta_nominal;
+        for j in 0..4 {
+            if let Some(c) = ext.theta[j] {
+                t[j] = with.x[c];
+            }
+        }
+        let theta: [f64; 4] = t.into();
+        let mut sensitive = Vec::new();
+        for j in 0..4 {
+            if let (Some(c), Some(c0)) = (ext.theta[j], cols.theta[j]) {
+                let (old, new) = (sol.x[c0], with.x[c]);
+                let moved = (new - old).abs();
+                if sol.undetermined[c0] < 0.1
+                    && moved > OFFSET_SIGMAS * sol.std_error[c0] * inflation
+                    && moved > 0.1 * old.abs()
+                    && old != 0.0
+                {
+                    sensitive.push((PARAM_NAMES[j].to_string(), (new - old) / old.abs()));
                 }
             }
-            t.into()
-        });
-        (found, theta)
+        }
+        let offs: Vec<f64> = ext.offsets.iter().map(|&c| with.x[c]).collect();
+        (found, Some(theta), Some(offs), sensitive)
     };
     // predictions
     let pred = &a * &sol.x;
@@ -926,6 +963,8 @@ pub fn identify<const N: usize>(
         unusable_because,
         detected_offsets,
         theta_with_offsets,
+        offsets_of_that_fit,
+        offset_sensitive,
         condition_number: sol.condition_number,
         singular_values: sol.singular_values.iter().map(|s| s / smax).collect(),
         rank: sol.rank,
