@@ -79,6 +79,10 @@ pub struct IdentifyArgs {
     /// Ordinary instead of weighted least squares.
     #[arg(long)]
     pub unweighted: bool,
+    /// Identify a constant torque offset per joint (a sensor's or drive's bias) too. Without
+    /// it, offsets are still looked for and reported, and the snippet is marked unusable.
+    #[arg(long)]
+    pub offsets: bool,
     /// Print identification.json on stdout instead of the summary.
     #[arg(long)]
     pub json: bool,
@@ -102,6 +106,7 @@ fn flag(key: &str) -> &str {
         "window" => "--window",
         "holdout" => "--holdout",
         "rank_tol" => "--rank-tol",
+        "offsets" => "--offsets",
         "coulomb_smoothing" => "--coulomb-smoothing",
         other => other,
     }
@@ -193,6 +198,7 @@ pub fn run(args: &IdentifyArgs) -> Result<(), CliError> {
         holdout: args.holdout,
         rank_tol: args.rank_tol,
         weighted: !args.unweighted,
+        offsets: args.offsets,
     };
     settings.validate().map_err(ident_err)?;
     let origin = args.log.display().to_string();
@@ -337,11 +343,29 @@ fn identify_n<const N: usize>(
     for w in id.physical_warnings() {
         eprintln!("warning: {w}");
     }
+    for w in id.offset_warnings() {
+        eprintln!("warning: {w}");
+    }
+    if !id.usable {
+        eprintln!(
+            "warning: Θ is not usable by a model-based law ({}): {} is commented out",
+            id.unusable_because.join("; "),
+            dir.join("identified.toml").display()
+        );
+    }
     if args.json {
         out!("{json}");
     } else {
         print_summary(&id, &ctx);
-        out!("snippet: {}", dir.join("identified.toml").display());
+        if id.usable {
+            out!("snippet: {}", dir.join("identified.toml").display());
+        } else {
+            out!(
+                "snippet: {} (NOT USABLE, commented out: {})",
+                dir.join("identified.toml").display(),
+                id.unusable_because.join("; ")
+            );
+        }
         out!("report: {}", dir.join("report.md").display());
     }
     Ok(())
@@ -382,7 +406,10 @@ fn print_summary(id: &Identification, ctx: &ReportContext) {
                 "—".into()
             },
             e.unit,
-            if e.identifiable() { "" } else { " (not identifiable)" },
+            match &e.why_not {
+                None => String::new(),
+                Some(w) => format!(" (not determined: {w})"),
+            },
             if cmp.is_empty() {
                 String::new()
             } else {

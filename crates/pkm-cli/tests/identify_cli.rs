@@ -134,7 +134,7 @@ fn an_excitation_run_is_identified_into_a_snippet_that_runs_tsm_with_the_estimat
     assert!(o.status.success(), "{}", stderr(&o));
     let e = stderr(&o);
     assert!(e.contains("warning: Θ depends on torque offsets"), "{e}");
-    assert!(e.contains("I_a moves +"), "{e}");
+    assert!(e.contains("m_a_r_Ga moves +"), "{e}");
     // with --offsets the bias is identified and Θ is that of the unbiased log
     let oout = dir.path().join("identify-offsets");
     let o = pkm(&[
