@@ -47,13 +47,12 @@ fn default_library() -> PathBuf {
     let exe = std::env::current_exe().unwrap_or_default();
     let dir = exe.parent().unwrap_or(Path::new("."));
     let beside = dir.join(library_file_name());
-    if beside.exists() {
-        return beside;
-    }
-    // a test binary lives in target/PROFILE/deps, the library in target/PROFILE
-    dir.parent()
-        .map(|p| p.join(library_file_name()))
-        .filter(|p| p.exists())
+    // beside the executable (`cargo build` puts it there); in `deps/` when only the tests built
+    // it; a test binary itself lives in `deps/`
+    [beside.clone(), dir.join("deps").join(library_file_name())]
+        .into_iter()
+        .chain(dir.parent().map(|p| p.join(library_file_name())))
+        .find(|p| p.exists())
         .unwrap_or(beside)
 }
 

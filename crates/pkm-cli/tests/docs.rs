@@ -64,6 +64,15 @@ enum Treat {
 /// Commands with a treatment of their own, by their text (comments removed, continuation
 /// lines joined with one space).
 const LINES: &[(&str, Treat)] = &[
+    (
+        "cargo build --release",
+        Treat::Skip("the build this test runs in: the test binary stands for target/release/pkm"),
+    ),
+    ("pip install fmpy", Treat::Skip("a Python package from PyPI: .ci/run installs it")),
+    (
+        "python examples/python/fmu_cosim.py atsm.fmu veloce.fmu --duration 2 --k1 900",
+        Treat::Skip("needs PyPI's fmpy: crates/pkm-py/tests/test_fmu.py runs the example"),
+    ),
     ("cargo test --workspace", Treat::Skip("the test suite this test is part of")),
     (
         "pip install ./crates/pkm-py",

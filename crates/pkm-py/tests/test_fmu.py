@@ -201,3 +201,17 @@ def _elf_needed(data):
             start = strtab[4] + val
             out.append(data[start : data.index(b"\0", start)].decode())
     return out
+
+
+def test_the_documented_example_runs(fmus):
+    import subprocess
+    import sys
+
+    example = pathlib.Path(__file__).resolve().parents[3] / "examples" / "python" / "fmu_cosim.py"
+    p = subprocess.run(
+        [sys.executable, str(example), str(fmus[0]), str(fmus[1]), "--duration", "0.2", "--k1", "900"],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "theta_hat_m_p" in p.stdout and "x_alpha" in p.stdout, p.stdout
