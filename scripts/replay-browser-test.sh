@@ -4,9 +4,10 @@
 # Builds the replay of a short run for Veloce (4 legs, articulated plate) and for Delta
 # (3 legs), opens each at a given frame with chromium and checks that the page reports itself
 # ready at that frame and time, that its drawing follows the recorded data (loop closure and
-# inverse model within f32 rounding), that a label made of markup stays text, and that a
-# screenshot shows the scene (not a blank canvas). Screenshots and DOM dumps are kept in
-# target/replay-artifacts/.
+# inverse model within f32 rounding), that a label made of markup stays text, that the 9
+# overlaid runs' labels are all shown inside the view without overlapping and the all-runs
+# plot's legend names every run, and that a screenshot shows the scene (not a blank canvas).
+# Screenshots and DOM dumps are kept in target/replay-artifacts/.
 #
 # Installs nothing: needs chromium (Debian's `chromium`; .ci/run installs it) and python3.
 # Environment: CHROMIUM (browser command), PKM (pkm binary; default: debug build).
@@ -37,7 +38,7 @@ EVIL='<img src=x onerror=alert(1)> PD'
 
 cat > "$ART/veloce.toml" <<TOML
 name = "replay-veloce"
-description = "Veloce, 3 s on T2: TSM, adaptive TSM and PD"
+description = "Veloce, 3 s on T2: the 9 controllers of paper-s1"
 robot = "veloce"
 duration = 3.0
 [trajectory]
@@ -65,7 +66,40 @@ xi = { m_p = 1.5, I_a = 0.015 }
 initial = { m_p = 0.0, I_a = 0.0 }
 [controllers."$EVIL"]
 controller = "pd"
+[controllers.PID]
+controller = "pid"
+[controllers."Computed torque"]
+controller = "computed-torque"
+[controllers."Augmented PD"]
+controller = "augmented-pd"
+[controllers."Slotine-Li"]
+controller = "slotine-li"
+[controllers."Adaptive TSM, fixed nominal Θ"]
+controller = "adaptive-tsm"
+beta = 0.004
+gamma = 1.25
+rho = 0.75
+k1 = 1000.0
+k2 = 35.0
+k3 = 20.0
+k4 = 1.0
+xi = { m_p = 1.5, I_a = 0.015 }
+initial = { m_p = 1.159, I_a = 0.012913333333333336 }
+bounds = { m_p = [1.159, 1.159], I_a = [0.012913333333333336, 0.012913333333333336] }
+[controllers."Adaptive TSM from nominal Θ"]
+controller = "adaptive-tsm"
+beta = 0.004
+gamma = 1.25
+rho = 0.75
+k1 = 1000.0
+k2 = 35.0
+k3 = 20.0
+k4 = 1.0
+xi = { m_p = 1.5, I_a = 0.015 }
+initial = { m_p = 1.159, I_a = 0.012913333333333336 }
 TOML
+VELOCE_LABELS=("TSM" "Adaptive TSM" "$EVIL" "PID" "Computed torque" "Augmented PD" "Slotine-Li" "Adaptive TSM, fixed nominal Θ" "Adaptive TSM from nominal Θ")
+DELTA_LABELS=("PD" "Computed torque")
 
 cat > "$ART/delta.toml" <<TOML
 name = "replay-delta"
@@ -138,6 +172,70 @@ PY
   if [ $robot = veloce ] && ! grep -qF '&lt;img src=x onerror=alert(1)&gt; PD' "$ART/$robot.dom.html"; then
     echo "FAIL: the markup label is not shown as text"; fail=1
   fi
+  if [ $robot = veloce ]; then labels=("${VELOCE_LABELS[@]}"); else labels=("${DELTA_LABELS[@]}"); fi
+  python3 - "$ART/$robot.dom.html" "${labels[@]}" <<'PY' || { echo "FAIL: the run labels or the all-runs legend"; fail=1; }
+# The overlaid runs' labels: one per run, with its text, inside the view, none overlapping
+# another; the all-runs plot's legend: every run, in order.
+import sys
+from html.parser import HTMLParser
+
+want = sys.argv[2:]
+
+class Dom(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.labels, self.legend, self.view = [], [], None
+        self.stack = []  # (tag, kind) of open elements
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        cls = (a.get("class") or "").split()
+        kind = None
+        if "pkm-labels" in cls:
+            self.view = [int(v) for v in a.get("data-view", "0,0").split(",")]
+        if "pkm-label" in cls:
+            box = a.get("data-box")
+            self.labels.append([[int(v) for v in box.split(",")] if box else None, ""])
+            kind = "label"
+        elif "pkm-legend" in cls and a.get("data-plot") == "all":
+            kind = "legend"
+        elif "pkm-key" in cls and any(k == "legend" for _, k in self.stack):
+            self.legend.append("")
+            kind = "key"
+        self.stack.append((tag, kind))
+    def handle_endtag(self, tag):
+        while self.stack:
+            if self.stack.pop()[0] == tag:
+                break
+    def handle_data(self, data):
+        kinds = [k for _, k in self.stack]
+        if "label" in kinds:
+            self.labels[-1][1] += data
+        elif "key" in kinds:
+            self.legend[-1] += data
+
+d = Dom()
+d.feed(open(sys.argv[1], encoding="utf-8").read())
+ok = True
+texts = [t for _, t in d.labels]
+if texts != want:
+    print(f"labels {texts}, expected {want}"); ok = False
+if d.legend != want:
+    print(f"all-runs legend names {len(d.legend)} runs {d.legend}, expected {len(want)} {want}"); ok = False
+W, H = d.view or (0, 0)
+boxes = [b for b, _ in d.labels]
+for (b, t) in d.labels:
+    if b is None or b[2] <= 0 or b[3] <= 0:
+        print(f"label {t!r} is not shown"); ok = False
+    elif b[0] < 0 or b[1] < 0 or b[0] + b[2] > W or b[1] + b[3] > H:
+        print(f"label {t!r} at {b} leaves the view {W}x{H}"); ok = False
+for i in range(len(boxes)):
+    for j in range(i + 1, len(boxes)):
+        a, b = boxes[i], boxes[j]
+        if a and b and a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]:
+            print(f"labels {texts[i]!r} {a} and {texts[j]!r} {b} overlap"); ok = False
+print(f"labels: {len(boxes)} shown, none overlapping; all-runs legend: {len(d.legend)} of {len(want)} runs" if ok else "")
+sys.exit(0 if ok else 1)
+PY
   browser --screenshot="$ART/replay-$robot.png" "$url" >/dev/null || { echo "FAIL: no screenshot"; fail=1; continue; }
   python3 scripts/replay-png-check.py "$ART/replay-$robot.png" || { echo "FAIL: the screenshot looks blank"; fail=1; }
 done

@@ -34,10 +34,11 @@ const FONT_PATHS: [&str; 6] = [
     "/System/Library/Fonts/Supplemental/Arial.ttf",
 ];
 
-/// Registers a system font once; true if text can be drawn.
-pub fn font_available() -> bool {
-    static OK: OnceLock<bool> = OnceLock::new();
-    *OK.get_or_init(|| {
+/// The registered font, loaded once from the first of [`FONT_PATHS`] that exists (`PKM_FONT`
+/// first), or `None`.
+fn font() -> Option<&'static ab_glyph::FontRef<'static>> {
+    static FONT: OnceLock<Option<ab_glyph::FontRef<'static>>> = OnceLock::new();
+    FONT.get_or_init(|| {
         let mut paths: Vec<String> = Vec::new();
         if let Ok(p) = std::env::var("PKM_FONT") {
             paths.push(p);
@@ -46,16 +47,186 @@ pub fn font_available() -> bool {
         for p in paths {
             if let Ok(bytes) = std::fs::read(&p) {
                 let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).is_ok() {
-                    return true;
+                if let Ok(f) = ab_glyph::FontRef::try_from_slice(leaked) {
+                    if plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).is_ok() {
+                        return Some(f);
+                    }
                 }
             }
         }
-        false
+        None
     })
+    .as_ref()
 }
 
-const COLORS: [RGBColor; 8] = [
+/// Registers a system font once; true if text can be drawn.
+pub fn font_available() -> bool {
+    font().is_some()
+}
+
+/// The bitmap backend with text laid out glyph by glyph at its pen position and bearing, on
+/// one baseline. (plotters' own bitmap text drops each glyph's side bearing and places it by
+/// its outline's top, which draws "1.5" as "1·5" and the "·" of "kg·m²" as a period glued to
+/// the "g".) Everything else is the bitmap backend's.
+pub struct PngBackend<'a>(BitMapBackend<'a>);
+
+/// `(width, ascent, descent)` of `text` at `size` px, and each glyph placed on a baseline at
+/// `y = ascent` from `x = 0`.
+fn layout_text(font: &ab_glyph::FontRef<'static>, text: &str, size: f32) -> ((f32, f32, f32), Vec<ab_glyph::Glyph>) {
+    use ab_glyph::{Font, ScaleFont};
+    let sf = font.as_scaled(ab_glyph::PxScale::from(size));
+    let mut x = 0f32;
+    let mut prev = None;
+    let mut glyphs = Vec::with_capacity(text.len());
+    for c in text.chars() {
+        let id = sf.glyph_id(c);
+        if let Some(p) = prev {
+            x += sf.kern(p, id);
+        }
+        glyphs.push(id.with_scale_and_position(sf.scale(), ab_glyph::point(x, sf.ascent())));
+        x += sf.h_advance(id);
+        prev = Some(id);
+    }
+    ((x, sf.ascent(), sf.descent()), glyphs)
+}
+
+impl DrawingBackend for PngBackend<'_> {
+    type ErrorType = <BitMapBackend<'static> as DrawingBackend>::ErrorType;
+
+    fn get_size(&self) -> (u32, u32) {
+        self.0.get_size()
+    }
+
+    fn ensure_prepared(&mut self) -> Result<(), plotters_backend::DrawingErrorKind<Self::ErrorType>> {
+        self.0.ensure_prepared()
+    }
+
+    fn present(&mut self) -> Result<(), plotters_backend::DrawingErrorKind<Self::ErrorType>> {
+        self.0.present()
+    }
+
+    fn draw_pixel(
+        &mut self,
+        point: plotters_backend::BackendCoord,
+        color: plotters_backend::BackendColor,
+    ) -> Result<(), plotters_backend::DrawingErrorKind<Self::ErrorType>> {
+        self.0.draw_pixel(point, color)
+    }
+
+    fn draw_line<S: plotters_backend::BackendStyle>(
+        &mut self,
+        from: plotters_backend::BackendCoord,
+        to: plotters_backend::BackendCoord,
+        style: &S,
+    ) -> Result<(), plotters_backend::DrawingErrorKind<Self::ErrorType>> {
+        self.0.draw_line(from, to, style)
+    }
+
+    fn draw_rect<S: plotters_backend::BackendStyle>(
+        &mut self,
+        upper_left: plotters_backend::BackendCoord,
+        bottom_right: plotters_backend::BackendCoord,
+        style: &S,
+        fill: bool,
+    ) -> Result<(), plotters_backend::DrawingErrorKind<Self::ErrorType>> {
+        self.0.draw_rect(upper_left, bottom_right, style, fill)
+    }
+
+    fn blit_bitmap(
+        &mut self,
+        pos: plotters_backend::BackendCoord,
+        size: (u32, u32),
+        src: &[u8],
+    ) -> Result<(), plotters_backend::DrawingErrorKind<Self::ErrorType>> {
+        self.0.blit_bitmap(pos, size, src)
+    }
+
+    fn estimate_text_size<TStyle: plotters_backend::BackendTextStyle>(
+        &self,
+        text: &str,
+        style: &TStyle,
+    ) -> Result<(u32, u32), plotters_backend::DrawingErrorKind<Self::ErrorType>> {
+        match font() {
+            Some(f) => {
+                let ((w, a, d), _) = layout_text(f, text, style.size() as f32);
+                Ok((w.ceil() as u32, (a - d).ceil() as u32))
+            }
+            None => self.0.estimate_text_size(text, style),
+        }
+    }
+
+    fn draw_text<TStyle: plotters_backend::BackendTextStyle>(
+        &mut self,
+        text: &str,
+        style: &TStyle,
+        pos: plotters_backend::BackendCoord,
+    ) -> Result<(), plotters_backend::DrawingErrorKind<Self::ErrorType>> {
+        use ab_glyph::Font;
+        use plotters_backend::text_anchor::{HPos, VPos};
+        let Some(f) = font() else {
+            return self.0.draw_text(text, style, pos);
+        };
+        let color = style.color();
+        if color.alpha == 0.0 {
+            return Ok(());
+        }
+        let ((w, a, d), glyphs) = layout_text(f, text, style.size() as f32);
+        let h = a - d;
+        let anchor = style.anchor();
+        let dx = match anchor.h_pos {
+            HPos::Left => 0.0,
+            HPos::Center => -w / 2.0,
+            HPos::Right => -w,
+        };
+        let dy = match anchor.v_pos {
+            VPos::Top => 0.0,
+            VPos::Center => -h / 2.0,
+            VPos::Bottom => -h,
+        };
+        let trans = style.transform();
+        let mut pixels: Vec<(i32, i32, f32)> = Vec::new();
+        for g in glyphs {
+            if let Some(o) = f.outline_glyph(g) {
+                let b = o.px_bounds();
+                let (x0, y0) = ((b.min.x + dx).round() as i32, (b.min.y + dy).round() as i32);
+                o.draw(|x, y, c| {
+                    if c > 0.0 {
+                        pixels.push((x0 + x as i32, y0 + y as i32, c.min(1.0)));
+                    }
+                });
+            }
+        }
+        for (x, y, c) in pixels {
+            let (tx, ty) = trans.transform(x, y);
+            self.0.draw_pixel(
+                (pos.0 + tx, pos.1 + ty),
+                plotters_backend::BackendColor {
+                    alpha: color.alpha * c as f64,
+                    rgb: color.rgb,
+                },
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// Draws `size` pixels with `draw` on a white-less RGB canvas and encodes them as PNG (text as
+/// [`PngBackend`] lays it out).
+pub fn render_png_with(
+    size: (u32, u32),
+    draw: impl FnOnce(DrawingArea<PngBackend, plotters::coord::Shift>) -> Result<(), String>,
+) -> Result<Vec<u8>, String> {
+    let mut rgb = vec![0u8; (size.0 * size.1 * 3) as usize];
+    {
+        let root = PngBackend(BitMapBackend::with_buffer(&mut rgb, size)).into_drawing_area();
+        draw(root)?;
+    }
+    encode_png(&rgb, size)
+}
+
+/// The first colours of the run palette (a qualitative palette of ten hues of similar weight,
+/// readable on white and on the replay's dark background).
+const BASE_PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
@@ -64,7 +235,45 @@ const COLORS: [RGBColor; 8] = [
     RGBColor(140, 86, 75),
     RGBColor(227, 119, 194),
     RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
 ];
+
+/// The colour of run `i` (its place in the scenario, 0-based): the same in every figure of a
+/// scenario, its replay and the study charts. Ten fixed hues, then hues spaced by the golden
+/// angle at alternating lightness, so that no two runs share a colour.
+pub fn run_color(i: usize) -> RGBColor {
+    if let Some(c) = BASE_PALETTE.get(i) {
+        return *c;
+    }
+    let k = (i - BASE_PALETTE.len()) as f64;
+    let hue = (15.0 + 137.507_764 * k).rem_euclid(360.0);
+    let light = if i % 2 == 0 { 0.40 } else { 0.60 };
+    hsl(hue, 0.70, light)
+}
+
+/// [`run_color`] as `#rrggbb`.
+pub fn run_color_hex(i: usize) -> String {
+    let c = run_color(i);
+    format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2)
+}
+
+fn hsl(h: f64, s: f64, l: f64) -> RGBColor {
+    let c = (1.0 - (2.0 * l - 1.0).abs()) * s;
+    let hp = h / 60.0;
+    let x = c * (1.0 - (hp.rem_euclid(2.0) - 1.0).abs());
+    let (r, g, b) = match hp as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = l - c / 2.0;
+    let u = |v: f64| ((v + m) * 255.0).round().clamp(0.0, 255.0) as u8;
+    RGBColor(u(r), u(g), u(b))
+}
 
 /// One trace of a panel.
 pub enum Trace<'a> {
@@ -72,6 +281,8 @@ pub enum Trace<'a> {
     Line {
         /// Legend.
         name: &'a str,
+        /// Colour.
+        color: RGBColor,
         /// Times.
         t: &'a [f64],
         /// Values.
@@ -81,6 +292,8 @@ pub enum Trace<'a> {
     Band {
         /// Legend.
         name: &'a str,
+        /// Colour.
+        color: RGBColor,
         /// Times.
         t: Vec<f64>,
         /// Lower edge.
@@ -94,6 +307,12 @@ impl Trace<'_> {
     fn name(&self) -> &str {
         match self {
             Trace::Line { name, .. } | Trace::Band { name, .. } => name,
+        }
+    }
+
+    fn color(&self) -> RGBColor {
+        match self {
+            Trace::Line { color, .. } | Trace::Band { color, .. } => *color,
         }
     }
 
@@ -111,13 +330,13 @@ impl Trace<'_> {
     }
 }
 
-/// One panel of a figure (panels are stacked, sharing the time axis).
+/// One panel of a figure.
 pub struct Panel<'a> {
     /// The y-axis label.
     pub ylabel: String,
     /// The traces drawn in the panel.
     pub series: Vec<Trace<'a>>,
-    /// Horizontal reference lines: (legend, value).
+    /// Horizontal reference lines (dashed, black): (legend, value).
     pub hlines: Vec<(String, f64)>,
     /// Vertical markers: (t, picked = true / dropped = false).
     pub vlines: Vec<(f64, bool)>,
@@ -134,15 +353,172 @@ impl<'a> Panel<'a> {
         }
     }
 
-    /// A panel of lines `(legend, t, y)`.
+    /// A panel of lines `(legend, t, y)`, coloured in the palette's order.
     pub fn lines(ylabel: String, lines: Vec<(&'a str, &'a [f64], Vec<f64>)>) -> Self {
         Self::new(
             ylabel,
             lines
                 .into_iter()
-                .map(|(name, t, y)| Trace::Line { name, t, y })
+                .enumerate()
+                .map(|(i, (name, t, y))| Trace::Line {
+                    name,
+                    color: run_color(i),
+                    t,
+                    y,
+                })
                 .collect(),
         )
+    }
+}
+
+/// How the panels of a figure are arranged.
+pub enum Layout {
+    /// One column of panels sharing the time axis; one legend to the right of the panels.
+    Stack,
+    /// Small multiples: `rows × columns` panels (row-major in [`Figure::panels`]), each row
+    /// one run named (in its colour) to the left of its row, each column one signal named
+    /// above it; the panels of a column share their y range.
+    Grid {
+        /// The row names and colours (the legend).
+        rows: Vec<(String, RGBColor)>,
+        /// The column titles.
+        columns: Vec<String>,
+    },
+}
+
+/// A figure: a title, panels and their arrangement.
+pub struct Figure<'f, 'a> {
+    /// Drawn above the panels.
+    pub title: String,
+    /// The panels (row-major for a grid).
+    pub panels: &'f [Panel<'a>],
+    /// Arrangement.
+    pub layout: Layout,
+    /// The time axis' range; `None`: the data's.
+    pub x_range: Option<(f64, f64)>,
+}
+
+/// How a legend entry is drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KeyStyle {
+    /// A solid line.
+    Line,
+    /// A filled band with its edges.
+    Band,
+    /// A dashed line.
+    Dashed,
+    /// A name written in its colour (a row of small multiples).
+    Name,
+}
+
+/// One entry of a figure's legend.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LegendEntry {
+    /// Text.
+    pub label: String,
+    /// Colour.
+    pub color: RGBColor,
+    /// Key.
+    pub style: KeyStyle,
+}
+
+const PICKED: RGBColor = RGBColor(0, 150, 0);
+const DROPPED: RGBColor = RGBColor(200, 100, 0);
+
+impl Figure<'_, '_> {
+    /// The figure's legend, drawn outside the data: every trace once (by name, in the order
+    /// drawn), the pick and drop markers that fall in the time range, and every reference line.
+    /// For small multiples, the row names.
+    pub fn legend(&self) -> Vec<LegendEntry> {
+        if let Layout::Grid { rows, .. } = &self.layout {
+            return rows
+                .iter()
+                .map(|(label, color)| LegendEntry {
+                    label: label.clone(),
+                    color: *color,
+                    style: KeyStyle::Name,
+                })
+                .collect();
+        }
+        let mut out: Vec<LegendEntry> = Vec::new();
+        for p in self.panels {
+            for tr in &p.series {
+                if !out.iter().any(|e| e.label == tr.name()) {
+                    out.push(LegendEntry {
+                        label: tr.name().to_string(),
+                        color: tr.color(),
+                        style: match tr {
+                            Trace::Line { .. } => KeyStyle::Line,
+                            Trace::Band { .. } => KeyStyle::Band,
+                        },
+                    });
+                }
+            }
+        }
+        for (picked, label, color) in [(true, "payload picked", PICKED), (false, "payload dropped", DROPPED)] {
+            let shown = self.panels.iter().any(|p| {
+                let (x0, x1) = self.x_range.or_else(|| p.x_extent()).unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+                p.vlines.iter().any(|(t, k)| *k == picked && *t >= x0 && *t <= x1)
+            });
+            if shown {
+                out.push(LegendEntry {
+                    label: label.to_string(),
+                    color,
+                    style: KeyStyle::Dashed,
+                });
+            }
+        }
+        for p in self.panels {
+            for (name, _) in &p.hlines {
+                if !out.iter().any(|e| &e.label == name) {
+                    out.push(LegendEntry {
+                        label: name.clone(),
+                        color: BLACK,
+                        style: KeyStyle::Dashed,
+                    });
+                }
+            }
+        }
+        out
+    }
+}
+
+impl Panel<'_> {
+    /// `(min, max)` of the finite times drawn.
+    fn x_extent(&self) -> Option<(f64, f64)> {
+        let (mut a, mut b) = (f64::INFINITY, f64::NEG_INFINITY);
+        for tr in &self.series {
+            for (x, y) in tr.points() {
+                if x.is_finite() && y.is_finite() {
+                    a = a.min(x);
+                    b = b.max(x);
+                }
+            }
+        }
+        (a <= b).then_some((a, b))
+    }
+
+    /// `(min, max)` of the finite values drawn, reference lines included.
+    fn y_extent(&self) -> Option<(f64, f64)> {
+        let (mut a, mut b) = (f64::INFINITY, f64::NEG_INFINITY);
+        for tr in &self.series {
+            for (x, y) in tr.points() {
+                if x.is_finite() && y.is_finite() {
+                    a = a.min(y);
+                    b = b.max(y);
+                }
+            }
+        }
+        if a > b {
+            return None;
+        }
+        for (_, v) in &self.hlines {
+            if v.is_finite() {
+                a = a.min(*v);
+                b = b.max(*v);
+            }
+        }
+        Some((a, b))
     }
 }
 
@@ -193,158 +569,380 @@ pub fn tick_label(v: f64, decimals: usize) -> String {
     }
 }
 
-fn draw_panels<DB: DrawingBackend>(
-    root: DrawingArea<DB, plotters::coord::Shift>,
-    title: &str,
-    panels: &[Panel],
+/// Size of the legend's and the row names' text (px).
+const LEGEND_FONT: u32 = 13;
+/// Width of a stacked figure's panels (px), y labels included.
+const STACK_W: u32 = 820;
+/// Height of one stacked panel (px).
+const STACK_PANEL_H: u32 = 180;
+/// Size of one panel of small multiples (px), y tick labels included.
+const CELL: (u32, u32) = (235, 92);
+/// Height of the column titles of small multiples (px).
+const GRID_HEAD_H: u32 = 22;
+/// Room below the last row of panels for the time axis' labels (px).
+const X_AXIS_H: u32 = 38;
+/// Height of the figure's title (px).
+const TITLE_H: u32 = 36;
+
+/// Width of `text` at `size` px in the registered font (an estimate without one).
+fn text_width(text: &str, size: u32) -> u32 {
+    ("sans-serif", size as f64)
+        .into_font()
+        .box_size(text)
+        .map(|(w, _)| w)
+        .unwrap_or((text.chars().count() as u32) * size * 6 / 10)
+}
+
+fn title_size(title: &str) -> u32 {
+    if title.chars().count() > 80 {
+        15
+    } else {
+        19
+    }
+}
+
+/// The pixel size of a figure.
+fn figure_size(fig: &Figure, text: bool) -> (u32, u32) {
+    let legend = fig.legend();
+    let widest = legend.iter().map(|e| text_width(&e.label, LEGEND_FONT)).max().unwrap_or(0);
+    match &fig.layout {
+        Layout::Stack => {
+            let legend_w = if text && !legend.is_empty() {
+                legend_width(&legend)
+            } else {
+                0
+            };
+            let panels = fig.panels.len().max(1) as u32;
+            (STACK_W + legend_w, STACK_PANEL_H * panels + TITLE_H + 24)
+        }
+        Layout::Grid { rows, columns } => {
+            let head_w = if text { (widest + 20).clamp(60, 280) } else { 0 };
+            let cols = columns.len().max(1) as u32;
+            let rows = rows.len().max(1) as u32;
+            (
+                head_w + cols * CELL.0 + 12,
+                TITLE_H + GRID_HEAD_H + rows * CELL.1 + X_AXIS_H + 4,
+            )
+        }
+    }
+}
+
+fn padded_range((lo, hi): (f64, f64)) -> (f64, f64) {
+    let pad = ((hi - lo) * 0.08).max(1e-12 * hi.abs().max(lo.abs()).max(1.0));
+    (lo - pad, hi + pad)
+}
+
+/// What of a panel's axes is labelled.
+struct AxisText<'s> {
+    ylabel: Option<&'s str>,
+    /// About how many tick labels on (x, y).
+    ticks: (usize, usize),
+    x_ticks: bool,
+    x_desc: bool,
+    y_area: u32,
+    x_area: u32,
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    panel: &Panel,
+    (xmin, xmax): (f64, f64),
+    (ymin, ymax): (f64, f64),
+    axes: &AxisText,
     text: bool,
 ) -> Result<(), String>
 where
     DB::ErrorType: 'static,
 {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let root = if text {
-        let size = if title.chars().count() > 80 { 15 } else { 20 };
-        root.titled(title, ("sans-serif", size)).map_err(|e| e.to_string())?
-    } else {
-        root
-    };
-    let areas = root.split_evenly((panels.len(), 1));
-    for (pi, (area, panel)) in areas.iter().zip(panels.iter()).enumerate() {
-        let (mut xmin, mut xmax, mut ymin, mut ymax) =
-            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-        for tr in &panel.series {
-            for (a, b) in tr.points() {
-                if a.is_finite() && b.is_finite() {
-                    xmin = xmin.min(a);
-                    xmax = xmax.max(a);
-                    ymin = ymin.min(b);
-                    ymax = ymax.max(b);
-                }
-            }
-        }
-        if !xmin.is_finite() || !ymin.is_finite() {
-            continue;
-        }
-        for (_, v) in &panel.hlines {
-            ymin = ymin.min(*v);
-            ymax = ymax.max(*v);
-        }
-        if xmax <= xmin {
-            xmax = xmin + 1.0;
-        }
-        let pad = ((ymax - ymin) * 0.08).max(1e-12 * ymax.abs().max(1.0));
-        let (ymin, ymax) = (ymin - pad, ymax + pad);
-        let mut cb = ChartBuilder::on(area);
-        cb.margin(8);
-        if text {
-            cb.x_label_area_size(if pi + 1 == panels.len() { 36 } else { 20 })
-                .y_label_area_size(78);
-        }
-        let mut chart = cb
-            .build_cartesian_2d(xmin..xmax, ymin..ymax)
-            .map_err(|e| e.to_string())?;
-        let yfmt = tick_formatter(ymin, ymax, 5);
-        let xfmt = tick_formatter(xmin, xmax, 6);
-        let mut mesh = chart.configure_mesh();
-        if text {
-            mesh.y_desc(panel.ylabel.as_str())
-                .x_labels(6)
-                .y_labels(5)
-                .y_label_formatter(&yfmt)
-                .x_label_formatter(&xfmt)
-                .label_style(("sans-serif", 13));
-            if pi + 1 == panels.len() {
-                mesh.x_desc("Time [s]");
-            }
+    let mut cb = ChartBuilder::on(area);
+    // room on the right for the last tick label, centred on the axis' end
+    cb.margin_top(6).margin_bottom(4).margin_left(4).margin_right(22);
+    if text {
+        cb.x_label_area_size(axes.x_area).y_label_area_size(axes.y_area);
+    }
+    let mut chart = cb
+        .build_cartesian_2d(xmin..xmax, ymin..ymax)
+        .map_err(|e| e.to_string())?;
+    let (nx, ny) = axes.ticks;
+    let yfmt = tick_formatter(ymin, ymax, ny);
+    let xfmt = tick_formatter(xmin, xmax, nx);
+    let no_label = |_: &f64| String::new();
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.y_labels(ny)
+            .x_labels(nx)
+            .y_label_formatter(&yfmt)
+            .label_style(("sans-serif", 13));
+        if axes.x_ticks {
+            mesh.x_label_formatter(&xfmt);
         } else {
-            mesh.x_labels(0).y_labels(0);
+            mesh.x_label_formatter(&no_label);
         }
-        mesh.draw().map_err(|e| e.to_string())?;
-        for (si, tr) in panel.series.iter().enumerate() {
-            let color = COLORS[si % COLORS.len()];
-            let s = match tr {
-                Trace::Line { t, y, .. } => chart
+        if let Some(l) = axes.ylabel {
+            mesh.y_desc(l);
+        }
+        if axes.x_desc {
+            mesh.x_desc("Time [s]");
+        }
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw().map_err(|e| e.to_string())?;
+    let inside = |t: &f64| *t >= xmin && *t <= xmax;
+    for tr in &panel.series {
+        let color = tr.color();
+        match tr {
+            Trace::Line { t, y, .. } => {
+                chart
                     .draw_series(LineSeries::new(
-                        t.iter().copied().zip(y.iter().copied()),
+                        t.iter().copied().zip(y.iter().copied()).filter(|p| inside(&p.0)),
                         color.stroke_width(1),
                     ))
-                    .map_err(|e| e.to_string())?,
-                Trace::Band { t, lo, hi, .. } => {
-                    let mut poly: Vec<(f64, f64)> = t.iter().copied().zip(hi.iter().copied()).collect();
-                    poly.extend(t.iter().copied().zip(lo.iter().copied()).rev());
-                    chart
-                        .draw_series(std::iter::once(Polygon::new(poly, color.mix(0.3).filled())))
-                        .map_err(|e| e.to_string())?;
+                    .map_err(|e| e.to_string())?;
+            }
+            Trace::Band { t, lo, hi, .. } => {
+                let mut poly: Vec<(f64, f64)> = t.iter().copied().zip(hi.iter().copied()).collect();
+                poly.extend(t.iter().copied().zip(lo.iter().copied()).rev());
+                chart
+                    .draw_series(std::iter::once(Polygon::new(poly, color.mix(0.3).filled())))
+                    .map_err(|e| e.to_string())?;
+                for edge in [lo, hi] {
                     chart
                         .draw_series(LineSeries::new(
-                            t.iter().copied().zip(lo.iter().copied()),
+                            t.iter().copied().zip(edge.iter().copied()),
                             color.stroke_width(1),
                         ))
                         .map_err(|e| e.to_string())?;
-                    chart
-                        .draw_series(LineSeries::new(
-                            t.iter().copied().zip(hi.iter().copied()),
-                            color.stroke_width(1),
-                        ))
-                        .map_err(|e| e.to_string())?
                 }
-            };
-            if text && pi == 0 {
-                s.label(tr.name())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
             }
-        }
-        for (hi, (name, v)) in panel.hlines.iter().enumerate() {
-            let s = chart
-                .draw_series(DashedLineSeries::new(
-                    [(xmin, *v), (xmax, *v)],
-                    6,
-                    4,
-                    BLACK.stroke_width(1),
-                ))
-                .map_err(|e| e.to_string())?;
-            if text && hi == 0 {
-                s.label(name.as_str())
-                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(1)));
-            }
-        }
-        let mut labelled = [false; 2];
-        for (t, picked) in &panel.vlines {
-            if *t < xmin || *t > xmax {
-                continue;
-            }
-            let color = if *picked {
-                RGBColor(0, 150, 0)
-            } else {
-                RGBColor(200, 100, 0)
-            };
-            let s = chart
-                .draw_series(DashedLineSeries::new(
-                    [(*t, ymin), (*t, ymax)],
-                    4,
-                    3,
-                    color.stroke_width(1),
-                ))
-                .map_err(|e| e.to_string())?;
-            let k = usize::from(!*picked);
-            if text && pi == 0 && !labelled[k] {
-                labelled[k] = true;
-                s.label(if *picked { "payload picked" } else { "payload dropped" })
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(1)));
-            }
-        }
-        if text && pi == 0 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 13))
-                .draw()
-                .map_err(|e| e.to_string())?;
         }
     }
-    root.present().map_err(|e| e.to_string())
+    for (_, v) in &panel.hlines {
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(xmin, *v), (xmax, *v)],
+                6,
+                4,
+                BLACK.stroke_width(1),
+            ))
+            .map_err(|e| e.to_string())?;
+    }
+    for (t, picked) in panel.vlines.iter().filter(|(t, _)| inside(t)) {
+        let color = if *picked { PICKED } else { DROPPED };
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(*t, ymin), (*t, ymax)],
+                4,
+                3,
+                color.stroke_width(1),
+            ))
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+fn left_text(size: u32, color: &RGBColor) -> TextStyle<'static> {
+    ("sans-serif", size as f64)
+        .into_font()
+        .color(color)
+        .pos(plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Left,
+            plotters::style::text_anchor::VPos::Center,
+        ))
+}
+
+/// The width (px) of a legend column that holds `entries` (keys, text and margins).
+pub fn legend_width(entries: &[LegendEntry]) -> u32 {
+    let widest = entries.iter().map(|e| text_width(&e.label, LEGEND_FONT)).max().unwrap_or(0);
+    (widest + 52).clamp(150, 380)
+}
+
+/// Draws a legend's entries one per line from `top` (px) in `area` (a column beside the data,
+/// [`legend_width`] wide).
+pub fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[LegendEntry],
+    top: i32,
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    for (k, entry) in entries.iter().enumerate() {
+        let y = top + 10 + 21 * k as i32;
+        let c = entry.color;
+        match entry.style {
+            KeyStyle::Line => area
+                .draw(&PathElement::new(vec![(8, y), (32, y)], c.stroke_width(2)))
+                .map_err(e)?,
+            KeyStyle::Band => {
+                area.draw(&Rectangle::new([(8, y - 5), (32, y + 5)], c.mix(0.3).filled()))
+                    .map_err(e)?;
+                for yy in [y - 5, y + 5] {
+                    area.draw(&PathElement::new(vec![(8, yy), (32, yy)], c.stroke_width(1)))
+                        .map_err(e)?;
+                }
+            }
+            KeyStyle::Dashed => {
+                for x in [8, 17, 26] {
+                    area.draw(&PathElement::new(vec![(x, y), (x + 6, y)], c.stroke_width(1)))
+                        .map_err(e)?;
+                }
+            }
+            KeyStyle::Name => {}
+        }
+        let x = if entry.style == KeyStyle::Name { 8 } else { 40 };
+        let color = if entry.style == KeyStyle::Name { c } else { BLACK };
+        area.draw(&Text::new(entry.label.clone(), (x, y), left_text(LEGEND_FONT, &color)))
+            .map_err(e)?;
+    }
+    Ok(())
+}
+
+fn draw_figure<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    fig: &Figure,
+    text: bool,
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let (head, root) = root.split_vertically(TITLE_H);
+    if text {
+        let (w, _) = head.dim_in_pixel();
+        head.draw(&Text::new(
+            fig.title.clone(),
+            (w as i32 / 2, TITLE_H as i32 / 2 + 2),
+            ("sans-serif", title_size(&fig.title) as f64)
+                .into_font()
+                .color(&BLACK)
+                .pos(plotters::style::text_anchor::Pos::new(
+                    plotters::style::text_anchor::HPos::Center,
+                    plotters::style::text_anchor::VPos::Center,
+                )),
+        ))
+        .map_err(e)?;
+    }
+    let legend = fig.legend();
+    let (fw, _) = figure_size(fig, text);
+    match &fig.layout {
+        Layout::Stack => {
+            let (body, side) = root.split_horizontally(STACK_W.min(fw));
+            let n = fig.panels.len();
+            let (body_h, extra) = (body.dim_in_pixel().1, X_AXIS_H - 20);
+            // every panel the same plotting height: the last one also holds the time axis
+            let h = (body_h.saturating_sub(extra)) / n.max(1) as u32;
+            let breaks: Vec<i32> = (1..n).map(|k| (k as u32 * h) as i32).collect();
+            let areas = body.split_by_breakpoints::<i32, i32, _, _>([], breaks);
+            for (pi, (area, panel)) in areas.iter().zip(fig.panels.iter()).enumerate() {
+                let Some(y) = panel.y_extent() else { continue };
+                let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else { continue };
+                let x = if x.1 > x.0 { x } else { (x.0, x.0 + 1.0) };
+                let last = pi + 1 == n;
+                draw_panel(
+                    area,
+                    panel,
+                    x,
+                    padded_range(y),
+                    &AxisText {
+                        ylabel: Some(panel.ylabel.as_str()),
+                        ticks: (6, 5),
+                        x_ticks: true,
+                        x_desc: last,
+                        y_area: 78,
+                        x_area: if last { X_AXIS_H } else { 20 },
+                    },
+                    text,
+                )?;
+            }
+            if text {
+                draw_legend(&side, &legend, 4)?;
+            }
+        }
+        Layout::Grid { rows, columns } => {
+            let cols = columns.len().max(1);
+            let (w, _) = root.dim_in_pixel();
+            let head_w = w.saturating_sub(cols as u32 * CELL.0 + 12);
+            let (col_head, cells) = root.split_vertically(GRID_HEAD_H);
+            let (_, col_head) = col_head.split_horizontally(head_w);
+            let (row_head, cells) = cells.split_horizontally(head_w);
+            let ybreaks: Vec<i32> = (1..rows.len()).map(|k| (k as u32 * CELL.1) as i32).collect();
+            let xbreaks: Vec<i32> = (1..cols).map(|k| (k as u32 * CELL.0) as i32).collect();
+            let areas = cells.split_by_breakpoints(xbreaks, ybreaks.clone());
+            let y_area = 58u32;
+            if text {
+                for (j, c) in columns.iter().enumerate() {
+                    let x = j as u32 * CELL.0 + y_area + (CELL.0 - y_area - 22) / 2;
+                    col_head
+                        .draw(&Text::new(
+                            c.clone(),
+                            (x as i32, GRID_HEAD_H as i32 / 2),
+                            ("sans-serif", 14.0)
+                                .into_font()
+                                .color(&BLACK)
+                                .pos(plotters::style::text_anchor::Pos::new(
+                                    plotters::style::text_anchor::HPos::Center,
+                                    plotters::style::text_anchor::VPos::Center,
+                                )),
+                        ))
+                        .map_err(e)?;
+                }
+                for (k, (label, color)) in rows.iter().enumerate() {
+                    // centred on the row's plotting area (above its tick labels)
+                    let y = k as u32 * CELL.1 + (CELL.1 - 4) / 2;
+                    // right-aligned, next to its row
+                    row_head
+                        .draw(&Text::new(
+                            label.clone(),
+                            (head_w as i32 - 4, y as i32),
+                            ("sans-serif", LEGEND_FONT as f64)
+                                .into_font()
+                                .color(color)
+                                .pos(plotters::style::text_anchor::Pos::new(
+                                    plotters::style::text_anchor::HPos::Right,
+                                    plotters::style::text_anchor::VPos::Center,
+                                )),
+                        ))
+                        .map_err(e)?;
+                }
+            }
+            // the panels of a column share their y range
+            let col_range = |j: usize| {
+                fig.panels
+                    .iter()
+                    .skip(j)
+                    .step_by(cols)
+                    .filter_map(|p| p.y_extent())
+                    .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)))
+            };
+            let ranges: Vec<Option<(f64, f64)>> = (0..cols).map(col_range).collect();
+            for (k, (area, panel)) in areas.iter().zip(fig.panels.iter()).enumerate() {
+                let (r, j) = (k / cols, k % cols);
+                let Some(y) = ranges[j] else { continue };
+                let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else { continue };
+                let x = if x.1 > x.0 { x } else { (x.0, x.0 + 1.0) };
+                let last = r + 1 == rows.len();
+                draw_panel(
+                    area,
+                    panel,
+                    x,
+                    padded_range(y),
+                    &AxisText {
+                        ylabel: None,
+                        ticks: (4, 4),
+                        x_ticks: last,
+                        x_desc: last,
+                        y_area,
+                        x_area: if last { X_AXIS_H } else { 4 },
+                    },
+                    text,
+                )?;
+            }
+        }
+    }
+    root.present().map_err(e)
 }
 
 /// Encodes an RGB buffer of `w × h` pixels as PNG bytes.
@@ -357,9 +955,9 @@ pub fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-/// Draws a figure as PNG and SVG into `dir` (each rendered in memory and written
-/// atomically); pushes `(title, png file)` on success and the failures as `(path, error in
-/// words)`.
+/// Draws a figure of stacked panels as PNG and SVG into `dir` (each rendered in memory and
+/// written atomically); pushes `(title, png file)` on success and the failures as `(path, error
+/// in words)`.
 pub fn save(
     dir: &Path,
     stem: &str,
@@ -368,15 +966,29 @@ pub fn save(
     out: &mut Vec<(String, String)>,
     failures: &mut Vec<(String, String)>,
 ) {
-    let text = font_available();
-    let size = (900u32, 180 * panels.len() as u32 + 60);
-    let png = dir.join(format!("{stem}.png"));
-    let mut rgb = vec![0u8; (size.0 * size.1 * 3) as usize];
-    let drawn = {
-        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
-        draw_panels(root, title, panels, text)
+    let fig = Figure {
+        title: title.to_string(),
+        panels,
+        layout: Layout::Stack,
+        x_range: None,
     };
-    let png_ok = match drawn.and_then(|()| encode_png(&rgb, size)) {
+    save_figure(dir, stem, &fig, out, failures);
+}
+
+/// Draws `fig` as `dir/stem.png` and `dir/stem.svg` (each rendered in memory and written
+/// atomically); pushes `(title, png file)` on success and the failures as `(path, error in
+/// words)`.
+pub fn save_figure(
+    dir: &Path,
+    stem: &str,
+    fig: &Figure,
+    out: &mut Vec<(String, String)>,
+    failures: &mut Vec<(String, String)>,
+) {
+    let text = font_available();
+    let size = figure_size(fig, text);
+    let png = dir.join(format!("{stem}.png"));
+    let png_ok = match render_png(fig, size, text) {
         Ok(bytes) => match write_atomic(&png, &bytes) {
             Ok(()) => true,
             Err(SimError::Write { failures: f, .. }) => {
@@ -393,14 +1005,9 @@ pub fn save(
             false
         }
     };
-    let mut svg = String::new();
-    let drawn = {
-        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
-        draw_panels(root, title, panels, text)
-    };
     let svg_path = dir.join(format!("{stem}.svg"));
-    match drawn {
-        Ok(()) => {
+    match render_svg(fig, size, text) {
+        Ok(svg) => {
             if let Err(SimError::Write { failures: f, .. }) = write_atomic(&svg_path, svg.as_bytes()) {
                 failures.extend(f);
             }
@@ -411,8 +1018,21 @@ pub fn save(
         )),
     }
     if png_ok {
-        out.push((title.to_string(), format!("{stem}.png")));
+        out.push((fig.title.clone(), format!("{stem}.png")));
     }
+}
+
+fn render_png(fig: &Figure, size: (u32, u32), text: bool) -> Result<Vec<u8>, String> {
+    render_png_with(size, |root| draw_figure(root, fig, text))
+}
+
+fn render_svg(fig: &Figure, size: (u32, u32), text: bool) -> Result<String, String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        draw_figure(root, fig, text)?;
+    }
+    Ok(svg)
 }
 
 /// Merges the buckets of signal `j` of an envelope to at most `max` points (min of the mins,
@@ -441,10 +1061,11 @@ fn reduce(env: &Envelope, j: usize, max: usize, scale: f64) -> (Vec<f64>, Vec<f6
 /// Points per whole-run trace: about two per pixel column of a 900 px figure.
 const ENVELOPE_POINTS: usize = 1800;
 
-fn band<'a>(r: &'a RunResult, env: &Envelope, j: usize, scale: f64) -> Trace<'a> {
-    let (t, lo, hi) = reduce(env, j, ENVELOPE_POINTS, scale);
+fn band<'a>(r: &'a RunResult, color: RGBColor, env: &Envelope, j: usize) -> Trace<'a> {
+    let (t, lo, hi) = reduce(env, j, ENVELOPE_POINTS, 1.0);
     Trace::Band {
         name: r.label.as_str(),
+        color,
         t,
         lo,
         hi,
@@ -454,82 +1075,108 @@ fn band<'a>(r: &'a RunResult, env: &Envelope, j: usize, scale: f64) -> Trace<'a>
 /// `(title, file)` of each figure drawn, and `(path, error in words)` of each that failed.
 pub type Figures = (Vec<(String, String)>, Vec<(String, String)>);
 
-/// Draws every figure of a scenario; returns `(title, file)` pairs for the report and the
-/// files that could not be written.
-pub fn draw_all(rep: &ScenarioReport) -> Figures {
-    let mut out = Vec::new();
-    let mut failures = Vec::new();
+/// The numbers of the paper's figures a scenario reproduces (Cartesian errors, control
+/// inputs, estimates): for the paper's scenarios run for their whole duration on a 4-DOF robot.
+pub fn paper_figures(rep: &ScenarioReport) -> Option<[u32; 3]> {
+    if rep.duration_overridden() || rep.dof != 4 {
+        return None;
+    }
+    match rep.scenario.paper.as_deref()? {
+        "Table III" => Some([3, 4, 5]),
+        "Table IV" => Some([6, 7, 8]),
+        _ => None,
+    }
+}
+
+/// "Fig. N — " before the title of a figure that reproduces the paper's Fig. N.
+fn numbered(fig: Option<u32>, title: String) -> String {
+    match fig {
+        Some(n) => format!("Fig. {n} — {title}"),
+        None => title,
+    }
+}
+
+/// Every figure of a scenario, not yet drawn: Cartesian errors and control inputs of the
+/// paper's two controllers on the zoom window, the estimates of each adaptive run, and the
+/// joint errors of every run as small multiples. Each run has its colour
+/// ([`run_color`] of its place in the scenario) in every figure.
+pub fn scenario_figures(rep: &ScenarioReport, f: impl FnMut(&str, &Figure)) {
+    let mut f = f;
     let n = rep.dof;
     let name = &rep.scenario.name;
+    let color_of = |r: &RunResult| run_color(rep.results.iter().position(|x| std::ptr::eq(x, r)).unwrap_or(0));
     // The paper's figures compare TSM and adaptive TSM (the first run of each law: further
     // variants, such as the ablation's, are in the tables); other controllers go in their own.
     let paper: Vec<&RunResult> = ["tsm", "adaptive-tsm"]
         .iter()
         .filter_map(|law| rep.results.iter().find(|r| r.law == *law))
         .collect();
+    let numbers = paper_figures(rep).filter(|_| paper.len() == 2);
     let main: Vec<&RunResult> = if paper.is_empty() {
         rep.results.iter().collect()
     } else {
         paper
     };
     let [z0, z1] = rep.scenario.outputs.zoom;
-    let zoom_note = match main.iter().find_map(|r| r.plots.zoom_fallback) {
+    let fallback = main.iter().find_map(|r| r.plots.zoom_fallback);
+    let zoom_note = match fallback {
         Some([a, b]) => format!(
             ", last {} s of the run (it ended before the zoom window [{z0}, {z1}] s)",
             tick_label(b - a, 2)
         ),
         None => format!(", [{z0}, {z1}] s"),
     };
+    let zoom_range = Some(fallback.map_or((z0, z1), |[a, b]| (a, b)));
     let events = &rep.payload_events;
     let labels = ["e_x [mm]", "e_y [mm]", "e_z [mm]", "e_α [deg]"];
-    let err_panels: Vec<Panel> = (0..n)
-        .map(|i| {
-            let mut p = Panel::new(
-                labels[i].to_string(),
-                main.iter()
-                    .map(|r| Trace::Line {
-                        name: r.label.as_str(),
-                        t: r.plots.zoom_t.as_slice(),
-                        y: r.plots.zoom_ex.iter().map(|v| v[i]).collect(),
-                    })
-                    .collect(),
-            );
-            p.vlines = events.clone();
-            p
-        })
-        .collect();
-    save(
-        &rep.dir,
+    let zoom_panels = |label: &dyn Fn(usize) -> String, value: &dyn Fn(&RunResult, usize) -> Vec<f64>| -> Vec<Panel> {
+        (0..n)
+            .map(|i| {
+                let mut p = Panel::new(
+                    label(i),
+                    main.iter()
+                        .map(|r| Trace::Line {
+                            name: r.label.as_str(),
+                            color: color_of(r),
+                            t: r.plots.zoom_t.as_slice(),
+                            y: value(r, i),
+                        })
+                        .collect(),
+                );
+                p.vlines = events.clone();
+                p
+            })
+            .collect()
+    };
+    let err_panels = zoom_panels(&|i| labels[i].to_string(), &|r, i| {
+        r.plots.zoom_ex.iter().map(|v| v[i]).collect()
+    });
+    f(
         "cartesian-errors",
-        &format!("{name}: Cartesian tracking errors (measured){zoom_note}"),
-        &err_panels,
-        &mut out,
-        &mut failures,
+        &Figure {
+            title: numbered(
+                numbers.map(|x| x[0]),
+                format!("{name}: Cartesian tracking errors (measured){zoom_note}"),
+            ),
+            panels: &err_panels,
+            layout: Layout::Stack,
+            x_range: zoom_range,
+        },
     );
-    let tau_panels: Vec<Panel> = (0..n)
-        .map(|i| {
-            let mut p = Panel::new(
-                format!("Γ{} [N·m]", i + 1),
-                main.iter()
-                    .map(|r| Trace::Line {
-                        name: r.label.as_str(),
-                        t: r.plots.zoom_t.as_slice(),
-                        y: r.plots.zoom_tau.iter().map(|v| v[i]).collect(),
-                    })
-                    .collect(),
-            );
-            p.vlines = events.clone();
-            p
-        })
-        .collect();
-    save(
-        &rep.dir,
+    let tau_panels = zoom_panels(&|i| format!("Γ{} [N·m]", i + 1), &|r, i| {
+        r.plots.zoom_tau.iter().map(|v| v[i]).collect()
+    });
+    f(
         "torques",
-        &format!("{name}: control inputs{zoom_note}"),
-        &tau_panels,
-        &mut out,
-        &mut failures,
+        &Figure {
+            title: numbered(numbers.map(|x| x[1]), format!("{name}: control inputs{zoom_note}")),
+            panels: &tau_panels,
+            layout: Layout::Stack,
+            x_range: zoom_range,
+        },
     );
+    let whole = Some((0.0, rep.scenario.duration));
+    let first_adaptive = main.iter().find(|r| r.law == "adaptive-tsm").map(|r| r.label.as_str());
     for r in rep.results.iter().filter(|r| !r.plots.slow_theta.is_empty()) {
         let env = &r.plots.slow_theta;
         let panels: Vec<Panel> = (0..4)
@@ -538,12 +1185,10 @@ pub fn draw_all(rep: &ScenarioReport) -> Figures {
                 (0..env.len()).any(|b| env.get(b, j) != (first, first))
             })
             .map(|j| {
-                let mut p = Panel::new(
-                    format!("{} [{}]", pkm_model::PARAM_NAMES[j], pkm_model::PARAM_UNITS[j]),
-                    vec![band(r, env, j, 1.0)],
-                );
+                let (pname, unit) = (pkm_model::PARAM_NAMES[j], pkm_model::PARAM_UNITS[j]);
+                let mut p = Panel::new(format!("{pname} [{unit}]"), vec![band(r, color_of(r), env, j)]);
                 p.hlines.push((
-                    format!("plant's equivalent value {:.5}", rep.plant_theta[j]),
+                    format!("plant's equivalent {pname} = {:.5} {unit}", rep.plant_theta[j]),
                     rep.plant_theta[j],
                 ));
                 p
@@ -551,32 +1196,44 @@ pub fn draw_all(rep: &ScenarioReport) -> Figures {
             .collect();
         if !panels.is_empty() {
             let stem = format!("estimates-{}", crate::output::slug(&r.label));
-            save(
-                &rep.dir,
+            let number = numbers.filter(|_| first_adaptive == Some(r.label.as_str())).map(|x| x[2]);
+            f(
                 &stem,
-                &format!("{name}: estimated parameters, {}", r.label),
-                &panels,
-                &mut out,
-                &mut failures,
+                &Figure {
+                    title: numbered(number, format!("{name}: estimated parameters, {}", r.label)),
+                    panels: &panels,
+                    layout: Layout::Stack,
+                    x_range: whole,
+                },
             );
         }
     }
-    let eq_panels: Vec<Panel> = (0..n)
-        .map(|i| {
-            Panel::new(
-                format!("e_q{} [deg]", i + 1),
-                rep.results.iter().map(|r| band(r, &r.plots.slow_eq, i, 1.0)).collect(),
-            )
-        })
+    let eq_panels: Vec<Panel> = rep
+        .results
+        .iter()
+        .flat_map(|r| (0..n).map(move |i| (r, i)))
+        .map(|(r, i)| Panel::new(format!("e_q{} [deg]", i + 1), vec![band(r, color_of(r), &r.plots.slow_eq, i)]))
         .collect();
-    save(
-        &rep.dir,
+    f(
         "joint-errors",
-        &format!("{name}: joint errors, all controllers (min/max of every control step per 10 ms)"),
-        &eq_panels,
-        &mut out,
-        &mut failures,
+        &Figure {
+            title: format!("{name}: joint errors [deg], min/max of every control step per 10 ms"),
+            panels: &eq_panels,
+            layout: Layout::Grid {
+                rows: rep.results.iter().map(|r| (r.label.clone(), color_of(r))).collect(),
+                columns: (0..n).map(|i| format!("e_q{} [deg]", i + 1)).collect(),
+            },
+            x_range: whole,
+        },
     );
+}
+
+/// Draws every figure of a scenario; returns `(title, file)` pairs for the report and the
+/// files that could not be written.
+pub fn draw_all(rep: &ScenarioReport) -> Figures {
+    let mut out = Vec::new();
+    let mut failures = Vec::new();
+    scenario_figures(rep, |stem, fig| save_figure(&rep.dir, stem, fig, &mut out, &mut failures));
     (out, failures)
 }
 

@@ -530,6 +530,9 @@ pub struct RunHeader {
     pub has_true_pose: bool,
     /// Metrics.
     pub metrics: Option<Metrics>,
+    /// The run's colour, `#rrggbb` (`plots::run_color` of its place: as in its figures).
+    #[serde(default)]
+    pub color: String,
 }
 
 /// One signal in the binary: `cols × frames` f32, column by column, byte planes split.
@@ -701,7 +704,8 @@ pub fn replay_html(meta: &ReplayMeta, robot: &RobotDescription, runs: &[ReplayRu
         rate_hz,
         runs: runs
             .iter()
-            .map(|r| RunHeader {
+            .enumerate()
+            .map(|(i, r)| RunHeader {
                 label: r.label.into(),
                 law: r.law.into(),
                 outcome: r.outcome.clone(),
@@ -710,6 +714,7 @@ pub fn replay_html(meta: &ReplayMeta, robot: &RobotDescription, runs: &[ReplayRu
                 joints: r.motion.joints(),
                 has_true_pose: r.motion.has_true_pose(),
                 metrics: r.metrics.cloned(),
+                color: crate::plots::run_color_hex(i),
             })
             .collect(),
         encoding: ENCODING.into(),

@@ -2,26 +2,18 @@
 //! metric against an axis (one line per controller, with the spread of the draws as a band),
 //! a heat map over two axes, box plots of distributions, and a histogram.
 //!
+//! Each controller has the colour of its place in the study (`pkm_sim::plots::run_color`, as in
+//! the simulator's figures and replays); legends are drawn beside the data, never over it.
+//!
 //! Text uses the simulator's font lookup and tick formatting (`pkm_sim::plots`); without a
 //! font, the figures are drawn without text.
 
 use std::path::Path;
 
-use pkm_sim::plots::{encode_png, font_available, tick_formatter};
+use pkm_sim::plots::{draw_legend, font_available, render_png_with, legend_width, run_color, tick_formatter, KeyStyle, LegendEntry};
 use plotters::coord::ranged1d::{IntoSegmentedCoord, SegmentValue};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-
-const COLORS: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-];
 
 /// One line of a [`Chart::Lines`]: points `(x, mean, low, high)`.
 #[derive(Clone, Debug)]
@@ -136,6 +128,36 @@ fn short(v: f64) -> String {
 }
 
 impl Chart {
+    /// The legend of a [`Chart::Lines`]: one entry per line (the colour of its place), and the
+    /// band's meaning when a line has one.
+    pub fn lines_legend(lines: &[Line]) -> Vec<LegendEntry> {
+        let mut out: Vec<LegendEntry> = lines
+            .iter()
+            .enumerate()
+            .map(|(i, l)| LegendEntry {
+                label: l.name.clone(),
+                color: run_color(i),
+                style: KeyStyle::Line,
+            })
+            .collect();
+        if lines.iter().any(|l| l.points.iter().any(|p| p.2 < p.3)) {
+            out.push(LegendEntry {
+                label: "band: min to max of the draws".into(),
+                color: RGBColor(120, 120, 120),
+                style: KeyStyle::Band,
+            });
+        }
+        out
+    }
+
+    /// The pixel size of the figure: 900 × 460, and the legend's column beside a line chart.
+    pub fn size(&self, text: bool) -> (u32, u32) {
+        match self {
+            Chart::Lines { lines, .. } if text => (900 + legend_width(&Chart::lines_legend(lines)), 460),
+            _ => (900, 460),
+        }
+    }
+
     fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>, title: &str, text: bool) -> Result<(), String>
     where
         DB::ErrorType: 'static,
@@ -165,7 +187,10 @@ impl Chart {
                 };
                 let (x0, x1) = padded(xr);
                 let (y0, y1) = padded(yr);
-                let mut cb = ChartBuilder::on(&root);
+                let legend = Chart::lines_legend(lines);
+                let (w, _) = root.dim_in_pixel();
+                let (body, side) = root.split_horizontally(w - if text { legend_width(&legend) } else { 0 });
+                let mut cb = ChartBuilder::on(&body);
                 cb.margin(10);
                 if text {
                     cb.x_label_area_size(40).y_label_area_size(80);
@@ -195,7 +220,7 @@ impl Chart {
                 }
                 mesh.draw().map_err(e)?;
                 for (i, l) in lines.iter().enumerate() {
-                    let c = COLORS[i % COLORS.len()];
+                    let c = run_color(i);
                     let pts: Vec<&(f64, f64, f64, f64)> = l.points.iter().filter(|p| p.1.is_finite()).collect();
                     if pts.iter().any(|p| p.2 < p.3) {
                         let mut poly: Vec<(f64, f64)> = pts.iter().map(|p| (tx(p.0), p.3)).collect();
@@ -204,25 +229,15 @@ impl Chart {
                             .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.2).filled())))
                             .map_err(e)?;
                     }
-                    let s = chart
+                    chart
                         .draw_series(LineSeries::new(pts.iter().map(|p| (tx(p.0), p.1)), c.stroke_width(2)))
                         .map_err(e)?;
-                    if text {
-                        s.label(l.name.as_str())
-                            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
-                    }
                     chart
                         .draw_series(pts.iter().map(|p| Circle::new((tx(p.0), p.1), 3, c.filled())))
                         .map_err(e)?;
                 }
                 if text {
-                    chart
-                        .configure_series_labels()
-                        .background_style(WHITE.mix(0.8))
-                        .border_style(BLACK)
-                        .label_font(("sans-serif", 13))
-                        .draw()
-                        .map_err(e)?;
+                    draw_legend(&side, &legend, 4)?;
                 }
             }
             Chart::Heat {
@@ -367,7 +382,7 @@ impl Chart {
                         continue;
                     }
                     s.sort_by(|a, b| a.total_cmp(b));
-                    let c = COLORS[i % COLORS.len()];
+                    let c = run_color(i);
                     let x = i as f64 + 0.5;
                     let (q1, q2, q3) = (quantile(&s, 0.25), quantile(&s, 0.5), quantile(&s, 0.75));
                     let (lo, hi) = (s[0], s[s.len() - 1]);
@@ -438,7 +453,7 @@ impl Chart {
                 chart
                     .draw_series(counts.iter().enumerate().map(|(i, c)| {
                         let a = lo + w * i as f64;
-                        Rectangle::new([(a, 0.0), (a + w, *c as f64)], COLORS[0].mix(0.6).filled())
+                        Rectangle::new([(a, 0.0), (a + w, *c as f64)], run_color(0).mix(0.6).filled())
                     }))
                     .map_err(e)?;
                 if lo < 0.0 && hi > 0.0 {
@@ -467,15 +482,10 @@ pub fn save(
     failures: &mut Vec<(String, String)>,
 ) -> Option<String> {
     let text = font_available();
-    let size = (900u32, 460u32);
+    let size = chart.size(text);
     let png = dir.join(format!("{stem}.png"));
-    let mut rgb = vec![0u8; (size.0 * size.1 * 3) as usize];
-    let drawn = {
-        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
-        chart.draw(root, title, text)
-    };
     let mut ok = false;
-    match drawn.and_then(|()| encode_png(&rgb, size)) {
+    match render_png_with(size, |root| chart.draw(root, title, text)) {
         Ok(bytes) => match pkm_sim::output::write_atomic(&png, &bytes) {
             Ok(()) => ok = true,
             Err(e) => failures.extend(crate::error::write_failures(e)),

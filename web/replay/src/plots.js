@@ -1,6 +1,8 @@
 // Small time plots on a 2D canvas: a window of time around the current frame, a cursor at the
 // current time, min/max decimation per pixel column when the window holds more samples than
-// pixels. Text is drawn with fillText (never as markup).
+// pixels. Text is drawn with fillText (never as markup); the legend, every series drawn, is
+// text in an element below the canvas (textContent), so that it never covers the data and
+// names every series however many there are.
 
 function niceStep(range, target) {
   const raw = range / Math.max(1, target);
@@ -16,10 +18,30 @@ function fmt(v, step) {
 }
 
 export class Plot {
-  constructor(canvas, title, unit) {
+  constructor(canvas, title, unit, legend) {
     this.canvas = canvas;
     this.title = title;
     this.unit = unit;
+    this.legend = legend;
+    this.legendKey = null;
+  }
+
+  /** Writes the legend's entries (one per series) when they change. */
+  setLegend(series) {
+    if (!this.legend) return;
+    const key = JSON.stringify(series.map((s) => [s.label, s.color]));
+    if (key === this.legendKey) return;
+    this.legendKey = key;
+    this.legend.textContent = '';
+    for (const s of series) {
+      const sw = document.createElement('span');
+      sw.className = 'pkm-swatch';
+      sw.style.background = s.color;
+      const k = document.createElement('span');
+      k.className = 'pkm-key';
+      k.append(sw, document.createTextNode(s.label));
+      this.legend.append(k);
+    }
   }
 
   /**
@@ -75,7 +97,7 @@ export class Plot {
     hi += pad;
     const L = 52;
     const R = 8;
-    const T = 32;
+    const T = 20;
     const B = 18;
     const pw = W - L - R;
     const ph = H - T - B;
@@ -178,18 +200,6 @@ export class Plot {
     g.font = '600 11px system-ui, sans-serif';
     const title = `${this.title} [${this.unit}]`;
     g.fillText(title, L, 2);
-    g.font = '11px system-ui, sans-serif';
-    // legend on the second line, as many entries as fit
-    let x = L;
-    const y = 17;
-    for (const s of series) {
-      const w = 13 + g.measureText(s.label).width + 10;
-      if (x + w > W - 4 && x > L) break;
-      g.fillStyle = s.color;
-      g.fillRect(x, y + 5, 10, 3);
-      g.fillStyle = '#b8c0cc';
-      g.fillText(s.label, x + 13, y);
-      x += w;
-    }
+    this.setLegend(series);
   }
 }

@@ -11,7 +11,9 @@ import { elbow, inverse, platePoint } from './kinematics.js';
 import { Plot } from './plots.js';
 import { RobotView } from './robot.js';
 
-const PALETTE = ['#4e79a7', '#f28e2b', '#59a14f', '#e15759', '#b07aa1', '#edc948', '#76b7b2', '#ff9da7', '#9c755f', '#bab0ac'];
+// The runs' colours come with the header (one per run, as in the run's figures); this is the
+// same palette for pages written without them.
+const PALETTE = ['#1f77b4', '#d62728', '#2ca02c', '#ff7f0e', '#9467bd', '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22', '#17becf'];
 const AXIS_COLORS = ['#ff6b5e', '#6fd36a', '#5aa0ff', '#e0c05a'];
 const SPEEDS = [2, 1, 0.5, 0.25, 0.1, 0.05, 0.01];
 const WINDOWS = [
@@ -133,7 +135,7 @@ export class Viewer {
     this.dirty = true;
     this.readySet = false;
     this.tmp = { x: new Float64Array(4), xd: new Float64Array(4), xa: new Float64Array(4), q: new Float64Array(4), qg: new Float64Array(4), c: [0, 0, 0] };
-    this.runs.forEach((r, i) => (r.color = PALETTE[i % PALETTE.length]));
+    this.runs.forEach((r, i) => (r.color = /^#[0-9a-f]{6}$/i.test(r.color || '') ? r.color : PALETTE[i % PALETTE.length]));
     this.applyParams(params, true);
     this.buildDom(root);
     this.buildThree();
@@ -197,6 +199,13 @@ export class Viewer {
     this.scaleTicks = el('div', { class: 'pkm-ticks' });
     this.scaleTitle = el('div');
     const grad = STOPS.map((s) => `rgb(${s.map((v) => Math.round(v * 255)).join(',')})`).join(',');
+    // overlaid runs: each label in a column beside the tool points, joined to its point by a
+    // leader line (laid out on the screen at every drawing, so that no two labels overlap)
+    this.leaders = el('canvas', { class: 'pkm-leaders' });
+    this.labelLayer = el('div', { class: 'pkm-labels' });
+    this.labelEls = this.runs.map((r) => el('div', { class: 'pkm-label', style: `border-left-color:${r.color}`, text: r.label }));
+    this.labelLayer.append(...this.labelEls);
+    this.viewEl.append(this.leaders, this.labelLayer);
     this.viewEl.append(el('div', { class: 'pkm-scale' }, this.scaleTitle, el('div', { class: 'pkm-bar', style: `background: linear-gradient(to right, ${grad})` }), this.scaleTicks));
     app.append(this.viewEl);
 
@@ -326,16 +335,18 @@ export class Viewer {
     // plots
     const plots = el('div', { class: 'pkm-plots' });
     app.append(plots);
-    const canvas = () => {
+    // each plot: its canvas and, below it, its legend as text (every series it draws)
+    const plot = (name, title, unit) => {
       const c = el('canvas');
-      plots.append(c);
-      return c;
+      const legend = el('div', { class: 'pkm-legend', 'data-plot': name });
+      plots.append(el('div', { class: 'pkm-plot' }, c, legend));
+      return new Plot(c, title, unit, legend);
     };
     this.plots = {
-      pos: new Plot(canvas(), 'Cartesian error', 'mm'),
-      rot: this.dof === 4 ? new Plot(canvas(), 'rotation error', 'deg') : null,
-      tau: new Plot(canvas(), 'torques', 'N·m'),
-      all: new Plot(canvas(), '‖position error‖, every run', 'mm'),
+      pos: plot('pos', 'Cartesian error', 'mm'),
+      rot: this.dof === 4 ? plot('rot', 'rotation error', 'deg') : null,
+      tau: plot('tau', 'torques', 'N·m'),
+      all: plot('all', '‖position error‖, every run', 'mm'),
     };
     this.syncControls();
   }
@@ -481,11 +492,6 @@ export class Viewer {
       trail.frustumCulled = false;
       desired.renderOrder = actual.renderOrder = seg.renderOrder = trail.renderOrder = 10;
       g.add(trail, seg, desired, actual);
-      // overlaid: the run's label beside its magnified tool point
-      // (stacked in a column by run, so that close markers keep readable labels)
-      const label = textSprite(r.label, r.color);
-      label.center.set(-0.12, 0.5 + 1.15 * (r.index - (this.runs.length - 1) / 2));
-      g.add(label);
       let needles = null;
       if (this.dof === 4) {
         const nGeom = () => {
@@ -501,7 +507,7 @@ export class Viewer {
         needles = { nd, na };
       }
       world.add(g);
-      return { group: g, desired, actual, seg, trail, trailMat, needles, maxTrail, label };
+      return { group: g, desired, actual, seg, trail, trailMat, needles, maxTrail };
     });
     this.three = true;
     this.applyMode();
@@ -699,8 +705,6 @@ export class Viewer {
       const m = this.markers[i];
       m.desired.position.set(xd[0], xd[1], xd[2]);
       m.actual.position.set(xg[0], xg[1], xg[2]);
-      m.label.position.copy(m.actual.position);
-      m.label.visible = this.mode !== 'side';
       const sp = m.seg.geometry.attributes.position;
       sp.setXYZ(0, xd[0], xd[1], xd[2]);
       sp.setXYZ(1, xg[0], xg[1], xg[2]);
@@ -784,7 +788,7 @@ export class Viewer {
     this.plots.tau.title = `torques, ${r.label}`;
     this.plots.tau.draw(
       t,
-      r.tau.cols > 0 ? Array.from({ length: this.dof }, (_, j) => ({ label: `τ${j + 1}`, color: PALETTE[(j + 6) % PALETTE.length], frames: r.frames, value: (i) => r.tau.at(j, i) })) : [],
+      r.tau.cols > 0 ? Array.from({ length: this.dof }, (_, j) => ({ label: `τ${j + 1}`, color: AXIS_COLORS[j % AXIS_COLORS.length], frames: r.frames, value: (i) => r.tau.at(j, i) })) : [],
       k,
       this.half,
     );
@@ -804,6 +808,86 @@ export class Viewer {
       k,
       this.half,
     );
+  }
+
+  /**
+   * Places the overlaid runs' labels: projected tool points, labels in a column to their right
+   * (left when there is no room), in the points' vertical order, pushed apart so that none
+   * overlaps another, kept inside the view; a leader line joins each label to its point. Each
+   * label's box is written on it (`data-box="x,y,w,h"`, px in the view) for scripts.
+   */
+  layoutLabels() {
+    const W = this.viewEl.clientWidth;
+    const H = this.viewEl.clientHeight;
+    const c = this.leaders;
+    const dpr = window.devicePixelRatio || 1;
+    if (c.width !== Math.round(W * dpr) || c.height !== Math.round(H * dpr)) {
+      c.width = Math.round(W * dpr);
+      c.height = Math.round(H * dpr);
+    }
+    const g = c.getContext('2d');
+    g.setTransform(dpr, 0, 0, dpr, 0, 0);
+    g.clearRect(0, 0, W, H);
+    const show = this.mode !== 'side';
+    this.labelLayer.style.display = show ? '' : 'none';
+    this.labelLayer.dataset.view = `${W},${H}`;
+    if (!show) return;
+    const v = new THREE.Vector3();
+    const items = [];
+    this.runs.forEach((r, i) => {
+      const lab = this.labelEls[i];
+      const on = this.visible[i] && r.frames > 0;
+      lab.style.display = on ? '' : 'none';
+      if (!on) {
+        delete lab.dataset.box;
+        return;
+      }
+      this.markers[i].actual.getWorldPosition(v).project(this.camera);
+      const ax = Math.min(W, Math.max(0, ((v.x + 1) / 2) * W));
+      const ay = Math.min(H, Math.max(0, ((1 - v.y) / 2) * H));
+      items.push({ r, lab, ax, ay, w: lab.offsetWidth, h: lab.offsetHeight });
+    });
+    if (items.length === 0) return;
+    const gap = 3;
+    const top = 44; // below the time and the hint
+    const bottom = H - 52; // above the colour scale
+    const wmax = Math.max(...items.map((it) => it.w));
+    const maxX = Math.max(...items.map((it) => it.ax));
+    const minX = Math.min(...items.map((it) => it.ax));
+    let right = true;
+    let x = maxX + 40;
+    if (x + wmax > W - 6) {
+      right = false;
+      x = minX - 40 - wmax;
+      if (x < 6) x = W - 6 - wmax;
+    }
+    items.sort((a, b) => a.ay - b.ay);
+    let y = top;
+    for (const it of items) {
+      it.y = Math.max(it.ay - it.h / 2, y);
+      y = it.y + it.h + gap;
+    }
+    const over = y - gap - bottom;
+    if (over > 0) {
+      // push the column up, never above the top
+      let limit = top;
+      for (const it of items) {
+        it.y = Math.max(limit, it.y - over);
+        limit = it.y + it.h + gap;
+      }
+    }
+    g.lineWidth = 1;
+    for (const it of items) {
+      const lx = right ? x : x + wmax - it.w;
+      it.lab.style.left = `${Math.round(lx)}px`;
+      it.lab.style.top = `${Math.round(it.y)}px`;
+      it.lab.dataset.box = `${Math.round(lx)},${Math.round(it.y)},${it.w},${it.h}`;
+      g.strokeStyle = it.r.color;
+      g.beginPath();
+      g.moveTo(it.ax, it.ay);
+      g.lineTo(right ? lx : lx + it.w, it.y + it.h / 2);
+      g.stroke();
+    }
   }
 
   fitCamera() {
@@ -874,6 +958,7 @@ export class Viewer {
   render() {
     this.dirty = false;
     this.renderer.render(this.world, this.camera);
+    this.layoutLabels();
     const ds = document.documentElement.dataset;
     ds.frame = String(this.frame);
     if (!this.readySet) {
