@@ -9,6 +9,13 @@
 //!   title says so.
 //! * Tick labels carry the precision the axis range needs (no "0.0, 0.0, -0.0").
 //! * Pick-and-place figures mark the picks and drops of the payload.
+//! * Each run has one colour, from its place in the scenario ([`run_color`]), in every figure
+//!   (and in the replay); legends are a column beside the panels, never over the data; the
+//!   joint errors of every run are small multiples (a row per run, a column per joint).
+//! * A paper scenario run for its whole duration titles its figures with the paper's numbers
+//!   ([`paper_figures`]: "Fig. 3 — …").
+//! * PNG text is laid out glyph by glyph on one baseline ([`PngBackend`]), so that "1.5" and
+//!   "kg·m²" read in the PNG as in the SVG.
 //! * Each file is rendered in memory and written atomically; a failed write is reported with
 //!   the OS error in words and does not stop the other figures.
 //!
@@ -210,8 +217,8 @@ impl DrawingBackend for PngBackend<'_> {
     }
 }
 
-/// Draws `size` pixels with `draw` on a white-less RGB canvas and encodes them as PNG (text as
-/// [`PngBackend`] lays it out).
+/// Draws a `size` pixels figure with `draw` on an RGB canvas (black until drawn) and encodes it
+/// as PNG, its text laid out by [`PngBackend`].
 pub fn render_png_with(
     size: (u32, u32),
     draw: impl FnOnce(DrawingArea<PngBackend, plotters::coord::Shift>) -> Result<(), String>,
@@ -457,7 +464,10 @@ impl Figure<'_, '_> {
         }
         for (picked, label, color) in [(true, "payload picked", PICKED), (false, "payload dropped", DROPPED)] {
             let shown = self.panels.iter().any(|p| {
-                let (x0, x1) = self.x_range.or_else(|| p.x_extent()).unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+                let (x0, x1) = self
+                    .x_range
+                    .or_else(|| p.x_extent())
+                    .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
                 p.vlines.iter().any(|(t, k)| *k == picked && *t >= x0 && *t <= x1)
             });
             if shown {
@@ -604,7 +614,11 @@ fn title_size(title: &str) -> u32 {
 /// The pixel size of a figure.
 fn figure_size(fig: &Figure, text: bool) -> (u32, u32) {
     let legend = fig.legend();
-    let widest = legend.iter().map(|e| text_width(&e.label, LEGEND_FONT)).max().unwrap_or(0);
+    let widest = legend
+        .iter()
+        .map(|e| text_width(&e.label, LEGEND_FONT))
+        .max()
+        .unwrap_or(0);
     match &fig.layout {
         Layout::Stack => {
             let legend_w = if text && !legend.is_empty() {
@@ -753,7 +767,11 @@ fn left_text(size: u32, color: &RGBColor) -> TextStyle<'static> {
 
 /// The width (px) of a legend column that holds `entries` (keys, text and margins).
 pub fn legend_width(entries: &[LegendEntry]) -> u32 {
-    let widest = entries.iter().map(|e| text_width(&e.label, LEGEND_FONT)).max().unwrap_or(0);
+    let widest = entries
+        .iter()
+        .map(|e| text_width(&e.label, LEGEND_FONT))
+        .max()
+        .unwrap_or(0);
     (widest + 52).clamp(150, 380)
 }
 
@@ -833,12 +851,14 @@ where
             let n = fig.panels.len();
             let (body_h, extra) = (body.dim_in_pixel().1, X_AXIS_H - 20);
             // every panel the same plotting height: the last one also holds the time axis
-            let h = (body_h.saturating_sub(extra)) / n.max(1) as u32;
+            let h = body_h.saturating_sub(extra) / n.max(1) as u32;
             let breaks: Vec<i32> = (1..n).map(|k| (k as u32 * h) as i32).collect();
             let areas = body.split_by_breakpoints::<i32, i32, _, _>([], breaks);
             for (pi, (area, panel)) in areas.iter().zip(fig.panels.iter()).enumerate() {
                 let Some(y) = panel.y_extent() else { continue };
-                let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else { continue };
+                let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else {
+                    continue;
+                };
                 let x = if x.1 > x.0 { x } else { (x.0, x.0 + 1.0) };
                 let last = pi + 1 == n;
                 draw_panel(
@@ -897,13 +917,12 @@ where
                         .draw(&Text::new(
                             label.clone(),
                             (head_w as i32 - 4, y as i32),
-                            ("sans-serif", LEGEND_FONT as f64)
-                                .into_font()
-                                .color(color)
-                                .pos(plotters::style::text_anchor::Pos::new(
+                            ("sans-serif", LEGEND_FONT as f64).into_font().color(color).pos(
+                                plotters::style::text_anchor::Pos::new(
                                     plotters::style::text_anchor::HPos::Right,
                                     plotters::style::text_anchor::VPos::Center,
-                                )),
+                                ),
+                            ),
                         ))
                         .map_err(e)?;
                 }
@@ -921,7 +940,9 @@ where
             for (k, (area, panel)) in areas.iter().zip(fig.panels.iter()).enumerate() {
                 let (r, j) = (k / cols, k % cols);
                 let Some(y) = ranges[j] else { continue };
-                let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else { continue };
+                let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else {
+                    continue;
+                };
                 let x = if x.1 > x.0 { x } else { (x.0, x.0 + 1.0) };
                 let last = r + 1 == rows.len();
                 draw_panel(
@@ -1100,8 +1121,7 @@ fn numbered(fig: Option<u32>, title: String) -> String {
 /// paper's two controllers on the zoom window, the estimates of each adaptive run, and the
 /// joint errors of every run as small multiples. Each run has its colour
 /// ([`run_color`] of its place in the scenario) in every figure.
-pub fn scenario_figures(rep: &ScenarioReport, f: impl FnMut(&str, &Figure)) {
-    let mut f = f;
+pub fn scenario_figures(rep: &ScenarioReport, mut f: impl FnMut(&str, &Figure)) {
     let n = rep.dof;
     let name = &rep.scenario.name;
     let color_of = |r: &RunResult| run_color(rep.results.iter().position(|x| std::ptr::eq(x, r)).unwrap_or(0));
@@ -1196,7 +1216,9 @@ pub fn scenario_figures(rep: &ScenarioReport, f: impl FnMut(&str, &Figure)) {
             .collect();
         if !panels.is_empty() {
             let stem = format!("estimates-{}", crate::output::slug(&r.label));
-            let number = numbers.filter(|_| first_adaptive == Some(r.label.as_str())).map(|x| x[2]);
+            let number = numbers
+                .filter(|_| first_adaptive == Some(r.label.as_str()))
+                .map(|x| x[2]);
             f(
                 &stem,
                 &Figure {
@@ -1212,7 +1234,12 @@ pub fn scenario_figures(rep: &ScenarioReport, f: impl FnMut(&str, &Figure)) {
         .results
         .iter()
         .flat_map(|r| (0..n).map(move |i| (r, i)))
-        .map(|(r, i)| Panel::new(format!("e_q{} [deg]", i + 1), vec![band(r, color_of(r), &r.plots.slow_eq, i)]))
+        .map(|(r, i)| {
+            Panel::new(
+                format!("e_q{} [deg]", i + 1),
+                vec![band(r, color_of(r), &r.plots.slow_eq, i)],
+            )
+        })
         .collect();
     f(
         "joint-errors",
@@ -1233,7 +1260,9 @@ pub fn scenario_figures(rep: &ScenarioReport, f: impl FnMut(&str, &Figure)) {
 pub fn draw_all(rep: &ScenarioReport) -> Figures {
     let mut out = Vec::new();
     let mut failures = Vec::new();
-    scenario_figures(rep, |stem, fig| save_figure(&rep.dir, stem, fig, &mut out, &mut failures));
+    scenario_figures(rep, |stem, fig| {
+        save_figure(&rep.dir, stem, fig, &mut out, &mut failures)
+    });
     (out, failures)
 }
 
@@ -1261,6 +1290,52 @@ mod tests {
         let f = tick_formatter(-1e-12, 1e-12, 5);
         assert!(f(&5e-13).contains('e'), "{}", f(&5e-13));
         assert_eq!(tick_formatter(0.0, 5.0, 5)(&2.5), "2.5");
+    }
+
+    #[test]
+    fn png_text_sits_on_one_baseline() {
+        // plotters' bitmap text drew "1.5" as "1·5" (each glyph placed by its outline's top)
+        if !font_available() {
+            return;
+        }
+        let (w, h) = (90u32, 44u32);
+        let mut rgb = vec![0u8; (w * h * 3) as usize];
+        {
+            let root = PngBackend(BitMapBackend::with_buffer(&mut rgb, (w, h))).into_drawing_area();
+            root.fill(&WHITE).unwrap();
+            root.draw(&Text::new(
+                "1.5",
+                (4, 6),
+                ("sans-serif", 28.0).into_font().color(&BLACK),
+            ))
+            .unwrap();
+            root.present().unwrap();
+        }
+        let ink = |x: u32, y: u32| rgb[((y * w + x) * 3) as usize] < 128;
+        // the glyphs: runs of inked columns, with their top and bottom inked rows
+        let mut glyphs: Vec<(u32, u32)> = Vec::new();
+        let mut inside = false;
+        for x in 0..w {
+            let rows: Vec<u32> = (0..h).filter(|&y| ink(x, y)).collect();
+            match (rows.first(), rows.last(), inside) {
+                (Some(&t), Some(&b), false) => {
+                    glyphs.push((t, b));
+                    inside = true;
+                }
+                (Some(&t), Some(&b), true) => {
+                    let g = glyphs.last_mut().unwrap();
+                    *g = (g.0.min(t), g.1.max(b));
+                }
+                _ => inside = false,
+            }
+        }
+        assert_eq!(glyphs.len(), 3, "{glyphs:?}");
+        let (one, dot, five) = (glyphs[0], glyphs[1], glyphs[2]);
+        assert!(
+            one.1.abs_diff(dot.1) <= 1 && five.1.abs_diff(one.1) <= 1,
+            "not on one baseline: {glyphs:?}"
+        );
+        assert!(dot.0 > (one.0 + one.1) / 2, "the period is raised: {glyphs:?}");
     }
 
     #[test]

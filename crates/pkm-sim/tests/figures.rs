@@ -60,7 +60,13 @@ fn every_run_has_its_own_colour_in_every_figure_and_in_the_replay() {
     let figs = figures(&rep);
     for f in &figs {
         for e in f.legend.iter().filter(|e| e.style != KeyStyle::Dashed) {
-            assert_eq!(e.color, color_of(&e.label), "{}: {} is not drawn in its colour", f.stem, e.label);
+            assert_eq!(
+                e.color,
+                color_of(&e.label),
+                "{}: {} is not drawn in its colour",
+                f.stem,
+                e.label
+            );
         }
     }
     // the replay carries the same colours
@@ -78,7 +84,11 @@ fn legends_name_every_run_drawn_and_the_joint_errors_are_small_multiples() {
     let rep = nine_runs(dir.path());
     let figs = figures(&rep);
     let labels: Vec<&str> = rep.results.iter().map(|r| r.label.as_str()).collect();
-    let get = |stem: &str| figs.iter().find(|f| f.stem == stem).unwrap_or_else(|| panic!("no {stem}"));
+    let get = |stem: &str| {
+        figs.iter()
+            .find(|f| f.stem == stem)
+            .unwrap_or_else(|| panic!("no {stem}"))
+    };
     // the joint errors: one row per run (its name in its colour is the legend), one column per joint
     let eq = get("joint-errors");
     assert_eq!(eq.grid_rows, Some(9));
@@ -95,8 +105,14 @@ fn legends_name_every_run_drawn_and_the_joint_errors_are_small_multiples() {
     let names: Vec<&str> = est.legend.iter().map(|e| e.label.as_str()).collect();
     assert_eq!(names.len(), 1 + est.panels, "{names:?}");
     assert_eq!(names[0], "Adaptive TSM");
-    assert!(names[1..].iter().all(|n| n.starts_with("plant's equivalent ")), "{names:?}");
-    assert!(names.iter().any(|n| n.contains("I_a")), "the I_a reference line has no entry: {names:?}");
+    assert!(
+        names[1..].iter().all(|n| n.starts_with("plant's equivalent ")),
+        "{names:?}"
+    );
+    assert!(
+        names.iter().any(|n| n.contains("I_a")),
+        "the I_a reference line has no entry: {names:?}"
+    );
 }
 
 /// `(x, text)` of every `<text>` element of an SVG, and the largest x of its data lines.
@@ -109,7 +125,11 @@ fn svg_texts(svg: &str) -> Vec<(f64, String)> {
             .and_then(|s| s.split('"').next())
             .and_then(|s| s.parse::<f64>().ok())
             .unwrap_or(f64::NAN);
-        let text = part.split('>').nth(1).and_then(|s| s.split("</text").next()).unwrap_or("");
+        let text = part
+            .split('>')
+            .nth(1)
+            .and_then(|s| s.split("</text").next())
+            .unwrap_or("");
         out.push((x, text.to_string()));
     }
     out
@@ -129,7 +149,11 @@ fn legends_are_drawn_beside_the_panels_never_over_the_data() {
             .split("<polyline")
             .skip(1)
             .filter_map(|p| p.split("points=\"").nth(1).and_then(|s| s.split('"').next()))
-            .flat_map(|pts| pts.split_whitespace().filter_map(|xy| xy.split(',').next()?.parse::<f64>().ok()).collect::<Vec<_>>())
+            .flat_map(|pts| {
+                pts.split_whitespace()
+                    .filter_map(|xy| xy.split(',').next()?.parse::<f64>().ok())
+                    .collect::<Vec<_>>()
+            })
             .fold(f64::NEG_INFINITY, f64::max);
         assert!(data_right.is_finite(), "{stem}: no data line in the SVG");
         for e in legend {
@@ -138,7 +162,10 @@ fn legends_are_drawn_beside_the_panels_never_over_the_data() {
                 .iter()
                 .find(|(_, t)| *t == label)
                 .unwrap_or_else(|| panic!("{stem}: legend entry {label:?} not drawn"));
-            assert!(*x > data_right, "{stem}: legend entry {label:?} at x = {x} is over the data (which reaches x = {data_right})");
+            assert!(
+                *x > data_right,
+                "{stem}: legend entry {label:?} at x = {x} is over the data (which reaches x = {data_right})"
+            );
         }
     }
 }
@@ -157,7 +184,11 @@ fn a_paper_run_numbers_the_figures_it_reproduces() {
     assert!(title("torques").starts_with("Fig. 4 — paper-s1: control inputs"));
     assert!(title("estimates-adaptive-tsm").starts_with("Fig. 5 — "));
     // the ablation's variant and the all-controllers figure are not the paper's
-    assert!(!title("estimates-adaptive-tsm-from-nominal").starts_with("Fig."), "{figs:?}", figs = figs.iter().map(|f| &f.stem).collect::<Vec<_>>());
+    assert!(
+        !title("estimates-adaptive-tsm-from-nominal").starts_with("Fig."),
+        "{figs:?}",
+        figs = figs.iter().map(|f| &f.stem).collect::<Vec<_>>()
+    );
     assert!(!title("joint-errors").starts_with("Fig."));
     rep.scenario.paper = Some("Table IV".into());
     let figs = figures(&rep);

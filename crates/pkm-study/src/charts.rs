@@ -10,7 +10,9 @@
 
 use std::path::Path;
 
-use pkm_sim::plots::{draw_legend, font_available, render_png_with, legend_width, run_color, tick_formatter, KeyStyle, LegendEntry};
+use pkm_sim::plots::{
+    draw_legend, font_available, legend_width, render_png_with, run_color, tick_formatter, KeyStyle, LegendEntry,
+};
 use plotters::coord::ranged1d::{IntoSegmentedCoord, SegmentValue};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -515,6 +517,68 @@ pub fn save(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_line_chart_has_its_legend_beside_the_data_and_one_colour_per_line() {
+        // the payload study's chart: the legend used to sit over the 2 kg point
+        let line = |name: &str, slope: f64| Line {
+            name: name.into(),
+            points: (0..=20)
+                .map(|k| {
+                    let x = k as f64 * 0.1;
+                    (x, 0.06 + slope * x, 0.06 + slope * x, 0.06 + slope * x)
+                })
+                .collect(),
+        };
+        let chart = Chart::Lines {
+            x_label: "payload mass [kg]".into(),
+            y_label: "RMSE_c [mm]".into(),
+            log_x: false,
+            lines: vec![line("TSM", 0.22), line("Adaptive TSM", 0.11)],
+        };
+        let Chart::Lines { lines, .. } = &chart else {
+            unreachable!()
+        };
+        let legend = Chart::lines_legend(lines);
+        assert_eq!(legend.len(), 2);
+        assert_ne!(legend[0].color, legend[1].color);
+        let dir = tempfile::tempdir().unwrap();
+        let mut failures = Vec::new();
+        assert!(
+            save(dir.path(), "c", "payload", &chart, &mut failures).is_some(),
+            "{failures:?}"
+        );
+        if !font_available() {
+            return;
+        }
+        let svg = std::fs::read_to_string(dir.path().join("c.svg")).unwrap();
+        let data_right = svg
+            .split("<circle")
+            .skip(1)
+            .filter_map(|c| c.split("cx=\"").nth(1)?.split('"').next()?.parse::<f64>().ok())
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(data_right.is_finite());
+        for e in &legend {
+            let at = svg
+                .find(&format!(">{}</text>", e.label))
+                .unwrap_or_else(|| panic!("{} not drawn", e.label));
+            let open = svg[..at].rfind("<text").unwrap();
+            let x: f64 = svg[open..at]
+                .split("x=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap();
+            assert!(
+                x > data_right,
+                "legend entry {} at x = {x}, over the data (the 2 kg point is at x = {data_right})",
+                e.label
+            );
+        }
+    }
 
     #[test]
     fn quantiles_interpolate_and_the_colormap_is_ordered() {
