@@ -71,7 +71,7 @@ fn every_run_has_its_own_colour_in_every_figure_and_in_the_replay() {
     }
     // the replay carries the same colours
     let page = std::fs::read_to_string(rep.dir.join("replay.html")).unwrap();
-    let (header, _) = pkm_sim::replay::read_embedded(&page).unwrap();
+    let header = pkm_sim::replay::read_embedded(&page).unwrap().header;
     for (i, r) in header.runs.iter().enumerate() {
         let c = run_color(i);
         assert_eq!(r.color, format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2), "{}", r.label);
@@ -130,7 +130,15 @@ fn svg_texts(svg: &str) -> Vec<(f64, String)> {
             .nth(1)
             .and_then(|s| s.split("</text").next())
             .unwrap_or("");
-        out.push((x, text.to_string()));
+        let text = text
+            .trim()
+            .replace("&apos;", "'")
+            .replace("&#39;", "'")
+            .replace("&quot;", "\"")
+            .replace("&lt;", "<")
+            .replace("&gt;", ">")
+            .replace("&amp;", "&");
+        out.push((x, text));
     }
     out
 }
@@ -149,6 +157,8 @@ fn legends_are_drawn_beside_the_panels_never_over_the_data() {
             .split("<polyline")
             .skip(1)
             .filter_map(|p| p.split("points=\"").nth(1).and_then(|s| s.split('"').next()))
+            // the legend's keys are 2-point lines; data lines have many points
+            .filter(|pts| pts.split_whitespace().count() > 2)
             .flat_map(|pts| {
                 pts.split_whitespace()
                     .filter_map(|xy| xy.split(',').next()?.parse::<f64>().ok())
@@ -157,10 +167,10 @@ fn legends_are_drawn_beside_the_panels_never_over_the_data() {
             .fold(f64::NEG_INFINITY, f64::max);
         assert!(data_right.is_finite(), "{stem}: no data line in the SVG");
         for e in legend {
-            let label = e.label.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
+            let label = &e.label;
             let (x, _) = texts
                 .iter()
-                .find(|(_, t)| *t == label)
+                .find(|(_, t)| t == label)
                 .unwrap_or_else(|| panic!("{stem}: legend entry {label:?} not drawn"));
             assert!(
                 *x > data_right,
@@ -174,7 +184,8 @@ fn legends_are_drawn_beside_the_panels_never_over_the_data() {
 fn a_paper_run_numbers_the_figures_it_reproduces() {
     let dir = tempfile::tempdir().unwrap();
     let mut rep = nine_runs(dir.path());
-    // a shortened run reproduces no figure of the paper
+    // a shortened run (`--duration` under the file's 100 s) reproduces no figure of the paper
+    rep.file_duration = 100.0;
     assert!(figures(&rep).iter().all(|f| !f.title.starts_with("Fig.")));
     // as if run for its whole duration
     rep.file_duration = rep.scenario.duration;
