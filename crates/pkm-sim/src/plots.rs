@@ -255,7 +255,7 @@ pub fn run_color(i: usize) -> RGBColor {
     }
     let k = (i - BASE_PALETTE.len()) as f64;
     let hue = (15.0 + 137.507_764 * k).rem_euclid(360.0);
-    let light = if i % 2 == 0 { 0.40 } else { 0.60 };
+    let light = if i.is_multiple_of(2) { 0.40 } else { 0.60 };
     hsl(hue, 0.70, light)
 }
 
