@@ -560,7 +560,7 @@ mod tests {
         assert!(data_right.is_finite());
         for e in &legend {
             let at = svg
-                .find(&format!(">{}</text>", e.label))
+                .find(&format!(">\n{}\n</text>", e.label))
                 .unwrap_or_else(|| panic!("{} not drawn", e.label));
             let open = svg[..at].rfind("<text").unwrap();
             let x: f64 = svg[open..at]
