@@ -145,10 +145,8 @@ fn simulate(sc: &Scenario, label: &str) -> pkm_sim::run::SeriesData {
             label,
             &cfg,
             &RunControl {
-                series: None,
-                progress: &|_| {},
-                stop: None,
                 keep_series: true,
+                ..RunControl::default()
             },
         )
         .unwrap();
