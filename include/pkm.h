@@ -11,9 +11,19 @@
 
 /*
  Version of this ABI: changes whenever a signature or a meaning changes. Compare
- `pkm_abi_version()` with the `PKM_ABI_VERSION` of the header you compiled against.
+ `pkm_abi_version()` with the `PKM_ABI_VERSION` of the header you compiled against. Version 2
+ added `PKM_STATUS_INVALID_HANDLE`, `pkm_controller_from_scenario`, the null outputs of
+ `pkm_trajectory_sample` and the refusal of non-finite results and of inconsistent `(q, x)`.
  */
-#define PKM_ABI_VERSION 1
+#define PKM_ABI_VERSION 2
+
+/*
+ Relative tolerance of the loop closure of a configuration `(q, X)` given from outside:
+ every leg's `|‖B_i − C_i‖² − L²|` at most this times `L²` (a forearm length error of about
+ half of it, relative: 0.27 µm on Veloce's 0.53 m forearm). The forward model's own solutions
+ close to about 10⁻¹² m².
+ */
+#define CLOSURE_TOLERANCE 1e-6
 
 /*
  The outcome of a call. On anything but `PKM_STATUS_OK`, `pkm_last_error()` says what went
@@ -33,12 +43,14 @@ typedef enum PkmStatus {
    */
   PKM_STATUS_WRONG_LENGTH = 2,
   /*
-   An input was NaN or infinite.
+   An input was NaN or infinite, or finite inputs too large for a finite result (an
+   overflow is refused, never answered with NaN or infinity).
    */
   PKM_STATUS_NON_FINITE = 3,
   /*
-   An argument is not valid: an unknown robot, TOML that does not parse, a gain out of its
-   range, text that is not UTF-8.
+   An argument is not valid: an unknown robot, scenario or controller label, TOML that does
+   not parse, a gain out of its range, text that is not UTF-8, a pose `x` that is not the
+   pose of `q`.
    */
   PKM_STATUS_INVALID_ARGUMENT = 4,
   /*
@@ -55,6 +67,12 @@ typedef enum PkmStatus {
    freed.
    */
   PKM_STATUS_PANIC = 7,
+  /*
+   A handle argument is not a live handle of the expected kind: a `PkmRobot *` where a
+   `PkmController *` is expected, or a handle already freed (see "Handles" in the header's
+   notes on `PkmRobot`: what is detected and what cannot be).
+   */
+  PKM_STATUS_INVALID_HANDLE = 8,
 } PkmStatus;
 
 /*
@@ -64,6 +82,17 @@ typedef struct PkmController PkmController;
 
 /*
  A robot: a validated description with its kinematics and nominal model. Immutable.
+
+ **Handles.** `PkmRobot`, `PkmController` and `PkmTrajectory` are opaque: each call checks
+ that its handle is non-null and carries the tag of its kind. Detected (an error code, never
+ a crash): a null handle (`PKM_STATUS_NULL_POINTER`); a handle of another kind, such as a
+ `PkmTrajectory *` cast to `PkmRobot *` (`PKM_STATUS_INVALID_HANDLE`); a handle already freed,
+ as long as its memory has not been handed to a new allocation (freeing overwrites the tag;
+ `PKM_STATUS_INVALID_HANDLE`, and a second free is ignored). Not detectable: a freed handle
+ whose memory now holds a new handle of the same kind (the call then works on the new
+ one), and a pointer that was never a handle (reading its tag may crash). Reading a freed
+ handle is still a bug of the caller (AddressSanitizer reports it): the check is a help for
+ finding it, not a licence.
  */
 typedef struct PkmRobot PkmRobot;
 
@@ -112,8 +141,9 @@ enum PkmStatus pkm_robot_builtin(const char *name, struct PkmRobot **out);
 enum PkmStatus pkm_robot_from_toml(const char *toml, struct PkmRobot **out);
 
 /*
- Frees a robot (null is ignored). Controllers made from it keep working: they hold their
- own copy of the model.
+ Frees a robot (null is ignored; so is a handle already freed or of another kind, with
+ `pkm_last_error()` saying so). Controllers made from it keep working: they hold their own
+ copy of the model.
 
  # Safety
  `robot` must be null or a handle from `pkm_robot_builtin`/`pkm_robot_from_toml`, not yet freed.
@@ -153,7 +183,8 @@ enum PkmStatus pkm_robot_fk(const struct PkmRobot *robot,
 
 /*
  Inverse models in one call: the joint reference `(q, q̇, q̈)` of a Cartesian one
- `(X, Ẋ, Ẍ)` — what a controller's reference is made of.
+ `(X, Ẋ, Ẍ)` — what a controller's reference is made of. Finite inputs whose results
+ overflow (a velocity of 1e300) give `PKM_STATUS_NON_FINITE`, never NaN outputs.
 
  # Safety
  `x`, `xd`, `xdd` must point to `n` readable doubles; `q`, `qd`, `qdd` to `n` writable ones.
@@ -169,8 +200,11 @@ enum PkmStatus pkm_robot_inverse_models(const struct PkmRobot *robot,
 
 /*
  The regressor `Y(q, q̇, q̈)` of the nominal model (`Y Θ = M q̈ + C q̇ + G`), `n × 4`
- row-major, at the configuration `(q, x)` (`x` the pose of `q`). With the desired
- trajectory, this is the `Y_d` an adaptive TSM step can take precomputed.
+ row-major, at the configuration `(q, x)`: `x` must be the pose of `q` (each leg's loop
+ closure within 1e-6 of the squared forearm length, else `PKM_STATUS_INVALID_ARGUMENT`; take
+ it from `pkm_robot_fk` or `pkm_robot_ik`). Finite inputs whose result overflows give
+ `PKM_STATUS_NON_FINITE`. With the desired trajectory, this is the `Y_d` an adaptive TSM
+ step can take precomputed.
 
  # Safety
  `q`, `x`, `qd`, `qdd` must point to `n` readable doubles; `y` to `4 n` writable ones.
@@ -190,6 +224,11 @@ enum PkmStatus pkm_robot_regressor(const struct PkmRobot *robot,
  defaults, the paper's Table II where it applies; `docs/controllers.md` lists them). The
  controller keeps its own copy of the robot's model.
 
+ `adaptive-tsm` with its defaults adapts `m_p` and `I_a` (Ξ of Table II) and starts them
+ from 0, as in the paper's experiments: `Θ̂(0) = (0, I_p, 0, m_a r_Ga)` with the robot's
+ nominal `I_p` and `m_a r_Ga` (set `initial = { m_p = …, I_a = … }` to start elsewhere).
+ The same holds for `slotine-li`'s adapted parameters.
+
  # Safety
  `robot` must be null or a live handle, `config_toml` null or a NUL-terminated string,
  `out` null or writable.
@@ -200,7 +239,25 @@ enum PkmStatus pkm_controller_new(const struct PkmRobot *robot,
                                   struct PkmController **out);
 
 /*
- Frees a controller (null is ignored).
+ Creates the controller a scenario configures under `label`: `scenario` is a built-in name
+ (`"paper-s1"`, `"paper-s2"`, `"pick-and-place"`, `"excitation"`) or the TOML text of a
+ scenario file; `label` one of its `[controllers.*]` labels (`"Adaptive TSM"`, `"TSM"`, …) or
+ a law name (the first controller of that law). The gains are the scenario's, as
+ `pkm simulate` runs them; `sample_time` is yours (the built-in scenarios run at 1e-4 s).
+
+ # Safety
+ `robot` must be null or a live handle, `scenario` and `label` null or NUL-terminated
+ strings, `out` null or writable.
+ */
+enum PkmStatus pkm_controller_from_scenario(const struct PkmRobot *robot,
+                                            const char *scenario,
+                                            const char *label,
+                                            double sample_time,
+                                            struct PkmController **out);
+
+/*
+ Frees a controller (null is ignored; so is a handle already freed or of another kind, with
+ `pkm_last_error()` saying so).
 
  # Safety
  `controller` must be null or a handle from `pkm_controller_new`, not yet freed.
@@ -244,7 +301,8 @@ enum PkmStatus pkm_controller_reset(struct PkmController *controller);
 /*
  The current parameter estimates `Θ̂ = (m_p, I_p, I_a, m_a r_Ga)` of an adaptive law
  (`len` must be 4). `*adaptive` tells whether the law adapts; for one that does not, `theta`
- is left as it was.
+ is left as it was. Right after `pkm_controller_new` (or `_reset`) they are the initial
+ estimates: for `adaptive-tsm` with its defaults, 0 for `m_p` and `I_a`.
 
  # Safety
  `controller` must be null or a live handle; `theta` null or `len` writable doubles;
@@ -265,11 +323,11 @@ enum PkmStatus pkm_controller_estimates(const struct PkmController *controller,
 enum PkmStatus pkm_controller_law(const struct PkmController *controller, const char **law);
 
 /*
- The closed-form periodic trajectory T2 of the paper scenarios (spec §6):
- `x = a cos φ, y = b sin φ, z = z0 + c sin 2φ, α = alpha_amp sin φ`, `φ̇ = 2π frequency_hz`
- after a start-up time warp of `ramp` seconds (velocity and acceleration start at 0). The
- built-in scenarios use a = b = 0.1, c = 0.025, z0 = −0.55 (m), alpha_amp = π/4 (rad),
- 1 Hz, ramp 2 s.
+ The closed-form periodic trajectory T2 of the paper scenarios (`docs/simulation.md`,
+ "Trajectories"): `x = a cos φ, y = b sin φ, z = z0 + c sin 2φ, α = alpha_amp sin φ`,
+ `φ̇ = 2π frequency_hz` after a start-up time warp of `ramp` seconds (velocity and
+ acceleration start at 0). The built-in scenarios use a = b = 0.1, c = 0.025, z0 = −0.55
+ (m), alpha_amp = π/4 (rad), 1 Hz, ramp 2 s.
 
  # Safety
  `out` must be null or writable.
@@ -284,7 +342,9 @@ enum PkmStatus pkm_trajectory_t2(double a,
                                  struct PkmTrajectory **out);
 
 /*
- `X(t)`, `Ẋ(t)`, `Ẍ(t)` of a trajectory, `n` = 4 (`(x, y, z, α)`) or 3 (`(x, y, z)`).
+ `X(t)`, `Ẋ(t)`, `Ẍ(t)` of a trajectory, `n` = 4 (`(x, y, z, α)`) or 3 (`(x, y, z)`). Each
+ of `x`, `xd`, `xdd` may be null: that output is not wanted, and not written. A time so
+ large that the values are not finite gives `PKM_STATUS_NON_FINITE`, nothing written.
 
  # Safety
  `trajectory` must be null or a live handle; `x`, `xd`, `xdd` null or `n` writable doubles.
@@ -297,7 +357,8 @@ enum PkmStatus pkm_trajectory_sample(const struct PkmTrajectory *trajectory,
                                      double *xdd);
 
 /*
- Frees a trajectory (null is ignored).
+ Frees a trajectory (null is ignored; so is a handle already freed or of another kind, with
+ `pkm_last_error()` saying so).
 
  # Safety
  `trajectory` must be null or a handle from `pkm_trajectory_t2`, not yet freed.

@@ -64,13 +64,18 @@ use std::cell::RefCell;
 use std::ffi::{c_char, c_int, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
+pub mod checks;
+pub mod scenarios;
+
 use pkm_control::{ControlError, Controller, ControllerConfig, JointState, Reference};
 use pkm_model::{AnyRobot, Regressor, Robot, RobotDescription, Vector, NPARAM};
 use pkm_traj::trajectory::{Trajectory, T2};
 
 /// Version of this ABI: changes whenever a signature or a meaning changes. Compare
-/// `pkm_abi_version()` with the `PKM_ABI_VERSION` of the header you compiled against.
-pub const PKM_ABI_VERSION: u32 = 1;
+/// `pkm_abi_version()` with the `PKM_ABI_VERSION` of the header you compiled against. Version 2
+/// added `PKM_STATUS_INVALID_HANDLE`, `pkm_controller_from_scenario`, the null outputs of
+/// `pkm_trajectory_sample` and the refusal of non-finite results and of inconsistent `(q, x)`.
+pub const PKM_ABI_VERSION: u32 = 2;
 
 /// The outcome of a call. On anything but `PKM_STATUS_OK`, `pkm_last_error()` says what went
 /// wrong, in words.
@@ -83,10 +88,12 @@ pub enum PkmStatus {
     NullPointer = 1,
     /// An array length does not match the robot's number of joints (or 4 parameters).
     WrongLength = 2,
-    /// An input was NaN or infinite.
+    /// An input was NaN or infinite, or finite inputs too large for a finite result (an
+    /// overflow is refused, never answered with NaN or infinity).
     NonFinite = 3,
-    /// An argument is not valid: an unknown robot, TOML that does not parse, a gain out of its
-    /// range, text that is not UTF-8.
+    /// An argument is not valid: an unknown robot, scenario or controller label, TOML that does
+    /// not parse, a gain out of its range, text that is not UTF-8, a pose `x` that is not the
+    /// pose of `q`.
     InvalidArgument = 4,
     /// A kinematic evaluation failed: an unreachable pose, a forward model that does not
     /// converge, a singular configuration.
@@ -96,22 +103,162 @@ pub enum PkmStatus {
     /// An internal error (a panic) was caught at the boundary; the handle involved should be
     /// freed.
     Panic = 7,
+    /// A handle argument is not a live handle of the expected kind: a `PkmRobot *` where a
+    /// `PkmController *` is expected, or a handle already freed (see "Handles" in the header's
+    /// notes on `PkmRobot`: what is detected and what cannot be).
+    InvalidHandle = 8,
 }
 
 /// A robot: a validated description with its kinematics and nominal model. Immutable.
+///
+/// **Handles.** `PkmRobot`, `PkmController` and `PkmTrajectory` are opaque: each call checks
+/// that its handle is non-null and carries the tag of its kind. Detected (an error code, never
+/// a crash): a null handle (`PKM_STATUS_NULL_POINTER`); a handle of another kind, such as a
+/// `PkmTrajectory *` cast to `PkmRobot *` (`PKM_STATUS_INVALID_HANDLE`); a handle already freed,
+/// as long as its memory has not been handed to a new allocation (freeing overwrites the tag;
+/// `PKM_STATUS_INVALID_HANDLE`, and a second free is ignored). Not detectable: a freed handle
+/// whose memory now holds a new handle of the same kind (the call then works on the new
+/// one), and a pointer that was never a handle (reading its tag may crash). Reading a freed
+/// handle is still a bug of the caller (AddressSanitizer reports it): the check is a help for
+/// finding it, not a licence.
 pub struct PkmRobot {
-    inner: AnyRobot,
+    _opaque: [u8; 0],
 }
 
 /// A controller: one control law with its state, for one robot and one sample time.
 pub struct PkmController {
-    inner: AnyController,
-    law: CString,
+    _opaque: [u8; 0],
 }
 
 /// A Cartesian reference trajectory `X(t)` with its derivatives. Immutable.
 pub struct PkmTrajectory {
+    _opaque: [u8; 0],
+}
+
+/// What a handle points to: a tag (its kind, or freed), then the value. The allocator may
+/// reuse the first two words of a freed block for its own lists: the tag sits after them, so
+/// that a freed handle keeps its "freed" mark until the block is allocated again.
+#[repr(C)]
+struct Handle<T> {
+    _allocator_words: [u64; 2],
+    tag: u64,
+    value: T,
+}
+
+const TAG_ROBOT: u64 = u64::from_le_bytes(*b"pkmROBOT");
+const TAG_CONTROLLER: u64 = u64::from_le_bytes(*b"pkmCTRLR");
+const TAG_TRAJECTORY: u64 = u64::from_le_bytes(*b"pkmTRAJC");
+const TAG_FREED: u64 = u64::from_le_bytes(*b"pkmFREED");
+
+/// A kind of handle: its C type (the opaque marker) and the Rust value behind it.
+trait Kind {
+    /// The opaque C type.
+    type C;
+    const TAG: u64;
+    const NAME: &'static str;
+}
+
+struct RobotValue {
+    inner: AnyRobot,
+}
+
+struct ControllerValue {
+    inner: AnyController,
+    law: CString,
+}
+
+struct TrajectoryValue {
     inner: T2,
+}
+
+impl Kind for RobotValue {
+    type C = PkmRobot;
+    const TAG: u64 = TAG_ROBOT;
+    const NAME: &'static str = "PkmRobot";
+}
+
+impl Kind for ControllerValue {
+    type C = PkmController;
+    const TAG: u64 = TAG_CONTROLLER;
+    const NAME: &'static str = "PkmController";
+}
+
+impl Kind for TrajectoryValue {
+    type C = PkmTrajectory;
+    const TAG: u64 = TAG_TRAJECTORY;
+    const NAME: &'static str = "PkmTrajectory";
+}
+
+fn kind_name(tag: u64) -> Option<&'static str> {
+    match tag {
+        TAG_ROBOT => Some(RobotValue::NAME),
+        TAG_CONTROLLER => Some(ControllerValue::NAME),
+        TAG_TRAJECTORY => Some(TrajectoryValue::NAME),
+        _ => None,
+    }
+}
+
+/// The tag of the handle at `p` (non-null).
+///
+/// # Safety
+/// `p` must point to readable memory of at least a handle's header (any handle of this
+/// library, live or freed but not unmapped).
+unsafe fn tag_of<K: Kind>(p: *const K::C) -> u64 {
+    let h = p.cast::<Handle<K>>();
+    // SAFETY: the caller's contract; volatile, because a freed handle's memory may have been
+    // written since the compiler last saw it.
+    unsafe { std::ptr::addr_of!((*h).tag).read_volatile() }
+}
+
+/// The failure for a handle whose tag is not `K`'s.
+fn wrong_handle<K: Kind>(tag: u64, what: &str) -> Failure {
+    let why = match (tag, kind_name(tag)) {
+        (TAG_FREED, _) => "a handle that was freed".to_string(),
+        (_, Some(other)) => format!("a {other} handle"),
+        _ => "not a live handle (freed, or not made by pkm)".to_string(),
+    };
+    fail(
+        PkmStatus::InvalidHandle,
+        format!("`{what}`: expected a live {} handle, got {why}", K::NAME),
+    )
+}
+
+/// Checks a handle argument: non-null, of kind `K`, live.
+///
+/// # Safety
+/// `p` must be null or a handle of this library (see [`tag_of`]).
+unsafe fn checked<K: Kind>(p: *const K::C, what: &str) -> Result<*mut Handle<K>, Failure> {
+    let p = non_null(p, what)?;
+    // SAFETY: the caller's contract.
+    let tag = unsafe { tag_of::<K>(p) };
+    if tag == K::TAG {
+        Ok(p.cast::<Handle<K>>().cast_mut())
+    } else {
+        Err(wrong_handle::<K>(tag, what))
+    }
+}
+
+/// Frees a handle of kind `K`: null is ignored; a handle that is not a live one of this kind
+/// (freed already, another kind) is not touched, and the thread's message says so.
+///
+/// # Safety
+/// `p` must be null or a handle of this library (see [`tag_of`]).
+unsafe fn release<K: Kind>(p: *mut K::C, what: &str) {
+    if p.is_null() {
+        return;
+    }
+    // SAFETY: the caller's contract.
+    match unsafe { checked::<K>(p, what) } {
+        Ok(h) => {
+            // SAFETY: a live handle made by `Box::into_raw` in `give`; marked freed first, so
+            // that a later use of the dangling pointer sees the mark.
+            unsafe {
+                std::ptr::addr_of_mut!((*h).tag).write_volatile(TAG_FREED);
+                drop(Box::from_raw(h));
+            }
+        }
+        Err(e) => set_last_error(&e.message),
+    }
 }
 
 enum AnyController {
@@ -177,7 +324,7 @@ unsafe fn input<'a>(p: *const f64, n: usize, what: &str) -> Result<&'a [f64], Fa
     let p = non_null(p, what)?;
     // SAFETY: non-null, and the caller guarantees `n` readable doubles.
     let s = unsafe { std::slice::from_raw_parts(p, n) };
-    finite(s, what)?;
+    checks::finite(s, what).map_err(refused)?;
     Ok(s)
 }
 
@@ -191,14 +338,23 @@ unsafe fn output<'a>(p: *mut f64, n: usize, what: &str) -> Result<&'a mut [f64],
     Ok(unsafe { std::slice::from_raw_parts_mut(p, n) })
 }
 
-fn finite(s: &[f64], what: &str) -> Result<(), Failure> {
-    match s.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(fail(
-            PkmStatus::NonFinite,
-            format!("non-finite input: `{what}`[{i}] = {}", s[i]),
-        )),
-    }
+/// Room for `n` values at `p`, or nothing when `p` is null (an output the caller does not want).
+///
+/// # Safety
+/// `p` must be null or point to `n` writable doubles not aliased by an input.
+unsafe fn optional_output<'a>(p: *mut f64, n: usize) -> Option<&'a mut [f64]> {
+    // SAFETY: non-null, and the caller guarantees `n` writable doubles.
+    (!p.is_null()).then(|| unsafe { std::slice::from_raw_parts_mut(p, n) })
+}
+
+/// A refusal of the shared boundary checks, as a status and its message.
+fn refused(e: checks::Refusal) -> Failure {
+    let status = match e {
+        checks::Refusal::NonFiniteInput { .. } | checks::Refusal::NonFiniteResult { .. } => PkmStatus::NonFinite,
+        checks::Refusal::Kinematics(_) => PkmStatus::Kinematics,
+        checks::Refusal::NotAConfiguration { .. } => PkmStatus::InvalidArgument,
+    };
+    fail(status, e.to_string())
 }
 
 fn check_len(n: usize, dof: usize) -> Result<(), Failure> {
@@ -224,31 +380,40 @@ unsafe fn text<'a>(p: *const c_char, what: &str) -> Result<&'a str, Failure> {
         .map_err(|e| fail(PkmStatus::InvalidArgument, format!("`{what}` is not UTF-8: {e}")))
 }
 
-/// A handle argument.
+/// A handle argument, shared: non-null, of its kind, live.
 ///
 /// # Safety
-/// `p` must be null or a live handle created by this library.
-unsafe fn handle<'a, T>(p: *const T, what: &str) -> Result<&'a T, Failure> {
-    let p = non_null(p, what)?;
-    // SAFETY: a live handle by the caller's contract.
-    Ok(unsafe { &*p })
+/// `p` must be null or a handle of this library.
+unsafe fn handle<'a, K: Kind>(p: *const K::C, what: &str) -> Result<&'a K, Failure> {
+    // SAFETY: the caller's contract; a live handle of kind `K` holds a `Handle<K>`.
+    unsafe { checked::<K>(p, what).map(|h| &(*h).value) }
+}
+
+/// A handle argument, exclusive (a controller stepped or reset).
+///
+/// # Safety
+/// `p` must be null or a handle of this library, used by no other thread during the call.
+unsafe fn handle_mut<'a, K: Kind>(p: *mut K::C, what: &str) -> Result<&'a mut K, Failure> {
+    // SAFETY: the caller's contract; a live handle of kind `K` holds a `Handle<K>`.
+    unsafe { checked::<K>(p, what).map(|h| &mut (*h).value) }
 }
 
 /// Writes a new handle to `out`.
 ///
 /// # Safety
 /// `out` must be null or point to a writable pointer.
-unsafe fn give<T>(out: *mut *mut T, value: T) {
+unsafe fn give<K: Kind>(out: *mut *mut K::C, value: K) {
+    let h = Box::new(Handle {
+        _allocator_words: [0; 2],
+        tag: K::TAG,
+        value,
+    });
     // SAFETY: `out` was checked for null by the caller of `give`.
-    unsafe { *out = Box::into_raw(Box::new(value)) };
+    unsafe { *out = Box::into_raw(h).cast::<K::C>() };
 }
 
 fn model_failure(e: pkm_model::ModelError) -> Failure {
     fail(PkmStatus::InvalidArgument, e.to_string())
-}
-
-fn kinematics_failure(e: pkm_model::KinematicsError) -> Failure {
-    fail(PkmStatus::Kinematics, e.to_string())
 }
 
 fn control_failure(e: ControlError) -> Failure {
@@ -295,6 +460,7 @@ pub extern "C" fn pkm_status_name(status: c_int) -> *const c_char {
         5 => c"PKM_STATUS_KINEMATICS",
         6 => c"PKM_STATUS_CONTROL",
         7 => c"PKM_STATUS_PANIC",
+        8 => c"PKM_STATUS_INVALID_HANDLE",
         _ => c"PKM_STATUS_UNKNOWN",
     };
     s.as_ptr()
@@ -325,7 +491,7 @@ pub unsafe extern "C" fn pkm_robot_builtin(name: *const c_char, out: *mut *mut P
             })
         })?;
         // SAFETY: checked non-null above.
-        unsafe { give(out, PkmRobot { inner }) };
+        unsafe { give(out, RobotValue { inner }) };
         Ok(())
     })
 }
@@ -350,22 +516,21 @@ pub unsafe extern "C" fn pkm_robot_from_toml(toml: *const c_char, out: *mut *mut
         })?;
         let inner = AnyRobot::from_description(desc).map_err(|e| model_failure(e.in_file("robot TOML")))?;
         // SAFETY: checked non-null above.
-        unsafe { give(out, PkmRobot { inner }) };
+        unsafe { give(out, RobotValue { inner }) };
         Ok(())
     })
 }
 
-/// Frees a robot (null is ignored). Controllers made from it keep working: they hold their
-/// own copy of the model.
+/// Frees a robot (null is ignored; so is a handle already freed or of another kind, with
+/// `pkm_last_error()` saying so). Controllers made from it keep working: they hold their own
+/// copy of the model.
 ///
 /// # Safety
 /// `robot` must be null or a handle from `pkm_robot_builtin`/`pkm_robot_from_toml`, not yet freed.
 #[no_mangle]
 pub unsafe extern "C" fn pkm_robot_free(robot: *mut PkmRobot) {
-    if !robot.is_null() {
-        // SAFETY: a live handle created by `Box::into_raw`, freed once by the caller's contract.
-        drop(unsafe { Box::from_raw(robot) });
-    }
+    // SAFETY: the caller's contract.
+    let _ = catch_unwind(|| unsafe { release::<RobotValue>(robot, "robot") });
 }
 
 /// The robot's number of joints (= degrees of freedom, = the length `n` of every vector).
@@ -376,7 +541,7 @@ pub unsafe extern "C" fn pkm_robot_free(robot: *mut PkmRobot) {
 pub unsafe extern "C" fn pkm_robot_dof(robot: *const PkmRobot, dof: *mut usize) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract.
-        let r = unsafe { handle(robot, "robot") }?;
+        let r = unsafe { handle::<RobotValue>(robot, "robot") }?;
         non_null(dof, "dof")?;
         // SAFETY: checked non-null.
         unsafe { *dof = dof_of(&r.inner) };
@@ -420,12 +585,12 @@ fn vector<const N: usize>(s: &[f64]) -> Vector<N> {
 pub unsafe extern "C" fn pkm_robot_ik(robot: *const PkmRobot, x: *const f64, n: usize, q: *mut f64) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract, for all three.
-        let r = unsafe { handle(robot, "robot") }?;
+        let r = unsafe { handle::<RobotValue>(robot, "robot") }?;
         check_len(n, dof_of(&r.inner))?;
         let x = unsafe { input(x, n, "x") }?;
         let q = unsafe { output(q, n, "q") }?;
         with_robot!(r, rb => {
-            let v = rb.ik(&vector(x)).map_err(kinematics_failure)?;
+            let v = checks::ik(rb, &vector(x), "x").map_err(refused)?;
             q.copy_from_slice(v.as_slice());
         });
         Ok(())
@@ -448,7 +613,7 @@ pub unsafe extern "C" fn pkm_robot_fk(
 ) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract, for all four.
-        let r = unsafe { handle(robot, "robot") }?;
+        let r = unsafe { handle::<RobotValue>(robot, "robot") }?;
         check_len(n, dof_of(&r.inner))?;
         let q = unsafe { input(q, n, "q") }?;
         let guess = if x_guess.is_null() {
@@ -458,20 +623,17 @@ pub unsafe extern "C" fn pkm_robot_fk(
         };
         let x = unsafe { output(x, n, "x") }?;
         with_robot!(r, rb => {
-            let q = vector(q);
-            let sol = match guess {
-                Some(g) => rb.fk(&q, &vector(g)),
-                None => rb.fk_cold(&q),
-            }
-            .map_err(kinematics_failure)?;
-            x.copy_from_slice(sol.x.as_slice());
+            let g = guess.map(vector);
+            let sol = checks::fk(rb, &vector(q), g.as_ref(), "q").map_err(refused)?;
+            x.copy_from_slice(sol.as_slice());
         });
         Ok(())
     })
 }
 
 /// Inverse models in one call: the joint reference `(q, q̇, q̈)` of a Cartesian one
-/// `(X, Ẋ, Ẍ)` — what a controller's reference is made of.
+/// `(X, Ẋ, Ẍ)` — what a controller's reference is made of. Finite inputs whose results
+/// overflow (a velocity of 1e300) give `PKM_STATUS_NON_FINITE`, never NaN outputs.
 ///
 /// # Safety
 /// `x`, `xd`, `xdd` must point to `n` readable doubles; `q`, `qd`, `qdd` to `n` writable ones.
@@ -488,15 +650,13 @@ pub unsafe extern "C" fn pkm_robot_inverse_models(
 ) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract, for all of them.
-        let r = unsafe { handle(robot, "robot") }?;
+        let r = unsafe { handle::<RobotValue>(robot, "robot") }?;
         check_len(n, dof_of(&r.inner))?;
         let (x, xd, xdd) = unsafe { (input(x, n, "x")?, input(xd, n, "xd")?, input(xdd, n, "xdd")?) };
         let (q, qd, qdd) = unsafe { (output(q, n, "q")?, output(qd, n, "qd")?, output(qdd, n, "qdd")?) };
         with_robot!(r, rb => {
-            let (kin, v, a) = rb
-                .inverse_models(&vector(x), &vector(xd), &vector(xdd))
-                .map_err(kinematics_failure)?;
-            q.copy_from_slice(kin.q.as_slice());
+            let (jq, v, a) = checks::inverse_models(rb, &vector(x), &vector(xd), &vector(xdd)).map_err(refused)?;
+            q.copy_from_slice(jq.as_slice());
             qd.copy_from_slice(v.as_slice());
             qdd.copy_from_slice(a.as_slice());
         });
@@ -505,8 +665,11 @@ pub unsafe extern "C" fn pkm_robot_inverse_models(
 }
 
 /// The regressor `Y(q, q̇, q̈)` of the nominal model (`Y Θ = M q̈ + C q̇ + G`), `n × 4`
-/// row-major, at the configuration `(q, x)` (`x` the pose of `q`). With the desired
-/// trajectory, this is the `Y_d` an adaptive TSM step can take precomputed.
+/// row-major, at the configuration `(q, x)`: `x` must be the pose of `q` (each leg's loop
+/// closure within 1e-6 of the squared forearm length, else `PKM_STATUS_INVALID_ARGUMENT`; take
+/// it from `pkm_robot_fk` or `pkm_robot_ik`). Finite inputs whose result overflows give
+/// `PKM_STATUS_NON_FINITE`. With the desired trajectory, this is the `Y_d` an adaptive TSM
+/// step can take precomputed.
 ///
 /// # Safety
 /// `q`, `x`, `qd`, `qdd` must point to `n` readable doubles; `y` to `4 n` writable ones.
@@ -522,14 +685,13 @@ pub unsafe extern "C" fn pkm_robot_regressor(
 ) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract, for all of them.
-        let r = unsafe { handle(robot, "robot") }?;
+        let r = unsafe { handle::<RobotValue>(robot, "robot") }?;
         check_len(n, dof_of(&r.inner))?;
         let (q, x) = unsafe { (input(q, n, "q")?, input(x, n, "x")?) };
         let (qd, qdd) = unsafe { (input(qd, n, "qd")?, input(qdd, n, "qdd")?) };
         let y = unsafe { output(y, n * NPARAM, "y") }?;
         with_robot!(r, rb => {
-            let kin = rb.kinematics(&vector(q), &vector(x));
-            let m = rb.regressor(&kin, &vector(qd), &vector(qdd));
+            let m = checks::regressor(rb, &vector(q), &vector(x), &vector(qd), &vector(qdd)).map_err(refused)?;
             write_row_major(&m, y);
         });
         Ok(())
@@ -544,11 +706,34 @@ fn write_row_major<const N: usize>(m: &Regressor<N>, out: &mut [f64]) {
     }
 }
 
+/// Builds the controller of `config` for the robot behind `r` and writes its handle.
+fn new_controller(
+    r: &RobotValue,
+    config: &ControllerConfig,
+    sample_time: f64,
+    out: *mut *mut PkmController,
+) -> Result<(), Failure> {
+    let built = |e: pkm_control::ConfigError| fail(PkmStatus::InvalidArgument, e.to_string());
+    let inner = match &r.inner {
+        AnyRobot::Three(rb) => AnyController::Three(pkm_control::build(config, rb, sample_time).map_err(built)?),
+        AnyRobot::Four(rb) => AnyController::Four(pkm_control::build(config, rb, sample_time).map_err(built)?),
+    };
+    let law = CString::new(config.law()).unwrap_or_default();
+    // SAFETY: `out` was checked non-null by the callers.
+    unsafe { give(out, ControllerValue { inner, law }) };
+    Ok(())
+}
+
 /// Creates a controller for `robot`, sampled every `sample_time` seconds, from the TOML text
 /// of a controller configuration: the body of a scenario's `[controllers.*]` table, e.g.
 /// `controller = "adaptive-tsm"` followed by any gains to change (the others take their
 /// defaults, the paper's Table II where it applies; `docs/controllers.md` lists them). The
 /// controller keeps its own copy of the robot's model.
+///
+/// `adaptive-tsm` with its defaults adapts `m_p` and `I_a` (Ξ of Table II) and starts them
+/// from 0, as in the paper's experiments: `Θ̂(0) = (0, I_p, 0, m_a r_Ga)` with the robot's
+/// nominal `I_p` and `m_a r_Ga` (set `initial = { m_p = …, I_a = … }` to start elsewhere).
+/// The same holds for `slotine-li`'s adapted parameters.
 ///
 /// # Safety
 /// `robot` must be null or a live handle, `config_toml` null or a NUL-terminated string,
@@ -562,32 +747,51 @@ pub unsafe extern "C" fn pkm_controller_new(
 ) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract.
-        let r = unsafe { handle(robot, "robot") }?;
+        let r = unsafe { handle::<RobotValue>(robot, "robot") }?;
         let text = unsafe { text(config_toml, "config_toml") }?;
         non_null(out, "out")?;
         let config = parse_controller_config(text).map_err(|m| fail(PkmStatus::InvalidArgument, m))?;
-        let built = |e: pkm_control::ConfigError| fail(PkmStatus::InvalidArgument, e.to_string());
-        let inner = match &r.inner {
-            AnyRobot::Three(rb) => AnyController::Three(pkm_control::build(&config, rb, sample_time).map_err(built)?),
-            AnyRobot::Four(rb) => AnyController::Four(pkm_control::build(&config, rb, sample_time).map_err(built)?),
-        };
-        let law = CString::new(config.law()).unwrap_or_default();
-        // SAFETY: checked non-null above.
-        unsafe { give(out, PkmController { inner, law }) };
-        Ok(())
+        new_controller(r, &config, sample_time, out)
     })
 }
 
-/// Frees a controller (null is ignored).
+/// Creates the controller a scenario configures under `label`: `scenario` is a built-in name
+/// (`"paper-s1"`, `"paper-s2"`, `"pick-and-place"`, `"excitation"`) or the TOML text of a
+/// scenario file; `label` one of its `[controllers.*]` labels (`"Adaptive TSM"`, `"TSM"`, …) or
+/// a law name (the first controller of that law). The gains are the scenario's, as
+/// `pkm simulate` runs them; `sample_time` is yours (the built-in scenarios run at 1e-4 s).
+///
+/// # Safety
+/// `robot` must be null or a live handle, `scenario` and `label` null or NUL-terminated
+/// strings, `out` null or writable.
+#[no_mangle]
+pub unsafe extern "C" fn pkm_controller_from_scenario(
+    robot: *const PkmRobot,
+    scenario: *const c_char,
+    label: *const c_char,
+    sample_time: f64,
+    out: *mut *mut PkmController,
+) -> PkmStatus {
+    guard(|| {
+        // SAFETY: the caller's contract.
+        let r = unsafe { handle::<RobotValue>(robot, "robot") }?;
+        let sc = unsafe { text(scenario, "scenario") }?;
+        let label = unsafe { text(label, "label") }?;
+        non_null(out, "out")?;
+        let config = scenarios::controller_config(sc, label).map_err(|m| fail(PkmStatus::InvalidArgument, m))?;
+        new_controller(r, &config, sample_time, out)
+    })
+}
+
+/// Frees a controller (null is ignored; so is a handle already freed or of another kind, with
+/// `pkm_last_error()` saying so).
 ///
 /// # Safety
 /// `controller` must be null or a handle from `pkm_controller_new`, not yet freed.
 #[no_mangle]
 pub unsafe extern "C" fn pkm_controller_free(controller: *mut PkmController) {
-    if !controller.is_null() {
-        // SAFETY: a live handle created by `Box::into_raw`, freed once by the caller's contract.
-        drop(unsafe { Box::from_raw(controller) });
-    }
+    // SAFETY: the caller's contract.
+    let _ = catch_unwind(|| unsafe { release::<ControllerValue>(controller, "controller") });
 }
 
 /// One control step at sample time `t` (s): the measured joint positions `q` (rad) and
@@ -616,9 +820,8 @@ pub unsafe extern "C" fn pkm_controller_step(
     torque: *mut f64,
 ) -> PkmStatus {
     guard(|| {
-        let c = non_null(controller, "controller")?.cast_mut();
         // SAFETY: a live handle, used by this thread only (the caller's contract).
-        let c = unsafe { &mut *c };
+        let c = unsafe { handle_mut::<ControllerValue>(controller, "controller") }?;
         let dof = match c.inner {
             AnyController::Three(_) => 3,
             AnyController::Four(_) => 4,
@@ -685,9 +888,9 @@ fn step_n<const N: usize>(
 #[no_mangle]
 pub unsafe extern "C" fn pkm_controller_reset(controller: *mut PkmController) -> PkmStatus {
     guard(|| {
-        let c = non_null(controller, "controller")?.cast_mut();
         // SAFETY: a live handle, used by this thread only.
-        match unsafe { &mut (*c).inner } {
+        let c = unsafe { handle_mut::<ControllerValue>(controller, "controller") }?;
+        match &mut c.inner {
             AnyController::Three(law) => law.reset(),
             AnyController::Four(law) => law.reset(),
         }
@@ -697,7 +900,8 @@ pub unsafe extern "C" fn pkm_controller_reset(controller: *mut PkmController) ->
 
 /// The current parameter estimates `Θ̂ = (m_p, I_p, I_a, m_a r_Ga)` of an adaptive law
 /// (`len` must be 4). `*adaptive` tells whether the law adapts; for one that does not, `theta`
-/// is left as it was.
+/// is left as it was. Right after `pkm_controller_new` (or `_reset`) they are the initial
+/// estimates: for `adaptive-tsm` with its defaults, 0 for `m_p` and `I_a`.
 ///
 /// # Safety
 /// `controller` must be null or a live handle; `theta` null or `len` writable doubles;
@@ -711,7 +915,7 @@ pub unsafe extern "C" fn pkm_controller_estimates(
 ) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract.
-        let c = unsafe { handle(controller, "controller") }?;
+        let c = unsafe { handle::<ControllerValue>(controller, "controller") }?;
         non_null(adaptive, "adaptive")?;
         if len != NPARAM {
             return Err(fail(
@@ -742,7 +946,7 @@ pub unsafe extern "C" fn pkm_controller_estimates(
 pub unsafe extern "C" fn pkm_controller_law(controller: *const PkmController, law: *mut *const c_char) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract.
-        let c = unsafe { handle(controller, "controller") }?;
+        let c = unsafe { handle::<ControllerValue>(controller, "controller") }?;
         non_null(law, "law")?;
         // SAFETY: checked non-null.
         unsafe { *law = c.law.as_ptr() };
@@ -750,11 +954,11 @@ pub unsafe extern "C" fn pkm_controller_law(controller: *const PkmController, la
     })
 }
 
-/// The closed-form periodic trajectory T2 of the paper scenarios (spec §6):
-/// `x = a cos φ, y = b sin φ, z = z0 + c sin 2φ, α = alpha_amp sin φ`, `φ̇ = 2π frequency_hz`
-/// after a start-up time warp of `ramp` seconds (velocity and acceleration start at 0). The
-/// built-in scenarios use a = b = 0.1, c = 0.025, z0 = −0.55 (m), alpha_amp = π/4 (rad),
-/// 1 Hz, ramp 2 s.
+/// The closed-form periodic trajectory T2 of the paper scenarios (`docs/simulation.md`,
+/// "Trajectories"): `x = a cos φ, y = b sin φ, z = z0 + c sin 2φ, α = alpha_amp sin φ`,
+/// `φ̇ = 2π frequency_hz` after a start-up time warp of `ramp` seconds (velocity and
+/// acceleration start at 0). The built-in scenarios use a = b = 0.1, c = 0.025, z0 = −0.55
+/// (m), alpha_amp = π/4 (rad), 1 Hz, ramp 2 s.
 ///
 /// # Safety
 /// `out` must be null or writable.
@@ -771,10 +975,11 @@ pub unsafe extern "C" fn pkm_trajectory_t2(
 ) -> PkmStatus {
     guard(|| {
         non_null(out, "out")?;
-        finite(
+        checks::finite(
             &[a, b, c, z0, alpha_amp, frequency_hz, ramp],
-            "a, b, c, z0, alpha_amp, frequency_hz, ramp",
-        )?;
+            "(a, b, c, z0, alpha_amp, frequency_hz, ramp)",
+        )
+        .map_err(refused)?;
         if frequency_hz <= 0.0 {
             return Err(fail(
                 PkmStatus::InvalidArgument,
@@ -797,12 +1002,14 @@ pub unsafe extern "C" fn pkm_trajectory_t2(
             ramp,
         };
         // SAFETY: checked non-null above.
-        unsafe { give(out, PkmTrajectory { inner }) };
+        unsafe { give(out, TrajectoryValue { inner }) };
         Ok(())
     })
 }
 
-/// `X(t)`, `Ẋ(t)`, `Ẍ(t)` of a trajectory, `n` = 4 (`(x, y, z, α)`) or 3 (`(x, y, z)`).
+/// `X(t)`, `Ẋ(t)`, `Ẍ(t)` of a trajectory, `n` = 4 (`(x, y, z, α)`) or 3 (`(x, y, z)`). Each
+/// of `x`, `xd`, `xdd` may be null: that output is not wanted, and not written. A time so
+/// large that the values are not finite gives `PKM_STATUS_NON_FINITE`, nothing written.
 ///
 /// # Safety
 /// `trajectory` must be null or a live handle; `x`, `xd`, `xdd` null or `n` writable doubles.
@@ -817,41 +1024,47 @@ pub unsafe extern "C" fn pkm_trajectory_sample(
 ) -> PkmStatus {
     guard(|| {
         // SAFETY: the caller's contract.
-        let tr = unsafe { handle(trajectory, "trajectory") }?;
-        if !t.is_finite() {
-            return Err(fail(PkmStatus::NonFinite, format!("non-finite input: `t` = {t}")));
-        }
+        let tr = unsafe { handle::<TrajectoryValue>(trajectory, "trajectory") }?;
+        checks::finite(&[t], "t").map_err(refused)?;
         if n != 3 && n != 4 {
             return Err(fail(
                 PkmStatus::WrongLength,
                 format!("n = {n}: a pose has 4 values (x, y, z, α) or 3 (x, y, z)"),
             ));
         }
-        let (x, xd, xdd) = unsafe { (output(x, n, "x")?, output(xd, n, "xd")?, output(xdd, n, "xdd")?) };
-        let write = |v: &[f64], d: &mut [f64]| d.copy_from_slice(v);
+        let mut values = [0.0; 12];
         if n == 4 {
             let (p, v, a) = Trajectory::<4>::sample(&tr.inner, t);
-            write(p.as_slice(), x);
-            write(v.as_slice(), xd);
-            write(a.as_slice(), xdd);
+            values[..4].copy_from_slice(p.as_slice());
+            values[4..8].copy_from_slice(v.as_slice());
+            values[8..].copy_from_slice(a.as_slice());
         } else {
             let (p, v, a) = Trajectory::<3>::sample(&tr.inner, t);
-            write(p.as_slice(), x);
-            write(v.as_slice(), xd);
-            write(a.as_slice(), xdd);
+            values[..3].copy_from_slice(p.as_slice());
+            values[4..7].copy_from_slice(v.as_slice());
+            values[8..11].copy_from_slice(a.as_slice());
+        }
+        if !values.iter().all(|v| v.is_finite()) {
+            return Err(refused(checks::Refusal::NonFiniteResult { what: "the trajectory" }));
+        }
+        // SAFETY: the caller's contract, for each non-null output.
+        let outs = unsafe { [optional_output(x, n), optional_output(xd, n), optional_output(xdd, n)] };
+        for (k, o) in outs.into_iter().enumerate() {
+            if let Some(o) = o {
+                o.copy_from_slice(&values[4 * k..4 * k + n]);
+            }
         }
         Ok(())
     })
 }
 
-/// Frees a trajectory (null is ignored).
+/// Frees a trajectory (null is ignored; so is a handle already freed or of another kind, with
+/// `pkm_last_error()` saying so).
 ///
 /// # Safety
 /// `trajectory` must be null or a handle from `pkm_trajectory_t2`, not yet freed.
 #[no_mangle]
 pub unsafe extern "C" fn pkm_trajectory_free(trajectory: *mut PkmTrajectory) {
-    if !trajectory.is_null() {
-        // SAFETY: a live handle created by `Box::into_raw`, freed once by the caller's contract.
-        drop(unsafe { Box::from_raw(trajectory) });
-    }
+    // SAFETY: the caller's contract.
+    let _ = catch_unwind(|| unsafe { release::<TrajectoryValue>(trajectory, "trajectory") });
 }

@@ -294,3 +294,22 @@ fn the_example_controller_process_compiles_without_warnings() {
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stderr).contains("usage:"));
 }
+
+/// `libpkm_ffi.so` has a SONAME (`build.rs`), read from its ELF dynamic section by `readelf`
+/// (binutils, beside the C compiler these tests need anyway).
+#[test]
+fn the_shared_library_has_a_soname() {
+    let so = lib_dir().join("libpkm_ffi.so");
+    let out = Command::new("readelf")
+        .arg("-d")
+        .arg(&so)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run readelf ({e}): install binutils"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let soname = text
+        .lines()
+        .find(|l| l.contains("(SONAME)"))
+        .unwrap_or_else(|| panic!("no SONAME in {}:\n{text}", so.display()));
+    assert!(soname.contains("[libpkm_ffi.so]"), "{soname}");
+}

@@ -69,6 +69,6 @@ fn header_declares_every_exported_function() {
     for f in exported {
         assert!(h.contains(&format!("{f}(")), "{f} missing from the header");
     }
-    assert!(h.contains("#define PKM_ABI_VERSION 1"));
+    assert!(h.contains("#define PKM_ABI_VERSION 2"));
     assert!(h.contains("typedef struct PkmController PkmController;"));
 }
