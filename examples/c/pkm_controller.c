@@ -12,10 +12,21 @@
  *   target/release/pkm plant serve --scenario paper-s1        # terminal 1 (the plant)
  *   examples/c/pkm_controller 127.0.0.1 5500 10 10000          # terminal 2: host port seconds Hz
  *
- * The reference is the paper scenarios' trajectory T2 (pkm_trajectory_t2) made joint-space by
- * the inverse models (pkm_robot_inverse_models): the plant of `--scenario paper-s1` starts at
- * rest on its first point. The loop runs on absolute deadlines (clock_nanosleep); a late cycle
- * is counted, not hidden. Exit code 0 when the run completed, 1 otherwise.
+ *   examples/c/pkm_controller [--lockstep] [--watchdog CYCLES] [--timeout S] [host] [port] [seconds] [rate_hz]
+ *
+ * The controller's label is taken from the built-in scenario paper-s1 ("Adaptive TSM", the
+ * gains `pkm simulate` runs, pkm_controller_from_scenario). The reference is the paper
+ * scenarios' trajectory T2 (pkm_trajectory_t2) made joint-space by the inverse models
+ * (pkm_robot_inverse_models): the plant of `--scenario paper-s1` starts at rest on its first
+ * point. The loop runs on absolute deadlines (clock_nanosleep); a late cycle is counted, not
+ * hidden. With --lockstep (against `pkm plant serve --lockstep`) there is no clock: each
+ * command waits for the answer to the previous one, as `pkm rt --lockstep` does.
+ *
+ * The link is watched: in real time, --watchdog cycles in a row (default 100, 10 ms at 10 kHz)
+ * without a fresh measurement stop the loop; in lockstep, an answer that does not come within
+ * --timeout seconds (default 1) does. Either way, and when the plant says it brakes or failed,
+ * the controller sends STOP (the plant brakes), prints why, and exits with 1. Exit code 0 only
+ * when every cycle ran on fresh measurements to the end; 2 for bad arguments.
  */
 #define _XOPEN_SOURCE 700
 
@@ -150,11 +161,44 @@ static int check(PkmStatus st, const char *what) {
     return 1;
 }
 
+/* what a lost link looks like, for the message and the exit code */
+static int link_lost(double t, const char *why) {
+    fprintf(stderr, "t = %.4f s: %s: the link to the plant is lost; stopping (the plant brakes)\n", t, why);
+    return 0;
+}
+
+static void usage(const char *argv0) {
+    fprintf(stderr, "usage: %s [--lockstep] [--watchdog CYCLES] [--timeout S] [host] [port] [seconds] [rate_hz]\n",
+            argv0);
+}
+
 int main(int argc, char **argv) {
-    const char *host = argc > 1 ? argv[1] : "127.0.0.1";
-    int port = argc > 2 ? atoi(argv[2]) : 5500;
-    double seconds = argc > 3 ? atof(argv[3]) : 10.0;
-    double rate = argc > 4 ? atof(argv[4]) : 10000.0;
+    const char *pos[4] = {"127.0.0.1", "5500", "10", "10000"};
+    int npos = 0, lockstep = 0, a;
+    long watchdog = 100;
+    double timeout_s = 1.0;
+    for (a = 1; a < argc; a++) {
+        if (strcmp(argv[a], "--lockstep") == 0) {
+            lockstep = 1;
+        } else if (strcmp(argv[a], "--watchdog") == 0 && a + 1 < argc) {
+            watchdog = atol(argv[++a]);
+        } else if (strcmp(argv[a], "--timeout") == 0 && a + 1 < argc) {
+            timeout_s = atof(argv[++a]);
+        } else if (argv[a][0] == '-' && argv[a][1] == '-') {
+            usage(argv[0]);
+            return 2;
+        } else if (npos < 4) {
+            pos[npos++] = argv[a];
+        } else {
+            usage(argv[0]);
+            return 2;
+        }
+    }
+    {
+    const char *host = pos[0];
+    int port = atoi(pos[1]);
+    double seconds = atof(pos[2]);
+    double rate = atof(pos[3]);
     const double ts = 1.0 / rate;
     const long steps = (long)(seconds * rate + 0.5);
     const uint32_t session = 0xC0DE0000u ^ (uint32_t)getpid();
@@ -168,26 +212,21 @@ int main(int argc, char **argv) {
     double zero[N] = {0.0, 0.0, 0.0, 0.0}, tau[N], theta[4];
     double err2 = 0.0, err_max = 0.0;
     struct measurement m, latest;
-    long k, late = 0, stale = 0, samples = 0;
+    long k, late = 0, stale = 0, stale_run = 0, samples = 0;
     uint32_t seq = 0;
-    uint64_t used_tick = 0;
+    uint64_t used_tick = 0, t0;
     bool adaptive = false;
-    int sock, ok = 1, i;
+    int sock, ok = 1, i, started = 0;
     ssize_t n;
 
-    if (!(rate > 0.0) || !(seconds > 0.0)) {
-        fprintf(stderr, "usage: %s [host] [port] [seconds] [rate_hz]\n", argv[0]);
+    if (!(rate > 0.0) || !(seconds > 0.0) || port <= 0 || port > 65535 || watchdog < 1 || !(timeout_s > 0.0)) {
+        usage(argv[0]);
         return 2;
     }
     crc_init();
     /* set-up, outside the loop: every allocation of pkm happens here */
     if (!check(pkm_robot_builtin("veloce", &robot), "robot") ||
-        !check(pkm_controller_new(robot,
-                                  "controller = \"adaptive-tsm\"\n"
-                                  "beta = 0.004\ngamma = 1.25\nrho = 0.75\nk1 = 1000.0\nk2 = 35.0\n"
-                                  "k3 = 20.0\nk4 = 1.0\nxi = { m_p = 1.5, I_a = 0.015 }\n",
-                                  ts, &ctrl),
-               "controller") ||
+        !check(pkm_controller_from_scenario(robot, "paper-s1", "Adaptive TSM", ts, &ctrl), "controller") ||
         !check(pkm_trajectory_t2(0.1, 0.1, 0.025, -0.55, M_PI / 4.0, 1.0, 2.0, &traj), "trajectory")) {
         return 2;
     }
@@ -202,19 +241,35 @@ int main(int argc, char **argv) {
         return 2;
     }
 
-    /* START: the plant resets to rest on the reference's first point and answers RESET */
-    tv.tv_sec = 2;
-    tv.tv_usec = 0;
+    /* START: the plant resets to rest on the reference's first point and answers RESET. Sent
+     * again every 100 ms (a plant still starting up), for up to 5 s. */
+    tv.tv_sec = 0;
+    tv.tv_usec = 100000;
     setsockopt(sock, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
-    send(sock, buf, encode_command(buf, CMD_START, session, seq, 0, zero), 0);
-    do {
-        n = recv(sock, buf, sizeof buf, 0);
-        if (n < 0) {
-            fprintf(stderr, "no answer from the plant at %s:%d (is `pkm plant serve` running?)\n", host, port);
-            return 1;
+    t0 = now_ns();
+    while (!started && now_ns() - t0 < 5000000000u) {
+        send(sock, buf, encode_command(buf, CMD_START, session, seq++, 0, zero), 0);
+        while ((n = recv(sock, buf, sizeof buf, 0)) >= 0 || errno == EINTR) {
+            if (n > 0 && decode_measurement(buf, n, session, &latest) && (latest.flags & MEAS_RESET)) {
+                started = 1;
+                break;
+            }
         }
-    } while (!decode_measurement(buf, n, session, &latest) || !(latest.flags & MEAS_RESET));
+        if (!started && errno == ECONNREFUSED) { /* nobody listens yet: wait before asking again */
+            struct timespec pause = {0, 100000000L};
+            nanosleep(&pause, NULL);
+        }
+    }
+    if (!started) {
+        fprintf(stderr, "no answer from the plant at %s:%d within 5 s (is `pkm plant serve` running?)\n", host, port);
+        return 1;
+    }
     used_tick = latest.tick;
+    seq--; /* the last START's number: the commands continue from it */
+    /* lockstep: every answer is awaited for at most the timeout */
+    tv.tv_sec = (time_t)timeout_s;
+    tv.tv_usec = (suseconds_t)((timeout_s - (double)tv.tv_sec) * 1e6);
+    setsockopt(sock, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
 
     clock_gettime(CLOCK_MONOTONIC, &deadline);
     for (k = 0; k < steps; k++) {
@@ -222,26 +277,46 @@ int main(int argc, char **argv) {
         double x_d[N], xd_d[N], xdd_d[N], q_d[N], qd_d[N], qdd_d[N];
         int fresh = 0;
 
-        /* wait for this cycle's deadline (absolute: lateness does not accumulate) */
-        deadline.tv_nsec += (long)(ts * 1e9);
-        while (deadline.tv_nsec >= 1000000000L) {
-            deadline.tv_nsec -= 1000000000L;
-            deadline.tv_sec++;
-        }
-        if (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &deadline, NULL) != 0) break;
-        {
-            struct timespec now;
-            clock_gettime(CLOCK_MONOTONIC, &now);
-            if ((now.tv_sec - deadline.tv_sec) * 1000000000L + (now.tv_nsec - deadline.tv_nsec) > (long)(ts * 1e9)) {
-                late++;
-            }
-        }
-
-        /* the freshest measurement (answers to the previous commands), without blocking */
-        while ((n = recv(sock, buf, sizeof buf, MSG_DONTWAIT)) > 0) {
-            if (decode_measurement(buf, n, session, &m) && m.tick >= latest.tick) {
+        if (lockstep) {
+            /* no clock: the answer to the previous command is this cycle's measurement */
+            if (k > 0) {
+                for (;;) {
+                    n = recv(sock, buf, sizeof buf, 0);
+                    if (n < 0 && errno == EINTR) continue;
+                    if (n < 0) break;
+                    if (decode_measurement(buf, n, session, &m) && m.ack == seq) break;
+                }
+                if (n < 0) {
+                    char why[96];
+                    snprintf(why, sizeof why, "no answer to command %u within %.3f s", (unsigned)seq, timeout_s);
+                    ok = link_lost(t, why);
+                    break;
+                }
                 latest = m;
-                fresh = 1;
+            }
+            fresh = 1;
+        } else {
+            /* wait for this cycle's deadline (absolute: lateness does not accumulate) */
+            deadline.tv_nsec += (long)(ts * 1e9);
+            while (deadline.tv_nsec >= 1000000000L) {
+                deadline.tv_nsec -= 1000000000L;
+                deadline.tv_sec++;
+            }
+            if (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &deadline, NULL) != 0) break;
+            {
+                struct timespec now;
+                clock_gettime(CLOCK_MONOTONIC, &now);
+                if ((now.tv_sec - deadline.tv_sec) * 1000000000L + (now.tv_nsec - deadline.tv_nsec) > (long)(ts * 1e9)) {
+                    late++;
+                }
+            }
+
+            /* the freshest measurement (answers to the previous commands), without blocking */
+            while ((n = recv(sock, buf, sizeof buf, MSG_DONTWAIT)) > 0) {
+                if (decode_measurement(buf, n, session, &m) && m.tick >= latest.tick) {
+                    if (m.tick > used_tick) fresh = 1;
+                    latest = m;
+                }
             }
         }
         if (latest.flags & (MEAS_BRAKE | MEAS_FAULT)) {
@@ -250,7 +325,20 @@ int main(int argc, char **argv) {
             ok = 0;
             break;
         }
-        if (!fresh && k > 0) stale++;
+        /* the watchdog: a plant that went silent (stopped, crashed, the network) is never
+         * controlled on an old measurement for more than `watchdog` cycles */
+        if (!fresh && k > 0) {
+            stale++;
+            if (++stale_run >= watchdog) {
+                char why[96];
+                snprintf(why, sizeof why, "no fresh measurement for %ld cycles (%.1f ms)", stale_run,
+                         (double)stale_run * ts * 1e3);
+                ok = link_lost(t, why);
+                break;
+            }
+        } else {
+            stale_run = 0;
+        }
 
         /* the reference at t, in joint space */
         if (!check(pkm_trajectory_sample(traj, t, N, x_d, xd_d, xdd_d), "reference") ||
@@ -289,5 +377,8 @@ int main(int argc, char **argv) {
     pkm_trajectory_free(traj);
     pkm_controller_free(ctrl);
     pkm_robot_free(robot);
+    if (ok && k != steps) fprintf(stderr, "stopped after %ld of %ld cycles\n", k, steps);
+    if (!(ok && k == steps)) fprintf(stderr, "the run did not complete: exit code 1\n");
     return ok && k == steps ? 0 : 1;
+    }
 }
