@@ -60,9 +60,12 @@ for mode in lockstep realtime; do
   fi
   "$ctrl" "${args[@]}" 127.0.0.1 "$PORT" 60 10000 > "$log/ctrl.out" 2> "$log/ctrl.err" &
   c=$!
-  # kill the plant once the run is under way (the controller has printed nothing yet: it
-  # prints at the end; give it a second after START)
-  sleep 1.5
+  # kill the plant once the run is under way: half a second after the session started
+  for _ in $(seq 600); do
+    grep -q "session started" "$log/ctrl.err" 2>/dev/null && break
+    sleep 0.1
+  done
+  sleep 0.5
   kill -9 "$plant" 2>/dev/null || true
   wait "$plant" 2>/dev/null || true
   plant=""

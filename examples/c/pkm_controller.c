@@ -264,6 +264,7 @@ int main(int argc, char **argv) {
         fprintf(stderr, "no answer from the plant at %s:%d within 5 s (is `pkm plant serve` running?)\n", host, port);
         return 1;
     }
+    fprintf(stderr, "session started with the plant at %s:%d (%s)\n", host, port, lockstep ? "lockstep" : "real time");
     used_tick = latest.tick;
     seq--; /* the last START's number: the commands continue from it */
     /* lockstep: every answer is awaited for at most the timeout */
