@@ -147,7 +147,8 @@ pub fn configuration<const N: usize>(robot: &Robot<N>, q: &Vector<N>, x: &Vector
     finite(x.as_slice(), "x")?;
     let tolerance = CLOSURE_TOLERANCE * robot.big_l * robot.big_l;
     let f = robot.constraints(q, x);
-    match f.iter().position(|r| !(r.abs() <= tolerance)) {
+    // a NaN residual is no closure either
+    match f.iter().position(|r| r.is_nan() || r.abs() > tolerance) {
         None => Ok(()),
         Some(i) => Err(Refusal::NotAConfiguration {
             leg: i + 1,
