@@ -12,7 +12,7 @@ use pkm_sim::run::Prepared;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{array, input_err, run_err, vector, vector_unchecked, Array};
+use crate::convert::{array, guarded, input_err, run_err, vector, vector_unchecked, Array};
 use crate::robot::PyRobot;
 use crate::scenario::{controller_toml, PyScenario, State};
 
@@ -54,26 +54,28 @@ fn to_array<'py, const N: usize>(py: Python<'py>, v: &Vector<N>) -> PyResult<Bou
 impl PyController {
     #[new]
     fn new(py: Python<'_>, robot: Py<PyRobot>, config: &Bound<'_, PyAny>, sample_time: f64) -> PyResult<Self> {
-        let text = controller_toml(config)?;
-        let cfg = pkm_ffi::parse_controller_config(&text).map_err(input_err)?;
-        let (law, dof) = match &robot.get().inner {
-            AnyRobot::Three(r) => (
-                AnyLaw::Three(pkm_control::build(&cfg, r, sample_time).map_err(input_err)?),
-                3,
-            ),
-            AnyRobot::Four(r) => (
-                AnyLaw::Four(pkm_control::build(&cfg, r, sample_time).map_err(input_err)?),
-                4,
-            ),
-        };
-        let _ = py;
-        Ok(Self {
-            law: Mutex::new(law),
-            name: cfg.law(),
-            robot,
-            config: text,
-            ts: sample_time,
-            dof,
+        guarded(|| {
+            let text = controller_toml(config)?;
+            let cfg = pkm_ffi::parse_controller_config(&text).map_err(input_err)?;
+            let (law, dof) = match &robot.get().inner {
+                AnyRobot::Three(r) => (
+                    AnyLaw::Three(pkm_control::build(&cfg, r, sample_time).map_err(input_err)?),
+                    3,
+                ),
+                AnyRobot::Four(r) => (
+                    AnyLaw::Four(pkm_control::build(&cfg, r, sample_time).map_err(input_err)?),
+                    4,
+                ),
+            };
+            let _ = py;
+            Ok(Self {
+                law: Mutex::new(law),
+                name: cfg.law(),
+                robot,
+                config: text,
+                ts: sample_time,
+                dof,
+            })
         })
     }
 
@@ -95,49 +97,51 @@ impl PyController {
         x_d: &Bound<'py, PyAny>,
         y_d: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let n = self.dof;
-        let v = |o: &Bound<'py, PyAny>, what: &str| vector_unchecked(py, o, n, what);
-        let (q, qd, q_d, qd_d, qdd_d, x_d) = (
-            v(q, "q")?,
-            v(qd, "qd")?,
-            v(q_d, "q_d")?,
-            v(qd_d, "qd_d")?,
-            v(qdd_d, "qdd_d")?,
-            v(x_d, "x_d")?,
-        );
-        let yd = match y_d {
-            Some(y) => {
-                let (data, shape) = crate::convert::float_array(py, y, "y_d")?;
-                if shape != [n, NPARAM] {
-                    return Err(input_err(format!("y_d: shape {shape:?}, expected ({n}, {NPARAM})")));
+        guarded(|| {
+            let n = self.dof;
+            let v = |o: &Bound<'py, PyAny>, what: &str| vector_unchecked(py, o, n, what);
+            let (q, qd, q_d, qd_d, qdd_d, x_d) = (
+                v(q, "q")?,
+                v(qd, "qd")?,
+                v(q_d, "q_d")?,
+                v(qd_d, "qd_d")?,
+                v(qdd_d, "qdd_d")?,
+                v(x_d, "x_d")?,
+            );
+            let yd = match y_d {
+                Some(y) => {
+                    let (data, shape) = crate::convert::float_array(py, y, "y_d")?;
+                    if shape != [n, NPARAM] {
+                        return Err(input_err(format!("y_d: shape {shape:?}, expected ({n}, {NPARAM})")));
+                    }
+                    Some(data)
                 }
-                Some(data)
+                None => None,
+            };
+            let mut law = self.law.lock().unwrap_or_else(|p| p.into_inner());
+            macro_rules! go {
+                ($l:expr, $N:literal) => {{
+                    let m = JointState {
+                        q: Vector::<$N>::from_column_slice(&q),
+                        qd: Vector::<$N>::from_column_slice(&qd),
+                    };
+                    let r = Reference {
+                        q: Vector::<$N>::from_column_slice(&q_d),
+                        qd: Vector::<$N>::from_column_slice(&qd_d),
+                        qdd: Vector::<$N>::from_column_slice(&qdd_d),
+                        x: Vector::<$N>::from_column_slice(&x_d),
+                        yd: yd.as_deref().map(Regressor::<$N>::from_row_slice),
+                    };
+                    let mut tau = Vector::<$N>::zeros();
+                    $l.step(t, &m, &r, &mut tau).map_err(control_err)?;
+                    to_array(py, &tau)
+                }};
             }
-            None => None,
-        };
-        let mut law = self.law.lock().unwrap_or_else(|p| p.into_inner());
-        macro_rules! go {
-            ($l:expr, $N:literal) => {{
-                let m = JointState {
-                    q: Vector::<$N>::from_column_slice(&q),
-                    qd: Vector::<$N>::from_column_slice(&qd),
-                };
-                let r = Reference {
-                    q: Vector::<$N>::from_column_slice(&q_d),
-                    qd: Vector::<$N>::from_column_slice(&qd_d),
-                    qdd: Vector::<$N>::from_column_slice(&qdd_d),
-                    x: Vector::<$N>::from_column_slice(&x_d),
-                    yd: yd.as_deref().map(Regressor::<$N>::from_row_slice),
-                };
-                let mut tau = Vector::<$N>::zeros();
-                $l.step(t, &m, &r, &mut tau).map_err(control_err)?;
-                to_array(py, &tau)
-            }};
-        }
-        match &mut *law {
-            AnyLaw::Three(l) => go!(l, 3),
-            AnyLaw::Four(l) => go!(l, 4),
-        }
+            match &mut *law {
+                AnyLaw::Three(l) => go!(l, 3),
+                AnyLaw::Four(l) => go!(l, 4),
+            }
+        })
     }
 
     /// Back to the initial state (integrators cleared, estimates at their initial values).
@@ -152,21 +156,25 @@ impl PyController {
     /// None for a law that does not adapt.
     #[getter]
     fn estimates<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArrayDyn<f64>>>> {
-        let est = match &*self.law.lock().unwrap_or_else(|p| p.into_inner()) {
-            AnyLaw::Three(l) => l.estimates(),
-            AnyLaw::Four(l) => l.estimates(),
-        };
-        est.map(|th| array(py, th.as_slice().to_vec(), &[NPARAM])).transpose()
+        guarded(|| {
+            let est = match &*self.law.lock().unwrap_or_else(|p| p.into_inner()) {
+                AnyLaw::Three(l) => l.estimates(),
+                AnyLaw::Four(l) => l.estimates(),
+            };
+            est.map(|th| array(py, th.as_slice().to_vec(), &[NPARAM])).transpose()
+        })
     }
 
     /// The last sliding variable ``s``, for laws that have one.
     #[getter]
     fn sliding_variable<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArrayDyn<f64>>>> {
-        let s = match &*self.law.lock().unwrap_or_else(|p| p.into_inner()) {
-            AnyLaw::Three(l) => l.sliding_variable().map(|v| v.as_slice().to_vec()),
-            AnyLaw::Four(l) => l.sliding_variable().map(|v| v.as_slice().to_vec()),
-        };
-        s.map(|v| array(py, v, &[self.dof])).transpose()
+        guarded(|| {
+            let s = match &*self.law.lock().unwrap_or_else(|p| p.into_inner()) {
+                AnyLaw::Three(l) => l.sliding_variable().map(|v| v.as_slice().to_vec()),
+                AnyLaw::Four(l) => l.sliding_variable().map(|v| v.as_slice().to_vec()),
+            };
+            s.map(|v| array(py, v, &[self.dof])).transpose()
+        })
     }
 
     /// The law's configuration name (``"adaptive-tsm"``, …).
@@ -204,21 +212,23 @@ impl PyController {
         slf: &Bound<'py, Self>,
         py: Python<'py>,
     ) -> PyResult<(Bound<'py, PyAny>, (Py<PyRobot>, String, f64, u64, Vec<f64>, Vec<f64>))> {
-        let me = slf.get();
-        let (steps, theta, integral) = match &*me.law.lock().unwrap_or_else(|p| p.into_inner()) {
-            AnyLaw::Three(l) => {
-                let s = l.snapshot();
-                (s.steps, s.theta.as_slice().to_vec(), s.integral.as_slice().to_vec())
-            }
-            AnyLaw::Four(l) => {
-                let s = l.snapshot();
-                (s.steps, s.theta.as_slice().to_vec(), s.integral.as_slice().to_vec())
-            }
-        };
-        Ok((
-            slf.get_type().getattr("_restore")?,
-            (me.robot.clone_ref(py), me.config.clone(), me.ts, steps, theta, integral),
-        ))
+        guarded(|| {
+            let me = slf.get();
+            let (steps, theta, integral) = match &*me.law.lock().unwrap_or_else(|p| p.into_inner()) {
+                AnyLaw::Three(l) => {
+                    let s = l.snapshot();
+                    (s.steps, s.theta.as_slice().to_vec(), s.integral.as_slice().to_vec())
+                }
+                AnyLaw::Four(l) => {
+                    let s = l.snapshot();
+                    (s.steps, s.theta.as_slice().to_vec(), s.integral.as_slice().to_vec())
+                }
+            };
+            Ok((
+                slf.get_type().getattr("_restore")?,
+                (me.robot.clone_ref(py), me.config.clone(), me.ts, steps, theta, integral),
+            ))
+        })
     }
 
     /// Restores a pickled controller.
@@ -233,32 +243,34 @@ impl PyController {
         theta: Vec<f64>,
         integral: Vec<f64>,
     ) -> PyResult<Self> {
-        let text = pyo3::types::PyString::new(py, &config).into_any();
-        let c = Self::new(py, robot, &text, sample_time)?;
-        {
-            let mut law = c.law.lock().unwrap_or_else(|p| p.into_inner());
-            macro_rules! put {
-                ($l:expr, $N:literal) => {{
-                    if theta.len() != NPARAM || integral.len() != $N {
-                        return Err(input_err("a controller's pickled state has the wrong size"));
-                    }
-                    let snap = Snapshot {
-                        law: $l.law(),
-                        steps,
-                        integral: Vector::<$N>::from_column_slice(&integral),
-                        theta: pkm_model::Theta::from_column_slice(&theta),
-                        x_guess: None,
-                        warm_start: None,
-                    };
-                    $l.restore(&snap).map_err(control_err)?;
-                }};
+        guarded(|| {
+            let text = pyo3::types::PyString::new(py, &config).into_any();
+            let c = Self::new(py, robot, &text, sample_time)?;
+            {
+                let mut law = c.law.lock().unwrap_or_else(|p| p.into_inner());
+                macro_rules! put {
+                    ($l:expr, $N:literal) => {{
+                        if theta.len() != NPARAM || integral.len() != $N {
+                            return Err(input_err("a controller's pickled state has the wrong size"));
+                        }
+                        let snap = Snapshot {
+                            law: $l.law(),
+                            steps,
+                            integral: Vector::<$N>::from_column_slice(&integral),
+                            theta: pkm_model::Theta::from_column_slice(&theta),
+                            x_guess: None,
+                            warm_start: None,
+                        };
+                        $l.restore(&snap).map_err(control_err)?;
+                    }};
+                }
+                match &mut *law {
+                    AnyLaw::Three(l) => put!(l, 3),
+                    AnyLaw::Four(l) => put!(l, 4),
+                }
             }
-            match &mut *law {
-                AnyLaw::Three(l) => put!(l, 3),
-                AnyLaw::Four(l) => put!(l, 4),
-            }
-        }
-        Ok(c)
+            Ok(c)
+        })
     }
 }
 
@@ -293,77 +305,82 @@ pub struct PyPlant {
 impl PyPlant {
     #[new]
     fn new(scenario: &Bound<'_, PyAny>) -> PyResult<Self> {
-        let st = crate::sim::scenario_state(scenario)?;
-        let base = st.base.as_deref();
-        let sc = st.scenario.resolved(base).map_err(input_err)?;
-        let robot = pkm_sim::run::load_robot(&sc, base).map_err(input_err)?;
-        let ts = 1.0 / sc.control_rate;
-        macro_rules! make {
-            ($r:expr, $variant:ident) => {{
-                let p = Prepared::new(*$r, &sc, base).map_err(input_err)?;
-                let r0 = *p.table.sample(0);
-                let sim = SimRobot::new(
-                    p.plant.clone(),
-                    p.plant_unloaded.clone(),
-                    r0.q,
-                    r0.x,
-                    ts,
-                    sc.sensors,
-                    sc.actuators,
-                    sc.integrator,
-                    &sc.plant.disturbance,
-                    sc.seed,
-                )
-                .map_err(|e| input_err(sc.located(e)))?;
-                AnyPlant::$variant(Box::new(sim), p.table.clone())
-            }};
-        }
-        let inner = match robot {
-            AnyRobot::Three(r) => make!(r, Three),
-            AnyRobot::Four(r) => make!(r, Four),
-        };
-        Ok(Self {
-            inner: Mutex::new(inner),
-            steps: sc.steps(),
-            scenario: st,
-            ts,
+        guarded(|| {
+            let st = crate::sim::scenario_state(scenario)?;
+            let base = st.base.as_deref();
+            let sc = st.scenario.resolved(base).map_err(input_err)?;
+            let robot = pkm_sim::run::load_robot(&sc, base).map_err(input_err)?;
+            let ts = 1.0 / sc.control_rate;
+            macro_rules! make {
+                ($r:expr, $variant:ident) => {{
+                    let p = Prepared::new(*$r, &sc, base).map_err(input_err)?;
+                    let r0 = *p.table.sample(0);
+                    let sim = SimRobot::new(
+                        p.plant.clone(),
+                        p.plant_unloaded.clone(),
+                        r0.q,
+                        r0.x,
+                        ts,
+                        sc.sensors,
+                        sc.actuators,
+                        sc.integrator,
+                        &sc.plant.disturbance,
+                        sc.seed,
+                    )
+                    .map_err(|e| input_err(sc.located(e)))?;
+                    AnyPlant::$variant(Box::new(sim), p.table.clone())
+                }};
+            }
+            let inner = match robot {
+                AnyRobot::Three(r) => make!(r, Three),
+                AnyRobot::Four(r) => make!(r, Four),
+            };
+            Ok(Self {
+                inner: Mutex::new(inner),
+                steps: sc.steps(),
+                scenario: st,
+                ts,
+            })
         })
     }
 
     /// Sample ``k`` of the checked reference: a dict with ``t``, ``q``, ``qd``, ``qdd``, ``x``,
     /// ``yd`` (``Y(q_d, q̇_d, q̈_d)``, shape ``(n, 4)``) and ``carrying`` (pick-and-place).
-    fn reference<'py>(&self, py: Python<'py>, k: usize) -> PyResult<Bound<'py, PyDict>> {
-        if k >= self.steps {
-            return Err(input_err(format!(
-                "k = {k}: the reference has {} samples (0 to {})",
-                self.steps,
-                self.steps - 1
-            )));
-        }
-        let d = PyDict::new(py);
-        d.set_item("t", k as f64 * self.ts)?;
-        macro_rules! fill {
-            ($table:expr, $N:literal) => {{
-                let s = $table.sample(k);
-                d.set_item("q", to_array(py, &s.q)?)?;
-                d.set_item("qd", to_array(py, &s.qd)?)?;
-                d.set_item("qdd", to_array(py, &s.qdd)?)?;
-                d.set_item("x", to_array(py, &s.x)?)?;
-                let mut y = Vec::with_capacity($N * NPARAM);
-                for i in 0..$N {
-                    for j in 0..NPARAM {
-                        y.push(s.yd[(i, j)]);
+    fn reference<'py>(&self, py: Python<'py>, k: i64) -> PyResult<Bound<'py, PyDict>> {
+        guarded(|| {
+            if k < 0 || k as u64 >= self.steps as u64 {
+                return Err(input_err(format!(
+                    "k = {k}: the reference has {} samples (0 to {})",
+                    self.steps,
+                    self.steps.saturating_sub(1)
+                )));
+            }
+            let k = k as usize;
+            let d = PyDict::new(py);
+            d.set_item("t", k as f64 * self.ts)?;
+            macro_rules! fill {
+                ($table:expr, $N:literal) => {{
+                    let s = $table.sample(k);
+                    d.set_item("q", to_array(py, &s.q)?)?;
+                    d.set_item("qd", to_array(py, &s.qd)?)?;
+                    d.set_item("qdd", to_array(py, &s.qdd)?)?;
+                    d.set_item("x", to_array(py, &s.x)?)?;
+                    let mut y = Vec::with_capacity($N * NPARAM);
+                    for i in 0..$N {
+                        for j in 0..NPARAM {
+                            y.push(s.yd[(i, j)]);
+                        }
                     }
-                }
-                d.set_item("yd", array(py, y, &[$N, NPARAM])?)?;
-                d.set_item("carrying", s.carrying)?;
-            }};
-        }
-        match &*self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
-            AnyPlant::Three(_, t) => fill!(t, 3),
-            AnyPlant::Four(_, t) => fill!(t, 4),
-        }
-        Ok(d)
+                    d.set_item("yd", array(py, y, &[$N, NPARAM])?)?;
+                    d.set_item("carrying", s.carrying)?;
+                }};
+            }
+            match &*self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
+                AnyPlant::Three(_, t) => fill!(t, 3),
+                AnyPlant::Four(_, t) => fill!(t, 4),
+            }
+            Ok(d)
+        })
     }
 
     /// Number of control steps of the scenario (its duration × control rate).
@@ -381,7 +398,7 @@ impl PyPlant {
     /// The measurement at the current sample: ``(q, qd)``, encoder-quantized positions and
     /// filtered velocity estimates (each call is one sample of the sensors).
     fn measure<'py>(&self, py: Python<'py>) -> PyResult<(Array<'py>, Array<'py>)> {
-        match &mut *self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
+        guarded(|| match &mut *self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
             AnyPlant::Three(s, _) => {
                 let m = s.measure();
                 Ok((to_array(py, &m.q)?, to_array(py, &m.qd)?))
@@ -390,7 +407,7 @@ impl PyPlant {
                 let m = s.measure();
                 Ok((to_array(py, &m.q)?, to_array(py, &m.qd)?))
             }
-        }
+        })
     }
 
     /// Whether the payload is carried (pick-and-place; the reference says when).
@@ -404,43 +421,47 @@ impl PyPlant {
     /// Hands a torque command (N·m) to the actuators; returns it saturated. It is applied after
     /// the scenario's computation delay.
     fn command<'py>(&self, py: Python<'py>, torque: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let n = match &*self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
-            AnyPlant::Three(..) => 3,
-            AnyPlant::Four(..) => 4,
-        };
-        let tau = vector(py, torque, n, "torque")?;
-        match &mut *self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
-            AnyPlant::Three(s, _) => to_array(py, &s.command(&Vector::<3>::from_column_slice(&tau))),
-            AnyPlant::Four(s, _) => to_array(py, &s.command(&Vector::<4>::from_column_slice(&tau))),
-        }
+        guarded(|| {
+            let n = match &*self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
+                AnyPlant::Three(..) => 3,
+                AnyPlant::Four(..) => 4,
+            };
+            let tau = vector(py, torque, n, "torque")?;
+            match &mut *self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
+                AnyPlant::Three(s, _) => to_array(py, &s.command(&Vector::<3>::from_column_slice(&tau))),
+                AnyPlant::Four(s, _) => to_array(py, &s.command(&Vector::<4>::from_column_slice(&tau))),
+            }
+        })
     }
 
     /// Integrates the plant over one control period starting at time ``t`` (s). A numerical
     /// failure raises :class:`pkm.RunError` with its cause.
     fn advance(&self, t: f64) -> PyResult<()> {
-        match &mut *self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
-            AnyPlant::Three(s, _) => s.advance(t),
-            AnyPlant::Four(s, _) => s.advance(t),
-        }
-        .map_err(|e| run_err(format!("plant failure at t = {t:.4} s: {e}")))
+        guarded(|| {
+            match &mut *self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
+                AnyPlant::Three(s, _) => s.advance(t),
+                AnyPlant::Four(s, _) => s.advance(t),
+            }
+            .map_err(|e| run_err(format!("plant failure at t = {t:.4} s: {e}")))
+        })
     }
 
     /// The true joint positions (rad), not quantized.
     #[getter]
     fn q<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        match &*self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
+        guarded(|| match &*self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
             AnyPlant::Three(s, _) => to_array(py, &s.q),
             AnyPlant::Four(s, _) => to_array(py, &s.q),
-        }
+        })
     }
 
     /// The true pose (m, rad).
     #[getter]
     fn true_pose<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        match &*self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
+        guarded(|| match &*self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
             AnyPlant::Three(s, _) => to_array(py, &s.true_pose()),
             AnyPlant::Four(s, _) => to_array(py, &s.true_pose()),
-        }
+        })
     }
 
     fn __repr__(&self) -> String {
@@ -449,7 +470,9 @@ impl PyPlant {
 
     /// Pickles as its scenario: the copy is a new plant at the initial state.
     fn __reduce__<'py>(slf: &Bound<'py, Self>, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (Py<PyScenario>,))> {
-        let sc = Py::new(py, PyScenario::from_state(slf.get().scenario.clone()))?;
-        Ok((slf.get_type().into_any(), (sc,)))
+        guarded(|| {
+            let sc = Py::new(py, PyScenario::from_state(slf.get().scenario.clone()))?;
+            Ok((slf.get_type().into_any(), (sc,)))
+        })
     }
 }

@@ -32,6 +32,31 @@ pub fn run_err(message: impl std::fmt::Display) -> PyErr {
     raise("RunError", message.to_string())
 }
 
+/// Runs the body of an exported function: a panic (a bug of pkm) becomes a `RunError` that
+/// says so, never a `pyo3_runtime.PanicException` (which `except Exception` does not catch).
+/// The last line of defence: the inputs are checked before anything runs.
+pub fn guarded<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(r) => r,
+        Err(payload) => {
+            let what = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown cause".into());
+            Err(run_err(format!(
+                "internal error in pkm (a bug, please report it): {what}"
+            )))
+        }
+    }
+}
+
+/// A refusal of the boundary checks shared with the C ABI (`pkm_ffi::checks`), as
+/// `pkm.InputError`.
+pub fn refused(e: pkm_ffi::checks::Refusal) -> PyErr {
+    input_err(e)
+}
+
 /// A numpy array of floats, bound to the interpreter.
 pub type Array<'py> = Bound<'py, PyArrayDyn<f64>>;
 
@@ -57,9 +82,14 @@ impl Batch {
 /// float64 array: its values and shape.
 pub fn float_array(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Vec<f64>, Vec<usize>)> {
     let np = py.import("numpy")?;
-    let arr = np
-        .call_method1("ascontiguousarray", (obj, "float64"))
-        .map_err(|e| input_err(format!("{what}: not an array of numbers ({e})")))?;
+    let arr = np.call_method1("ascontiguousarray", (obj, "float64")).map_err(|e| {
+        // a KeyboardInterrupt (or another BaseException) goes through as it is
+        if e.is_instance_of::<pyo3::exceptions::PyException>(py) {
+            input_err(format!("{what}: not an array of numbers ({e})"))
+        } else {
+            e
+        }
+    })?;
     let arr: PyReadonlyArrayDyn<'_, f64> = arr.extract()?;
     let shape = arr.shape().to_vec();
     let data = arr
@@ -81,13 +111,12 @@ pub fn batch(py: Python<'_>, obj: &Bound<'_, PyAny>, width: usize, what: &str) -
             )))
         }
     };
-    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-        let at = if single {
-            format!("[{i}]")
-        } else {
-            format!("[{}][{}]", i / width, i % width)
-        };
-        return Err(input_err(format!("{what}{at} is not finite ({})", data[i])));
+    if single {
+        pkm_ffi::checks::finite(&data, what).map_err(refused)?;
+    } else {
+        for (r, row) in data.chunks_exact(width).enumerate() {
+            pkm_ffi::checks::finite(row, &format!("{what}[{r}]")).map_err(refused)?;
+        }
     }
     Ok(Batch { data, rows, single })
 }
@@ -152,7 +181,10 @@ pub fn py_to_toml(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<toml_edit::Val
         return Ok(toml_edit::Value::from(obj.extract::<bool>()?));
     }
     if obj.is_instance_of::<PyInt>() {
-        return Ok(toml_edit::Value::from(obj.extract::<i64>()?));
+        let i = obj
+            .extract::<i64>()
+            .map_err(|_| input_err(format!("{what}: {obj} does not fit a 64-bit integer")))?;
+        return Ok(toml_edit::Value::from(i));
     }
     if obj.is_instance_of::<PyFloat>() {
         return Ok(toml_edit::Value::from(obj.extract::<f64>()?));
@@ -164,7 +196,12 @@ pub fn py_to_toml(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<toml_edit::Val
         let d = obj.cast::<PyDict>()?;
         let mut t = toml_edit::InlineTable::new();
         for (k, v) in d.iter() {
-            let key: String = k.extract()?;
+            let key: String = k
+                .extract()
+                .map_err(|_| input_err(format!("{what}: the keys must be strings, got {k:?}")))?;
+            if v.is_none() {
+                continue;
+            }
             let val = py_to_toml(&v, &format!("{what}.{key}"))?;
             t.insert(&key, val);
         }
@@ -192,11 +229,17 @@ pub fn py_to_toml(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<toml_edit::Val
     )))
 }
 
-/// A Python dict as the TOML text of a table body (`key = value` lines).
+/// A Python dict as the TOML text of a table body (`key = value` lines). A key whose value is
+/// None is left out (TOML has no null: the key takes its default).
 pub fn dict_to_toml(d: &Bound<'_, PyDict>, what: &str) -> PyResult<String> {
     let mut doc = toml_edit::DocumentMut::new();
     for (k, v) in d.iter() {
-        let key: String = k.extract()?;
+        let key: String = k
+            .extract()
+            .map_err(|_| input_err(format!("{what}: the keys must be strings, got {k:?}")))?;
+        if v.is_none() {
+            continue;
+        }
         doc[&key] = toml_edit::value(py_to_toml(&v, &format!("{what}.{key}"))?);
     }
     Ok(doc.to_string())

@@ -24,9 +24,33 @@ mod study;
 
 use pyo3::prelude::*;
 
+/// Loads numpy's C API now, while `pkm` is imported. The numpy crate loads it on first use and
+/// panics when that fails; a first use inside a call would import numpy's core module there,
+/// and a Ctrl-C arriving during that import made the call end in a `PanicException` ("Failed
+/// to access NumPy array API capsule"). Here a failed import is an ordinary exception of
+/// `import pkm` (a `KeyboardInterrupt` stays one), and once loaded the API is never imported
+/// again.
+fn load_numpy_api(py: Python<'_>) -> PyResult<()> {
+    let np = py.import("numpy")?;
+    let version: String = np.getattr("__version__")?.extract()?;
+    let core = if version.starts_with("1.") {
+        "numpy.core.multiarray"
+    } else {
+        "numpy._core.multiarray"
+    };
+    py.import(core)?;
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        // the array API, and the borrow-checking API a read-only view takes
+        let a = numpy::PyArray1::<f64>::zeros(py, 0, false);
+        let _ = numpy::PyArrayMethods::readonly(&a);
+    }))
+    .map_err(|_| pyo3::exceptions::PyImportError::new_err(format!("pkm: could not load the C API of numpy {version}")))
+}
+
 /// The native part of the `pkm` package (import `pkm`, not this).
 #[pymodule]
 fn _pkm(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    load_numpy_api(m.py())?;
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<scenario::PyScenario>()?;
     m.add_class::<sim::PySimulation>()?;

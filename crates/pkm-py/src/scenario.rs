@@ -8,7 +8,7 @@ use pkm_study::edit;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{dict_to_toml, input_err, json_to_py, py_to_toml};
+use crate::convert::{dict_to_toml, guarded, input_err, json_to_py, py_to_toml};
 use crate::robot::{looks_like_toml, PyRobot};
 
 /// A scenario: robot, plant deviations, sensors, actuators, trajectory, duration, rate,
@@ -86,40 +86,44 @@ impl PyScenario {
     /// payload) or ``"pick-and-place"``.
     #[staticmethod]
     fn builtin(name: &str) -> PyResult<Self> {
-        let text = scenario::builtin_text(name).ok_or_else(|| {
-            scenario_err(scenario::ScenarioError::NotFound(
-                name.into(),
-                scenario::builtin_names(),
-            ))
-        })?;
-        let origin = format!("builtin:{name}");
-        let sc = scenario::load_str(text, &origin).map_err(scenario_err)?;
-        Ok(Self::from_state(State {
-            text: text.to_string(),
-            origin,
-            base: None,
-            scenario: sc,
-        }))
+        guarded(|| {
+            let text = scenario::builtin_text(name).ok_or_else(|| {
+                scenario_err(scenario::ScenarioError::NotFound(
+                    name.into(),
+                    scenario::builtin_names(),
+                ))
+            })?;
+            let origin = format!("builtin:{name}");
+            let sc = scenario::load_str(text, &origin).map_err(scenario_err)?;
+            Ok(Self::from_state(State {
+                text: text.to_string(),
+                origin,
+                base: None,
+                scenario: sc,
+            }))
+        })
     }
 
     /// A scenario from a TOML file (relative paths inside it are resolved against its
     /// directory) or from the TOML text itself; a built-in name works too.
     #[staticmethod]
     fn from_toml(path_or_text: &str) -> PyResult<Self> {
-        Ok(Self::from_state(Self::load(path_or_text)?))
+        guarded(|| Ok(Self::from_state(Self::load(path_or_text)?)))
     }
 
     /// Restores a pickled scenario (its text, origin and base directory).
     #[staticmethod]
     #[pyo3(name = "_restore")]
     fn restore(text: &str, origin: &str, base: Option<PathBuf>) -> PyResult<Self> {
-        let sc = scenario::load_str(text, origin).map_err(scenario_err)?;
-        Ok(Self::from_state(State {
-            text: text.to_string(),
-            origin: origin.to_string(),
-            base,
-            scenario: sc,
-        }))
+        guarded(|| {
+            let sc = scenario::load_str(text, origin).map_err(scenario_err)?;
+            Ok(Self::from_state(State {
+                text: text.to_string(),
+                origin: origin.to_string(),
+                base,
+                scenario: sc,
+            }))
+        })
     }
 
     /// Sets a key by its dotted path, e.g. ``sc.set("plant.payload.mass", 0.5)`` or
@@ -127,35 +131,42 @@ impl PyScenario {
     /// validated again (as ``pkm simulate`` would), and on error nothing changes. Values:
     /// bool, int, float, str, lists and dicts of them.
     fn set(&self, key: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
-        let v = py_to_toml(value, key)?;
-        let mut st = self.state.write().unwrap_or_else(|p| p.into_inner());
-        let mut doc: toml_edit::DocumentMut = st
-            .text
-            .parse()
-            .map_err(|e: toml_edit::TomlError| input_err(format!("{}: {}", st.origin, e.message())))?;
-        let path = edit::KeyPath::parse(key).map_err(input_err)?;
-        edit::set_value(&mut doc, &path, v).map_err(|e| input_err(format!("cannot set `{key}`: {e}")))?;
-        let text = doc.to_string();
-        let sc = scenario::load_str(&text, &st.origin).map_err(scenario_err)?;
-        st.text = text;
-        st.scenario = sc;
-        Ok(())
+        guarded(|| {
+            let v = py_to_toml(value, key)?;
+            let mut st = self.state.write().unwrap_or_else(|p| p.into_inner());
+            let mut doc: toml_edit::DocumentMut = st
+                .text
+                .parse()
+                .map_err(|e: toml_edit::TomlError| input_err(format!("{}: {}", st.origin, e.message())))?;
+            let path = edit::KeyPath::parse(key).map_err(input_err)?;
+            edit::set_value(&mut doc, &path, v).map_err(|e| input_err(format!("cannot set `{key}`: {e}")))?;
+            let text = doc.to_string();
+            let sc = scenario::load_str(&text, &st.origin).map_err(scenario_err)?;
+            st.text = text;
+            st.scenario = sc;
+            Ok(())
+        })
     }
 
     /// The value of a key by its dotted path, defaults included (``sc.get("control_rate")``);
     /// tables are dicts.
     fn get<'py>(&self, py: Python<'py>, key: &str) -> PyResult<Bound<'py, PyAny>> {
-        let st = self.state();
-        let json = serde_json::to_value(&st.scenario).map_err(|e| input_err(e.to_string()))?;
-        let keys =
-            toml_edit::Key::parse(key).map_err(|e| input_err(format!("`{key}`: not a dotted key path ({e})")))?;
-        let mut v = &json;
-        for k in &keys {
-            v = v.get(k.get()).ok_or_else(|| {
-                pyo3::exceptions::PyKeyError::new_err(format!("`{key}`: no such key in scenario {}", st.scenario.name))
-            })?;
-        }
-        json_to_py(py, v)
+        guarded(|| {
+            let st = self.state();
+            let json = serde_json::to_value(&st.scenario).map_err(|e| input_err(e.to_string()))?;
+            let keys =
+                toml_edit::Key::parse(key).map_err(|e| input_err(format!("`{key}`: not a dotted key path ({e})")))?;
+            let mut v = &json;
+            for k in &keys {
+                v = v.get(k.get()).ok_or_else(|| {
+                    pyo3::exceptions::PyKeyError::new_err(format!(
+                        "`{key}`: no such key in scenario {}",
+                        st.scenario.name
+                    ))
+                })?;
+            }
+            json_to_py(py, v)
+        })
     }
 
     /// The scenario as TOML text: the text it was read from with the edits made by
@@ -191,28 +202,35 @@ impl PyScenario {
     /// The configuration of a controller of the scenario as a dict (``controller`` = the law,
     /// then its gains), for :class:`pkm.Controller`. ``label`` is a label or a law name.
     fn controller<'py>(&self, py: Python<'py>, label: &str) -> PyResult<Bound<'py, PyDict>> {
-        let st = self.state();
-        let (_, c) = st
-            .scenario
-            .controllers
-            .iter()
-            .find(|(l, c)| l.as_str() == label || c.law() == label)
-            .ok_or_else(|| {
-                input_err(format!(
-                    "no controller `{label}` in scenario {} (it has: {})",
-                    st.scenario.name,
-                    st.scenario.controllers.keys().cloned().collect::<Vec<_>>().join(", ")
-                ))
-            })?;
-        let v = serde_json::to_value(c).map_err(|e| input_err(e.to_string()))?;
-        Ok(json_to_py(py, &v)?.cast_into::<PyDict>()?)
+        guarded(|| {
+            let st = self.state();
+            let (_, c) = st
+                .scenario
+                .controllers
+                .iter()
+                .find(|(l, c)| l.as_str() == label || c.law() == label)
+                .ok_or_else(|| {
+                    input_err(format!(
+                        "no controller `{label}` in scenario {} (it has: {})",
+                        st.scenario.name,
+                        st.scenario.controllers.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ))
+                })?;
+            let mut v = serde_json::to_value(c).map_err(|e| input_err(e.to_string()))?;
+            // an option left at its default is a JSON null: left out, so that the dict is the
+            // configuration's TOML table (which has no null) and `pkm.Controller` takes it
+            drop_nulls(&mut v);
+            Ok(json_to_py(py, &v)?.cast_into::<PyDict>()?)
+        })
     }
 
     /// The scenario's robot.
     fn robot(&self) -> PyResult<PyRobot> {
-        let st = self.state();
-        let inner = pkm_sim::run::load_robot(&st.scenario, st.base.as_deref()).map_err(input_err)?;
-        Ok(PyRobot { inner })
+        guarded(|| {
+            let st = self.state();
+            let inner = pkm_sim::run::load_robot(&st.scenario, st.base.as_deref()).map_err(input_err)?;
+            Ok(PyRobot { inner })
+        })
     }
 
     fn __repr__(&self) -> String {
@@ -223,8 +241,22 @@ impl PyScenario {
     /// Pickles through the TOML text (with its origin and base directory).
     #[allow(clippy::type_complexity)]
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String, String, Option<PathBuf>))> {
-        let st = slf.get().state();
-        Ok((slf.get_type().getattr("_restore")?, (st.text, st.origin, st.base)))
+        guarded(|| {
+            let st = slf.get().state();
+            Ok((slf.get_type().getattr("_restore")?, (st.text, st.origin, st.base)))
+        })
+    }
+}
+
+/// Removes the null members of every object in `v`, recursively.
+fn drop_nulls(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(m) => {
+            m.retain(|_, x| !x.is_null());
+            m.values_mut().for_each(drop_nulls);
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(drop_nulls),
+        _ => {}
     }
 }
 

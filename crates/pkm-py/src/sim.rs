@@ -12,7 +12,7 @@ use pkm_sim::run::SimError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use crate::convert::{array, input_err, json_to_py, run_err};
+use crate::convert::{array, guarded, input_err, json_to_py, run_err};
 use crate::scenario::{PyScenario, State};
 
 /// One controller's run: its status, the metrics of ``summary.json`` and the time series at
@@ -60,63 +60,63 @@ impl PyRun {
     /// and the cause, in :attr:`status_text` and ``summary["status"]``).
     #[getter]
     fn status(&self, py: Python<'_>) -> PyResult<String> {
-        self.field(py, "status")?.get_item("status")?.extract()
+        guarded(|| self.field(py, "status")?.get_item("status")?.extract())
     }
 
     /// The status in words (``"diverged at t = 0.0400 s: joint 2 error …"``).
     #[getter]
     fn status_text(&self, py: Python<'_>) -> PyResult<String> {
-        self.field(py, "status_text")?.extract()
+        guarded(|| self.field(py, "status_text")?.extract())
     }
 
     /// True if the run completed.
     #[getter]
     fn completed(&self, py: Python<'_>) -> PyResult<bool> {
-        Ok(self.status(py)? == "completed")
+        guarded(|| Ok(self.status(py)? == "completed"))
     }
 
     /// The metrics over the scenario's metric window, as in ``summary.json`` (``rmse_c_mm``,
     /// ``rmse_r_deg``, ``rmse_q_deg``, ``e_tau``, …), or None without a sample.
     #[getter]
     fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        self.field(py, "metrics")
+        guarded(|| self.field(py, "metrics"))
     }
 
     /// The same metrics over the steady window, if the scenario has one.
     #[getter]
     fn steady_metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        self.field(py, "steady_metrics")
+        guarded(|| self.field(py, "steady_metrics"))
     }
 
     /// How the adaptive estimates converged (adaptive laws; None otherwise), as in
     /// ``summary.json``.
     #[getter]
     fn estimates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        self.field(py, "estimates")
+        guarded(|| self.field(py, "estimates"))
     }
 
     /// Shares of the steps at the torque and speed limits.
     #[getter]
     fn saturation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        self.field(py, "saturation")
+        guarded(|| self.field(py, "saturation"))
     }
 
     /// Warnings in words (shares at the limits above 1 %).
     #[getter]
     fn warnings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        self.field(py, "warnings")
+        guarded(|| self.field(py, "warnings"))
     }
 
     /// Control steps run.
     #[getter]
     fn steps(&self, py: Python<'_>) -> PyResult<u64> {
-        self.field(py, "steps")?.extract()
+        guarded(|| self.field(py, "steps")?.extract())
     }
 
     /// Simulated time reached (s).
     #[getter]
     fn t_end_s(&self, py: Python<'_>) -> PyResult<f64> {
-        self.field(py, "t_end_s")?.extract()
+        guarded(|| self.field(py, "t_end_s")?.extract())
     }
 
     /// This run's entry of ``summary.json``, as a dict.
@@ -176,12 +176,14 @@ impl PyRun {
     }
 
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
-        Ok(format!(
-            "pkm.Run({:?}, {}, {})",
-            self.label,
-            self.controller,
-            self.status_text(py)?
-        ))
+        guarded(|| {
+            Ok(format!(
+                "pkm.Run({:?}, {}, {})",
+                self.label,
+                self.controller,
+                self.status_text(py)?
+            ))
+        })
     }
 }
 
@@ -200,25 +202,27 @@ pub struct PySimulation {
 #[pymethods]
 impl PySimulation {
     fn __getitem__(&self, py: Python<'_>, key: &Bound<'_, PyAny>) -> PyResult<Py<PyRun>> {
-        if let Ok(i) = key.extract::<isize>() {
-            let n = self.runs.len() as isize;
-            let j = if i < 0 { i + n } else { i };
-            if (0..n).contains(&j) {
-                return Ok(self.runs[j as usize].clone_ref(py));
+        guarded(|| {
+            if let Ok(i) = key.extract::<isize>() {
+                let n = self.runs.len() as isize;
+                let j = if i < 0 { i + n } else { i };
+                if (0..n).contains(&j) {
+                    return Ok(self.runs[j as usize].clone_ref(py));
+                }
+                return Err(pyo3::exceptions::PyIndexError::new_err(format!("run {i} of {n}")));
             }
-            return Err(pyo3::exceptions::PyIndexError::new_err(format!("run {i} of {n}")));
-        }
-        let label: String = key.extract()?;
-        self.labels
-            .iter()
-            .position(|l| *l == label)
-            .map(|i| self.runs[i].clone_ref(py))
-            .ok_or_else(|| {
-                pyo3::exceptions::PyKeyError::new_err(format!(
-                    "no run `{label}` (the runs: {})",
-                    self.labels.join(", ")
-                ))
-            })
+            let label: String = key.extract()?;
+            self.labels
+                .iter()
+                .position(|l| *l == label)
+                .map(|i| self.runs[i].clone_ref(py))
+                .ok_or_else(|| {
+                    pyo3::exceptions::PyKeyError::new_err(format!(
+                        "no run `{label}` (the runs: {})",
+                        self.labels.join(", ")
+                    ))
+                })
+        })
     }
 
     fn __len__(&self) -> usize {
@@ -230,7 +234,7 @@ impl PySimulation {
     }
 
     fn __iter__(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        Ok(PyList::new(py, &self.labels)?.try_iter()?.into_any().unbind())
+        guarded(|| Ok(PyList::new(py, &self.labels)?.try_iter()?.into_any().unbind()))
     }
 
     /// The controller labels, in the scenario's order.
@@ -278,14 +282,16 @@ impl PySimulation {
     }
 
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
-        let name: String = self
-            .summary
-            .bind(py)
-            .get_item("scenario")?
-            .map(|v| v.extract())
-            .transpose()?
-            .unwrap_or_default();
-        Ok(format!("pkm.Simulation({name:?}, runs: {})", self.labels.join(", ")))
+        guarded(|| {
+            let name: String = self
+                .summary
+                .bind(py)
+                .get_item("scenario")?
+                .map(|v| v.extract())
+                .transpose()?
+                .unwrap_or_default();
+            Ok(format!("pkm.Simulation({name:?}, runs: {})", self.labels.join(", ")))
+        })
     }
 }
 
@@ -378,42 +384,44 @@ pub fn simulate(
     duration: Option<f64>,
     out: Option<PathBuf>,
 ) -> PyResult<PySimulation> {
-    let st = scenario_state(scenario)?;
-    let controllers: Vec<String> = match controllers {
-        None => Vec::new(),
-        Some(c) => match c.extract::<String>() {
-            Ok(one) => vec![one],
-            Err(_) => c.extract()?,
-        },
-    };
-    let stop = Arc::new(AtomicBool::new(false));
-    let opts = RunOptions {
-        controllers,
-        duration,
-        quiet: true,
-        stop: Some(stop.clone()),
-        keep_series: true,
-    };
-    let dir = out.clone().unwrap_or_default();
-    let batch = prepare_scenarios(&[(st.scenario, st.base, dir)], &opts).map_err(sim_err)?;
-    let write = out.is_some();
-    let outcome = run_detached(
-        py,
-        &stop,
-        move || {
-            if write {
-                batch.run()
-            } else {
-                batch.run_in_memory()
-            }
-        },
-    )?;
-    let reports = outcome.map_err(sim_err)?;
-    let rep = reports
-        .into_iter()
-        .next()
-        .ok_or_else(|| run_err("internal error: no report"))?;
-    build(py, rep, out)
+    guarded(|| {
+        let st = scenario_state(scenario)?;
+        let controllers: Vec<String> = match controllers {
+            None => Vec::new(),
+            Some(c) => match c.extract::<String>() {
+                Ok(one) => vec![one],
+                Err(_) => c.extract()?,
+            },
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let opts = RunOptions {
+            controllers,
+            duration,
+            quiet: true,
+            stop: Some(stop.clone()),
+            keep_series: true,
+        };
+        let dir = out.clone().unwrap_or_default();
+        let batch = prepare_scenarios(&[(st.scenario, st.base, dir)], &opts).map_err(sim_err)?;
+        let write = out.is_some();
+        let outcome = run_detached(
+            py,
+            &stop,
+            move || {
+                if write {
+                    batch.run()
+                } else {
+                    batch.run_in_memory()
+                }
+            },
+        )?;
+        let reports = outcome.map_err(sim_err)?;
+        let rep = reports
+            .into_iter()
+            .next()
+            .ok_or_else(|| run_err("internal error: no report"))?;
+        build(py, rep, out)
+    })
 }
 
 /// Runs `work` on a thread of its own while this one waits with the GIL released, looking at

@@ -17,7 +17,7 @@ use pkm_study::StudyError;
 use pyo3::prelude::*;
 use serde_json::json;
 
-use crate::convert::{input_err, json_to_py, run_err};
+use crate::convert::{guarded, input_err, json_to_py, run_err};
 use crate::robot::looks_like_toml;
 use crate::sim::run_detached;
 
@@ -58,19 +58,21 @@ fn load(spec: &str) -> Result<Study, PyErr> {
 /// ``hash``, ``points``, ``runs`` (distinct runs), ``controllers``, ``default_dir``.
 #[pyfunction]
 pub fn _study_load<'py>(py: Python<'py>, spec: &str) -> PyResult<Bound<'py, PyAny>> {
-    let study = load(spec)?;
-    let j = json!({
-        "spec_text": study.spec_text,
-        "origin": study.origin,
-        "base_text": study.base_text,
-        "name": study.spec.name,
-        "hash": study.hash,
-        "points": study.points.len(),
-        "runs": study.runs.len(),
-        "controllers": study.labels,
-        "default_dir": exec::default_dir(&study, None).display().to_string(),
-    });
-    json_to_py(py, &j)
+    guarded(|| {
+        let study = load(spec)?;
+        let j = json!({
+            "spec_text": study.spec_text,
+            "origin": study.origin,
+            "base_text": study.base_text,
+            "name": study.spec.name,
+            "hash": study.hash,
+            "points": study.points.len(),
+            "runs": study.runs.len(),
+            "controllers": study.labels,
+            "default_dir": exec::default_dir(&study, None).display().to_string(),
+        });
+        json_to_py(py, &j)
+    })
 }
 
 /// Runs a study (or shard ``(i, n)`` of it, 1-based) into ``out`` with ``jobs`` parallel runs
@@ -92,35 +94,37 @@ pub fn _sweep_run<'py>(
     shard: Option<(usize, usize)>,
     quiet: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let study = Study::from_texts(spec_text, origin, base_text).map_err(study_err)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let opts = SweepOptions {
-        out,
-        jobs,
-        shard,
-        quiet,
-        stop: Some(stop.clone()),
-    };
-    let o = run_detached(py, &stop, move || exec::run_study(&study, &opts))?.map_err(study_err)?;
-    if !o.write_failures.is_empty() {
-        return Err(run_err(StudyError::Write {
-            failures: o.write_failures,
-        }));
-    }
-    let statuses: serde_json::Map<String, serde_json::Value> =
-        o.statuses.iter().map(|(s, n)| (s.clone(), json!(n))).collect();
-    json_to_py(
-        py,
-        &json!({
-            "dir": o.dir.display().to_string(),
-            "runs": o.runs,
-            "resumed": o.resumed,
-            "ran": o.ran,
-            "statuses": statuses,
-            "interrupted": o.interrupted,
-            "run_seconds": o.run_seconds,
-        }),
-    )
+    guarded(|| {
+        let study = Study::from_texts(spec_text, origin, base_text).map_err(study_err)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let opts = SweepOptions {
+            out,
+            jobs,
+            shard,
+            quiet,
+            stop: Some(stop.clone()),
+        };
+        let o = run_detached(py, &stop, move || exec::run_study(&study, &opts))?.map_err(study_err)?;
+        if !o.write_failures.is_empty() {
+            return Err(run_err(StudyError::Write {
+                failures: o.write_failures,
+            }));
+        }
+        let statuses: serde_json::Map<String, serde_json::Value> =
+            o.statuses.iter().map(|(s, n)| (s.clone(), json!(n))).collect();
+        json_to_py(
+            py,
+            &json!({
+                "dir": o.dir.display().to_string(),
+                "runs": o.runs,
+                "resumed": o.resumed,
+                "ran": o.ran,
+                "statuses": statuses,
+                "interrupted": o.interrupted,
+                "run_seconds": o.run_seconds,
+            }),
+        )
+    })
 }
 
 /// Merges shard directories of one study into ``out`` (``pkm sweep merge``): the
@@ -128,13 +132,15 @@ pub fn _sweep_run<'py>(
 /// ``found`` (in the shards) and ``shards``.
 #[pyfunction]
 pub fn _sweep_merge<'py>(py: Python<'py>, dirs: Vec<PathBuf>, out: PathBuf) -> PyResult<Bound<'py, PyAny>> {
-    let m = py.detach(|| exec::merge(&dirs, &out)).map_err(study_err)?;
-    if !m.write_failures.is_empty() {
-        return Err(run_err(StudyError::Write {
-            failures: m.write_failures,
-        }));
-    }
-    json_to_py(py, &json!({ "runs": m.runs, "found": m.found, "shards": m.shards }))
+    guarded(|| {
+        let m = py.detach(|| exec::merge(&dirs, &out)).map_err(study_err)?;
+        if !m.write_failures.is_empty() {
+            return Err(run_err(StudyError::Write {
+                failures: m.write_failures,
+            }));
+        }
+        json_to_py(py, &json!({ "runs": m.runs, "found": m.found, "shards": m.shards }))
+    })
 }
 
 /// The names of the files a shard directory holds that a merge reads: the manifest, the
