@@ -756,7 +756,7 @@ fn outside_names() -> [String; 3] {
 
 /// Files that still cite the outside names, with what must happen to them. Each entry must
 /// still cite one (so a fixed file leaves the list).
-const STILL_CITING: &[&str] = &["include/pkm.h"];
+const STILL_CITING: &[&str] = &[];
 
 /// No file of the repository (outside `.git` and the build, run and environment directories)
 /// mentions the specification or the paper by a path a clone does not have, or by section of a
