@@ -65,6 +65,29 @@ enum Treat {
 /// lines joined with one space).
 const LINES: &[(&str, Treat)] = &[
     (
+        ".venv/bin/python -m pytest -q -s crates/pkm-model/tests/mujoco",
+        Treat::Skip("the MuJoCo tests: .ci/run runs them in its venv"),
+    ),
+    (
+        ".venv/bin/python scripts/bench-vs-mujoco.py --rounds 3",
+        Treat::Skip("a benchmark (timing), not a test"),
+    ),
+    ("callgrind_annotate --inclusive=yes cg.out", Treat::Skip("reads the profile of the callgrind line above")),
+    ("cargo build -p pkm-cli", Treat::Skip("the build this test runs in: the test binary stands for it")),
+    (
+        "python3 -m venv .venv && .venv/bin/pip install mujoco numpy pytest",
+        Treat::Skip("the MuJoCo test environment: .ci/run installs mujoco in its venv and runs the tests"),
+    ),
+    ("cargo build -p pkm-cli --release", Treat::Skip("a release build: the test binary stands for it")),
+    (
+        "valgrind --tool=callgrind --callgrind-out-file=cg.out target/release/pkm simulate paper-s1 --controller \"Adaptive TSM\" --duration 1 --quiet --out DIR",
+        Treat::Skip("a profile: minutes under callgrind, a measurement, not a test"),
+    ),
+    (
+        ".venv/bin/python scripts/bench-vs-mujoco.py --rounds 3 --steps 200000",
+        Treat::Skip("a benchmark (timing), not a test"),
+    ),
+    (
         "cargo build --release",
         Treat::Skip("the build this test runs in: the test binary stands for target/release/pkm"),
     ),
@@ -832,6 +855,7 @@ fn the_help_summary_names_every_command() {
         ("identify", "identify"),
         ("sweep", "sweep"),
         ("tune", "tune"),
+        ("export", "export FMUs"),
         ("help", ""),
     ];
     let out = Command::new(env!("CARGO_BIN_EXE_pkm")).arg("-h").output().unwrap();

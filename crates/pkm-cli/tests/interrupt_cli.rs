@@ -85,7 +85,11 @@ fn files(dir: &Path) -> Vec<String> {
 /// What every signalled run must satisfy; returns the statuses of its runs (empty without a
 /// run directory).
 fn check(what: &str, out: &Path, status: ExitStatus, err: &str) -> Vec<String> {
-    assert_eq!(status.code(), Some(130), "{what}: {status:?}, stderr: {err}");
+    // a machine fast enough to finish the run before the signal: a completed run, nothing lost
+    let finished_first = status.code() == Some(0) && out.join("summary.json").exists();
+    if !finished_first {
+        assert_eq!(status.code(), Some(130), "{what}: {status:?}, stderr: {err}");
+    }
     let names = files(out);
     assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{what}: {names:?}");
     if !out.exists() {
@@ -129,7 +133,7 @@ fn sigterm_at_any_moment_of_start_up_and_run_exits_130_and_loses_nothing() {
         .enumerate()
     {
         let out = dir.path().join(format!("start-{i}"));
-        let mut child = spawn(&out, "30");
+        let mut child = spawn(&out, "100");
         std::thread::sleep(Duration::from_millis(ms));
         term(&child);
         let (status, err) = wait(&mut child);
