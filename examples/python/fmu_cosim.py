@@ -41,7 +41,7 @@ def main():
     for f in (ctrl, plant):
         f.enterInitializationMode(startTime=0.0)
         f.exitInitializationMode()
-    ts = md.defaultExperiment.stepSize
+    ts = float(md.defaultExperiment.stepSize)
     n = sum(1 for name in cv if name.startswith("q_meas_"))
     q_meas = [pv[f"q_meas_{i}"] for i in range(1, n + 1)]
     ctrl_in = [cv[f"q_meas_{i}"] for i in range(1, n + 1)]

@@ -48,7 +48,7 @@ class Fmu:
             instanceName=name,
         )
         self.fmu.instantiate(logMessage=lambda env, status, cat, msg: self.logs.append(msg.decode()))
-        self.ts = self.md.defaultExperiment.stepSize
+        self.ts = float(self.md.defaultExperiment.stepSize)
 
     def vrs(self, prefix, n=4):
         return [self.vr[f"{prefix}{i}"] for i in range(1, n + 1)]
@@ -91,8 +91,8 @@ def test_both_model_descriptions_are_valid_fmi3(fmus):
         md = read_model_description(str(path), validate=True)
         assert md.fmiVersion == "3.0"
         assert md.coSimulation is not None and md.modelExchange is None
-        assert md.defaultExperiment.stepSize == 1e-4
-        assert md.defaultExperiment.stopTime == DURATION
+        assert float(md.defaultExperiment.stepSize) == 1e-4
+        assert float(md.defaultExperiment.stopTime) == DURATION
     ctrl = read_model_description(str(fmus[0]))
     names = {v.name: v for v in ctrl.modelVariables}
     assert names["q_meas_1"].causality == "input" and names["q_meas_1"].unit == "rad"
@@ -135,7 +135,7 @@ def test_a_gain_set_as_a_parameter_changes_the_run_as_the_scenario_edit(fmus):
     ctrl.free()
     plant.free()
     sc = pkm.Scenario.builtin("paper-s1")
-    sc.set(f"controllers.{LABEL}.k1", 600.0)
+    sc.set(f'controllers."{LABEL}".k1', 600.0)
     sim = pkm.simulate(sc, controllers=LABEL, duration=steps * 1e-4)[LABEL]
     np.testing.assert_array_equal(co["tau"][::10], sim.tau)
     plain = pkm.simulate("paper-s1", controllers=LABEL, duration=steps * 1e-4)[LABEL]
@@ -163,8 +163,10 @@ def test_bad_use_is_an_fmi_error_with_a_logged_message(fmus):
     other = Fmu(fmus[0], "other")
     other.init()
     other.fmu.doStep(0.0, 1e-4)
-    ctrl.fmu.freeInstance()
-    ctrl.fmu.fmi3FreeInstance(ctrl.fmu.component)  # freeing twice: ignored, no crash
+    # freeing twice: the second call is ignored, no crash (FMPy's freeInstance() would also
+    # unload the library, so the instance is freed through the C function itself)
+    ctrl.fmu.fmi3FreeInstance(ctrl.fmu.component)
+    ctrl.fmu.fmi3FreeInstance(ctrl.fmu.component)
     other.fmu.doStep(1e-4, 1e-4)
     other.free()
 
