@@ -116,6 +116,13 @@ def shortened_study(text):
 def clone_root(tmp_path):
     for sub in ("scenarios", "examples"):
         (tmp_path / sub).symlink_to(REPO / sub)
+    # the command line where a clone has it after a build (the tests' binary stands for both)
+    import os
+
+    pkm_bin = pathlib.Path(os.environ.get("PKM_BIN", REPO / "target" / "debug" / "pkm")).resolve()
+    for profile in ("debug", "release"):
+        (tmp_path / "target" / profile).mkdir(parents=True)
+        (tmp_path / "target" / profile / "pkm").symlink_to(pkm_bin)
     studies = tmp_path / "studies"
     studies.mkdir()
     for p in sorted((REPO / "studies").glob("*.toml")):
