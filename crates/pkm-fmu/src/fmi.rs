@@ -458,16 +458,11 @@ pub unsafe extern "C" fn fmi3EnterStepMode(instance: *mut c_void) -> Fmi3Status 
 }
 
 fn unsupported(instance: *mut c_void, what: &str) -> Fmi3Status {
-    let st = with(instance, false, |_| {
+    with(instance, false, |_| {
         Err(FmuError::Usage(format!(
             "{what} is not supported by this FMU (co-simulation without event mode, Float64 variables only)"
         )))
-    });
-    if st == FMI3_OK {
-        FMI3_ERROR
-    } else {
-        st
-    }
+    })
 }
 
 /// Getters and setters of the types this FMU has no variables of: an empty request is
