@@ -16,6 +16,6 @@ if awk -v l="$load" -v c="$cpus" 'BEGIN { exit !(l > 0.5 * c) }'; then
   echo "warning: the 1-minute load average ($load) is above half the CPUs: these tests may fail for want of CPU time" >&2
 fi
 
-cargo test --release -p pkm-rt --features sim --test sim_loop "$@" -- --ignored --test-threads 1
+cargo test --release -p pkm-plant --test sim_loop "$@" -- --ignored --test-threads 1
 cargo test --release -p pkm-cli --test rt_udp "$@" -- --ignored --test-threads 1
 echo "load: $(uptime | sed 's/.*load average/load average/')"

@@ -11,13 +11,13 @@ use std::time::Duration;
 use clap::{Args, Subcommand, ValueEnum};
 use pkm_control::{build, ControllerConfig};
 use pkm_model::{AnyRobot, Robot};
+use pkm_plant::{BrakeMode, PlantServer, ServerConfig, SimPlant};
 use pkm_rt::config::{self as rtconfig, ConfigError};
 use pkm_rt::rt_setup::{self, RtItem, RtRequest};
 use pkm_rt::wait::{self, WaitChoice, WaitMode, WaitRequest};
 use pkm_rt::{
-    BrakeMode, Limits, MonotonicClock, OverrunAction, OverrunPolicy, PlantServer, RobotInterface, RtReport, RunOutcome,
-    RunStatus, Runner, RunnerConfig, SafeTorque, ServerConfig, SimPlant, Supervisor, TrackingReport, UdpClient,
-    UdpClientConfig,
+    Limits, MonotonicClock, OverrunAction, OverrunPolicy, RobotInterface, RtReport, RunOutcome, RunStatus, Runner,
+    RunnerConfig, SafeTorque, Supervisor, TrackingReport, UdpClient, UdpClientConfig,
 };
 use pkm_sim::replay::{write_replay, ReplayError, ReplayFormat, ReplayMeta, ReplayRun};
 use pkm_sim::run::{load_robot, Prepared};
@@ -811,7 +811,7 @@ fn write_rt_replay<const N: usize>(
     rate: u32,
 ) -> Result<u64, ReplayError> {
     let sc = &prepared.scenario;
-    let motion = pkm_rt::replay::motion_track(&prepared.robot, &outcome.records, rate);
+    let motion = pkm_plant::replay::motion_track(&prepared.robot, &outcome.records, rate);
     let description = format!(
         "{} ({}) in {} against {}",
         rep.controller,

@@ -16,12 +16,13 @@
 //! steps the controller, then sets the plant's inputs from the controller's outputs and steps
 //! the plant (Gauss-Seidel) reproduces `pkm simulate` bit for bit.
 
+use std::ops::ControlFlow;
 use std::sync::Arc;
 
 use pkm_control::filter::VelocityEstimator;
 use pkm_control::{Controller, JointState};
 use pkm_model::{AnyRobot, Robot, Vector};
-use pkm_sim::robot::SimRobot;
+use pkm_sim::robot::{PeriodEnd, SimRobot};
 use pkm_traj::reference::ReferenceTable;
 
 use crate::spec::{prepare, Causality, FmuKind, FmuSpec, Role, Signal, Target, Var};
@@ -433,14 +434,21 @@ impl Instance {
     fn step_plant<const N: usize>(&mut self, p: &mut PlantModel<N>) -> Result<(), FmuError> {
         let tau = self.input::<N>();
         let k = p.k;
-        p.sim.set_carrying(p.table.sample(k).carrying);
-        p.applied = p.sim.command(&tau);
         let t = k as f64 * self.ts;
-        p.sim
-            .advance(t)
+        let mut applied = p.applied;
+        let end = p
+            .sim
+            .period(t, p.table.sample(k).carrying, &tau, |_, a| {
+                applied = *a;
+                ControlFlow::<std::convert::Infallible>::Continue(())
+            })
             .map_err(|e| FmuError::Run(format!("plant failure at t = {t:.4} s: {e}")))?;
+        p.applied = applied;
         p.k += 1;
-        let m = p.sim.measure();
+        let m = match end {
+            PeriodEnd::Measured(m) => m,
+            PeriodEnd::Stopped(never) => match never {},
+        };
         self.publish_plant(p, &m);
         Ok(())
     }
@@ -501,7 +509,7 @@ fn ctrl<const N: usize>(
 
 fn plant<const N: usize>(robot: Robot<N>, sc: &pkm_sim::scenario::Scenario) -> Result<PlantModel<N>, FmuError> {
     let p = prepare(robot, sc)?;
-    let sim = pkm_rt::sim_plant::new_sim_robot(&p, None).map_err(|e| FmuError::Parameter(e.to_string()))?;
+    let sim = p.sim_robot(None).map_err(|e| FmuError::Parameter(e.to_string()))?;
     Ok(PlantModel {
         sim: Box::new(sim),
         table: p.table.clone(),

@@ -7,7 +7,7 @@ use numpy::PyArrayDyn;
 use pkm_control::{ControlError, Controller, JointState, Reference, Snapshot};
 use pkm_model::{AnyRobot, Regressor, Vector, NPARAM};
 use pkm_sim::reference::ReferenceTable;
-use pkm_sim::robot::SimRobot;
+use pkm_sim::robot::{PeriodEnd, SimRobot};
 use pkm_sim::run::Prepared;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -282,16 +282,17 @@ enum AnyPlant {
 /// The simulated robot of a scenario — the high-fidelity plant behind its sensors (quantized
 /// encoders, filtered velocities) and actuators (delay, saturation) — with the scenario's
 /// checked reference, for users who step it themselves. It starts at rest on the reference's
-/// first sample, as in ``pkm simulate``; one control period is::
+/// first sample, as in ``pkm simulate``. The loop of ``pkm simulate`` (the same torques to the
+/// last bit) is::
 ///
-///     r = plant.reference(k)
-///     plant.set_carrying(r["carrying"])
-///     q, qd = plant.measure()
-///     tau = controller.step(k * ts, q, qd, r["q"], r["qd"], r["qdd"], r["x"], r["yd"])
-///     plant.command(tau)
-///     plant.advance(k * ts)
+///     q, qd = plant.measure()                  # the sensors at t_0, once
+///     for k in range(plant.steps):
+///         r = plant.reference(k)
+///         tau = controller.step(k * ts, q, qd, r["q"], r["qd"], r["qdd"], r["x"], r["yd"])
+///         applied, q, qd = plant.step(k, tau)  # one control period, then the sensors at t_k+1
 ///
-/// which is the loop of ``pkm simulate`` (it gives the same torques to the last bit).
+/// :meth:`step` is the simulator's own control period; ``set_carrying``, ``command``,
+/// ``advance`` and ``measure`` are its parts, for users who need to act between them.
 /// Pickling a Plant gives a new one at its initial state (its simulation state is not carried).
 #[pyclass(module = "pkm", name = "Plant", frozen)]
 pub struct PyPlant {
@@ -314,20 +315,7 @@ impl PyPlant {
             macro_rules! make {
                 ($r:expr, $variant:ident) => {{
                     let p = Prepared::new(*$r, &sc, base).map_err(input_err)?;
-                    let r0 = *p.table.sample(0);
-                    let sim = SimRobot::new(
-                        p.plant.clone(),
-                        p.plant_unloaded.clone(),
-                        r0.q,
-                        r0.x,
-                        ts,
-                        sc.sensors,
-                        sc.actuators,
-                        sc.integrator,
-                        &sc.plant.disturbance,
-                        sc.seed,
-                    )
-                    .map_err(|e| input_err(sc.located(e)))?;
+                    let sim = p.sim_robot(None).map_err(input_err)?;
                     AnyPlant::$variant(Box::new(sim), p.table.clone())
                 }};
             }
@@ -430,6 +418,51 @@ impl PyPlant {
             match &mut *self.inner.lock().unwrap_or_else(|p| p.into_inner()) {
                 AnyPlant::Three(s, _) => to_array(py, &s.command(&Vector::<3>::from_column_slice(&tau))),
                 AnyPlant::Four(s, _) => to_array(py, &s.command(&Vector::<4>::from_column_slice(&tau))),
+            }
+        })
+    }
+
+    /// One control period from sample ``k`` (``t = k * sample_time``), as the simulator runs
+    /// it: the payload as reference sample ``k`` says, ``torque`` (N·m) through the actuators
+    /// (saturation, delay), the plant integrated over the period, then the sensors at the next
+    /// sample. Returns ``(applied, q, qd)``: the saturated command and the new measurement. A
+    /// numerical failure raises :class:`pkm.RunError` with its cause.
+    fn step<'py>(&self, py: Python<'py>, k: i64, torque: &Bound<'py, PyAny>) -> PyResult<(Array<'py>, Array<'py>, Array<'py>)> {
+        guarded(|| {
+            if k < 0 || k as u64 >= self.steps as u64 {
+                return Err(input_err(format!(
+                    "k = {k}: the reference has {} samples (0 to {})",
+                    self.steps,
+                    self.steps.saturating_sub(1)
+                )));
+            }
+            let t = k as f64 * self.ts;
+            let mut inner = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+            let n = match &*inner {
+                AnyPlant::Three(..) => 3,
+                AnyPlant::Four(..) => 4,
+            };
+            let tau = vector(py, torque, n, "torque")?;
+            macro_rules! period {
+                ($s:expr, $table:expr, $N:literal) => {{
+                    let mut applied = Vector::<$N>::zeros();
+                    let carrying = $table.sample(k as usize).carrying;
+                    let end = $s
+                        .period(t, carrying, &Vector::<$N>::from_column_slice(&tau), |_, a| {
+                            applied = *a;
+                            std::ops::ControlFlow::<std::convert::Infallible>::Continue(())
+                        })
+                        .map_err(|e| run_err(format!("plant failure at t = {t:.4} s: {e}")))?;
+                    let m = match end {
+                        PeriodEnd::Measured(m) => m,
+                        PeriodEnd::Stopped(never) => match never {},
+                    };
+                    Ok((to_array(py, &applied)?, to_array(py, &m.q)?, to_array(py, &m.qd)?))
+                }};
+            }
+            match &mut *inner {
+                AnyPlant::Three(s, table) => period!(s, table, 3),
+                AnyPlant::Four(s, table) => period!(s, table, 4),
             }
         })
     }

@@ -144,6 +144,36 @@ def test_own_loop_with_controller_and_plant_is_simulate_to_the_last_bit():
     assert ctrl.estimates[0] != 0.0
 
 
+def test_plant_step_is_the_simulators_period_and_its_parts_agree():
+    sc = pkm.Scenario.builtin("paper-s1")
+    steps = 1500
+    duration = steps * sc.sample_time
+    sim = pkm.simulate(sc, controllers="Adaptive TSM", duration=duration)["Adaptive TSM"]
+    sc.set("duration", duration)
+    robot = sc.robot()
+    ts = sc.sample_time
+    whole, parts = pkm.Plant(sc), pkm.Plant(sc)
+    cw = pkm.Controller(robot, sc.controller("Adaptive TSM"), ts)
+    cp = pkm.Controller(robot, sc.controller("Adaptive TSM"), ts)
+    q, qd = whole.measure()
+    applied = []
+    for k in range(whole.steps):
+        r = whole.reference(k)
+        tau = cw.step(k * ts, q, qd, r["q"], r["qd"], r["qdd"], r["x"], r["yd"])
+        a, q, qd = whole.step(k, tau)
+        applied.append(a)
+        # the same period from its parts
+        parts.set_carrying(r["carrying"])
+        qp, qdp = parts.measure()
+        tp = cp.step(k * ts, qp, qdp, r["q"], r["qd"], r["qdd"], r["x"], r["yd"])
+        np.testing.assert_array_equal(parts.command(tp), a)
+        parts.advance(k * ts)
+    np.testing.assert_array_equal(np.array(applied)[::10], sim.tau)
+    np.testing.assert_array_equal(whole.q, parts.q)
+    with pytest.raises(pkm.InputError, match="k = 1500"):
+        whole.step(1500, np.zeros(4))
+
+
 def test_controller_config_as_dict_or_text_and_pickled_with_its_estimates():
     robot = pkm.Robot.builtin("veloce")
     text = 'controller = "adaptive-tsm"\nk1 = 900.0'

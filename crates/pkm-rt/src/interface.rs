@@ -1,8 +1,8 @@
 //! The hardware boundary: [`RobotInterface`], what the real-time loop talks to.
 //!
-//! Implementations here: `SimPlant` (feature `sim`: the simulated robot in-process, one
-//! period per command), [`crate::UdpClient`] (a remote plant over the [`crate::protocol`]) and
-//! [`NullRobot`] (constant measurement, for benchmarks). A user wraps their own drives
+//! Implementations here: [`crate::UdpClient`] (a remote plant over the [`crate::protocol`]) and
+//! [`NullRobot`] (constant measurement, for benchmarks); the simulated robot in-process,
+//! one period per command, is `pkm_plant::SimPlant`. A user wraps their own drives
 //! (EtherCAT, a vendor SDK) by implementing the trait: `read` must not block, `write` may wait
 //! a bounded time (for example for the drive's answer), and neither may allocate in steady
 //! state.

@@ -7,26 +7,22 @@
 //! Key types:
 //!
 //! * [`RobotInterface`]: the hardware boundary (read a measurement without blocking, write a
-//!   command within a bounded time). Implementations: `SimPlant` (the simulated robot of
-//!   `pkm-sim`, in-process; feature `sim`), [`UdpClient`] (a remote plant speaking the
-//!   [`protocol`]), [`NullRobot`]. Wrap your own drives by implementing the trait.
+//!   command within a bounded time). Implementations: [`UdpClient`] (a remote plant speaking the
+//!   [`protocol`]), [`NullRobot`]; the simulated robot in-process and its UDP plant server are
+//!   in the `pkm-plant` crate. Wrap your own drives by implementing the trait.
 //! * [`Runner`]: the loop — absolute-deadline [`Scheduler`] on a mockable [`Clock`], waiting
 //!   as the [`wait`] calibration chose for this machine, or in lockstep (no clock, one plant
 //!   period per answered command); the [`Supervisor`] between controller and robot (limits,
 //!   watchdog, safe stop), the [`OverrunPolicy`], [`Telemetry`] (lateness, period, compute
 //!   time, plant I/O and round-trip histograms, deadline misses) and the simulator's tracking
 //!   metrics ([`pkm_traj::recorder`]).
-//! * `PlantServer` (feature `sim`): the simulated robot as a UDP server, real time or
-//!   lockstep (`pkm plant serve`); `replay` (feature `sim`): a run's records as the motion
-//!   of the 3D replay page.
 //! * [`rt_setup`]: memory locking, SCHED_FIFO, CPU affinity and timer slack, each reported as
 //!   applied or refused; [`report`]: the JSON report and the exit summary; [`config`]: the
 //!   checks every configuration goes through.
 //!
-//! Without the `sim` feature the crate depends on neither the simulator nor its plotting and
-//! progress-bar dependencies (`cargo tree -p pkm-rt -e normal` lists under 60 crates): a
-//! runner that drives real motors compiles only what it needs. The OS calls live in one
-//! private module, the only one allowed `unsafe`.
+//! The crate depends on neither the simulator nor its plotting and progress-bar dependencies
+//! (`cargo tree -p pkm-rt -e normal`): a runner that drives real motors compiles only what it
+//! needs. The OS calls live in one module ([`sys`]), the only one allowed `unsafe`.
 //!
 //! ```
 //! use pkm_control::{build, ControllerConfig, JointState, Reference};
@@ -60,17 +56,11 @@ pub mod config;
 pub mod histogram;
 pub mod interface;
 pub mod protocol;
-#[cfg(feature = "sim")]
-pub mod replay;
 pub mod report;
 pub mod rt_setup;
 pub mod runner;
-#[cfg(feature = "sim")]
-pub mod server;
-#[cfg(feature = "sim")]
-pub mod sim_plant;
 pub mod supervisor;
-mod sys;
+pub mod sys;
 pub mod udp;
 pub mod wait;
 
@@ -84,10 +74,6 @@ pub use runner::{
     ConstantReference, OverrunAction, OverrunPolicy, Record, ReferenceSource, RunOutcome, RunStatus, Runner,
     RunnerConfig, StopEvent, Telemetry,
 };
-#[cfg(feature = "sim")]
-pub use server::{BindError, BrakeMode, PlantServer, ServerConfig, ServerSummary, SessionReport};
-#[cfg(feature = "sim")]
-pub use sim_plant::SimPlant;
 pub use supervisor::{Limits, PlantFault, SafeTorque, StopCause, Supervisor};
 pub use udp::{UdpClient, UdpClientConfig};
 pub use wait::{WaitChoice, WaitMode, WaitRequest};

@@ -19,6 +19,8 @@
 //!    and used twice.
 
 pub use pkm_control::filter::VelocityEstimator;
+use std::ops::ControlFlow;
+
 use pkm_control::JointState;
 use pkm_model::{Plant, PlantError, PoseGeometry, Vector};
 use rand::SeedableRng;
@@ -542,6 +544,61 @@ impl<const N: usize> SimRobot<N> {
     pub fn plant(&self) -> &Plant<N> {
         &self.plant
     }
+
+    /// One control period of the simulated robot, `[t_k, t_{k+1}]` with `t = t_k`: the one
+    /// place where the period is written, for every loop that drives the simulated robot (the
+    /// simulator, the plant server, the in-process plant of the real-time runner, the FMU,
+    /// Python's `Plant`).
+    ///
+    /// 1. the payload is carried or not as the reference sample of `t_k` says (pick-and-place);
+    /// 2. `torque` goes to the actuators ([`SimRobot::command`]: saturation, delay);
+    /// 3. `observe` sees the robot at `t_k` with the torque the actuators took (the saturated
+    ///    command): recording, the divergence check ([`SimRobot::joint_error_beyond`]). It may
+    ///    end the period there, before the plant moves ([`ControlFlow::Break`]);
+    /// 4. the plant advances over the period ([`SimRobot::advance`]); a numerical failure is
+    ///    the error, with the state left at `t_k`;
+    /// 5. the sensors measure `t_{k+1}` ([`SimRobot::measure`]): the measurement the next
+    ///    period's command is computed from.
+    ///
+    /// The first measurement (of `t_0`) is the caller's [`SimRobot::measure`], once, before the
+    /// first period.
+    #[inline(always)]
+    pub fn period<B>(
+        &mut self,
+        t: f64,
+        carrying: bool,
+        torque: &Vector<N>,
+        observe: impl FnOnce(&Self, &Vector<N>) -> ControlFlow<B>,
+    ) -> Result<PeriodEnd<N, B>, PlantError> {
+        self.set_carrying(carrying);
+        let applied = self.command(torque);
+        if let ControlFlow::Break(b) = observe(self, &applied) {
+            return Ok(PeriodEnd::Stopped(b));
+        }
+        self.advance(t)?;
+        Ok(PeriodEnd::Measured(self.measure()))
+    }
+
+    /// The joint whose true error from `q_ref` is the largest, and that error (rad), when it
+    /// exceeds `threshold` (rad): the divergence check of every loop (the scenario's
+    /// `metrics.divergence_joint_error`).
+    #[inline]
+    pub fn joint_error_beyond(&self, q_ref: &Vector<N>, threshold: f64) -> Option<(usize, f64)> {
+        let e = self.q - q_ref;
+        (e.amax() > threshold).then(|| {
+            let j = e.iamax();
+            (j, e[j])
+        })
+    }
+}
+
+/// How a [`SimRobot::period`] ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PeriodEnd<const N: usize, B> {
+    /// The plant advanced over the period: the measurement of `t_{k+1}`.
+    Measured(JointState<N>),
+    /// The observer ended the period before the plant advanced, for this reason.
+    Stopped(B),
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 
 use std::collections::VecDeque;
 use std::io::Write;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -15,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::metrics::{EstimateSummary, Metrics};
 use crate::reference::{ReferenceError, ReferenceTable};
 use crate::replay::{JointSource, MotionTrack};
-use crate::robot::SimRobot;
+use crate::robot::{PeriodEnd, SimRobot};
 use crate::scenario::{RobotSpec, Scenario, TrajectoryConfig};
 use crate::trajectory::{parse_csv, Fourier, PickAndPlace, Spline, Trajectory, Waypoints, T2};
 use pkm_traj::recorder::{RecorderConfig, TrackingRecorder};
@@ -597,6 +598,34 @@ impl<const N: usize> Prepared<N> {
         )
     }
 
+    /// The scenario's simulated robot, at rest at the reference's first sample: the one place
+    /// it is built, for every loop that drives it (the simulator, the plant server, the
+    /// in-process plant, the FMU, Python's `Plant`). `delay_samples` overrides the scenario's
+    /// computation delay (the plant server uses 0: over a network the delay is real). A
+    /// setting out of range (a scenario changed after it was prepared) is the scenario's
+    /// located error.
+    pub fn sim_robot(&self, delay_samples: Option<usize>) -> Result<SimRobot<N>, crate::scenario::ScenarioError> {
+        let sc = &self.scenario;
+        let r0 = self.table.sample(0);
+        let mut actuators = sc.actuators;
+        if let Some(d) = delay_samples {
+            actuators.delay_samples = d;
+        }
+        SimRobot::new(
+            self.plant.clone(),
+            self.plant_unloaded.clone(),
+            r0.q,
+            r0.x,
+            self.table.ts,
+            sc.sensors,
+            actuators,
+            sc.integrator,
+            &sc.plant.disturbance,
+            sc.seed,
+        )
+        .map_err(|e| sc.located(e))
+    }
+
     /// Builds the plant and the checked reference table, and validates every controller.
     pub fn new(robot: Robot<N>, sc: &Scenario, base: Option<&Path>) -> Result<Self, SimError> {
         Self::with_reference(robot, sc, base, None)
@@ -726,20 +755,7 @@ impl<const N: usize> Prepared<N> {
                 series_data: None,
             });
         }
-        let r0 = self.table.sample(0);
-        let mut sim = SimRobot::new(
-            self.plant.clone(),
-            self.plant_unloaded.clone(),
-            r0.q,
-            r0.x,
-            ts,
-            sc.sensors,
-            sc.actuators,
-            sc.integrator,
-            &sc.plant.disturbance,
-            sc.seed,
-        )
-        .map_err(|e| SimError::Scenario(sc.located(e)))?;
+        let mut sim = self.sim_robot(None)?;
         let rec_every = sc.record_every();
         let bucket_every = ((sc.control_rate / 100.0).round() as usize).max(1);
         // the series rows are a subset of the record steps (or every step with full_rate), so
@@ -783,6 +799,8 @@ impl<const N: usize> Prepared<N> {
         let mut sat = Saturation::default();
         let start = Instant::now();
         let mut k = 0usize;
+        // the measurement of t_0; each period ends with the next one
+        let mut meas = sim.measure();
         while k < steps {
             let t = k as f64 * ts;
             if k.is_multiple_of(STOP_CHECK_EVERY) && stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
@@ -797,8 +815,6 @@ impl<const N: usize> Prepared<N> {
                 x: rs.x,
                 yd: Some(rs.yd),
             };
-            sim.set_carrying(rs.carrying);
-            let meas = sim.measure();
             if let Err(e) = ctrl.step(t, &meas, &reference, &mut torque) {
                 status = RunStatus::ControllerError {
                     t,
@@ -810,35 +826,34 @@ impl<const N: usize> Prepared<N> {
                 sat.torque_steps += 1;
                 sat.torque_first_s.get_or_insert(t);
             }
-            let applied = sim.command(&torque);
-            rec.control_step(t, &applied);
-            let eq_true = sim.q - rs.q;
-            if eq_true.amax() > div {
-                let j = eq_true.iamax();
-                status = RunStatus::Diverged {
-                    t,
-                    cause: format!("joint {} error {:.4} rad exceeds {div} rad", j + 1, eq_true[j]),
-                };
-                break;
-            }
-            let eq = meas.q - rs.q;
-            let bucket_t = (k - k % bucket_every) as f64 * ts;
-            plots.slow_eq.push(bucket_t, eq.iter().map(|v| v.to_degrees()));
-            let theta = ctrl.estimates();
-            if let Some(th) = &theta {
-                plots.slow_theta.push(bucket_t, th.iter().copied());
-            }
-            let record = k.is_multiple_of(rec_every);
-            let log = writer.is_some() && k.is_multiple_of(log_every);
-            if record || log || k.is_multiple_of(bucket_every) {
+            let ctrl = &*ctrl;
+            let observe = |sim: &SimRobot<N>, applied: &Vector<N>| -> ControlFlow<RunStatus> {
+                rec.control_step(t, applied);
+                if let Some((j, e)) = sim.joint_error_beyond(&rs.q, div) {
+                    return ControlFlow::Break(RunStatus::Diverged {
+                        t,
+                        cause: format!("joint {} error {e:.4} rad exceeds {div} rad", j + 1),
+                    });
+                }
+                let eq = meas.q - rs.q;
+                let bucket_t = (k - k % bucket_every) as f64 * ts;
+                plots.slow_eq.push(bucket_t, eq.iter().map(|v| v.to_degrees()));
+                let theta = ctrl.estimates();
+                if let Some(th) = &theta {
+                    plots.slow_theta.push(bucket_t, th.iter().copied());
+                }
+                let record = k.is_multiple_of(rec_every);
+                let log = writer.is_some() && k.is_multiple_of(log_every);
+                if !(record || log || k.is_multiple_of(bucket_every)) {
+                    return ControlFlow::Continue(());
+                }
                 let xm = match rec.measured_pose(&self.robot, &meas.q) {
                     Ok(x) => x,
                     Err(e) => {
-                        status = RunStatus::PlantFailure {
+                        return ControlFlow::Break(RunStatus::PlantFailure {
                             t,
                             cause: format!("forward model of the measured joints: {e}"),
-                        };
-                        break;
+                        })
                     }
                 };
                 let ex = xm - rs.x;
@@ -856,7 +871,7 @@ impl<const N: usize> Prepared<N> {
                             v.extend(th.iter());
                         }
                     }
-                    rec.record_errors(t, &ex, Some(&ext), &eq, &applied, theta);
+                    rec.record_errors(t, &ex, Some(&ext), &eq, applied, theta);
                     let ex_disp = Vector::<N>::from_fn(|i, _| if i < 3 { ex[i] * 1e3 } else { ex[i].to_degrees() });
                     if t >= z0 - 1e-12 && t <= z1 + 1e-12 {
                         plots.zoom_t.push(t);
@@ -866,18 +881,18 @@ impl<const N: usize> Prepared<N> {
                         if ring.len() == ring_len {
                             ring.pop_front();
                         }
-                        ring.push_back((t, ex_disp, applied));
+                        ring.push_back((t, ex_disp, *applied));
                     }
                 }
                 if k.is_multiple_of(bucket_every) {
-                    motion.push(t, &rs.x, Some(&xt), &xm, &meas.q, &applied);
+                    motion.push(t, &rs.x, Some(&xt), &xm, &meas.q, applied);
                 }
                 if log {
                     if let Some(w) = writer.as_mut() {
                         let sv = ctrl.sliding_variable();
                         w.row(|row| {
                             row.push(t);
-                            for v in [&rs.q, &meas.q, &eq, &rs.x, &xm, &ex, &applied] {
+                            for v in [&rs.q, &meas.q, &eq, &rs.x, &xm, &ex, applied] {
                                 row.extend(v.iter());
                             }
                             if let Some(th) = &theta {
@@ -890,13 +905,21 @@ impl<const N: usize> Prepared<N> {
                         });
                     }
                 }
-            }
-            if let Err(e) = sim.advance(t) {
-                status = RunStatus::PlantFailure {
-                    t,
-                    cause: e.to_string(),
-                };
-                break;
+                ControlFlow::Continue(())
+            };
+            match sim.period(t, rs.carrying, &torque, observe) {
+                Ok(PeriodEnd::Measured(m)) => meas = m,
+                Ok(PeriodEnd::Stopped(s)) => {
+                    status = s;
+                    break;
+                }
+                Err(e) => {
+                    status = RunStatus::PlantFailure {
+                        t,
+                        cause: e.to_string(),
+                    };
+                    break;
+                }
             }
             k += 1;
             if k.is_multiple_of(10_000) {

@@ -1,5 +1,5 @@
 //! The motion of a real-time run for the 3D replay (`pkm_sim::replay`), from the runner's
-//! records (feature `sim`).
+//! records.
 //!
 //! The runner keeps a [`Record`] every `record_every` cycles (1 kHz by default): the measured
 //! joints, the reference and the command. [`motion_track`] takes one of them per display
@@ -9,12 +9,12 @@
 //! torques are the commands sent (a real drive's applied torque is not seen either).
 //!
 //! A frame whose measured joints the forward model cannot place (after a fault, outside the
-//! working space) is left out; so are frames past the records kept ([`crate::runner::MAX_RECORDS`]).
+//! working space) is left out; so are frames past the records kept ([`pkm_rt::runner::MAX_RECORDS`]).
 
 use pkm_model::Robot;
 use pkm_sim::replay::{JointSource, MotionTrack, DISPLAY_RATE_HZ};
 
-use crate::runner::Record;
+use pkm_rt::runner::Record;
 
 /// The motion of a run at `rate_hz` for display: one record per display period, from the
 /// first; `t = cycle / rate_hz`. Allocates the track once.

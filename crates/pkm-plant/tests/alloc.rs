@@ -11,9 +11,10 @@
 use std::hint::black_box;
 
 use pkm_model::AnyRobot;
+use pkm_plant::{PlantServer, ServerConfig, SimPlant};
 use pkm_rt::{
-    Limits, NoSleepClock, PlantServer, RobotInterface, RunStatus, Runner, RunnerConfig, SafeTorque, ServerConfig,
-    SimPlant, StopCause, StopEvent, Supervisor, UdpClient, UdpClientConfig,
+    Limits, NoSleepClock, RobotInterface, RunStatus, Runner, RunnerConfig, SafeTorque, StopCause, StopEvent,
+    Supervisor, UdpClient, UdpClientConfig,
 };
 use pkm_sim::run::{load_robot, Prepared};
 use pkm_testkit::allocations;

@@ -1,6 +1,5 @@
 //! The plant server behind `pkm plant serve`: the simulated robot of a scenario answering
-//! every command datagram with a measurement, in real time or in lockstep. (Needs the `sim`
-//! feature.)
+//! every command datagram with a measurement, in real time or in lockstep.
 //!
 //! **Real time** (default). The plant advances on its own absolute-deadline clock, one tick
 //! per period: the held torque is applied (zero-order hold) and the plant is integrated over
@@ -40,28 +39,29 @@
 //! its end or the controller's first SAFE command (its safe stop): [`SessionReport`].
 
 use std::collections::VecDeque;
+use std::convert::Infallible;
 use std::net::{SocketAddr, UdpSocket};
+use std::ops::ControlFlow;
 use std::os::fd::AsRawFd;
 
 use pkm_control::JointState;
 use pkm_model::Vector;
-use pkm_sim::robot::SimRobot;
+use pkm_sim::robot::{PeriodEnd, SimRobot};
 use pkm_sim::run::Prepared;
 use pkm_sim::scenario::ScenarioError;
 use pkm_traj::metrics::Metrics;
 use pkm_traj::recorder::TrackingRecorder;
 use serde::{Deserialize, Serialize};
 
-use crate::clock::Scheduler;
-use crate::config::{check_rate, ConfigError};
-use crate::histogram::{HistogramSummary, LogHistogram};
-use crate::protocol::{
+use pkm_rt::clock::Scheduler;
+use pkm_rt::config::{check_rate, ConfigError};
+use pkm_rt::histogram::{HistogramSummary, LogHistogram};
+use pkm_rt::protocol::{
     decode_command, encode_measurement, MeasurementMsg, Reject, RejectCounts, SeqTracker, CMD_SAFE, CMD_START,
     CMD_STOP, MAX_DATAGRAM, MEAS_BRAKE, MEAS_FAULT, MEAS_RESET, MEAS_STALE,
 };
-use crate::sim_plant::new_sim_robot;
-use crate::sys;
-use crate::wait::{SpinBudget, WaitMode};
+use pkm_rt::sys;
+use pkm_rt::wait::{SpinBudget, WaitMode};
 
 /// What the plant does when commands stop arriving (or the session ends). The default is
 /// [`BrakeMode::Hold`]: what a robot's servo drives do when they are disabled (their holding
@@ -249,7 +249,7 @@ pub struct ServerSummary {
     pub tick_lateness: HistogramSummary,
     /// The spin margin's budget (real time, spin mode).
     #[serde(default)]
-    pub spin_budget: Option<crate::report::SpinBudgetReport>,
+    pub spin_budget: Option<pkm_rt::report::SpinBudgetReport>,
     /// One report per session.
     pub session_reports: Vec<SessionReport>,
 }
@@ -312,7 +312,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         cfg.validate()?;
         // the simulated robot's settings, checked once (the prepared scenario is borrowed
         // for the server's life: every later session builds the same robot)
-        new_sim_robot(prepared, None)?;
+        prepared.sim_robot(None)?;
         let sock = UdpSocket::bind(&cfg.bind).map_err(|e| BindError::Io {
             bind: cfg.bind.clone(),
             source: e,
@@ -362,11 +362,12 @@ impl<'p, const N: usize> PlantServer<'p, N> {
     fn fresh_robot(&self) -> SimRobot<N> {
         // lockstep reproduces the simulator, computation delay included; in real time the
         // delay is real (the network and the zero-order hold)
-        new_sim_robot(self.prepared, if self.cfg.lockstep { None } else { Some(0) })
+        self.prepared
+            .sim_robot(if self.cfg.lockstep { None } else { Some(0) })
             .expect("checked by PlantServer::bind; delay 0 is always valid")
     }
 
-    /// Serves until SIGINT/SIGTERM (with [`crate::install_stop_signals`]), the end of the
+    /// Serves until SIGINT/SIGTERM (with [`pkm_rt::install_stop_signals`]), the end of the
     /// first session with `once`, or `max_run_s`.
     pub fn run(&mut self, log: Log<'_>) -> ServerSummary {
         let mut sum = ServerSummary {
@@ -567,7 +568,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             }
         }
         if let (Some(b), WaitMode::Spin { margin_ns }) = (budget, self.cfg.wait) {
-            sum.spin_budget = Some(crate::report::SpinBudgetReport {
+            sum.spin_budget = Some(pkm_rt::report::SpinBudgetReport {
                 margin_us: margin_ns as f64 / 1e3,
                 min_margin_us: b.min_margin_ns() as f64 / 1e3,
                 max_running_share: b.max_running_share(),
@@ -689,58 +690,70 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             _ => return,
         };
         let rs = self.prepared.table.sample(st.tick as usize);
-        st.sim.set_carrying(rs.carrying);
-        let applied = st.sim.command(&torque);
-        if st.mode == Mode::Active && st.recording {
-            // the metrics of the session, exactly as the simulator records them
-            st.rec.control_step(t, &applied);
-            st.rec_until = t + self.period_s();
-            if st.rec.is_record_step(st.tick) {
-                let x_true = st.sim.true_pose();
-                let _ = st.rec.record(
-                    &self.prepared.robot,
-                    t,
-                    &st.meas.q,
-                    &rs.q,
-                    &rs.x,
-                    Some(&x_true),
-                    &applied,
-                    None,
-                );
+        let period_s = self.period_s();
+        let div = self.prepared.scenario.metrics.divergence_joint_error;
+        let recording = st.mode == Mode::Active && st.recording;
+        let (rec, rec_until, diverged_at, meas) = (&mut st.rec, &mut st.rec_until, &mut st.diverged_at, &st.meas);
+        let mut diverged_now = false;
+        let observe = |sim: &SimRobot<N>, applied: &Vector<N>| {
+            if recording {
+                // the metrics of the session, exactly as the simulator records them
+                rec.control_step(t, applied);
+                *rec_until = t + period_s;
+                if rec.is_record_step(st.tick) {
+                    let x_true = sim.true_pose();
+                    let _ = rec.record(
+                        &self.prepared.robot,
+                        t,
+                        &meas.q,
+                        &rs.q,
+                        &rs.x,
+                        Some(&x_true),
+                        applied,
+                        None,
+                    );
+                }
+                if diverged_at.is_none() && sim.joint_error_beyond(&rs.q, div).is_some() {
+                    *diverged_at = Some(t);
+                    diverged_now = true;
+                }
             }
-            let div = self.prepared.scenario.metrics.divergence_joint_error;
-            if st.diverged_at.is_none() && (st.sim.q - rs.q).amax() > div {
-                st.diverged_at = Some(t);
-                log(&format!(
-                    "session {:08x}: the true joint error exceeds the divergence threshold ({div} rad) at plant t = {t:.4} s",
-                    st.session.unwrap_or(0)
-                ));
-            }
+            ControlFlow::<Infallible>::Continue(())
+        };
+        let end = st.sim.period(t, rs.carrying, &torque, observe);
+        if diverged_now {
+            log(&format!(
+                "session {:08x}: the true joint error exceeds the divergence threshold ({div} rad) at plant t = {t:.4} s",
+                st.session.unwrap_or(0)
+            ));
         }
-        if let Err(e) = st.sim.advance(t) {
-            let braking = st.mode == Mode::Braking;
-            st.mode = Mode::Faulted;
-            if braking {
-                // the session was over: this is the brake behaviour, not a failure of the run
-                sum.falls_after_brake += 1;
-                log(&format!(
-                    "after session {:08x} ended, the brake ({}) let the arms fall under gravity, as configured: at plant t = {t:.4} s the simulated robot reached a pose it cannot evaluate ({e}) and stops there until a new session; the session's results are not affected (`--brake hold`, the default, locks the joints instead)",
-                    st.session.unwrap_or(0),
-                    self.cfg.brake.describe()
-                ));
-            } else {
-                sum.faults += 1;
-                log(&format!(
-                    "plant failure at plant t = {t:.4} s: {e}; state frozen until a new session"
-                ));
+        match end {
+            Ok(PeriodEnd::Measured(m)) => st.meas = m,
+            Ok(PeriodEnd::Stopped(never)) => match never {},
+            Err(e) => {
+                let braking = st.mode == Mode::Braking;
+                st.mode = Mode::Faulted;
+                if braking {
+                    // the session was over: this is the brake behaviour, not a failure of the run
+                    sum.falls_after_brake += 1;
+                    log(&format!(
+                        "after session {:08x} ended, the brake ({}) let the arms fall under gravity, as configured: at plant t = {t:.4} s the simulated robot reached a pose it cannot evaluate ({e}) and stops there until a new session; the session's results are not affected (`--brake hold`, the default, locks the joints instead)",
+                        st.session.unwrap_or(0),
+                        self.cfg.brake.describe()
+                    ));
+                } else {
+                    sum.faults += 1;
+                    log(&format!(
+                        "plant failure at plant t = {t:.4} s: {e}; state frozen until a new session"
+                    ));
+                }
+                self.end_session(st, sum, "plant failure");
+                return;
             }
-            self.end_session(st, sum, "plant failure");
-            return;
         }
         st.tick += 1;
         st.session_ticks += 1;
         sum.ticks += 1;
-        st.meas = st.sim.measure();
     }
 
     fn reject(&self, st: &mut State<N>, sum: &mut ServerSummary, r: Reject, from: SocketAddr, log: Log<'_>) -> bool {

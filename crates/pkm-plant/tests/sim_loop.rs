@@ -3,9 +3,10 @@
 //! one needs a quiet machine and runs with `scripts/rt-timing.sh`).
 
 use pkm_model::AnyRobot;
+use pkm_plant::SimPlant;
 use pkm_rt::{
     report, wait, Limits, MonotonicClock, NoSleepClock, OverrunAction, RunStatus, Runner, RunnerConfig, SafeTorque,
-    SimPlant, Supervisor,
+    Supervisor,
 };
 use pkm_sim::run::{load_robot, Prepared};
 

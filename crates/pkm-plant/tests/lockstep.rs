@@ -13,10 +13,11 @@
 use std::time::Duration;
 
 use pkm_model::AnyRobot;
+use pkm_plant::{PlantServer, ServerConfig, SimPlant};
 use pkm_rt::{Limits, RobotInterface};
 use pkm_rt::{
-    MonotonicClock, PlantServer, RobotError, RunOutcome, RunStatus, Runner, RunnerConfig, SafeTorque, ServerConfig,
-    SimPlant, StopCause, Supervisor, UdpClient, UdpClientConfig,
+    MonotonicClock, RobotError, RunOutcome, RunStatus, Runner, RunnerConfig, SafeTorque, StopCause, Supervisor,
+    UdpClient, UdpClientConfig,
 };
 use pkm_sim::run::{load_robot, Prepared};
 use pkm_traj::metrics::Metrics;

@@ -1,0 +1,22 @@
+//! # pkm-plant
+//!
+//! The simulated robot of `pkm-sim` behind the real-time runner's hardware boundary
+//! ([`pkm_rt::RobotInterface`]), kept out of `pkm-rt` so that a runner driving real drives
+//! compiles neither the simulator nor its plotting dependencies:
+//!
+//! * [`SimPlant`]: the simulated robot in-process (`pkm rt --plant sim`);
+//! * [`PlantServer`]: the simulated robot as a UDP server speaking [`pkm_rt::protocol`], in
+//!   real time or lockstep (`pkm plant serve`);
+//! * [`replay`]: a real-time run's records as the motion of the 3D replay page.
+//!
+//! Both plants advance the simulated robot with the one control period of the simulator
+//! ([`pkm_sim::robot::SimRobot::period`]), built by [`pkm_sim::run::Prepared::sim_robot`]: a
+//! lockstep run against either reproduces `pkm simulate` bit for bit.
+#![deny(missing_docs)]
+
+pub mod replay;
+pub mod server;
+pub mod sim_plant;
+
+pub use server::{BindError, BrakeMode, PlantServer, ServerConfig, ServerSummary, SessionReport};
+pub use sim_plant::SimPlant;
