@@ -6,20 +6,17 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use clap::{Args, Subcommand, ValueEnum};
-use pkm_control::{build, ControllerConfig};
 use pkm_model::{AnyRobot, Robot};
-use pkm_plant::{BrakeMode, PlantServer, ServerConfig, SimPlant};
+use pkm_plant::session::select_controller;
+use pkm_plant::{
+    BrakeMode, PlantServer, ServerConfig, Session, SessionError, SessionOption, SessionOptions, SetupRecord,
+};
 use pkm_rt::config::{self as rtconfig, ConfigError};
 use pkm_rt::rt_setup::{self, RtItem, RtRequest};
 use pkm_rt::wait::{self, WaitChoice, WaitMode, WaitRequest};
-use pkm_rt::{
-    Limits, MonotonicClock, OverrunAction, OverrunPolicy, RobotInterface, RtReport, RunOutcome, RunStatus, Runner,
-    RunnerConfig, SafeTorque, Supervisor, TrackingReport, UdpClient, UdpClientConfig,
-};
-use pkm_sim::replay::{write_replay, ReplayError, ReplayFormat, ReplayMeta, ReplayRun};
+use pkm_rt::{OverrunAction, RobotInterface, SafeTorque};
 use pkm_sim::run::{load_robot, Prepared};
 use pkm_sim::scenario::{self, Scenario};
 
@@ -311,7 +308,6 @@ fn option_error(e: ConfigError, options: &[(&str, &str)]) -> CliError {
         .find(|(f, _)| e.field == *f || e.field.starts_with(&format!("{f}.")))
     {
         Some((_, flag)) => CliError::Input(format!("{flag}: {e}")),
-        None if e.field.ends_with("position window") => CliError::Input(format!("--position-margin: {e}")),
         None => CliError::Input(e.to_string()),
     }
 }
@@ -516,113 +512,108 @@ pub fn rt(a: &RtArgs) -> Result<(), CliError> {
     }
 }
 
-fn select_controller(sc: &Scenario, name: &str) -> Result<(String, ControllerConfig), CliError> {
-    if let Some((l, c)) = sc.controllers.iter().find(|(l, _)| l.as_str() == name) {
-        return Ok((l.clone(), c.clone()));
+/// The flag of `pkm rt` that sets each session option: one exhaustive match, so that a new
+/// option cannot be left without its flag.
+fn rt_flag(o: SessionOption) -> String {
+    match o {
+        SessionOption::Rate => "--rate",
+        SessionOption::RecordRate => "metrics.record_rate",
+        SessionOption::Grace => "--grace",
+        SessionOption::Overrun => "--max-misses",
+        SessionOption::Watchdog => "--watchdog",
+        SessionOption::StaleAfter => "--stale-after",
+        SessionOption::ReplyWait => "--reply-wait-us",
+        SessionOption::SafeTorque => "--damping",
+        SessionOption::StopHold => "--stop-hold",
+        SessionOption::TorqueLimit => "--torque-limit",
+        SessionOption::TorqueRateLimit => "--torque-rate-limit",
+        SessionOption::VelocityLimit => "--velocity-limit",
+        SessionOption::PositionMargin => "--position-margin",
+        SessionOption::TrackingLimit => "--tracking-limit",
+        SessionOption::ConnectTimeout => "--connect-timeout",
+        SessionOption::Wait => "--wait",
     }
-    if let Some((l, c)) = sc.controllers.iter().find(|(_, c)| c.law() == name) {
-        return Ok((l.clone(), c.clone()));
-    }
-    match ControllerConfig::default_for(name) {
-        Ok(c) => Ok((name.to_string(), c)),
-        Err(_) => {
-            let known: Vec<String> = sc
-                .controllers
-                .iter()
-                .map(|(l, c)| format!("{l} ({})", c.law()))
-                .collect();
-            Err(CliError::Input(format!(
-                "--controller {name}: not in scenario {} (it has: {}) and not a law name ({})",
-                sc.name,
-                known.join(", "),
-                pkm_control::LAW_NAMES.join(", ")
-            )))
-        }
+    .to_string()
+}
+
+/// A session error in `pkm rt`'s words: bad input (exit 2) unless the robot failed.
+fn session_error(e: SessionError) -> CliError {
+    match e {
+        SessionError::Robot { .. } => CliError::Failed(e.to_string()),
+        e => CliError::Input(e.describe_with(rt_flag)),
     }
 }
 
-const RT_OPTIONS: &[(&str, &str)] = &[
-    ("rate_hz", "--rate"),
-    ("record_every", "metrics.record_rate"),
-    ("watchdog_periods", "--watchdog"),
-    ("overrun", "--max-misses"),
-    ("start_timeout", "--connect-timeout"),
-    ("wait", "--wait"),
-    ("position_margin", "--position-margin"),
-    ("qd_max", "--velocity-limit"),
-    ("torque_max", "--torque-limit"),
-    ("torque_rate_max", "--torque-rate-limit"),
-    ("tracking_max", "--tracking-limit"),
-    ("safe_torque", "--damping"),
-    ("reply_wait_ns", "--connect-timeout"),
-];
+impl RtArgs {
+    /// The session options these flags give (the library's defaults where a flag has none).
+    fn session_options(&self, wait: &WaitRequest) -> Result<SessionOptions, CliError> {
+        let reply_wait_s = match self.reply_wait_us {
+            // `--reply-wait-us` is checked in its own unit, as typed
+            Some(us) => Some(rtconfig::to_ns("--reply-wait-us", us, 1e3, true).map_err(input)? as f64 * 1e-9),
+            None => None,
+        };
+        for (flag, v) in [("--grace", self.grace), ("--stop-hold", self.stop_hold)] {
+            rtconfig::to_cycles(flag, v, 1).map_err(input)?;
+        }
+        rtconfig::to_ns("--connect-timeout", self.connect_timeout, 1e9, false).map_err(input)?;
+        Ok(SessionOptions {
+            lockstep: self.lockstep,
+            grace_s: self.grace,
+            overrun: match self.overrun {
+                OverrunArg::Continue => OverrunAction::Continue,
+                OverrunArg::Stop => OverrunAction::Stop {
+                    consecutive: self.max_misses,
+                },
+            },
+            watchdog_periods: self.watchdog,
+            stale_after: self.stale_after,
+            reply_wait_s,
+            safe_torque: match self.safe_stop {
+                SafeArg::Zero => SafeTorque::Zero,
+                SafeArg::Damping => SafeTorque::Damping { gain: self.damping },
+            },
+            stop_hold_s: self.stop_hold,
+            torque_limit: self.torque_limit,
+            torque_rate_limit: self.torque_rate_limit,
+            velocity_limit: self.velocity_limit,
+            position_margin: self.position_margin,
+            tracking_limit: self.tracking_limit,
+            connect_timeout_s: self.connect_timeout,
+            wait: match wait {
+                WaitRequest::Forced(m) => Some(*m),
+                _ => None,
+            },
+            watch_signals: true,
+        })
+    }
+}
+
+/// What `--plant` names.
+enum PlantTarget<'a> {
+    Sim,
+    Udp(&'a str),
+}
+
+fn plant_target(plant: &str) -> Result<PlantTarget<'_>, CliError> {
+    if plant == "sim" {
+        Ok(PlantTarget::Sim)
+    } else if let Some(hp) = plant.strip_prefix("udp://") {
+        Ok(PlantTarget::Udp(hp))
+    } else {
+        Err(CliError::Input(format!(
+            "--plant {plant}: allowed `sim` or `udp://HOST:PORT`"
+        )))
+    }
+}
 
 fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: &RtArgs) -> Result<(), CliError> {
-    let rate = rtconfig::whole_rate("control_rate", sc.control_rate).map_err(input)?;
-    let ts = 1.0 / rate as f64;
-    let period_ns = 1_000_000_000 / rate as u64;
-    let (label, config) = select_controller(sc, &a.controller)?;
+    let (label, config) = select_controller(sc, &a.controller)
+        .map_err(|e| CliError::Input(format!("--controller {}: {e}", a.controller)))?;
     let wait_request = a.rt.wait_request(a.spin_us)?;
+    let opts = a.session_options(&wait_request)?;
     let prepared = Prepared::<N>::new(robot, sc, base).map_err(input)?;
-    let mut ctrl = build(&config, &prepared.robot, ts).map_err(|e| CliError::Input(format!("{label}: {e}")))?;
-    let cycles = prepared.table.steps as u64;
-
-    // the supervisor
-    let torque_max = a.torque_limit.unwrap_or(sc.actuators.torque_limit);
-    let limits = Limits::around_reference(
-        (0..prepared.table.steps).map(|k| prepared.table.sample(k).q),
-        a.position_margin,
-        a.velocity_limit
-            .unwrap_or(sc.actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0),
-        torque_max,
-        a.torque_rate_limit.unwrap_or(torque_max / 1e-4),
-        a.tracking_limit.unwrap_or(sc.metrics.divergence_joint_error),
-    )
-    .map_err(|e| option_error(e, RT_OPTIONS))?;
-    let safe = match a.safe_stop {
-        SafeArg::Zero => SafeTorque::Zero,
-        SafeArg::Damping => SafeTorque::Damping { gain: a.damping },
-    };
-    let supervisor = Supervisor::new(limits, safe, ts).map_err(|e| option_error(e, RT_OPTIONS))?;
-
-    // the loop's settings
-    let mut cfg = RunnerConfig::new(rate, cycles);
-    cfg.lockstep = a.lockstep;
-    cfg.overrun = OverrunPolicy {
-        grace_cycles: rtconfig::to_cycles("--grace", a.grace, rate).map_err(input)?,
-        action: match a.overrun {
-            OverrunArg::Continue => OverrunAction::Continue,
-            OverrunArg::Stop => OverrunAction::Stop {
-                consecutive: a.max_misses,
-            },
-        },
-    };
-    cfg.watchdog_periods = a.watchdog;
-    cfg.stop_hold_cycles = rtconfig::to_cycles("--stop-hold", a.stop_hold, rate).map_err(input)?;
-    cfg.record_every = ((rate as f64 / sc.metrics.record_rate).round() as u64).max(1);
-    let connect_ns = rtconfig::to_ns("--connect-timeout", a.connect_timeout, 1e9, false).map_err(input)?;
-    cfg.start_timeout = Duration::from_nanos(connect_ns);
-    cfg.watch_signals = true;
-    if let WaitRequest::Forced(m) = wait_request {
-        cfg.wait = m;
-    }
-    cfg.validate().map_err(|e| option_error(e, RT_OPTIONS))?;
-    let reply_wait_given = match a.reply_wait_us {
-        Some(us) => Some(rtconfig::to_ns("--reply-wait-us", us, 1e3, true).map_err(input)?),
-        None => None,
-    };
-
-    // the robot (the socket before the RT setup; its waiting strategy after the calibration)
-    let udp_target = if a.plant == "sim" {
-        None
-    } else if let Some(hp) = a.plant.strip_prefix("udp://") {
-        Some(hp)
-    } else {
-        return Err(CliError::Input(format!(
-            "--plant {}: allowed `sim` or `udp://HOST:PORT`",
-            a.plant
-        )));
-    };
+    let mut session = Session::new(&prepared, &label, &config, opts).map_err(session_error)?;
+    let target = plant_target(&a.plant)?;
     let out_path = a.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
             "runs/rt-{}-{}-{}.json",
@@ -633,46 +624,25 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     });
 
     // real-time setup (the environment is read before it, so that it shows every CPU), then
-    // the calibration on this thread
+    // the calibration on this thread; the robot after it (its waiting depends on the choice)
     let environment = rt_setup::environment();
-    let (request, items, choice) = a.rt.apply(true, a.lockstep, period_ns, wait_request)?;
-    if let Some(c) = &choice {
-        cfg.wait = c.mode;
-    }
-    // the answer is waited for within the period: half of it, and with a spin margin no more
-    // than what the margin leaves (a cycle that waits into the next deadline's margin would
-    // turn a silent plant into an overrun instead of a watchdog stop)
-    let reply_wait_ns = reply_wait_given.unwrap_or(match cfg.wait {
-        WaitMode::Spin { margin_ns } => (period_ns / 2).min(period_ns.saturating_sub(margin_ns + period_ns / 20)),
-        _ => period_ns / 2,
-    });
-    let robot_if: Box<dyn RobotInterface<N>> = match udp_target {
-        None => Box::new(SimPlant::new(&prepared).map_err(input)?),
-        Some(hp) => {
-            let ucfg = if a.lockstep {
-                UdpClientConfig {
-                    stale_after: a.stale_after,
-                    ..UdpClientConfig::lockstep(connect_ns)
-                }
-            } else {
-                UdpClientConfig {
-                    reply_wait_ns,
-                    stale_after: a.stale_after,
-                    // a sleeping receiver adds its wake-up latency to every round trip
-                    spin_ns: cfg.wait.answer_poll_ns(reply_wait_ns),
-                    lockstep: false,
-                }
-            };
-            let client = UdpClient::<N>::connect_checked(hp, ucfg)
-                .map_err(|e| option_error(e, RT_OPTIONS))?
-                .map_err(|e| CliError::Input(format!("--plant {}: {e}", a.plant)));
-            match client {
-                Ok(c) => Box::new(c),
-                Err(e) => {
-                    rt_setup::relax();
-                    return Err(e);
-                }
-            }
+    let (request, items, choice) = a.rt.apply(true, a.lockstep, session.period_ns(), wait_request)?;
+    let robot_if: Result<Box<dyn RobotInterface<N>>, SessionError> = choice
+        .as_ref()
+        .map_or(Ok(()), |c| session.set_wait(c.mode))
+        .and_then(|_| match target {
+            PlantTarget::Sim => Ok(Box::new(session.sim_plant()?) as Box<dyn RobotInterface<N>>),
+            PlantTarget::Udp(hp) => Ok(Box::new(session.udp_plant(hp)?) as Box<dyn RobotInterface<N>>),
+        });
+    let robot_if = match robot_if {
+        Ok(r) => r,
+        Err(SessionError::Robot { source, .. }) => {
+            rt_setup::relax();
+            return Err(CliError::Input(format!("--plant {}: {source}", a.plant)));
+        }
+        Err(e) => {
+            rt_setup::relax();
+            return Err(session_error(e));
         }
     };
     let plant_name = robot_if.describe();
@@ -701,86 +671,41 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     pkm_rt::install_stop_signals();
     if !a.quiet {
         eprintln!(
-            "rt: {} / {label} ({}) at {rate} Hz for {} s against {plant_name}{}; Ctrl-C stops safely",
+            "rt: {} / {label} ({}) at {} Hz for {} s against {plant_name}{}; Ctrl-C stops safely",
             sc.name,
             config.law(),
+            session.rate_hz(),
             sc.duration,
             if a.lockstep { ", lockstep" } else { "" }
         );
     }
-
-    // the metrics, recorded as the simulator records them
-    let recorder = prepared.recorder(ctrl.estimates().map(|_| config.adapted()), cfg.record_every);
-    let refs = prepared.table.clone();
-    let runner = Runner::new(cfg, ctrl.as_mut(), robot_if, MonotonicClock, refs.as_ref(), supervisor);
-    let outcome = runner
-        .map_err(|e| option_error(e, RT_OPTIONS))
-        .map(|r| r.with_tracking(&prepared.robot, recorder))
-        .and_then(|mut r| r.run().map_err(|e| CliError::Failed(format!("{plant_name}: {e}"))));
+    let setup = SetupRecord {
+        requested: Some(request),
+        items,
+        environment: Some(environment),
+        wait: choice,
+    };
+    let run = session.run(robot_if, setup);
     rt_setup::relax();
-    let outcome = outcome?;
+    let mut run = run.map_err(|e| match e {
+        SessionError::Robot { .. } => CliError::Failed(e.to_string()),
+        e => session_error(e),
+    })?;
 
-    let record_rate = rate as f64 / cfg.record_every as f64;
-    let mut rep = RtReport::from_outcome(
-        &outcome,
-        rate,
-        cfg.overrun.grace_cycles,
-        cfg.watchdog_periods,
-        cfg.overrun.describe(),
-        outcome
-            .metrics
-            .as_ref()
-            .map(|m| TrackingReport::from_metrics(m, record_rate)),
-    );
-    rep.tracking_steady = outcome
-        .steady_metrics
-        .as_ref()
-        .map(|m| TrackingReport::from_metrics(m, record_rate));
-    rep.scenario = sc.name.clone();
-    rep.controller = label.clone();
-    rep.law = config.law().to_string();
-    rep.plant = plant_name;
-    rep.lockstep = a.lockstep;
-    rep.wait = choice;
-    rep.duration_s = sc.duration;
-    rep.rt_setup = items;
-    rep.environment = Some(environment);
-    rep.settings = serde_json::json!({
-        "rt_requested": request,
-        "limits": limits,
-        "safe_torque": safe,
-        "stop_hold_s": a.stop_hold,
-        "reply_wait_us": reply_wait_ns as f64 / 1e3,
-        "stale_after_commands": a.stale_after,
-        "record_every_cycles": cfg.record_every,
-    });
-    if let Some(dir) = out_path.parent() {
-        if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir).map_err(|e| CliError::Failed(format!("{}: {e}", dir.display())))?;
-        }
-    }
-    // the 3D replay of the recorded motion, beside the report (a failure to write it is
-    // reported after the report is safe)
-    let mut replay_error = None;
-    if sc.outputs.replay == ReplayFormat::Html && !outcome.records.is_empty() {
-        let path = out_path.with_extension("replay.html");
-        match write_rt_replay(&path, &prepared, &outcome, &rep, rate) {
-            Ok(_) => rep.replay = Some(path.display().to_string()),
-            Err(e) => replay_error = Some(e.to_string()),
-        }
-    }
-    let json = serde_json::to_string_pretty(&rep)
-        .map_err(|e| CliError::Failed(format!("the report could not be written as JSON: {e}")))?;
-    pkm_sim::output::write_atomic(&out_path, json.as_bytes()).map_err(|e| CliError::Failed(e.to_string()))?;
-    let summary = rep.summary();
+    // the report, and the 3D replay beside it (a failure to write the replay is reported
+    // after the report is safe)
+    let replay_error = run
+        .write(&prepared, &out_path)
+        .map_err(|e| CliError::Failed(e.to_string()))?;
+    let summary = run.report.summary();
     if a.json {
-        out!("{json}");
+        out!("{}", run.json());
         eprint!("{summary}");
     } else {
         out!("{}", summary.trim_end_matches('\n'));
     }
     eprintln!("report: {}", out_path.display());
-    if let Some(r) = &rep.replay {
+    if let Some(r) = &run.report.replay {
         eprintln!("replay: {r}");
     }
     if let Some(e) = replay_error {
@@ -788,60 +713,8 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
             "the replay was not written: {e} (the report was)"
         )));
     }
-    match &outcome.status {
-        RunStatus::Completed => Ok(()),
-        RunStatus::Stopped(e) => Err(CliError::Failed(format!(
-            "safe stop at t = {:.4} s (cycle {}, {:.3} s after the start): {}",
-            e.t,
-            e.cycle,
-            e.wall_s,
-            e.cause.describe(ts)
-        ))),
+    match run.stop_words() {
+        None => Ok(()),
+        Some(w) => Err(CliError::Failed(w)),
     }
-}
-
-/// Writes the replay page of a `pkm rt` run: its recorded motion at 100 Hz (the measured
-/// joints and their forward model; the true pose is the plant's, not shown), labelled with the
-/// controller and how the run ended.
-fn write_rt_replay<const N: usize>(
-    path: &Path,
-    prepared: &Prepared<N>,
-    outcome: &RunOutcome<N>,
-    rep: &RtReport,
-    rate: u32,
-) -> Result<u64, ReplayError> {
-    let sc = &prepared.scenario;
-    let motion = pkm_plant::replay::motion_track(&prepared.robot, &outcome.records, rate);
-    let description = format!(
-        "{} ({}) in {} against {}",
-        rep.controller,
-        rep.law,
-        if rep.lockstep { "lockstep" } else { "real time" },
-        rep.plant
-    );
-    let source = format!(
-        "pkm {} rt · scenario hash {} · {} s at {rate} Hz",
-        env!("CARGO_PKG_VERSION"),
-        &sc.hash()[..16],
-        sc.duration
-    );
-    let meta = ReplayMeta {
-        title: &sc.name,
-        description: &description,
-        source: &source,
-    };
-    let completed = matches!(outcome.status, RunStatus::Completed);
-    let outcome_text = match (&rep.status.cause, rep.status.t_s) {
-        (Some(c), Some(t)) => format!("safe stop at t = {t:.4} s: {c}"),
-        _ => rep.status.status.clone(),
-    };
-    let run = ReplayRun {
-        label: &rep.controller,
-        law: &rep.law,
-        outcome: outcome_text,
-        completed,
-        metrics: None,
-        motion: &motion,
-    };
-    write_replay(path, &meta, motion.robot(), &[run])
 }

@@ -7,6 +7,8 @@
 //! * [`SimPlant`]: the simulated robot in-process (`pkm rt --plant sim`);
 //! * [`PlantServer`]: the simulated robot as a UDP server speaking [`pkm_rt::protocol`], in
 //!   real time or lockstep (`pkm plant serve`);
+//! * [`Session`]: a real-time session, from a prepared scenario, a controller, a robot and
+//!   the [`SessionOptions`] (defaults beside their fields) to the report (`pkm rt`);
 //! * [`replay`]: a real-time run's records as the motion of the 3D replay page.
 //!
 //! Both plants advance the simulated robot with the one control period of the simulator
@@ -16,7 +18,9 @@
 
 pub mod replay;
 pub mod server;
+pub mod session;
 pub mod sim_plant;
 
 pub use server::{BindError, BrakeMode, PlantServer, ServerConfig, ServerSummary, SessionReport};
+pub use session::{Session, SessionError, SessionOption, SessionOptions, SessionRun, SetupRecord};
 pub use sim_plant::SimPlant;

@@ -13,12 +13,9 @@
 use std::time::Duration;
 
 use pkm_model::AnyRobot;
-use pkm_plant::{PlantServer, ServerConfig, SimPlant};
-use pkm_rt::{Limits, RobotInterface};
-use pkm_rt::{
-    MonotonicClock, RobotError, RunOutcome, RunStatus, Runner, RunnerConfig, SafeTorque, StopCause, Supervisor,
-    UdpClient, UdpClientConfig,
-};
+use pkm_plant::{PlantServer, ServerConfig, Session, SessionOptions, SetupRecord, SimPlant};
+use pkm_rt::RobotInterface;
+use pkm_rt::{RobotError, RunOutcome, RunStatus, StopCause, UdpClient, UdpClientConfig};
 use pkm_sim::run::{load_robot, Prepared};
 use pkm_traj::metrics::Metrics;
 use pkm_traj::recorder::combine;
@@ -37,44 +34,15 @@ fn prepared(duration: f64) -> Prepared<4> {
     }
 }
 
-fn supervisor(p: &Prepared<4>) -> Supervisor<4> {
-    let sc = &p.scenario;
-    let tau = sc.actuators.torque_limit;
-    let limits = Limits::around_reference(
-        (0..p.table.steps).map(|k| p.table.sample(k).q),
-        0.3,
-        sc.actuators.speed_limit_rpm * std::f64::consts::PI / 30.0,
-        tau,
-        tau / 1e-4,
-        sc.metrics.divergence_joint_error,
-    )
-    .unwrap();
-    Supervisor::new(limits, SafeTorque::Damping { gain: 2.0 }, 1.0 / sc.control_rate).unwrap()
-}
-
-/// The runner as `pkm rt --lockstep` sets it up, with the simulator's recorder.
+/// The session of `pkm rt --lockstep`, with its default options (the library's, not a copy).
 fn run_lockstep<R: RobotInterface<4>>(p: &Prepared<4>, robot: R) -> RunOutcome<4> {
-    let sc = &p.scenario;
-    let rate = sc.control_rate as u32;
-    let ts = 1.0 / sc.control_rate;
-    let config = &sc.controllers[LABEL];
-    let mut ctrl = pkm_control::build(config, &p.robot, ts).unwrap();
-    let cycles = p.table.steps as u64;
-    let mut cfg = RunnerConfig::new(rate, cycles);
-    cfg.lockstep = true;
-    cfg.record_every = (sc.control_rate / sc.metrics.record_rate).round() as u64;
-    let rec = p.recorder(ctrl.estimates().map(|_| config.adapted()), cfg.record_every);
-    let mut runner = Runner::new(
-        cfg,
-        ctrl.as_mut(),
-        robot,
-        MonotonicClock,
-        p.table.as_ref(),
-        supervisor(p),
-    )
-    .unwrap()
-    .with_tracking(&p.robot, rec);
-    let out = runner.run().unwrap();
+    let opts = SessionOptions {
+        lockstep: true,
+        watch_signals: false,
+        ..SessionOptions::default()
+    };
+    let session = Session::new(p, LABEL, &p.scenario.controllers[LABEL], opts).unwrap();
+    let out = session.run(robot, SetupRecord::default()).unwrap().outcome;
     assert_eq!(out.status, RunStatus::Completed, "{:?}", out.status);
     out
 }
@@ -179,21 +147,15 @@ fn a_lost_answer_stops_a_lockstep_run_at_once_with_the_cause() {
     let addr = server.local_addr().to_string();
     let (out, summary) = std::thread::scope(|s| {
         let plant = s.spawn(move || server.run(&mut |_| {}));
-        let client = UdpClient::<4>::connect(&addr, UdpClientConfig::lockstep(1_000_000_000)).unwrap();
-        let sc = &p.scenario;
-        let mut ctrl = pkm_control::build(&sc.controllers[LABEL], &p.robot, 1e-4).unwrap();
-        let mut cfg = RunnerConfig::new(10_000, p.table.steps as u64);
-        cfg.lockstep = true;
-        let mut runner = Runner::new(
-            cfg,
-            ctrl.as_mut(),
-            client,
-            MonotonicClock,
-            p.table.as_ref(),
-            supervisor(&p),
-        )
-        .unwrap();
-        let out = runner.run().unwrap();
+        let opts = SessionOptions {
+            lockstep: true,
+            watch_signals: false,
+            connect_timeout_s: 1.0,
+            ..SessionOptions::default()
+        };
+        let session = Session::new(&p, LABEL, &p.scenario.controllers[LABEL], opts).unwrap();
+        let client = session.udp_plant(&addr).unwrap();
+        let out = session.run(client, SetupRecord::default()).unwrap().outcome;
         (out, plant.join().unwrap())
     });
     match out.status {

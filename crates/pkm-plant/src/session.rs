@@ -1,0 +1,856 @@
+//! A real-time session: a prepared scenario, one of its controllers, a robot behind
+//! [`RobotInterface`] and the session's options in; the run's report out. What `pkm rt` does
+//! between reading its options and printing the summary, so that every caller (the CLI, the
+//! tests, a user's program) gets the same defaults, the same checks and the same report.
+//!
+//! ```text
+//! SessionOptions ──► Session::new ──► (real-time setup, Session::set_wait) ──► Session::run(robot)
+//!  (defaults beside      checks every option,              the caller's            │
+//!   their fields)        builds the controller,                                   ▼
+//!                        supervisor and loop settings                 SessionRun { report, outcome }
+//!                                                                          └─► SessionRun::write
+//! ```
+//!
+//! Every option that can be refused has a [`SessionOption`]: an error names it as a value of
+//! that enum (never by its message text), and the caller words it in its own terms (the CLI
+//! names the flag). [`SessionOption::ALL`] is the one list of them.
+
+use std::path::Path;
+use std::time::Duration;
+
+use pkm_control::{build, ControllerConfig};
+use pkm_rt::config::{self as rtconfig, ConfigError};
+use pkm_rt::rt_setup::{RtEnvironment, RtItem, RtRequest};
+use pkm_rt::{
+    Limits, MonotonicClock, OverrunAction, OverrunPolicy, RobotError, RobotInterface, RtReport, RunOutcome, RunStatus,
+    Runner, RunnerConfig, SafeTorque, Supervisor, TrackingReport, UdpClient, UdpClientConfig, WaitChoice, WaitMode,
+};
+use pkm_sim::replay::{write_replay, ReplayError, ReplayFormat, ReplayMeta, ReplayRun};
+use pkm_sim::run::{Prepared, SimError};
+use pkm_sim::scenario::{Scenario, ScenarioError};
+
+use crate::sim_plant::SimPlant;
+
+/// The options of a real-time session, each with its default (see [`Default`]). Times are in
+/// seconds, limits in SI units; `None` takes the scenario's value where the field says so.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SessionOptions {
+    /// Lockstep: no clock, each command sent once the previous period's measurement has
+    /// arrived; gives the numbers of `pkm simulate` bit for bit. Default `false`.
+    pub lockstep: bool,
+    /// Start-up grace period (s): misses are counted, not acted on, and timing statistics
+    /// start after it. Default 0.2 s.
+    pub grace_s: f64,
+    /// What to do after the grace period when cycles overrun. Default: stop after 10
+    /// consecutive misses.
+    pub overrun: OverrunAction,
+    /// Watchdog: executed periods in a row without a fresh measurement before a safe stop.
+    /// Default 100 (10 ms at 10 kHz).
+    pub watchdog_periods: u32,
+    /// UDP: a measurement answering a command more than this many commands old is stale.
+    /// Default 10.
+    pub stale_after: u32,
+    /// UDP, real time: how long each write waits for the answer (s). Default `None`: half a
+    /// period, or with a spin margin what the margin leaves of the period less 5 %.
+    pub reply_wait_s: Option<f64>,
+    /// Torque after a safe stop. Default damping −2 N·m·s/rad · q̇.
+    pub safe_torque: SafeTorque,
+    /// How long the safe torque is sent before the session ends (s). Default 0.05 s.
+    pub stop_hold_s: f64,
+    /// Torque limit (N·m). Default `None`: the scenario's actuator torque limit.
+    pub torque_limit: Option<f64>,
+    /// Torque-rate limit (N·m/s). Default `None`: the whole torque limit in 0.1 ms (1.27e6
+    /// N·m/s for 127 N·m), which trips on violent jumps only.
+    pub torque_rate_limit: Option<f64>,
+    /// Joint speed limit (rad/s). Default `None`: the scenario's actuator speed limit.
+    pub velocity_limit: Option<f64>,
+    /// Joint position window: the reference's range widened by this much (rad). Default 0.3.
+    pub position_margin: f64,
+    /// Joint tracking error limit (rad). Default `None`: the scenario's divergence threshold.
+    pub tracking_limit: Option<f64>,
+    /// How long to wait for the plant's first answer (s) and, in lockstep, for every answer.
+    /// Default 2 s.
+    pub connect_timeout_s: f64,
+    /// A waiting strategy forced by the caller; default `None` (the real-time setup's
+    /// calibration chooses, [`Session::set_wait`]).
+    pub wait: Option<WaitMode>,
+    /// Stop safely on SIGINT / SIGTERM (after [`pkm_rt::install_stop_signals`]). Default true.
+    pub watch_signals: bool,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        Self {
+            lockstep: false,
+            grace_s: 0.2,
+            overrun: OverrunAction::Stop { consecutive: 10 },
+            watchdog_periods: 100,
+            stale_after: 10,
+            reply_wait_s: None,
+            safe_torque: SafeTorque::Damping { gain: 2.0 },
+            stop_hold_s: 0.05,
+            torque_limit: None,
+            torque_rate_limit: None,
+            velocity_limit: None,
+            position_margin: 0.3,
+            tracking_limit: None,
+            connect_timeout_s: 2.0,
+            wait: None,
+            watch_signals: true,
+        }
+    }
+}
+
+/// The options a session can refuse, and the scenario values it depends on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SessionOption {
+    /// The scenario's control rate (the loop's rate).
+    Rate,
+    /// The scenario's `metrics.record_rate`.
+    RecordRate,
+    /// [`SessionOptions::grace_s`].
+    Grace,
+    /// [`SessionOptions::overrun`].
+    Overrun,
+    /// [`SessionOptions::watchdog_periods`].
+    Watchdog,
+    /// [`SessionOptions::stale_after`].
+    StaleAfter,
+    /// [`SessionOptions::reply_wait_s`].
+    ReplyWait,
+    /// [`SessionOptions::safe_torque`].
+    SafeTorque,
+    /// [`SessionOptions::stop_hold_s`].
+    StopHold,
+    /// [`SessionOptions::torque_limit`].
+    TorqueLimit,
+    /// [`SessionOptions::torque_rate_limit`].
+    TorqueRateLimit,
+    /// [`SessionOptions::velocity_limit`].
+    VelocityLimit,
+    /// [`SessionOptions::position_margin`].
+    PositionMargin,
+    /// [`SessionOptions::tracking_limit`].
+    TrackingLimit,
+    /// [`SessionOptions::connect_timeout_s`].
+    ConnectTimeout,
+    /// [`SessionOptions::wait`] or the chosen wait mode.
+    Wait,
+}
+
+impl SessionOption {
+    /// Every option, once.
+    pub const ALL: [SessionOption; 16] = [
+        SessionOption::Rate,
+        SessionOption::RecordRate,
+        SessionOption::Grace,
+        SessionOption::Overrun,
+        SessionOption::Watchdog,
+        SessionOption::StaleAfter,
+        SessionOption::ReplyWait,
+        SessionOption::SafeTorque,
+        SessionOption::StopHold,
+        SessionOption::TorqueLimit,
+        SessionOption::TorqueRateLimit,
+        SessionOption::VelocityLimit,
+        SessionOption::PositionMargin,
+        SessionOption::TrackingLimit,
+        SessionOption::ConnectTimeout,
+        SessionOption::Wait,
+    ];
+
+    /// The option's name: its field in [`SessionOptions`], or the scenario key.
+    pub fn name(self) -> &'static str {
+        match self {
+            SessionOption::Rate => "control_rate",
+            SessionOption::RecordRate => "metrics.record_rate",
+            SessionOption::Grace => "grace_s",
+            SessionOption::Overrun => "overrun",
+            SessionOption::Watchdog => "watchdog_periods",
+            SessionOption::StaleAfter => "stale_after",
+            SessionOption::ReplyWait => "reply_wait_s",
+            SessionOption::SafeTorque => "safe_torque",
+            SessionOption::StopHold => "stop_hold_s",
+            SessionOption::TorqueLimit => "torque_limit",
+            SessionOption::TorqueRateLimit => "torque_rate_limit",
+            SessionOption::VelocityLimit => "velocity_limit",
+            SessionOption::PositionMargin => "position_margin",
+            SessionOption::TrackingLimit => "tracking_limit",
+            SessionOption::ConnectTimeout => "connect_timeout_s",
+            SessionOption::Wait => "wait",
+        }
+    }
+
+    /// The option behind a setting of the runtime's types ([`RunnerConfig`], [`Limits`],
+    /// [`Supervisor`], [`UdpClientConfig`]) as their checks name it: the one map from their
+    /// fields to the session's options (a unit test provokes every one of them).
+    fn of_field(field: &str) -> Option<SessionOption> {
+        let root = field.split('.').next().unwrap_or(field);
+        Some(match root {
+            "rate_hz" => SessionOption::Rate,
+            "record_every" => SessionOption::RecordRate,
+            "watchdog_periods" => SessionOption::Watchdog,
+            "overrun" => SessionOption::Overrun,
+            "start_timeout" | "reply_wait_ns" => SessionOption::ConnectTimeout,
+            "wait" => SessionOption::Wait,
+            "position_margin" => SessionOption::PositionMargin,
+            "qd_max" => SessionOption::VelocityLimit,
+            "torque_max" => SessionOption::TorqueLimit,
+            "torque_rate_max" => SessionOption::TorqueRateLimit,
+            "tracking_max" => SessionOption::TrackingLimit,
+            "safe_torque" => SessionOption::SafeTorque,
+            // the window is the reference's range widened by the margin
+            f if f.starts_with("joint ") && f.ends_with(" position window") => SessionOption::PositionMargin,
+            _ => return None,
+        })
+    }
+}
+
+/// Why a session could not be set up or run.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    /// An option (or the scenario value it depends on) was refused. `field` is the setting of
+    /// the runtime's type that refused it, when it is not the option itself.
+    #[error("{}", describe_invalid(option.name(), field.as_deref(), value, allowed))]
+    Invalid {
+        /// The option.
+        option: SessionOption,
+        /// The runtime's setting that refused it, if it is not the option itself.
+        field: Option<String>,
+        /// The value, as given.
+        value: String,
+        /// What is allowed.
+        allowed: &'static str,
+    },
+    /// A runtime setting refused that no option of the session sets (a defect, reported as
+    /// such rather than hidden).
+    #[error("{0}")]
+    Config(ConfigError),
+    /// The controller's gains are invalid.
+    #[error("{label}: {source}")]
+    Controller {
+        /// The controller's label.
+        label: String,
+        /// Why.
+        source: pkm_control::ConfigError,
+    },
+    /// The scenario's simulated robot could not be built.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The robot could not be reached, or failed while running.
+    #[error("{plant}: {source}")]
+    Robot {
+        /// The robot's description.
+        plant: String,
+        /// Why.
+        source: RobotError,
+    },
+}
+
+fn describe_invalid(option: &str, field: Option<&str>, value: &str, allowed: &str) -> String {
+    match field {
+        Some(f) => format!("{option}: {f} = {value}: allowed {allowed}"),
+        None => format!("{option} = {value}: allowed {allowed}"),
+    }
+}
+
+impl SessionError {
+    /// The error worded with the caller's name for each option (the CLI's flags): `name`
+    /// replaces [`SessionOption::name`].
+    pub fn describe_with(&self, name: impl Fn(SessionOption) -> String) -> String {
+        match self {
+            SessionError::Invalid {
+                option,
+                field,
+                value,
+                allowed,
+            } => describe_invalid(&name(*option), field.as_deref(), value, allowed),
+            e => e.to_string(),
+        }
+    }
+
+    /// A refusal of `option` by its own conversion (the option is the field).
+    fn own(option: SessionOption, e: ConfigError) -> Self {
+        SessionError::Invalid {
+            option,
+            field: None,
+            value: e.value,
+            allowed: e.allowed,
+        }
+    }
+
+    /// A refusal by a runtime type's check, traced back to the option that set it.
+    fn of(e: ConfigError) -> Self {
+        match SessionOption::of_field(&e.field) {
+            Some(option) => SessionError::Invalid {
+                option,
+                field: Some(e.field),
+                value: e.value,
+                allowed: e.allowed,
+            },
+            None => SessionError::Config(e),
+        }
+    }
+}
+
+/// The scenario's controller named `name`: a label, else the first controller of that law,
+/// else the law itself with its default gains. `Err` lists what the scenario has.
+pub fn select_controller(sc: &Scenario, name: &str) -> Result<(String, ControllerConfig), String> {
+    if let Some((l, c)) = sc.controllers.iter().find(|(l, _)| l.as_str() == name) {
+        return Ok((l.clone(), c.clone()));
+    }
+    if let Some((l, c)) = sc.controllers.iter().find(|(_, c)| c.law() == name) {
+        return Ok((l.clone(), c.clone()));
+    }
+    match ControllerConfig::default_for(name) {
+        Ok(c) => Ok((name.to_string(), c)),
+        Err(_) => {
+            let known: Vec<String> = sc
+                .controllers
+                .iter()
+                .map(|(l, c)| format!("{l} ({})", c.law()))
+                .collect();
+            Err(format!(
+                "not in scenario {} (it has: {}) and not a law name ({})",
+                sc.name,
+                known.join(", "),
+                pkm_control::LAW_NAMES.join(", ")
+            ))
+        }
+    }
+}
+
+/// What the caller's real-time setup did, for the report.
+#[derive(Clone, Debug, Default)]
+pub struct SetupRecord {
+    /// What was asked of the real-time setup.
+    pub requested: Option<RtRequest>,
+    /// Each item of the setup, applied or refused.
+    pub items: Vec<RtItem>,
+    /// The machine, read before the setup pinned this thread.
+    pub environment: Option<RtEnvironment>,
+    /// The waiting strategy chosen, and why.
+    pub wait: Option<WaitChoice>,
+}
+
+/// A session, checked and ready to run.
+pub struct Session<'p, const N: usize> {
+    prepared: &'p Prepared<N>,
+    label: String,
+    config: ControllerConfig,
+    opts: SessionOptions,
+    rate: u32,
+    runner: RunnerConfig,
+    limits: Limits<N>,
+    supervisor: Supervisor<N>,
+    connect_ns: u64,
+    reply_wait_ns: Option<u64>,
+}
+
+impl<'p, const N: usize> Session<'p, N> {
+    /// Checks every option against the prepared scenario and builds the controller's
+    /// configuration check, the supervisor and the loop's settings. Nothing is started.
+    pub fn new(
+        prepared: &'p Prepared<N>,
+        label: &str,
+        config: &ControllerConfig,
+        opts: SessionOptions,
+    ) -> Result<Self, SessionError> {
+        let sc = &prepared.scenario;
+        let rate = rtconfig::whole_rate("control_rate", sc.control_rate)
+            .map_err(|e| SessionError::own(SessionOption::Rate, e))?;
+        let ts = 1.0 / rate as f64;
+        build(config, &prepared.robot, ts).map_err(|source| SessionError::Controller {
+            label: label.to_string(),
+            source,
+        })?;
+        let torque_max = opts.torque_limit.unwrap_or(sc.actuators.torque_limit);
+        let limits = Limits::around_reference(
+            (0..prepared.table.steps).map(|k| prepared.table.sample(k).q),
+            opts.position_margin,
+            opts.velocity_limit
+                .unwrap_or(sc.actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0),
+            torque_max,
+            opts.torque_rate_limit.unwrap_or(torque_max / 1e-4),
+            opts.tracking_limit.unwrap_or(sc.metrics.divergence_joint_error),
+        )
+        .map_err(SessionError::of)?;
+        let supervisor = Supervisor::new(limits, opts.safe_torque, ts).map_err(SessionError::of)?;
+
+        let mut runner = RunnerConfig::new(rate, prepared.table.steps as u64);
+        runner.lockstep = opts.lockstep;
+        runner.overrun = OverrunPolicy {
+            grace_cycles: rtconfig::to_cycles("grace_s", opts.grace_s, rate)
+                .map_err(|e| SessionError::own(SessionOption::Grace, e))?,
+            action: opts.overrun,
+        };
+        runner.watchdog_periods = opts.watchdog_periods;
+        runner.stop_hold_cycles = rtconfig::to_cycles("stop_hold_s", opts.stop_hold_s, rate)
+            .map_err(|e| SessionError::own(SessionOption::StopHold, e))?;
+        runner.record_every = ((rate as f64 / sc.metrics.record_rate).round() as u64).max(1);
+        let connect_ns = rtconfig::to_ns("connect_timeout_s", opts.connect_timeout_s, 1e9, false)
+            .map_err(|e| SessionError::own(SessionOption::ConnectTimeout, e))?;
+        runner.start_timeout = Duration::from_nanos(connect_ns);
+        runner.watch_signals = opts.watch_signals;
+        if let Some(m) = opts.wait {
+            runner.wait = m;
+        }
+        runner.validate().map_err(SessionError::of)?;
+        let reply_wait_ns = match opts.reply_wait_s {
+            Some(s) => Some(
+                rtconfig::to_ns("reply_wait_s", s, 1e9, true)
+                    .map_err(|e| SessionError::own(SessionOption::ReplyWait, e))?,
+            ),
+            None => None,
+        };
+        Ok(Self {
+            prepared,
+            label: label.to_string(),
+            config: config.clone(),
+            opts,
+            rate,
+            runner,
+            limits,
+            supervisor,
+            connect_ns,
+            reply_wait_ns,
+        })
+    }
+
+    /// The loop's rate (Hz).
+    pub fn rate_hz(&self) -> u32 {
+        self.rate
+    }
+
+    /// The loop's period (ns).
+    pub fn period_ns(&self) -> u64 {
+        1_000_000_000 / self.rate as u64
+    }
+
+    /// The loop's settings.
+    pub fn runner_config(&self) -> &RunnerConfig {
+        &self.runner
+    }
+
+    /// The controller's label.
+    pub fn label(&self) -> &str {
+        &self.label
+    }
+
+    /// The controller's configuration.
+    pub fn controller(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// The waiting strategy the real-time setup chose (after its calibration).
+    pub fn set_wait(&mut self, mode: WaitMode) -> Result<(), SessionError> {
+        let mut r = self.runner;
+        r.wait = mode;
+        r.validate().map_err(SessionError::of)?;
+        self.runner = r;
+        Ok(())
+    }
+
+    /// How long a UDP write waits for its answer (ns): the option, else half a period, and
+    /// with a spin margin no more than what the margin leaves less 5 % (a cycle that waits
+    /// into the next deadline's margin would turn a silent plant into an overrun instead of a
+    /// watchdog stop).
+    pub fn reply_wait_ns(&self) -> u64 {
+        let period_ns = self.period_ns();
+        self.reply_wait_ns.unwrap_or(match self.runner.wait {
+            WaitMode::Spin { margin_ns } => (period_ns / 2).min(period_ns.saturating_sub(margin_ns + period_ns / 20)),
+            _ => period_ns / 2,
+        })
+    }
+
+    /// The scenario's simulated robot in-process.
+    pub fn sim_plant(&self) -> Result<SimPlant<N>, SessionError> {
+        Ok(SimPlant::new(self.prepared)?)
+    }
+
+    /// A UDP plant at `host_port` (`pkm plant serve`), with the session's answer policy.
+    pub fn udp_plant(&self, host_port: &str) -> Result<UdpClient<N>, SessionError> {
+        let ucfg = if self.opts.lockstep {
+            UdpClientConfig {
+                stale_after: self.opts.stale_after,
+                ..UdpClientConfig::lockstep(self.connect_ns)
+            }
+        } else {
+            let reply_wait_ns = self.reply_wait_ns();
+            UdpClientConfig {
+                reply_wait_ns,
+                stale_after: self.opts.stale_after,
+                // a sleeping receiver adds its wake-up latency to every round trip
+                spin_ns: self.runner.wait.answer_poll_ns(reply_wait_ns),
+                lockstep: false,
+            }
+        };
+        UdpClient::<N>::connect_checked(host_port, ucfg)
+            .map_err(SessionError::of)?
+            .map_err(|source| SessionError::Robot {
+                plant: format!("udp://{host_port}"),
+                source,
+            })
+    }
+
+    /// Runs the session against `robot` on the monotonic clock and fills the report: the
+    /// timing, the supervisor's verdict, the tracking metrics recorded as the simulator
+    /// records them, the settings, and `setup` (what the caller's real-time setup did).
+    pub fn run<R: RobotInterface<N>>(self, robot: R, setup: SetupRecord) -> Result<SessionRun<N>, SessionError> {
+        let prepared = self.prepared;
+        let ts = 1.0 / self.rate as f64;
+        let reply_wait_ns = self.reply_wait_ns();
+        let mut ctrl = build(&self.config, &prepared.robot, ts).map_err(|source| SessionError::Controller {
+            label: self.label.clone(),
+            source,
+        })?;
+        let plant = robot.describe();
+        let recorder = prepared.recorder(
+            ctrl.estimates().map(|_| self.config.adapted()),
+            self.runner.record_every,
+        );
+        let outcome = Runner::new(
+            self.runner,
+            ctrl.as_mut(),
+            robot,
+            MonotonicClock,
+            prepared.table.as_ref(),
+            self.supervisor,
+        )
+        .map_err(SessionError::of)?
+        .with_tracking(&prepared.robot, recorder)
+        .run()
+        .map_err(|source| SessionError::Robot {
+            plant: plant.clone(),
+            source,
+        })?;
+        let cfg = &self.runner;
+        let record_rate = self.rate as f64 / cfg.record_every as f64;
+        let tracking = |m: &pkm_traj::metrics::Metrics| TrackingReport::from_metrics(m, record_rate);
+        let mut rep = RtReport::from_outcome(
+            &outcome,
+            self.rate,
+            cfg.overrun.grace_cycles,
+            cfg.watchdog_periods,
+            cfg.overrun.describe(),
+            outcome.metrics.as_ref().map(tracking),
+        );
+        rep.tracking_steady = outcome.steady_metrics.as_ref().map(tracking);
+        let sc = &prepared.scenario;
+        rep.scenario = sc.name.clone();
+        rep.controller = self.label.clone();
+        rep.law = self.config.law().to_string();
+        rep.plant = plant;
+        rep.lockstep = self.opts.lockstep;
+        rep.wait = setup.wait;
+        rep.duration_s = sc.duration;
+        rep.rt_setup = setup.items;
+        rep.environment = setup.environment;
+        rep.settings = serde_json::json!({
+            "rt_requested": setup.requested,
+            "limits": self.limits,
+            "safe_torque": self.opts.safe_torque,
+            "stop_hold_s": self.opts.stop_hold_s,
+            "reply_wait_us": reply_wait_ns as f64 / 1e3,
+            "stale_after_commands": self.opts.stale_after,
+            "record_every_cycles": cfg.record_every,
+        });
+        Ok(SessionRun {
+            report: rep,
+            outcome,
+            ts,
+        })
+    }
+}
+
+/// A finished session: its report and the loop's outcome (records, telemetry).
+pub struct SessionRun<const N: usize> {
+    /// The report (`pkm rt`'s JSON).
+    pub report: RtReport,
+    /// What the loop returned.
+    pub outcome: RunOutcome<N>,
+    ts: f64,
+}
+
+impl<const N: usize> SessionRun<N> {
+    /// Writes the report as JSON at `path` (atomically) and, when the scenario asks for it
+    /// (`outputs.replay = "html"`) and the run recorded motion, the 3D replay beside it
+    /// (`PATH.replay.html`, named in the report). A replay that could not be written does not
+    /// stop the report: it is returned as `Ok(Some(error))`.
+    pub fn write(&mut self, prepared: &Prepared<N>, path: &Path) -> Result<Option<ReplayError>, SimError> {
+        if let Some(dir) = path.parent() {
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir).map_err(|e| SimError::write(dir, &e))?;
+            }
+        }
+        let mut replay_error = None;
+        if prepared.scenario.outputs.replay == ReplayFormat::Html && !self.outcome.records.is_empty() {
+            let replay = path.with_extension("replay.html");
+            match self.write_replay(prepared, &replay) {
+                Ok(_) => self.report.replay = Some(replay.display().to_string()),
+                Err(e) => replay_error = Some(e),
+            }
+        }
+        pkm_sim::output::write_atomic(path, self.json().as_bytes())?;
+        Ok(replay_error)
+    }
+
+    /// The report as JSON (what [`SessionRun::write`] writes).
+    pub fn json(&self) -> String {
+        serde_json::to_string_pretty(&self.report).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    }
+
+    /// The safe stop in words, or `None` if the session completed.
+    pub fn stop_words(&self) -> Option<String> {
+        match &self.outcome.status {
+            RunStatus::Completed => None,
+            RunStatus::Stopped(e) => Some(format!(
+                "safe stop at t = {:.4} s (cycle {}, {:.3} s after the start): {}",
+                e.t,
+                e.cycle,
+                e.wall_s,
+                e.cause.describe(self.ts)
+            )),
+        }
+    }
+
+    /// The replay page of the run: its recorded motion at 100 Hz (the measured joints and
+    /// their forward model; the true pose is the plant's, not shown), labelled with the
+    /// controller and how the run ended.
+    fn write_replay(&self, prepared: &Prepared<N>, path: &Path) -> Result<u64, ReplayError> {
+        let (sc, rep) = (&prepared.scenario, &self.report);
+        let rate = rep.rate_hz;
+        let motion = crate::replay::motion_track(&prepared.robot, &self.outcome.records, rate);
+        let description = format!(
+            "{} ({}) in {} against {}",
+            rep.controller,
+            rep.law,
+            if rep.lockstep { "lockstep" } else { "real time" },
+            rep.plant
+        );
+        let source = format!(
+            "pkm {} rt · scenario hash {} · {} s at {rate} Hz",
+            env!("CARGO_PKG_VERSION"),
+            &sc.hash()[..16],
+            sc.duration
+        );
+        let meta = ReplayMeta {
+            title: &sc.name,
+            description: &description,
+            source: &source,
+        };
+        let completed = matches!(self.outcome.status, RunStatus::Completed);
+        let outcome_text = match (&rep.status.cause, rep.status.t_s) {
+            (Some(c), Some(t)) => format!("safe stop at t = {t:.4} s: {c}"),
+            _ => rep.status.status.clone(),
+        };
+        let run = ReplayRun {
+            label: &rep.controller,
+            law: &rep.law,
+            outcome: outcome_text,
+            completed,
+            metrics: None,
+            motion: &motion,
+        };
+        write_replay(path, &meta, motion.robot(), &[run])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn prepared() -> Prepared<4> {
+        let (mut sc, base) = pkm_sim::scenario::load("paper-s1").unwrap();
+        sc.duration = 0.01;
+        let robot = match pkm_sim::run::load_robot(&sc, base.as_deref()).unwrap() {
+            pkm_model::AnyRobot::Four(r) => *r,
+            _ => unreachable!(),
+        };
+        Prepared::new(robot, &sc, base.as_deref()).unwrap()
+    }
+
+    fn refused(p: &Prepared<4>, opts: SessionOptions) -> SessionError {
+        let (label, cfg) = select_controller(&p.scenario, "tsm").unwrap();
+        match Session::new(p, &label, &cfg, opts) {
+            Err(e) => e,
+            Ok(_) => panic!("accepted"),
+        }
+    }
+
+    #[test]
+    fn every_refused_option_is_named_by_its_variant_not_by_text() {
+        let p = prepared();
+        let d = SessionOptions::default;
+        let cases: Vec<(SessionOptions, SessionOption)> = vec![
+            (SessionOptions { grace_s: -1.0, ..d() }, SessionOption::Grace),
+            (
+                SessionOptions {
+                    stop_hold_s: f64::INFINITY,
+                    ..d()
+                },
+                SessionOption::StopHold,
+            ),
+            (
+                SessionOptions {
+                    connect_timeout_s: 0.0,
+                    ..d()
+                },
+                SessionOption::ConnectTimeout,
+            ),
+            (
+                SessionOptions {
+                    reply_wait_s: Some(-1.0),
+                    ..d()
+                },
+                SessionOption::ReplyWait,
+            ),
+            (
+                SessionOptions {
+                    watchdog_periods: 0,
+                    ..d()
+                },
+                SessionOption::Watchdog,
+            ),
+            (
+                SessionOptions {
+                    overrun: OverrunAction::Stop { consecutive: 0 },
+                    ..d()
+                },
+                SessionOption::Overrun,
+            ),
+            (
+                SessionOptions {
+                    position_margin: -0.1,
+                    ..d()
+                },
+                SessionOption::PositionMargin,
+            ),
+            // a margin that turns the window inside out: refused by the window's own check
+            (
+                SessionOptions {
+                    position_margin: -2.0,
+                    ..d()
+                },
+                SessionOption::PositionMargin,
+            ),
+            (
+                SessionOptions {
+                    velocity_limit: Some(0.0),
+                    ..d()
+                },
+                SessionOption::VelocityLimit,
+            ),
+            (
+                SessionOptions {
+                    torque_limit: Some(-1.0),
+                    ..d()
+                },
+                SessionOption::TorqueLimit,
+            ),
+            (
+                SessionOptions {
+                    torque_rate_limit: Some(0.0),
+                    ..d()
+                },
+                SessionOption::TorqueRateLimit,
+            ),
+            (
+                SessionOptions {
+                    tracking_limit: Some(-0.1),
+                    ..d()
+                },
+                SessionOption::TrackingLimit,
+            ),
+            (
+                SessionOptions {
+                    safe_torque: SafeTorque::Damping { gain: -2.0 },
+                    ..d()
+                },
+                SessionOption::SafeTorque,
+            ),
+            (
+                SessionOptions {
+                    wait: Some(WaitMode::Spin { margin_ns: 0 }),
+                    ..d()
+                },
+                SessionOption::Wait,
+            ),
+        ];
+        for (opts, want) in cases {
+            match refused(&p, opts.clone()) {
+                SessionError::Invalid { option, .. } => assert_eq!(option, want, "{opts:?}"),
+                e => panic!("{opts:?}: {e}"),
+            }
+        }
+    }
+
+    #[test]
+    fn errors_are_worded_with_the_callers_names() {
+        let p = prepared();
+        let e = refused(
+            &p,
+            SessionOptions {
+                grace_s: -1.0,
+                ..SessionOptions::default()
+            },
+        );
+        assert_eq!(e.to_string(), "grace_s = -1: allowed a finite duration ≥ 0 s");
+        assert_eq!(
+            e.describe_with(|_| "--grace".into()),
+            "--grace = -1: allowed a finite duration ≥ 0 s"
+        );
+        let e = refused(
+            &p,
+            SessionOptions {
+                torque_limit: Some(-1.0),
+                ..SessionOptions::default()
+            },
+        );
+        assert!(
+            e.describe_with(|_| "--torque-limit".into())
+                .starts_with("--torque-limit: torque_max = -1"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_defaults_make_a_session_that_runs_in_lockstep_as_the_simulator() {
+        let p = prepared();
+        let (label, cfg) = select_controller(&p.scenario, "Adaptive TSM").unwrap();
+        let s = Session::new(
+            &p,
+            &label,
+            &cfg,
+            SessionOptions {
+                lockstep: true,
+                watch_signals: false,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(s.rate_hz(), 10_000);
+        assert_eq!(s.runner_config().watchdog_periods, 100);
+        assert_eq!(s.runner_config().overrun.grace_cycles, 2000);
+        let plant = s.sim_plant().unwrap();
+        let run = s.run(plant, SetupRecord::default()).unwrap();
+        assert!(run.stop_words().is_none(), "{:?}", run.stop_words());
+        assert_eq!(run.report.controller, "Adaptive TSM");
+        assert_eq!(run.report.cycles_run, 100);
+        let sim = p.run(&label, &cfg, None, &|_| {}).unwrap();
+        let (a, b) = (run.outcome.metrics.unwrap(), sim.metrics.unwrap());
+        assert_eq!(a.rmse_q_deg.to_bits(), b.rmse_q_deg.to_bits());
+        assert_eq!(a.e_tau.to_bits(), b.e_tau.to_bits());
+    }
+
+    #[test]
+    fn a_name_that_is_neither_label_nor_law_lists_what_the_scenario_has() {
+        let p = prepared();
+        let e = select_controller(&p.scenario, "nope").unwrap_err();
+        assert!(
+            e.contains("not in scenario paper-s1") && e.contains("adaptive-tsm"),
+            "{e}"
+        );
+        assert_eq!(select_controller(&p.scenario, "pd").unwrap().1.law(), "pd");
+    }
+}
