@@ -71,8 +71,11 @@ fn fourier_keys_are_checked_with_their_line_and_length() {
     );
     let sc = load_str(&text.replace("[0.0, 0.03, 0.0, 0.0],", "[0.0, 0.03, 0.0],"), "exc.toml").unwrap();
     match Prepared::new(veloce(), &sc, None) {
-        Err(SimError::Trajectory(m)) => {
-            assert_eq!(m, "trajectory.sin[1] (harmonic 2) has 3 values, the robot needs 4")
+        Err(e @ SimError::PoseLength { got: 3, need: 4, .. }) => {
+            assert_eq!(
+                e.to_string(),
+                "trajectory: trajectory.sin[1] (harmonic 2) has 3 values, the robot needs 4"
+            )
         }
         other => panic!("{:?}", other.err()),
     }

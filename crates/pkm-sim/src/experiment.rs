@@ -978,12 +978,11 @@ impl PreparedBatch {
             let ratio = record / hz;
             let stride = ratio.round();
             if !(hz.is_finite() && hz > 0.0 && stride >= 1.0 && (ratio - stride).abs() <= 1e-9 * ratio) {
-                return Err(SimError::Options(format!(
-                    "series rate {hz} Hz: allowed a rate that divides scenario {}'s record rate of {record} Hz ({record} Hz itself, {} Hz, {} Hz, …)",
-                    sc.name,
-                    record / 2.0,
-                    record / 10.0
-                )));
+                return Err(SimError::SeriesRate {
+                    hz,
+                    scenario: sc.name.clone(),
+                    record,
+                });
             }
             strides.push(stride as usize);
         }
@@ -1156,7 +1155,10 @@ pub fn prepare_scenarios(
             sc.duration = d;
             if let Err(e) = sc.validate() {
                 return Err(if e.key == "duration" {
-                    SimError::Options(format!("--duration {d}: invalid value (allowed: {})", e.allowed))
+                    SimError::Duration {
+                        value: d,
+                        allowed: e.allowed,
+                    }
                 } else {
                     SimError::Scenario(sc.located(e))
                 });
@@ -1170,11 +1172,11 @@ pub fn prepare_scenarios(
                         .iter()
                         .map(|(l, c)| format!("{l} ({})", c.law()))
                         .collect();
-                    return Err(SimError::Options(format!(
-                        "--controller {w}: not in scenario {} (it has: {})",
-                        sc.name,
-                        known.join(", ")
-                    )));
+                    return Err(SimError::NoSuchController {
+                        name: w.clone(),
+                        scenario: sc.name.clone(),
+                        known,
+                    });
                 }
             }
             // every controller is checked, also those not selected: the file must be right

@@ -17,7 +17,9 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod error;
 pub mod experiment;
+pub mod invalid;
 pub mod model_report;
 pub mod output;
 pub mod plots;
@@ -26,6 +28,7 @@ pub mod robot;
 pub mod robot_file;
 pub mod run;
 pub mod scenario;
+pub mod status;
 
 // Shared with the real-time runner; re-exported at their historical paths.
 pub use pkm_traj::{metrics, reference, trajectory};

@@ -58,7 +58,10 @@ impl Drop for RunDirClaim {
 }
 
 fn options_err(dir: &Path, what: &str) -> SimError {
-    SimError::Options(format!("{}: {what}", dir.display()))
+    SimError::RunDir {
+        dir: dir.to_path_buf(),
+        reason: what.to_string(),
+    }
 }
 
 /// Claims `dir` for a run: creates it (and its parents) if needed, refuses it if it holds

@@ -28,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::{inv, Invalid};
+use crate::invalid::{inv, Invalid};
 
 /// Sensor models.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

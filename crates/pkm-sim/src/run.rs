@@ -13,161 +13,16 @@ use pkm_control::{build, ControllerConfig, Reference};
 use pkm_model::{AnyRobot, Plant, Robot, RobotDescription, Vector, PARAM_NAMES};
 use serde::{Deserialize, Serialize};
 
+pub use crate::error::SimError;
 use crate::metrics::{EstimateSummary, Metrics};
-use crate::reference::{ReferenceError, ReferenceTable};
+use crate::reference::ReferenceTable;
 use crate::replay::{JointSource, MotionTrack};
 use crate::robot::{PeriodEnd, SimRobot};
 use crate::scenario::{RobotSpec, Scenario, TrajectoryConfig};
+pub use crate::status::RunStatus;
+use crate::status::{Divergence, PlantCause};
 use crate::trajectory::{parse_csv, Fourier, PickAndPlace, Spline, Trajectory, Waypoints, T2};
 use pkm_traj::recorder::{RecorderConfig, TrackingRecorder};
-
-/// How a run ended.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "status", rename_all = "kebab-case")]
-pub enum RunStatus {
-    /// Ran to the end.
-    Completed,
-    /// The joint error exceeded the divergence threshold.
-    Diverged {
-        /// Time (s).
-        t: f64,
-        /// What diverged.
-        cause: String,
-    },
-    /// The plant could not be evaluated (forward model failure, singular mass matrix, NaN).
-    PlantFailure {
-        /// Time (s).
-        t: f64,
-        /// Cause.
-        cause: String,
-    },
-    /// The controller returned an error (non-finite input or output, model failure).
-    ControllerError {
-        /// Time (s).
-        t: f64,
-        /// Cause.
-        cause: String,
-    },
-    /// Stopped on request (Ctrl-C, SIGTERM, or the caller's stop flag) at time `t`.
-    Interrupted {
-        /// Time (s).
-        t: f64,
-    },
-    /// The stop request came before the run started: nothing ran.
-    NotStarted,
-}
-
-impl RunStatus {
-    /// True for [`RunStatus::Completed`].
-    pub fn is_completed(&self) -> bool {
-        matches!(self, RunStatus::Completed)
-    }
-
-    /// One-line description.
-    pub fn describe(&self) -> String {
-        match self {
-            RunStatus::Completed => "completed".into(),
-            RunStatus::Diverged { t, cause } => format!("diverged at t = {t:.4} s: {cause}"),
-            RunStatus::PlantFailure { t, cause } => {
-                format!("plant failure at t = {t:.4} s: {cause}")
-            }
-            RunStatus::ControllerError { t, cause } => {
-                format!("controller error at t = {t:.4} s: {cause}")
-            }
-            RunStatus::Interrupted { t } => format!("interrupted at t = {t:.4} s"),
-            RunStatus::NotStarted => "not started (interrupted before it began)".into(),
-        }
-    }
-
-    /// A short form for a table cell: "diverged at t = 0.0400 s", "interrupted at t = 3.2000 s".
-    pub fn short(&self) -> String {
-        match self {
-            RunStatus::Completed => "completed".into(),
-            RunStatus::Diverged { t, .. } => format!("diverged at t = {t:.4} s"),
-            RunStatus::PlantFailure { t, .. } => format!("plant failure at t = {t:.4} s"),
-            RunStatus::ControllerError { t, .. } => format!("controller error at t = {t:.4} s"),
-            RunStatus::Interrupted { t } => format!("interrupted at t = {t:.4} s"),
-            RunStatus::NotStarted => "not started (interrupted)".into(),
-        }
-    }
-
-    /// True for [`RunStatus::Interrupted`] and [`RunStatus::NotStarted`].
-    pub fn is_interrupted(&self) -> bool {
-        matches!(self, RunStatus::Interrupted { .. } | RunStatus::NotStarted)
-    }
-}
-
-/// Errors of a scenario run. [`SimError::is_input`] tells bad input (exit code 2: nothing ran)
-/// from a failure while running or writing (exit code 1).
-#[derive(Debug, thiserror::Error)]
-pub enum SimError {
-    /// The robot could not be loaded.
-    #[error("robot: {0}")]
-    Robot(#[from] pkm_model::ModelError),
-    /// A scenario value is invalid (with file, line and key when known).
-    #[error(transparent)]
-    Scenario(#[from] crate::scenario::ScenarioError),
-    /// A controller's gains are invalid.
-    #[error("controller `{label}`: {source}")]
-    Controller {
-        /// Label.
-        label: String,
-        /// Cause.
-        source: pkm_control::ConfigError,
-    },
-    /// The trajectory was rejected.
-    #[error(transparent)]
-    Reference(#[from] ReferenceError),
-    /// The trajectory definition is unusable.
-    #[error("trajectory: {0}")]
-    Trajectory(String),
-    /// A run option is invalid (`--controller`, `--duration`, an output directory).
-    #[error("{0}")]
-    Options(String),
-    /// A file could not be read (input) — a missing CSV trajectory, an unreadable robot file.
-    #[error("{path}: {message}")]
-    Read {
-        /// Path.
-        path: String,
-        /// The OS error, in words.
-        message: String,
-    },
-    /// Writing results failed (disk full, permission lost): the runs happened, some files were
-    /// not written. `kept` lists what is on disk and readable.
-    #[error("{}", describe_write_failure(failures, kept))]
-    Write {
-        /// `(path, OS error in words)` for every failed write.
-        failures: Vec<(String, String)>,
-        /// Files written and readable.
-        kept: Vec<String>,
-    },
-}
-
-fn describe_write_failure(failures: &[(String, String)], kept: &[String]) -> String {
-    let f: Vec<String> = failures.iter().map(|(p, m)| format!("{p}: {m}")).collect();
-    let k = if kept.is_empty() {
-        "nothing".to_string()
-    } else {
-        kept.join(", ")
-    };
-    format!("could not write {} (kept: {k})", f.join("; "))
-}
-
-impl SimError {
-    /// True for bad input (arguments, files, values): nothing was run. False for a failure
-    /// while writing results.
-    pub fn is_input(&self) -> bool {
-        !matches!(self, SimError::Write { .. })
-    }
-
-    /// A write failure of one file.
-    pub fn write(path: &Path, e: &std::io::Error) -> Self {
-        SimError::Write {
-            failures: vec![(path.display().to_string(), e.to_string())],
-            kept: Vec::new(),
-        }
-    }
-}
 
 /// A min/max envelope of signals over fixed time buckets: what a plot needs to draw a trace
 /// without aliasing (every extreme of every control step is kept, whatever the plot's width).
@@ -532,19 +387,19 @@ fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Resul
         }),
         TrajectoryConfig::Waypoints { times, poses } => {
             let ps = poses.iter().map(|p| Vector::<N>::from_column_slice(p)).collect();
-            Box::new(Waypoints::new(times.clone(), ps).map_err(|e| SimError::Trajectory(e.to_string()))?)
+            Box::new(Waypoints::new(times.clone(), ps).map_err(SimError::Trajectory)?)
         }
         TrajectoryConfig::Spline { times, poses } => {
             let ps = poses.iter().map(|p| Vector::<N>::from_column_slice(p)).collect();
-            Box::new(Spline::new(times.clone(), ps).map_err(|e| SimError::Trajectory(e.to_string()))?)
+            Box::new(Spline::new(times.clone(), ps).map_err(SimError::Trajectory)?)
         }
         TrajectoryConfig::Csv { path } => {
             let p = resolve(base, path);
-            let text = std::fs::read_to_string(&p).map_err(|e| SimError::Read {
-                path: p.display().to_string(),
-                message: e.to_string(),
+            let text = std::fs::read_to_string(&p).map_err(|source| SimError::Read {
+                path: p.clone(),
+                source,
             })?;
-            Box::new(parse_csv::<N>(&text, &p.display().to_string()).map_err(|e| SimError::Trajectory(e.to_string()))?)
+            Box::new(parse_csv::<N>(&text, &p.display().to_string()).map_err(SimError::Trajectory)?)
         }
         TrajectoryConfig::Fourier {
             period,
@@ -557,10 +412,11 @@ fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Resul
                 if v.len() == N {
                     Ok(Vector::<N>::from_column_slice(v))
                 } else {
-                    Err(SimError::Trajectory(format!(
-                        "{key} has {} values, the robot needs {N}",
-                        v.len()
-                    )))
+                    Err(SimError::PoseLength {
+                        key,
+                        got: v.len(),
+                        need: N,
+                    })
                 }
             };
             let list = |key: &str, vs: &[Vec<f64>]| -> Result<Vec<Vector<N>>, SimError> {
@@ -571,7 +427,7 @@ fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Resul
             };
             let c = pose("trajectory.centre".into(), centre)?;
             let f = Fourier::new(c, *period, *ramp, list("sin", sin)?, list("cos", cos)?);
-            Box::new(f.map_err(|e| SimError::Trajectory(e.to_string()))?)
+            Box::new(f.map_err(SimError::Trajectory)?)
         }
     })
 }
@@ -816,10 +672,7 @@ impl<const N: usize> Prepared<N> {
                 yd: Some(rs.yd),
             };
             if let Err(e) = ctrl.step(t, &meas, &reference, &mut torque) {
-                status = RunStatus::ControllerError {
-                    t,
-                    cause: e.to_string(),
-                };
+                status = RunStatus::ControllerError { t, cause: e };
                 break;
             }
             if torque.iter().any(|v| v.abs() > torque_limit) {
@@ -829,11 +682,13 @@ impl<const N: usize> Prepared<N> {
             let ctrl = &*ctrl;
             let observe = |sim: &SimRobot<N>, applied: &Vector<N>| -> ControlFlow<RunStatus> {
                 rec.control_step(t, applied);
-                if let Some((j, e)) = sim.joint_error_beyond(&rs.q, div) {
-                    return ControlFlow::Break(RunStatus::Diverged {
-                        t,
-                        cause: format!("joint {} error {e:.4} rad exceeds {div} rad", j + 1),
-                    });
+                if let Some((joint, error)) = sim.joint_error_beyond(&rs.q, div) {
+                    let cause = Divergence {
+                        joint,
+                        error,
+                        threshold: div,
+                    };
+                    return ControlFlow::Break(RunStatus::Diverged { t, cause });
                 }
                 let eq = meas.q - rs.q;
                 let bucket_t = (k - k % bucket_every) as f64 * ts;
@@ -852,7 +707,7 @@ impl<const N: usize> Prepared<N> {
                     Err(e) => {
                         return ControlFlow::Break(RunStatus::PlantFailure {
                             t,
-                            cause: format!("forward model of the measured joints: {e}"),
+                            cause: PlantCause::MeasuredPose(e),
                         })
                     }
                 };
@@ -914,10 +769,7 @@ impl<const N: usize> Prepared<N> {
                     break;
                 }
                 Err(e) => {
-                    status = RunStatus::PlantFailure {
-                        t,
-                        cause: e.to_string(),
-                    };
+                    status = RunStatus::PlantFailure { t, cause: e.into() };
                     break;
                 }
             }

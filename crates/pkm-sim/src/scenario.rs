@@ -14,6 +14,8 @@ use pkm_control::ControllerConfig;
 use pkm_model::{PlantConfig, RobotDescription};
 use serde::{Deserialize, Deserializer, Serialize};
 
+use crate::invalid::inv_path;
+pub use crate::invalid::{dotted, inv, io_words, Invalid};
 use crate::reference::TrajectoryChecks;
 use crate::robot::{ActuatorConfig, DisturbanceConfig, IntegratorConfig, SensorConfig};
 
@@ -447,64 +449,6 @@ pub enum ScenarioError {
     },
 }
 
-/// A validation failure before it is located in a file.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Invalid {
-    /// Dotted key path, for display (`controllers."Adaptive TSM".k1`).
-    pub key: String,
-    /// Value.
-    pub value: String,
-    /// Allowed.
-    pub allowed: String,
-    /// The key path as segments (for locating its line); an index suffix such as `[2]` is
-    /// part of the last segment.
-    pub path: Vec<String>,
-}
-
-impl std::fmt::Display for Invalid {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "invalid value for `{}`: {} (allowed: {})",
-            self.key, self.value, self.allowed
-        )
-    }
-}
-
-impl std::error::Error for Invalid {}
-
-/// Joins key segments as a TOML dotted key, quoting those that are not bare keys.
-pub fn dotted(path: &[&str]) -> String {
-    path.iter()
-        .map(|p| {
-            let (name, index) = match p.find('[') {
-                Some(i) => (&p[..i], &p[i..]),
-                None => (*p, ""),
-            };
-            let bare = !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-            if bare {
-                format!("{name}{index}")
-            } else {
-                format!("{name:?}{index}")
-            }
-        })
-        .collect::<Vec<_>>()
-        .join(".")
-}
-
-pub(crate) fn inv(key: &str, value: impl std::fmt::Display, allowed: &str) -> Invalid {
-    inv_path(&key.split('.').collect::<Vec<_>>(), value, allowed)
-}
-
-fn inv_path(path: &[&str], value: impl std::fmt::Display, allowed: &str) -> Invalid {
-    Invalid {
-        key: dotted(path),
-        value: value.to_string(),
-        allowed: allowed.into(),
-        path: path.iter().map(|s| s.to_string()).collect(),
-    }
-}
-
 /// The longest label slug (file-name form of a controller label) accepted: 64 characters.
 pub const MAX_LABEL_SLUG: usize = 64;
 
@@ -726,7 +670,7 @@ impl Scenario {
     }
 
     /// A controller configuration error, located at its key in this scenario's source.
-    pub fn controller_error(&self, label: &str, e: pkm_control::ConfigError) -> crate::run::SimError {
+    pub fn controller_error(&self, label: &str, e: pkm_control::ConfigError) -> ScenarioError {
         let (field, value, allowed) = match e {
             pkm_control::ConfigError::Invalid { field, value, allowed } => (field, value, allowed),
             pkm_control::ConfigError::UnknownLaw { name, allowed } => {
@@ -735,7 +679,7 @@ impl Scenario {
         };
         let mut path = vec!["controllers", label];
         path.extend(field.split('.'));
-        crate::run::SimError::Scenario(self.located(inv_path(&path, value, &allowed)))
+        self.located(inv_path(&path, value, &allowed))
     }
 
     /// The scenario as TOML.
@@ -803,16 +747,6 @@ impl Scenario {
             sc.trajectory = TrajectoryConfig::Spline { times, poses };
         }
         Ok(sc)
-    }
-}
-
-/// An OS error in words, without the Rust debug form ("No such file or directory").
-pub fn io_words(e: &std::io::Error) -> String {
-    let s = e.to_string();
-    // "No such file or directory (os error 2)" → keep the words
-    match s.find(" (os error") {
-        Some(i) => s[..i].to_string(),
-        None => s,
     }
 }
 

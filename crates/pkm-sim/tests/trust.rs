@@ -372,7 +372,7 @@ fn robot_dependent_lengths_and_gains_are_located_in_the_file() {
     let e = prepare_scenarios(&[(sc, None, dir.path().join("never"))], &opts)
         .err()
         .unwrap();
-    assert!(matches!(e, SimError::Options(_)));
+    assert!(matches!(e, SimError::Duration { value, .. } if value == 1e-9));
     assert!(
         e.to_string().starts_with("--duration 0.000000001: invalid value"),
         "{e}"

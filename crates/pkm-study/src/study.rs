@@ -530,11 +530,7 @@ impl Study {
                     AnyRobot::Four(r) => pkm_control::build(c, r, ts).map(|_| ()),
                 };
                 if let Err(e) = r {
-                    let located = sc.controller_error(l, e);
-                    return Err(match located {
-                        pkm_sim::run::SimError::Scenario(se) => scenario_message(&se),
-                        other => (None, other.to_string()),
-                    });
+                    return Err(scenario_message(&sc.controller_error(l, e)));
                 }
             }
             Ok(())
