@@ -99,7 +99,7 @@ fn parse_shard(s: &str) -> Result<(usize, usize), CliError> {
 /// `pkm sweep SPEC` and `pkm sweep merge DIR... --out OUT`.
 pub fn sweep(args: SweepArgs) -> Result<(), CliError> {
     if let Some(SweepCmd::Merge { dirs, out }) = args.cmd {
-        let m = exec::merge(&dirs, &out).map_err(study_err)?;
+        let m = pkm_study::merge::merge(&dirs, &out).map_err(study_err)?;
         out!(
             "merged {} shard(s): {} of {} runs; results: {}, report: {}",
             dirs.len(),

@@ -133,7 +133,7 @@ pub fn _sweep_run<'py>(
 #[pyfunction]
 pub fn _sweep_merge<'py>(py: Python<'py>, dirs: Vec<PathBuf>, out: PathBuf) -> PyResult<Bound<'py, PyAny>> {
     guarded(|| {
-        let m = py.detach(|| exec::merge(&dirs, &out)).map_err(study_err)?;
+        let m = py.detach(|| pkm_study::merge::merge(&dirs, &out)).map_err(study_err)?;
         if !m.write_failures.is_empty() {
             return Err(run_err(StudyError::Write {
                 failures: m.write_failures,

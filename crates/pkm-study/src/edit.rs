@@ -157,7 +157,7 @@ pub fn cell(v: &toml::Value) -> String {
     match v {
         toml::Value::String(s) => s.clone(),
         toml::Value::Integer(i) => i.to_string(),
-        toml::Value::Float(f) => crate::results::fmt_num(*f),
+        toml::Value::Float(f) => crate::fmt::fmt_num(*f),
         toml::Value::Boolean(b) => b.to_string(),
         other => to_edit_value(other).to_string().trim().to_string(),
     }

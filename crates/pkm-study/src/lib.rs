@@ -8,9 +8,18 @@
 //! * [`spec`]: the specification file (TOML) — base scenario, axes, sweeps, Monte Carlo keys;
 //! * [`edit`]: dotted-path edits of a scenario (`controllers."Adaptive TSM".xi.m_p`);
 //! * [`study`]: a study expanded into points and runs, every one checked before any runs;
-//! * [`exec`]: running (shards, resume, the progress bar) and merging shard directories;
-//! * [`results`]: the `results.csv` format; [`report`], [`charts`]: `report.md` and its figures;
-//! * [`tune`]: `pkm tune`.
+//! * [`exec`]: running a study (shards, resume, the progress bar); [`merge`]: merging shard
+//!   directories; [`studydir`]: what a study directory holds;
+//! * [`columns`], [`results`]: the `results.csv` columns and rows; [`report`], [`charts`]:
+//!   `report.md` and its figures;
+//! * [`tune`]: `pkm tune`;
+//! * [`error`]: the errors; [`fmt`]: how numbers are written; [`files`]: file names, the
+//!   directory lock and atomic writes.
+//!
+//! Data flows one way: a specification ([`spec`]) and dotted-key edits ([`edit`]) make a
+//! [`study`]; [`exec`] runs it into records ([`results`]), from which [`studydir`] writes
+//! `results.csv` and the [`report`]; [`merge`] and [`tune`] sit on top of them. No module
+//! imports one that imports it back.
 //!
 //! ```no_run
 //! use pkm_study::{exec, study::Study};
@@ -22,13 +31,18 @@
 #![deny(missing_docs)]
 
 pub mod charts;
+pub mod columns;
 pub mod edit;
 pub mod error;
 pub mod exec;
+pub mod files;
+pub mod fmt;
+pub mod merge;
 pub mod report;
 pub mod results;
 pub mod spec;
 pub mod study;
+pub mod studydir;
 pub mod tune;
 
 pub use error::StudyError;

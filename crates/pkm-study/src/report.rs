@@ -13,29 +13,11 @@ use std::path::Path;
 use pkm_model::markdown::cell;
 
 use crate::charts::{self, quantile, Chart, Line};
-use crate::results::{slug, Columns, Row};
+use crate::columns::Columns;
+use crate::files::slug;
+use crate::fmt::{plain, sig4};
+use crate::results::Row;
 use crate::study::Study;
-
-/// A number with 4 significant digits (scientific notation for very small or large ones).
-pub fn sig4(v: f64) -> String {
-    if !v.is_finite() {
-        return "n/a".into();
-    }
-    if v == 0.0 {
-        return "0".into();
-    }
-    let a = v.abs();
-    if !(1e-3..1e5).contains(&a) {
-        return format!("{v:.3e}");
-    }
-    let d = (3 - a.log10().floor() as i32).clamp(0, 8) as usize;
-    format!("{v:.d$}")
-}
-
-/// Seconds and other plain numbers as written in a scenario: no trailing zeros.
-pub fn plain(v: f64) -> String {
-    crate::results::fmt_num(v)
-}
 
 /// The metrics a report shows: the spec's, or RMSE_c over the metric window (and the steady
 /// window, if the study has one) and the settle time of each adapted parameter.

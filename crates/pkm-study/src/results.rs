@@ -14,54 +14,11 @@ use std::path::Path;
 use pkm_sim::metrics::Metrics;
 use pkm_sim::run::RunResult;
 
+pub use crate::columns::Record;
+use crate::columns::{metric_names, result_columns, FIXED_COLUMNS};
 use crate::error::StudyError;
-use crate::study::{Study, FIXED_COLUMNS};
-
-/// A number in its shortest round-trip form; empty for NaN and infinities (never a cell that
-/// looks like a result and is not one).
-pub fn fmt_num(v: f64) -> String {
-    if v.is_finite() {
-        let mut b = ryu::Buffer::new();
-        let s = b.format_finite(v);
-        s.strip_suffix(".0").unwrap_or(s).to_string()
-    } else {
-        String::new()
-    }
-}
-
-/// A file-name-safe version of a name (as the simulator names run files).
-pub fn slug(s: &str) -> String {
-    pkm_sim::output::slug(s)
-}
-
-const METRIC_FIELDS: [&str; 7] = [
-    "span_start_s",
-    "span_end_s",
-    "samples",
-    "rmse_c_mm",
-    "rmse_r_deg",
-    "rmse_q_deg",
-    "rmse_q_per_joint_deg",
-];
-const METRIC_FIELDS_AFTER: [&str; 8] = [
-    "e_tau_Nm",
-    "rmse_c_true_mm",
-    "rmse_r_true_deg",
-    "max_c_mm",
-    "max_r_deg",
-    "max_q_deg",
-    "max_tau_Nm",
-    "torque_tv_Nm",
-];
-
-fn metric_names(dof: usize, prefix: &str) -> Vec<String> {
-    let mut v: Vec<String> = METRIC_FIELDS.iter().map(|f| format!("{prefix}{f}")).collect();
-    for j in 1..=dof {
-        v.push(format!("{prefix}rmse_q{j}_deg"));
-    }
-    v.extend(METRIC_FIELDS_AFTER.iter().map(|f| format!("{prefix}{f}")));
-    v
-}
+use crate::fmt::fmt_num;
+use crate::study::Study;
 
 fn metric_cells(m: &Option<Metrics>, dof: usize) -> Vec<String> {
     let n = metric_names(dof, "").len();
@@ -93,36 +50,6 @@ fn metric_cells(m: &Option<Metrics>, dof: usize) -> Vec<String> {
     ]);
     v
 }
-
-/// The columns of a run's outcome, after `id`, in order (`wall_s` last).
-pub fn result_columns(dof: usize) -> Vec<String> {
-    let mut v: Vec<String> = ["label", "law", "status", "status_detail", "t_end_s"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    v.extend(metric_names(dof, ""));
-    v.extend(metric_names(dof, "steady_"));
-    for p in pkm_model::PARAM_NAMES {
-        v.push(format!("final_{p}"));
-        v.push(format!("settle_{p}_s"));
-        v.push(format!("ripple_{p}_pct"));
-    }
-    v.extend(
-        [
-            "torque_share",
-            "torque_first_s",
-            "speed_share",
-            "speed_first_s",
-            "wall_s",
-        ]
-        .iter()
-        .map(|s| s.to_string()),
-    );
-    v
-}
-
-/// A run's outcome as cells (aligned with [`result_columns`]).
-pub type Record = Vec<String>;
 
 /// The status name of a run (`completed`, `diverged`, …).
 pub fn status_name(r: &RunResult) -> &'static str {
@@ -365,43 +292,4 @@ fn csv_err(path: &Path, e: csv::Error) -> StudyError {
 pub fn value(rec: &Record, dof: usize, column: &str) -> Option<f64> {
     let i = result_columns(dof).iter().position(|c| c == column)?;
     rec.get(i).and_then(|s| s.parse::<f64>().ok())
-}
-
-/// A cached index of the result columns, for reading many rows.
-pub struct Columns {
-    index: HashMap<String, usize>,
-}
-
-impl Columns {
-    /// The index for a robot with `dof` joints.
-    pub fn new(dof: usize) -> Self {
-        Self {
-            index: result_columns(dof)
-                .into_iter()
-                .enumerate()
-                .map(|(i, c)| (c, i))
-                .collect(),
-        }
-    }
-
-    /// The position of a column.
-    pub fn get(&self, column: &str) -> Option<usize> {
-        self.index.get(column).copied()
-    }
-
-    /// The number in a record's column.
-    pub fn num(&self, rec: &Record, column: &str) -> Option<f64> {
-        self.get(column)
-            .and_then(|i| rec.get(i))
-            .and_then(|s| s.parse::<f64>().ok())
-            .filter(|v| v.is_finite())
-    }
-
-    /// The text in a record's column.
-    pub fn text<'a>(&self, rec: &'a Record, column: &str) -> &'a str {
-        self.get(column)
-            .and_then(|i| rec.get(i))
-            .map(|s| s.as_str())
-            .unwrap_or("")
-    }
 }

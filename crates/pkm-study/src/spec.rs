@@ -92,7 +92,7 @@ pub struct StudySpec {
     pub report: ReportSpec,
     /// Gain tuning (`pkm tune`): which gains, the objective, the constraints, the budget.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub tune: Option<crate::tune::TuneSpec>,
+    pub tune: Option<crate::tune::spec::TuneSpec>,
 }
 
 fn one() -> u32 {

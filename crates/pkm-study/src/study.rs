@@ -19,6 +19,7 @@ use rand_distr::Distribution as _;
 use serde::{Deserialize, Serialize};
 use toml_edit::DocumentMut;
 
+use crate::columns::FIXED_COLUMNS;
 use crate::edit::{self, KeyPath};
 use crate::error::StudyError;
 use crate::spec::{AxisSpec, Distribution, Seg, StudySpec, VarySpec};
@@ -478,7 +479,7 @@ impl Study {
             }
         }
         // what the report shows must exist
-        let numeric: Vec<String> = crate::results::result_columns(dof)
+        let numeric: Vec<String> = crate::columns::result_columns(dof)
             .into_iter()
             .filter(|c| !["label", "law", "status", "status_detail"].contains(&c.as_str()))
             .collect();
@@ -506,7 +507,7 @@ impl Study {
             }
         }
         for c in &columns {
-            if FIXED_COLUMNS.contains(&c.name.as_str()) || crate::results::result_columns(dof).contains(&c.name) {
+            if FIXED_COLUMNS.contains(&c.name.as_str()) || crate::columns::result_columns(dof).contains(&c.name) {
                 return Err(StudyError::spec(
                     origin,
                     c.line,
@@ -649,7 +650,7 @@ impl Study {
                             let x = if v.relative { x * base_value.unwrap_or(1.0) } else { x };
                             edit::set(&mut doc, key, &toml::Value::Float(x))
                                 .map_err(|m| StudyError::spec(origin, columns[*col].line, &key.text, m))?;
-                            cells[*col] = crate::results::fmt_num(x);
+                            cells[*col] = crate::fmt::fmt_num(x);
                             numbers[*col] = Some(x);
                         }
                     }
@@ -814,9 +815,6 @@ impl Study {
     }
 }
 
-/// The columns every `results.csv` starts with.
-pub const FIXED_COLUMNS: [&str; 5] = ["point", "sweep", "draw", "replication", "seed"];
-
 fn dotted_eq(k: &KeyPath, key: &str) -> bool {
     let refs: Vec<&str> = k.segments.iter().map(|s| s.as_str()).collect();
     pkm_sim::scenario::dotted(&refs) == key
@@ -917,11 +915,7 @@ fn axis_values(ax: &AxisSpec, keys: &[KeyPath], doc: &DocumentMut) -> Result<Axi
             };
             // 12 significant digits: 1000, not 999.9999999999998
             let x: f64 = format!("{x:.11e}").parse().unwrap_or(x);
-            per_value.push((
-                vec![toml::Value::Float(x); keys.len()],
-                crate::results::fmt_num(x),
-                Some(x),
-            ));
+            per_value.push((vec![toml::Value::Float(x); keys.len()], crate::fmt::fmt_num(x), Some(x)));
         }
     } else if let Some(factors) = &ax.scale {
         if factors.is_empty() || factors.iter().any(|f| !f.is_finite()) {
@@ -949,7 +943,7 @@ fn axis_values(ax: &AxisSpec, keys: &[KeyPath], doc: &DocumentMut) -> Result<Axi
         for f in factors {
             per_value.push((
                 bases.iter().map(|b| toml::Value::Float(b * f)).collect(),
-                crate::results::fmt_num(*f),
+                crate::fmt::fmt_num(*f),
                 Some(*f),
             ));
         }
@@ -1039,7 +1033,7 @@ type Param<'a> = (&'a str, Option<f64>);
 
 fn check_spec_values(spec: &StudySpec, text: &str, origin: &str) -> Result<(), StudyError> {
     let err = |path: &[Seg], key: &str, msg: String| spec_err(text, origin, path, key, msg);
-    if crate::results::slug(&spec.name).is_empty() {
+    if crate::files::slug(&spec.name).is_empty() {
         return Err(err(
             &[Seg::Key("name")],
             "name",

@@ -82,22 +82,22 @@ fn merging_into_an_earlier_merge_keeps_every_run_and_its_summary() {
         })
         .collect();
     let m = dir.path().join("M");
-    let o = exec::merge(&shards[..2], &m).unwrap();
+    let o = pkm_study::merge::merge(&shards[..2], &m).unwrap();
     assert_eq!((o.found, o.runs, o.without_files), (7, 10, 0));
     assert_eq!(rows(&m.join("results.csv")), 7);
     assert_eq!(summaries(&m).len(), 7, "the merge carries the per-run summaries");
     // the third shard into the earlier merge: all ten
-    let o = exec::merge(&shards[2..], &m).unwrap();
+    let o = pkm_study::merge::merge(&shards[2..], &m).unwrap();
     assert_eq!((o.found, o.runs), (10, 10));
     assert_eq!(ids(&m.join("results.csv")), all);
     assert_eq!(summaries(&m), all);
 
     // a merge of two shards, resumed to the whole study, then merged again with the same shards
     let m2 = dir.path().join("M2");
-    exec::merge(&shards[..2], &m2).unwrap();
+    pkm_study::merge::merge(&shards[..2], &m2).unwrap();
     let o = run(&s, &m2, None);
     assert_eq!((o.resumed, o.ran), (7, 3));
-    let o = exec::merge(&shards[..2], &m2).unwrap();
+    let o = pkm_study::merge::merge(&shards[..2], &m2).unwrap();
     assert_eq!(o.found, 10, "the runs done in the merged directory are kept");
     assert_eq!(ids(&m2.join("results.csv")), all);
     assert_eq!(summaries(&m2), all);
@@ -110,7 +110,7 @@ fn merging_into_an_earlier_merge_keeps_every_run_and_its_summary() {
     assert!(m2.join("runs").join(format!("{gone}.json")).is_file());
     // and a merge from directories that lack a run's files says so
     std::fs::remove_file(shards[0].join("runs").join(format!("{}.json", s.runs[0].id))).unwrap();
-    let o = exec::merge(&shards, &dir.path().join("M3")).unwrap();
+    let o = pkm_study::merge::merge(&shards, &dir.path().join("M3")).unwrap();
     assert_eq!((o.found, o.without_files), (10, 1));
 }
 

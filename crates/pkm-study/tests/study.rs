@@ -391,7 +391,7 @@ fn shards_merged_give_the_single_machine_results_and_report_byte_for_byte() {
     }
     assert_eq!(total, s.runs.len(), "the shards split the runs");
     let merged = dir.path().join("merged");
-    let m = exec::merge(&shards, &merged).unwrap();
+    let m = pkm_study::merge::merge(&shards, &merged).unwrap();
     assert_eq!((m.found, m.runs), (s.runs.len(), s.runs.len()));
     assert_eq!(
         without_wall(&merged.join("results.csv")),
@@ -414,9 +414,9 @@ fn shards_merged_give_the_single_machine_results_and_report_byte_for_byte() {
     let other = load(dir.path(), &SWEEPS.replace("duration = 0.2", "duration = 0.1")).unwrap();
     let od = dir.path().join("other");
     run(&other, &od, Some((1, 3)));
-    let e = exec::merge(&[shards[0].clone(), od], &dir.path().join("m2")).unwrap_err();
+    let e = pkm_study::merge::merge(&[shards[0].clone(), od], &dir.path().join("m2")).unwrap_err();
     assert!(e.to_string().contains("holds another study"), "{e}");
-    let e = exec::merge(&[shards[0].clone(), shards[0].clone()], &dir.path().join("m3")).unwrap_err();
+    let e = pkm_study::merge::merge(&[shards[0].clone(), shards[0].clone()], &dir.path().join("m3")).unwrap_err();
     assert!(e.to_string().contains("given twice"), "{e}");
 }
 

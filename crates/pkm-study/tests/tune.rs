@@ -258,7 +258,7 @@ fn a_directory_left_by_a_killed_tuning_is_taken_again_and_a_live_one_is_refused(
     assert!(out.join(TUNED_FILE).is_file());
     // a directory a live writer holds is refused, in words
     let busy = dir.path().join("busy");
-    let _held = exec::lock_dir(&busy).unwrap();
+    let _held = pkm_study::files::lock_dir(&busy).unwrap();
     let e = problem
         .run(&TuneOptions {
             out: busy.clone(),

@@ -42,110 +42,20 @@ use argmin::solver::neldermead::NelderMead;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use pkm_model::markdown as md;
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 use toml_edit::DocumentMut;
 
 use crate::charts::{self, Chart, Line};
+use crate::columns::{Columns, Record};
 use crate::edit::{self, KeyPath};
 use crate::error::StudyError;
 use crate::exec::{AnyPrep, SharedTable};
-use crate::report::{metric_label, sig4};
-use crate::results::{fmt_num, Columns, Record};
+use crate::fmt::{fmt_num, sig4};
+use crate::report::metric_label;
 use crate::spec::Seg;
 use crate::study::Study;
 
-/// The `[tune]` table.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TuneSpec {
-    /// The controller to tune (a label of the base scenario).
-    pub controller: String,
-    /// The gains.
-    pub gain: Vec<GainSpec>,
-    /// A `results.csv` column, or a weighted sum of columns, to minimize.
-    pub objective: Objective,
-    /// How the points' objectives are combined: `mean` (default) or `worst`.
-    #[serde(default)]
-    pub aggregate: Aggregate,
-    /// Upper limits on `results.csv` columns, at every point.
-    #[serde(default)]
-    pub constraint: Vec<ConstraintSpec>,
-    /// The run budget: candidates × points.
-    pub budget: usize,
-    /// The first simplex' step, as a fraction of each gain's range; default 0.15.
-    #[serde(default = "d_step")]
-    pub initial_step: f64,
-    /// Stop when the standard deviation of the simplex' costs falls below this fraction of
-    /// the start's objective; default 1e-4.
-    #[serde(default = "d_tol")]
-    pub tolerance: f64,
-}
-
-fn d_step() -> f64 {
-    0.15
-}
-fn d_tol() -> f64 {
-    1e-4
-}
-
-/// One gain.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GainSpec {
-    /// Dotted key relative to the controller's table (`k1`, `xi.m_p`).
-    pub key: String,
-    /// Lower bound.
-    pub low: f64,
-    /// Upper bound.
-    pub high: f64,
-    /// Start (default: the base scenario's value).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub start: Option<f64>,
-    /// Search in log space (default: when `low > 0`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub log: Option<bool>,
-}
-
-/// The objective.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Objective {
-    /// One column.
-    Metric(String),
-    /// `Σ weight × column`.
-    Sum(Vec<Term>),
-}
-
-/// A term of a weighted objective.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Term {
-    /// A `results.csv` column.
-    pub metric: String,
-    /// Its weight.
-    pub weight: f64,
-}
-
-/// How the points are combined.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Aggregate {
-    /// The mean over the points.
-    #[default]
-    Mean,
-    /// The largest value over the points (robust tuning).
-    Worst,
-}
-
-/// A constraint.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ConstraintSpec {
-    /// A `results.csv` column.
-    pub metric: String,
-    /// Its upper limit, at every point.
-    pub max: f64,
-}
+pub mod spec;
+pub use spec::{Aggregate, ConstraintSpec, GainSpec, Objective, Term, TuneSpec};
 
 /// The cost of a candidate with a run that did not complete.
 pub const FAIL_COST: f64 = 1e30;
@@ -616,7 +526,7 @@ impl<'a> Tuning<'a> {
         let log = ctx.log.into_inner().unwrap_or_else(|p| p.into_inner());
         let failures = self.write_outputs(&opts.out, &log, &stopped);
         // the lock's file goes with the lock: the directory holds the tuning's files only
-        let _ = std::fs::remove_file(opts.out.join(crate::exec::LOCK_FILE));
+        let _ = std::fs::remove_file(opts.out.join(crate::files::LOCK_FILE));
         drop(claim);
         let best = best_of(&log);
         let (best_gains, best_cost) = best.map(|e| (e.gains.clone(), e.cost)).unwrap_or_default();
@@ -996,7 +906,7 @@ impl Tuning<'_> {
 /// The default output directory of a tuning: `runs/tune-NAME-YYYYMMDD-HHMMSS` (UTC), `NAME`
 /// the study's name as a file name, without a second `tune-` when the name starts with it.
 pub fn default_dir_stem(study: &Study) -> String {
-    let name = crate::results::slug(&study.spec.name);
+    let name = crate::files::slug(&study.spec.name);
     if name == "tune" || name.starts_with("tune-") {
         name
     } else {
@@ -1008,14 +918,14 @@ pub fn default_dir_stem(study: &Study) -> String {
 /// released when the process ends, even by `kill -9`), and it must hold nothing else. A
 /// directory left by a killed tuning holds only the lock's file, which is not locked: it is
 /// taken again; one a live tuning writes into is refused.
-fn claim_dir(dir: &Path) -> Result<crate::exec::DirLock, StudyError> {
+fn claim_dir(dir: &Path) -> Result<crate::files::DirLock, StudyError> {
     if dir.exists() && !dir.is_dir() {
         return Err(StudyError::Options(format!(
             "{}: exists and is not a directory; choose another --out",
             dir.display()
         )));
     }
-    let lock = crate::exec::lock_dir(dir).map_err(|e| match e {
+    let lock = crate::files::lock_dir(dir).map_err(|e| match e {
         StudyError::Options(m) if m.contains("another study is writing") => StudyError::Options(format!(
             "{}: another tuning or study is writing into this directory; wait for it or choose another --out",
             dir.display()
@@ -1025,7 +935,7 @@ fn claim_dir(dir: &Path) -> Result<crate::exec::DirLock, StudyError> {
     let others = std::fs::read_dir(dir)
         .map(|rd| {
             rd.filter_map(|e| e.ok())
-                .filter(|e| e.file_name() != crate::exec::LOCK_FILE)
+                .filter(|e| e.file_name() != crate::files::LOCK_FILE)
                 .count()
         })
         .unwrap_or(0);
@@ -1140,7 +1050,7 @@ impl Ctx<'_, '_> {
             return Err(Skip::Interrupted);
         }
         let cols = Columns::new(dof);
-        let width = crate::results::result_columns(dof).len();
+        let width = crate::columns::result_columns(dof).len();
         let recs: Vec<Record> = recs
             .into_iter()
             .map(|r| {
