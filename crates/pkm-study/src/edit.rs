@@ -6,6 +6,8 @@
 
 use toml_edit::{DocumentMut, Item, Key};
 
+use crate::error::EditError;
+
 /// A dotted key path into a scenario.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub struct KeyPath {
@@ -17,15 +19,13 @@ pub struct KeyPath {
 
 impl KeyPath {
     /// Parses `a.b."c d".e` with TOML's dotted-key syntax.
-    pub fn parse(text: &str) -> Result<Self, String> {
-        let keys = Key::parse(text.trim()).map_err(|e| {
-            format!(
-                "`{text}` is not a dotted key path ({}); quote segments with spaces: controllers.\"Adaptive TSM\".k1",
-                one_line(&e.to_string())
-            )
+    pub fn parse(text: &str) -> Result<Self, EditError> {
+        let keys = Key::parse(text.trim()).map_err(|e| EditError::NotAPath {
+            text: text.to_string(),
+            reason: one_line(&e.to_string()),
         })?;
         if keys.is_empty() {
-            return Err("an empty key path".into());
+            return Err(EditError::Empty);
         }
         Ok(Self {
             text: text.trim().to_string(),
@@ -77,44 +77,39 @@ pub fn get_number(doc: &DocumentMut, path: &KeyPath) -> Option<f64> {
 /// Sets `path` to `value`. Every table on the way must exist (a misspelt controller label or
 /// section is an error naming what exists); the last key may be new (the scenario loader then
 /// says whether it is a known field). An existing value keeps its comment and layout.
-pub fn set(doc: &mut DocumentMut, path: &KeyPath, value: &toml::Value) -> Result<(), String> {
+pub fn set(doc: &mut DocumentMut, path: &KeyPath, value: &toml::Value) -> Result<(), EditError> {
     set_value(doc, path, to_edit_value(value))
 }
 
 /// As [`set`], with a `toml_edit` value (the edit behind every dotted-key change of a
 /// scenario: a study's points, a tuning's gains, `pkm.Scenario.set` in Python).
-pub fn set_value(doc: &mut DocumentMut, path: &KeyPath, mut value: toml_edit::Value) -> Result<(), String> {
+pub fn set_value(doc: &mut DocumentMut, path: &KeyPath, mut value: toml_edit::Value) -> Result<(), EditError> {
     let (last, parents) = path.segments.split_last().expect("a non-empty path");
     let mut item = doc.as_item_mut();
     let mut walked: Vec<&str> = Vec::new();
     for seg in parents {
-        let here = if walked.is_empty() {
-            "the scenario".to_string()
-        } else {
-            format!("`{}`", pkm_sim::scenario::dotted(&walked))
-        };
+        let at = pkm_sim::scenario::dotted(&walked);
         let Some(tbl) = item.as_table_like_mut() else {
-            return Err(format!("{here} is a value, not a table: `{path}` names nothing"));
+            return Err(EditError::NotATable {
+                at,
+                path: path.text.clone(),
+            });
         };
         if tbl.get(seg).is_none() {
-            let known: Vec<String> = tbl.iter().map(|(k, _)| k.to_string()).collect();
-            return Err(format!(
-                "{here} has no `{seg}` (it has: {})",
-                if known.is_empty() {
-                    "nothing".to_string()
-                } else {
-                    known.join(", ")
-                }
-            ));
+            return Err(EditError::NoSuchKey {
+                at,
+                key: seg.clone(),
+                known: tbl.iter().map(|(k, _)| k.to_string()).collect(),
+            });
         }
         walked.push(seg);
         item = tbl.get_mut(seg).expect("checked above");
     }
     let Some(tbl) = item.as_table_like_mut() else {
-        return Err(format!(
-            "`{}` is a value, not a table: `{path}` names nothing",
-            pkm_sim::scenario::dotted(&walked)
-        ));
+        return Err(EditError::NotATable {
+            at: pkm_sim::scenario::dotted(&walked),
+            path: path.text.clone(),
+        });
     };
     if let Some(old) = tbl.get(last).and_then(|i| i.as_value()) {
         *value.decor_mut() = old.decor().clone();
@@ -196,14 +191,38 @@ mod tests {
             &toml::Value::Float(1.0),
         )
         .unwrap_err();
-        assert!(err.contains("has no `TSM` (it has: Adaptive TSM)"), "{err}");
+        assert_eq!(
+            err,
+            EditError::NoSuchKey {
+                at: "controllers".into(),
+                key: "TSM".into(),
+                known: vec!["Adaptive TSM".into()]
+            }
+        );
+        assert_eq!(err.to_string(), "`controllers` has no `TSM` (it has: Adaptive TSM)");
         let err = set(
             &mut doc,
             &KeyPath::parse("controllers.\"Adaptive TSM\".k1.x").unwrap(),
             &toml::Value::Float(1.0),
         )
         .unwrap_err();
-        assert!(err.contains("is a value, not a table"), "{err}");
+        assert_eq!(
+            err.to_string(),
+            "`controllers.\"Adaptive TSM\".k1` is a value, not a table: `controllers.\"Adaptive TSM\".k1.x` names nothing"
+        );
+        let err = set(
+            &mut doc,
+            &KeyPath::parse("sensors.noise_std").unwrap(),
+            &toml::Value::Float(1.0),
+        )
+        .unwrap_err();
+        assert_eq!(err.to_string(), "the scenario has no `sensors` (it has: controllers)");
+        let err = KeyPath::parse("a..b").unwrap_err();
+        assert!(
+            matches!(&err, EditError::NotAPath { text, .. } if text == "a..b"),
+            "{err:?}"
+        );
+        assert!(!err.to_string().contains('\n'), "one line: {err}");
         assert!(KeyPath::parse("controllers.Adaptive TSM.k1").is_err());
         assert_eq!(
             KeyPath::under(&["controllers", "Adaptive TSM"], &KeyPath::parse("xi.m_p").unwrap()).text,

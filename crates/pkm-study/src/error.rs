@@ -101,3 +101,49 @@ pub(crate) fn write_failures(e: SimError) -> Vec<(String, String)> {
         other => vec![("(output)".into(), other.to_string())],
     }
 }
+
+/// Why a dotted-key edit of a scenario ([`crate::edit`]) was refused. The message is one line
+/// that names the key and what the scenario has there.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum EditError {
+    /// The text is not a dotted key path in TOML's syntax.
+    #[error(
+        "`{text}` is not a dotted key path ({reason}); quote segments with spaces: controllers.\"Adaptive TSM\".k1"
+    )]
+    NotAPath {
+        /// The text as given.
+        text: String,
+        /// The TOML parser's reason, on one line.
+        reason: String,
+    },
+    /// An empty key path.
+    #[error("an empty key path")]
+    Empty,
+    /// A table on the way is missing.
+    #[error("{} has no `{key}` (it has: {})", table_words(at), if known.is_empty() { "nothing".to_string() } else { known.join(", ") })]
+    NoSuchKey {
+        /// The dotted path of the table that was searched (empty: the scenario itself).
+        at: String,
+        /// The missing key.
+        key: String,
+        /// The keys that table has (what is allowed there).
+        known: Vec<String>,
+    },
+    /// A part of the path holds a value where a table is needed.
+    #[error("{} is a value, not a table: `{path}` names nothing", table_words(at))]
+    NotATable {
+        /// The dotted path of the value (empty: the scenario itself).
+        at: String,
+        /// The whole path asked for.
+        path: String,
+    },
+}
+
+/// "the scenario" for the top, else the dotted path in backquotes.
+fn table_words(at: &str) -> String {
+    if at.is_empty() {
+        "the scenario".to_string()
+    } else {
+        format!("`{at}`")
+    }
+}

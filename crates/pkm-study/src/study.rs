@@ -282,7 +282,7 @@ impl Study {
                 format!("`{k}` is edited twice ({prev} and {what}); each key may be set or varied by one entry"),
             )
         };
-        let parse_key = |s: &str, path: &[Seg]| KeyPath::parse(s).map_err(|m| err(path, s, m));
+        let parse_key = |s: &str, path: &[Seg]| KeyPath::parse(s).map_err(|m| err(path, s, m.to_string()));
         for (i, s) in spec.set.iter().enumerate() {
             let p = [Seg::Key("set"), Seg::Index(i), Seg::Key("key")];
             let k = parse_key(&s.key, &p)?;
@@ -316,7 +316,7 @@ impl Study {
         }
         let mut fixed_doc = base_doc.clone();
         for (k, v, p) in &fixed {
-            edit::set(&mut fixed_doc, k, v).map_err(|m| err(p, &k.text, m))?;
+            edit::set(&mut fixed_doc, k, v).map_err(|m| err(p, &k.text, m.to_string()))?;
         }
         // check the fixed edits alone, located at their own lines
         if let Err(e) = scenario::load_str(&fixed_doc.to_string(), origin) {
@@ -561,7 +561,7 @@ impl Study {
                     end
                 };
                 let mut doc = fixed_doc.clone();
-                edit::set(&mut doc, key, &toml::Value::Float(x)).map_err(|m| err(&p, &key.text, m))?;
+                edit::set(&mut doc, key, &toml::Value::Float(x)).map_err(|m| err(&p, &key.text, m.to_string()))?;
                 let unbounded = end.is_infinite() || end.abs() >= 1e300;
                 let checked = scenario::load_str(&doc.to_string(), origin)
                     .map_err(|e| scenario_message(&e))
@@ -627,7 +627,7 @@ impl Study {
                     let (vals, cell, num) = &group_values[gi][a].per_value[vi];
                     for (k, v) in columns[col].keys.iter().zip(vals) {
                         edit::set(&mut doc, k, v)
-                            .map_err(|m| StudyError::spec(origin, columns[col].line, &k.text, m))?;
+                            .map_err(|m| StudyError::spec(origin, columns[col].line, &k.text, m.to_string()))?;
                     }
                     cells[col] = cell.clone();
                     numbers[col] = *num;
@@ -649,7 +649,7 @@ impl Study {
                             })?;
                             let x = if v.relative { x * base_value.unwrap_or(1.0) } else { x };
                             edit::set(&mut doc, key, &toml::Value::Float(x))
-                                .map_err(|m| StudyError::spec(origin, columns[*col].line, &key.text, m))?;
+                                .map_err(|m| StudyError::spec(origin, columns[*col].line, &key.text, m.to_string()))?;
                             cells[*col] = crate::fmt::fmt_num(x);
                             numbers[*col] = Some(x);
                         }
@@ -931,7 +931,7 @@ fn axis_values(ax: &AxisSpec, keys: &[KeyPath], doc: &DocumentMut) -> Result<Axi
                         None => {
                             let mut probe = doc.clone();
                             match edit::set(&mut probe, k, &toml::Value::Float(0.0)) {
-                                Err(m) => m,
+                                Err(m) => m.to_string(),
                                 Ok(()) => "it is not there".to_string(),
                             }
                         }

@@ -166,7 +166,7 @@ impl<'a> Tuning<'a> {
         for (i, g) in spec.gain.iter().enumerate() {
             let at = |k: &'static str| [Seg::Key("tune"), Seg::Key("gain"), Seg::Index(i), Seg::Key(k)];
             let p = at("key");
-            let rel = KeyPath::parse(&g.key).map_err(|m| err(&p, &g.key, m))?;
+            let rel = KeyPath::parse(&g.key).map_err(|m| err(&p, &g.key, m.to_string()))?;
             let key = KeyPath::under(&["controllers", &spec.controller], &rel);
             if keys.contains(&key) {
                 return Err(err(&p, &key.text, format!("`{key}` is tuned twice")));
@@ -374,7 +374,7 @@ impl<'a> Tuning<'a> {
         let mut doc: DocumentMut = run.scenario.to_toml().parse().expect("a scenario's TOML parses");
         for (k, g) in self.keys.iter().zip(gains) {
             edit::set(&mut doc, k, &toml::Value::Float(*g))
-                .map_err(|m| StudyError::spec(&self.study.origin, None, &k.text, m))?;
+                .map_err(|m| StudyError::spec(&self.study.origin, None, &k.text, m.to_string()))?;
         }
         let mut sc = pkm_sim::scenario::load_str(&doc.to_string(), &self.study.origin).map_err(|e| {
             let (key, msg) = crate::study::scenario_message(&e);
@@ -820,7 +820,7 @@ impl<'a> Tuning<'a> {
             .parse()
             .map_err(|e: toml_edit::TomlError| StudyError::Options(format!("base scenario: {e}")))?;
         for (k, g) in self.keys.iter().zip(&best.gains) {
-            edit::set(&mut doc, k, &toml::Value::Float(*g)).map_err(StudyError::Options)?;
+            edit::set(&mut doc, k, &toml::Value::Float(*g)).map_err(|e| StudyError::Options(e.to_string()))?;
         }
         let name = doc
             .get("name")
