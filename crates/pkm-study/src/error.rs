@@ -94,6 +94,21 @@ impl From<SimError> for StudyError {
     }
 }
 
+/// A scenario error's key and its message without a file and line (those of a generated
+/// scenario's text, not of the specification).
+pub(crate) fn scenario_message(e: &ScenarioError) -> (Option<String>, String) {
+    match e {
+        ScenarioError::Invalid {
+            key, value, allowed, ..
+        } => (
+            Some(key.clone()),
+            format!("invalid value for `{key}`: {value} (allowed: {allowed})"),
+        ),
+        ScenarioError::Parse { message, .. } => (None, message.clone()),
+        other => (None, other.to_string()),
+    }
+}
+
 /// Converts a simulator write failure into a list of `(path, message)`.
 pub(crate) fn write_failures(e: SimError) -> Vec<(String, String)> {
     match e {

@@ -223,7 +223,7 @@ pub(crate) fn check_runs(
 /// from (the specification's line is given by the caller).
 pub(crate) fn unlocated(e: &SimError) -> String {
     match e {
-        SimError::Scenario(se) => crate::study::scenario_message(se).1,
+        SimError::Scenario(se) => crate::error::scenario_message(se).1,
         other => other.to_string(),
     }
 }
@@ -240,7 +240,7 @@ fn locate_run_error(study: &Study, ri: usize, e: SimError) -> StudyError {
         .map(|(col, c)| format!("{} = {c}", col.name))
         .collect();
     let (key, msg) = match &e {
-        SimError::Scenario(se) => crate::study::scenario_message(se),
+        SimError::Scenario(se) => crate::error::scenario_message(se),
         other => (None, other.to_string()),
     };
     let line = key

@@ -301,6 +301,17 @@ pub fn line_of(text: &str, path: &[Seg]) -> Option<usize> {
     span.map(|s| line_at(text, s.start))
 }
 
+/// A specification error located at the line of `path` in the specification's text.
+pub(crate) fn spec_err(
+    text: &str,
+    origin: &str,
+    path: &[Seg],
+    key: &str,
+    message: impl Into<String>,
+) -> crate::error::StudyError {
+    crate::error::StudyError::spec(origin, line_of(text, path), key, message)
+}
+
 fn line_at(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].matches('\n').count() + 1
 }

@@ -377,7 +377,7 @@ impl<'a> Tuning<'a> {
                 .map_err(|m| StudyError::spec(&self.study.origin, None, &k.text, m.to_string()))?;
         }
         let mut sc = pkm_sim::scenario::load_str(&doc.to_string(), &self.study.origin).map_err(|e| {
-            let (key, msg) = crate::study::scenario_message(&e);
+            let (key, msg) = crate::error::scenario_message(&e);
             StudyError::spec(
                 &self.study.origin,
                 crate::spec::line_of(&self.study.spec_text, &[Seg::Key("tune"), Seg::Key("gain")]),
