@@ -18,9 +18,11 @@ use toml_edit::DocumentMut;
 use crate::error::StudyError;
 use crate::spec::{spec_err, Seg, StudySpec};
 use checks::{check_counts, check_spec_values};
-use stages::{Expansion, Owners, Robot, Src};
+use expand::{Expansion, Robot};
+use stages::{Owners, Src};
 
 mod checks;
+mod expand;
 mod plan;
 mod stages;
 mod values;
@@ -146,7 +148,7 @@ impl Study {
             dof,
             labels: &labels,
         };
-        stages::check_distributions(&src, &drawn, &fixed_doc, &checker)?;
+        expand::check_distributions(&src, &drawn, &fixed_doc, &checker)?;
         let expanded = Expansion {
             src,
             spec: &spec,
@@ -159,9 +161,14 @@ impl Study {
         .points()?;
         drop(drawn);
         if expanded.points.is_empty() || expanded.runs.is_empty() {
-            return Err(StudyError::spec(origin, None, "axis", "an empty study: no point to run"));
+            return Err(StudyError::spec(
+                origin,
+                None,
+                "axis",
+                "an empty study: no point to run",
+            ));
         }
-        let hash = stages::study_hash(&spec, base_text);
+        let hash = expand::study_hash(&spec, base_text);
         let stages::Axes { columns, groups, .. } = axes;
         Ok(Study {
             spec,
@@ -202,4 +209,3 @@ impl Study {
         }
     }
 }
-

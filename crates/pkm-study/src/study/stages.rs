@@ -1,7 +1,7 @@
-//! The stages that expand a specification into a study, in the order [`Study::from_parts`]
-//! calls them: the controllers, the fixed edits, the axes of each grid, the Monte Carlo keys,
-//! what the report names, the values the distributions can produce, and the points with their
-//! runs. Each stage checks what it builds and refuses it with an error located at the entry of
+//! The stages that read a specification against its base scenario, in the order
+//! [`Study::from_parts`] calls them: the controllers, the fixed edits, the axes of each grid,
+//! the Monte Carlo keys, and what the report names ([`super::expand`] has the later stages:
+//! the values the distributions can produce, and the points with their runs). Each stage checks what it builds and refuses it with an error located at the entry of
 //! the specification that asked for it.
 //!
 //! [`Study::from_parts`]: super::Study
@@ -9,17 +9,16 @@
 use std::collections::HashMap;
 
 use pkm_model::AnyRobot;
-use pkm_sim::scenario::{self, OutputConfig, Scenario};
-use rand::SeedableRng;
+use pkm_sim::scenario::{self, Scenario};
 use toml_edit::DocumentMut;
 
-use super::checks::{dist_name, support, MAX_RUNS};
-use super::plan::{run_id, Column, Group, Point, RunPlan};
-use super::values::{axis_values, draw, AxisValues};
+use super::checks::MAX_RUNS;
+use super::plan::{Column, Group};
+use super::values::{axis_values, AxisValues};
 use crate::columns::{result_columns, FIXED_COLUMNS};
 use crate::edit::{self, KeyPath};
 use crate::error::{scenario_message, StudyError};
-use crate::spec::{spec_err, AxisSpec, Distribution, Seg, StudySpec, VarySpec};
+use crate::spec::{spec_err, AxisSpec, Seg, StudySpec, VarySpec};
 
 /// The specification's text and origin, to locate errors at its lines.
 #[derive(Clone, Copy)]
@@ -32,7 +31,7 @@ pub(crate) struct Src<'a> {
 
 impl Src<'_> {
     /// An error at the entry `path` of the specification.
-    fn err(&self, path: &[Seg], key: &str, message: impl Into<String>) -> StudyError {
+    pub(crate) fn err(&self, path: &[Seg], key: &str, message: impl Into<String>) -> StudyError {
         spec_err(self.text, self.origin, path, key, message)
     }
 
@@ -66,7 +65,8 @@ impl Owners {
         };
         match self.0.get(&key.segments) {
             Some(prev)
-                if prev.starts_with("an axis of sweep") && !prev.ends_with(&format!("`{}`", grid.unwrap_or_default())) => {}
+                if prev.starts_with("an axis of sweep")
+                    && !prev.ends_with(&format!("`{}`", grid.unwrap_or_default())) => {}
             Some(prev) => return Err(twice(src, key, prev, &what, path)),
             None => {}
         }
@@ -83,7 +83,7 @@ fn twice(src: &Src, k: &KeyPath, prev: &str, what: &str, path: &[Seg]) -> StudyE
     )
 }
 
-fn dotted_eq(k: &KeyPath, key: &str) -> bool {
+pub(crate) fn dotted_eq(k: &KeyPath, key: &str) -> bool {
     let refs: Vec<&str> = k.segments.iter().map(|s| s.as_str()).collect();
     pkm_sim::scenario::dotted(&refs) == key
 }
@@ -345,13 +345,9 @@ pub(crate) struct Drawn<'s> {
     pub column: usize,
 }
 
-fn vary_path(i: usize, last: &'static str) -> [Seg<'static>; 4] {
-    [
-        Seg::Key("monte_carlo"),
-        Seg::Key("vary"),
-        Seg::Index(i),
-        Seg::Key(last),
-    ]
+/// The specification path of a `[[monte_carlo.vary]]` entry's key `last`.
+pub(crate) fn vary_path(i: usize, last: &'static str) -> [Seg<'static>; 4] {
+    [Seg::Key("monte_carlo"), Seg::Key("vary"), Seg::Index(i), Seg::Key(last)]
 }
 
 /// Stage 4: the Monte Carlo keys, owned, each with a column of its own (after the axes').
@@ -446,338 +442,143 @@ pub(crate) fn check_report(
     Ok(())
 }
 
-/// The robot and the controllers every scenario of the study is checked against.
-pub(crate) struct Robot<'a> {
-    /// The base's robot.
-    pub robot: &'a AnyRobot,
-    /// Its degrees of freedom.
-    pub dof: usize,
-    /// The controllers the study runs.
-    pub labels: &'a [String],
-}
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
 
-impl Robot<'_> {
-    /// Checks a scenario for the robot and builds each controller; the error's scenario key
-    /// (when known) and its message.
-    fn check(&self, sc: &Scenario) -> Result<(), (Option<String>, String)> {
-        sc.validate_for_dof(self.dof).map_err(|e| scenario_message(&e))?;
-        let ts = 1.0 / sc.control_rate;
-        for l in self.labels {
-            let Some(c) = sc.controllers.get(l) else {
-                return Err((None, format!("the controller `{l}` is gone")));
-            };
-            let r = match self.robot {
-                AnyRobot::Three(r) => pkm_control::build(c, r, ts).map(|_| ()),
-                AnyRobot::Four(r) => pkm_control::build(c, r, ts).map(|_| ()),
-            };
-            if let Err(e) = r {
-                return Err(match sc.controller_error(l, e) {
-                    pkm_sim::run::SimError::Scenario(se) => scenario_message(&se),
-                    other => (None, other.to_string()),
-                });
-            }
+    pub(crate) const SRC: Src = Src {
+        text: "",
+        origin: "t.toml",
+    };
+
+    /// paper-s1 resolved, as a study sees its base: the scenario and its TOML document.
+    pub(crate) fn base() -> (Scenario, DocumentMut) {
+        let (b, dir) = scenario::load("paper-s1").unwrap();
+        let text = b.resolved(dir.as_deref()).unwrap().to_toml();
+        (scenario::load_str(&text, "base").unwrap(), text.parse().unwrap())
+    }
+
+    pub(crate) fn spec(extra: &str) -> StudySpec {
+        toml::from_str(&format!("name = \"t\"\nbase = \"paper-s1\"\n{extra}")).unwrap()
+    }
+
+    fn src(text: &str) -> Src<'_> {
+        Src { text, origin: "t.toml" }
+    }
+
+    #[test]
+    fn controllers_are_picked_by_label_or_law_in_the_base_order_within_the_run_limit() {
+        let (b, _) = base();
+        let s = spec("controllers = [\"Adaptive TSM\", \"tsm\"]");
+        let (labels, laws) = select_controllers(&SRC, &s, &b, 1).unwrap();
+        assert_eq!(labels, ["TSM", "Adaptive TSM"]);
+        assert_eq!(laws, ["tsm", "adaptive-tsm"]);
+        let (all, _) = select_controllers(&SRC, &spec(""), &b, 1).unwrap();
+        assert_eq!(all.len(), b.controllers.len());
+        let text = "name = \"t\"\nbase = \"paper-s1\"\ncontrollers = [\"TSM\",\n \"Nope\"]\n";
+        let e = select_controllers(&src(text), &toml::from_str(text).unwrap(), &b, 1).unwrap_err();
+        assert!(e.to_string().starts_with("t.toml:4: `Nope` is not a controller"), "{e}");
+        let e = select_controllers(&SRC, &s, &b, MAX_RUNS / 2 + 1).unwrap_err();
+        assert!(e.to_string().contains("more than the limit of"), "{e}");
+    }
+
+    #[test]
+    fn fixed_edits_are_applied_owned_once_and_checked_at_their_line() {
+        let (_, doc) = base();
+        let s = spec("duration = 0.5\n[[set]]\nkey = \"sensors.noise_std\"\nvalue = 1e-6\n");
+        let mut owners = Owners::default();
+        let (fixed, edited) = fixed_edits(&SRC, &s, &doc, &mut owners).unwrap();
+        assert_eq!(fixed.len(), 2);
+        assert_eq!(
+            edit::get_number(&edited, &KeyPath::parse("duration").unwrap()),
+            Some(0.5)
+        );
+        assert_eq!(
+            edit::get_number(&edited, &KeyPath::parse("sensors.noise_std").unwrap()),
+            Some(1e-6)
+        );
+        // a key owned already (here by `duration`) cannot be an axis
+        let again = owners.claim_axis(&SRC, &KeyPath::parse("duration").unwrap(), None, &[]);
+        assert!(again
+            .unwrap_err()
+            .to_string()
+            .contains("edited twice (`duration` and an axis)"));
+        let text = "name = \"t\"\nbase = \"paper-s1\"\n[[set]]\nkey = \"sensors.noise_std\"\nvalue = -1.0\n";
+        let e = fixed_edits(&src(text), &toml::from_str(text).unwrap(), &doc, &mut Owners::default()).unwrap_err();
+        assert!(e.to_string().starts_with("t.toml:4: "), "{e}");
+        assert!(e.to_string().contains("allowed"), "{e}");
+    }
+
+    #[test]
+    fn one_axis_name_in_several_sweeps_is_one_column_and_a_scale_multiplies_the_base() {
+        let (_, doc) = base();
+        let mut sweep = String::new();
+        for n in ["a", "b"] {
+            sweep.push_str(&format!(
+                "[[sweep]]\nname = \"{n}\"\n[[sweep.axis]]\nkey = \"plant.friction.viscous\"\nname = \"f\"\nscale = [0.5, 2.0]\n"
+            ));
         }
-        Ok(())
+        let s = spec(&sweep);
+        let axes = grid_axes(&SRC, &s, &doc, &mut Owners::default()).unwrap();
+        assert_eq!(axes.columns.len(), 1, "one column for both sweeps");
+        assert_eq!(axes.groups.len(), 2);
+        assert_eq!(axes.groups[1].axes, [0]);
+        let base_value = edit::get_number(&doc, &KeyPath::parse("plant.friction.viscous").unwrap()).unwrap();
+        let (vals, cell, num) = &axes.values[0][0].per_value[1];
+        assert_eq!(vals[0], toml::Value::Float(base_value * 2.0));
+        assert_eq!((cell.as_str(), *num), ("2", Some(2.0)));
+        // the same key twice in one grid is refused
+        let s = spec("[[axis]]\nkey = \"sensors.noise_std\"\nvalues = [0.0]\n[[axis]]\nkey = \"sensors.noise_std\"\nvalues = [1e-6]\n");
+        let e = grid_axes(&SRC, &s, &doc, &mut Owners::default()).err().unwrap();
+        assert!(e.to_string().contains("edited twice (an axis and an axis)"), "{e}");
     }
-}
 
-/// Stage 6: every value a distribution can produce is a valid scenario value: a typical value
-/// (which checks the key itself), then both ends of its support (an unbounded end must be
-/// truncated where the key does not take every number).
-pub(crate) fn check_distributions(
-    src: &Src,
-    drawn: &[Drawn],
-    fixed_doc: &DocumentMut,
-    robot: &Robot,
-) -> Result<(), StudyError> {
-    for (di, d) in drawn.iter().enumerate() {
-        let (key, v) = (&d.key, d.vary);
-        let p = vary_path(di, "distribution");
-        let (lo, hi) = support(v);
-        let typical = match v.distribution {
-            Distribution::Normal => v.mean.unwrap_or(0.0),
-            _ => v.low.unwrap_or(0.0),
+    #[test]
+    fn drawn_keys_get_columns_after_the_axes_and_a_relative_one_needs_a_number() {
+        let (_, doc) = base();
+        let mc = "[monte_carlo]\ndraws = 2\nseed = 1\n[[monte_carlo.vary]]\nkey = \"plant.payload.mass\"\ndistribution = \"uniform\"\nlow = 0.0\nhigh = 1.0\n";
+        let s = spec(mc);
+        let mut columns = vec![Column {
+            name: "x".into(),
+            keys: vec![],
+            sweep: None,
+            drawn: false,
+            line: None,
+        }];
+        let d = drawn_keys(&SRC, &s, &doc, &mut Owners::default(), &mut columns).unwrap();
+        assert_eq!((d.len(), d[0].column), (1, 1));
+        assert!(columns[1].drawn && columns[1].name == "plant.payload.mass");
+        let s = spec(
+            &mc.replace("high = 1.0", "high = 1.0\nrelative = true")
+                .replace("plant.payload.mass", "name"),
+        );
+        let e = drawn_keys(&SRC, &s, &doc, &mut Owners::default(), &mut Vec::new())
+            .err()
+            .unwrap();
+        assert!(
+            e.to_string().contains("`relative = true` needs a number at `name`"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_report_names_only_numeric_columns_and_running_controllers() {
+        let labels = ["TSM".to_string()];
+        let col = |name: &str| Column {
+            name: name.into(),
+            keys: vec![],
+            sweep: None,
+            drawn: false,
+            line: Some(7),
         };
-        for end in [typical, lo, hi] {
-            let x = if v.relative {
-                end * d.base_value.unwrap_or(1.0)
-            } else {
-                end
-            };
-            let mut doc = fixed_doc.clone();
-            edit::set(&mut doc, key, &toml::Value::Float(x)).map_err(|m| src.err(&p, &key.text, m.to_string()))?;
-            let unbounded = end.is_infinite() || end.abs() >= 1e300;
-            let checked = scenario::load_str(&doc.to_string(), src.origin)
-                .map_err(|e| scenario_message(&e))
-                .and_then(|sc| robot.check(&sc));
-            match checked {
-                Ok(()) => {}
-                // not a value out of range: the key itself (unknown, or not a number)
-                Err((None, msg)) => {
-                    return Err(src.err(
-                        &vary_path(di, "key"),
-                        &key.text,
-                        format!("`{key}` cannot be drawn: {msg} (a Monte Carlo key takes a floating-point number; vary an integer or a text with an axis of `values`)"),
-                    ))
-                }
-                Err((Some(_), msg)) => {
-                    let allowed = msg
-                        .rsplit_once("(allowed: ")
-                        .map(|(_, a)| format!("allowed: {}", a.trim_end_matches(')')))
-                        .unwrap_or(msg.clone());
-                    let what = if unbounded {
-                        format!(
-                            "can produce unbounded values ({}), which `{key}` does not take ({allowed}); truncate it with `min` / `max`",
-                            if end < 0.0 { "−∞" } else { "+∞" }
-                        )
-                    } else {
-                        format!("can produce {x}, which is not a valid value: {msg}")
-                    };
-                    return Err(src.err(
-                        &p,
-                        &key.text,
-                        format!("the {} distribution of `{key}` {what}", dist_name(v.distribution)),
-                    ));
-                }
-            }
-        }
+        let ok = spec("[report]\nmetrics = [\"rmse_c_mm\"]\ncompare = []\n");
+        check_report(&SRC, &ok, &labels, 4, &[col("mass")]).unwrap();
+        let bad = spec("[report]\nmetrics = [\"status\"]\n");
+        assert!(check_report(&SRC, &bad, &labels, 4, &[]).is_err());
+        let bad = spec("[report]\ncompare = [\"TSM\", \"PD\"]\n");
+        let e = check_report(&SRC, &bad, &labels, 4, &[]).unwrap_err();
+        assert!(e.to_string().contains("`PD` is not a controller of the study"), "{e}");
+        let e = check_report(&SRC, &ok, &labels, 4, &[col("seed")]).unwrap_err();
+        assert!(e.to_string().starts_with("t.toml:7: the column name `seed`"), "{e}");
     }
-    Ok(())
-}
-
-/// The index of combination `combo` on each axis of sizes `sizes`: the first axis varies
-/// slowest.
-pub(crate) fn grid_index(combo: usize, sizes: &[usize]) -> Vec<usize> {
-    let mut grid = vec![0; sizes.len()];
-    let mut rest = combo;
-    for a in (0..sizes.len()).rev() {
-        grid[a] = rest % sizes[a];
-        rest /= sizes[a];
-    }
-    grid
-}
-
-/// A point's scenario text and its varied cells, as they are built.
-#[derive(Clone)]
-struct Variant {
-    doc: DocumentMut,
-    cells: Vec<String>,
-    numbers: Vec<Option<f64>>,
-}
-
-/// Everything the points are made from.
-pub(crate) struct Expansion<'a, 's> {
-    /// The specification's source.
-    pub src: Src<'a>,
-    /// The specification.
-    pub spec: &'s StudySpec,
-    /// The base scenario's seed.
-    pub base_seed: u64,
-    /// The axes.
-    pub axes: &'a Axes,
-    /// The Monte Carlo keys.
-    pub drawn: &'a [Drawn<'s>],
-    /// The base with the fixed edits.
-    pub fixed_doc: &'a DocumentMut,
-    /// The robot the scenarios are checked against.
-    pub robot: &'a Robot<'a>,
-}
-
-/// The points of a study and its distinct runs.
-pub(crate) struct Expanded {
-    /// Every point.
-    pub points: Vec<Point>,
-    /// Every distinct run, in the order the points first need them.
-    pub runs: Vec<RunPlan>,
-    by_id: HashMap<String, usize>,
-}
-
-impl Expansion<'_, '_> {
-    /// Stage 7: every point (grid point × draw × replication, group after group), each a
-    /// scenario checked against the robot and its controllers, and each controller at each
-    /// point a run; runs with the same content are one run, shared by their points.
-    pub(crate) fn points(&self) -> Result<Expanded, StudyError> {
-        let mut out = Expanded {
-            points: Vec::new(),
-            runs: Vec::new(),
-            by_id: HashMap::new(),
-        };
-        let columns = &self.axes.columns;
-        for (gi, g) in self.axes.groups.iter().enumerate() {
-            let sizes: Vec<usize> = g.cells.iter().map(|c| c.len()).collect();
-            let combos: usize = sizes.iter().product();
-            for combo in 0..combos.max(1) {
-                let grid = grid_index(combo, &sizes);
-                let mut at = Variant {
-                    doc: self.fixed_doc.clone(),
-                    cells: vec![String::new(); columns.len()],
-                    numbers: vec![None; columns.len()],
-                };
-                for (a, &vi) in grid.iter().enumerate() {
-                    let col = g.axes[a];
-                    let (vals, cell, num) = &self.axes.values[gi][a].per_value[vi];
-                    for (k, v) in columns[col].keys.iter().zip(vals) {
-                        edit::set(&mut at.doc, k, v)
-                            .map_err(|m| StudyError::spec(self.src.origin, columns[col].line, &k.text, m.to_string()))?;
-                    }
-                    at.cells[col] = cell.clone();
-                    at.numbers[col] = *num;
-                }
-                let draws = self.spec.monte_carlo.as_ref().map(|m| m.draws);
-                for d in 0..draws.unwrap_or(1) {
-                    let drawn = self.with_draw(&at, d)?;
-                    for r in 0..self.spec.replications.max(1) {
-                        let index = out.points.len();
-                        let seed = self.base_seed.wrapping_add(r as u64);
-                        let sc = self.point_scenario(g, &drawn, index, r, seed)?;
-                        let runs = out.add_runs(&sc, self.robot.labels, self.spec.outputs.series, index);
-                        out.points.push(Point {
-                            index,
-                            sweep: g.name.clone(),
-                            group: gi,
-                            grid: grid.clone(),
-                            draw: draws.map(|_| d),
-                            replication: r,
-                            seed,
-                            cells: drawn.cells.clone(),
-                            numbers: drawn.numbers.clone(),
-                            runs,
-                        });
-                    }
-                }
-            }
-        }
-        Ok(out)
-    }
-
-    /// A variant with the Monte Carlo keys set to draw `d` (ChaCha8 seeded with the spec's
-    /// seed, stream `d`: adding draws keeps the others).
-    fn with_draw(&self, at: &Variant, d: usize) -> Result<Variant, StudyError> {
-        let mut v = at.clone();
-        let Some(mc) = &self.spec.monte_carlo else {
-            return Ok(v);
-        };
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(mc.seed);
-        rng.set_stream(d as u64);
-        let columns = &self.axes.columns;
-        for (di, dk) in self.drawn.iter().enumerate() {
-            let x = draw(dk.vary, &mut rng).map_err(|m| {
-                self.src.err(
-                    &[Seg::Key("monte_carlo"), Seg::Key("vary"), Seg::Index(di)],
-                    &dk.key.text,
-                    m,
-                )
-            })?;
-            let x = if dk.vary.relative {
-                x * dk.base_value.unwrap_or(1.0)
-            } else {
-                x
-            };
-            edit::set(&mut v.doc, &dk.key, &toml::Value::Float(x))
-                .map_err(|m| StudyError::spec(self.src.origin, columns[dk.column].line, &dk.key.text, m.to_string()))?;
-            v.cells[dk.column] = crate::fmt::fmt_num(x);
-            v.numbers[dk.column] = Some(x);
-        }
-        Ok(v)
-    }
-
-    /// The scenario of point `index` (replication `r`, with `seed`), checked against the
-    /// robot; an error names the point by its varied values and is located at the entry that
-    /// varies the key at fault.
-    fn point_scenario(&self, g: &Group, v: &Variant, index: usize, r: u32, seed: u64) -> Result<Scenario, StudyError> {
-        let columns = &self.axes.columns;
-        let mut doc = v.doc.clone();
-        if r > 0 {
-            doc["seed"] = toml_edit::value(seed as i64);
-        }
-        let describe = || {
-            let mut parts: Vec<String> = columns
-                .iter()
-                .zip(&v.cells)
-                .filter(|(_, c)| !c.is_empty())
-                .map(|(col, c)| format!("{} = {c}", col.name))
-                .collect();
-            if r > 0 {
-                parts.push(format!("seed = {seed}"));
-            }
-            format!(
-                "point {index}{}",
-                if parts.is_empty() {
-                    String::new()
-                } else {
-                    format!(" ({})", parts.join(", "))
-                }
-            )
-        };
-        let locate = |key: Option<&str>| -> Option<usize> {
-            key.and_then(|key| {
-                columns
-                    .iter()
-                    .zip(&v.cells)
-                    .find(|(c, cell)| !cell.is_empty() && c.keys.iter().any(|k| k.text == key || dotted_eq(k, key)))
-                    .and_then(|(c, _)| c.line)
-            })
-            .or_else(|| g.axes.first().and_then(|&c| columns[c].line))
-            .or_else(|| self.drawn.first().and_then(|d| columns[d.column].line))
-        };
-        let fail = |(key, msg): (Option<String>, String)| {
-            StudyError::spec(
-                self.src.origin,
-                locate(key.as_deref()),
-                key.as_deref().unwrap_or("axis"),
-                format!("{}: {msg}", describe()),
-            )
-        };
-        let sc = scenario::load_str(&doc.to_string(), self.src.origin).map_err(|e| fail(scenario_message(&e)))?;
-        self.robot.check(&sc).map_err(fail)?;
-        Ok(sc)
-    }
-}
-
-impl Expanded {
-    /// The runs of point `index` (one per controller, in `labels` order), added to the
-    /// study's runs unless a run with the same content is there already.
-    fn add_runs(&mut self, sc: &Scenario, labels: &[String], series: bool, index: usize) -> Vec<usize> {
-        let mut point_runs = Vec::with_capacity(labels.len());
-        for l in labels {
-            let mut one = sc.clone();
-            one.controllers.retain(|k, _| k == l);
-            one.outputs = OutputConfig {
-                csv: series,
-                plots: false,
-                replay: pkm_sim::replay::ReplayFormat::None,
-                ..OutputConfig::default()
-            };
-            let id = run_id(&one);
-            let ri = match self.by_id.get(&id) {
-                Some(&ri) => ri,
-                None => {
-                    self.runs.push(RunPlan {
-                        id: id.clone(),
-                        label: l.clone(),
-                        law: one.controllers[l].law().to_string(),
-                        scenario: one,
-                        points: Vec::new(),
-                    });
-                    self.by_id.insert(id, self.runs.len() - 1);
-                    self.runs.len() - 1
-                }
-            };
-            if !self.runs[ri].points.contains(&index) {
-                self.runs[ri].points.push(index);
-            }
-            point_runs.push(ri);
-        }
-        point_runs
-    }
-}
-
-/// Stage 8: the study's hash, of its specification and of its base scenario's text.
-pub(crate) fn study_hash(spec: &StudySpec, base_text: &str) -> String {
-    use sha2::{Digest, Sha256};
-    let mut h = Sha256::new();
-    h.update(serde_json::to_string(spec).unwrap_or_default().as_bytes());
-    h.update(b"\n");
-    h.update(base_text.as_bytes());
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect::<String>()
 }
