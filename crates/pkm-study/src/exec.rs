@@ -426,14 +426,7 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
     if !failures.is_empty() {
         return Err(StudyError::Write { failures });
     }
-    // what is already done
-    let mut store: HashMap<String, Record> = results::read_records(&dir.join(RESULTS_FILE), study.dof)?;
-    for (k, v) in results::read_records(&dir.join(STREAM_FILE), study.dof)? {
-        store.insert(k, v);
-    }
-    // a run is done when its row and all its files are there (a full disk, or a merge of
-    // directories without them, leaves rows whose files are missing: those runs run again)
-    store.retain(|id, rec| selected.iter().any(|&ri| study.runs[ri].id == *id) && has_run_files(study, &dir, id, rec));
+    let store = done_runs(study, &dir, &selected)?;
     let todo: Vec<usize> = selected
         .iter()
         .copied()
@@ -447,134 +440,33 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
             });
         }
     }
-    let stream = Mutex::new(Stream::open(&dir.join(STREAM_FILE), study.dof)?);
-    let store = Mutex::new(store);
-    // interrupted runs, and runs whose files could not all be written: in results.csv for the
-    // record, not done (a resume runs them again)
-    let interrupted_records: Mutex<HashMap<String, Record>> = Mutex::new(HashMap::new());
-    let stream_failures: Mutex<Vec<(String, String)>> = Mutex::new(Vec::new());
-    // one progress bar: control steps of the runs to do, runs done in the message
-    let total_steps: u64 = todo.iter().map(|&ri| study.runs[ri].scenario.steps() as u64).sum();
-    let pb = ProgressBar::with_draw_target(
-        Some(total_steps),
-        if opts.quiet {
-            ProgressDrawTarget::hidden()
-        } else {
-            ProgressDrawTarget::stderr()
-        },
-    );
-    pb.set_style(
-        ProgressStyle::with_template("{prefix} {msg:>13} [{bar:30}] {percent:>3}% {elapsed_precise} ETA {eta}")
-            .expect("template")
-            .progress_chars("=> "),
-    );
-    pb.set_prefix(study.spec.name.clone());
-    let done = AtomicUsize::new(0);
-    let steps_done = AtomicU64::new(0);
-    let run_seconds = Mutex::new(0.0f64);
-    pb.set_message(format!("0/{} runs", todo.len()));
-    pool.install(|| {
-        todo.par_iter().for_each(|&ri| {
-            let run = &study.runs[ri];
-            let last = AtomicU64::new(0);
-            let prog = |k: u64| {
-                let prev = last.swap(k, Ordering::Relaxed);
-                let now = steps_done.fetch_add(k.saturating_sub(prev), Ordering::Relaxed) + k.saturating_sub(prev);
-                pb.set_position(now);
-            };
-            let key = pkm_sim::run::reference_key(&run.scenario);
-            let prepared = AnyPrep::prepare(&run.scenario, tables.get(&key));
-            let series = study
-                .spec
-                .outputs
-                .series
-                .then(|| dir.join("runs").join(format!("{}-series.csv", run.id)));
-            let outcome = prepared.and_then(|p| {
-                let r = p.run(&run.label, series.as_deref(), &prog, stop)?;
-                Ok((p, r))
-            });
-            let (p, r) = match outcome {
-                Ok(x) => x,
-                Err(e) => {
-                    // checked before: a failure here is an output failure
-                    stream_failures
-                        .lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .push((run.id.clone(), e.to_string()));
-                    return;
-                }
-            };
-            if matches!(r.status, pkm_sim::run::RunStatus::NotStarted) {
-                return;
-            }
-            let rec = results::record(&r, study.dof);
-            *run_seconds.lock().unwrap_or_else(|p| p.into_inner()) += r.wall_s;
-            if r.status.is_interrupted() {
-                interrupted_records
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .insert(run.id.clone(), rec);
-                return;
-            }
-            let mut files_failed: Vec<(String, String)> = Vec::new();
-            if let (Some(e), Some(path)) = (&r.series_error, &series) {
-                let shown = path.display().to_string();
-                let msg = e.strip_prefix(&format!("{shown}: ")).unwrap_or(e).to_string();
-                files_failed.push((shown, msg));
-            }
-            let completed = r.status.is_completed();
-            if study.spec.outputs.summary {
-                let rep = ScenarioReport {
-                    scenario: run.scenario.clone(),
-                    file_duration: run.scenario.duration,
-                    dir: dir.join("runs"),
-                    dof: p.dof(),
-                    plant_theta: p.plant_theta(),
-                    payload_events: Vec::new(),
-                    write_failures: Vec::new(),
-                    nominal_theta: p.nominal_theta(),
-                    position_sensitivity: None,
-                    results: vec![r],
-                };
-                let mut j = pkm_sim::output::summary_json(&rep);
-                j["run_id"] = serde_json::Value::String(run.id.clone());
-                let text = serde_json::to_string_pretty(&j).expect("a summary serializes") + "\n";
-                write(
-                    &dir.join("runs").join(format!("{}.json", run.id)),
-                    text.as_bytes(),
-                    &mut files_failed,
-                );
-            }
-            if !files_failed.is_empty() {
-                stream_failures
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .extend(files_failed);
-                interrupted_records
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .insert(run.id.clone(), rec);
-                return;
-            }
-            if completed && series.is_some() {
-                // the rows of an earlier attempt that could not write its series
-                let _ = std::fs::remove_file(dir.join("runs").join(format!("{}-series.partial.csv", run.id)));
-            }
-            if let Err(e) = stream.lock().unwrap_or_else(|p| p.into_inner()).push(&run.id, &rec) {
-                stream_failures.lock().unwrap_or_else(|p| p.into_inner()).push((
-                    dir.join(STREAM_FILE).display().to_string(),
-                    pkm_sim::scenario::io_words(&e),
-                ));
-            }
-            store
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .insert(run.id.clone(), rec);
-            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-            pb.set_message(format!("{n}/{} runs", todo.len()));
-        });
-    });
-    pb.finish_and_clear();
+    let running = Running {
+        study,
+        dir: &dir,
+        tables: &tables,
+        stop,
+        pb: progress_bar(study, &todo, opts.quiet),
+        todo: todo.len(),
+        stream: Mutex::new(Stream::open(&dir.join(STREAM_FILE), study.dof)?),
+        store: Mutex::new(store),
+        interrupted_records: Mutex::new(HashMap::new()),
+        stream_failures: Mutex::new(Vec::new()),
+        done: AtomicUsize::new(0),
+        steps_done: AtomicU64::new(0),
+        run_seconds: Mutex::new(0.0f64),
+    };
+    running.pb.set_message(format!("0/{} runs", todo.len()));
+    pool.install(|| todo.par_iter().for_each(|&ri| running.run_one(ri)));
+    running.pb.finish_and_clear();
+    let Running {
+        stream,
+        store,
+        interrupted_records,
+        stream_failures,
+        done,
+        run_seconds,
+        ..
+    } = running;
     drop(stream);
     let store = store.into_inner().unwrap_or_else(|p| p.into_inner());
     let interrupted = interrupted_records.into_inner().unwrap_or_else(|p| p.into_inner());
@@ -590,8 +482,54 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
     if failures.is_empty() && !was_interrupted {
         let _ = std::fs::remove_file(dir.join(STREAM_FILE));
     }
+    Ok(SweepOutcome {
+        dir,
+        runs: selected.len(),
+        resumed,
+        ran: done.into_inner(),
+        statuses: status_counts(study, &selected, &all),
+        interrupted: was_interrupted,
+        write_failures: failures,
+        run_seconds: run_seconds.into_inner().unwrap_or_else(|p| p.into_inner()),
+    })
+}
+
+/// The records of the runs of `selected` a directory already holds, finished: a run is done
+/// when its row and all its files are there (a full disk, or a merge of directories without
+/// them, leaves rows whose files are missing: those runs run again).
+fn done_runs(study: &Study, dir: &Path, selected: &[usize]) -> Result<HashMap<String, Record>, StudyError> {
+    let mut store: HashMap<String, Record> = results::read_records(&dir.join(RESULTS_FILE), study.dof)?;
+    for (k, v) in results::read_records(&dir.join(STREAM_FILE), study.dof)? {
+        store.insert(k, v);
+    }
+    store.retain(|id, rec| selected.iter().any(|&ri| study.runs[ri].id == *id) && has_run_files(study, dir, id, rec));
+    Ok(store)
+}
+
+/// One progress bar for the runs `todo`: their control steps, the runs done in its message.
+fn progress_bar(study: &Study, todo: &[usize], quiet: bool) -> ProgressBar {
+    let total_steps: u64 = todo.iter().map(|&ri| study.runs[ri].scenario.steps() as u64).sum();
+    let pb = ProgressBar::with_draw_target(
+        Some(total_steps),
+        if quiet {
+            ProgressDrawTarget::hidden()
+        } else {
+            ProgressDrawTarget::stderr()
+        },
+    );
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} {msg:>13} [{bar:30}] {percent:>3}% {elapsed_precise} ETA {eta}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(study.spec.name.clone());
+    pb
+}
+
+/// How many runs of `selected` have each status, in the order the statuses first appear.
+fn status_counts(study: &Study, selected: &[usize], all: &HashMap<String, Record>) -> Vec<(String, usize)> {
     let mut statuses: Vec<(String, usize)> = Vec::new();
-    for &ri in &selected {
+    for &ri in selected {
         if let Some(rec) = all.get(&study.runs[ri].id) {
             let s = rec[2].clone();
             match statuses.iter_mut().find(|(k, _)| *k == s) {
@@ -600,14 +538,136 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
             }
         }
     }
-    Ok(SweepOutcome {
-        dir,
-        runs: selected.len(),
-        resumed,
-        ran: done.into_inner(),
-        statuses,
-        interrupted: was_interrupted,
-        write_failures: failures,
-        run_seconds: run_seconds.into_inner().unwrap_or_else(|p| p.into_inner()),
-    })
+    statuses
+}
+
+/// What the runs of a study share while they run on the pool.
+struct Running<'a> {
+    study: &'a Study,
+    dir: &'a Path,
+    tables: &'a HashMap<String, SharedTable>,
+    stop: Option<&'a AtomicBool>,
+    pb: ProgressBar,
+    /// The number of runs to do.
+    todo: usize,
+    stream: Mutex<Stream>,
+    /// Finished runs (with all their files).
+    store: Mutex<HashMap<String, Record>>,
+    /// Interrupted runs, and runs whose files could not all be written: in results.csv for
+    /// the record, not done (a resume runs them again).
+    interrupted_records: Mutex<HashMap<String, Record>>,
+    stream_failures: Mutex<Vec<(String, String)>>,
+    done: AtomicUsize,
+    steps_done: AtomicU64,
+    run_seconds: Mutex<f64>,
+}
+
+impl Running<'_> {
+    /// Runs one run of the study and files its outcome: its record in the stream and the
+    /// store, its summary and series in `runs/`, or its failure.
+    fn run_one(&self, ri: usize) {
+        let (study, dir, stop) = (self.study, self.dir, self.stop);
+        let run = &study.runs[ri];
+        let last = AtomicU64::new(0);
+        let prog = |k: u64| {
+            let prev = last.swap(k, Ordering::Relaxed);
+            let now = self.steps_done.fetch_add(k.saturating_sub(prev), Ordering::Relaxed) + k.saturating_sub(prev);
+            self.pb.set_position(now);
+        };
+        let key = pkm_sim::run::reference_key(&run.scenario);
+        let prepared = AnyPrep::prepare(&run.scenario, self.tables.get(&key));
+        let series = study
+            .spec
+            .outputs
+            .series
+            .then(|| dir.join("runs").join(format!("{}-series.csv", run.id)));
+        let outcome = prepared.and_then(|p| {
+            let r = p.run(&run.label, series.as_deref(), &prog, stop)?;
+            Ok((p, r))
+        });
+        let (p, r) = match outcome {
+            Ok(x) => x,
+            Err(e) => {
+                // checked before: a failure here is an output failure
+                self.stream_failures
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push((run.id.clone(), e.to_string()));
+                return;
+            }
+        };
+        if matches!(r.status, pkm_sim::run::RunStatus::NotStarted) {
+            return;
+        }
+        let rec = results::record(&r, study.dof);
+        *self.run_seconds.lock().unwrap_or_else(|p| p.into_inner()) += r.wall_s;
+        if r.status.is_interrupted() {
+            self.interrupted_records
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .insert(run.id.clone(), rec);
+            return;
+        }
+        let mut files_failed: Vec<(String, String)> = Vec::new();
+        if let (Some(e), Some(path)) = (&r.series_error, &series) {
+            let shown = path.display().to_string();
+            let msg = e.strip_prefix(&format!("{shown}: ")).unwrap_or(e).to_string();
+            files_failed.push((shown, msg));
+        }
+        let completed = r.status.is_completed();
+        if study.spec.outputs.summary {
+            let rep = ScenarioReport {
+                scenario: run.scenario.clone(),
+                file_duration: run.scenario.duration,
+                dir: dir.join("runs"),
+                dof: p.dof(),
+                plant_theta: p.plant_theta(),
+                payload_events: Vec::new(),
+                write_failures: Vec::new(),
+                nominal_theta: p.nominal_theta(),
+                position_sensitivity: None,
+                results: vec![r],
+            };
+            let mut j = pkm_sim::output::summary_json(&rep);
+            j["run_id"] = serde_json::Value::String(run.id.clone());
+            let text = serde_json::to_string_pretty(&j).expect("a summary serializes") + "\n";
+            write(
+                &dir.join("runs").join(format!("{}.json", run.id)),
+                text.as_bytes(),
+                &mut files_failed,
+            );
+        }
+        if !files_failed.is_empty() {
+            self.stream_failures
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .extend(files_failed);
+            self.interrupted_records
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .insert(run.id.clone(), rec);
+            return;
+        }
+        if completed && series.is_some() {
+            // the rows of an earlier attempt that could not write its series
+            let _ = std::fs::remove_file(dir.join("runs").join(format!("{}-series.partial.csv", run.id)));
+        }
+        if let Err(e) = self
+            .stream
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(&run.id, &rec)
+        {
+            self.stream_failures.lock().unwrap_or_else(|p| p.into_inner()).push((
+                dir.join(STREAM_FILE).display().to_string(),
+                pkm_sim::scenario::io_words(&e),
+            ));
+        }
+        self.store
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(run.id.clone(), rec);
+        let n = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        self.pb.set_message(format!("{n}/{} runs", self.todo));
+    }
 }
