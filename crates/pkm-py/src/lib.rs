@@ -13,7 +13,7 @@
 //! | `simulate` | `pkm_sim::experiment::prepare_scenarios` + `PreparedBatch::run_in_memory`, `pkm_sim::output::summary_json` |
 //! | `Controller` | `pkm_control::{build, Controller}` |
 //! | `Plant` | `pkm_sim::run::Prepared` + `pkm_sim::robot::SimRobot` |
-//! | `sweep` (with `python/pkm/_sweep.py`) | `pkm_study::study::Study`, `pkm_study::exec::{run_study, merge}` |
+//! | `sweep` (with `python/pkm/_sweep.py`) | `pkm_study::study::Study`, `pkm_study::exec::run_study`, `pkm_study::merge::merge` |
 
 mod control;
 mod convert;
