@@ -40,7 +40,8 @@ pub struct Point {
     pub cells: Vec<String>,
     /// The numbers of those cells, where they are numbers.
     pub numbers: Vec<Option<f64>>,
-    /// Index in [`Study::runs`] of each controller's run, in [`Study::labels`] order.
+    /// Index in [`Study::runs`](super::Study::runs) of each controller's run, in
+    /// [`Study::labels`](super::Study::labels) order.
     pub runs: Vec<usize>,
 }
 
@@ -59,7 +60,8 @@ pub struct RunPlan {
     pub points: Vec<usize>,
 }
 
-/// A grid: its name and its axes (indices into [`Study::columns`]), with each axis' values.
+/// A grid: its name and its axes (indices into [`Study::columns`](super::Study::columns)), with
+/// each axis' values.
 #[derive(Clone, Debug)]
 pub struct Group {
     /// The sweep's name (`None` for the top-level grid).
