@@ -25,14 +25,18 @@ use pkm_sim::run::{Prepared, RunResult, SimError};
 use rayon::prelude::*;
 
 use crate::error::StudyError;
+use crate::files::{lock_dir, write};
+pub use crate::files::{BASE_FILE, LOCK_FILE, MANIFEST_FILE, RESULTS_FILE, SPEC_FILE, STREAM_FILE};
 use crate::results::{self, Record, Stream};
-use crate::study::{Study, StudyManifest};
+use crate::study::Study;
+pub use crate::studydir::study_of_dir;
+use crate::studydir::{check_dir, finalize, has_run_files, write_description};
 
 /// The directory a study writes into when none is given: `runs/sweep-NAME`, and
 /// `runs/sweep-NAME-shard-I-of-N` for a shard (relative to the working directory; `NAME` is
 /// the study's name as a file name).
 pub fn default_dir(study: &Study, shard: Option<(usize, usize)>) -> PathBuf {
-    let name = results::slug(&study.spec.name);
+    let name = crate::files::slug(&study.spec.name);
     PathBuf::from("runs").join(match shard {
         Some((i, n)) => format!("sweep-{name}-shard-{i}-of-{n}"),
         None => format!("sweep-{name}"),
@@ -219,7 +223,7 @@ pub(crate) fn check_runs(
 /// from (the specification's line is given by the caller).
 pub(crate) fn unlocated(e: &SimError) -> String {
     match e {
-        SimError::Scenario(se) => crate::study::scenario_message(se).1,
+        SimError::Scenario(se) => crate::error::scenario_message(se).1,
         other => other.to_string(),
     }
 }
@@ -236,7 +240,7 @@ fn locate_run_error(study: &Study, ri: usize, e: SimError) -> StudyError {
         .map(|(col, c)| format!("{} = {c}", col.name))
         .collect();
     let (key, msg) = match &e {
-        SimError::Scenario(se) => crate::study::scenario_message(se),
+        SimError::Scenario(se) => crate::error::scenario_message(se),
         other => (None, other.to_string()),
     };
     let line = key
@@ -314,157 +318,6 @@ pub fn estimate_bytes(study: &Study, selected: &[usize]) -> (u64, String) {
         ));
     }
     (total, parts.join(", "))
-}
-
-/// The files that describe a study in its directory.
-pub const SPEC_FILE: &str = "study.toml";
-/// The resolved base scenario.
-pub const BASE_FILE: &str = "base.toml";
-/// The manifest.
-pub const MANIFEST_FILE: &str = "study.json";
-/// The stream of finished runs while a study runs.
-pub const STREAM_FILE: &str = "runs.partial.csv";
-/// The results.
-pub const RESULTS_FILE: &str = "results.csv";
-/// The lock file.
-pub const LOCK_FILE: &str = ".pkm-study.lock";
-
-/// Holds the directory's lock while a study writes into it.
-pub struct DirLock {
-    _file: std::fs::File,
-}
-
-/// Creates `dir` if needed and locks it (an advisory lock, released when the process ends,
-/// even if it is killed): two studies never write into one directory at once.
-pub fn lock_dir(dir: &Path) -> Result<DirLock, StudyError> {
-    std::fs::create_dir_all(dir).map_err(|e| {
-        StudyError::Options(format!(
-            "{}: cannot create: {}",
-            dir.display(),
-            pkm_sim::scenario::io_words(&e)
-        ))
-    })?;
-    let path = dir.join(LOCK_FILE);
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .map_err(|e| {
-            StudyError::Options(format!(
-                "{}: cannot write into it: {}",
-                dir.display(),
-                pkm_sim::scenario::io_words(&e)
-            ))
-        })?;
-    match f.try_lock() {
-        Ok(()) => Ok(DirLock { _file: f }),
-        Err(std::fs::TryLockError::WouldBlock) => Err(StudyError::Options(format!(
-            "{}: another study is writing into this directory; wait for it or choose another --out",
-            dir.display()
-        ))),
-        Err(std::fs::TryLockError::Error(e)) => Err(StudyError::Options(format!(
-            "{}: cannot lock: {}",
-            dir.display(),
-            pkm_sim::scenario::io_words(&e)
-        ))),
-    }
-}
-
-/// Reads a directory's manifest, if it has one.
-pub fn read_manifest(dir: &Path) -> Result<Option<StudyManifest>, StudyError> {
-    let p = dir.join(MANIFEST_FILE);
-    match std::fs::read_to_string(&p) {
-        Ok(t) => serde_json::from_str(&t).map(Some).map_err(|e| StudyError::Read {
-            path: p.display().to_string(),
-            message: format!("not a study manifest: {e}"),
-        }),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-        Err(e) => Err(StudyError::Read {
-            path: p.display().to_string(),
-            message: pkm_sim::scenario::io_words(&e),
-        }),
-    }
-}
-
-/// Checks that `dir` is fresh or holds this very study (and shard), so that it can be resumed.
-fn check_dir(study: &Study, dir: &Path, shard: Option<(usize, usize)>) -> Result<(), StudyError> {
-    if let Some(m) = read_manifest(dir)? {
-        if m.hash != study.hash {
-            return Err(StudyError::Options(format!(
-                "{}: holds another study (`{}`, hash {}); a study is resumed only into its own directory: choose another --out",
-                dir.display(),
-                m.name,
-                &m.hash[..12.min(m.hash.len())]
-            )));
-        }
-        let want = shard.map(|(i, n)| [i, n]);
-        if m.shard != want {
-            let say = |s: Option<[usize; 2]>| match s {
-                Some([i, n]) => format!("shard {i}/{n}"),
-                None => "the whole study".to_string(),
-            };
-            return Err(StudyError::Options(format!(
-                "{}: holds {} of this study, not {}: choose another --out",
-                dir.display(),
-                say(m.shard),
-                say(want)
-            )));
-        }
-        return Ok(());
-    }
-    let entries: Vec<_> = std::fs::read_dir(dir)
-        .map(|rd| {
-            rd.filter_map(|e| e.ok())
-                .filter(|e| e.file_name() != LOCK_FILE)
-                .collect()
-        })
-        .unwrap_or_default();
-    if !entries.is_empty() {
-        return Err(StudyError::Options(format!(
-            "{}: exists, is not empty and holds no study; choose another --out",
-            dir.display()
-        )));
-    }
-    Ok(())
-}
-
-fn write(path: &Path, bytes: &[u8], failures: &mut Vec<(String, String)>) {
-    if let Err(e) = pkm_sim::output::write_atomic(path, bytes) {
-        failures.extend(crate::error::write_failures(e));
-    }
-}
-
-/// Writes the files that describe the study into its directory.
-fn write_description(study: &Study, dir: &Path, shard: Option<(usize, usize)>) -> Vec<(String, String)> {
-    let mut failures = Vec::new();
-    write(&dir.join(SPEC_FILE), study.spec_text.as_bytes(), &mut failures);
-    write(&dir.join(BASE_FILE), study.base_text.as_bytes(), &mut failures);
-    let m = serde_json::to_string_pretty(&study.manifest(shard)).expect("a manifest serializes") + "\n";
-    write(&dir.join(MANIFEST_FILE), m.as_bytes(), &mut failures);
-    failures
-}
-
-/// Rebuilds the study a directory holds (from `study.toml` and `base.toml`).
-pub fn study_of_dir(dir: &Path) -> Result<(Study, StudyManifest), StudyError> {
-    let m = read_manifest(dir)?.ok_or_else(|| StudyError::Read {
-        path: dir.display().to_string(),
-        message: format!("no {MANIFEST_FILE}: not a study directory"),
-    })?;
-    let read = |f: &str| {
-        std::fs::read_to_string(dir.join(f)).map_err(|e| StudyError::Read {
-            path: dir.join(f).display().to_string(),
-            message: pkm_sim::scenario::io_words(&e),
-        })
-    };
-    let study = Study::from_texts(&read(SPEC_FILE)?, &m.origin, &read(BASE_FILE)?)?;
-    if study.hash != m.hash {
-        return Err(StudyError::Read {
-            path: dir.display().to_string(),
-            message: "its study.toml and base.toml do not give the study its manifest names (edited by hand?)".into(),
-        });
-    }
-    Ok((study, m))
 }
 
 /// What a study (or a shard) will run and write, checked completely (every run prepared) but
@@ -573,14 +426,7 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
     if !failures.is_empty() {
         return Err(StudyError::Write { failures });
     }
-    // what is already done
-    let mut store: HashMap<String, Record> = results::read_records(&dir.join(RESULTS_FILE), study.dof)?;
-    for (k, v) in results::read_records(&dir.join(STREAM_FILE), study.dof)? {
-        store.insert(k, v);
-    }
-    // a run is done when its row and all its files are there (a full disk, or a merge of
-    // directories without them, leaves rows whose files are missing: those runs run again)
-    store.retain(|id, rec| selected.iter().any(|&ri| study.runs[ri].id == *id) && has_run_files(study, &dir, id, rec));
+    let store = done_runs(study, &dir, &selected)?;
     let todo: Vec<usize> = selected
         .iter()
         .copied()
@@ -594,134 +440,33 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
             });
         }
     }
-    let stream = Mutex::new(Stream::open(&dir.join(STREAM_FILE), study.dof)?);
-    let store = Mutex::new(store);
-    // interrupted runs, and runs whose files could not all be written: in results.csv for the
-    // record, not done (a resume runs them again)
-    let interrupted_records: Mutex<HashMap<String, Record>> = Mutex::new(HashMap::new());
-    let stream_failures: Mutex<Vec<(String, String)>> = Mutex::new(Vec::new());
-    // one progress bar: control steps of the runs to do, runs done in the message
-    let total_steps: u64 = todo.iter().map(|&ri| study.runs[ri].scenario.steps() as u64).sum();
-    let pb = ProgressBar::with_draw_target(
-        Some(total_steps),
-        if opts.quiet {
-            ProgressDrawTarget::hidden()
-        } else {
-            ProgressDrawTarget::stderr()
-        },
-    );
-    pb.set_style(
-        ProgressStyle::with_template("{prefix} {msg:>13} [{bar:30}] {percent:>3}% {elapsed_precise} ETA {eta}")
-            .expect("template")
-            .progress_chars("=> "),
-    );
-    pb.set_prefix(study.spec.name.clone());
-    let done = AtomicUsize::new(0);
-    let steps_done = AtomicU64::new(0);
-    let run_seconds = Mutex::new(0.0f64);
-    pb.set_message(format!("0/{} runs", todo.len()));
-    pool.install(|| {
-        todo.par_iter().for_each(|&ri| {
-            let run = &study.runs[ri];
-            let last = AtomicU64::new(0);
-            let prog = |k: u64| {
-                let prev = last.swap(k, Ordering::Relaxed);
-                let now = steps_done.fetch_add(k.saturating_sub(prev), Ordering::Relaxed) + k.saturating_sub(prev);
-                pb.set_position(now);
-            };
-            let key = pkm_sim::run::reference_key(&run.scenario);
-            let prepared = AnyPrep::prepare(&run.scenario, tables.get(&key));
-            let series = study
-                .spec
-                .outputs
-                .series
-                .then(|| dir.join("runs").join(format!("{}-series.csv", run.id)));
-            let outcome = prepared.and_then(|p| {
-                let r = p.run(&run.label, series.as_deref(), &prog, stop)?;
-                Ok((p, r))
-            });
-            let (p, r) = match outcome {
-                Ok(x) => x,
-                Err(e) => {
-                    // checked before: a failure here is an output failure
-                    stream_failures
-                        .lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .push((run.id.clone(), e.to_string()));
-                    return;
-                }
-            };
-            if matches!(r.status, pkm_sim::run::RunStatus::NotStarted) {
-                return;
-            }
-            let rec = results::record(&r, study.dof);
-            *run_seconds.lock().unwrap_or_else(|p| p.into_inner()) += r.wall_s;
-            if r.status.is_interrupted() {
-                interrupted_records
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .insert(run.id.clone(), rec);
-                return;
-            }
-            let mut files_failed: Vec<(String, String)> = Vec::new();
-            if let (Some(e), Some(path)) = (&r.series_error, &series) {
-                let shown = path.display().to_string();
-                let msg = e.strip_prefix(&format!("{shown}: ")).unwrap_or(e).to_string();
-                files_failed.push((shown, msg));
-            }
-            let completed = r.status.is_completed();
-            if study.spec.outputs.summary {
-                let rep = ScenarioReport {
-                    scenario: run.scenario.clone(),
-                    file_duration: run.scenario.duration,
-                    dir: dir.join("runs"),
-                    dof: p.dof(),
-                    plant_theta: p.plant_theta(),
-                    payload_events: Vec::new(),
-                    write_failures: Vec::new(),
-                    nominal_theta: p.nominal_theta(),
-                    position_sensitivity: None,
-                    results: vec![r],
-                };
-                let mut j = pkm_sim::output::summary_json(&rep);
-                j["run_id"] = serde_json::Value::String(run.id.clone());
-                let text = serde_json::to_string_pretty(&j).expect("a summary serializes") + "\n";
-                write(
-                    &dir.join("runs").join(format!("{}.json", run.id)),
-                    text.as_bytes(),
-                    &mut files_failed,
-                );
-            }
-            if !files_failed.is_empty() {
-                stream_failures
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .extend(files_failed);
-                interrupted_records
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .insert(run.id.clone(), rec);
-                return;
-            }
-            if completed && series.is_some() {
-                // the rows of an earlier attempt that could not write its series
-                let _ = std::fs::remove_file(dir.join("runs").join(format!("{}-series.partial.csv", run.id)));
-            }
-            if let Err(e) = stream.lock().unwrap_or_else(|p| p.into_inner()).push(&run.id, &rec) {
-                stream_failures.lock().unwrap_or_else(|p| p.into_inner()).push((
-                    dir.join(STREAM_FILE).display().to_string(),
-                    pkm_sim::scenario::io_words(&e),
-                ));
-            }
-            store
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .insert(run.id.clone(), rec);
-            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-            pb.set_message(format!("{n}/{} runs", todo.len()));
-        });
-    });
-    pb.finish_and_clear();
+    let running = Running {
+        study,
+        dir: &dir,
+        tables: &tables,
+        stop,
+        pb: progress_bar(study, &todo, opts.quiet),
+        todo: todo.len(),
+        stream: Mutex::new(Stream::open(&dir.join(STREAM_FILE), study.dof)?),
+        store: Mutex::new(store),
+        interrupted_records: Mutex::new(HashMap::new()),
+        stream_failures: Mutex::new(Vec::new()),
+        done: AtomicUsize::new(0),
+        steps_done: AtomicU64::new(0),
+        run_seconds: Mutex::new(0.0f64),
+    };
+    running.pb.set_message(format!("0/{} runs", todo.len()));
+    pool.install(|| todo.par_iter().for_each(|&ri| running.run_one(ri)));
+    running.pb.finish_and_clear();
+    let Running {
+        stream,
+        store,
+        interrupted_records,
+        stream_failures,
+        done,
+        run_seconds,
+        ..
+    } = running;
     drop(stream);
     let store = store.into_inner().unwrap_or_else(|p| p.into_inner());
     let interrupted = interrupted_records.into_inner().unwrap_or_else(|p| p.into_inner());
@@ -737,8 +482,54 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
     if failures.is_empty() && !was_interrupted {
         let _ = std::fs::remove_file(dir.join(STREAM_FILE));
     }
+    Ok(SweepOutcome {
+        dir,
+        runs: selected.len(),
+        resumed,
+        ran: done.into_inner(),
+        statuses: status_counts(study, &selected, &all),
+        interrupted: was_interrupted,
+        write_failures: failures,
+        run_seconds: run_seconds.into_inner().unwrap_or_else(|p| p.into_inner()),
+    })
+}
+
+/// The records of the runs of `selected` a directory already holds, finished: a run is done
+/// when its row and all its files are there (a full disk, or a merge of directories without
+/// them, leaves rows whose files are missing: those runs run again).
+fn done_runs(study: &Study, dir: &Path, selected: &[usize]) -> Result<HashMap<String, Record>, StudyError> {
+    let mut store: HashMap<String, Record> = results::read_records(&dir.join(RESULTS_FILE), study.dof)?;
+    for (k, v) in results::read_records(&dir.join(STREAM_FILE), study.dof)? {
+        store.insert(k, v);
+    }
+    store.retain(|id, rec| selected.iter().any(|&ri| study.runs[ri].id == *id) && has_run_files(study, dir, id, rec));
+    Ok(store)
+}
+
+/// One progress bar for the runs `todo`: their control steps, the runs done in its message.
+fn progress_bar(study: &Study, todo: &[usize], quiet: bool) -> ProgressBar {
+    let total_steps: u64 = todo.iter().map(|&ri| study.runs[ri].scenario.steps() as u64).sum();
+    let pb = ProgressBar::with_draw_target(
+        Some(total_steps),
+        if quiet {
+            ProgressDrawTarget::hidden()
+        } else {
+            ProgressDrawTarget::stderr()
+        },
+    );
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} {msg:>13} [{bar:30}] {percent:>3}% {elapsed_precise} ETA {eta}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(study.spec.name.clone());
+    pb
+}
+
+/// How many runs of `selected` have each status, in the order the statuses first appear.
+fn status_counts(study: &Study, selected: &[usize], all: &HashMap<String, Record>) -> Vec<(String, usize)> {
     let mut statuses: Vec<(String, usize)> = Vec::new();
-    for &ri in &selected {
+    for &ri in selected {
         if let Some(rec) = all.get(&study.runs[ri].id) {
             let s = rec[2].clone();
             match statuses.iter_mut().find(|(k, _)| *k == s) {
@@ -747,193 +538,136 @@ pub fn run_study(study: &Study, opts: &SweepOptions) -> Result<SweepOutcome, Stu
             }
         }
     }
-    Ok(SweepOutcome {
-        dir,
-        runs: selected.len(),
-        resumed,
-        ran: done.into_inner(),
-        statuses,
-        interrupted: was_interrupted,
-        write_failures: failures,
-        run_seconds: run_seconds.into_inner().unwrap_or_else(|p| p.into_inner()),
-    })
+    statuses
 }
 
-/// The files of a finished run in the study directory's `runs/` (by its record's status):
-/// `ID.json` with `outputs.summary`; with `outputs.series`, `ID-series.csv` for a completed run
-/// and `ID-series.partial.csv` for one that stopped early (diverged, failed).
-pub fn run_files(study: &Study, id: &str, rec: &Record) -> Vec<String> {
-    let mut f = Vec::new();
-    if study.spec.outputs.summary {
-        f.push(format!("{id}.json"));
-    }
-    if study.spec.outputs.series {
-        f.push(if rec.get(2).is_some_and(|s| s == "completed") {
-            format!("{id}-series.csv")
-        } else {
-            format!("{id}-series.partial.csv")
+/// What the runs of a study share while they run on the pool.
+struct Running<'a> {
+    study: &'a Study,
+    dir: &'a Path,
+    tables: &'a HashMap<String, SharedTable>,
+    stop: Option<&'a AtomicBool>,
+    pb: ProgressBar,
+    /// The number of runs to do.
+    todo: usize,
+    stream: Mutex<Stream>,
+    /// Finished runs (with all their files).
+    store: Mutex<HashMap<String, Record>>,
+    /// Interrupted runs, and runs whose files could not all be written: in results.csv for
+    /// the record, not done (a resume runs them again).
+    interrupted_records: Mutex<HashMap<String, Record>>,
+    stream_failures: Mutex<Vec<(String, String)>>,
+    done: AtomicUsize,
+    steps_done: AtomicU64,
+    run_seconds: Mutex<f64>,
+}
+
+impl Running<'_> {
+    /// Runs one run of the study and files its outcome: its record in the stream and the
+    /// store, its summary and series in `runs/`, or its failure.
+    fn run_one(&self, ri: usize) {
+        let (study, dir, stop) = (self.study, self.dir, self.stop);
+        let run = &study.runs[ri];
+        let last = AtomicU64::new(0);
+        let prog = |k: u64| {
+            let prev = last.swap(k, Ordering::Relaxed);
+            let now = self.steps_done.fetch_add(k.saturating_sub(prev), Ordering::Relaxed) + k.saturating_sub(prev);
+            self.pb.set_position(now);
+        };
+        let key = pkm_sim::run::reference_key(&run.scenario);
+        let prepared = AnyPrep::prepare(&run.scenario, self.tables.get(&key));
+        let series = study
+            .spec
+            .outputs
+            .series
+            .then(|| dir.join("runs").join(format!("{}-series.csv", run.id)));
+        let outcome = prepared.and_then(|p| {
+            let r = p.run(&run.label, series.as_deref(), &prog, stop)?;
+            Ok((p, r))
         });
-    }
-    f
-}
-
-fn has_run_files(study: &Study, dir: &Path, id: &str, rec: &Record) -> bool {
-    run_files(study, id, rec)
-        .iter()
-        .all(|f| dir.join("runs").join(f).is_file())
-}
-
-/// Writes `results.csv` (the study's order, atomically) and the report of the records known.
-pub fn finalize(study: &Study, store: &HashMap<String, Record>, dir: &Path) -> Vec<(String, String)> {
-    let mut failures = Vec::new();
-    let rows = results::rows(study, store);
-    write(
-        &dir.join(RESULTS_FILE),
-        &results::csv_bytes(study, &rows),
-        &mut failures,
-    );
-    failures.extend(crate::report::write_report(study, &rows, dir));
-    failures
-}
-
-/// What a merge did.
-#[derive(Clone, Debug, Default)]
-pub struct MergeOutcome {
-    /// Runs in the study.
-    pub runs: usize,
-    /// Runs found (in the directories merged, and in `out` when it is an earlier merge).
-    pub found: usize,
-    /// Of those, runs whose per-run files (`runs/ID.json`, `runs/ID-series.csv`, when the
-    /// study writes them) are in none of the directories: a resume of `out` runs them again.
-    pub without_files: usize,
-    /// Shards seen (`[i, n]`), in order.
-    pub shards: Vec<[usize; 2]>,
-    /// Files that could not be written.
-    pub write_failures: Vec<(String, String)>,
-}
-
-/// Copies `from` to `to` through a temporary file and a rename (a copy cut short is never
-/// taken for the file).
-fn copy_atomic(from: &Path, to: &Path) -> std::io::Result<()> {
-    let tmp = to.with_extension("merge.tmp");
-    let r = std::fs::copy(from, &tmp).and_then(|_| std::fs::rename(&tmp, to));
-    if r.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    r
-}
-
-/// Merges shard directories of one study into `out`: the `results.csv` and report a single
-/// machine would have written (a directory that can itself be resumed to run what is missing).
-///
-/// `out` may be new, empty, or an earlier merge (or a whole-study directory) of the same
-/// study: the runs it holds are kept, so that merging shards one at a time, or again after a
-/// resume of `out`, never loses a run. The per-run files (`runs/ID.json`,
-/// `runs/ID-series.csv`) of the merged runs are copied into `out/runs/`.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<MergeOutcome, StudyError> {
-    if dirs.is_empty() {
-        return Err(StudyError::Options("merge: no shard directory given".into()));
-    }
-    let (study, first) = study_of_dir(&dirs[0])?;
-    let mut shards = Vec::new();
-    let mut sources: Vec<PathBuf> = Vec::new();
-    for d in dirs {
-        let m = read_manifest(d)?.ok_or_else(|| StudyError::Read {
-            path: d.display().to_string(),
-            message: format!("no {MANIFEST_FILE}: not a study directory"),
-        })?;
-        if m.hash != first.hash {
-            return Err(StudyError::Options(format!(
-                "{}: holds another study (`{}`) than {} (`{}`): shards of one study only",
-                d.display(),
-                m.name,
-                dirs[0].display(),
-                first.name
-            )));
-        }
-        if let Some(s) = m.shard {
-            if shards.contains(&s) {
-                return Err(StudyError::Options(format!(
-                    "{}: shard {}/{} is given twice",
-                    d.display(),
-                    s[0],
-                    s[1]
-                )));
+        let (p, r) = match outcome {
+            Ok(x) => x,
+            Err(e) => {
+                // checked before: a failure here is an output failure
+                self.stream_failures
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push((run.id.clone(), e.to_string()));
+                return;
             }
-            shards.push(s);
+        };
+        if matches!(r.status, pkm_sim::run::RunStatus::NotStarted) {
+            return;
         }
-        sources.push(d.clone());
+        let rec = results::record(&r, study.dof);
+        *self.run_seconds.lock().unwrap_or_else(|p| p.into_inner()) += r.wall_s;
+        if r.status.is_interrupted() {
+            self.interrupted_records
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .insert(run.id.clone(), rec);
+            return;
+        }
+        let mut files_failed: Vec<(String, String)> = Vec::new();
+        if let (Some(e), Some(path)) = (&r.series_error, &series) {
+            let shown = path.display().to_string();
+            let msg = e.strip_prefix(&format!("{shown}: ")).unwrap_or(e).to_string();
+            files_failed.push((shown, msg));
+        }
+        let completed = r.status.is_completed();
+        if study.spec.outputs.summary {
+            let rep = ScenarioReport {
+                scenario: run.scenario.clone(),
+                file_duration: run.scenario.duration,
+                dir: dir.join("runs"),
+                dof: p.dof(),
+                plant_theta: p.plant_theta(),
+                payload_events: Vec::new(),
+                write_failures: Vec::new(),
+                nominal_theta: p.nominal_theta(),
+                position_sensitivity: None,
+                results: vec![r],
+            };
+            let mut j = pkm_sim::output::summary_json(&rep);
+            j["run_id"] = serde_json::Value::String(run.id.clone());
+            let text = serde_json::to_string_pretty(&j).expect("a summary serializes") + "\n";
+            write(
+                &dir.join("runs").join(format!("{}.json", run.id)),
+                text.as_bytes(),
+                &mut files_failed,
+            );
+        }
+        if !files_failed.is_empty() {
+            self.stream_failures
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .extend(files_failed);
+            self.interrupted_records
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .insert(run.id.clone(), rec);
+            return;
+        }
+        if completed && series.is_some() {
+            // the rows of an earlier attempt that could not write its series
+            let _ = std::fs::remove_file(dir.join("runs").join(format!("{}-series.partial.csv", run.id)));
+        }
+        if let Err(e) = self
+            .stream
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(&run.id, &rec)
+        {
+            self.stream_failures.lock().unwrap_or_else(|p| p.into_inner()).push((
+                dir.join(STREAM_FILE).display().to_string(),
+                pkm_sim::scenario::io_words(&e),
+            ));
+        }
+        self.store
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(run.id.clone(), rec);
+        let n = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        self.pb.set_message(format!("{n}/{} runs", self.todo));
     }
-    shards.sort();
-    let _lock = lock_dir(out)?;
-    check_dir(&study, out, None)?;
-    // `out` first: an earlier merge keeps what it holds (it passed check_dir: this study)
-    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => false,
-    };
-    let mut all_sources = vec![out.to_path_buf()];
-    all_sources.extend(sources.into_iter().filter(|d| !same(d, out)));
-    // each run from the first source that has its row and its files (else the first row)
-    let mut store: HashMap<String, (Record, usize, bool)> = HashMap::new();
-    for (si, d) in all_sources.iter().enumerate() {
-        let mut recs = results::read_records(&d.join(RESULTS_FILE), study.dof)?;
-        for (k, v) in results::read_records(&d.join(STREAM_FILE), study.dof)? {
-            recs.insert(k, v);
-        }
-        for (k, v) in recs {
-            if !study.runs.iter().any(|r| r.id == k) {
-                continue;
-            }
-            let complete = has_run_files(&study, d, &k, &v);
-            match store.get(&k) {
-                Some((_, _, true)) => {}
-                Some((_, _, false)) if !complete => {}
-                _ => {
-                    store.insert(k, (v, si, complete));
-                }
-            }
-        }
-    }
-    let mut failures = write_description(&study, out, None);
-    // the per-run files
-    let mut ids: Vec<&String> = store.keys().collect();
-    ids.sort();
-    let mut made_runs_dir = false;
-    for id in ids {
-        let (rec, si, complete) = &store[id];
-        if *si == 0 || !*complete {
-            continue;
-        }
-        if !made_runs_dir {
-            if let Err(e) = std::fs::create_dir_all(out.join("runs")) {
-                failures.push((out.join("runs").display().to_string(), pkm_sim::scenario::io_words(&e)));
-                break;
-            }
-            made_runs_dir = true;
-        }
-        for f in run_files(&study, id, rec) {
-            let to = out.join("runs").join(&f);
-            if let Err(e) = copy_atomic(&all_sources[*si].join("runs").join(&f), &to) {
-                failures.push((to.display().to_string(), pkm_sim::scenario::io_words(&e)));
-            }
-        }
-    }
-    let without_files = store
-        .iter()
-        .filter(|(id, (rec, _, _))| !has_run_files(&study, out, id, rec))
-        .count();
-    let records: HashMap<String, Record> = store.into_iter().map(|(k, (v, _, _))| (k, v)).collect();
-    failures.extend(finalize(&study, &records, out));
-    if failures.is_empty() {
-        // the stream of an earlier merge that was resumed and killed is in results.csv now
-        let _ = std::fs::remove_file(out.join(STREAM_FILE));
-    }
-    Ok(MergeOutcome {
-        runs: study.runs.len(),
-        found: records.len(),
-        without_files,
-        shards,
-        write_failures: failures,
-    })
 }

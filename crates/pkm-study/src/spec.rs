@@ -92,7 +92,7 @@ pub struct StudySpec {
     pub report: ReportSpec,
     /// Gain tuning (`pkm tune`): which gains, the objective, the constraints, the budget.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub tune: Option<crate::tune::TuneSpec>,
+    pub tune: Option<crate::tune::spec::TuneSpec>,
 }
 
 fn one() -> u32 {
@@ -299,6 +299,17 @@ pub fn line_of(text: &str, path: &[Seg]) -> Option<usize> {
         }
     }
     span.map(|s| line_at(text, s.start))
+}
+
+/// A specification error located at the line of `path` in the specification's text.
+pub(crate) fn spec_err(
+    text: &str,
+    origin: &str,
+    path: &[Seg],
+    key: &str,
+    message: impl Into<String>,
+) -> crate::error::StudyError {
+    crate::error::StudyError::spec(origin, line_of(text, path), key, message)
 }
 
 fn line_at(text: &str, offset: usize) -> usize {
