@@ -309,7 +309,7 @@ impl Excitation {
         match self {
             Excitation::Torque { share } => format!(
                 "carries {} % of the torque",
-                crate::report::significant(100.0 * share, 2)
+                crate::digits::significant(100.0 * share, 2)
             ),
             Excitation::Motion { share } => format!(
                 "the joint moves (faster than {MOVING_SPEED} rad/s) on {:.0} % of the samples",
@@ -599,7 +599,7 @@ impl Identification {
                 format!(
                     "{} = {} {} is not physical (a {} cannot be {})",
                     e.name,
-                    crate::report::significant(e.value, 4),
+                    crate::digits::significant(e.value, 4),
                     e.unit,
                     if e.name.starts_with("f_") {
                         "friction coefficient"
@@ -627,7 +627,7 @@ impl Identification {
                     .fold(0.0f64, |m, v| if v.abs() > m.abs() { *v } else { m });
             return vec![format!(
                 "Θ depends on torque offsets: identified with a constant offset per joint (up to {} N·m here), {}; this log cannot tell a torque sensor's bias from what the model cannot represent (a payload on plate part A gives such offsets too): check the torques' zero, or compare with `--offsets`",
-                crate::report::significant(largest, 3),
+                crate::digits::significant(largest, 3),
                 self.offset_sensitive
                     .iter()
                     .map(|(n, r)| format!("{n} moves {:+.0} %", 100.0 * r))
@@ -657,8 +657,8 @@ impl Identification {
                 format!(
                     "joint {} has a constant torque offset of {} ± {} N·m ({:.1} % of its RMS torque) that the model without offsets cannot explain: the estimates are biased{shift}; identify the offsets too (`--offsets`)",
                     d.joint,
-                    crate::report::significant(d.value, 3),
-                    crate::report::significant(d.std_error, 2),
+                    crate::digits::significant(d.value, 3),
+                    crate::digits::significant(d.std_error, 2),
                     100.0 * d.share
                 )
             })
@@ -798,7 +798,7 @@ pub fn identify<const N: usize>(
             why: if rms_torque > 0.0 {
                 format!(
                     "the joints move at {qd_rms:.2e} rad/s and accelerate at {qdd_rms:.2e} rad/s² (RMS over the fitted samples): at the robot description's actuator inertia I_a = {} kg·m² the accelerations carry {:.2e} % of the measured torque (RMS {rms_torque:.3e} N·m)",
-                    crate::report::significant(robot.theta_nominal[2], 4),
+                    crate::digits::significant(robot.theta_nominal[2], 4),
                     100.0 * excitation[ia].share(),
                 )
             } else {
@@ -935,7 +935,7 @@ pub fn identify<const N: usize>(
             format!(
                 "{} = {} {} is not physical: a model-based law given it would be unstable or saturate",
                 e.name,
-                crate::report::significant(e.value, 4),
+                crate::digits::significant(e.value, 4),
                 e.unit
             )
         })

@@ -49,6 +49,7 @@
 // `!(a <= b)` is how this crate says "not ≤, or NaN": deliberate.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod digits;
 pub mod filter;
 pub mod identify;
 pub mod log;

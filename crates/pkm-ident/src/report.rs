@@ -2,6 +2,7 @@
 //! directly, and a Markdown report (parameters with standard errors, identifiability, the
 //! cross-validation, the settings that produced them).
 
+pub use crate::digits::significant;
 use serde::Serialize;
 
 use crate::identify::{FitStats, FrictionModel, Identification, Settings};
@@ -63,16 +64,6 @@ pub struct ReportContext {
     pub torque_delay_note: String,
     /// Known values to compare with (none for a real robot's log).
     pub comparisons: Vec<Comparison>,
-}
-
-/// `v` with `digits` significant digits, in plain decimal notation (valid TOML and JSON).
-pub fn significant(v: f64, digits: usize) -> String {
-    if v == 0.0 || !v.is_finite() {
-        return format!("{v}");
-    }
-    let mag = v.abs().log10().floor() as i64;
-    let decimals = (digits as i64 - 1 - mag).max(0) as usize;
-    format!("{v:.decimals$}")
 }
 
 /// `value − reference` relative to the reference (`+1.23 %`), or absolute with the unit when
@@ -405,7 +396,7 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
 
 #[cfg(test)]
 mod tests {
-    use super::significant;
+    use crate::digits::significant;
 
     #[test]
     fn significant_digits_in_plain_notation() {

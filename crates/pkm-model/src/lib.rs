@@ -56,6 +56,7 @@ pub mod markdown;
 pub mod mjcf;
 pub mod plant;
 pub mod robot;
+mod robot_legs;
 
 pub use dynamics::{NominalTerms, PARAM_NAMES, PARAM_UNITS};
 pub use error::{KinematicsError, ModelError, Reach, SingularityKind};

@@ -213,18 +213,7 @@ impl RobotDescription {
     pub const BUILTIN_NAMES: &'static str = "veloce, delta";
 }
 
-/// Per-leg constants precomputed from the description.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Leg {
-    /// Actuator pivot `A_i` (m).
-    pub pivot: Vector3<f64>,
-    /// Unit direction `e_i` of the rear arm at `q_i = 0`.
-    pub dir: Vector3<f64>,
-    /// Attachment offset `c_i` on the plate (m).
-    pub attach: Vector3<f64>,
-    /// `σ_i`: 0 for part A, 1 for part B.
-    pub sigma: f64,
-}
+pub use crate::leg::Leg;
 
 /// Physical inertial parameters, validated (a copy of [`InertiaDescription`]).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -19,11 +19,15 @@
 
 pub mod error;
 pub mod experiment;
+pub mod files;
 pub mod invalid;
 pub mod model_report;
+pub mod naming;
 pub mod output;
+pub mod palette;
 pub mod plots;
 pub mod replay;
+pub mod report;
 pub mod robot;
 pub mod robot_file;
 pub mod run;

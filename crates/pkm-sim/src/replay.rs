@@ -51,16 +51,15 @@
 //! [`RunResult::motion`]: crate::run::RunResult::motion
 
 use std::io::{Read, Write};
-use std::path::{Path, PathBuf};
-use std::str::FromStr;
+use std::path::Path;
 
 use base64::Engine as _;
 use pkm_model::{AnyRobot, ModelError, PlateDescription, Robot, RobotDescription, Vector};
 use serde::{Deserialize, Serialize};
 
-use crate::experiment::ScenarioReport;
+use crate::error::SimError;
 use crate::metrics::Metrics;
-use crate::run::SimError;
+pub use crate::scenario::ReplayFormat;
 
 /// Rate at which runs record their motion for display (Hz).
 pub const DISPLAY_RATE_HZ: f64 = 100.0;
@@ -74,30 +73,6 @@ pub const THREE_LICENSE: &str = include_str!("../assets/three.LICENSE");
 
 /// Format version of the embedded data.
 pub const FORMAT_VERSION: u32 = 1;
-
-/// Whether a scenario writes a replay (`outputs.replay` in a scenario, `--replay` on the
-/// command line).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ReplayFormat {
-    /// One self-contained `replay.html` per scenario (the default).
-    #[default]
-    Html,
-    /// No replay.
-    None,
-}
-
-impl FromStr for ReplayFormat {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "html" => Ok(Self::Html),
-            "none" => Ok(Self::None),
-            other => Err(format!("replay format `{other}` (allowed: html, none)")),
-        }
-    }
-}
 
 /// Which joint positions a [`MotionTrack`] holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -714,7 +689,7 @@ pub fn replay_html(meta: &ReplayMeta, robot: &RobotDescription, runs: &[ReplayRu
                 joints: r.motion.joints(),
                 has_true_pose: r.motion.has_true_pose(),
                 metrics: r.metrics.cloned(),
-                color: crate::plots::run_color_hex(i),
+                color: crate::palette::run_color_hex(i),
             })
             .collect(),
         encoding: ENCODING.into(),
@@ -753,7 +728,7 @@ pub fn write_replay(
     runs: &[ReplayRun],
 ) -> Result<u64, ReplayError> {
     let html = replay_html(meta, robot, runs)?;
-    crate::output::write_atomic(path, html.as_bytes()).map_err(|e| match e {
+    crate::files::write_atomic(path, html.as_bytes()).map_err(|e| match e {
         SimError::Write { mut failures, .. } if !failures.is_empty() => {
             let (path, message) = failures.remove(0);
             ReplayError::Io { path, message }
@@ -764,55 +739,6 @@ pub fn write_replay(
         },
     })?;
     Ok(html.len() as u64)
-}
-
-/// Writes `replay.html` into the scenario's directory, unless its outputs say
-/// `replay = "none"` or it has no run; returns the path written.
-pub fn write_scenario_replay(rep: &ScenarioReport) -> Result<Option<PathBuf>, SimError> {
-    let sc = &rep.scenario;
-    let Some(first) = rep.results.first() else {
-        return Ok(None);
-    };
-    if sc.outputs.replay == ReplayFormat::None {
-        return Ok(None);
-    }
-    let source = format!(
-        "pkm {} · scenario hash {} · {} s at {} Hz · seed {}",
-        env!("CARGO_PKG_VERSION"),
-        &sc.hash()[..16],
-        sc.duration,
-        sc.control_rate,
-        sc.seed
-    );
-    let meta = ReplayMeta {
-        title: &sc.name,
-        description: &sc.description,
-        source: &source,
-    };
-    let runs: Vec<ReplayRun> = rep
-        .results
-        .iter()
-        .map(|r| ReplayRun {
-            label: &r.label,
-            law: &r.law,
-            outcome: r.status.describe(),
-            completed: r.status.is_completed(),
-            metrics: r.metrics.as_ref(),
-            motion: &r.motion,
-        })
-        .collect();
-    let path = rep.dir.join("replay.html");
-    write_replay(&path, &meta, first.motion.robot(), &runs).map_err(|e| match e {
-        ReplayError::Io { path, message } => SimError::Write {
-            failures: vec![(path, message)],
-            kept: Vec::new(),
-        },
-        other => SimError::Write {
-            failures: vec![(path.display().to_string(), other.to_string())],
-            kept: Vec::new(),
-        },
-    })?;
-    Ok(Some(path))
 }
 
 /// A decoded page (see [`read_embedded`]).

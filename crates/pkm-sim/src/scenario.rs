@@ -7,6 +7,7 @@
 //! reports the key path, which [`load_str`] turns into a line number of the file.
 
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
 use std::sync::Arc;
 
 use indexmap::IndexMap;
@@ -267,7 +268,7 @@ pub struct OutputConfig {
     #[serde(deserialize_with = "pair")]
     pub zoom: [f64; 2],
     /// The 3D replay: `"html"` writes `replay.html` (the default), `"none"` skips it.
-    pub replay: crate::replay::ReplayFormat,
+    pub replay: ReplayFormat,
 }
 
 impl Default for OutputConfig {
@@ -277,7 +278,7 @@ impl Default for OutputConfig {
             full_rate: false,
             plots: true,
             zoom: [85.0, 90.0],
-            replay: crate::replay::ReplayFormat::Html,
+            replay: ReplayFormat::Html,
         }
     }
 }
@@ -449,6 +450,30 @@ pub enum ScenarioError {
     },
 }
 
+/// Whether a scenario writes a replay (`outputs.replay` in a scenario, `--replay` on the
+/// command line).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReplayFormat {
+    /// One self-contained `replay.html` per scenario (the default).
+    #[default]
+    Html,
+    /// No replay.
+    None,
+}
+
+impl FromStr for ReplayFormat {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "html" => Ok(Self::Html),
+            "none" => Ok(Self::None),
+            other => Err(format!("replay format `{other}` (allowed: html, none)")),
+        }
+    }
+}
+
 /// The longest label slug (file-name form of a controller label) accepted: 64 characters.
 pub const MAX_LABEL_SLUG: usize = 64;
 
@@ -607,7 +632,7 @@ impl Scenario {
         }
         let mut slugs: Vec<(String, &str)> = Vec::new();
         for label in self.controllers.keys() {
-            let slug = crate::output::slug(label);
+            let slug = crate::naming::slug(label);
             let path = ["controllers", label.as_str()];
             if slug.is_empty() {
                 return Err(inv_path(
