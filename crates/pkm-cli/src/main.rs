@@ -15,6 +15,7 @@ macro_rules! out {
 }
 
 mod export_cmd;
+mod hw_cmd;
 mod identify_cmd;
 mod model_cmd;
 mod rt_cmd;
@@ -131,6 +132,11 @@ enum Cmd {
     /// The real-time control loop against a plant (in-process or UDP), with timing telemetry,
     /// a watchdog and a safety stop.
     Rt(rt_cmd::RtArgs),
+    /// EtherCAT drives: check a hardware description (HW.toml), list the bus.
+    Hw {
+        #[command(subcommand)]
+        cmd: hw_cmd::HwCmd,
+    },
     /// Identify the robot's dynamic parameters Θ (and actuator friction) from a log of joint
     /// positions and torques; writes a scenario snippet for TSM and a report.
     Identify(identify_cmd::IdentifyArgs),
@@ -790,6 +796,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Model { cmd } => model_cmd::run(&cmd),
         Cmd::Plant { cmd } => rt_cmd::plant(&cmd),
         Cmd::Rt(args) => rt_cmd::rt(&args),
+        Cmd::Hw { cmd } => hw_cmd::run(&cmd),
         Cmd::Identify(args) => identify_cmd::run(&args),
         Cmd::Sweep(args) => study_cmd::sweep(args),
         Cmd::Tune(args) => study_cmd::tune(args),

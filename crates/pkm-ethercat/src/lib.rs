@@ -1,0 +1,14 @@
+//! pkm over EtherCAT: real drives behind [`pkm_rt::RobotInterface`].
+//!
+//! - [`cia402`]: the CiA 402 drive profile's state machine (controlword / statusword), pure
+//!   code.
+//! - [`hw`]: the hardware description (`HW.toml`): which SubDevice drives which joint, its
+//!   expected identity, encoder and torque units.
+//! - [`sdo`]: the object dictionary entries pkm configures (cyclic synchronous torque, the
+//!   process data mapping).
+
+pub mod cia402;
+pub mod hw;
+pub mod sdo;
+
+pub use hw::{Axis, Hardware, HwError, SubDeviceAddr};
