@@ -6,9 +6,12 @@
 //!   expected identity, encoder and torque units.
 //! - [`sdo`]: the object dictionary entries pkm configures (cyclic synchronous torque, the
 //!   process data mapping).
+//! - `vdrive` (feature `virtual`, on by default): virtual drives for tests without hardware.
 
 pub mod cia402;
 pub mod hw;
 pub mod sdo;
+#[cfg(feature = "virtual")]
+pub mod vdrive;
 
 pub use hw::{Axis, Hardware, HwError, SubDeviceAddr};
