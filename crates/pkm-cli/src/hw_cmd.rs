@@ -14,6 +14,19 @@ pub enum HwCmd {
         /// The hardware file.
         hw: PathBuf,
     },
+    /// List the SubDevices on an EtherCAT bus, their identity, CiA 402 state and joint angles,
+    /// without enabling anything.
+    Status {
+        /// The bus: `ethercat://IFACE`.
+        #[arg(long)]
+        plant: String,
+        /// The hardware file.
+        #[arg(long)]
+        hw: PathBuf,
+        /// Frame timeout (s).
+        #[arg(long, default_value_t = 0.1)]
+        timeout: f64,
+    },
 }
 
 /// Runs `pkm hw …`.
@@ -29,6 +42,17 @@ pub fn run(cmd: &HwCmd) -> Result<(), CliError> {
             );
             for a in &hw.axes {
                 out!("  {}", a.summary());
+            }
+            Ok(())
+        }
+        HwCmd::Status { plant, hw, timeout } => {
+            let iface = pkm_ethercat::parse_plant(plant).map_err(CliError::Input)?;
+            let timeout = pkm_ethercat::master::timeout_from_s("--timeout", *timeout).map_err(CliError::Input)?;
+            let hw = pkm_ethercat::Hardware::load(hw).map_err(|e| CliError::Input(e.to_string()))?;
+            let lines = pkm_ethercat::master::status(iface, &hw, timeout)
+                .map_err(|e| CliError::Failed(format!("{plant}: {e}")))?;
+            for l in lines {
+                out!("{l}");
             }
             Ok(())
         }

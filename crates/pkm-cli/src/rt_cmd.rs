@@ -211,9 +211,13 @@ pub struct RtArgs {
     /// Controller: a label or law name of the scenario, or a law name (default gains).
     #[arg(long)]
     pub controller: String,
-    /// The robot: `sim` (in-process simulation) or `udp://HOST:PORT` (`pkm plant serve`).
+    /// The robot: `sim` (in-process simulation), `udp://HOST:PORT` (`pkm plant serve`) or
+    /// `ethercat://IFACE` (CiA 402 drives; needs --hw).
     #[arg(long, default_value = "sim")]
     pub plant: String,
+    /// The hardware description for `--plant ethercat://IFACE` (see `pkm hw check`).
+    #[arg(long)]
+    pub hw: Option<PathBuf>,
     /// Lockstep: no clock; each command is sent once the previous period's measurement has
     /// arrived (against `pkm plant serve --lockstep`, or the in-process plant). Gives the
     /// numbers of `pkm simulate`, bit for bit.
@@ -613,13 +617,13 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     };
 
     // the robot (the socket before the RT setup; its waiting strategy after the calibration)
-    let udp_target = if a.plant == "sim" {
+    let udp_target = if a.plant == "sim" || a.plant.starts_with("ethercat://") {
         None
     } else if let Some(hp) = a.plant.strip_prefix("udp://") {
         Some(hp)
     } else {
         return Err(CliError::Input(format!(
-            "--plant {}: allowed `sim` or `udp://HOST:PORT`",
+            "--plant {}: allowed `sim`, `udp://HOST:PORT` or `ethercat://IFACE`",
             a.plant
         )));
     };
@@ -647,6 +651,16 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         _ => period_ns / 2,
     });
     let robot_if: Box<dyn RobotInterface<N>> = match udp_target {
+        None if a.plant.starts_with("ethercat://") => match pkm_ethercat::open_robot::<N>(&a.plant, a.hw.as_deref()) {
+            Ok(r) => r,
+            Err(e) => {
+                rt_setup::relax();
+                return Err(match e {
+                    pkm_ethercat::OpenError::Input(m) => CliError::Input(m),
+                    pkm_ethercat::OpenError::Failed(m) => CliError::Failed(m),
+                });
+            }
+        },
         None => Box::new(SimPlant::new(&prepared).map_err(input)?),
         Some(hp) => {
             let ucfg = if a.lockstep {

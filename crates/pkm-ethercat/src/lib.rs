@@ -4,14 +4,46 @@
 //!   code.
 //! - [`hw`]: the hardware description (`HW.toml`): which SubDevice drives which joint, its
 //!   expected identity, encoder and torque units.
+//! - [`master`]: the bus brought up with ethercrab and [`master::EthercatRobot`], the
+//!   robot interface (one process-data exchange per cycle).
 //! - [`sdo`]: the object dictionary entries pkm configures (cyclic synchronous torque, the
 //!   process data mapping).
 //! - `vdrive` (feature `virtual`, on by default): virtual drives for tests without hardware.
 
 pub mod cia402;
 pub mod hw;
+pub mod master;
 pub mod sdo;
 #[cfg(feature = "virtual")]
 pub mod vdrive;
 
 pub use hw::{Axis, Hardware, HwError, SubDeviceAddr};
+pub use master::{parse_plant, BusError, EthercatRobot};
+
+/// Why [`open_robot`] failed: bad input (a hardware file that cannot be read or is invalid,
+/// a wrong plant name: exit 2) or a bus that does not match (exit 1).
+#[derive(Debug)]
+pub enum OpenError {
+    /// Bad input.
+    Input(String),
+    /// The bus could not be brought up, or does not match the hardware file.
+    Failed(String),
+}
+
+/// The robot interface for `pkm rt --plant ethercat://IFACE --hw HW.toml`: the hardware file
+/// read and checked, the bus up to OP with every drive configured (nothing enabled yet; the
+/// interface's `start` enables the drives).
+pub fn open_robot<const N: usize>(
+    plant: &str,
+    hw: Option<&std::path::Path>,
+) -> Result<Box<dyn pkm_rt::RobotInterface<N>>, OpenError> {
+    let iface = parse_plant(plant).map_err(OpenError::Input)?;
+    let path =
+        hw.ok_or_else(|| OpenError::Input(format!("--plant {plant} needs --hw HW.toml (the hardware description)")))?;
+    let hw = Hardware::load(path).map_err(|e| OpenError::Input(e.to_string()))?;
+    hw.check_joints(N).map_err(|e| OpenError::Input(e.to_string()))?;
+    match EthercatRobot::<N>::open(iface, &hw) {
+        Ok(r) => Ok(Box::new(r)),
+        Err(e) => Err(OpenError::Failed(format!("{plant}: {e}"))),
+    }
+}

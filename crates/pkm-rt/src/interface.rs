@@ -136,6 +136,58 @@ pub enum RobotError {
         /// The OS error number, if any.
         os_code: Option<i32>,
     },
+    /// A fieldbus or drive failure (an EtherCAT interface), on the axis named when known.
+    #[error("{}{fault}", axis.map(|a| format!("{a}: ")).unwrap_or_default())]
+    Bus {
+        /// The axis (its name in the hardware description).
+        axis: Option<&'static str>,
+        /// What failed.
+        fault: BusFault,
+    },
+}
+
+/// What failed on a fieldbus (the EtherCAT interface of `pkm-ethercat`). `Copy` and
+/// allocation-free, like [`RobotError`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum BusFault {
+    /// The drive reports a fault (statusword bit 3): its error code (0x603F) in words.
+    #[error("drive fault, error code {code:#06x} ({words})")]
+    DriveFault {
+        /// The drive's error code.
+        code: u16,
+        /// The code's words.
+        words: &'static str,
+    },
+    /// The drive left operation enabled without being asked (its CiA 402 state).
+    #[error("the drive left operation enabled: now {state}")]
+    Disabled {
+        /// The state's name.
+        state: &'static str,
+    },
+    /// The process data's working counter was not the expected one.
+    #[error("wrong working counter {got} (expected {expected}): a SubDevice did not exchange its process data")]
+    WorkingCounter {
+        /// Received.
+        got: u16,
+        /// Expected.
+        expected: u16,
+    },
+    /// A SubDevice left OP.
+    #[error("the SubDevice left OP: now {state} (AL status code {al_code:#06x})")]
+    LeftOp {
+        /// Its AL state.
+        state: &'static str,
+        /// Its AL status code.
+        al_code: u16,
+    },
+    /// Cycles in a row without an answer beyond the budget.
+    #[error("{lost} process-data frames lost in a row (budget {budget}): is the link down?")]
+    FramesLost {
+        /// Lost in a row.
+        lost: u32,
+        /// Tolerated.
+        budget: u32,
+    },
 }
 
 impl RobotError {

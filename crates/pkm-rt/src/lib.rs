@@ -77,7 +77,7 @@ pub mod wait;
 pub use clock::{Clock, MockClock, MonotonicClock, NoSleepClock, Scheduler};
 pub use config::ConfigError;
 pub use histogram::{HistogramSummary, LogHistogram};
-pub use interface::{Command, LinkOp, LinkStats, Measurement, NullRobot, RobotError, RobotInterface};
+pub use interface::{BusFault, Command, LinkOp, LinkStats, Measurement, NullRobot, RobotError, RobotInterface};
 pub use report::{RtReport, TrackingReport};
 pub use rt_setup::{RtItem, RtRequest};
 pub use runner::{
