@@ -73,7 +73,7 @@ fn run_n<const N: usize>(
     a: &Args,
 ) -> Result<(), (u8, String)> {
     let prepared = Prepared::<N>::new(robot, sc, base).map_err(|e| (2, e.to_string()))?;
-    let plant = pkm_rt::SimPlant::new(&prepared).map_err(|e| (2, e.to_string()))?;
+    let plant = pkm_plant::SimPlant::new(&prepared).map_err(|e| (2, e.to_string()))?;
     let drives = a.drives.unwrap_or(N);
     let mut bus = VirtualBus::<N>::new(hw, drives, plant, prepared.table.ts, a.faults.clone()).map_err(|e| (2, e))?;
     eprintln!(

@@ -10,7 +10,8 @@ pub mod esc;
 mod socket;
 
 use pkm_control::JointState;
-use pkm_rt::{Command, Measurement, RobotInterface, SimPlant};
+use pkm_plant::SimPlant;
+use pkm_rt::{Command, Measurement, RobotInterface};
 
 use crate::cia402::State;
 use crate::hw::{Axis, Hardware, SubDeviceAddr};
