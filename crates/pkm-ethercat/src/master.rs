@@ -106,7 +106,8 @@ fn connect(iface: &str, hw: &Hardware, pdu_timeout: Duration) -> Result<Bus, Bus
         t,
         MainDeviceConfig {
             dc_static_sync_iterations: 0,
-            ..MainDeviceConfig::default()
+            // a frame lost at start-up is sent again (the cyclic exchange counts its losses)
+            retry_behaviour: ethercrab::RetryBehaviour::Count(2),
         },
     )));
     let task = tx_rx_task(iface, tx, rx).map_err(BusError::Open)?;
@@ -351,8 +352,7 @@ impl<const N: usize> EthercatRobot<N> {
                         .group
                         .subdevice(self.md, self.map[i])
                         .ok()
-                        .and_then(|s| block_on(s.status()).ok())
-                        .map(|(_, c)| u16::from(c))
+                        .and_then(|s| block_on(s.register_read::<u16>(0x0134u16)).ok())
                         .unwrap_or(0);
                     return Err(RobotError::Bus {
                         axis: Some(self.names[i]),

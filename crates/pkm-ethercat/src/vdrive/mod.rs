@@ -325,6 +325,7 @@ pub fn serve<const N: usize>(
     let sock = RawSocket::open(iface).map_err(|e| format!("{iface}: cannot open a raw EtherCAT socket: {e}"))?;
     sock.set_timeout(std::time::Duration::from_millis(200))
         .map_err(|e| format!("{iface}: {e}"))?;
+    eprintln!("pkm-vdrives: listening on {iface}");
     let mut buf = vec![0u8; 2048];
     let mut last_frame = std::time::Instant::now();
     let mut summary = ServeSummary::default();

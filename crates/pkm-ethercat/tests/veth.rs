@@ -1,0 +1,351 @@
+//! The EtherCAT robot interface against the virtual drives over a veth pair, the drives in
+//! their own network namespace (needs root and `ip`: skipped with a printed reason
+//! otherwise). Deterministic: the virtual drives advance the plant one period per
+//! process-data frame; the timeouts are generous and nothing depends on the wall clock.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command as Proc, Stdio};
+use std::sync::Mutex;
+use std::time::Duration;
+
+use pkm_ethercat::master::BusError;
+use pkm_ethercat::{EthercatRobot, Hardware};
+use pkm_model::Vector;
+use pkm_rt::{BusFault, Command, RobotError, RobotInterface};
+
+/// One bus at a time: the machine may have two cores only.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+const RATE: f64 = 1000.0;
+
+fn example() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/hw/veloce-example.toml")
+}
+
+fn skip_reason() -> Option<String> {
+    let uid = Proc::new("id").arg("-u").output().ok()?;
+    if String::from_utf8_lossy(&uid.stdout).trim() != "0" {
+        return Some("not root (network namespaces and raw sockets need root)".into());
+    }
+    match Proc::new("ip").arg("-V").output() {
+        Ok(o) if o.status.success() => None,
+        _ => Some("no `ip` command (iproute2)".into()),
+    }
+}
+
+/// A veth pair: the master's end here, the drives' end in a namespace, with the virtual
+/// drives running there.
+struct Rig {
+    ns: String,
+    iface: String,
+    child: Child,
+}
+
+fn ip(args: &[&str]) {
+    let st = Proc::new("ip").args(args).status().expect("ip");
+    assert!(st.success(), "ip {args:?}");
+}
+
+impl Rig {
+    fn new(tag: &str, extra: &[&str]) -> Rig {
+        let ns = format!("pkmt-{tag}-{}", std::process::id());
+        let iface = format!("pkm{tag}m");
+        let peer = format!("pkm{tag}d");
+        let _ = Proc::new("ip")
+            .args(["netns", "del", &ns])
+            .stderr(Stdio::null())
+            .status();
+        let _ = Proc::new("ip")
+            .args(["link", "del", &iface])
+            .stderr(Stdio::null())
+            .status();
+        ip(&["netns", "add", &ns]);
+        ip(&[
+            "link", "add", &iface, "type", "veth", "peer", "name", &peer, "netns", &ns,
+        ]);
+        ip(&["link", "set", &iface, "up"]);
+        ip(&["-n", &ns, "link", "set", &peer, "up"]);
+        let hw = example();
+        let mut cmd = Proc::new("ip");
+        cmd.args([
+            "netns",
+            "exec",
+            &ns,
+            env!("CARGO_BIN_EXE_pkm-vdrives"),
+            "--iface",
+            &peer,
+            "--hw",
+        ])
+        .arg(&hw)
+        .args([
+            "--scenario",
+            "paper-s1",
+            "--rate",
+            "1000",
+            "--duration",
+            "0.5",
+            "--idle-s",
+            "30",
+        ])
+        .args(extra)
+        .stderr(Stdio::piped());
+        let mut child = cmd.spawn().expect("pkm-vdrives");
+        // wait for its socket
+        let err = child.stderr.take().unwrap();
+        let mut lines = BufReader::new(err).lines();
+        loop {
+            match lines.next() {
+                Some(Ok(l)) if l.contains("listening on") => break,
+                Some(Ok(_)) => continue,
+                other => panic!("pkm-vdrives did not start: {other:?}"),
+            }
+        }
+        std::thread::spawn(move || for _ in lines {});
+        Rig { ns, iface, child }
+    }
+}
+
+impl Drop for Rig {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = Proc::new("ip").args(["link", "del", &self.iface]).status();
+        let _ = Proc::new("ip").args(["netns", "del", &self.ns]).status();
+    }
+}
+
+fn hw() -> Hardware {
+    Hardware::load(&example()).unwrap()
+}
+
+/// A PD law toward the first measurement, a few N·m.
+fn torque(q0: &Vector<4>, m: &pkm_rt::Measurement<4>) -> Vector<4> {
+    let mut t = Vector::<4>::zeros();
+    for i in 0..4 {
+        t[i] = -40.0 * (m.state.q[i] - q0[i]) - 1.0 * m.state.qd[i];
+    }
+    t
+}
+
+/// Runs up to `cycles` cycles; the error that stopped it, if any, and the measurements.
+fn run(robot: &mut EthercatRobot<4>, cycles: u64) -> (Option<RobotError>, Vec<(Vector<4>, pkm_rt::Measurement<4>)>) {
+    let first = robot.start(Duration::from_secs(20)).expect("enable");
+    let q0 = first.state.q;
+    let mut m = first;
+    let mut log = Vec::new();
+    for k in 0..cycles {
+        let t = torque(&q0, &m);
+        let cmd = Command {
+            cycle: k,
+            torque: t,
+            ack_tick: m.tick,
+            safe: false,
+        };
+        if let Err(e) = robot.write(&cmd) {
+            let _ = robot.stop(&cmd);
+            return (Some(e), log);
+        }
+        // a lost frame (within the budget) gives no fresh measurement
+        let Some(next) = robot.read(k + 1).unwrap() else {
+            continue;
+        };
+        assert!(next.tick > m.tick);
+        log.push((t, next));
+        m = next;
+    }
+    let stop = Command {
+        cycle: cycles,
+        torque: Vector::<4>::zeros(),
+        ack_tick: m.tick,
+        safe: true,
+    };
+    robot.stop(&stop).expect("quick stop, then disable");
+    (None, log)
+}
+
+#[test]
+fn drives_reach_op_in_cst_and_a_run_matches_the_simulated_robot() {
+    if let Some(r) = skip_reason() {
+        eprintln!("skipped: {r}");
+        return;
+    }
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let rig = Rig::new("ok", &[]);
+    let hw = hw();
+    let mut robot = EthercatRobot::<4>::open(&rig.iface, &hw).expect("bus to OP");
+    let (err, log) = run(&mut robot, 200);
+    assert!(err.is_none(), "{err:?}");
+    assert_eq!(log.len(), 200);
+
+    // the same torques, as the drives quantise them, on the simulated robot: the first frame
+    // with every drive enabled applies zero torque, then command k is applied at step k + 1
+    let (mut sc, base) = pkm_sim::scenario::load("paper-s1").unwrap();
+    sc.control_rate = RATE;
+    sc.metrics.record_rate = sc.metrics.record_rate.min(RATE);
+    sc.duration = 0.5;
+    let robot_desc = match pkm_sim::run::load_robot(&sc, base.as_deref()).unwrap() {
+        pkm_model::AnyRobot::Four(r) => *r,
+        _ => panic!("paper-s1 is a 4-joint robot"),
+    };
+    let prepared = pkm_sim::run::Prepared::<4>::new(robot_desc, &sc, base.as_deref()).unwrap();
+    let mut sim = pkm_plant::SimPlant::new(&prepared).unwrap();
+    sim.start(Duration::from_secs(1)).unwrap();
+    let quantised = |t: &Vector<4>| {
+        let mut o = Vector::<4>::zeros();
+        for i in 0..4 {
+            let a = &hw.axes[i];
+            o[i] = a.permille_to_torque(a.torque_to_permille(t[i]));
+        }
+        o
+    };
+    let step = |sim: &mut pkm_plant::SimPlant<4>, k: u64, t: Vector<4>| {
+        sim.write(&Command {
+            cycle: k,
+            torque: t,
+            ack_tick: k,
+            safe: false,
+        })
+        .unwrap();
+        sim.read(k + 1).unwrap().unwrap()
+    };
+    let mut m = step(&mut sim, 0, Vector::<4>::zeros());
+    let mut moved = 0.0f64;
+    let mut nonzero = 0;
+    for (k, (t, got)) in log.iter().enumerate() {
+        for i in 0..4 {
+            let a = &hw.axes[i];
+            let count = std::f64::consts::TAU / a.counts_per_rev as f64;
+            let dq = (got.state.q[i] - m.state.q[i]).abs();
+            let dqd = (got.state.qd[i] - m.state.qd[i]).abs();
+            assert!(
+                dq <= 0.5 * count + 1e-9,
+                "cycle {k} joint {i}: q {} vs {}",
+                got.state.q[i],
+                m.state.q[i]
+            );
+            assert!(
+                dqd <= 0.5 * count + 1e-9,
+                "cycle {k} joint {i}: qd {} vs {}",
+                got.state.qd[i],
+                m.state.qd[i]
+            );
+            moved = moved.max((got.state.q[i] - log[0].1.state.q[i]).abs());
+        }
+        if quantised(t).norm() > 0.0 {
+            nonzero += 1;
+        }
+        m = step(&mut sim, k as u64 + 1, quantised(t));
+    }
+    // the run did something: torques were applied and the joints moved by many counts
+    assert!(nonzero > 10, "{nonzero} cycles with torque");
+    assert!(moved > 20.0 * std::f64::consts::TAU / 20000.0, "moved {moved} rad");
+}
+
+fn fault_case(tag: &str, fault: &str) -> RobotError {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let rig = Rig::new(tag, &["--fault", fault]);
+    let mut robot = EthercatRobot::<4>::open(&rig.iface, &hw()).expect("bus to OP");
+    let (err, log) = run(&mut robot, 150);
+    let err = err.unwrap_or_else(|| panic!("{fault}: the run did not stop"));
+    // the fault is due at plant step 50: the run stops there, not before
+    assert!(
+        (48..=52).contains(&log.len()),
+        "{fault}: stopped after {} cycles",
+        log.len()
+    );
+    err
+}
+
+#[test]
+fn a_drive_fault_stops_the_run_with_its_code_in_words() {
+    if let Some(r) = skip_reason() {
+        eprintln!("skipped: {r}");
+        return;
+    }
+    let e = fault_case("flt", "drive:50:2:0x7300");
+    assert_eq!(
+        e,
+        RobotError::Bus {
+            axis: Some("q3"),
+            fault: BusFault::DriveFault {
+                code: 0x7300,
+                words: "sensor (encoder) fault"
+            }
+        }
+    );
+    assert_eq!(
+        e.to_string(),
+        "q3: drive fault, error code 0x7300 (sensor (encoder) fault)"
+    );
+}
+
+#[test]
+fn a_subdevice_dropping_to_safe_op_stops_the_run() {
+    if let Some(r) = skip_reason() {
+        eprintln!("skipped: {r}");
+        return;
+    }
+    let e = fault_case("sop", "safeop:50:1");
+    assert_eq!(
+        e,
+        RobotError::Bus {
+            axis: Some("q2"),
+            fault: BusFault::LeftOp {
+                state: "SAFE-OP",
+                al_code: 0x001B
+            }
+        }
+    );
+}
+
+#[test]
+fn a_wrong_working_counter_stops_the_run() {
+    if let Some(r) = skip_reason() {
+        eprintln!("skipped: {r}");
+        return;
+    }
+    let e = fault_case("wkc", "wkc:50:0");
+    assert_eq!(
+        e,
+        RobotError::Bus {
+            axis: None,
+            fault: BusFault::WorkingCounter { got: 9, expected: 12 }
+        }
+    );
+}
+
+#[test]
+fn the_link_going_down_mid_run_stops_it_as_lost_frames() {
+    if let Some(r) = skip_reason() {
+        eprintln!("skipped: {r}");
+        return;
+    }
+    let e = fault_case("lnk", "linkdown:50");
+    assert_eq!(
+        e,
+        RobotError::Bus {
+            axis: None,
+            fault: BusFault::FramesLost { lost: 3, budget: 2 }
+        }
+    );
+}
+
+#[test]
+fn a_hardware_file_naming_a_missing_subdevice_is_refused_before_enabling() {
+    if let Some(r) = skip_reason() {
+        eprintln!("skipped: {r}");
+        return;
+    }
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let rig = Rig::new("mis", &["--drives", "3"]);
+    let e = match EthercatRobot::<4>::open(&rig.iface, &hw()) {
+        Err(BusError::Hw(e)) => e.to_string(),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("a 4-axis file against 3 drives was accepted"),
+    };
+    assert!(
+        e.contains("veloce-example.toml:49: invalid value for `axis[3].position`: 3"),
+        "{e}"
+    );
+    assert!(e.contains("3 found"), "{e}");
+}
