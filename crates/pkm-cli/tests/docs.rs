@@ -199,6 +199,15 @@ const SKIPPED_BLOCKS: &[(&str, &str)] = &[
         "jid=$(sbatch --parsable sweep-payload.sbatch)",
         "submits to a Slurm cluster",
     ),
+    (
+        "sudo setcap cap_net_raw=eip target/release/pkm",
+        "docs/ethercat.md's lab lines: real EtherCAT drives on a real port",
+    ),
+    (
+        "sudo ip netns add drives",
+        "root, a network namespace and a veth pair: crates/pkm-ethercat/tests/veth.rs runs \
+         the same against the virtual drives",
+    ),
 ];
 
 /// A real-time block (the wall clock, two terminals): skipped, by the text of its first

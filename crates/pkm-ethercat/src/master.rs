@@ -267,7 +267,7 @@ impl<const N: usize> EthercatRobot<N> {
             let s = bus
                 .group
                 .subdevice(bus.md, bus.map[i])
-                .map_err(ecat(format!("{}", a.name)))?;
+                .map_err(ecat(a.name.clone()))?;
             for (index, sub, v) in sdo::pre_op_writes(a) {
                 let step = format!("{}: writing {index:#06x}:{sub}", a.name);
                 match v {

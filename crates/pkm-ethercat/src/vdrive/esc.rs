@@ -366,7 +366,7 @@ impl Esc {
     }
 
     fn read_byte(&self, a: usize) -> u8 {
-        if (0x0805..0x0805 + 4 * 8).contains(&a) && (a - 0x0805) % 8 == 0 {
+        if (0x0805..0x0805 + 4 * 8).contains(&a) && (a - 0x0805).is_multiple_of(8) {
             return self.sm_status[(a - 0x0805) / 8];
         }
         self.mem.get(a).copied().unwrap_or(0)
