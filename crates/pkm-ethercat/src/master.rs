@@ -264,10 +264,7 @@ impl<const N: usize> EthercatRobot<N> {
         hw.check_joints(N)?;
         let bus = connect(iface, hw, Duration::from_millis(100))?;
         for (i, a) in hw.axes.iter().enumerate() {
-            let s = bus
-                .group
-                .subdevice(bus.md, bus.map[i])
-                .map_err(ecat(a.name.clone()))?;
+            let s = bus.group.subdevice(bus.md, bus.map[i]).map_err(ecat(a.name.clone()))?;
             for (index, sub, v) in sdo::pre_op_writes(a) {
                 let step = format!("{}: writing {index:#06x}:{sub}", a.name);
                 match v {

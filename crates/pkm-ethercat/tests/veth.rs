@@ -28,9 +28,24 @@ fn skip_reason() -> Option<String> {
         return Some("not root (network namespaces and raw sockets need root)".into());
     }
     match Proc::new("ip").arg("-V").output() {
-        Ok(o) if o.status.success() => None,
-        _ => Some("no `ip` command (iproute2)".into()),
+        Ok(o) if o.status.success() => {}
+        _ => return Some("no `ip` command (iproute2)".into()),
     }
+    // network namespaces may be refused (a container without the capability)
+    let probe = format!("pkmt-probe-{}", std::process::id());
+    let ok = Proc::new("ip")
+        .args(["netns", "add", &probe])
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    let _ = Proc::new("ip")
+        .args(["netns", "del", &probe])
+        .stderr(Stdio::null())
+        .status();
+    if !ok {
+        return Some("`ip netns add` refused here".into());
+    }
+    None
 }
 
 /// A veth pair: the master's end here, the drives' end in a namespace, with the virtual
