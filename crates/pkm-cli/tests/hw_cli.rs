@@ -37,3 +37,31 @@ fn a_bad_hardware_file_is_exit_2_with_a_located_line() {
     let o = pkm().args(["hw", "check", "/nonexistent/HW.toml"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn ethercat_plants_need_a_hardware_file_and_an_interface_name() {
+    let o = pkm()
+        .args([
+            "rt",
+            "--scenario",
+            "paper-s1",
+            "--controller",
+            "Adaptive TSM",
+            "--plant",
+            "ethercat://lo",
+        ])
+        .args(["--duration", "0.01", "--no-rt", "--quiet"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--plant ethercat://lo needs --hw HW.toml"), "{e}");
+    let o = pkm()
+        .args(["hw", "status", "--plant", "udp://127.0.0.1:1", "--hw"])
+        .arg(example())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("allowed `ethercat://IFACE`"), "{e}");
+}

@@ -238,7 +238,10 @@ fn bad_input_is_named_and_rejected() {
         (&["--rate", "200000"], "--rate = 200000"),
         (&["--reply-wait-us=-1"], "--reply-wait-us = -1"),
         (&["--controller", "nope"], "not in scenario paper-s1"),
-        (&["--plant", "tcp://x:1"], "allowed `sim` or `udp://HOST:PORT`"),
+        (
+            &["--plant", "tcp://x:1"],
+            "allowed `sim`, `udp://HOST:PORT` or `ethercat://IFACE`",
+        ),
         (
             &["--plant", "udp://127.0.0.1"],
             "--plant udp://127.0.0.1: cannot resolve the plant's address",
