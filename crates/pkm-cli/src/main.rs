@@ -15,6 +15,7 @@ macro_rules! out {
 }
 
 mod export_cmd;
+mod hw_cmd;
 mod identify_cmd;
 mod model_cmd;
 mod rt_cmd;
@@ -34,8 +35,8 @@ use pkm_sim::scenario;
 
 /// Model-based robust and adaptive control of parallel kinematic manipulators: reproduce the
 /// paper's experiments, simulate scenarios, sweep and tune over studies, identify parameters from
-/// logs, run the real-time loop against a plant, query the robot model, export FMUs and MuJoCo
-/// models.
+/// logs, run the real-time loop against a plant or EtherCAT drives, query the robot model, export
+/// FMUs and MuJoCo models.
 ///
 /// Documentation: README.md and docs/ in the source tree. Exit codes: 0 success; 1 a run did not
 /// complete or a file could not be written; 2 bad input; 130 interrupted.
@@ -131,6 +132,11 @@ enum Cmd {
     /// The real-time control loop against a plant (in-process or UDP), with timing telemetry,
     /// a watchdog and a safety stop.
     Rt(rt_cmd::RtArgs),
+    /// EtherCAT drives: check a hardware description (HW.toml), list the bus.
+    Hw {
+        #[command(subcommand)]
+        cmd: hw_cmd::HwCmd,
+    },
     /// Identify the robot's dynamic parameters Θ (and actuator friction) from a log of joint
     /// positions and torques; writes a scenario snippet for TSM and a report.
     Identify(identify_cmd::IdentifyArgs),
@@ -790,6 +796,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Model { cmd } => model_cmd::run(&cmd),
         Cmd::Plant { cmd } => rt_cmd::plant(&cmd),
         Cmd::Rt(args) => rt_cmd::rt(&args),
+        Cmd::Hw { cmd } => hw_cmd::run(&cmd),
         Cmd::Identify(args) => identify_cmd::run(&args),
         Cmd::Sweep(args) => study_cmd::sweep(args),
         Cmd::Tune(args) => study_cmd::tune(args),

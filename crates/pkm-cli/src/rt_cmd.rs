@@ -208,9 +208,13 @@ pub struct RtArgs {
     /// Controller: a label or law name of the scenario, or a law name (default gains).
     #[arg(long)]
     pub controller: String,
-    /// The robot: `sim` (in-process simulation) or `udp://HOST:PORT` (`pkm plant serve`).
+    /// The robot: `sim` (in-process simulation), `udp://HOST:PORT` (`pkm plant serve`) or
+    /// `ethercat://IFACE` (CiA 402 drives; needs --hw).
     #[arg(long, default_value = "sim")]
     pub plant: String,
+    /// The hardware description for `--plant ethercat://IFACE` (see `pkm hw check`).
+    #[arg(long)]
+    pub hw: Option<PathBuf>,
     /// Lockstep: no clock; each command is sent once the previous period's measurement has
     /// arrived (against `pkm plant serve --lockstep`, or the in-process plant). Gives the
     /// numbers of `pkm simulate`, bit for bit.
@@ -592,6 +596,7 @@ impl RtArgs {
 enum PlantTarget<'a> {
     Sim,
     Udp(&'a str),
+    Ethercat,
 }
 
 fn plant_target(plant: &str) -> Result<PlantTarget<'_>, CliError> {
@@ -599,9 +604,11 @@ fn plant_target(plant: &str) -> Result<PlantTarget<'_>, CliError> {
         Ok(PlantTarget::Sim)
     } else if let Some(hp) = plant.strip_prefix("udp://") {
         Ok(PlantTarget::Udp(hp))
+    } else if plant.starts_with("ethercat://") {
+        Ok(PlantTarget::Ethercat)
     } else {
         Err(CliError::Input(format!(
-            "--plant {plant}: allowed `sim` or `udp://HOST:PORT`"
+            "--plant {plant}: allowed `sim`, `udp://HOST:PORT` or `ethercat://IFACE`"
         )))
     }
 }
@@ -627,15 +634,27 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     // the calibration on this thread; the robot after it (its waiting depends on the choice)
     let environment = rt_setup::environment();
     let (request, items, choice) = a.rt.apply(true, a.lockstep, session.period_ns(), wait_request)?;
-    let robot_if: Result<Box<dyn RobotInterface<N>>, SessionError> = choice
+    let robot_if: Result<Option<Box<dyn RobotInterface<N>>>, SessionError> = choice
         .as_ref()
         .map_or(Ok(()), |c| session.set_wait(c.mode))
         .and_then(|_| match target {
-            PlantTarget::Sim => Ok(Box::new(session.sim_plant()?) as Box<dyn RobotInterface<N>>),
-            PlantTarget::Udp(hp) => Ok(Box::new(session.udp_plant(hp)?) as Box<dyn RobotInterface<N>>),
+            PlantTarget::Sim => Ok(Some(Box::new(session.sim_plant()?) as Box<dyn RobotInterface<N>>)),
+            PlantTarget::Udp(hp) => Ok(Some(Box::new(session.udp_plant(hp)?) as Box<dyn RobotInterface<N>>)),
+            PlantTarget::Ethercat => Ok(None),
         });
     let robot_if = match robot_if {
-        Ok(r) => r,
+        Ok(Some(r)) => r,
+        // CiA 402 drives over EtherCAT: the bus up to OP and configured (enabled by the run)
+        Ok(None) => match pkm_ethercat::open_robot::<N>(&a.plant, a.hw.as_deref()) {
+            Ok(r) => r,
+            Err(e) => {
+                rt_setup::relax();
+                return Err(match e {
+                    pkm_ethercat::OpenError::Input(m) => CliError::Input(m),
+                    pkm_ethercat::OpenError::Failed(m) => CliError::Failed(m),
+                });
+            }
+        },
         Err(SessionError::Robot { source, .. }) => {
             rt_setup::relax();
             return Err(CliError::Input(format!("--plant {}: {source}", a.plant)));
