@@ -8,17 +8,22 @@
 //! * `controller_step/tsm`: the controller alone, as the loop calls it;
 //! * `cycle/null_controller`: the loop with a controller that writes zeros (the overhead);
 //! * `cycle/tsm`: the loop with the controller; minus `controller_step/tsm`, the overhead
-//!   again (the bound: ≤ 1 µs).
+//!   again (the bound: ≤ 1 µs);
+//! * `cycle/tsm_frames`: `cycle/tsm` with telemetry frames on, into a ring that a reader thread
+//!   empties every millisecond; minus `cycle/tsm`, the cost of the frames per cycle.
 //!
 //! Run briefly with
 //! `cargo bench -p pkm-rt --bench loop_overhead -- --warm-up-time 1 --measurement-time 3`.
 #![allow(missing_docs)] // `criterion_group!` generates an undocumented `pub fn`
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use pkm_control::{build, ControlError, Controller, ControllerConfig, JointState, Reference, Snapshot};
 use pkm_model::{Robot, RobotDescription, Theta, Vector};
 use pkm_rt::{
-    ConstantReference, Limits, NoSleepClock, NullRobot, OverrunAction, Runner, RunnerConfig, SafeTorque, Supervisor,
+    frame_ring, ConstantReference, Limits, NoSleepClock, NullRobot, OverrunAction, Runner, RunnerConfig, SafeTorque,
+    Supervisor,
 };
 
 const RATE: u32 = 10_000;
@@ -144,7 +149,7 @@ fn bench(c: &mut Criterion) {
         NullRobot::new(s.measured),
         NoSleepClock,
         &s.reference,
-        sup,
+        sup.clone(),
     )
     .unwrap();
     runner.start().unwrap();
@@ -152,6 +157,40 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             assert!(runner.cycle().is_none());
         })
+    });
+    drop(runner);
+
+    let mut ctrl = build(&tsm, &s.robot, 1.0 / RATE as f64).unwrap();
+    let (sink, mut source) = frame_ring::<4>(1 << 15);
+    let done = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            let mut last = 0;
+            while !done.load(Ordering::Relaxed) {
+                while let Some(f) = source.pop() {
+                    last = f.cycle;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+            black_box(last);
+        });
+        let mut runner = Runner::new(
+            config(),
+            ctrl.as_mut(),
+            NullRobot::new(s.measured),
+            NoSleepClock,
+            &s.reference,
+            sup,
+        )
+        .unwrap()
+        .with_frames(sink);
+        runner.start().unwrap();
+        g.bench_function("cycle/tsm_frames", |b| {
+            b.iter(|| {
+                assert!(runner.cycle().is_none());
+            })
+        });
+        done.store(true, Ordering::Relaxed);
     });
     g.finish();
 }

@@ -57,6 +57,7 @@
 
 pub mod clock;
 pub mod config;
+pub mod frames;
 pub mod histogram;
 pub mod interface;
 pub mod protocol;
@@ -76,6 +77,7 @@ pub mod wait;
 
 pub use clock::{Clock, MockClock, MonotonicClock, NoSleepClock, Scheduler};
 pub use config::ConfigError;
+pub use frames::{frame_ring, Frame, FrameSink, FrameSource, SupervisorState};
 pub use histogram::{HistogramSummary, LogHistogram};
 pub use interface::{Command, LinkOp, LinkStats, Measurement, NullRobot, RobotError, RobotInterface};
 pub use report::{RtReport, TrackingReport};

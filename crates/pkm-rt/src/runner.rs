@@ -48,6 +48,7 @@ use pkm_traj::reference::ReferenceTable;
 
 use crate::clock::{Clock, Scheduler};
 use crate::config::{check_rate, ConfigError};
+use crate::frames::{Frame, FrameSink, SupervisorState};
 use crate::histogram::LogHistogram;
 use crate::interface::{Command, LinkStats, Measurement, RobotError, RobotInterface};
 use crate::supervisor::{own_stall, PlantFault, StopCause, Supervisor};
@@ -340,6 +341,7 @@ pub struct Runner<'a, const N: usize, R: RobotInterface<N>, C: Clock> {
     next_record: u64,
     unused: bool,
     started: bool,
+    frames: Option<FrameSink<N>>,
 }
 
 impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
@@ -388,6 +390,7 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             next_record: 0,
             unused: false,
             started: false,
+            frames: None,
         })
     }
 
@@ -400,6 +403,13 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             rec: recorder,
             until: 0.0,
         });
+        self
+    }
+
+    /// Also pushes one [`Frame`] per executed cycle into `sink` (see [`crate::frames`]): wait-free,
+    /// allocation-free, a full ring drops and counts.
+    pub fn with_frames(mut self, sink: FrameSink<N>) -> Self {
+        self.frames = Some(sink);
         self
     }
 
@@ -464,6 +474,7 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
                 self.tel.period.record(wake.saturating_sub(p));
             }
         }
+        let period = self.prev_wake.map_or(0, |p| wake.saturating_sub(p));
         if let (Some(p), false) = (self.prev_wake, lockstep) {
             self.gap_since_fresh = self.gap_since_fresh.max(wake.saturating_sub(p));
         }
@@ -604,6 +615,9 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
                 });
             }
         }
+        if self.frames.is_some() {
+            self.push_frame(k, wake, period, (stepped, t_ctrl - t_read), fresh, &reference);
+        }
         if timed {
             if stepped {
                 self.tel.compute.record(t_ctrl - t_read);
@@ -650,6 +664,48 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
         }
         self.k = k + 1;
         None
+    }
+
+    /// The telemetry frame of cycle `k` (with [`Runner::with_frames`]).
+    #[inline]
+    fn push_frame(
+        &mut self,
+        k: u64,
+        wake: u64,
+        period: u64,
+        (stepped, compute): (bool, u64),
+        fresh: bool,
+        reference: &Reference<N>,
+    ) {
+        let Some(sink) = self.frames.as_mut() else { return };
+        let lateness = if self.cfg.lockstep {
+            0
+        } else {
+            wake.saturating_sub(self.sched.deadline(k))
+        };
+        sink.push(&Frame {
+            cycle: k,
+            t: k as f64 * self.ts,
+            q: self.meas.state.q,
+            q_d: reference.q,
+            x_d: reference.x,
+            tau: self.tau,
+            s: self.ctrl.sliding_variable().unwrap_or(Vector::<N>::repeat(f64::NAN)),
+            theta: self.ctrl.estimates().unwrap_or(Theta::repeat(f64::NAN)),
+            lateness_ns: lateness,
+            period_ns: period,
+            compute_ns: if stepped { compute } else { 0 },
+            round_trip_ns: if fresh { self.meas.round_trip_ns } else { None },
+            state: if fresh {
+                SupervisorState::Running
+            } else {
+                SupervisorState::Holding
+            },
+            misses: self.tel.misses,
+            missing_measurements: self.tel.missing_measurements,
+            skipped_cycles: self.tel.skipped_cycles,
+            dropped_frames: 0,
+        });
     }
 
     /// A stall of this process since the last fresh measurement longer than the watchdog

@@ -2,7 +2,9 @@
 //! against the UDP client (the plant server runs in another thread, whose allocations are not
 //! counted), with the metrics recorder on; and the safe-stop path — the cycle that finds a
 //! stop cause, then the safe-torque hold and the session's end — allocates nothing either
-//! (the report is built after it).
+//! (the report is built after it). With telemetry frames on (a ring the reader never empties,
+//! so that both the push and the drop-and-count paths run), the cycle allocates nothing
+//! either.
 //!
 //! `pkm_testkit::CountingAllocator` counts this thread's allocations while
 //! `pkm_testkit::allocations` runs a closure. Everything measured runs in one `#[test]`, in
@@ -12,8 +14,8 @@ use std::hint::black_box;
 
 use pkm_model::AnyRobot;
 use pkm_rt::{
-    Limits, NoSleepClock, PlantServer, RobotInterface, RunStatus, Runner, RunnerConfig, SafeTorque, ServerConfig,
-    SimPlant, StopCause, StopEvent, Supervisor, UdpClient, UdpClientConfig,
+    frame_ring, Limits, NoSleepClock, PlantServer, RobotInterface, RunStatus, Runner, RunnerConfig, SafeTorque,
+    ServerConfig, SimPlant, StopCause, StopEvent, Supervisor, UdpClient, UdpClientConfig,
 };
 use pkm_sim::run::{load_robot, Prepared};
 use pkm_testkit::allocations;
@@ -51,6 +53,12 @@ fn supervisor(p: &Prepared<4>, torque_max: f64) -> Supervisor<4> {
 /// `lockstep: false` runs the real-time path (deadlines, lateness, overrun bookkeeping) on a
 /// clock that never sleeps.
 fn count_cycles<R: RobotInterface<4>>(p: &Prepared<4>, robot: R, lockstep: bool, what: &str) {
+    count_cycles_with(p, robot, lockstep, false, what)
+}
+
+/// [`count_cycles`], with telemetry frames into a ring of 1000 that nobody reads when
+/// `frames`: the first 1000 frames are kept, the other 2100 dropped and counted.
+fn count_cycles_with<R: RobotInterface<4>>(p: &Prepared<4>, robot: R, lockstep: bool, frames: bool, what: &str) {
     let config = &p.scenario.controllers[LABEL];
     let mut ctrl = pkm_control::build(config, &p.robot, 1e-4).unwrap();
     let mut cfg = RunnerConfig::new(10_000, p.table.steps as u64);
@@ -70,6 +78,10 @@ fn count_cycles<R: RobotInterface<4>>(p: &Prepared<4>, robot: R, lockstep: bool,
     )
     .unwrap()
     .with_tracking(&p.robot, rec);
+    let (sink, source) = frame_ring::<4>(1_000);
+    if frames {
+        runner = runner.with_frames(sink);
+    }
     runner.start().unwrap();
     for _ in 0..100 {
         assert_eq!(runner.cycle(), None);
@@ -85,6 +97,14 @@ fn count_cycles<R: RobotInterface<4>>(p: &Prepared<4>, robot: R, lockstep: bool,
     assert_eq!(stops, 0, "{what}: the run stopped");
     assert_eq!(runner.cycle_index(), 3_100);
     assert_eq!(n, 0, "{what}: {n} allocations in 3000 cycles");
+    if frames {
+        assert_eq!(source.len(), 1_000, "{what}: the ring holds its capacity");
+        assert_eq!(
+            source.dropped(),
+            2_100,
+            "{what}: the frames that did not fit are counted"
+        );
+    }
     // the end of the session: safe-torque hold, then STOP
     let n = allocations(|| {
         black_box(runner.safe_stop(&RunStatus::Completed));
@@ -101,6 +121,20 @@ fn real_time_cycles_and_the_safe_stop_allocate_nothing() {
     // in-process plant, lockstep and real time
     count_cycles(&p, SimPlant::new(&p).unwrap(), true, "in-process plant, lockstep");
     count_cycles(&p, SimPlant::new(&p).unwrap(), false, "in-process plant, real time");
+    count_cycles_with(
+        &p,
+        SimPlant::new(&p).unwrap(),
+        true,
+        true,
+        "in-process plant, lockstep, frames",
+    );
+    count_cycles_with(
+        &p,
+        SimPlant::new(&p).unwrap(),
+        false,
+        true,
+        "in-process plant, real time, frames",
+    );
 
     // UDP client against the plant server in another thread
     let cfg = ServerConfig {

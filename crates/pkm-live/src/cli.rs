@@ -1,0 +1,127 @@
+//! The command-line options of a live session (`--live`, `--record`, …) and `pkm log`, for a
+//! command to flatten into its own arguments.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, Subcommand};
+use pkm_model::Robot;
+use pkm_rt::FrameSink;
+
+use crate::{show, LiveConfig, LiveError, LiveSession, LiveSummary, RunInfo, DEFAULT_ADDR};
+
+/// Live view and recording options.
+#[derive(Args, Debug, Clone, Default)]
+pub struct LiveArgs {
+    /// Serve the run live over the Foxglove WebSocket protocol (Foxglove, PlotJuggler) on
+    /// ADDR (default 127.0.0.1:8765; a non-loopback address needs --token).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = DEFAULT_ADDR)]
+    pub live: Option<String>,
+    /// Frames per second sent to live clients (1 Hz to the control rate).
+    #[arg(long, value_name = "HZ", default_value_t = 500.0)]
+    pub live_rate: f64,
+    /// The token live clients present (`ws://HOST:PORT/?token=TOKEN`); required off loopback.
+    #[arg(long)]
+    pub token: Option<String>,
+    /// Before the loop starts, wait up to SECONDS (at most 600) for a live client to subscribe
+    /// (for scripted clients; the run starts anyway when the time is up).
+    #[arg(long, value_name = "SECONDS")]
+    pub live_wait: Option<f64>,
+    /// Record every channel at the full control rate to this MCAP file (zstd-compressed),
+    /// with the scenario and the gains.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+}
+
+impl LiveArgs {
+    /// Whether anything is asked for.
+    pub fn enabled(&self) -> bool {
+        self.live.is_some() || self.record.is_some()
+    }
+
+    /// Starts the session when asked for (`None` otherwise): prints where it serves, and waits
+    /// for a subscriber with `--live-wait`. A `lockstep` run records every frame (the loop
+    /// waits for the recorder; no deadline is kept anyway).
+    pub fn start<const N: usize>(
+        &self,
+        robot: &Robot<N>,
+        info: &RunInfo,
+        lockstep: bool,
+    ) -> Result<Option<(FrameSink<N>, LiveSession)>, LiveError> {
+        if !self.enabled() {
+            return Ok(None);
+        }
+        let wait = match self.live_wait {
+            None => None,
+            Some(s) if s.is_finite() && (0.0..=600.0).contains(&s) && self.live.is_some() => {
+                Some(Duration::from_secs_f64(s))
+            }
+            Some(s) => {
+                return Err(LiveError::Input(format!(
+                    "--live-wait {s}: allowed 0 to 600 s, with --live"
+                )))
+            }
+        };
+        let cfg = LiveConfig {
+            live: self.live.clone(),
+            token: self.token.clone(),
+            live_rate_hz: self.live_rate,
+            record: self.record.clone(),
+            lossless: lockstep,
+            ..LiveConfig::default()
+        };
+        let (sink, session) = LiveSession::start(&cfg, robot, info)?;
+        if let Some(a) = session.address() {
+            eprintln!(
+                "live: ws://{a}/ (Foxglove WebSocket, {} Hz{})",
+                self.live_rate,
+                if self.token.is_some() { ", token required" } else { "" }
+            );
+        }
+        if let Some(w) = wait {
+            if !session.wait_for_subscriber(w) {
+                eprintln!(
+                    "live: no client subscribed within {} s; starting anyway",
+                    w.as_secs_f64()
+                );
+            }
+        }
+        Ok(Some((sink, session)))
+    }
+}
+
+/// Ends a session started by [`LiveArgs::start`] (if any) and prints its summary on stderr.
+pub fn finish(session: Option<LiveSession>) -> Result<Option<LiveSummary>, LiveError> {
+    let Some(s) = session else { return Ok(None) };
+    let summary = s.finish()?;
+    eprintln!("{summary}");
+    Ok(Some(summary))
+}
+
+/// `pkm log …`.
+#[derive(Subcommand, Debug)]
+pub enum LogCmd {
+    /// What an MCAP recording holds: channels, message counts, time span, the run and its
+    /// gains, attachments.
+    Show {
+        /// The recording.
+        file: PathBuf,
+        /// As JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Runs a `pkm log` command; returns what to print.
+pub fn log(cmd: &LogCmd) -> Result<String, LiveError> {
+    match cmd {
+        LogCmd::Show { file, json } => {
+            let s = show(file)?;
+            if *json {
+                serde_json::to_string_pretty(&s).map_err(|e| LiveError::Input(e.to_string()))
+            } else {
+                Ok(s.to_string().trim_end().to_string())
+            }
+        }
+    }
+}
