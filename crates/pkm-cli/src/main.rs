@@ -145,6 +145,11 @@ enum Cmd {
         #[command(subcommand)]
         cmd: export_cmd::ExportCmd,
     },
+    /// Read a run's MCAP recording (`pkm rt --record FILE`): `pkm log show FILE`.
+    Log {
+        #[command(subcommand)]
+        cmd: pkm_live::cli::LogCmd,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -794,6 +799,9 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Sweep(args) => study_cmd::sweep(args),
         Cmd::Tune(args) => study_cmd::tune(args),
         Cmd::Export { cmd } => export_cmd::run(&cmd),
+        Cmd::Log { cmd } => pkm_live::cli::log(&cmd)
+            .map(|s| out!("{s}"))
+            .map_err(rt_cmd::live_error),
     }
 }
 

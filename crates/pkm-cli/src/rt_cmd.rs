@@ -241,6 +241,9 @@ pub struct RtArgs {
     /// Real-time setup.
     #[command(flatten)]
     pub rt: RtSetupArgs,
+    /// Live view and recording (docs/live.md).
+    #[command(flatten)]
+    pub live: pkm_live::cli::LiveArgs,
     /// Same as `--wait spin=US` (0: as --wait says).
     #[arg(long, default_value_t = 0.0)]
     pub spin_us: f64,
@@ -298,6 +301,14 @@ pub struct RtArgs {
     /// Only the final summary.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// A live session's error: bad settings exit 2, a failure 1.
+pub fn live_error(e: pkm_live::LiveError) -> CliError {
+    match e {
+        pkm_live::LiveError::Input(m) => CliError::Input(m),
+        e => CliError::Failed(e.to_string()),
+    }
 }
 
 fn input(e: impl std::fmt::Display) -> CliError {
@@ -632,6 +643,26 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         ))
     });
 
+    // the live view and the recording, on threads started before the real-time setup (so that
+    // they inherit neither its priority nor its CPU)
+    let live_info = pkm_live::RunInfo {
+        scenario: sc.name.clone(),
+        scenario_toml: pkm_live::scenario_toml(sc),
+        controller: label.clone(),
+        law: config.law().to_string(),
+        gains: serde_json::to_value(&config).unwrap_or_default(),
+        rate_hz: rate,
+        plant: a.plant.clone(),
+    };
+    let (frames, live) = match a
+        .live
+        .start(&prepared.robot, &live_info, a.lockstep)
+        .map_err(live_error)?
+    {
+        Some((k, s)) => (Some(k), Some(s)),
+        None => (None, None),
+    };
+
     // real-time setup (the environment is read before it, so that it shows every CPU), then
     // the calibration on this thread
     let environment = rt_setup::environment();
@@ -716,9 +747,14 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     let outcome = runner
         .map_err(|e| option_error(e, RT_OPTIONS))
         .map(|r| r.with_tracking(&prepared.robot, recorder))
+        .map(|r| match frames {
+            Some(f) => r.with_frames(f),
+            None => r,
+        })
         .and_then(|mut r| r.run().map_err(|e| CliError::Failed(format!("{plant_name}: {e}"))));
     rt_setup::relax();
     let outcome = outcome?;
+    let live_summary = pkm_live::cli::finish(live).map_err(live_error)?;
 
     let record_rate = rate as f64 / cfg.record_every as f64;
     let mut rep = RtReport::from_outcome(
@@ -754,6 +790,9 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         "stale_after_commands": a.stale_after,
         "record_every_cycles": cfg.record_every,
     });
+    if let Some(l) = &live_summary {
+        rep.settings["live"] = serde_json::to_value(l).unwrap_or_default();
+    }
     if let Some(dir) = out_path.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir).map_err(|e| CliError::Failed(format!("{}: {e}", dir.display())))?;
