@@ -130,7 +130,7 @@ enum Cmd {
     },
     /// The real-time control loop against a plant (in-process or UDP), with timing telemetry,
     /// a watchdog and a safety stop.
-    Rt(rt_cmd::RtArgs),
+    Rt(Box<rt_cmd::RtArgs>),
     /// Identify the robot's dynamic parameters Θ (and actuator friction) from a log of joint
     /// positions and torques; writes a scenario snippet for TSM and a report.
     Identify(identify_cmd::IdentifyArgs),

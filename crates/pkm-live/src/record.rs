@@ -260,12 +260,10 @@ pub fn show(path: &Path) -> Result<RecordingSummary, LiveError> {
         bytes: buf.len() as u64,
         channels,
         messages: stats.message_count,
-        span_s: (stats.message_count > 0).then(|| {
-            (
-                stats.message_start_time as f64 * 1e-9,
-                stats.message_end_time as f64 * 1e-9,
-            )
-        }),
+        span_s: (stats.message_count > 0).then_some((
+            stats.message_start_time as f64 * 1e-9,
+            stats.message_end_time as f64 * 1e-9,
+        )),
         attachments,
         metadata,
     })
