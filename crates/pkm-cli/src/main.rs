@@ -34,8 +34,8 @@ use pkm_sim::scenario;
 
 /// Model-based robust and adaptive control of parallel kinematic manipulators: reproduce the
 /// paper's experiments, simulate scenarios, sweep and tune over studies, identify parameters from
-/// logs, run the real-time loop against a plant, query the robot model, export FMUs and MuJoCo
-/// models.
+/// logs, run the real-time loop against a plant (watched live, recorded) and read its recordings,
+/// query the robot model, export FMUs and MuJoCo models.
 ///
 /// Documentation: README.md and docs/ in the source tree. Exit codes: 0 success; 1 a run did not
 /// complete or a file could not be written; 2 bad input; 130 interrupted.

@@ -856,6 +856,7 @@ fn the_help_summary_names_every_command() {
         ("sweep", "sweep"),
         ("tune", "tune"),
         ("export", "export FMUs"),
+        ("log", "recordings"),
         ("help", ""),
     ];
     let out = Command::new(env!("CARGO_BIN_EXE_pkm")).arg("-h").output().unwrap();

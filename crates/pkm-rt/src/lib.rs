@@ -16,6 +16,9 @@
 //!   watchdog, safe stop), the [`OverrunPolicy`], [`Telemetry`] (lateness, period, compute
 //!   time, plant I/O and round-trip histograms, deadline misses) and the simulator's tracking
 //!   metrics ([`pkm_traj::recorder`]).
+//! * [`frames`]: one fixed-size [`Frame`] per cycle into a wait-free ring
+//!   ([`Runner::with_frames`]; a full ring drops and counts), for a reader on another thread
+//!   (the `pkm-live` crate: the live view and the MCAP recording).
 //! * `PlantServer` (feature `sim`): the simulated robot as a UDP server, real time or
 //!   lockstep (`pkm plant serve`); `replay` (feature `sim`): a run's records as the motion
 //!   of the 3D replay page.
