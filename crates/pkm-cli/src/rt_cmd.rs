@@ -754,7 +754,11 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         .and_then(|mut r| r.run().map_err(|e| CliError::Failed(format!("{plant_name}: {e}"))));
     rt_setup::relax();
     let outcome = outcome?;
-    let live_summary = pkm_live::cli::finish(live).map_err(live_error)?;
+    // a recording that could not be completed is reported after the report is safe
+    let (live_summary, live_failure) = match pkm_live::cli::finish(live) {
+        Ok(s) => (s, None),
+        Err(e) => (None, Some(e)),
+    };
 
     let record_rate = rate as f64 / cfg.record_every as f64;
     let mut rep = RtReport::from_outcome(
@@ -821,6 +825,9 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     eprintln!("report: {}", out_path.display());
     if let Some(r) = &rep.replay {
         eprintln!("replay: {r}");
+    }
+    if let Some(e) = live_failure {
+        return Err(CliError::Failed(format!("{e} (the report was written)")));
     }
     if let Some(e) = replay_error {
         return Err(CliError::Failed(format!(
