@@ -35,8 +35,8 @@ use pkm_sim::scenario;
 
 /// Model-based robust and adaptive control of parallel kinematic manipulators: reproduce the
 /// paper's experiments, simulate scenarios, sweep and tune over studies, identify parameters from
-/// logs, run the real-time loop against a plant or EtherCAT drives, query the robot model, export
-/// FMUs and MuJoCo models.
+/// logs, run the real-time loop against a plant or EtherCAT drives (watched live, recorded) and
+/// read its recordings, query the robot model, export FMUs and MuJoCo models.
 ///
 /// Documentation: README.md and docs/ in the source tree. Exit codes: 0 success; 1 a run did not
 /// complete or a file could not be written; 2 bad input; 130 interrupted.
@@ -131,7 +131,7 @@ enum Cmd {
     },
     /// The real-time control loop against a plant (in-process or UDP), with timing telemetry,
     /// a watchdog and a safety stop.
-    Rt(rt_cmd::RtArgs),
+    Rt(Box<rt_cmd::RtArgs>),
     /// EtherCAT drives: check a hardware description (HW.toml), list the bus.
     Hw {
         #[command(subcommand)]
@@ -150,6 +150,11 @@ enum Cmd {
     Export {
         #[command(subcommand)]
         cmd: export_cmd::ExportCmd,
+    },
+    /// Read a run's MCAP recording (`pkm rt --record FILE`): `pkm log show FILE`.
+    Log {
+        #[command(subcommand)]
+        cmd: pkm_live::cli::LogCmd,
     },
 }
 
@@ -801,6 +806,9 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Cmd::Sweep(args) => study_cmd::sweep(args),
         Cmd::Tune(args) => study_cmd::tune(args),
         Cmd::Export { cmd } => export_cmd::run(&cmd),
+        Cmd::Log { cmd } => pkm_live::cli::log(&cmd)
+            .map(|s| out!("{s}"))
+            .map_err(rt_cmd::live_error),
     }
 }
 

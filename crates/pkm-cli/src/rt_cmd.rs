@@ -242,6 +242,9 @@ pub struct RtArgs {
     /// Real-time setup.
     #[command(flatten)]
     pub rt: RtSetupArgs,
+    /// Live view and recording (docs/live.md).
+    #[command(flatten)]
+    pub live: pkm_live::cli::LiveArgs,
     /// Same as `--wait spin=US` (0: as --wait says).
     #[arg(long, default_value_t = 0.0)]
     pub spin_us: f64,
@@ -299,6 +302,14 @@ pub struct RtArgs {
     /// Only the final summary.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// A live session's error: bad settings exit 2, a failure 1.
+pub fn live_error(e: pkm_live::LiveError) -> CliError {
+    match e {
+        pkm_live::LiveError::Input(m) => CliError::Input(m),
+        e => CliError::Failed(e.to_string()),
+    }
 }
 
 fn input(e: impl std::fmt::Display) -> CliError {
@@ -630,6 +641,26 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         ))
     });
 
+    // the live view and the recording, on threads started before the real-time setup (so that
+    // they inherit neither its priority nor its CPU)
+    let live_info = pkm_live::RunInfo {
+        scenario: sc.name.clone(),
+        scenario_toml: pkm_live::scenario_toml(sc),
+        controller: label.clone(),
+        law: config.law().to_string(),
+        gains: serde_json::to_value(&config).unwrap_or_default(),
+        rate_hz: session.rate_hz(),
+        plant: a.plant.clone(),
+    };
+    let (frames, live) = match a
+        .live
+        .start(&prepared.robot, &live_info, a.lockstep)
+        .map_err(live_error)?
+    {
+        Some((k, s)) => (Some(k), Some(s)),
+        None => (None, None),
+    };
+
     // real-time setup (the environment is read before it, so that it shows every CPU), then
     // the calibration on this thread; the robot after it (its waiting depends on the choice)
     let environment = rt_setup::environment();
@@ -704,12 +735,20 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         environment: Some(environment),
         wait: choice,
     };
-    let run = session.run(robot_if, setup);
+    let run = session.run_with_frames(robot_if, setup, frames);
     rt_setup::relax();
     let mut run = run.map_err(|e| match e {
         SessionError::Robot { .. } => CliError::Failed(e.to_string()),
         e => session_error(e),
     })?;
+    // a recording that could not be completed is reported after the report is safe
+    let (live_summary, live_failure) = match pkm_live::cli::finish(live) {
+        Ok(s) => (s, None),
+        Err(e) => (None, Some(e)),
+    };
+    if let Some(l) = &live_summary {
+        run.report.settings["live"] = serde_json::to_value(l).unwrap_or_default();
+    }
 
     // the report, and the 3D replay beside it (a failure to write the replay is reported
     // after the report is safe)
@@ -726,6 +765,9 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     eprintln!("report: {}", out_path.display());
     if let Some(r) = &run.report.replay {
         eprintln!("replay: {r}");
+    }
+    if let Some(e) = live_failure {
+        return Err(CliError::Failed(format!("{e} (the report was written)")));
     }
     if let Some(e) = replay_error {
         return Err(CliError::Failed(format!(

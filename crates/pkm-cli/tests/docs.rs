@@ -866,6 +866,7 @@ fn the_help_summary_names_every_command() {
         ("tune", "tune"),
         ("export", "export FMUs"),
         ("hw", "EtherCAT drives"),
+        ("log", "recordings"),
         ("help", ""),
     ];
     let out = Command::new(env!("CARGO_BIN_EXE_pkm")).arg("-h").output().unwrap();

@@ -20,6 +20,7 @@ use std::time::Duration;
 
 use pkm_control::{build, ControllerConfig};
 use pkm_rt::config::{self as rtconfig, ConfigError};
+use pkm_rt::frames::FrameSink;
 use pkm_rt::rt_setup::{RtEnvironment, RtItem, RtRequest};
 use pkm_rt::{
     Limits, MonotonicClock, OverrunAction, OverrunPolicy, RobotError, RobotInterface, RtReport, RunOutcome, RunStatus,
@@ -497,6 +498,17 @@ impl<'p, const N: usize> Session<'p, N> {
     /// timing, the supervisor's verdict, the tracking metrics recorded as the simulator
     /// records them, the settings, and `setup` (what the caller's real-time setup did).
     pub fn run<R: RobotInterface<N>>(self, robot: R, setup: SetupRecord) -> Result<SessionRun<N>, SessionError> {
+        self.run_with_frames(robot, setup, None)
+    }
+
+    /// [`Session::run`], pushing one telemetry frame per cycle into `frames` when given (the
+    /// live view and the recording read them on another thread: [`pkm_rt::frames`]).
+    pub fn run_with_frames<R: RobotInterface<N>>(
+        self,
+        robot: R,
+        setup: SetupRecord,
+        frames: Option<FrameSink<N>>,
+    ) -> Result<SessionRun<N>, SessionError> {
         let prepared = self.prepared;
         let ts = 1.0 / self.rate as f64;
         let reply_wait_ns = self.reply_wait_ns();
@@ -509,7 +521,7 @@ impl<'p, const N: usize> Session<'p, N> {
             ctrl.estimates().map(|_| self.config.adapted()),
             self.runner.record_every,
         );
-        let outcome = Runner::new(
+        let runner = Runner::new(
             self.runner,
             ctrl.as_mut(),
             robot,
@@ -518,7 +530,12 @@ impl<'p, const N: usize> Session<'p, N> {
             self.supervisor,
         )
         .map_err(SessionError::of)?
-        .with_tracking(&prepared.robot, recorder)
+        .with_tracking(&prepared.robot, recorder);
+        let mut runner = match frames {
+            Some(f) => runner.with_frames(f),
+            None => runner,
+        };
+        let outcome = runner
         .run()
         .map_err(|source| SessionError::Robot {
             plant: plant.clone(),

@@ -16,6 +16,9 @@
 //!   watchdog, safe stop), the [`OverrunPolicy`], [`Telemetry`] (lateness, period, compute
 //!   time, plant I/O and round-trip histograms, deadline misses) and the simulator's tracking
 //!   metrics ([`pkm_traj::recorder`]).
+//! * [`frames`]: one fixed-size [`Frame`] per cycle into a wait-free ring
+//!   ([`Runner::with_frames`]; a full ring drops and counts), for a reader on another thread
+//!   (the `pkm-live` crate: the live view and the MCAP recording).
 //! * [`rt_setup`]: memory locking, SCHED_FIFO, CPU affinity and timer slack, each reported as
 //!   applied or refused; [`report`]: the JSON report and the exit summary; [`config`]: the
 //!   checks every configuration goes through.
@@ -53,6 +56,7 @@
 
 pub mod clock;
 pub mod config;
+pub mod frames;
 pub mod histogram;
 pub mod interface;
 pub mod protocol;
@@ -66,6 +70,7 @@ pub mod wait;
 
 pub use clock::{Clock, MockClock, MonotonicClock, NoSleepClock, Scheduler};
 pub use config::ConfigError;
+pub use frames::{frame_ring, Frame, FrameSink, FrameSource, SupervisorState};
 pub use histogram::{HistogramSummary, LogHistogram};
 pub use interface::{BusFault, Command, LinkOp, LinkStats, Measurement, NullRobot, RobotError, RobotInterface};
 pub use report::{RtReport, TrackingReport};
