@@ -10,8 +10,8 @@ use std::time::Duration;
 
 use pkm_live::{record, LiveConfig, LiveSession, RunInfo, ServerLimits};
 use pkm_model::AnyRobot;
+use pkm_plant::SimPlant;
 use pkm_rt::{Limits, NoSleepClock, Record, RunOutcome, RunStatus, Runner, RunnerConfig, SafeTorque, Supervisor};
-use pkm_plant::{SimPlant};
 use pkm_sim::run::{load_robot, Prepared};
 use serde_json::{json, Value};
 use tungstenite::client::IntoClientRequest;

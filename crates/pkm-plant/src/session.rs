@@ -535,9 +535,7 @@ impl<'p, const N: usize> Session<'p, N> {
             Some(f) => runner.with_frames(f),
             None => runner,
         };
-        let outcome = runner
-        .run()
-        .map_err(|source| SessionError::Robot {
+        let outcome = runner.run().map_err(|source| SessionError::Robot {
             plant: plant.clone(),
             source,
         })?;

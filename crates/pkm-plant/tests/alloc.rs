@@ -15,8 +15,8 @@ use std::hint::black_box;
 use pkm_model::AnyRobot;
 use pkm_plant::{PlantServer, ServerConfig, SimPlant};
 use pkm_rt::{
-    frame_ring, Limits, NoSleepClock, RobotInterface, RunStatus, Runner, RunnerConfig, SafeTorque, StopCause, StopEvent,
-    Supervisor, UdpClient, UdpClientConfig,
+    frame_ring, Limits, NoSleepClock, RobotInterface, RunStatus, Runner, RunnerConfig, SafeTorque, StopCause,
+    StopEvent, Supervisor, UdpClient, UdpClientConfig,
 };
 use pkm_sim::run::{load_robot, Prepared};
 use pkm_testkit::allocations;

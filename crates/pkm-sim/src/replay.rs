@@ -10,7 +10,7 @@
 //!   one robot: Veloce, Delta and a user's TOML robot take the same path.
 //! * [`replay_html`] / [`write_replay`]: the page for any robot and any set of recorded
 //!   motions (the real-time runner's reports can call it with its own tracks);
-//!   [`write_scenario_replay`] writes a scenario's `replay.html` from its report.
+//!   `crate::output::write_scenario_replay` writes a scenario's `replay.html` from its report.
 //! * [`read_embedded`]: the inverse of the writer, for tests and tools.
 //!
 //! ## What the page holds
