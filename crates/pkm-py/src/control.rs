@@ -427,7 +427,12 @@ impl PyPlant {
     /// (saturation, delay), the plant integrated over the period, then the sensors at the next
     /// sample. Returns ``(applied, q, qd)``: the saturated command and the new measurement. A
     /// numerical failure raises :class:`pkm.RunError` with its cause.
-    fn step<'py>(&self, py: Python<'py>, k: i64, torque: &Bound<'py, PyAny>) -> PyResult<(Array<'py>, Array<'py>, Array<'py>)> {
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        k: i64,
+        torque: &Bound<'py, PyAny>,
+    ) -> PyResult<(Array<'py>, Array<'py>, Array<'py>)> {
         guarded(|| {
             if k < 0 || k as u64 >= self.steps as u64 {
                 return Err(input_err(format!(
