@@ -10,20 +10,21 @@
 #include <stdint.h>
 
 /*
+ Relative tolerance of the loop closure of a configuration `(q, X)` given from outside:
+ every leg's `|‖B_i − C_i‖² − L²|` at most this times `L²` (a forearm length error of about
+ half of it, relative: 0.27 µm on Veloce's 0.53 m forearm). The forward model's own solutions
+ close to about 10⁻¹² m². (`pkm_model::checks::CLOSURE_TOLERANCE`, written out for the
+ header; a test keeps them equal.)
+ */
+#define CLOSURE_TOLERANCE 1e-6
+
+/*
  Version of this ABI: changes whenever a signature or a meaning changes. Compare
  `pkm_abi_version()` with the `PKM_ABI_VERSION` of the header you compiled against. Version 2
  added `PKM_STATUS_INVALID_HANDLE`, `pkm_controller_from_scenario`, the null outputs of
  `pkm_trajectory_sample` and the refusal of non-finite results and of inconsistent `(q, x)`.
  */
 #define PKM_ABI_VERSION 2
-
-/*
- Relative tolerance of the loop closure of a configuration `(q, X)` given from outside:
- every leg's `|‖B_i − C_i‖² − L²|` at most this times `L²` (a forearm length error of about
- half of it, relative: 0.27 µm on Veloce's 0.53 m forearm). The forward model's own solutions
- close to about 10⁻¹² m².
- */
-#define CLOSURE_TOLERANCE 1e-6
 
 /*
  The outcome of a call. On anything but `PKM_STATUS_OK`, `pkm_last_error()` says what went

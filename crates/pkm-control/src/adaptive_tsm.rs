@@ -108,7 +108,7 @@ impl<const N: usize> AdaptiveTsm<N> {
     /// Validates the gains and builds the law for sample time `ts` (s).
     pub fn new(robot: &Robot<N>, g: &AdaptiveTsmGains, ts: f64) -> Result<Self, ConfigError> {
         let surf = Surface::new(&g.beta, g.gamma, g.rho, &g.k1, &g.k2)?;
-        let adapt = Adaptation::from_maps("adaptive-tsm", "xi", &g.xi, &g.initial, &g.bounds, &robot.theta_nominal)?;
+        let adapt = Adaptation::from_maps(Self::LAW, "xi", &g.xi, &g.initial, &g.bounds, &robot.theta_nominal)?;
         Ok(Self {
             robot: robot.clone(),
             surf,
@@ -130,7 +130,7 @@ impl<const N: usize> AdaptiveTsm<N> {
 
 impl<const N: usize> Controller<N> for AdaptiveTsm<N> {
     fn law(&self) -> &'static str {
-        "adaptive-tsm"
+        Self::LAW
     }
 
     #[inline]
@@ -155,7 +155,7 @@ impl<const N: usize> Controller<N> for AdaptiveTsm<N> {
         let s = self.surf.s(&e, &ed);
         let ss = self.surf.sig_s(&s);
         let tau = yd * self.theta - self.surf.k1.component_mul(&s) - self.surf.k2.component_mul(&ss);
-        emit("adaptive-tsm", tau, torque)?;
+        emit(Self::LAW, tau, torque)?;
         let w = self.k3.component_mul(&s) + self.k4.component_mul(&ss);
         let delta = -(yd.tr_mul(&w)).component_mul(&self.adapt.rate) * self.ts;
         self.adapt.update(&mut self.theta, &delta);
@@ -172,7 +172,7 @@ impl<const N: usize> Controller<N> for AdaptiveTsm<N> {
 
     fn snapshot(&self) -> Snapshot<N> {
         Snapshot {
-            law: "adaptive-tsm",
+            law: Self::LAW,
             steps: self.steps,
             integral: Vector::<N>::zeros(),
             theta: self.theta,
@@ -182,7 +182,7 @@ impl<const N: usize> Controller<N> for AdaptiveTsm<N> {
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
-        check_snapshot("adaptive-tsm", s)?;
+        check_snapshot(Self::LAW, s)?;
         self.theta = s.theta;
         self.steps = s.steps;
         Ok(())

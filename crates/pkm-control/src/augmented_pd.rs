@@ -69,7 +69,7 @@ impl<const N: usize> AugmentedPd<N> {
 
 impl<const N: usize> Controller<N> for AugmentedPd<N> {
     fn law(&self) -> &'static str {
-        "augmented-pd"
+        Self::LAW
     }
 
     #[inline]
@@ -88,7 +88,7 @@ impl<const N: usize> Controller<N> for AugmentedPd<N> {
         let ff = self.robot.inverse_dynamics_with(&kin, &jd_qdd, &r.qdd, &self.theta);
         let tau = ff - self.kp.component_mul(&e) - self.kd.component_mul(&ed);
         self.steps += 1;
-        emit("augmented-pd", tau, torque)
+        emit(Self::LAW, tau, torque)
     }
 
     fn reset(&mut self) {
@@ -97,11 +97,11 @@ impl<const N: usize> Controller<N> for AugmentedPd<N> {
     }
 
     fn snapshot(&self) -> Snapshot<N> {
-        self.pose.snapshot("augmented-pd", self.steps, self.theta)
+        self.pose.snapshot(Self::LAW, self.steps, self.theta)
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
-        check_snapshot("augmented-pd", s)?;
+        check_snapshot(Self::LAW, s)?;
         self.steps = s.steps;
         self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);
         Ok(())

@@ -87,7 +87,7 @@ impl<const N: usize> ComputedTorque<N> {
 
 impl<const N: usize> Controller<N> for ComputedTorque<N> {
     fn law(&self) -> &'static str {
-        "computed-torque"
+        Self::LAW
     }
 
     #[inline]
@@ -106,7 +106,7 @@ impl<const N: usize> Controller<N> for ComputedTorque<N> {
         let jdqd = self.robot.jdot_qd(&kin, &m.qd);
         let tau = self.robot.inverse_dynamics_with(&kin, &jdqd, &a, &self.theta);
         self.steps += 1;
-        emit("computed-torque", tau, torque)
+        emit(Self::LAW, tau, torque)
     }
 
     fn reset(&mut self) {
@@ -115,11 +115,11 @@ impl<const N: usize> Controller<N> for ComputedTorque<N> {
     }
 
     fn snapshot(&self) -> Snapshot<N> {
-        self.pose.snapshot("computed-torque", self.steps, self.theta)
+        self.pose.snapshot(Self::LAW, self.steps, self.theta)
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
-        check_snapshot("computed-torque", s)?;
+        check_snapshot(Self::LAW, s)?;
         self.steps = s.steps;
         self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);
         Ok(())

@@ -529,6 +529,39 @@ pub fn sign<const N: usize>(x: &Vector<N>) -> Vector<N> {
     })
 }
 
+/// The meaning, unit and typical range (Veloce) of a gain of any law, by its configuration key,
+/// as docs/controllers.md gives them (a test checks that every law's keys have one and appear
+/// there); `None` for a key no law has.
+pub fn meaning(name: &str) -> Option<&'static str> {
+    match name {
+        "kp" => {
+            Some("stiffness (N·m/rad; PD/PID/augmented PD: 500-5000) or ω² of the outer loop (computed torque, 1/s²)")
+        }
+        "kd" => Some("damping (N·m·s/rad, 5-50) or 2ζω of the outer loop (computed torque, 1/s)"),
+        "ki" => Some("integral gain (N·m/(rad·s))"),
+        "integral_limit" => Some("clamp of |K_i z| (N·m)"),
+        "torque_limit" => Some("level beyond which integration stops (N·m)"),
+        "lambda" => Some("Λ, bandwidth of s = ė + Λe (1/s, 20-100)"),
+        "beta" => Some("weight of the velocity term of s (TSM: rad^(1−γ)·s^γ, 1e-3-1e-2; standard TSM: surface slope)"),
+        "gamma" => Some("velocity exponent, in (1, 2) (–, 1.1-1.9)"),
+        "rho" => Some("exponent of the reaching term, in (0, 1) (–, 0.5-0.9)"),
+        "k1" => Some("linear feedback on s (N·m/rad, 100-5000)"),
+        "k2" => Some("finite-time reaching gain (N·m/rad^ρ, 1-100)"),
+        "k3" => Some("weight of s in the adaptation (N·m/rad, 1-100)"),
+        "k4" => Some("weight of sig(s)^ρ in the adaptation (N·m/rad^ρ, 0.1-10)"),
+        "xi" => Some("adaptation rate Ξ of this parameter"),
+        "gamma_a" => Some("adaptation rate Γ_a of this parameter"),
+        "initial" => Some("initial estimate Θ̂(0) of this parameter (SI)"),
+        "theta" => Some("model parameter Θ (m_p kg, I_p kg·m², I_a kg·m², m_a r_Ga kg·m)"),
+        "r" => Some("exponent q/p of the standard TSM surface (–)"),
+        "rho_s" => Some("bound on the model error (rad/s²)"),
+        "eta" => Some("reaching margin (rad/s²)"),
+        "e_floor" => Some("floor on |e| in the singular term (rad)"),
+        "bounds" => Some("projection bound of this parameter (SI)"),
+        _ => None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

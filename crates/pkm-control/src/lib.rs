@@ -147,6 +147,15 @@ pub enum ConfigError {
         /// What is allowed.
         allowed: String,
     },
+    /// The TOML text of a configuration is not one (a syntax error, an unknown law, a gain of
+    /// the wrong type): its line within the text when known, and the parser's words.
+    #[error("controller configuration{}: {message}", line.map(|l| format!(" (line {l})")).unwrap_or_default())]
+    Toml {
+        /// 1-based line of the text where the error is, when the parser knows it.
+        line: Option<usize>,
+        /// What is wrong.
+        message: String,
+    },
     /// An unknown controller name.
     #[error("unknown controller `{name}` (allowed: {allowed})")]
     UnknownLaw {
@@ -213,11 +222,13 @@ pub trait Controller<const N: usize>: Send {
 }
 
 /// The one table of the laws: for each, its variant in [`ControllerConfig`], its gains type,
-/// its configuration name and how the factory builds it. Everything else — the serde names,
-/// [`LAW_NAMES`], [`ControllerConfig::law`], [`ControllerConfig::default_for`], [`build`] —
-/// is generated from it.
+/// its controller type, its configuration name (written here only), whether it adapts Θ̂ and
+/// how the factory builds it. Everything else — the serde names, [`LAW_NAMES`],
+/// [`ADAPTIVE_LAWS`], each controller's `LAW` constant, [`ControllerConfig::law`],
+/// [`ControllerConfig::is_adaptive`], [`ControllerConfig::default_for`], [`build`] — is
+/// generated from it.
 macro_rules! laws {
-    ($( $(#[$doc:meta])* $variant:ident($gains:ty) = $name:literal, |$r:ident, $g:ident, $ts:ident| $make:expr; )*) => {
+    ($( $(#[$doc:meta])* $variant:ident($gains:ty) => $ctrl:ident = $name:literal, adaptive: $adaptive:literal, |$r:ident, $g:ident, $ts:ident| $make:expr; )*) => {
         /// All laws with their gains; the serde form used in scenario files:
         /// `controller = "adaptive-tsm"` followed by the law's gain fields (all optional, defaults
         /// from the paper's Table II where it applies).
@@ -230,11 +241,41 @@ macro_rules! laws {
         /// The configuration names of the laws, in a fixed order.
         pub const LAW_NAMES: [&str; [$($name),*].len()] = [$($name),*];
 
+        /// The configuration names of the laws that adapt estimates Θ̂ (their runs record
+        /// them), in [`LAW_NAMES`]' order.
+        pub const ADAPTIVE_LAWS: [&str; 0 $(+ $adaptive as usize)*] = {
+            let all = [$(($name, $adaptive)),*];
+            let mut out = [""; 0 $(+ $adaptive as usize)*];
+            let (mut i, mut k) = (0, 0);
+            while i < all.len() {
+                if all[i].1 {
+                    out[k] = all[i].0;
+                    k += 1;
+                }
+                i += 1;
+            }
+            out
+        };
+
+        $(
+            impl<const N: usize> $ctrl<N> {
+                /// The law's configuration name, from the law table.
+                pub const LAW: &'static str = $name;
+            }
+        )*
+
         impl ControllerConfig {
             /// The law's configuration name.
             pub fn law(&self) -> &'static str {
                 match self {
                     $( Self::$variant(_) => $name, )*
+                }
+            }
+
+            /// Whether the law adapts estimates Θ̂ (its runs record them).
+            pub fn is_adaptive(&self) -> bool {
+                match self {
+                    $( Self::$variant(_) => $adaptive, )*
                 }
             }
 
@@ -270,21 +311,21 @@ macro_rules! laws {
 
 laws! {
     /// Proportional-derivative.
-    Pd(PdGains) = "pd", |r, g, ts| Pd::new(r, g);
+    Pd(PdGains) => Pd = "pd", adaptive: false, |r, g, ts| Pd::new(r, g);
     /// PID with anti-windup.
-    Pid(PidGains) = "pid", |r, g, ts| Pid::new(r, g, ts);
+    Pid(PidGains) => Pid = "pid", adaptive: false, |r, g, ts| Pid::new(r, g, ts);
     /// Computed torque (inverse dynamics at the measured state).
-    ComputedTorque(ComputedTorqueGains) = "computed-torque", |r, g, ts| ComputedTorque::new(r, g);
+    ComputedTorque(ComputedTorqueGains) => ComputedTorque = "computed-torque", adaptive: false, |r, g, ts| ComputedTorque::new(r, g);
     /// Augmented PD (feed-forward on the desired trajectory, model at the measured state).
-    AugmentedPd(AugmentedPdGains) = "augmented-pd", |r, g, ts| AugmentedPd::new(r, g);
+    AugmentedPd(AugmentedPdGains) => AugmentedPd = "augmented-pd", adaptive: false, |r, g, ts| AugmentedPd::new(r, g);
     /// Slotine-Li adaptive.
-    SlotineLi(SlotineLiGains) = "slotine-li", |r, g, ts| SlotineLi::new(r, g, ts);
+    SlotineLi(SlotineLiGains) => SlotineLi = "slotine-li", adaptive: true, |r, g, ts| SlotineLi::new(r, g, ts);
     /// Standard TSM, eq 14-16.
-    StandardTsm(StandardTsmGains) = "standard-tsm", |r, g, ts| StandardTsm::new(r, g);
+    StandardTsm(StandardTsmGains) => StandardTsm = "standard-tsm", adaptive: false, |r, g, ts| StandardTsm::new(r, g);
     /// Non-singular continuous TSM, eq 17-20 (the experiments' "TSM").
-    Tsm(TsmGains) = "tsm", |r, g, ts| NonsingularTsm::new(r, g);
+    Tsm(TsmGains) => NonsingularTsm = "tsm", adaptive: false, |r, g, ts| NonsingularTsm::new(r, g);
     /// Adaptive TSM, eq 21-22.
-    AdaptiveTsm(AdaptiveTsmGains) = "adaptive-tsm", |r, g, ts| AdaptiveTsm::new(r, g, ts);
+    AdaptiveTsm(AdaptiveTsmGains) => AdaptiveTsm = "adaptive-tsm", adaptive: true, |r, g, ts| AdaptiveTsm::new(r, g, ts);
 }
 
 /// `LAW_NAMES` as one comma-separated list, for messages.
@@ -294,6 +335,18 @@ fn law_list() -> &'static str {
 }
 
 impl ControllerConfig {
+    /// A configuration from the TOML of a scenario's `[controllers.*]` table
+    /// (`controller = "adaptive-tsm"` and the law's gains); the gains are not validated yet
+    /// (see [`ControllerConfig::validate`]).
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        toml::from_str::<Self>(text).map_err(|e| ConfigError::Toml {
+            line: e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
+            message: e.message().trim().to_string(),
+        })
+    }
+
     /// Validates the gains for an `N`-joint robot (what [`build`] checks first).
     pub fn validate<const N: usize>(&self, robot: &Robot<N>) -> Result<(), ConfigError> {
         build(self, robot, 1e-4).map(|_| ())

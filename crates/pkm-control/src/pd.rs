@@ -65,7 +65,7 @@ impl<const N: usize> Pd<N> {
 
 impl<const N: usize> Controller<N> for Pd<N> {
     fn law(&self) -> &'static str {
-        "pd"
+        Self::LAW
     }
 
     #[inline]
@@ -85,7 +85,7 @@ impl<const N: usize> Controller<N> for Pd<N> {
             tau += self.robot.gravity(&kin, &self.robot.theta_nominal);
         }
         self.steps += 1;
-        emit("pd", tau, torque)
+        emit(Self::LAW, tau, torque)
     }
 
     fn reset(&mut self) {
@@ -94,7 +94,7 @@ impl<const N: usize> Controller<N> for Pd<N> {
 
     fn snapshot(&self) -> Snapshot<N> {
         Snapshot {
-            law: "pd",
+            law: Self::LAW,
             steps: self.steps,
             integral: Vector::<N>::zeros(),
             theta: Theta::zeros(),
@@ -104,7 +104,7 @@ impl<const N: usize> Controller<N> for Pd<N> {
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
-        check_snapshot("pd", s)?;
+        check_snapshot(Self::LAW, s)?;
         self.steps = s.steps;
         Ok(())
     }

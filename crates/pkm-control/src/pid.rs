@@ -86,7 +86,7 @@ impl<const N: usize> Pid<N> {
 
 impl<const N: usize> Controller<N> for Pid<N> {
     fn law(&self) -> &'static str {
-        "pid"
+        Self::LAW
     }
 
     #[inline]
@@ -119,7 +119,7 @@ impl<const N: usize> Controller<N> for Pid<N> {
             }
         }
         self.steps += 1;
-        emit("pid", tau, torque)
+        emit(Self::LAW, tau, torque)
     }
 
     fn reset(&mut self) {
@@ -129,7 +129,7 @@ impl<const N: usize> Controller<N> for Pid<N> {
 
     fn snapshot(&self) -> Snapshot<N> {
         Snapshot {
-            law: "pid",
+            law: Self::LAW,
             steps: self.steps,
             integral: self.z,
             theta: Theta::zeros(),
@@ -139,7 +139,7 @@ impl<const N: usize> Controller<N> for Pid<N> {
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
-        check_snapshot("pid", s)?;
+        check_snapshot(Self::LAW, s)?;
         self.z = s.integral;
         self.steps = s.steps;
         Ok(())

@@ -126,7 +126,7 @@ impl<const N: usize> SlotineLi<N> {
     /// Validates the gains and builds the law for sample time `ts` (s).
     pub fn new(robot: &Robot<N>, g: &SlotineLiGains, ts: f64) -> Result<Self, ConfigError> {
         let adapt = Adaptation::from_maps(
-            "slotine-li",
+            Self::LAW,
             "gamma_a",
             &g.gamma_a,
             &g.initial,
@@ -149,7 +149,7 @@ impl<const N: usize> SlotineLi<N> {
 
 impl<const N: usize> Controller<N> for SlotineLi<N> {
     fn law(&self) -> &'static str {
-        "slotine-li"
+        Self::LAW
     }
 
     #[inline]
@@ -170,7 +170,7 @@ impl<const N: usize> Controller<N> for SlotineLi<N> {
         let xdd_r = kin.j * qdd_r + self.robot.jdot_mul(&kin, &m.qd, &qd_r);
         let y = self.robot.regressor_task(&kin, &xdd_r, &qdd_r);
         let tau = y * self.theta - self.kd.component_mul(&s);
-        emit("slotine-li", tau, torque)?;
+        emit(Self::LAW, tau, torque)?;
         let delta = -(y.tr_mul(&s)).component_mul(&self.adapt.rate) * self.ts;
         self.adapt.update(&mut self.theta, &delta);
         self.s = s;
@@ -186,11 +186,11 @@ impl<const N: usize> Controller<N> for SlotineLi<N> {
     }
 
     fn snapshot(&self) -> Snapshot<N> {
-        self.pose.snapshot("slotine-li", self.steps, self.theta)
+        self.pose.snapshot(Self::LAW, self.steps, self.theta)
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
-        check_snapshot("slotine-li", s)?;
+        check_snapshot(Self::LAW, s)?;
         self.theta = s.theta;
         self.steps = s.steps;
         self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);

@@ -100,7 +100,7 @@ impl<const N: usize> StandardTsm<N> {
 
 impl<const N: usize> Controller<N> for StandardTsm<N> {
     fn law(&self) -> &'static str {
-        "standard-tsm"
+        Self::LAW
     }
 
     #[inline]
@@ -123,7 +123,7 @@ impl<const N: usize> Controller<N> for StandardTsm<N> {
         let tau = self.robot.inverse_dynamics_with(&kin, &jdqd, &v, &self.theta);
         self.s = s;
         self.steps += 1;
-        emit("standard-tsm", tau, torque)
+        emit(Self::LAW, tau, torque)
     }
 
     fn reset(&mut self) {
@@ -133,11 +133,11 @@ impl<const N: usize> Controller<N> for StandardTsm<N> {
     }
 
     fn snapshot(&self) -> Snapshot<N> {
-        self.pose.snapshot("standard-tsm", self.steps, self.theta)
+        self.pose.snapshot(Self::LAW, self.steps, self.theta)
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
-        check_snapshot("standard-tsm", s)?;
+        check_snapshot(Self::LAW, s)?;
         self.steps = s.steps;
         self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);
         Ok(())

@@ -142,7 +142,7 @@ impl<const N: usize> NonsingularTsm<N> {
 
 impl<const N: usize> Controller<N> for NonsingularTsm<N> {
     fn law(&self) -> &'static str {
-        "tsm"
+        Self::LAW
     }
 
     #[inline]
@@ -164,7 +164,7 @@ impl<const N: usize> Controller<N> for NonsingularTsm<N> {
         let tau = model - self.surf.k1.component_mul(&s) - self.surf.k2.component_mul(&self.surf.sig_s(&s));
         self.s = s;
         self.steps += 1;
-        emit("tsm", tau, torque)
+        emit(Self::LAW, tau, torque)
     }
 
     fn reset(&mut self) {
@@ -174,11 +174,11 @@ impl<const N: usize> Controller<N> for NonsingularTsm<N> {
     }
 
     fn snapshot(&self) -> Snapshot<N> {
-        self.pose.snapshot("tsm", self.steps, self.theta)
+        self.pose.snapshot(Self::LAW, self.steps, self.theta)
     }
 
     fn restore(&mut self, s: &Snapshot<N>) -> Result<(), ControlError> {
-        check_snapshot("tsm", s)?;
+        check_snapshot(Self::LAW, s)?;
         self.steps = s.steps;
         self.pose = MeasuredPose::restored(s.x_guess, s.warm_start);
         Ok(())

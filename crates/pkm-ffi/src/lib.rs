@@ -64,7 +64,14 @@ use std::cell::RefCell;
 use std::ffi::{c_char, c_int, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-pub mod checks;
+pub use pkm_model::checks;
+
+/// Relative tolerance of the loop closure of a configuration `(q, X)` given from outside:
+/// every leg's `|‖B_i − C_i‖² − L²|` at most this times `L²` (a forearm length error of about
+/// half of it, relative: 0.27 µm on Veloce's 0.53 m forearm). The forward model's own solutions
+/// close to about 10⁻¹² m². (`pkm_model::checks::CLOSURE_TOLERANCE`, written out for the
+/// header; a test keeps them equal.)
+pub const CLOSURE_TOLERANCE: f64 = 1e-6;
 pub mod scenarios;
 
 use pkm_control::{ControlError, Controller, ControllerConfig, JointState, Reference};
@@ -426,18 +433,10 @@ fn control_failure(e: ControlError) -> Failure {
 }
 
 /// A controller configuration from the TOML of a scenario's `[controllers.*]` table
-/// (`controller = "adaptive-tsm"` and the law's gains), with its errors on one line.
+/// (`controller = "adaptive-tsm"` and the law's gains), with its errors on one line
+/// ([`ControllerConfig::from_toml`]).
 pub fn parse_controller_config(text: &str) -> Result<ControllerConfig, String> {
-    toml::from_str::<ControllerConfig>(text).map_err(|e| {
-        let at = e
-            .span()
-            .map(|s| {
-                let before = &text[..s.start.min(text.len())];
-                format!(" (line {})", before.matches('\n').count() + 1)
-            })
-            .unwrap_or_default();
-        format!("controller configuration{at}: {}", e.message().trim())
-    })
+    ControllerConfig::from_toml(text).map_err(|e| e.to_string())
 }
 
 /// The ABI version of the library (`PKM_ABI_VERSION` when it was built).

@@ -72,3 +72,8 @@ fn header_declares_every_exported_function() {
     assert!(h.contains("#define PKM_ABI_VERSION 2"));
     assert!(h.contains("typedef struct PkmController PkmController;"));
 }
+
+#[test]
+fn the_headers_closure_tolerance_is_the_models() {
+    assert_eq!(pkm_ffi::CLOSURE_TOLERANCE, pkm_model::checks::CLOSURE_TOLERANCE);
+}

@@ -175,35 +175,6 @@ fn signal_base(s: Signal) -> u32 {
 /// First value reference of the parameters.
 pub const PARAM_BASE: u32 = 1000;
 
-/// Meaning, unit and typical range (Veloce) of the gains, as docs/controllers.md gives them.
-fn gain_words(name: &str) -> &'static str {
-    match name {
-        "kp" => "stiffness (N·m/rad; PD/PID/augmented PD: 500-5000) or ω² of the outer loop (computed torque, 1/s²)",
-        "kd" => "damping (N·m·s/rad, 5-50) or 2ζω of the outer loop (computed torque, 1/s)",
-        "ki" => "integral gain (N·m/(rad·s))",
-        "integral_limit" => "clamp of |K_i z| (N·m)",
-        "torque_limit" => "level beyond which integration stops (N·m)",
-        "lambda" => "Λ, bandwidth of s = ė + Λe (1/s, 20-100)",
-        "beta" => "weight of the velocity term of s (TSM: rad^(1−γ)·s^γ, 1e-3-1e-2; standard TSM: surface slope)",
-        "gamma" => "velocity exponent, in (1, 2) (–, 1.1-1.9)",
-        "rho" => "exponent of the reaching term, in (0, 1) (–, 0.5-0.9)",
-        "k1" => "linear feedback on s (N·m/rad, 100-5000)",
-        "k2" => "finite-time reaching gain (N·m/rad^ρ, 1-100)",
-        "k3" => "weight of s in the adaptation (N·m/rad, 1-100)",
-        "k4" => "weight of sig(s)^ρ in the adaptation (N·m/rad^ρ, 0.1-10)",
-        "xi" => "adaptation rate Ξ of this parameter",
-        "gamma_a" => "adaptation rate Γ_a of this parameter",
-        "initial" => "initial estimate Θ̂(0) of this parameter (SI)",
-        "theta" => "model parameter Θ (m_p kg, I_p kg·m², I_a kg·m², m_a r_Ga kg·m)",
-        "r" => "exponent q/p of the standard TSM surface (–)",
-        "rho_s" => "bound on the model error (rad/s²)",
-        "eta" => "reaching margin (rad/s²)",
-        "e_floor" => "floor on |e| in the singular term (rad)",
-        "bounds" => "projection bound of this parameter (SI)",
-        _ => "gain of the law (see docs/controllers.md)",
-    }
-}
-
 /// The JSON form of a controller configuration's numeric leaves: `(path, value)` pairs in the
 /// configuration's order (booleans, strings and the law's name are not parameters).
 fn numeric_leaves(v: &Value, path: &mut Vec<Seg>, out: &mut Vec<(Vec<Seg>, f64)>) {
@@ -470,7 +441,12 @@ impl FmuSpec {
                         start: x,
                         exact: true,
                         unit: None,
-                        description: format!("{} `{}`: {}", cfg.law(), path_name(&path), gain_words(&head)),
+                        description: format!(
+                            "{} `{}`: {}",
+                            cfg.law(),
+                            path_name(&path),
+                            pkm_control::gains::meaning(&head).unwrap_or("gain of the law (see docs/controllers.md)")
+                        ),
                         role: Role::Param(Target::Controller, path),
                     });
                     vr += 1;

@@ -47,6 +47,7 @@
 // `!(a <= b)` is how this crate says "not ≤, or NaN" (reachability, pivots): deliberate.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod checks;
 pub mod dynamics;
 pub mod error;
 pub mod kinematics;

@@ -56,7 +56,7 @@ impl PyController {
     fn new(py: Python<'_>, robot: Py<PyRobot>, config: &Bound<'_, PyAny>, sample_time: f64) -> PyResult<Self> {
         guarded(|| {
             let text = controller_toml(config)?;
-            let cfg = pkm_ffi::parse_controller_config(&text).map_err(input_err)?;
+            let cfg = pkm_control::ControllerConfig::from_toml(&text).map_err(|e| input_err(e.to_string()))?;
             let (law, dof) = match &robot.get().inner {
                 AnyRobot::Three(r) => (
                     AnyLaw::Three(pkm_control::build(&cfg, r, sample_time).map_err(input_err)?),

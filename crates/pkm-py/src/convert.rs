@@ -51,9 +51,9 @@ pub fn guarded<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
     }
 }
 
-/// A refusal of the boundary checks shared with the C ABI (`pkm_ffi::checks`), as
+/// A refusal of the boundary checks shared with the C ABI (`pkm_model::checks`), as
 /// `pkm.InputError`.
-pub fn refused(e: pkm_ffi::checks::Refusal) -> PyErr {
+pub fn refused(e: pkm_model::checks::Refusal) -> PyErr {
     input_err(e)
 }
 
@@ -112,10 +112,10 @@ pub fn batch(py: Python<'_>, obj: &Bound<'_, PyAny>, width: usize, what: &str) -
         }
     };
     if single {
-        pkm_ffi::checks::finite(&data, what).map_err(refused)?;
+        pkm_model::checks::finite(&data, what).map_err(refused)?;
     } else {
         for (r, row) in data.chunks_exact(width).enumerate() {
-            pkm_ffi::checks::finite(row, &format!("{what}[{r}]")).map_err(refused)?;
+            pkm_model::checks::finite(row, &format!("{what}[{r}]")).map_err(refused)?;
         }
     }
     Ok(Batch { data, rows, single })

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use numpy::PyArrayDyn;
-use pkm_ffi::checks::{self, Refusal};
+use pkm_model::checks::{self, Refusal};
 use pkm_model::{AnyRobot, ModelError, Robot, RobotDescription, Vector, NPARAM};
 use pkm_sim::model_report::{self, Configuration, PlantChoice};
 use pkm_sim::robot_file;

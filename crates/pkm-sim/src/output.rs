@@ -211,7 +211,7 @@ pub fn estimate_outputs_with_stride(
         };
         let rows = (sc.steps() as u64).div_ceil(every as u64) + 1;
         for (label, c) in &sc.controllers {
-            let adaptive = matches!(c.law(), "adaptive-tsm" | "slotine-li");
+            let adaptive = c.is_adaptive();
             let cols = 1 + 8 * dof + if adaptive { 4 } else { 0 };
             files.push((
                 format!("series-{}.csv", slug(label)),

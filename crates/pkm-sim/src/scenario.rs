@@ -701,6 +701,12 @@ impl Scenario {
             pkm_control::ConfigError::UnknownLaw { name, allowed } => {
                 ("controller".to_string(), name, allowed.to_string())
             }
+            // not a validation error, but located like one if it is given here
+            pkm_control::ConfigError::Toml { message, .. } => (
+                "controller".to_string(),
+                message,
+                "a controller configuration".to_string(),
+            ),
         };
         let mut path = vec!["controllers", label];
         path.extend(field.split('.'));

@@ -1,4 +1,4 @@
-//! The checks at pkm's foreign boundaries, in one place: the C ABI (this crate) and the Python
+//! The checks at pkm's foreign boundaries, in one place: the C ABI (`crates/pkm-ffi`) and the Python
 //! package (`crates/pkm-py`) evaluate the robot model through these functions, so that both
 //! refuse the same inputs with the same words and neither hands back a NaN.
 //!
@@ -9,7 +9,7 @@
 
 use std::fmt;
 
-use pkm_model::{KinematicsError, Regressor, Robot, Vector};
+use crate::{KinematicsError, Regressor, Robot, Vector};
 
 /// Relative tolerance of the loop closure of a configuration `(q, X)` given from outside:
 /// every leg's `|‖B_i − C_i‖² − L²|` at most this times `L²` (a forearm length error of about
@@ -178,7 +178,7 @@ pub fn regressor<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pkm_model::RobotDescription;
+    use crate::RobotDescription;
 
     fn veloce() -> Robot<4> {
         Robot::<4>::new(RobotDescription::veloce()).unwrap()
