@@ -16,9 +16,12 @@
 //! Each module is named after its law (`-` written `_`).
 //!
 //! A [`ControllerConfig`] (serde, `controller = "adaptive-tsm"` plus its gains) feeds the
-//! factory [`build`]; the [`Controller`] trait is public for users' own laws. The laws' names,
-//! their list ([`LAW_NAMES`]), their default gains and the factory all come from one table
-//! (the `laws!` invocation in this file): adding a law is one line there.
+//! factory [`build`]; the [`Controller`] trait is public for users' own laws. The laws' names
+//! (written only there), their lists ([`LAW_NAMES`], [`ADAPTIVE_LAWS`]), each controller's
+//! `LAW` constant, their default gains and the factory all come from one table (the `laws!`
+//! invocation in this file): a new law is its module plus one row there, and a row in
+//! docs/controllers.md for each of its gains (a test checks that every gain has one and words in
+//! [`gains::meaning`]).
 //!
 //! ```
 //! use pkm_control::{build, Controller, ControllerConfig, JointState, Reference};
