@@ -121,3 +121,23 @@ impl SimError {
         }
     }
 }
+
+/// Why a figure could not be drawn or encoded (a figure that fails is reported with the file it
+/// was for, and the other figures are still drawn).
+#[derive(Debug, thiserror::Error)]
+pub enum DrawError {
+    /// The plotting backend refused a drawing operation (plotters' error, in its words: its
+    /// type depends on the backend).
+    #[error("plotting: {0}")]
+    Plot(String),
+    /// The PNG encoder failed.
+    #[error("PNG encoding: {0}")]
+    Png(#[from] image::ImageError),
+}
+
+impl DrawError {
+    /// A plotters drawing-area error of any backend.
+    pub fn plot<E: std::error::Error + Send + Sync>(e: plotters::drawing::DrawingAreaErrorKind<E>) -> Self {
+        Self::Plot(e.to_string())
+    }
+}

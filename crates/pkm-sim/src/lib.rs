@@ -26,12 +26,14 @@ pub mod naming;
 pub mod output;
 pub mod palette;
 pub mod plots;
+pub mod prepare;
 pub mod replay;
 pub mod report;
 pub mod robot;
 pub mod robot_file;
 pub mod run;
 pub mod scenario;
+pub mod series;
 pub mod status;
 
 // Shared with the real-time runner; re-exported at their historical paths.

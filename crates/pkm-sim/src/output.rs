@@ -46,7 +46,7 @@ pub fn summary_json(rep: &ScenarioReport) -> serde_json::Value {
                 "saturation": r.saturation,
                 "warnings": r.saturation.warnings(),
                 "series": r.series.as_ref().and_then(|p| p.file_name()).map(|f| f.to_string_lossy().to_string()),
-                "series_error": r.series_error,
+                "series_error": r.series_error.as_ref().map(|e| e.to_string()),
             })
         })
         .collect();

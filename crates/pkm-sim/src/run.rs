@@ -2,27 +2,25 @@
 //! run per controller, and the run's outcome as data.
 
 use std::collections::VecDeque;
-use std::io::Write;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Instant;
 
-use pkm_control::{build, ControllerConfig, Reference};
-use pkm_model::{AnyRobot, Plant, Robot, RobotDescription, Vector, PARAM_NAMES};
+use pkm_control::{build, Controller, ControllerConfig, Reference};
+use pkm_model::{Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
 
 pub use crate::error::SimError;
 use crate::metrics::{EstimateSummary, Metrics};
-use crate::reference::ReferenceTable;
+pub use crate::prepare::{load_robot, reference_key, resolve, Prepared};
 use crate::replay::{JointSource, MotionTrack};
 use crate::robot::{PeriodEnd, SimRobot};
-use crate::scenario::{RobotSpec, Scenario, TrajectoryConfig};
+use crate::series::{csv_header, SeriesError, SeriesWriter};
 pub use crate::status::RunStatus;
 use crate::status::{Divergence, PlantCause};
-use crate::trajectory::{parse_csv, Fourier, PickAndPlace, Spline, Trajectory, Waypoints, T2};
-use pkm_traj::recorder::{RecorderConfig, TrackingRecorder};
+use pkm_traj::recorder::TrackingRecorder;
+use pkm_traj::reference::RefSample;
 
 /// A min/max envelope of signals over fixed time buckets: what a plot needs to draw a trace
 /// without aliasing (every extreme of every control step is kept, whatever the plot's width).
@@ -283,266 +281,18 @@ pub struct RunResult {
     pub series: Option<PathBuf>,
     /// Why the time series file could not be written completely (the OS error in words, and
     /// what was kept), if it failed.
-    pub series_error: Option<String>,
+    pub series_error: Option<SeriesError>,
     /// The motion at 100 Hz for the 3D replay (measured joints).
     pub motion: MotionTrack,
     /// The series at the record rate, when asked with [`RunControl::keep_series`].
     pub series_data: Option<SeriesData>,
 }
 
-/// Everything a run needs, shared by all controllers of a scenario.
-pub struct Prepared<const N: usize> {
-    /// The robot (the controllers' description).
-    pub robot: Robot<N>,
-    /// The checked reference.
-    pub table: Arc<ReferenceTable<N>>,
-    /// The plant (with its payload).
-    pub plant: Plant<N>,
-    /// The plant without payload (pick-and-place), if relevant.
-    pub plant_unloaded: Option<Plant<N>>,
-    /// The scenario.
-    pub scenario: Scenario,
-    /// The trajectory's period (s), if it is periodic.
-    pub period: Option<f64>,
-    /// Times (s) at which the payload is picked (`true`) or dropped (`false`).
-    pub payload_events: Vec<(f64, bool)>,
-}
-
-/// What the reference table of a scenario depends on (robot, trajectory, control rate, number
-/// of steps, trajectory checks and the torque limit they use), as a string: two scenarios with
-/// the same key can share one table ([`Prepared::with_reference`]).
-pub fn reference_key(sc: &Scenario) -> String {
-    let mut checks = sc.checks;
-    checks.torque_limit = checks.torque_limit.min(sc.actuators.torque_limit);
-    serde_json::json!({
-        "robot": sc.robot,
-        "trajectory": sc.trajectory,
-        "control_rate": sc.control_rate,
-        "steps": sc.steps().max(1),
-        "checks": checks,
-    })
-    .to_string()
-}
-
 /// How often the run loop looks at the stop flag (control steps): every 0.1 s of simulated
 /// time at 10 kHz, about a millisecond of wall time.
 pub const STOP_CHECK_EVERY: usize = 1000;
 
-/// Resolves a path relative to the scenario's directory.
-pub fn resolve(base: Option<&Path>, p: &str) -> PathBuf {
-    crate::scenario::resolve_path(base, p)
-}
-
-/// Loads the scenario's robot: a built-in, an inline description, or a robot file (relative
-/// to the scenario's directory).
-pub fn load_robot(sc: &Scenario, base: Option<&Path>) -> Result<AnyRobot, SimError> {
-    let desc = match &sc.robot {
-        RobotSpec::Inline(d) => (**d).clone(),
-        RobotSpec::Named(name) => match RobotDescription::builtin(name) {
-            Some(d) => d,
-            None => match sc.resolved(base)?.robot {
-                RobotSpec::Inline(d) => *d,
-                RobotSpec::Named(_) => unreachable!("resolved() inlines robot files"),
-            },
-        },
-    };
-    let origin = sc.robot.to_string();
-    Ok(AnyRobot::from_description(desc).map_err(|e| e.in_file(&origin))?)
-}
-
-fn build_trajectory<const N: usize>(sc: &Scenario, base: Option<&Path>) -> Result<Box<dyn Trajectory<N>>, SimError> {
-    Ok(match &sc.trajectory {
-        TrajectoryConfig::T2 {
-            a,
-            b,
-            c,
-            z0,
-            alpha_amp_deg,
-            frequency_hz,
-            ramp,
-        } => Box::new(T2 {
-            a: *a,
-            b: *b,
-            c: *c,
-            z0: *z0,
-            alpha_amp: alpha_amp_deg.to_radians(),
-            omega: 2.0 * std::f64::consts::PI * frequency_hz,
-            ramp: *ramp,
-        }),
-        TrajectoryConfig::PickAndPlace {
-            centre,
-            travel,
-            height,
-            turn_deg,
-            travel_time,
-            dwell,
-        } => Box::new(PickAndPlace {
-            centre: *centre,
-            travel: *travel,
-            height: *height,
-            turn: turn_deg.to_radians(),
-            travel_time: *travel_time,
-            dwell: *dwell,
-            ..PickAndPlace::default()
-        }),
-        TrajectoryConfig::Waypoints { times, poses } => {
-            let ps = poses.iter().map(|p| Vector::<N>::from_column_slice(p)).collect();
-            Box::new(Waypoints::new(times.clone(), ps).map_err(SimError::Trajectory)?)
-        }
-        TrajectoryConfig::Spline { times, poses } => {
-            let ps = poses.iter().map(|p| Vector::<N>::from_column_slice(p)).collect();
-            Box::new(Spline::new(times.clone(), ps).map_err(SimError::Trajectory)?)
-        }
-        TrajectoryConfig::Csv { path } => {
-            let p = resolve(base, path);
-            let text = std::fs::read_to_string(&p).map_err(|source| SimError::Read {
-                path: p.clone(),
-                source,
-            })?;
-            Box::new(parse_csv::<N>(&text, &p.display().to_string()).map_err(SimError::Trajectory)?)
-        }
-        TrajectoryConfig::Fourier {
-            period,
-            ramp,
-            centre,
-            sin,
-            cos,
-        } => {
-            let pose = |key: String, v: &Vec<f64>| {
-                if v.len() == N {
-                    Ok(Vector::<N>::from_column_slice(v))
-                } else {
-                    Err(SimError::PoseLength {
-                        key,
-                        got: v.len(),
-                        need: N,
-                    })
-                }
-            };
-            let list = |key: &str, vs: &[Vec<f64>]| -> Result<Vec<Vector<N>>, SimError> {
-                vs.iter()
-                    .enumerate()
-                    .map(|(l, v)| pose(format!("trajectory.{key}[{l}] (harmonic {})", l + 1), v))
-                    .collect()
-            };
-            let c = pose("trajectory.centre".into(), centre)?;
-            let f = Fourier::new(c, *period, *ramp, list("sin", sin)?, list("cos", cos)?);
-            Box::new(f.map_err(SimError::Trajectory)?)
-        }
-    })
-}
-
 impl<const N: usize> Prepared<N> {
-    /// The tracking recorder of one run recorded every `record_every` control steps, as every
-    /// loop on this scenario records it (the simulator, `pkm rt`, the plant server): the
-    /// scenario's metric window (default the whole run) and steady window, and for an adaptive
-    /// law the history of the `adapted` parameters ([`ControllerConfig::adapted`]; `None`
-    /// without estimates), averaged over one trajectory period (1 s when the trajectory has
-    /// none). The forward model starts from the reference's first pose.
-    pub fn recorder(&self, adapted: Option<[bool; 4]>, record_every: u64) -> TrackingRecorder<N> {
-        let sc = &self.scenario;
-        TrackingRecorder::new(
-            RecorderConfig::for_run(
-                sc.metrics.window.map(|[a, b]| (a, b)).unwrap_or((0.0, sc.duration)),
-                sc.metrics.steady_window.map(|[a, b]| (a, b)),
-                record_every,
-                self.table.steps as u64,
-                adapted,
-            )
-            .with_period(self.period.unwrap_or(1.0)),
-            self.table.sample(0).x,
-        )
-    }
-
-    /// The scenario's simulated robot, at rest at the reference's first sample: the one place
-    /// it is built, for every loop that drives it (the simulator, the plant server, the
-    /// in-process plant, the FMU, Python's `Plant`). `delay_samples` overrides the scenario's
-    /// computation delay (the plant server uses 0: over a network the delay is real). A
-    /// setting out of range (a scenario changed after it was prepared) is the scenario's
-    /// located error.
-    pub fn sim_robot(&self, delay_samples: Option<usize>) -> Result<SimRobot<N>, crate::scenario::ScenarioError> {
-        let sc = &self.scenario;
-        let r0 = self.table.sample(0);
-        let mut actuators = sc.actuators;
-        if let Some(d) = delay_samples {
-            actuators.delay_samples = d;
-        }
-        SimRobot::new(
-            self.plant.clone(),
-            self.plant_unloaded.clone(),
-            r0.q,
-            r0.x,
-            self.table.ts,
-            sc.sensors,
-            actuators,
-            sc.integrator,
-            &sc.plant.disturbance,
-            sc.seed,
-        )
-        .map_err(|e| sc.located(e))
-    }
-
-    /// Builds the plant and the checked reference table, and validates every controller.
-    pub fn new(robot: Robot<N>, sc: &Scenario, base: Option<&Path>) -> Result<Self, SimError> {
-        Self::with_reference(robot, sc, base, None)
-    }
-
-    /// As [`Prepared::new`], reusing `table` when given instead of building the reference
-    /// table again: many runs of a study share one trajectory. The caller vouches that `table`
-    /// was built for a scenario with the same [`reference_key`] as `sc` (the table is the part
-    /// of the preparation that costs time and memory: 7.7 MB for T2 at 10 kHz).
-    pub fn with_reference(
-        robot: Robot<N>,
-        sc: &Scenario,
-        base: Option<&Path>,
-        table: Option<Arc<ReferenceTable<N>>>,
-    ) -> Result<Self, SimError> {
-        // a scenario built in code gets the same checks as one read from a file
-        sc.validate().map_err(|e| sc.located(e))?;
-        let ts = 1.0 / sc.control_rate;
-        for (label, c) in &sc.controllers {
-            build(c, &robot, ts).map_err(|source| sc.controller_error(label, source))?;
-        }
-        sc.validate_for_dof(N)?;
-        let model = sc.plant.model();
-        let plant = Plant::new(&robot, &model)?;
-        let traj = build_trajectory::<N>(sc, base)?;
-        let plant_unloaded = if traj.carrying(0.0).is_some() {
-            let mut m = model;
-            m.payload = pkm_model::Payload::default();
-            Some(Plant::new(&robot, &m)?)
-        } else {
-            None
-        };
-        let mut checks = sc.checks;
-        checks.torque_limit = checks.torque_limit.min(sc.actuators.torque_limit);
-        let steps = sc.steps().max(1);
-        let table = match table {
-            Some(t) => t,
-            None => Arc::new(ReferenceTable::build(&robot, traj.as_ref(), ts, steps, &checks)?),
-        };
-        let mut payload_events = Vec::new();
-        if plant_unloaded.is_some() {
-            let mut prev = table.sample(0).carrying;
-            for k in 1..steps {
-                let c = table.sample(k).carrying;
-                if c != prev {
-                    payload_events.push((k as f64 * ts, c));
-                    prev = c;
-                }
-            }
-        }
-        Ok(Self {
-            robot,
-            table,
-            plant,
-            plant_unloaded,
-            scenario: sc.clone(),
-            period: traj.periodicity().map(|(_, p)| p),
-            payload_events,
-        })
-    }
-
     /// Runs one controller (see [`Prepared::run_until`]), never interrupted.
     pub fn run(
         &self,
@@ -580,77 +330,28 @@ impl<const N: usize> Prepared<N> {
     }
 
     /// Runs one controller as `control` says (see [`Prepared::run_until`] for the files and the
-    /// stop flag).
+    /// stop flag). The loop: the controller's step on the last measurement, the saturation
+    /// count, then one period of the simulated robot ([`SimRobot::period`]) observed by the
+    /// run's [`Recording`].
     pub fn run_with(
         &self,
         label: &str,
         config: &ControllerConfig,
         control: &RunControl,
     ) -> Result<RunResult, SimError> {
-        let (series, progress, stop) = (control.series, control.progress, control.stop);
+        let (progress, stop) = (control.progress, control.stop);
         let sc = &self.scenario;
         let ts = 1.0 / sc.control_rate;
         let steps = sc.steps();
         let mut ctrl = build(config, &self.robot, ts).map_err(|source| sc.controller_error(label, source))?;
         if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-            return Ok(RunResult {
-                label: label.to_string(),
-                law: config.law().to_string(),
-                status: RunStatus::NotStarted,
-                metrics: None,
-                steady: None,
-                estimates: None,
-                steps: 0,
-                t_end: 0.0,
-                wall_s: 0.0,
-                saturation: Saturation::default(),
-                plots: PlotData::default(),
-                series: None,
-                series_error: None,
-                motion: MotionTrack::new(&self.robot, JointSource::Measured, 0),
-                series_data: None,
-            });
+            return Ok(self.not_started(label, config));
         }
         let mut sim = self.sim_robot(None)?;
-        let rec_every = sc.record_every();
-        let bucket_every = ((sc.control_rate / 100.0).round() as usize).max(1);
-        // the series rows are a subset of the record steps (or every step with full_rate), so
-        // that the forward model is evaluated at the same steps whatever the series' rate
-        let log_every = if sc.outputs.full_rate {
-            1
-        } else {
-            rec_every * control.series_stride.max(1)
-        };
         let adaptive = ctrl.estimates().is_some();
-        // the metrics, the estimates' history and the forward model of the measured joints,
-        // as every loop that runs a controller records them
-        let mut rec = self.recorder(adaptive.then(|| config.adapted()), rec_every as u64);
-        let mut writer = None;
-        let mut series_error = None;
-        if let Some(p) = series.filter(|_| sc.outputs.csv) {
-            match SeriesWriter::create(p, csv_header::<N>(adaptive)) {
-                Ok(w) => writer = Some(w),
-                Err(e) => series_error = Some(e),
-            }
-        }
-        let buckets = steps / bucket_every + 2;
-        let mut plots = PlotData {
-            slow_eq: Envelope::with_capacity(N, buckets),
-            slow_theta: Envelope::with_capacity(if adaptive { 4 } else { 0 }, if adaptive { buckets } else { 0 }),
-            ..PlotData::default()
-        };
-        let mut motion = MotionTrack::new(&self.robot, JointSource::Measured, steps / bucket_every + 1);
-        let (z0, z1) = (sc.outputs.zoom[0], sc.outputs.zoom[1]);
-        // the last (z1 − z0) seconds, for a run that ends before the zoom window does
-        let ring_len = (((z1 - z0) * sc.metrics.record_rate).ceil() as usize + 1).min(1 << 22);
-        let mut ring: VecDeque<(f64, Vector<N>, Vector<N>)> = VecDeque::with_capacity(ring_len);
-        let recorded = steps / rec_every + 1;
-        let mut kept = control
-            .keep_series
-            .then(|| SeriesData::with_capacity(N, recorded, adaptive));
+        let (mut recording, mut series_error) = Recording::new(self, config, control, adaptive);
         let mut torque = Vector::<N>::zeros();
         let mut status = RunStatus::Completed;
-        let div = sc.metrics.divergence_joint_error;
         let torque_limit = sc.actuators.torque_limit;
         let mut sat = Saturation::default();
         let start = Instant::now();
@@ -680,87 +381,8 @@ impl<const N: usize> Prepared<N> {
                 sat.torque_first_s.get_or_insert(t);
             }
             let ctrl = &*ctrl;
-            let observe = |sim: &SimRobot<N>, applied: &Vector<N>| -> ControlFlow<RunStatus> {
-                rec.control_step(t, applied);
-                if let Some((joint, error)) = sim.joint_error_beyond(&rs.q, div) {
-                    let cause = Divergence {
-                        joint,
-                        error,
-                        threshold: div,
-                    };
-                    return ControlFlow::Break(RunStatus::Diverged { t, cause });
-                }
-                let eq = meas.q - rs.q;
-                let bucket_t = (k - k % bucket_every) as f64 * ts;
-                plots.slow_eq.push(bucket_t, eq.iter().map(|v| v.to_degrees()));
-                let theta = ctrl.estimates();
-                if let Some(th) = &theta {
-                    plots.slow_theta.push(bucket_t, th.iter().copied());
-                }
-                let record = k.is_multiple_of(rec_every);
-                let log = writer.is_some() && k.is_multiple_of(log_every);
-                if !(record || log || k.is_multiple_of(bucket_every)) {
-                    return ControlFlow::Continue(());
-                }
-                let xm = match rec.measured_pose(&self.robot, &meas.q) {
-                    Ok(x) => x,
-                    Err(e) => {
-                        return ControlFlow::Break(RunStatus::PlantFailure {
-                            t,
-                            cause: PlantCause::MeasuredPose(e),
-                        })
-                    }
-                };
-                let ex = xm - rs.x;
-                let xt = sim.true_pose();
-                let ext = xt - rs.x;
-                if record {
-                    if let Some(d) = kept.as_mut() {
-                        d.t.push(t);
-                        d.q_des.extend(rs.q.iter());
-                        d.q.extend(meas.q.iter());
-                        d.x_des.extend(rs.x.iter());
-                        d.x.extend(xm.iter());
-                        d.tau.extend(applied.iter());
-                        if let (Some(v), Some(th)) = (d.theta.as_mut(), &theta) {
-                            v.extend(th.iter());
-                        }
-                    }
-                    rec.record_errors(t, &ex, Some(&ext), &eq, applied, theta);
-                    let ex_disp = Vector::<N>::from_fn(|i, _| if i < 3 { ex[i] * 1e3 } else { ex[i].to_degrees() });
-                    if t >= z0 - 1e-12 && t <= z1 + 1e-12 {
-                        plots.zoom_t.push(t);
-                        plots.zoom_ex.push(ex_disp.iter().copied().collect());
-                        plots.zoom_tau.push(applied.iter().copied().collect());
-                    } else if t < z0 {
-                        if ring.len() == ring_len {
-                            ring.pop_front();
-                        }
-                        ring.push_back((t, ex_disp, *applied));
-                    }
-                }
-                if k.is_multiple_of(bucket_every) {
-                    motion.push(t, &rs.x, Some(&xt), &xm, &meas.q, applied);
-                }
-                if log {
-                    if let Some(w) = writer.as_mut() {
-                        let sv = ctrl.sliding_variable();
-                        w.row(|row| {
-                            row.push(t);
-                            for v in [&rs.q, &meas.q, &eq, &rs.x, &xm, &ex, applied] {
-                                row.extend(v.iter());
-                            }
-                            if let Some(th) = &theta {
-                                row.extend(th.iter());
-                            }
-                            match &sv {
-                                Some(v) => row.extend(v.iter()),
-                                None => row.extend(std::iter::repeat_n(f64::NAN, N)),
-                            }
-                        });
-                    }
-                }
-                ControlFlow::Continue(())
+            let observe = |sim: &SimRobot<N>, applied: &Vector<N>| {
+                recording.observe(&self.robot, k, rs, &meas.q, sim, applied, ctrl)
             };
             match sim.period(t, rs.carrying, &torque, observe) {
                 Ok(PeriodEnd::Measured(m)) => meas = m,
@@ -781,36 +403,16 @@ impl<const N: usize> Prepared<N> {
         progress(k as u64);
         let wall_s = start.elapsed().as_secs_f64();
         let t_end = k as f64 * ts;
-        // the zoom window was not reached to its end: show the last seconds of the run instead
-        if t_end < z1 - ts {
-            let mut last: Vec<(f64, Vec<f64>, Vec<f64>)> = ring
-                .into_iter()
-                .map(|(t, e, a)| (t, e.iter().copied().collect(), a.iter().copied().collect()))
-                .collect();
-            last.extend(
-                plots
-                    .zoom_t
-                    .drain(..)
-                    .zip(plots.zoom_ex.drain(..).zip(plots.zoom_tau.drain(..)))
-                    .map(|(t, (e, a))| (t, e, a)),
-            );
-            let keep_from = last.partition_point(|(t, _, _)| *t < t_end - (z1 - z0) - 1e-12);
-            for (t, e, a) in last.drain(keep_from..) {
-                plots.zoom_t.push(t);
-                plots.zoom_ex.push(e);
-                plots.zoom_tau.push(a);
-            }
-            plots.zoom_fallback = Some([(t_end - (z1 - z0)).max(0.0), t_end]);
-        }
-        let steps_done = (k as u64).max(1) as f64;
-        sat.torque_share = sat.torque_steps as f64 / steps_done;
-        sat.speed_steps = sim.speed_violations;
-        sat.speed_first_s = sim.first_speed_violation;
-        sat.speed_share = sat.speed_steps as f64 / steps_done;
-        if k == 0 {
-            sat.torque_share = 0.0;
-            sat.speed_share = 0.0;
-        }
+        recording.zoom_fallback(t_end);
+        sat.finish(k, &sim);
+        let Recording {
+            rec,
+            writer,
+            plots,
+            motion,
+            kept,
+            ..
+        } = recording;
         let recorded = rec.finish(t_end);
         let mut series_path = None;
         if let Some(w) = writer {
@@ -837,145 +439,270 @@ impl<const N: usize> Prepared<N> {
             series_data: kept,
         })
     }
+
+    /// The result of a run stopped before its first step.
+    fn not_started(&self, label: &str, config: &ControllerConfig) -> RunResult {
+        RunResult {
+            label: label.to_string(),
+            law: config.law().to_string(),
+            status: RunStatus::NotStarted,
+            metrics: None,
+            steady: None,
+            estimates: None,
+            steps: 0,
+            t_end: 0.0,
+            wall_s: 0.0,
+            saturation: Saturation::default(),
+            plots: PlotData::default(),
+            series: None,
+            series_error: None,
+            motion: MotionTrack::new(&self.robot, JointSource::Measured, 0),
+            series_data: None,
+        }
+    }
 }
 
-fn csv_header<const N: usize>(adaptive: bool) -> String {
-    let mut cols = vec!["t".to_string()];
-    let pose = ["x", "y", "z", "alpha"];
-    for p in ["qd", "q", "eq"] {
-        for i in 1..=N {
-            cols.push(format!("{p}{i}"));
+impl Saturation {
+    /// The shares of the `k` steps run, and the speed violations the simulated robot counted.
+    fn finish<const N: usize>(&mut self, k: usize, sim: &SimRobot<N>) {
+        let steps_done = (k as u64).max(1) as f64;
+        self.torque_share = self.torque_steps as f64 / steps_done;
+        self.speed_steps = sim.speed_violations;
+        self.speed_first_s = sim.first_speed_violation;
+        self.speed_share = self.speed_steps as f64 / steps_done;
+        if k == 0 {
+            self.torque_share = 0.0;
+            self.speed_share = 0.0;
         }
     }
-    for p in ["Xd_", "X_", "eX_"] {
-        for c in pose.iter().take(N) {
-            cols.push(format!("{p}{c}"));
-        }
-    }
-    for i in 1..=N {
-        cols.push(format!("tau{i}"));
-    }
-    if adaptive {
-        for n in PARAM_NAMES {
-            cols.push(format!("theta_{n}"));
-        }
-    }
-    for i in 1..=N {
-        cols.push(format!("s{i}"));
-    }
-    cols.join(",")
 }
 
-/// Streams a run's series to its CSV file from a second thread: the run loop only copies
-/// numbers into a batch; formatting (ryu, shortest round-trip decimals) and writing happen on
-/// the writer thread. The file is written under a `.tmp` name and renamed at the end (to
-/// `*.partial.csv` for a run that did not complete, or whose file could not be written
-/// completely); no `.tmp` file is left behind.
-struct SeriesWriter {
-    tx: Option<std::sync::mpsc::SyncSender<Vec<f64>>>,
-    handle: Option<std::thread::JoinHandle<std::io::Result<()>>>,
-    batch: Vec<f64>,
-    cols: usize,
-    tmp: PathBuf,
-    fin: PathBuf,
+/// What one simulated run records as it goes, observing each control period before the plant
+/// moves ([`SimRobot::period`]): the metrics and estimates ([`TrackingRecorder`]), the
+/// divergence check, the plots' envelopes and zoom window, the replay's motion, the series
+/// file and the kept series.
+struct Recording<const N: usize> {
+    rec: TrackingRecorder<N>,
+    writer: Option<SeriesWriter>,
+    plots: PlotData,
+    motion: MotionTrack,
+    /// The last (z1 − z0) seconds before the zoom window, for a run that ends before it does.
+    ring: VecDeque<(f64, Vector<N>, Vector<N>)>,
+    ring_len: usize,
+    kept: Option<SeriesData>,
+    ts: f64,
+    rec_every: usize,
+    log_every: usize,
+    bucket_every: usize,
+    zoom: (f64, f64),
+    divergence: f64,
 }
 
-const BATCH_ROWS: usize = 2048;
-
-impl SeriesWriter {
-    fn create(path: &Path, header: String) -> Result<Self, String> {
-        let tmp = path.with_extension("csv.tmp");
-        let f = std::fs::File::create(&tmp).map_err(|e| {
-            format!(
-                "{}: {} (no series written)",
-                tmp.display(),
-                crate::scenario::io_words(&e)
-            )
-        })?;
-        let cols = header.split(',').count();
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<f64>>(4);
-        let handle = std::thread::spawn(move || -> std::io::Result<()> {
-            let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-            w.write_all(header.as_bytes())?;
-            w.write_all(b"\n")?;
-            let mut buf = ryu::Buffer::new();
-            for batch in rx {
-                for row in batch.chunks(cols) {
-                    for (i, v) in row.iter().enumerate() {
-                        if i > 0 {
-                            w.write_all(b",")?;
-                        }
-                        if v.is_finite() {
-                            w.write_all(buf.format_finite(*v).as_bytes())?;
-                        } else if !v.is_nan() {
-                            w.write_all(if *v > 0.0 { b"inf" } else { b"-inf" })?;
-                        }
-                    }
-                    w.write_all(b"\n")?;
-                }
-            }
-            w.flush()
-        });
-        Ok(Self {
-            tx: Some(tx),
-            handle: Some(handle),
-            batch: Vec::with_capacity(cols * BATCH_ROWS),
-            cols,
-            tmp,
-            fin: path.to_path_buf(),
-        })
-    }
-
-    /// Appends one row (`fill` pushes exactly one value per column; NaN = empty cell).
-    #[inline]
-    fn row(&mut self, fill: impl FnOnce(&mut Vec<f64>)) {
-        let before = self.batch.len();
-        fill(&mut self.batch);
-        debug_assert_eq!(self.batch.len() - before, self.cols);
-        if self.batch.len() >= self.cols * BATCH_ROWS {
-            let full = std::mem::replace(&mut self.batch, Vec::with_capacity(self.cols * BATCH_ROWS));
-            if let Some(tx) = &self.tx {
-                // a send error means the writer thread stopped; `finish` reports its error
-                let _ = tx.send(full);
-            }
-        }
-    }
-
-    /// Flushes, joins the writer and renames the file (`*.partial.csv` for an unfinished run
-    /// or a failed write). The error says what failed, in words, and what was kept.
-    fn finish(mut self, completed: bool) -> Result<PathBuf, String> {
-        if let Some(tx) = self.tx.take() {
-            let rest = std::mem::take(&mut self.batch);
-            if !rest.is_empty() {
-                let _ = tx.send(rest);
-            }
-        }
-        let written = match self.handle.take().map(|h| h.join()) {
-            Some(Ok(Ok(()))) | None => Ok(()),
-            Some(Ok(Err(e))) => Err(crate::scenario::io_words(&e)),
-            Some(Err(_)) => Err("the series writer thread stopped unexpectedly".to_string()),
-        };
-        let dest = if completed && written.is_ok() {
-            self.fin.clone()
+impl<const N: usize> Recording<N> {
+    /// The recording of a run of `config` on `p` (and the series file's creation error, if
+    /// any: the run goes on without it).
+    fn new(
+        p: &Prepared<N>,
+        config: &ControllerConfig,
+        control: &RunControl,
+        adaptive: bool,
+    ) -> (Self, Option<SeriesError>) {
+        let sc = &p.scenario;
+        let steps = sc.steps();
+        let rec_every = sc.record_every();
+        let bucket_every = ((sc.control_rate / 100.0).round() as usize).max(1);
+        // the series rows are a subset of the record steps (or every step with full_rate), so
+        // that the forward model is evaluated at the same steps whatever the series' rate
+        let log_every = if sc.outputs.full_rate {
+            1
         } else {
-            self.fin.with_extension("partial.csv")
+            rec_every * control.series_stride.max(1)
         };
-        let renamed = std::fs::rename(&self.tmp, &dest).map_err(|e| crate::scenario::io_words(&e));
-        match (written, renamed) {
-            (Ok(()), Ok(())) => Ok(dest),
-            (Err(w), Ok(())) => Err(format!(
-                "{}: {w} (kept the rows written before the failure in {})",
-                self.fin.display(),
-                dest.display()
-            )),
-            (w, Err(r)) => {
-                let _ = std::fs::remove_file(&self.tmp);
-                Err(format!(
-                    "{}: {}{r} (no series kept)",
-                    dest.display(),
-                    w.err().map(|w| format!("{w}; then ")).unwrap_or_default()
-                ))
+        // the metrics, the estimates' history and the forward model of the measured joints,
+        // as every loop that runs a controller records them
+        let rec = p.recorder(adaptive.then(|| config.adapted()), rec_every as u64);
+        let mut writer = None;
+        let mut series_error = None;
+        if let Some(path) = control.series.filter(|_| sc.outputs.csv) {
+            match SeriesWriter::create(path, csv_header::<N>(adaptive)) {
+                Ok(w) => writer = Some(w),
+                Err(e) => series_error = Some(e),
             }
         }
+        let buckets = steps / bucket_every + 2;
+        let plots = PlotData {
+            slow_eq: Envelope::with_capacity(N, buckets),
+            slow_theta: Envelope::with_capacity(if adaptive { 4 } else { 0 }, if adaptive { buckets } else { 0 }),
+            ..PlotData::default()
+        };
+        let motion = MotionTrack::new(&p.robot, JointSource::Measured, steps / bucket_every + 1);
+        let (z0, z1) = (sc.outputs.zoom[0], sc.outputs.zoom[1]);
+        let ring_len = (((z1 - z0) * sc.metrics.record_rate).ceil() as usize + 1).min(1 << 22);
+        let recorded = steps / rec_every + 1;
+        let kept = control
+            .keep_series
+            .then(|| SeriesData::with_capacity(N, recorded, adaptive));
+        let recording = Self {
+            rec,
+            writer,
+            plots,
+            motion,
+            ring: VecDeque::with_capacity(ring_len),
+            ring_len,
+            kept,
+            ts: 1.0 / sc.control_rate,
+            rec_every,
+            log_every,
+            bucket_every,
+            zoom: (z0, z1),
+            divergence: sc.metrics.divergence_joint_error,
+        };
+        (recording, series_error)
+    }
+
+    /// Observes step `k` (reference `rs`, measured joints `q`, the torque `applied`) before the
+    /// plant moves: records it, or stops the run (divergence, a measured pose the forward model
+    /// cannot solve).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn observe(
+        &mut self,
+        robot: &Robot<N>,
+        k: usize,
+        rs: &RefSample<N>,
+        q: &Vector<N>,
+        sim: &SimRobot<N>,
+        applied: &Vector<N>,
+        ctrl: &dyn Controller<N>,
+    ) -> ControlFlow<RunStatus> {
+        let t = k as f64 * self.ts;
+        self.rec.control_step(t, applied);
+        if let Some((joint, error)) = sim.joint_error_beyond(&rs.q, self.divergence) {
+            let cause = Divergence {
+                joint,
+                error,
+                threshold: self.divergence,
+            };
+            return ControlFlow::Break(RunStatus::Diverged { t, cause });
+        }
+        let eq = q - rs.q;
+        let bucket_t = (k - k % self.bucket_every) as f64 * self.ts;
+        self.plots.slow_eq.push(bucket_t, eq.iter().map(|v| v.to_degrees()));
+        let theta = ctrl.estimates();
+        if let Some(th) = &theta {
+            self.plots.slow_theta.push(bucket_t, th.iter().copied());
+        }
+        let record = k.is_multiple_of(self.rec_every);
+        let log = self.writer.is_some() && k.is_multiple_of(self.log_every);
+        if !(record || log || k.is_multiple_of(self.bucket_every)) {
+            return ControlFlow::Continue(());
+        }
+        let xm = match self.rec.measured_pose(robot, q) {
+            Ok(x) => x,
+            Err(e) => {
+                return ControlFlow::Break(RunStatus::PlantFailure {
+                    t,
+                    cause: PlantCause::MeasuredPose(e),
+                })
+            }
+        };
+        let ex = xm - rs.x;
+        let xt = sim.true_pose();
+        let ext = xt - rs.x;
+        if record {
+            self.record(t, rs, q, &xm, &ex, &ext, &eq, applied, theta);
+        }
+        if k.is_multiple_of(self.bucket_every) {
+            self.motion.push(t, &rs.x, Some(&xt), &xm, q, applied);
+        }
+        if log {
+            if let Some(w) = self.writer.as_mut() {
+                let sv = ctrl.sliding_variable();
+                w.row(|row| {
+                    row.push(t);
+                    for v in [&rs.q, q, &eq, &rs.x, &xm, &ex, applied] {
+                        row.extend(v.iter());
+                    }
+                    if let Some(th) = &theta {
+                        row.extend(th.iter());
+                    }
+                    match &sv {
+                        Some(v) => row.extend(v.iter()),
+                        None => row.extend(std::iter::repeat_n(f64::NAN, N)),
+                    }
+                });
+            }
+        }
+        ControlFlow::Continue(())
+    }
+
+    /// A record step: the kept series, the metrics' errors, the zoom window (or the ring
+    /// before it).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn record(
+        &mut self,
+        t: f64,
+        rs: &RefSample<N>,
+        q: &Vector<N>,
+        xm: &Vector<N>,
+        ex: &Vector<N>,
+        ext: &Vector<N>,
+        eq: &Vector<N>,
+        applied: &Vector<N>,
+        theta: Option<Theta>,
+    ) {
+        if let Some(d) = self.kept.as_mut() {
+            d.t.push(t);
+            d.q_des.extend(rs.q.iter());
+            d.q.extend(q.iter());
+            d.x_des.extend(rs.x.iter());
+            d.x.extend(xm.iter());
+            d.tau.extend(applied.iter());
+            if let (Some(v), Some(th)) = (d.theta.as_mut(), &theta) {
+                v.extend(th.iter());
+            }
+        }
+        self.rec.record_errors(t, ex, Some(ext), eq, applied, theta);
+        let ex_disp = Vector::<N>::from_fn(|i, _| if i < 3 { ex[i] * 1e3 } else { ex[i].to_degrees() });
+        let (z0, z1) = self.zoom;
+        if t >= z0 - 1e-12 && t <= z1 + 1e-12 {
+            self.plots.zoom_t.push(t);
+            self.plots.zoom_ex.push(ex_disp.iter().copied().collect());
+            self.plots.zoom_tau.push(applied.iter().copied().collect());
+        } else if t < z0 {
+            if self.ring.len() == self.ring_len {
+                self.ring.pop_front();
+            }
+            self.ring.push_back((t, ex_disp, *applied));
+        }
+    }
+
+    /// For a run that ended at `t_end` before the zoom window's end: the zoom plots show its
+    /// last (z1 − z0) seconds instead.
+    fn zoom_fallback(&mut self, t_end: f64) {
+        let (z0, z1) = self.zoom;
+        if t_end >= z1 - self.ts {
+            return;
+        }
+        let plots = &mut self.plots;
+        let mut last: Vec<(f64, Vec<f64>, Vec<f64>)> = std::mem::take(&mut self.ring)
+            .into_iter()
+            .map(|(t, e, a)| (t, e.iter().copied().collect(), a.iter().copied().collect()))
+            .collect();
+        last.extend(
+            plots
+                .zoom_t
+                .drain(..)
+                .zip(plots.zoom_ex.drain(..).zip(plots.zoom_tau.drain(..)))
+                .map(|(t, (e, a))| (t, e, a)),
+        );
+        let keep_from = last.partition_point(|(t, _, _)| *t < t_end - (z1 - z0) - 1e-12);
+        for (t, e, a) in last.drain(keep_from..) {
+            plots.zoom_t.push(t);
+            plots.zoom_ex.push(e);
+            plots.zoom_tau.push(a);
+        }
+        plots.zoom_fallback = Some([(t_end - (z1 - z0)).max(0.0), t_end]);
     }
 }

@@ -414,7 +414,10 @@ fn a_failed_write_says_what_failed_in_words_and_keeps_the_rest() {
     let r = p.run("PD", &sc.controllers["PD"], Some(&series), &|_| {}).unwrap();
     assert!(r.status.is_completed(), "the run itself completes");
     let e = r.series_error.unwrap();
-    assert!(e.contains("No space left on device"), "{e}");
+    assert!(
+        matches!(&e, pkm_sim::series::SeriesError::Write { reason, .. } if reason.contains("No space left on device")),
+        "{e}"
+    );
     assert!(!dir.path().join("series-pd.csv.tmp").exists());
     // an atomic write that fails leaves no temporary file and says why in words
     std::os::unix::fs::symlink("/dev/full", dir.path().join("summary.json.tmp")).unwrap();

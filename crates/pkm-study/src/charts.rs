@@ -17,6 +17,8 @@ use plotters::coord::ranged1d::{IntoSegmentedCoord, SegmentValue};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use pkm_sim::error::DrawError;
+
 /// One line of a [`Chart::Lines`]: points `(x, mean, low, high)`.
 #[derive(Clone, Debug)]
 pub struct Line {
@@ -160,11 +162,11 @@ impl Chart {
         }
     }
 
-    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>, title: &str, text: bool) -> Result<(), String>
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>, title: &str, text: bool) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static,
     {
-        let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        let e = DrawError::plot::<DB::ErrorType>;
         root.fill(&WHITE).map_err(e)?;
         let root = if text {
             root.titled(title, ("sans-serif", if title.chars().count() > 70 { 15 } else { 19 }))
@@ -178,300 +180,356 @@ impl Chart {
                 y_label,
                 log_x,
                 lines,
-            } => {
-                let tx = |x: f64| if *log_x { x.log10() } else { x };
-                let Some(xr) = finite_range(lines.iter().flat_map(|l| l.points.iter().map(|p| tx(p.0)))) else {
-                    return Ok(());
-                };
-                let Some(yr) = finite_range(lines.iter().flat_map(|l| l.points.iter().flat_map(|p| [p.1, p.2, p.3])))
-                else {
-                    return Ok(());
-                };
-                let (x0, x1) = padded(xr);
-                let (y0, y1) = padded(yr);
-                let legend = Chart::lines_legend(lines);
-                let (w, _) = root.dim_in_pixel();
-                let (body, side) = root.split_horizontally(w - if text { legend_width(&legend) } else { 0 });
-                let mut cb = ChartBuilder::on(&body);
-                cb.margin(10);
-                if text {
-                    cb.x_label_area_size(40).y_label_area_size(80);
-                }
-                let mut chart = cb.build_cartesian_2d(x0..x1, y0..y1).map_err(e)?;
-                let yfmt = tick_formatter(y0, y1, 6);
-                let xfmt_lin = tick_formatter(x0, x1, 8);
-                let xfmt = |v: &f64| {
-                    if *log_x {
-                        // two significant digits: 0.25, 0.40, 1.0, 16
-                        let x = 10f64.powf(*v);
-                        let d = (1 - x.log10().floor() as i32).max(0) as usize;
-                        format!("{x:.d$}")
-                    } else {
-                        xfmt_lin(v)
-                    }
-                };
-                let mut mesh = chart.configure_mesh();
-                if text {
-                    mesh.x_desc(x_label.as_str())
-                        .y_desc(y_label.as_str())
-                        .x_label_formatter(&xfmt)
-                        .y_label_formatter(&yfmt)
-                        .label_style(("sans-serif", 13));
-                } else {
-                    mesh.x_labels(0).y_labels(0);
-                }
-                mesh.draw().map_err(e)?;
-                for (i, l) in lines.iter().enumerate() {
-                    let c = run_color(i);
-                    let pts: Vec<&(f64, f64, f64, f64)> = l.points.iter().filter(|p| p.1.is_finite()).collect();
-                    if pts.iter().any(|p| p.2 < p.3) {
-                        let mut poly: Vec<(f64, f64)> = pts.iter().map(|p| (tx(p.0), p.3)).collect();
-                        poly.extend(pts.iter().rev().map(|p| (tx(p.0), p.2)));
-                        chart
-                            .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.2).filled())))
-                            .map_err(e)?;
-                    }
-                    chart
-                        .draw_series(LineSeries::new(pts.iter().map(|p| (tx(p.0), p.1)), c.stroke_width(2)))
-                        .map_err(e)?;
-                    chart
-                        .draw_series(pts.iter().map(|p| Circle::new((tx(p.0), p.1), 3, c.filled())))
-                        .map_err(e)?;
-                }
-                if text {
-                    draw_legend(&side, &legend, 4)?;
-                }
-            }
+            } => draw_lines(&root, text, x_label, y_label, log_x, lines)?,
             Chart::Heat {
                 x_label,
                 y_label,
                 x_ticks,
                 y_ticks,
                 values,
-            } => {
-                let (nx, ny) = (x_ticks.len(), y_ticks.len());
-                if nx == 0 || ny == 0 {
-                    return Ok(());
-                }
-                let (lo, hi) = finite_range(values.iter().flatten().flatten().copied()).unwrap_or((0.0, 1.0));
-                let (body, bar) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(120));
-                let mut cb = ChartBuilder::on(&body);
-                cb.margin(10);
-                if text {
-                    cb.x_label_area_size(40).y_label_area_size(90);
-                }
-                let mut chart = cb
-                    .build_cartesian_2d((0..nx - 1).into_segmented(), (0..ny - 1).into_segmented())
-                    .map_err(e)?;
-                let xl = |v: &SegmentValue<usize>| match v {
-                    SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => x_ticks.get(*i).cloned().unwrap_or_default(),
-                    SegmentValue::Last => String::new(),
-                };
-                let yl = |v: &SegmentValue<usize>| match v {
-                    SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => y_ticks.get(*i).cloned().unwrap_or_default(),
-                    SegmentValue::Last => String::new(),
-                };
-                let mut mesh = chart.configure_mesh();
-                mesh.disable_mesh();
-                if text {
-                    mesh.x_desc(x_label.as_str())
-                        .y_desc(y_label.as_str())
-                        .x_labels(nx)
-                        .y_labels(ny)
-                        .x_label_formatter(&xl)
-                        .y_label_formatter(&yl)
-                        .label_style(("sans-serif", 12));
-                } else {
-                    mesh.x_labels(0).y_labels(0);
-                }
-                mesh.draw().map_err(e)?;
-                for (j, row) in values.iter().enumerate() {
-                    for (i, v) in row.iter().enumerate() {
-                        let c = match v {
-                            Some(v) if hi > lo => colormap((v - lo) / (hi - lo)),
-                            Some(_) => colormap(0.5),
-                            None => RGBColor(220, 220, 220),
-                        };
-                        chart
-                            .draw_series(std::iter::once(Rectangle::new(
-                                [
-                                    (SegmentValue::Exact(i), SegmentValue::Exact(j)),
-                                    (SegmentValue::Exact(i + 1), SegmentValue::Exact(j + 1)),
-                                ],
-                                c.filled(),
-                            )))
-                            .map_err(e)?;
-                        if text {
-                            let label = v.map(short).unwrap_or_else(|| "n/a".into());
-                            let light = v.is_some_and(|v| hi > lo && (v - lo) / (hi - lo) < 0.6);
-                            chart
-                                .draw_series(std::iter::once(Text::new(
-                                    label,
-                                    (SegmentValue::CenterOf(i), SegmentValue::CenterOf(j)),
-                                    ("sans-serif", 12)
-                                        .into_font()
-                                        .color(if light { &WHITE } else { &BLACK })
-                                        .pos(plotters::style::text_anchor::Pos::new(
-                                            plotters::style::text_anchor::HPos::Center,
-                                            plotters::style::text_anchor::VPos::Center,
-                                        )),
-                                )))
-                                .map_err(e)?;
-                        }
-                    }
-                }
-                // the colour bar
-                let mut cb = ChartBuilder::on(&bar);
-                cb.margin_top(10).margin_bottom(50).margin_right(10);
-                if text {
-                    cb.y_label_area_size(75);
-                }
-                let (b0, b1) = if hi > lo { (lo, hi) } else { (lo - 0.5, hi + 0.5) };
-                let mut c2 = cb.build_cartesian_2d(0.0..1.0, b0..b1).map_err(e)?;
-                let bfmt = tick_formatter(b0, b1, 5);
-                let mut mesh = c2.configure_mesh();
-                mesh.disable_mesh().x_labels(0);
-                if text {
-                    mesh.y_label_formatter(&bfmt).label_style(("sans-serif", 11));
-                } else {
-                    mesh.y_labels(0);
-                }
-                mesh.draw().map_err(e)?;
-                let n = 64;
-                c2.draw_series((0..n).map(|k| {
-                    let a = b0 + (b1 - b0) * k as f64 / n as f64;
-                    let b = b0 + (b1 - b0) * (k + 1) as f64 / n as f64;
-                    Rectangle::new([(0.0, a), (1.0, b)], colormap(k as f64 / (n - 1) as f64).filled())
-                }))
-                .map_err(e)?;
-            }
-            Chart::Boxes { y_label, groups } => {
-                let n = groups.len();
-                let Some(yr) = finite_range(groups.iter().flat_map(|(_, v)| v.iter().copied())) else {
-                    return Ok(());
-                };
-                let (y0, y1) = padded(yr);
-                let mut cb = ChartBuilder::on(&root);
-                cb.margin(10);
-                if text {
-                    cb.x_label_area_size(40).y_label_area_size(80);
-                }
-                let mut chart = cb.build_cartesian_2d(0.0..n as f64, y0..y1).map_err(e)?;
-                let yfmt = tick_formatter(y0, y1, 6);
-                let xl = |v: &f64| {
-                    let i = v.floor() as usize;
-                    if (v - (i as f64 + 0.5)).abs() < 1e-6 {
-                        groups.get(i).map(|g| g.0.clone()).unwrap_or_default()
-                    } else {
-                        String::new()
-                    }
-                };
-                let mut mesh = chart.configure_mesh();
-                mesh.disable_x_mesh();
-                if text {
-                    mesh.y_desc(y_label.as_str())
-                        .x_labels(2 * n + 1)
-                        .x_label_formatter(&xl)
-                        .y_label_formatter(&yfmt)
-                        .label_style(("sans-serif", 13));
-                } else {
-                    mesh.x_labels(0).y_labels(0);
-                }
-                mesh.draw().map_err(e)?;
-                for (i, (_, v)) in groups.iter().enumerate() {
-                    let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-                    if s.is_empty() {
-                        continue;
-                    }
-                    s.sort_by(|a, b| a.total_cmp(b));
-                    let c = run_color(i);
-                    let x = i as f64 + 0.5;
-                    let (q1, q2, q3) = (quantile(&s, 0.25), quantile(&s, 0.5), quantile(&s, 0.75));
-                    let (lo, hi) = (s[0], s[s.len() - 1]);
-                    chart
-                        .draw_series(std::iter::once(Rectangle::new(
-                            [(x - 0.25, q1), (x + 0.25, q3)],
-                            c.mix(0.3).filled(),
-                        )))
-                        .map_err(e)?;
-                    chart
-                        .draw_series(std::iter::once(Rectangle::new(
-                            [(x - 0.25, q1), (x + 0.25, q3)],
-                            c.stroke_width(1),
-                        )))
-                        .map_err(e)?;
-                    for seg in [
-                        vec![(x - 0.25, q2), (x + 0.25, q2)],
-                        vec![(x, q3), (x, hi)],
-                        vec![(x, q1), (x, lo)],
-                        vec![(x - 0.1, hi), (x + 0.1, hi)],
-                        vec![(x - 0.1, lo), (x + 0.1, lo)],
-                    ] {
-                        chart
-                            .draw_series(std::iter::once(PathElement::new(seg, c.stroke_width(2))))
-                            .map_err(e)?;
-                    }
-                    // the values themselves, spread sideways deterministically
-                    chart
-                        .draw_series(v.iter().enumerate().filter(|(_, y)| y.is_finite()).map(|(k, y)| {
-                            let dx = ((k as f64 * 0.618_034) % 1.0 - 0.5) * 0.3;
-                            Circle::new((x + dx, *y), 2, c.mix(0.6).filled())
-                        }))
-                        .map_err(e)?;
-                }
-            }
-            Chart::Histogram { x_label, values } => {
-                let mut s: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-                if s.is_empty() {
-                    return Ok(());
-                }
-                s.sort_by(|a, b| a.total_cmp(b));
-                let bins = ((s.len() as f64).sqrt().ceil() as usize).clamp(5, 40);
-                let (lo, hi) = (s[0], s[s.len() - 1]);
-                let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 0.5, hi + 0.5) };
-                let w = (hi - lo) / bins as f64;
-                let mut counts = vec![0usize; bins];
-                for v in &s {
-                    counts[(((v - lo) / w) as usize).min(bins - 1)] += 1;
-                }
-                let top = *counts.iter().max().unwrap_or(&1) as f64;
-                let mut cb = ChartBuilder::on(&root);
-                cb.margin(10);
-                if text {
-                    cb.x_label_area_size(40).y_label_area_size(60);
-                }
-                let mut chart = cb.build_cartesian_2d(lo..hi, 0.0..top * 1.1).map_err(e)?;
-                let xfmt = tick_formatter(lo, hi, 8);
-                let mut mesh = chart.configure_mesh();
-                if text {
-                    mesh.x_desc(x_label.as_str())
-                        .y_desc("runs")
-                        .x_label_formatter(&xfmt)
-                        .label_style(("sans-serif", 13));
-                } else {
-                    mesh.x_labels(0).y_labels(0);
-                }
-                mesh.draw().map_err(e)?;
-                chart
-                    .draw_series(counts.iter().enumerate().map(|(i, c)| {
-                        let a = lo + w * i as f64;
-                        Rectangle::new([(a, 0.0), (a + w, *c as f64)], run_color(0).mix(0.6).filled())
-                    }))
-                    .map_err(e)?;
-                if lo < 0.0 && hi > 0.0 {
-                    chart
-                        .draw_series(DashedLineSeries::new(
-                            [(0.0, 0.0), (0.0, top * 1.1)],
-                            6,
-                            4,
-                            BLACK.stroke_width(1),
-                        ))
-                        .map_err(e)?;
-                }
-            }
+            } => draw_heat(&root, text, x_label, y_label, x_ticks, y_ticks, values)?,
+            Chart::Boxes { y_label, groups } => draw_boxes(&root, text, y_label, groups)?,
+            Chart::Histogram { x_label, values } => draw_histogram(&root, text, x_label, values)?,
         }
         root.present().map_err(e)
     }
+}
+
+/// A metric against an axis: a line per controller, its band, the legend beside.
+fn draw_lines<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    text: bool,
+    x_label: &str,
+    y_label: &str,
+    log_x: &bool,
+    lines: &[Line],
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    let e = DrawError::plot::<DB::ErrorType>;
+    let tx = |x: f64| if *log_x { x.log10() } else { x };
+    let Some(xr) = finite_range(lines.iter().flat_map(|l| l.points.iter().map(|p| tx(p.0)))) else {
+        return Ok(());
+    };
+    let Some(yr) = finite_range(lines.iter().flat_map(|l| l.points.iter().flat_map(|p| [p.1, p.2, p.3]))) else {
+        return Ok(());
+    };
+    let (x0, x1) = padded(xr);
+    let (y0, y1) = padded(yr);
+    let legend = Chart::lines_legend(lines);
+    let (w, _) = root.dim_in_pixel();
+    let (body, side) = root.split_horizontally(w - if text { legend_width(&legend) } else { 0 });
+    let mut cb = ChartBuilder::on(&body);
+    cb.margin(10);
+    if text {
+        cb.x_label_area_size(40).y_label_area_size(80);
+    }
+    let mut chart = cb.build_cartesian_2d(x0..x1, y0..y1).map_err(e)?;
+    let yfmt = tick_formatter(y0, y1, 6);
+    let xfmt_lin = tick_formatter(x0, x1, 8);
+    let xfmt = |v: &f64| {
+        if *log_x {
+            // two significant digits: 0.25, 0.40, 1.0, 16
+            let x = 10f64.powf(*v);
+            let d = (1 - x.log10().floor() as i32).max(0) as usize;
+            format!("{x:.d$}")
+        } else {
+            xfmt_lin(v)
+        }
+    };
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc(x_label)
+            .y_desc(y_label)
+            .x_label_formatter(&xfmt)
+            .y_label_formatter(&yfmt)
+            .label_style(("sans-serif", 13));
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw().map_err(e)?;
+    for (i, l) in lines.iter().enumerate() {
+        let c = run_color(i);
+        let pts: Vec<&(f64, f64, f64, f64)> = l.points.iter().filter(|p| p.1.is_finite()).collect();
+        if pts.iter().any(|p| p.2 < p.3) {
+            let mut poly: Vec<(f64, f64)> = pts.iter().map(|p| (tx(p.0), p.3)).collect();
+            poly.extend(pts.iter().rev().map(|p| (tx(p.0), p.2)));
+            chart
+                .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.2).filled())))
+                .map_err(e)?;
+        }
+        chart
+            .draw_series(LineSeries::new(pts.iter().map(|p| (tx(p.0), p.1)), c.stroke_width(2)))
+            .map_err(e)?;
+        chart
+            .draw_series(pts.iter().map(|p| Circle::new((tx(p.0), p.1), 3, c.filled())))
+            .map_err(e)?;
+    }
+    if text {
+        draw_legend(&side, &legend, 4)?;
+    }
+    Ok(())
+}
+
+/// A metric over two axes, with its colour bar.
+fn draw_heat<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    text: bool,
+    x_label: &str,
+    y_label: &str,
+    x_ticks: &[String],
+    y_ticks: &[String],
+    values: &[Vec<Option<f64>>],
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    let e = DrawError::plot::<DB::ErrorType>;
+    let (nx, ny) = (x_ticks.len(), y_ticks.len());
+    if nx == 0 || ny == 0 {
+        return Ok(());
+    }
+    let (lo, hi) = finite_range(values.iter().flatten().flatten().copied()).unwrap_or((0.0, 1.0));
+    let (body, bar) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(120));
+    let mut cb = ChartBuilder::on(&body);
+    cb.margin(10);
+    if text {
+        cb.x_label_area_size(40).y_label_area_size(90);
+    }
+    let mut chart = cb
+        .build_cartesian_2d((0..nx - 1).into_segmented(), (0..ny - 1).into_segmented())
+        .map_err(e)?;
+    let xl = |v: &SegmentValue<usize>| match v {
+        SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => x_ticks.get(*i).cloned().unwrap_or_default(),
+        SegmentValue::Last => String::new(),
+    };
+    let yl = |v: &SegmentValue<usize>| match v {
+        SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => y_ticks.get(*i).cloned().unwrap_or_default(),
+        SegmentValue::Last => String::new(),
+    };
+    let mut mesh = chart.configure_mesh();
+    mesh.disable_mesh();
+    if text {
+        mesh.x_desc(x_label)
+            .y_desc(y_label)
+            .x_labels(nx)
+            .y_labels(ny)
+            .x_label_formatter(&xl)
+            .y_label_formatter(&yl)
+            .label_style(("sans-serif", 12));
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw().map_err(e)?;
+    for (j, row) in values.iter().enumerate() {
+        for (i, v) in row.iter().enumerate() {
+            let c = match v {
+                Some(v) if hi > lo => colormap((v - lo) / (hi - lo)),
+                Some(_) => colormap(0.5),
+                None => RGBColor(220, 220, 220),
+            };
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [
+                        (SegmentValue::Exact(i), SegmentValue::Exact(j)),
+                        (SegmentValue::Exact(i + 1), SegmentValue::Exact(j + 1)),
+                    ],
+                    c.filled(),
+                )))
+                .map_err(e)?;
+            if text {
+                let label = v.map(short).unwrap_or_else(|| "n/a".into());
+                let light = v.is_some_and(|v| hi > lo && (v - lo) / (hi - lo) < 0.6);
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        label,
+                        (SegmentValue::CenterOf(i), SegmentValue::CenterOf(j)),
+                        ("sans-serif", 12)
+                            .into_font()
+                            .color(if light { &WHITE } else { &BLACK })
+                            .pos(plotters::style::text_anchor::Pos::new(
+                                plotters::style::text_anchor::HPos::Center,
+                                plotters::style::text_anchor::VPos::Center,
+                            )),
+                    )))
+                    .map_err(e)?;
+            }
+        }
+    }
+    // the colour bar
+    let mut cb = ChartBuilder::on(&bar);
+    cb.margin_top(10).margin_bottom(50).margin_right(10);
+    if text {
+        cb.y_label_area_size(75);
+    }
+    let (b0, b1) = if hi > lo { (lo, hi) } else { (lo - 0.5, hi + 0.5) };
+    let mut c2 = cb.build_cartesian_2d(0.0..1.0, b0..b1).map_err(e)?;
+    let bfmt = tick_formatter(b0, b1, 5);
+    let mut mesh = c2.configure_mesh();
+    mesh.disable_mesh().x_labels(0);
+    if text {
+        mesh.y_label_formatter(&bfmt).label_style(("sans-serif", 11));
+    } else {
+        mesh.y_labels(0);
+    }
+    mesh.draw().map_err(e)?;
+    let n = 64;
+    c2.draw_series((0..n).map(|k| {
+        let a = b0 + (b1 - b0) * k as f64 / n as f64;
+        let b = b0 + (b1 - b0) * (k + 1) as f64 / n as f64;
+        Rectangle::new([(0.0, a), (1.0, b)], colormap(k as f64 / (n - 1) as f64).filled())
+    }))
+    .map_err(e)?;
+    Ok(())
+}
+
+/// Box plots with the values beside each box.
+fn draw_boxes<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    text: bool,
+    y_label: &str,
+    groups: &[(String, Vec<f64>)],
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    let e = DrawError::plot::<DB::ErrorType>;
+    let n = groups.len();
+    let Some(yr) = finite_range(groups.iter().flat_map(|(_, v)| v.iter().copied())) else {
+        return Ok(());
+    };
+    let (y0, y1) = padded(yr);
+    let mut cb = ChartBuilder::on(root);
+    cb.margin(10);
+    if text {
+        cb.x_label_area_size(40).y_label_area_size(80);
+    }
+    let mut chart = cb.build_cartesian_2d(0.0..n as f64, y0..y1).map_err(e)?;
+    let yfmt = tick_formatter(y0, y1, 6);
+    let xl = |v: &f64| {
+        let i = v.floor() as usize;
+        if (v - (i as f64 + 0.5)).abs() < 1e-6 {
+            groups.get(i).map(|g| g.0.clone()).unwrap_or_default()
+        } else {
+            String::new()
+        }
+    };
+    let mut mesh = chart.configure_mesh();
+    mesh.disable_x_mesh();
+    if text {
+        mesh.y_desc(y_label)
+            .x_labels(2 * n + 1)
+            .x_label_formatter(&xl)
+            .y_label_formatter(&yfmt)
+            .label_style(("sans-serif", 13));
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw().map_err(e)?;
+    for (i, (_, v)) in groups.iter().enumerate() {
+        let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        if s.is_empty() {
+            continue;
+        }
+        s.sort_by(|a, b| a.total_cmp(b));
+        let c = run_color(i);
+        let x = i as f64 + 0.5;
+        let (q1, q2, q3) = (quantile(&s, 0.25), quantile(&s, 0.5), quantile(&s, 0.75));
+        let (lo, hi) = (s[0], s[s.len() - 1]);
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(x - 0.25, q1), (x + 0.25, q3)],
+                c.mix(0.3).filled(),
+            )))
+            .map_err(e)?;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(x - 0.25, q1), (x + 0.25, q3)],
+                c.stroke_width(1),
+            )))
+            .map_err(e)?;
+        for seg in [
+            vec![(x - 0.25, q2), (x + 0.25, q2)],
+            vec![(x, q3), (x, hi)],
+            vec![(x, q1), (x, lo)],
+            vec![(x - 0.1, hi), (x + 0.1, hi)],
+            vec![(x - 0.1, lo), (x + 0.1, lo)],
+        ] {
+            chart
+                .draw_series(std::iter::once(PathElement::new(seg, c.stroke_width(2))))
+                .map_err(e)?;
+        }
+        // the values themselves, spread sideways deterministically
+        chart
+            .draw_series(v.iter().enumerate().filter(|(_, y)| y.is_finite()).map(|(k, y)| {
+                let dx = ((k as f64 * 0.618_034) % 1.0 - 0.5) * 0.3;
+                Circle::new((x + dx, *y), 2, c.mix(0.6).filled())
+            }))
+            .map_err(e)?;
+    }
+    Ok(())
+}
+
+/// A histogram of the finite values (√n bins, 5 to 40).
+fn draw_histogram<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    text: bool,
+    x_label: &str,
+    values: &[f64],
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    let e = DrawError::plot::<DB::ErrorType>;
+    let mut s: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    if s.is_empty() {
+        return Ok(());
+    }
+    s.sort_by(|a, b| a.total_cmp(b));
+    let bins = ((s.len() as f64).sqrt().ceil() as usize).clamp(5, 40);
+    let (lo, hi) = (s[0], s[s.len() - 1]);
+    let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 0.5, hi + 0.5) };
+    let w = (hi - lo) / bins as f64;
+    let mut counts = vec![0usize; bins];
+    for v in &s {
+        counts[(((v - lo) / w) as usize).min(bins - 1)] += 1;
+    }
+    let top = *counts.iter().max().unwrap_or(&1) as f64;
+    let mut cb = ChartBuilder::on(root);
+    cb.margin(10);
+    if text {
+        cb.x_label_area_size(40).y_label_area_size(60);
+    }
+    let mut chart = cb.build_cartesian_2d(lo..hi, 0.0..top * 1.1).map_err(e)?;
+    let xfmt = tick_formatter(lo, hi, 8);
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc(x_label)
+            .y_desc("runs")
+            .x_label_formatter(&xfmt)
+            .label_style(("sans-serif", 13));
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw().map_err(e)?;
+    chart
+        .draw_series(counts.iter().enumerate().map(|(i, c)| {
+            let a = lo + w * i as f64;
+            Rectangle::new([(a, 0.0), (a + w, *c as f64)], run_color(0).mix(0.6).filled())
+        }))
+        .map_err(e)?;
+    if lo < 0.0 && hi > 0.0 {
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(0.0, 0.0), (0.0, top * 1.1)],
+                6,
+                4,
+                BLACK.stroke_width(1),
+            ))
+            .map_err(e)?;
+    }
+    Ok(())
 }
 
 /// Draws `chart` as `dir/stem.png` and `dir/stem.svg`; returns the PNG's file name, or pushes

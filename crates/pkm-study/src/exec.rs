@@ -611,7 +611,8 @@ impl Running<'_> {
         let mut files_failed: Vec<(String, String)> = Vec::new();
         if let (Some(e), Some(path)) = (&r.series_error, &series) {
             let shown = path.display().to_string();
-            let msg = e.strip_prefix(&format!("{shown}: ")).unwrap_or(e).to_string();
+            let words = e.to_string();
+            let msg = words.strip_prefix(&format!("{shown}: ")).unwrap_or(&words).to_string();
             files_failed.push((shown, msg));
         }
         let completed = r.status.is_completed();
