@@ -17,11 +17,13 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod envelope;
 pub mod error;
 pub mod experiment;
 pub mod files;
 pub mod invalid;
 pub mod model_report;
+pub mod motion;
 pub mod naming;
 pub mod output;
 pub mod palette;
@@ -29,10 +31,13 @@ pub mod plots;
 pub mod prepare;
 pub mod replay;
 pub mod report;
+mod report_paper;
+mod report_tables;
 pub mod robot;
 pub mod robot_file;
 pub mod run;
 pub mod scenario;
+pub mod scene;
 pub mod series;
 pub mod status;
 

@@ -271,122 +271,150 @@ where
     let legend = fig.legend();
     let (fw, _) = figure_size(fig, text);
     match &fig.layout {
-        Layout::Stack => {
-            let (body, side) = root.split_horizontally(STACK_W.min(fw));
-            let n = fig.panels.len();
-            let (body_h, extra) = (body.dim_in_pixel().1, X_AXIS_H - 20);
-            // every panel the same plotting height: the last one also holds the time axis
-            let h = body_h.saturating_sub(extra) / n.max(1) as u32;
-            let breaks: Vec<i32> = (1..n).map(|k| (k as u32 * h) as i32).collect();
-            let areas = body.split_by_breakpoints::<i32, i32, _, _>([], breaks);
-            for (pi, (area, panel)) in areas.iter().zip(fig.panels.iter()).enumerate() {
-                let Some(y) = panel.y_extent() else { continue };
-                let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else {
-                    continue;
-                };
-                let x = if x.1 > x.0 { x } else { (x.0, x.0 + 1.0) };
-                let last = pi + 1 == n;
-                draw_panel(
-                    area,
-                    panel,
-                    x,
-                    padded_range(y),
-                    &AxisText {
-                        ylabel: Some(panel.ylabel.as_str()),
-                        ticks: (6, 5),
-                        x_ticks: true,
-                        x_desc: last,
-                        y_area: 78,
-                        x_area: if last { X_AXIS_H } else { 20 },
-                    },
-                    text,
-                )?;
-            }
-            if text {
-                draw_legend(&side, &legend, 4)?;
-            }
-        }
-        Layout::Grid { rows, columns } => {
-            let cols = columns.len().max(1);
-            let (w, _) = root.dim_in_pixel();
-            let head_w = w.saturating_sub(cols as u32 * CELL.0 + 12);
-            let (col_head, cells) = root.split_vertically(GRID_HEAD_H);
-            let (_, col_head) = col_head.split_horizontally(head_w);
-            let (row_head, cells) = cells.split_horizontally(head_w);
-            let ybreaks: Vec<i32> = (1..rows.len()).map(|k| (k as u32 * CELL.1) as i32).collect();
-            let xbreaks: Vec<i32> = (1..cols).map(|k| (k as u32 * CELL.0) as i32).collect();
-            let areas = cells.split_by_breakpoints(xbreaks, ybreaks.clone());
-            let y_area = 58u32;
-            if text {
-                for (j, c) in columns.iter().enumerate() {
-                    let x = j as u32 * CELL.0 + y_area + (CELL.0 - y_area - 22) / 2;
-                    col_head
-                        .draw(&Text::new(
-                            c.clone(),
-                            (x as i32, GRID_HEAD_H as i32 / 2),
-                            ("sans-serif", 14.0)
-                                .into_font()
-                                .color(&BLACK)
-                                .pos(plotters::style::text_anchor::Pos::new(
-                                    plotters::style::text_anchor::HPos::Center,
-                                    plotters::style::text_anchor::VPos::Center,
-                                )),
-                        ))
-                        .map_err(e)?;
-                }
-                for (k, (label, color)) in rows.iter().enumerate() {
-                    // centred on the row's plotting area (above its tick labels)
-                    let y = k as u32 * CELL.1 + (CELL.1 - 4) / 2;
-                    // right-aligned, next to its row
-                    row_head
-                        .draw(&Text::new(
-                            label.clone(),
-                            (head_w as i32 - 4, y as i32),
-                            ("sans-serif", LEGEND_FONT as f64).into_font().color(color).pos(
-                                plotters::style::text_anchor::Pos::new(
-                                    plotters::style::text_anchor::HPos::Right,
-                                    plotters::style::text_anchor::VPos::Center,
-                                ),
-                            ),
-                        ))
-                        .map_err(e)?;
-                }
-            }
-            // the panels of a column share their y range
-            let col_range = |j: usize| {
-                fig.panels
-                    .iter()
-                    .skip(j)
-                    .step_by(cols)
-                    .filter_map(|p| p.y_extent())
-                    .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)))
-            };
-            let ranges: Vec<Option<(f64, f64)>> = (0..cols).map(col_range).collect();
-            for (k, (area, panel)) in areas.iter().zip(fig.panels.iter()).enumerate() {
-                let (r, j) = (k / cols, k % cols);
-                let Some(y) = ranges[j] else { continue };
-                let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else {
-                    continue;
-                };
-                let x = if x.1 > x.0 { x } else { (x.0, x.0 + 1.0) };
-                let last = r + 1 == rows.len();
-                draw_panel(
-                    area,
-                    panel,
-                    x,
-                    padded_range(y),
-                    &AxisText {
-                        ylabel: None,
-                        ticks: (4, 4),
-                        x_ticks: last,
-                        x_desc: last,
-                        y_area,
-                        x_area: if last { X_AXIS_H } else { 4 },
-                    },
-                    text,
-                )?;
-            }
-        }
+        Layout::Stack => draw_stack(&root, fig, &legend, fw, text)?,
+        Layout::Grid { rows, columns } => draw_grid(&root, fig, rows, columns, text)?,
     }
     root.present().map_err(e)
+}
+
+/// Stacked panels sharing the time axis, the legend in a column beside them.
+fn draw_stack<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    fig: &Figure,
+    legend: &[LegendEntry],
+    fw: u32,
+    text: bool,
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    let (body, side) = root.split_horizontally(STACK_W.min(fw));
+    let n = fig.panels.len();
+    let (body_h, extra) = (body.dim_in_pixel().1, X_AXIS_H - 20);
+    // every panel the same plotting height: the last one also holds the time axis
+    let h = body_h.saturating_sub(extra) / n.max(1) as u32;
+    let breaks: Vec<i32> = (1..n).map(|k| (k as u32 * h) as i32).collect();
+    let areas = body.split_by_breakpoints::<i32, i32, _, _>([], breaks);
+    for (pi, (area, panel)) in areas.iter().zip(fig.panels.iter()).enumerate() {
+        let Some(y) = panel.y_extent() else { continue };
+        let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else {
+            continue;
+        };
+        let x = if x.1 > x.0 { x } else { (x.0, x.0 + 1.0) };
+        let last = pi + 1 == n;
+        draw_panel(
+            area,
+            panel,
+            x,
+            padded_range(y),
+            &AxisText {
+                ylabel: Some(panel.ylabel.as_str()),
+                ticks: (6, 5),
+                x_ticks: true,
+                x_desc: last,
+                y_area: 78,
+                x_area: if last { X_AXIS_H } else { 20 },
+            },
+            text,
+        )?;
+    }
+    if text {
+        draw_legend(&side, legend, 4)?;
+    }
+    Ok(())
+}
+
+/// Small multiples: a row per run (its name in its colour), a column per signal sharing a y
+/// range.
+fn draw_grid<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    fig: &Figure,
+    rows: &[(String, RGBColor)],
+    columns: &[String],
+    text: bool,
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    let e = DrawError::plot::<DB::ErrorType>;
+    let cols = columns.len().max(1);
+    let (w, _) = root.dim_in_pixel();
+    let head_w = w.saturating_sub(cols as u32 * CELL.0 + 12);
+    let (col_head, cells) = root.split_vertically(GRID_HEAD_H);
+    let (_, col_head) = col_head.split_horizontally(head_w);
+    let (row_head, cells) = cells.split_horizontally(head_w);
+    let ybreaks: Vec<i32> = (1..rows.len()).map(|k| (k as u32 * CELL.1) as i32).collect();
+    let xbreaks: Vec<i32> = (1..cols).map(|k| (k as u32 * CELL.0) as i32).collect();
+    let areas = cells.split_by_breakpoints(xbreaks, ybreaks.clone());
+    let y_area = 58u32;
+    if text {
+        for (j, c) in columns.iter().enumerate() {
+            let x = j as u32 * CELL.0 + y_area + (CELL.0 - y_area - 22) / 2;
+            col_head
+                .draw(&Text::new(
+                    c.clone(),
+                    (x as i32, GRID_HEAD_H as i32 / 2),
+                    ("sans-serif", 14.0)
+                        .into_font()
+                        .color(&BLACK)
+                        .pos(plotters::style::text_anchor::Pos::new(
+                            plotters::style::text_anchor::HPos::Center,
+                            plotters::style::text_anchor::VPos::Center,
+                        )),
+                ))
+                .map_err(e)?;
+        }
+        for (k, (label, color)) in rows.iter().enumerate() {
+            // centred on the row's plotting area (above its tick labels)
+            let y = k as u32 * CELL.1 + (CELL.1 - 4) / 2;
+            // right-aligned, next to its row
+            row_head
+                .draw(&Text::new(
+                    label.clone(),
+                    (head_w as i32 - 4, y as i32),
+                    ("sans-serif", LEGEND_FONT as f64).into_font().color(color).pos(
+                        plotters::style::text_anchor::Pos::new(
+                            plotters::style::text_anchor::HPos::Right,
+                            plotters::style::text_anchor::VPos::Center,
+                        ),
+                    ),
+                ))
+                .map_err(e)?;
+        }
+    }
+    // the panels of a column share their y range
+    let col_range = |j: usize| {
+        fig.panels
+            .iter()
+            .skip(j)
+            .step_by(cols)
+            .filter_map(|p| p.y_extent())
+            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)))
+    };
+    let ranges: Vec<Option<(f64, f64)>> = (0..cols).map(col_range).collect();
+    for (k, (area, panel)) in areas.iter().zip(fig.panels.iter()).enumerate() {
+        let (r, j) = (k / cols, k % cols);
+        let Some(y) = ranges[j] else { continue };
+        let Some(x) = fig.x_range.or_else(|| panel.x_extent()) else {
+            continue;
+        };
+        let x = if x.1 > x.0 { x } else { (x.0, x.0 + 1.0) };
+        let last = r + 1 == rows.len();
+        draw_panel(
+            area,
+            panel,
+            x,
+            padded_range(y),
+            &AxisText {
+                ylabel: None,
+                ticks: (4, 4),
+                x_ticks: last,
+                x_desc: last,
+                y_area,
+                x_area: if last { X_AXIS_H } else { 4 },
+            },
+            text,
+        )?;
+    }
+    Ok(())
 }

@@ -76,7 +76,7 @@ fn numbered(fig: Option<u32>, title: String) -> String {
 pub fn scenario_figures(rep: &ScenarioReport, mut f: impl FnMut(&str, &Figure)) {
     let n = rep.dof;
     let name = &rep.scenario.name;
-    let color_of = |r: &RunResult| run_color(rep.results.iter().position(|x| std::ptr::eq(x, r)).unwrap_or(0));
+    let color_of = |r: &RunResult| color_of(rep, r);
     // The paper's figures compare TSM and adaptive TSM (the first run of each law: further
     // variants, such as the ablation's, are in the tables); other controllers go in their own.
     let paper: Vec<&RunResult> = ["tsm", "adaptive-tsm"]
@@ -149,39 +149,13 @@ pub fn scenario_figures(rep: &ScenarioReport, mut f: impl FnMut(&str, &Figure)) 
     );
     let whole = Some((0.0, rep.scenario.duration));
     let first_adaptive = main.iter().find(|r| r.law == "adaptive-tsm").map(|r| r.label.as_str());
-    for r in rep.results.iter().filter(|r| !r.plots.slow_theta.is_empty()) {
-        let env = &r.plots.slow_theta;
-        let panels: Vec<Panel> = (0..4)
-            .filter(|&j| {
-                let first = env.get(0, j).0;
-                (0..env.len()).any(|b| env.get(b, j) != (first, first))
-            })
-            .map(|j| {
-                let (pname, unit) = (pkm_model::PARAM_NAMES[j], pkm_model::PARAM_UNITS[j]);
-                let mut p = Panel::new(format!("{pname} [{unit}]"), vec![band(r, color_of(r), env, j)]);
-                p.hlines.push((
-                    format!("plant's equivalent {pname} = {:.5} {unit}", rep.plant_theta[j]),
-                    rep.plant_theta[j],
-                ));
-                p
-            })
-            .collect();
-        if !panels.is_empty() {
-            let stem = format!("estimates-{}", crate::naming::slug(&r.label));
-            let number = numbers
-                .filter(|_| first_adaptive == Some(r.label.as_str()))
-                .map(|x| x[2]);
-            f(
-                &stem,
-                &Figure {
-                    title: numbered(number, format!("{name}: estimated parameters, {}", r.label)),
-                    panels: &panels,
-                    layout: Layout::Stack,
-                    x_range: whole,
-                },
-            );
-        }
-    }
+    // the paper's estimates figure is that of the first adaptive TSM run
+    let estimates_number = |r: &RunResult| {
+        numbers
+            .filter(|_| first_adaptive == Some(r.label.as_str()))
+            .map(|x| x[2])
+    };
+    estimate_figures(rep, &estimates_number, &mut f);
     let eq_panels: Vec<Panel> = rep
         .results
         .iter()
@@ -216,4 +190,51 @@ pub fn draw_all(rep: &ScenarioReport) -> Figures {
         save_figure(&rep.dir, stem, fig, &mut out, &mut failures)
     });
     (out, failures)
+}
+
+/// The colour of a run: that of its place in the scenario.
+fn color_of(rep: &ScenarioReport, r: &RunResult) -> RGBColor {
+    run_color(rep.results.iter().position(|x| std::ptr::eq(x, r)).unwrap_or(0))
+}
+
+/// The estimates of each adaptive run over the whole run (the parameters that moved), with the
+/// plant's equivalent value of each; `number_of` gives a run's paper figure number.
+fn estimate_figures(
+    rep: &ScenarioReport,
+    number_of: &dyn Fn(&RunResult) -> Option<u32>,
+    f: &mut impl FnMut(&str, &Figure),
+) {
+    let name = &rep.scenario.name;
+    let whole = Some((0.0, rep.scenario.duration));
+    for r in rep.results.iter().filter(|r| !r.plots.slow_theta.is_empty()) {
+        let env = &r.plots.slow_theta;
+        let panels: Vec<Panel> = (0..4)
+            .filter(|&j| {
+                let first = env.get(0, j).0;
+                (0..env.len()).any(|b| env.get(b, j) != (first, first))
+            })
+            .map(|j| {
+                let (pname, unit) = (pkm_model::PARAM_NAMES[j], pkm_model::PARAM_UNITS[j]);
+                let mut p = Panel::new(format!("{pname} [{unit}]"), vec![band(r, color_of(rep, r), env, j)]);
+                p.hlines.push((
+                    format!("plant's equivalent {pname} = {:.5} {unit}", rep.plant_theta[j]),
+                    rep.plant_theta[j],
+                ));
+                p
+            })
+            .collect();
+        if !panels.is_empty() {
+            let stem = format!("estimates-{}", crate::naming::slug(&r.label));
+            let number = number_of(r);
+            f(
+                &stem,
+                &Figure {
+                    title: numbered(number, format!("{name}: estimated parameters, {}", r.label)),
+                    panels: &panels,
+                    layout: Layout::Stack,
+                    x_range: whole,
+                },
+            );
+        }
+    }
 }
