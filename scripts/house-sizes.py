@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """Fails when a source file or a function outgrows the house rules (docs/architecture.md).
 
-Every `.rs` file under crates/*/src, crates/*/tests, crates/*/benches and crates/*/examples:
-at most 700 lines. Every function there: at most 120 lines from its `fn` line to its closing
-brace, unless its doc comment says why it must be one piece (the words "one piece"). Prints
-each offender and exits 1, or prints what it checked and exits 0.
+Every `.rs` file of a crate's code (crates/*/src, the Python package's included): at most 700
+lines. Every function there: at most 120 lines from its `fn` line to its closing brace, unless
+its doc comment says why it must be one piece (the words "one piece"). Tests, benchmarks and
+examples are left out: a test reads top to bottom as one case, and a test file grows with its
+cases. Prints each offender and exits 1, or prints what it checked and exits 0.
 
     scripts/house-sizes.py [CRATES_DIR]
 """
@@ -30,7 +31,7 @@ bad = []
 files = fns = 0
 for f in sorted(root.glob("*/*/**/*.rs")):
     rel = f.relative_to(root)
-    if rel.parts[1] not in ("src", "tests", "benches", "examples") or "target" in rel.parts:
+    if rel.parts[1] != "src" or "target" in rel.parts:
         continue
     files += 1
     lines = f.read_text().splitlines()

@@ -18,6 +18,10 @@
 
 pub mod replay;
 pub mod server;
+pub mod server_config;
+mod server_init;
+mod server_state;
+mod server_timing;
 pub mod session;
 pub mod sim_plant;
 

@@ -38,7 +38,6 @@
 //! [`TrackingRecorder`] (the same recorder as the simulator's), from the session's start to
 //! its end or the controller's first SAFE command (its safe stop): [`SessionReport`].
 
-use std::collections::VecDeque;
 use std::convert::Infallible;
 use std::net::{SocketAddr, UdpSocket};
 use std::ops::ControlFlow;
@@ -48,230 +47,26 @@ use pkm_control::JointState;
 use pkm_model::Vector;
 use pkm_sim::robot::{PeriodEnd, SimRobot};
 use pkm_sim::run::Prepared;
-use pkm_sim::scenario::ScenarioError;
-use pkm_traj::metrics::Metrics;
-use pkm_traj::recorder::TrackingRecorder;
-use serde::{Deserialize, Serialize};
 
+pub use crate::server_config::{BindError, BrakeMode, ServerConfig, ServerSummary, SessionReport};
+use crate::server_state::{Mode, State};
+use crate::server_timing::{wait_plan, PhaseTracker};
 use pkm_rt::clock::Scheduler;
-use pkm_rt::config::{check_rate, ConfigError};
-use pkm_rt::histogram::{HistogramSummary, LogHistogram};
+use pkm_rt::config::ConfigError;
+use pkm_rt::histogram::LogHistogram;
 use pkm_rt::protocol::{
-    decode_command, encode_measurement, MeasurementMsg, Reject, RejectCounts, SeqTracker, CMD_SAFE, CMD_START,
-    CMD_STOP, MAX_DATAGRAM, MEAS_BRAKE, MEAS_FAULT, MEAS_RESET, MEAS_STALE,
+    decode_command, encode_measurement, MeasurementMsg, Reject, CMD_SAFE, CMD_START, CMD_STOP, MAX_DATAGRAM,
+    MEAS_BRAKE, MEAS_FAULT, MEAS_RESET, MEAS_STALE,
 };
 use pkm_rt::sys;
 use pkm_rt::wait::{SpinBudget, WaitMode};
 
-/// What the plant does when commands stop arriving (or the session ends). The default is
-/// [`BrakeMode::Hold`]: what a robot's servo drives do when they are disabled (their holding
-/// brakes engage), so that the end of every session — a finished run, a safe stop, a
-/// controller gone — leaves the arms where they were, as on the real robot. [`BrakeMode::Zero`]
-/// lets the simulated arms fall under gravity until the simulation reaches a pose it cannot
-/// evaluate: a configured fall, reported as such, never a fault of the run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case")]
-pub enum BrakeMode {
-    /// Zero torque: the robot falls under gravity (motors without holding brakes).
-    Zero,
-    /// `τ = −D q̇`: the robot sinks slowly.
-    Damping {
-        /// D (N·m·s/rad).
-        gain: f64,
-    },
-    /// Holding brakes: the joints are locked where they are (the default).
-    #[default]
-    Hold,
-}
-
-impl BrakeMode {
-    /// Human-readable form.
-    pub fn describe(&self) -> String {
-        match self {
-            BrakeMode::Zero => "zero torque".into(),
-            BrakeMode::Damping { gain } => format!("damping torque (D = {gain} N·m·s/rad)"),
-            BrakeMode::Hold => "holding brakes (joints locked)".into(),
-        }
-    }
-}
-
-/// Settings of the server.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ServerConfig {
-    /// Address to bind (`127.0.0.1:0` picks a free port).
-    pub bind: String,
-    /// Plant rate (Hz).
-    pub rate_hz: u32,
-    /// Brake behaviour.
-    pub brake: BrakeMode,
-    /// No valid command for this long → brake (ns).
-    pub command_timeout_ns: u64,
-    /// A command computed from a measurement older than this is stale (ns).
-    pub stale_ns: u64,
-    /// Fault injection: drop every n-th reply (0 = never).
-    pub drop_every: u64,
-    /// Fault injection: delay every n-th reply (0 = never) by `delay_ns`.
-    pub delay_every: u64,
-    /// Delay of the delayed replies (ns).
-    pub delay_ns: u64,
-    /// Exit after the first session ends.
-    pub once: bool,
-    /// Exit after this long (s) in any case.
-    pub max_run_s: Option<f64>,
-    /// Lockstep: one plant period per applied command, no clock.
-    pub lockstep: bool,
-    /// How to wait between ticks (real time only).
-    pub wait: WaitMode,
-}
-
-impl Default for ServerConfig {
-    fn default() -> Self {
-        Self {
-            bind: "127.0.0.1:5500".into(),
-            rate_hz: 10_000,
-            brake: BrakeMode::Hold,
-            command_timeout_ns: 10_000_000,
-            stale_ns: 10_000_000,
-            drop_every: 0,
-            delay_every: 0,
-            delay_ns: 0,
-            once: false,
-            max_run_s: None,
-            lockstep: false,
-            wait: WaitMode::Sleep,
-        }
-    }
-}
-
-impl ServerConfig {
-    /// Checks every setting: rate 1 to 100 000 Hz, command timeout and staleness bound > 0,
-    /// a finite damping gain ≥ 0, a delay for delayed replies, a finite `max_run_s` > 0, a
-    /// spin margin > 0.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        check_rate("rate_hz", self.rate_hz)?;
-        if self.command_timeout_ns == 0 {
-            return Err(ConfigError::new("command_timeout_ns", 0, "a timeout > 0"));
-        }
-        if self.stale_ns == 0 {
-            return Err(ConfigError::new("stale_ns", 0, "a bound > 0"));
-        }
-        if let BrakeMode::Damping { gain } = self.brake {
-            if !(gain.is_finite() && gain >= 0.0) {
-                return Err(ConfigError::new(
-                    "brake.gain",
-                    gain,
-                    "a finite damping gain ≥ 0 N·m·s/rad",
-                ));
-            }
-        }
-        if self.delay_every > 0 && self.delay_ns == 0 {
-            return Err(ConfigError::new("delay_ns", 0, "a delay > 0 when delay_every is set"));
-        }
-        if let Some(m) = self.max_run_s {
-            if !(m.is_finite() && m > 0.0) {
-                return Err(ConfigError::new("max_run_s", m, "a finite duration > 0 s"));
-            }
-        }
-        if let WaitMode::Spin { margin_ns: 0 } = self.wait {
-            return Err(ConfigError::new("wait", "spin=0", "a spin margin > 0 (or sleep)"));
-        }
-        Ok(())
-    }
-}
-
-/// The tracking metrics of one session, from the true plant.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SessionReport {
-    /// Session id (hexadecimal).
-    pub session: String,
-    /// The controller's address.
-    pub client: String,
-    /// Plant periods simulated in the session.
-    pub ticks: u64,
-    /// Commands applied in the session.
-    pub applied: u64,
-    /// How it ended.
-    pub end: String,
-    /// First time (s) the true joint error exceeded the scenario's divergence threshold.
-    pub diverged_at_s: Option<f64>,
-    /// The metrics over the scenario's metric window, from the measured and the true state
-    /// (the plant does not see the controller's estimates); `None` if no sample was recorded.
-    pub metrics: Option<Metrics>,
-    /// The same over the scenario's steady window, if it has one and it holds samples.
-    pub steady_metrics: Option<Metrics>,
-}
-
-/// Counters of a server run.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct ServerSummary {
-    /// Bound address.
-    pub addr: String,
-    /// Plant rate (Hz).
-    pub rate_hz: u32,
-    /// Lockstep or real time.
-    pub lockstep: bool,
-    /// How the server waited (`sleep`, `spin=M`, `poll`).
-    pub wait: String,
-    /// Sessions started.
-    pub sessions: u64,
-    /// Plant periods simulated.
-    pub ticks: u64,
-    /// Ticks processed more than one period late.
-    pub late_ticks: u64,
-    /// Times the schedule was resynchronised after falling more than 100 ms behind.
-    pub resyncs: u64,
-    /// Datagrams received (valid or not).
-    pub received: u64,
-    /// Commands applied.
-    pub applied: u64,
-    /// Rejected datagrams by reason (stale commands are answered, with the STALE flag, but
-    /// not applied).
-    pub rejected: RejectCounts,
-    /// Replies sent.
-    pub replies: u64,
-    /// Replies dropped by the `drop_every` fault injection.
-    pub dropped: u64,
-    /// Replies delayed by the `delay_every` fault injection.
-    pub delayed: u64,
-    /// Times the command timeout engaged the brake.
-    pub brake_events: u64,
-    /// Sessions ended by the controller (STOP).
-    pub stops: u64,
-    /// Plant failures during a session (the simulation could not go on while commands were
-    /// applied).
-    pub faults: u64,
-    /// Simulations that stopped after a session ended, the brake (`zero` or `damping`)
-    /// having let the arms fall until the simulated robot could not be evaluated: the brake
-    /// behaviour as configured, not a fault.
-    #[serde(default)]
-    pub falls_after_brake: u64,
-    /// Tick lateness (real time).
-    pub tick_lateness: HistogramSummary,
-    /// The spin margin's budget (real time, spin mode).
-    #[serde(default)]
-    pub spin_budget: Option<pkm_rt::report::SpinBudgetReport>,
-    /// One report per session.
-    pub session_reports: Vec<SessionReport>,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Mode {
-    /// No session yet, or frozen: nothing to integrate.
-    Parked,
-    /// Applying commands.
-    Active,
-    /// Brake behaviour (command timeout or STOP).
-    Braking,
-    /// The simulation failed; state frozen.
-    Faulted,
-}
-
 /// The plant server.
 pub struct PlantServer<'p, const N: usize> {
-    prepared: &'p Prepared<N>,
-    cfg: ServerConfig,
+    pub(crate) prepared: &'p Prepared<N>,
+    pub(crate) cfg: ServerConfig,
     sock: UdpSocket,
-    addr: SocketAddr,
+    pub(crate) addr: SocketAddr,
 }
 
 /// One log line of the server (events, not per-datagram traffic).
@@ -279,32 +74,6 @@ pub type Log<'a> = &'a mut dyn FnMut(&str);
 
 /// How long a lockstep server busy-polls after a datagram before it sleeps in `ppoll`.
 const LOCKSTEP_SPIN_NS: u64 = 100_000;
-
-struct State<const N: usize> {
-    sim: SimRobot<N>,
-    mode: Mode,
-    session: Option<u32>,
-    client: Option<SocketAddr>,
-    rx: SeqTracker,
-    tick: u64,
-    meas: JointState<N>,
-    held: Vector<N>,
-    last_cmd_ns: u64,
-    reply_seq: u32,
-    reply_count: u64,
-    delayed: VecDeque<(u64, SocketAddr, usize, [u8; MAX_DATAGRAM])>,
-    logged_rejects: u64,
-    ended: bool,
-    reported: bool,
-    rec: TrackingRecorder<N>,
-    /// Control time reached by the recorded periods (s).
-    rec_until: f64,
-    session_ticks: u64,
-    session_applied: u64,
-    diverged_at: Option<f64>,
-    /// The session's metrics are being recorded (until the controller's safe stop).
-    recording: bool,
-}
 
 impl<'p, const N: usize> PlantServer<'p, N> {
     /// Checks the configuration and binds the socket.
@@ -348,64 +117,18 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         Ok(())
     }
 
-    fn period_s(&self) -> f64 {
-        1.0 / self.cfg.rate_hz as f64
-    }
-
-    /// The plant's recorder: the simulator's, without estimates (the plant does not see them).
-    fn recorder(&self) -> TrackingRecorder<N> {
-        let sc = &self.prepared.scenario;
-        let every = ((self.cfg.rate_hz as f64 / sc.metrics.record_rate).round() as u64).max(1);
-        self.prepared.recorder(None, every)
-    }
-
-    fn fresh_robot(&self) -> SimRobot<N> {
-        // lockstep reproduces the simulator, computation delay included; in real time the
-        // delay is real (the network and the zero-order hold)
-        self.prepared
-            .sim_robot(if self.cfg.lockstep { None } else { Some(0) })
-            .expect("checked by PlantServer::bind; delay 0 is always valid")
-    }
-
     /// Serves until SIGINT/SIGTERM (with [`pkm_rt::install_stop_signals`]), the end of the
     /// first session with `once`, or `max_run_s`.
+    ///
+    /// It is one piece: the server's event loop, whose branches (queued datagrams, lockstep,
+    /// due ticks, waiting) each read and update the same timing state (the schedule and its
+    /// tick index, the controller's expected phase, the spin budget); what does not touch that
+    /// state is in functions of its own (`handle`, `timed_tick`,
+    /// `check_timeout`, `wait_plan`).
     pub fn run(&mut self, log: Log<'_>) -> ServerSummary {
-        let mut sum = ServerSummary {
-            addr: self.addr.to_string(),
-            rate_hz: self.cfg.rate_hz,
-            lockstep: self.cfg.lockstep,
-            wait: if self.cfg.lockstep {
-                "lockstep".into()
-            } else {
-                self.cfg.wait.describe()
-            },
-            ..Default::default()
-        };
+        let mut sum = self.new_summary();
         let mut lateness = LogHistogram::new();
-        let sim = self.fresh_robot();
-        let mut st = State {
-            meas: JointState { q: sim.q, qd: sim.qd },
-            sim,
-            mode: Mode::Parked,
-            session: None,
-            client: None,
-            rx: SeqTracker::new(),
-            tick: 0,
-            held: Vector::<N>::zeros(),
-            last_cmd_ns: 0,
-            reply_seq: 0,
-            reply_count: 0,
-            delayed: VecDeque::with_capacity(256),
-            logged_rejects: 0,
-            ended: false,
-            reported: true,
-            rec: self.recorder(),
-            rec_until: 0.0,
-            session_ticks: 0,
-            session_applied: 0,
-            diverged_at: None,
-            recording: false,
-        };
+        let mut st = self.new_state();
         let t_start = sys::monotonic_ns();
         let mut sched = Scheduler::new(t_start, self.cfg.rate_hz, 0);
         let mut k: u64 = 1;
@@ -535,23 +258,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             }
             let expected = if st.mode == Mode::Active { expected_cmd } else { None };
             let margin = budget.map(|b| b.margin_ns()).unwrap_or(self.cfg.wait.margin_ns());
-            let (busy, until) = match (ticking, self.cfg.wait) {
-                (false, _) | (true, WaitMode::Sleep) => (false, target),
-                (true, WaitMode::Poll) => (true, now),
-                (true, WaitMode::Spin { .. }) => match expected {
-                    // from `margin` before the expected command until it has been answered
-                    // (a silent controller ends the session after the command timeout);
-                    // otherwise sleep until then, or until the tick, whose lateness the
-                    // next command's catch-up absorbs
-                    Some(e) if now + margin >= e => (true, now),
-                    // before it: sleep until the tick or `margin` before the command, whichever
-                    // comes first (the ticks between the commands of a slower controller are
-                    // not waited for with a margin: nothing waits for them)
-                    Some(e) => (false, target.min(e - margin)),
-                    // no command expected yet: spin up to the tick
-                    None => (now.saturating_add(margin) >= target, target.saturating_sub(margin)),
-                },
-            };
+            let (busy, until) = wait_plan(ticking, self.cfg.wait, expected, now, margin, target);
             if busy {
                 std::hint::spin_loop();
             } else {
@@ -806,26 +513,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             if !st.reported {
                 self.end_session(st, sum, "replaced by a new session");
             }
-            st.sim = self.fresh_robot();
-            st.tick = 0;
-            st.meas = st.sim.measure();
-            st.rx.reset();
-            st.rx.accept(c.seq);
-            sum.sessions += 1;
-            st.session = Some(c.session);
-            st.client = Some(from);
-            st.held = Vector::<N>::zeros(); // START's torque is not applied
-            st.last_cmd_ns = now;
-            st.mode = Mode::Active;
-            st.ended = false;
-            st.reported = false;
-            st.rec = self.recorder();
-            st.rec_until = 0.0;
-            st.session_ticks = 0;
-            st.session_applied = 0;
-            st.diverged_at = None;
-            st.recording = true;
-            st.reply_seq = 0;
+            self.start_session(st, sum, c.session, c.seq, from, now);
             self.reply(st, sum, MEAS_RESET, c.seq, from, now);
             // logged once answered: the answer is not delayed by the log, and whoever reads
             // the log knows the controller has been answered
@@ -894,6 +582,38 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         false
     }
 
+    /// A new session: the plant back at its start, the session's counters and recorder reset.
+    fn start_session(
+        &self,
+        st: &mut State<N>,
+        sum: &mut ServerSummary,
+        session: u32,
+        seq: u32,
+        from: SocketAddr,
+        now: u64,
+    ) {
+        st.sim = self.fresh_robot();
+        st.tick = 0;
+        st.meas = st.sim.measure();
+        st.rx.reset();
+        st.rx.accept(seq);
+        sum.sessions += 1;
+        st.session = Some(session);
+        st.client = Some(from);
+        st.held = Vector::<N>::zeros(); // START's torque is not applied
+        st.last_cmd_ns = now;
+        st.mode = Mode::Active;
+        st.ended = false;
+        st.reported = false;
+        st.rec = self.recorder();
+        st.rec_until = 0.0;
+        st.session_ticks = 0;
+        st.session_applied = 0;
+        st.diverged_at = None;
+        st.recording = true;
+        st.reply_seq = 0;
+    }
+
     fn reply(&self, st: &mut State<N>, sum: &mut ServerSummary, flags: u8, ack: u32, to: SocketAddr, now: u64) {
         let msg = MeasurementMsg {
             flags,
@@ -928,152 +648,6 @@ impl<'p, const N: usize> PlantServer<'p, N> {
     }
 }
 
-/// The phases (ns into the plant's period) at which the last commands arrived.
-///
-/// And the controller's cadence: how many plant periods apart its commands come (1 for a
-/// controller at the plant's rate, 10 for a 1 kHz controller against a 10 kHz plant), the
-/// smallest of the last 8 intervals. The plant spins for the next command from just before it
-/// is due, not from the next plant period: a plant that spun through the nine silent periods
-/// of a slower controller would run over the kernel's real-time budget (95 % of each second)
-/// and be throttled for 50 ms, a silence both sides would take for the other's death.
-#[derive(Default)]
-struct PhaseTracker {
-    last: [u64; 16],
-    n: usize,
-    last_cmd_ns: Option<u64>,
-    intervals: [u64; 8],
-    m: usize,
-}
-
-impl PhaseTracker {
-    fn note(&mut self, phase: u64) {
-        self.last[self.n % 16] = phase;
-        self.n += 1;
-    }
-
-    /// A command applied at `now`.
-    fn note_command(&mut self, now: u64, period_ns: u64) {
-        if let Some(prev) = self.last_cmd_ns {
-            let periods = (now.saturating_sub(prev) + period_ns / 2) / period_ns.max(1);
-            self.intervals[self.m % 8] = periods.max(1);
-            self.m += 1;
-        }
-        self.last_cmd_ns = Some(now);
-    }
-
-    /// Plant periods between two commands (1 before two commands were seen).
-    fn cadence(&self) -> u64 {
-        self.intervals[..self.m.min(8)].iter().copied().min().unwrap_or(1)
-    }
-
-    /// The earliest of the last 16 (0 before any).
-    fn earliest(&self) -> u64 {
-        self.last[..self.n.min(16)].iter().copied().min().unwrap_or(0)
-    }
-}
-
-/// Why the server could not start.
-#[derive(Debug, thiserror::Error)]
-pub enum BindError {
-    /// A setting is out of range.
-    #[error(transparent)]
-    Config(#[from] ConfigError),
-    /// A setting of the simulated robot (sensors, actuators, integrator, disturbance) is out
-    /// of range.
-    #[error(transparent)]
-    Scenario(#[from] ScenarioError),
-    /// The socket could not be bound or configured.
-    #[error("{bind}: {source}")]
-    Io {
-        /// The address asked for.
-        bind: String,
-        /// The OS error.
-        source: std::io::Error,
-    },
-}
-
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_plant_learns_the_controllers_cadence() {
-        let period = 100_000; // 10 kHz plant
-        let mut p = PhaseTracker::default();
-        assert_eq!(p.cadence(), 1, "before two commands: every period");
-        p.note_command(5_000, period);
-        assert_eq!(p.cadence(), 1);
-        // a 1 kHz controller, with ±30 µs of jitter: every 10 periods
-        for (i, jitter) in [30_000i64, -30_000, 10_000, 0].iter().enumerate() {
-            p.note_command((5_000 + (i as i64 + 1) * 1_000_000 + jitter) as u64, period);
-        }
-        assert_eq!(p.cadence(), 9, "the smallest interval, rounded: 0.94 ms = 9 periods");
-        // a controller at the plant's rate, and two commands in one period (a catch-up)
-        let mut q = PhaseTracker::default();
-        for t in [0u64, 100_000, 200_000, 230_000, 300_000] {
-            q.note_command(t, period);
-        }
-        assert_eq!(q.cadence(), 1, "never less than one period");
-    }
-
-    #[test]
-    fn bad_settings_are_rejected_by_name() {
-        let good = ServerConfig::default();
-        assert!(good.validate().is_ok());
-        let cases: Vec<(ServerConfig, &str)> = vec![
-            (
-                ServerConfig {
-                    rate_hz: 0,
-                    ..good.clone()
-                },
-                "rate_hz",
-            ),
-            (
-                ServerConfig {
-                    command_timeout_ns: 0,
-                    ..good.clone()
-                },
-                "command_timeout_ns",
-            ),
-            (
-                ServerConfig {
-                    stale_ns: 0,
-                    ..good.clone()
-                },
-                "stale_ns",
-            ),
-            (
-                ServerConfig {
-                    brake: BrakeMode::Damping { gain: -2.0 },
-                    ..good.clone()
-                },
-                "brake.gain",
-            ),
-            (
-                ServerConfig {
-                    delay_every: 3,
-                    delay_ns: 0,
-                    ..good.clone()
-                },
-                "delay_ns",
-            ),
-            (
-                ServerConfig {
-                    max_run_s: Some(f64::NAN),
-                    ..good.clone()
-                },
-                "max_run_s",
-            ),
-            (
-                ServerConfig {
-                    wait: WaitMode::Spin { margin_ns: 0 },
-                    ..good.clone()
-                },
-                "wait",
-            ),
-        ];
-        for (cfg, field) in cases {
-            assert_eq!(cfg.validate().unwrap_err().field, field);
-        }
-    }
-}
+#[path = "server_tests.rs"]
+mod tests;

@@ -199,27 +199,7 @@ fn one_axis(c: &Ctx, gr: &GroupRows, skipped: &mut Vec<String>, out: &mut Out) {
             continue;
         }
         let pair = pair.filter(|(a, b)| shown.contains(a) && shown.contains(b));
-        let mut table = format!(
-            "{} against `{}`:\n\n| {} |",
-            metric_label(m),
-            study.columns[col].name,
-            cell(&study.columns[col].name)
-        );
-        let mut rule = String::from("|---|");
-        for &ci in &shown {
-            table.push_str(&format!(" {} |", cell(&study.labels[ci])));
-            rule.push_str("---|");
-        }
-        if let Some((a, b)) = pair {
-            table.push_str(&format!(
-                " {} |",
-                cell(&format!("{} over {}", study.labels[b], study.labels[a]))
-            ));
-            rule.push_str("---|");
-        }
-        table.push('\n');
-        table.push_str(&rule);
-        table.push('\n');
+        let mut table = axis_table_head(study, col, &shown, pair, m);
         let mut lines: Vec<Line> = study
             .labels
             .iter()
@@ -395,4 +375,37 @@ fn more_axes(c: &Ctx, gr: &GroupRows, out: &mut Out) {
         }
         md.push('\n');
     }
+}
+
+/// The head of a one-axis table of metric `m`: the axis, the `shown` controllers and the
+/// improvement of a `pair` when there is one.
+fn axis_table_head(
+    study: &crate::study::Study,
+    col: usize,
+    shown: &[usize],
+    pair: Option<(usize, usize)>,
+    m: &str,
+) -> String {
+    let mut table = format!(
+        "{} against `{}`:\n\n| {} |",
+        metric_label(m),
+        study.columns[col].name,
+        cell(&study.columns[col].name)
+    );
+    let mut rule = String::from("|---|");
+    for &ci in shown {
+        table.push_str(&format!(" {} |", cell(&study.labels[ci])));
+        rule.push_str("---|");
+    }
+    if let Some((a, b)) = pair {
+        table.push_str(&format!(
+            " {} |",
+            cell(&format!("{} over {}", study.labels[b], study.labels[a]))
+        ));
+        rule.push_str("---|");
+    }
+    table.push('\n');
+    table.push_str(&rule);
+    table.push('\n');
+    table
 }

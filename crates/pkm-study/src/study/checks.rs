@@ -169,78 +169,7 @@ pub(crate) fn check_spec_values(spec: &StudySpec, text: &str, origin: &str) -> R
             ));
         }
         for (i, v) in mc.vary.iter().enumerate() {
-            let p = [Seg::Key("monte_carlo"), Seg::Key("vary"), Seg::Index(i)];
-            let name = dist_name(v.distribution);
-            let (needs, forbids): (&[Param], &[Param]) = match v.distribution {
-                Distribution::Uniform | Distribution::LogUniform => (
-                    &[("low", v.low), ("high", v.high)],
-                    &[("mean", v.mean), ("std", v.std), ("min", v.min), ("max", v.max)],
-                ),
-                Distribution::Normal => (&[("mean", v.mean), ("std", v.std)], &[("low", v.low), ("high", v.high)]),
-            };
-            for (k, x) in needs {
-                match x {
-                    None => {
-                        return Err(err(
-                            &p,
-                            &v.key,
-                            format!("the {name} distribution of `{}` needs `{k}`", v.key),
-                        ))
-                    }
-                    Some(x) if !x.is_finite() => return Err(err(&p, &v.key, format!("`{k}` = {x}: a finite number"))),
-                    _ => {}
-                }
-            }
-            if let Some((k, _)) = forbids.iter().find(|(_, x)| x.is_some()) {
-                return Err(err(
-                    &p,
-                    &v.key,
-                    format!("`{k}` is not a parameter of the {name} distribution"),
-                ));
-            }
-            match v.distribution {
-                Distribution::Uniform if v.low >= v.high => {
-                    return Err(err(
-                        &p,
-                        &v.key,
-                        format!(
-                            "uniform: `low` ({}) must be below `high` ({})",
-                            v.low.unwrap_or(0.0),
-                            v.high.unwrap_or(0.0)
-                        ),
-                    ))
-                }
-                Distribution::LogUniform if !(v.low.unwrap_or(0.0) > 0.0 && v.low < v.high) => {
-                    return Err(err(
-                        &p,
-                        &v.key,
-                        format!(
-                            "log-uniform: needs 0 < low < high (got low = {}, high = {})",
-                            v.low.unwrap_or(0.0),
-                            v.high.unwrap_or(0.0)
-                        ),
-                    ))
-                }
-                Distribution::Normal => {
-                    if v.std.is_none_or(|s| s <= 0.0 || s.is_nan()) {
-                        return Err(err(
-                            &p,
-                            &v.key,
-                            format!("normal: `std` = {} must be > 0", v.std.unwrap_or(0.0)),
-                        ));
-                    }
-                    if let (Some(a), Some(b)) = (v.min, v.max) {
-                        if a >= b || a.is_nan() || b.is_nan() {
-                            return Err(err(
-                                &p,
-                                &v.key,
-                                format!("normal: `min` ({a}) must be below `max` ({b})"),
-                            ));
-                        }
-                    }
-                }
-                _ => {}
-            }
+            check_vary(v, &[Seg::Key("monte_carlo"), Seg::Key("vary"), Seg::Index(i)], &err)?;
         }
     }
     if !(spec.outputs.max_gb.is_finite() && spec.outputs.max_gb > 0.0) {
@@ -259,6 +188,79 @@ pub(crate) fn check_spec_values(spec: &StudySpec, text: &str, origin: &str) -> R
                 spec.report.compare
             ),
         ));
+    }
+    Ok(())
+}
+
+/// One `[[monte_carlo.vary]]` (at `p`): its distribution's parameters, given, finite and
+/// consistent.
+fn check_vary(v: &VarySpec, p: &[Seg], err: &dyn Fn(&[Seg], &str, String) -> StudyError) -> Result<(), StudyError> {
+    let name = dist_name(v.distribution);
+    let (needs, forbids): (&[Param], &[Param]) = match v.distribution {
+        Distribution::Uniform | Distribution::LogUniform => (
+            &[("low", v.low), ("high", v.high)],
+            &[("mean", v.mean), ("std", v.std), ("min", v.min), ("max", v.max)],
+        ),
+        Distribution::Normal => (&[("mean", v.mean), ("std", v.std)], &[("low", v.low), ("high", v.high)]),
+    };
+    for (k, x) in needs {
+        match x {
+            None => {
+                return Err(err(
+                    p,
+                    &v.key,
+                    format!("the {name} distribution of `{}` needs `{k}`", v.key),
+                ))
+            }
+            Some(x) if !x.is_finite() => return Err(err(p, &v.key, format!("`{k}` = {x}: a finite number"))),
+            _ => {}
+        }
+    }
+    if let Some((k, _)) = forbids.iter().find(|(_, x)| x.is_some()) {
+        return Err(err(
+            p,
+            &v.key,
+            format!("`{k}` is not a parameter of the {name} distribution"),
+        ));
+    }
+    match v.distribution {
+        Distribution::Uniform if v.low >= v.high => {
+            return Err(err(
+                p,
+                &v.key,
+                format!(
+                    "uniform: `low` ({}) must be below `high` ({})",
+                    v.low.unwrap_or(0.0),
+                    v.high.unwrap_or(0.0)
+                ),
+            ))
+        }
+        Distribution::LogUniform if !(v.low.unwrap_or(0.0) > 0.0 && v.low < v.high) => {
+            return Err(err(
+                p,
+                &v.key,
+                format!(
+                    "log-uniform: needs 0 < low < high (got low = {}, high = {})",
+                    v.low.unwrap_or(0.0),
+                    v.high.unwrap_or(0.0)
+                ),
+            ))
+        }
+        Distribution::Normal => {
+            if v.std.is_none_or(|s| s <= 0.0 || s.is_nan()) {
+                return Err(err(
+                    p,
+                    &v.key,
+                    format!("normal: `std` = {} must be > 0", v.std.unwrap_or(0.0)),
+                ));
+            }
+            if let (Some(a), Some(b)) = (v.min, v.max) {
+                if a >= b || a.is_nan() || b.is_nan() {
+                    return Err(err(p, &v.key, format!("normal: `min` ({a}) must be below `max` ({b})")));
+                }
+            }
+        }
+        _ => {}
     }
     Ok(())
 }

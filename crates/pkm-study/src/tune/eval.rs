@@ -140,6 +140,39 @@ impl Ctx<'_, '_> {
         } else {
             None
         };
+        let (constraints, cost) = self.constraints_and_cost(&recs, objective);
+        let mut log = self.log.lock().unwrap_or_else(|p| p.into_inner());
+        let e = Evaluation {
+            index: log.len(),
+            source,
+            gains: gains.to_vec(),
+            objective,
+            constraints,
+            cost,
+            failed,
+            records: recs,
+        };
+        log.push(e.clone());
+        let best = log
+            .iter()
+            .filter(|e| e.cost < FAIL_COST)
+            .map(|e| e.cost)
+            .fold(f64::INFINITY, f64::min);
+        drop(log);
+        self.cache
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(gains.iter().map(|x| x.to_bits()).collect(), cost);
+        if best.is_finite() {
+            self.pb.set_message(format!("best {}", sig4(best)));
+        }
+        Ok(e)
+    }
+    /// The worst value of each constraint's metric over the points (`None` if a point has
+    /// none), and the cost: the objective plus a penalty of 100 |J_0| per unit of relative
+    /// violation ([`FAIL_COST`] without an objective).
+    fn constraints_and_cost(&self, recs: &[Record], objective: Option<f64>) -> (Vec<Option<f64>>, f64) {
+        let cols = Columns::new(self.t.study.dof);
         let constraints: Vec<Option<f64>> = self
             .t
             .spec
@@ -173,32 +206,7 @@ impl Ctx<'_, '_> {
             }
             None => FAIL_COST,
         };
-        let mut log = self.log.lock().unwrap_or_else(|p| p.into_inner());
-        let e = Evaluation {
-            index: log.len(),
-            source,
-            gains: gains.to_vec(),
-            objective,
-            constraints,
-            cost,
-            failed,
-            records: recs,
-        };
-        log.push(e.clone());
-        let best = log
-            .iter()
-            .filter(|e| e.cost < FAIL_COST)
-            .map(|e| e.cost)
-            .fold(f64::INFINITY, f64::min);
-        drop(log);
-        self.cache
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .insert(gains.iter().map(|x| x.to_bits()).collect(), cost);
-        if best.is_finite() {
-            self.pb.set_message(format!("best {}", sig4(best)));
-        }
-        Ok(e)
+        (constraints, cost)
     }
 }
 

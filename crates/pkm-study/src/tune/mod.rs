@@ -66,36 +66,9 @@ impl Tuning<'_> {
             .map_err(|e| StudyError::Options(format!("--jobs {jobs}: {e}")))?;
         // every point is checked (and its reference table kept) before anything runs
         let tables = pool.install(|| crate::exec::check_runs(self.study, &self.runs, opts.stop.as_deref()))?;
-        // the start and the bounds of the box must give valid gains
-        for g in [self.start.clone(), self.lo.clone(), self.hi.clone()] {
-            for &ri in &self.runs {
-                let sc = self.scenario(ri, &g)?;
-                AnyPrep::prepare(&sc, tables.get(&pkm_sim::run::reference_key(&sc))).map_err(|e| {
-                    StudyError::spec(
-                        &self.study.origin,
-                        crate::spec::line_of(&self.study.spec_text, &[Seg::Key("tune"), Seg::Key("gain")]),
-                        "tune.gain",
-                        format!("gains {g:?}: {}", crate::exec::unlocated(&e)),
-                    )
-                })?;
-            }
-        }
+        self.check_box(&tables)?;
         let claim = claim_dir(&opts.out)?;
-        let total_runs = self.spec.budget as u64;
-        let pb = ProgressBar::with_draw_target(
-            Some(total_runs),
-            if opts.quiet {
-                ProgressDrawTarget::hidden()
-            } else {
-                ProgressDrawTarget::stderr()
-            },
-        );
-        pb.set_style(
-            ProgressStyle::with_template("{prefix} {msg} [{bar:30}] {pos}/{len} runs {elapsed_precise} ETA {eta}")
-                .expect("template")
-                .progress_chars("=> "),
-        );
-        pb.set_prefix(format!("tune {}", self.label));
+        let pb = self.progress_bar(opts.quiet);
         let ctx = Ctx {
             t: self,
             tables: &tables,
@@ -190,7 +163,59 @@ impl Tuning<'_> {
         drop(claim);
         let best = best_of(&log);
         let (best_gains, best_cost) = best.map(|e| (e.gains.clone(), e.cost)).unwrap_or_default();
-        let summary = match best {
+        let summary = self.summary(&log, best, &stopped);
+        Ok(TuneOutcome {
+            evaluations: log.len(),
+            best: best_gains,
+            best_cost,
+            interrupted,
+            stopped,
+            summary,
+            write_failures: failures,
+        })
+    }
+
+    /// The start and the bounds of the box must give valid gains at every point.
+    fn check_box(&self, tables: &HashMap<String, crate::exec::SharedTable>) -> Result<(), StudyError> {
+        for g in [self.start.clone(), self.lo.clone(), self.hi.clone()] {
+            for &ri in &self.runs {
+                let sc = self.scenario(ri, &g)?;
+                AnyPrep::prepare(&sc, tables.get(&pkm_sim::run::reference_key(&sc))).map_err(|e| {
+                    StudyError::spec(
+                        &self.study.origin,
+                        crate::spec::line_of(&self.study.spec_text, &[Seg::Key("tune"), Seg::Key("gain")]),
+                        "tune.gain",
+                        format!("gains {g:?}: {}", crate::exec::unlocated(&e)),
+                    )
+                })?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The progress bar of the run budget (hidden with `quiet`).
+    fn progress_bar(&self, quiet: bool) -> ProgressBar {
+        let total_runs = self.spec.budget as u64;
+        let pb = ProgressBar::with_draw_target(
+            Some(total_runs),
+            if quiet {
+                ProgressDrawTarget::hidden()
+            } else {
+                ProgressDrawTarget::stderr()
+            },
+        );
+        pb.set_style(
+            ProgressStyle::with_template("{prefix} {msg} [{bar:30}] {pos}/{len} runs {elapsed_precise} ETA {eta}")
+                .expect("template")
+                .progress_chars("=> "),
+        );
+        pb.set_prefix(format!("tune {}", self.label));
+        pb
+    }
+
+    /// The outcome in one line: evaluations, runs, why it stopped, the best gains.
+    fn summary(&self, log: &[Evaluation], best: Option<&Evaluation>, stopped: &str) -> String {
+        match best {
             Some(b) => format!(
                 "{} evaluations ({} runs); {stopped}; best {}: {} (start: {})",
                 log.len(),
@@ -205,16 +230,7 @@ impl Tuning<'_> {
                 log.first().map(objective_text).unwrap_or_default()
             ),
             None => format!("{} evaluations; {stopped}; no candidate completed", log.len()),
-        };
-        Ok(TuneOutcome {
-            evaluations: log.len(),
-            best: best_gains,
-            best_cost,
-            interrupted,
-            stopped,
-            summary,
-            write_failures: failures,
-        })
+        }
     }
 }
 

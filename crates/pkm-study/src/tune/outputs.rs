@@ -23,7 +23,29 @@ impl Tuning<'_> {
                 f.extend(crate::error::write_failures(e));
             }
         };
-        let cols = Columns::new(self.study.dof);
+        write(&dir.join("evaluations.csv"), &self.evaluations_csv(log), &mut failures);
+        let best = best_of(log);
+        // the tuned scenario: the base scenario's own text with the tuned gains
+        if let Some(b) = best {
+            match self.tuned_text(b, log.first()) {
+                Ok(t) => write(&dir.join(TUNED_FILE), t.as_bytes(), &mut failures),
+                Err(e) => failures.push((dir.join(TUNED_FILE).display().to_string(), e.to_string())),
+            }
+        }
+        let fig = self.convergence_chart(dir, log, &mut failures);
+        let md = self.report_markdown(log, best, stopped, fig);
+        write(&dir.join("report.md"), md.as_bytes(), &mut failures);
+        write(
+            &dir.join("tune.json"),
+            &self.tune_json(log, best, stopped),
+            &mut failures,
+        );
+        failures
+    }
+
+    /// `evaluations.csv`: one row per evaluation (gains, objective, cost, constraints, runs not
+    /// completed).
+    fn evaluations_csv(&self, log: &[Evaluation]) -> Vec<u8> {
         // evaluations.csv
         let mut w = csv::WriterBuilder::new()
             .terminator(csv::Terminator::Any(b'\n'))
@@ -59,16 +81,16 @@ impl Tuning<'_> {
             );
             let _ = w.write_record(&r);
         }
-        let bytes = w.into_inner().unwrap_or_default();
-        write(&dir.join("evaluations.csv"), &bytes, &mut failures);
-        let best = best_of(log);
-        // the tuned scenario: the base scenario's own text with the tuned gains
-        if let Some(b) = best {
-            match self.tuned_text(b, log.first()) {
-                Ok(t) => write(&dir.join(TUNED_FILE), t.as_bytes(), &mut failures),
-                Err(e) => failures.push((dir.join(TUNED_FILE).display().to_string(), e.to_string())),
-            }
-        }
+        w.into_inner().unwrap_or_default()
+    }
+
+    /// The convergence chart (each feasible candidate and the best so far); its PNG's name.
+    fn convergence_chart(
+        &self,
+        dir: &Path,
+        log: &[Evaluation],
+        failures: &mut Vec<(String, String)>,
+    ) -> Option<String> {
         // the convergence plot
         let mut each = Line {
             name: "each candidate (completed, within the constraints)".into(),
@@ -92,7 +114,7 @@ impl Tuning<'_> {
                     .push((e.index as f64, best_so_far, best_so_far, best_so_far));
             }
         }
-        let fig = charts::save(
+        charts::save(
             dir,
             "convergence",
             &format!("tune {}: objective per evaluation", self.label),
@@ -102,9 +124,19 @@ impl Tuning<'_> {
                 log_x: false,
                 lines: vec![best_line, each],
             },
-            &mut failures,
-        );
-        // report.md with the before/after table
+            failures,
+        )
+    }
+
+    /// `report.md`: the objective, the method, the gains before and after, and per point the
+    /// metrics before and after.
+    fn report_markdown(
+        &self,
+        log: &[Evaluation],
+        best: Option<&Evaluation>,
+        stopped: &str,
+        fig: Option<String>,
+    ) -> String {
         let mut md = format!(
             "# Tuning: {} of `{}`\n\n{}\n\nObjective: {} ({} over {} point(s)); {}; Nelder-Mead (argmin) in the unit box of the gains' ranges ({}), {} evaluations of at most {} runs; stopped: {stopped}.\n\n",
             self.study.spec.name,
@@ -139,77 +171,7 @@ impl Tuning<'_> {
             self.spec.budget
         );
         if let (Some(b), Some(s)) = (best, log.first()) {
-            md.push_str(&md::header(["gain", "range", "start", "tuned"]));
-            for (i, k) in self.keys.iter().enumerate() {
-                md.push_str(&md::row([
-                    format!("`{k}`"),
-                    format!("[{}, {}]", sig4(self.lo[i]), sig4(self.hi[i])),
-                    sig4(s.gains[i]),
-                    format!("**{}**", sig4(b.gains[i])),
-                ]));
-            }
-            md.push_str("\nBefore and after, per point (completed runs only; a run that did not complete shows its status):\n\n");
-            let mut shown: Vec<String> = self.terms.iter().map(|(m, _)| m.clone()).collect();
-            for c in &self.spec.constraint {
-                if !shown.contains(&c.metric) {
-                    shown.push(c.metric.clone());
-                }
-            }
-            for m in [
-                "rmse_c_mm",
-                "steady_rmse_c_mm",
-                "torque_share",
-                "max_tau_Nm",
-                "torque_tv_Nm",
-            ] {
-                if !shown.iter().any(|x| x == m) && cols.get(m).is_some() {
-                    shown.push(m.to_string());
-                }
-            }
-            md.push_str(&md::header(["point", "varied", "metric", "start", "tuned", "change"]));
-            for (k, &ri) in self.runs.iter().enumerate() {
-                let p = &self.study.points[self.study.runs[ri].points[0]];
-                let varied: Vec<String> = self
-                    .study
-                    .columns
-                    .iter()
-                    .zip(&p.cells)
-                    .filter(|(_, c)| !c.is_empty())
-                    .map(|(c, v)| format!("{} = {v}", c.name))
-                    .collect();
-                let varied = if varied.is_empty() {
-                    "base".to_string()
-                } else {
-                    varied.join(", ")
-                };
-                for m in &shown {
-                    let cell = |e: &Evaluation| {
-                        let rec = &e.records[k];
-                        if cols.text(rec, "status") != "completed" {
-                            cols.text(rec, "status").to_string()
-                        } else {
-                            cols.num(rec, m).map(sig4).unwrap_or_else(|| "n/a".into())
-                        }
-                    };
-                    let change = match (cols.num(&s.records[k], m), cols.num(&b.records[k], m)) {
-                        (Some(x), Some(y)) if x != 0.0 => format!("{:+.1} %", 100.0 * (y - x) / x.abs()),
-                        _ => "—".into(),
-                    };
-                    md.push_str(&md::row([
-                        p.index.to_string(),
-                        varied.clone(),
-                        metric_label(m),
-                        cell(s),
-                        cell(b),
-                        change,
-                    ]));
-                }
-            }
-            md.push_str(&format!(
-                "\nObjective: {} at the start, **{}** tuned.\n\n",
-                objective_text(s),
-                objective_text(b)
-            ));
+            md.push_str(&self.before_after_markdown(s, b));
         } else {
             md.push_str("No candidate completed every run: nothing to report.\n\n");
         }
@@ -219,7 +181,91 @@ impl Tuning<'_> {
         md.push_str(&format!(
             "Every evaluation is in `evaluations.csv`; the tuned scenario is `{TUNED_FILE}` (run it with `pkm simulate {TUNED_FILE}`).\n"
         ));
-        write(&dir.join("report.md"), md.as_bytes(), &mut failures);
+        md
+    }
+
+    /// The gains and, per point, the metrics at the start `s` and tuned `b`.
+    fn before_after_markdown(&self, s: &Evaluation, b: &Evaluation) -> String {
+        let cols = Columns::new(self.study.dof);
+        let mut md = String::new();
+        md.push_str(&md::header(["gain", "range", "start", "tuned"]));
+        for (i, k) in self.keys.iter().enumerate() {
+            md.push_str(&md::row([
+                format!("`{k}`"),
+                format!("[{}, {}]", sig4(self.lo[i]), sig4(self.hi[i])),
+                sig4(s.gains[i]),
+                format!("**{}**", sig4(b.gains[i])),
+            ]));
+        }
+        md.push_str(
+            "\nBefore and after, per point (completed runs only; a run that did not complete shows its status):\n\n",
+        );
+        let mut shown: Vec<String> = self.terms.iter().map(|(m, _)| m.clone()).collect();
+        for c in &self.spec.constraint {
+            if !shown.contains(&c.metric) {
+                shown.push(c.metric.clone());
+            }
+        }
+        for m in [
+            "rmse_c_mm",
+            "steady_rmse_c_mm",
+            "torque_share",
+            "max_tau_Nm",
+            "torque_tv_Nm",
+        ] {
+            if !shown.iter().any(|x| x == m) && cols.get(m).is_some() {
+                shown.push(m.to_string());
+            }
+        }
+        md.push_str(&md::header(["point", "varied", "metric", "start", "tuned", "change"]));
+        for (k, &ri) in self.runs.iter().enumerate() {
+            let p = &self.study.points[self.study.runs[ri].points[0]];
+            let varied: Vec<String> = self
+                .study
+                .columns
+                .iter()
+                .zip(&p.cells)
+                .filter(|(_, c)| !c.is_empty())
+                .map(|(c, v)| format!("{} = {v}", c.name))
+                .collect();
+            let varied = if varied.is_empty() {
+                "base".to_string()
+            } else {
+                varied.join(", ")
+            };
+            for m in &shown {
+                let cell = |e: &Evaluation| {
+                    let rec = &e.records[k];
+                    if cols.text(rec, "status") != "completed" {
+                        cols.text(rec, "status").to_string()
+                    } else {
+                        cols.num(rec, m).map(sig4).unwrap_or_else(|| "n/a".into())
+                    }
+                };
+                let change = match (cols.num(&s.records[k], m), cols.num(&b.records[k], m)) {
+                    (Some(x), Some(y)) if x != 0.0 => format!("{:+.1} %", 100.0 * (y - x) / x.abs()),
+                    _ => "—".into(),
+                };
+                md.push_str(&md::row([
+                    p.index.to_string(),
+                    varied.clone(),
+                    metric_label(m),
+                    cell(s),
+                    cell(b),
+                    change,
+                ]));
+            }
+        }
+        md.push_str(&format!(
+            "\nObjective: {} at the start, **{}** tuned.\n\n",
+            objective_text(s),
+            objective_text(b)
+        ));
+        md
+    }
+
+    /// `tune.json`: the start, the tuned gains and how the tuning stopped.
+    fn tune_json(&self, log: &[Evaluation], best: Option<&Evaluation>, stopped: &str) -> Vec<u8> {
         let j = serde_json::json!({
             "study": self.study.spec.name,
             "controller": self.label,
@@ -232,12 +278,7 @@ impl Tuning<'_> {
             "runs": log.len() * self.runs.len(),
             "stopped": stopped,
         });
-        write(
-            &dir.join("tune.json"),
-            (serde_json::to_string_pretty(&j).unwrap_or_default() + "\n").as_bytes(),
-            &mut failures,
-        );
-        failures
+        (serde_json::to_string_pretty(&j).unwrap_or_default() + "\n").into_bytes()
     }
 
     /// The base scenario's text (its own file, comments kept) with the tuned gains.

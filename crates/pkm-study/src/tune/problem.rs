@@ -130,42 +130,7 @@ impl<'a> Tuning<'a> {
             if keys.contains(&key) {
                 return Err(err(&p, &key.text, format!("`{key}` is tuned twice")));
             }
-            // the study must not set or vary what the tuning sets (it would be overridden)
-            let overlaps = |other: &[String]| {
-                let n = other.len().min(key.segments.len());
-                other[..n] == key.segments[..n]
-            };
-            let gain_line = crate::spec::line_of(text, &p);
-            for (si, st) in study.spec.set.iter().enumerate() {
-                if let Ok(k) = KeyPath::parse(&st.key) {
-                    if overlaps(&k.segments) {
-                        let at = crate::spec::line_of(text, &[Seg::Key("set"), Seg::Index(si), Seg::Key("key")]);
-                        return Err(err(
-                            &p,
-                            &key.text,
-                            format!(
-                                "`{key}` is tuned here and set by [[set]] `{}`{}: a tuned gain cannot also be set or varied by the study (the tuning would override it); remove one of them",
-                                st.key,
-                                at.map(|l| format!(" (line {l})")).unwrap_or_default()
-                            ),
-                        ));
-                    }
-                }
-            }
-            for c in &study.columns {
-                if let Some(k) = c.keys.iter().find(|k| overlaps(&k.segments)) {
-                    return Err(err(
-                        &p,
-                        &key.text,
-                        format!(
-                            "`{key}` is tuned here and {} `{}`{}: a tuned gain cannot also be set or varied by the study (the tuning would override it); remove one of them",
-                            if c.drawn { "drawn by [[monte_carlo.vary]]" } else { "varied by the axis" },
-                            k.text,
-                            c.line.filter(|l| Some(*l) != gain_line).map(|l| format!(" (line {l})")).unwrap_or_default()
-                        ),
-                    ));
-                }
-            }
+            check_not_set_by_the_study(study, &key, &p, &err)?;
             let base = edit::get_number(&base_doc, &key);
             if !(g.low.is_finite() && g.high.is_finite() && g.low < g.high) {
                 return Err(err(
@@ -208,72 +173,8 @@ impl<'a> Tuning<'a> {
             log.push(lg);
             start.push(s);
         }
-        let terms: Vec<(String, f64)> = match &spec.objective {
-            Objective::Metric(m) => vec![(m.clone(), 1.0)],
-            Objective::Sum(t) => t.iter().map(|t| (t.metric.clone(), t.weight)).collect(),
-        };
-        let cols = Columns::new(study.dof);
-        let known =
-            |m: &str| cols.get(m).is_some() && !["label", "law", "status", "status_detail", "wall_s"].contains(&m);
-        if terms.is_empty() {
-            return Err(err(
-                &[Seg::Key("tune"), Seg::Key("objective")],
-                "tune.objective",
-                "an empty objective".into(),
-            ));
-        }
-        for (m, w) in &terms {
-            if !known(m) || !w.is_finite() {
-                return Err(err(
-                    &[Seg::Key("tune"), Seg::Key("objective")],
-                    "tune.objective",
-                    format!("`{m}` (weight {w}): not a numeric results.csv column with a finite weight (for example rmse_c_mm, steady_rmse_c_mm, torque_tv_Nm, settle_m_p_s)"),
-                ));
-            }
-        }
-        for (i, c) in spec.constraint.iter().enumerate() {
-            if known(&c.metric) && c.max.is_finite() && c.max <= 0.0 {
-                return Err(err(
-                    &[Seg::Key("tune"), Seg::Key("constraint"), Seg::Index(i), Seg::Key("max")],
-                    "tune.constraint.max",
-                    format!(
-                        "`{}` ≤ {}: a limit must be > 0 (the penalty is relative to it); to ask for (nearly) none, give a small positive limit such as 1e-6",
-                        c.metric, c.max
-                    ),
-                ));
-            }
-            if !known(&c.metric) || !c.max.is_finite() {
-                return Err(err(
-                    &[Seg::Key("tune"), Seg::Key("constraint"), Seg::Index(i)],
-                    "tune.constraint",
-                    format!(
-                        "`{}` ≤ {}: not a numeric results.csv column with a finite limit",
-                        c.metric, c.max
-                    ),
-                ));
-            }
-        }
-        // one run per distinct scenario of the tuned controller (points that share a run are
-        // evaluated once)
-        let mut runs: Vec<usize> = Vec::new();
-        for p in &study.points {
-            if !runs.contains(&p.runs[ci]) {
-                runs.push(p.runs[ci]);
-            }
-        }
-        let need = (spec.gain.len() + 2) * runs.len();
-        if spec.budget < need {
-            return Err(err(
-                &[Seg::Key("tune"), Seg::Key("budget")],
-                "tune.budget",
-                format!(
-                    "`budget` = {} runs: at least {need} (the start and the first simplex of {} gains at {} point(s))",
-                    spec.budget,
-                    spec.gain.len(),
-                    runs.len()
-                ),
-            ));
-        }
+        let terms = check_objective(study, &spec, &err)?;
+        let runs = tuned_runs(study, ci, &spec, &err)?;
         let step_ok = spec.initial_step > 0.0 && spec.initial_step <= 0.5;
         if !step_ok || spec.tolerance.is_nan() || spec.tolerance < 0.0 {
             return Err(err(
@@ -401,4 +302,128 @@ pub(super) fn best_of(log: &[Evaluation]) -> Option<&Evaluation> {
     log.iter()
         .filter(|e| e.cost < FAIL_COST)
         .min_by(|a, b| a.cost.total_cmp(&b.cost).then(a.index.cmp(&b.index)))
+}
+
+/// The located error of a `[tune]` key: (path in the specification, key, message).
+type SpecErr<'e> = &'e dyn Fn(&[Seg], &str, String) -> StudyError;
+
+/// A tuned gain `key` (given at `p`) is neither set by a `[[set]]` of the study nor varied by
+/// an axis or a draw: the tuning would override them.
+fn check_not_set_by_the_study(study: &Study, key: &KeyPath, p: &[Seg], err: SpecErr) -> Result<(), StudyError> {
+    let text = &study.spec_text;
+    // the study must not set or vary what the tuning sets (it would be overridden)
+    let overlaps = |other: &[String]| {
+        let n = other.len().min(key.segments.len());
+        other[..n] == key.segments[..n]
+    };
+    let gain_line = crate::spec::line_of(text, p);
+    for (si, st) in study.spec.set.iter().enumerate() {
+        if let Ok(k) = KeyPath::parse(&st.key) {
+            if overlaps(&k.segments) {
+                let at = crate::spec::line_of(text, &[Seg::Key("set"), Seg::Index(si), Seg::Key("key")]);
+                return Err(err(
+                    p,
+                    &key.text,
+                    format!(
+                        "`{key}` is tuned here and set by [[set]] `{}`{}: a tuned gain cannot also be set or varied by the study (the tuning would override it); remove one of them",
+                        st.key,
+                        at.map(|l| format!(" (line {l})")).unwrap_or_default()
+                    ),
+                ));
+            }
+        }
+    }
+    for c in &study.columns {
+        if let Some(k) = c.keys.iter().find(|k| overlaps(&k.segments)) {
+            return Err(err(
+                p,
+                &key.text,
+                format!(
+                    "`{key}` is tuned here and {} `{}`{}: a tuned gain cannot also be set or varied by the study (the tuning would override it); remove one of them",
+                    if c.drawn { "drawn by [[monte_carlo.vary]]" } else { "varied by the axis" },
+                    k.text,
+                    c.line.filter(|l| Some(*l) != gain_line).map(|l| format!(" (line {l})")).unwrap_or_default()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The objective's terms (metric, weight) and the constraints: numeric results.csv columns
+/// with finite weights and limits > 0.
+fn check_objective(study: &Study, spec: &TuneSpec, err: SpecErr) -> Result<Vec<(String, f64)>, StudyError> {
+    let terms: Vec<(String, f64)> = match &spec.objective {
+        Objective::Metric(m) => vec![(m.clone(), 1.0)],
+        Objective::Sum(t) => t.iter().map(|t| (t.metric.clone(), t.weight)).collect(),
+    };
+    let cols = Columns::new(study.dof);
+    let known = |m: &str| cols.get(m).is_some() && !["label", "law", "status", "status_detail", "wall_s"].contains(&m);
+    if terms.is_empty() {
+        return Err(err(
+            &[Seg::Key("tune"), Seg::Key("objective")],
+            "tune.objective",
+            "an empty objective".into(),
+        ));
+    }
+    for (m, w) in &terms {
+        if !known(m) || !w.is_finite() {
+            return Err(err(
+                &[Seg::Key("tune"), Seg::Key("objective")],
+                "tune.objective",
+                format!("`{m}` (weight {w}): not a numeric results.csv column with a finite weight (for example rmse_c_mm, steady_rmse_c_mm, torque_tv_Nm, settle_m_p_s)"),
+            ));
+        }
+    }
+    for (i, c) in spec.constraint.iter().enumerate() {
+        if known(&c.metric) && c.max.is_finite() && c.max <= 0.0 {
+            return Err(err(
+                &[Seg::Key("tune"), Seg::Key("constraint"), Seg::Index(i), Seg::Key("max")],
+                "tune.constraint.max",
+                format!(
+                    "`{}` ≤ {}: a limit must be > 0 (the penalty is relative to it); to ask for (nearly) none, give a small positive limit such as 1e-6",
+                    c.metric, c.max
+                ),
+            ));
+        }
+        if !known(&c.metric) || !c.max.is_finite() {
+            return Err(err(
+                &[Seg::Key("tune"), Seg::Key("constraint"), Seg::Index(i)],
+                "tune.constraint",
+                format!(
+                    "`{}` ≤ {}: not a numeric results.csv column with a finite limit",
+                    c.metric, c.max
+                ),
+            ));
+        }
+    }
+    Ok(terms)
+}
+
+/// The runs a candidate is evaluated on: one per distinct scenario of the tuned controller
+/// (its index `ci`; points that share a run are evaluated once); the budget must cover the
+/// start and the first simplex on them.
+fn tuned_runs(study: &Study, ci: usize, spec: &TuneSpec, err: SpecErr) -> Result<Vec<usize>, StudyError> {
+    // one run per distinct scenario of the tuned controller (points that share a run are
+    // evaluated once)
+    let mut runs: Vec<usize> = Vec::new();
+    for p in &study.points {
+        if !runs.contains(&p.runs[ci]) {
+            runs.push(p.runs[ci]);
+        }
+    }
+    let need = (spec.gain.len() + 2) * runs.len();
+    if spec.budget < need {
+        return Err(err(
+            &[Seg::Key("tune"), Seg::Key("budget")],
+            "tune.budget",
+            format!(
+                "`budget` = {} runs: at least {need} (the start and the first simplex of {} gains at {} point(s))",
+                spec.budget,
+                spec.gain.len(),
+                runs.len()
+            ),
+        ));
+    }
+    Ok(runs)
 }

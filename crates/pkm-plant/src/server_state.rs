@@ -1,0 +1,50 @@
+//! The plant server's state between datagrams.
+
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+
+use pkm_control::JointState;
+use pkm_model::Vector;
+use pkm_rt::protocol::{SeqTracker, MAX_DATAGRAM};
+use pkm_sim::robot::SimRobot;
+use pkm_traj::recorder::TrackingRecorder;
+
+/// What the plant is doing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Mode {
+    /// No session yet, or frozen: nothing to integrate.
+    Parked,
+    /// Applying commands.
+    Active,
+    /// Brake behaviour (command timeout or STOP).
+    Braking,
+    /// The simulation failed; state frozen.
+    Faulted,
+}
+
+/// The server's state between datagrams: the simulated robot, the session and its counters.
+pub(crate) struct State<const N: usize> {
+    pub(crate) sim: SimRobot<N>,
+    pub(crate) mode: Mode,
+    pub(crate) session: Option<u32>,
+    pub(crate) client: Option<SocketAddr>,
+    pub(crate) rx: SeqTracker,
+    pub(crate) tick: u64,
+    pub(crate) meas: JointState<N>,
+    pub(crate) held: Vector<N>,
+    pub(crate) last_cmd_ns: u64,
+    pub(crate) reply_seq: u32,
+    pub(crate) reply_count: u64,
+    pub(crate) delayed: VecDeque<(u64, SocketAddr, usize, [u8; MAX_DATAGRAM])>,
+    pub(crate) logged_rejects: u64,
+    pub(crate) ended: bool,
+    pub(crate) reported: bool,
+    pub(crate) rec: TrackingRecorder<N>,
+    /// Control time reached by the recorded periods (s).
+    pub(crate) rec_until: f64,
+    pub(crate) session_ticks: u64,
+    pub(crate) session_applied: u64,
+    pub(crate) diverged_at: Option<f64>,
+    /// The session's metrics are being recorded (until the controller's safe stop).
+    pub(crate) recording: bool,
+}
