@@ -35,10 +35,11 @@ pub fn run(cmd: &HwCmd) -> Result<(), CliError> {
         HwCmd::Check { hw } => {
             let hw = pkm_ethercat::Hardware::load(hw).map_err(|e| CliError::Input(e.to_string()))?;
             out!(
-                "{}: {} axes; at most {} lost frames in a row",
+                "{}: {} axes; at most {} lost frames in a row; the drives' sync-manager watchdog {} ms",
                 hw.origin,
                 hw.axes.len(),
-                hw.lost_frames
+                hw.lost_frames,
+                hw.watchdog_ms
             );
             for a in &hw.axes {
                 out!("  {}", a.summary());

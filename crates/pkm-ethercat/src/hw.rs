@@ -5,6 +5,7 @@
 //! ```toml
 //! [bus]
 //! lost_frames = 2          # consecutive cycles without an answer tolerated (default 2)
+//! watchdog_ms = 100        # the drives' sync-manager watchdog (default 100 ms)
 //!
 //! [[axis]]
 //! name = "q1"
@@ -96,6 +97,9 @@ pub struct Hardware {
     pub axes: Vec<Axis>,
     /// Consecutive cycles without an answer tolerated before the run stops.
     pub lost_frames: u32,
+    /// The drives' sync-manager (process data) watchdog (ms): a drive that receives no
+    /// process data for this long leaves OP and takes the power off its motor by itself.
+    pub watchdog_ms: u32,
     text: String,
 }
 
@@ -112,6 +116,7 @@ struct File {
 #[serde(deny_unknown_fields)]
 struct BusSection {
     lost_frames: Option<i64>,
+    watchdog_ms: Option<i64>,
 }
 
 #[derive(Deserialize)]
@@ -134,6 +139,8 @@ struct AxisEntry {
 pub const MAX_AXES: usize = 16;
 /// The largest `lost_frames`.
 pub const MAX_LOST_FRAMES: i64 = 1000;
+/// The largest `watchdog_ms` (the ESC's 16-bit watchdog time in 100 µs units).
+pub const MAX_WATCHDOG_MS: i64 = 6553;
 
 impl Hardware {
     /// Reads and checks a hardware file.
@@ -169,6 +176,11 @@ impl Hardware {
             None => 2,
             Some(v) if (0..=MAX_LOST_FRAMES).contains(&v) => v as u32,
             Some(v) => return Err(bad(&["bus", "lost_frames"], &v, &format!("0 to {MAX_LOST_FRAMES}"))),
+        };
+        let watchdog_ms = match f.bus.watchdog_ms {
+            None => 100,
+            Some(v) if (1..=MAX_WATCHDOG_MS).contains(&v) => v as u32,
+            Some(v) => return Err(bad(&["bus", "watchdog_ms"], &v, &format!("1 to {MAX_WATCHDOG_MS}"))),
         };
         let mut axes = Vec::with_capacity(f.axis.len());
         for (i, a) in f.axis.into_iter().enumerate() {
@@ -278,6 +290,7 @@ impl Hardware {
             origin: origin.into(),
             axes,
             lost_frames,
+            watchdog_ms,
             text: text.into(),
         })
     }
@@ -459,6 +472,7 @@ torque_limit = 5.0
         let hw = Hardware::from_str(GOOD, "HW.toml").unwrap();
         assert_eq!(hw.axes.len(), 2);
         assert_eq!(hw.lost_frames, 3);
+        assert_eq!(hw.watchdog_ms, 100, "the default");
         assert_eq!(hw.axes[0].subdevice, SubDeviceAddr::Position(0));
         assert_eq!(hw.axes[1].subdevice, SubDeviceAddr::Alias(0x1002));
         assert_eq!(hw.axes[1].name, "axis 2");
@@ -501,6 +515,13 @@ torque_limit = 5.0
             e.starts_with("HW.toml:3: invalid value for `bus.lost_frames`: -3"),
             "{e}"
         );
+        let e = err(&GOOD.replace("lost_frames = 3", "lost_frames = 3\nwatchdog_ms = 0"));
+        assert!(
+            e.starts_with("HW.toml:4: invalid value for `bus.watchdog_ms`: 0"),
+            "{e}"
+        );
+        let hw = Hardware::from_str(&GOOD.replace("lost_frames = 3", "watchdog_ms = 250"), "HW.toml").unwrap();
+        assert_eq!((hw.lost_frames, hw.watchdog_ms), (2, 250));
         let e = err(&GOOD.replace("alias = 0x1002", "position = 0"));
         assert!(
             e.starts_with("HW.toml:18: invalid value for `axis[1].position`: position 0"),

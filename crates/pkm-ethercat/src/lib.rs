@@ -8,12 +8,17 @@
 //!   robot interface (one process-data exchange per cycle).
 //! - [`sdo`]: the object dictionary entries pkm configures (cyclic synchronous torque, the
 //!   process data mapping).
+//! - [`socket`], [`txrx`], [`clock`]: the raw socket, the frame transport and the clock of
+//!   the timeouts the master runs on (allocation-free once started).
 //! - `vdrive` (feature `virtual`, on by default): virtual drives for tests without hardware.
 
 pub mod cia402;
+pub mod clock;
 pub mod hw;
 pub mod master;
 pub mod sdo;
+pub mod socket;
+pub mod txrx;
 #[cfg(feature = "virtual")]
 pub mod vdrive;
 

@@ -4,7 +4,6 @@
 
 use std::time::{Duration, Instant};
 
-use ethercrab::std::{ethercat_now, tx_rx_task};
 use ethercrab::subdevice_group::{Op, PreOp};
 use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, SubDeviceGroup, SubDeviceState, Timeouts};
 use futures_lite::future::block_on;
@@ -20,6 +19,11 @@ const MAX_SUBDEVICES: usize = 16;
 const MAX_PDI: usize = 512;
 const MAX_FRAMES: usize = 16;
 const MAX_PDU_DATA: usize = PduStorage::element_size(1100);
+
+/// ESC register: the watchdog divider ((value + 2) × 40 ns per watchdog unit).
+const WATCHDOG_DIVIDER: u16 = 0x0400;
+/// ESC register: the process data (sync manager 2) watchdog time, in watchdog units.
+const WATCHDOG_TIME_PD: u16 = 0x0420;
 
 type Group<S> = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, ethercrab::DefaultLock, S>;
 
@@ -110,14 +114,12 @@ fn connect(iface: &str, hw: &Hardware, pdu_timeout: Duration) -> Result<Bus, Bus
             retry_behaviour: ethercrab::RetryBehaviour::Count(2),
         },
     )));
-    let task = tx_rx_task(iface, tx, rx).map_err(BusError::Open)?;
+    let transport = crate::txrx::Transport::open(iface, tx, rx).map_err(BusError::Open)?;
     std::thread::Builder::new()
         .name("ethercat-txrx".into())
-        .spawn(move || {
-            let _ = block_on(task);
-        })
+        .spawn(move || transport.run())
         .map_err(BusError::Open)?;
-    let group = block_on(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercat_now))
+    let group = block_on(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(crate::clock::now_ns))
         .map_err(ecat("finding the SubDevices"))?;
     let found: Vec<(u16, u32, u32, String)> = group
         .iter(md)
@@ -259,7 +261,9 @@ pub struct EthercatRobot<const N: usize> {
 impl<const N: usize> EthercatRobot<N> {
     /// Brings the bus up: finds the SubDevices, checks them against the hardware file,
     /// configures every drive at PRE-OP over CoE (cyclic synchronous torque, torque limit,
-    /// rated torque, the process data mapping) and takes them to OP. Nothing is enabled.
+    /// rated torque, the process data mapping) and its sync-manager watchdog (the file's
+    /// `bus.watchdog_ms`: a drive that receives no process data for that long leaves OP and
+    /// takes the power off its motor by itself), and takes them to OP. Nothing is enabled.
     pub fn open(iface: &str, hw: &Hardware) -> Result<Self, BusError> {
         hw.check_joints(N)?;
         let bus = connect(iface, hw, Duration::from_millis(100))?;
@@ -274,6 +278,12 @@ impl<const N: usize> EthercatRobot<N> {
                 }
                 .map_err(ecat(step))?;
             }
+            // the sync-manager watchdog: divider 2498 (100 µs units), then the time
+            let units = (hw.watchdog_ms.clamp(1, crate::hw::MAX_WATCHDOG_MS as u32) * 10) as u16;
+            block_on(s.register_write(WATCHDOG_DIVIDER, 2498u16))
+                .map_err(ecat(format!("{}: writing the watchdog divider 0x0400", a.name)))?;
+            block_on(s.register_write(WATCHDOG_TIME_PD, units))
+                .map_err(ecat(format!("{}: writing the process data watchdog 0x0420", a.name)))?;
         }
         let group = block_on(bus.group.into_op(bus.md)).map_err(ecat("PRE-OP → SAFE-OP → OP"))?;
         let mut map = [0usize; N];

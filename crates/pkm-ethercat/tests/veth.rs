@@ -3,135 +3,15 @@
 //! otherwise). Deterministic: the virtual drives advance the plant one period per
 //! process-data frame; the timeouts are generous and nothing depends on the wall clock.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command as Proc, Stdio};
-use std::sync::Mutex;
 use std::time::Duration;
 
 use pkm_ethercat::master::BusError;
-use pkm_ethercat::{EthercatRobot, Hardware};
+use pkm_ethercat::EthercatRobot;
 use pkm_model::Vector;
 use pkm_rt::{BusFault, Command, RobotError, RobotInterface};
 
-/// One bus at a time: the machine may have two cores only.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-const RATE: f64 = 1000.0;
-
-fn example() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/hw/veloce-example.toml")
-}
-
-fn skip_reason() -> Option<String> {
-    let uid = Proc::new("id").arg("-u").output().ok()?;
-    if String::from_utf8_lossy(&uid.stdout).trim() != "0" {
-        return Some("not root (network namespaces and raw sockets need root)".into());
-    }
-    match Proc::new("ip").arg("-V").output() {
-        Ok(o) if o.status.success() => {}
-        _ => return Some("no `ip` command (iproute2)".into()),
-    }
-    // network namespaces may be refused (a container without the capability)
-    let probe = format!("pkmt-probe-{}", std::process::id());
-    let ok = Proc::new("ip")
-        .args(["netns", "add", &probe])
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    let _ = Proc::new("ip")
-        .args(["netns", "del", &probe])
-        .stderr(Stdio::null())
-        .status();
-    if !ok {
-        return Some("`ip netns add` refused here".into());
-    }
-    None
-}
-
-/// A veth pair: the master's end here, the drives' end in a namespace, with the virtual
-/// drives running there.
-struct Rig {
-    ns: String,
-    iface: String,
-    child: Child,
-}
-
-fn ip(args: &[&str]) {
-    let st = Proc::new("ip").args(args).status().expect("ip");
-    assert!(st.success(), "ip {args:?}");
-}
-
-impl Rig {
-    fn new(tag: &str, extra: &[&str]) -> Rig {
-        let ns = format!("pkmt-{tag}-{}", std::process::id());
-        let iface = format!("pkm{tag}m");
-        let peer = format!("pkm{tag}d");
-        let _ = Proc::new("ip")
-            .args(["netns", "del", &ns])
-            .stderr(Stdio::null())
-            .status();
-        let _ = Proc::new("ip")
-            .args(["link", "del", &iface])
-            .stderr(Stdio::null())
-            .status();
-        ip(&["netns", "add", &ns]);
-        ip(&[
-            "link", "add", &iface, "type", "veth", "peer", "name", &peer, "netns", &ns,
-        ]);
-        ip(&["link", "set", &iface, "up"]);
-        ip(&["-n", &ns, "link", "set", &peer, "up"]);
-        let hw = example();
-        let mut cmd = Proc::new("ip");
-        cmd.args([
-            "netns",
-            "exec",
-            &ns,
-            env!("CARGO_BIN_EXE_pkm-vdrives"),
-            "--iface",
-            &peer,
-            "--hw",
-        ])
-        .arg(&hw)
-        .args([
-            "--scenario",
-            "paper-s1",
-            "--rate",
-            "1000",
-            "--duration",
-            "0.5",
-            "--idle-s",
-            "30",
-        ])
-        .args(extra)
-        .stderr(Stdio::piped());
-        let mut child = cmd.spawn().expect("pkm-vdrives");
-        // wait for its socket
-        let err = child.stderr.take().unwrap();
-        let mut lines = BufReader::new(err).lines();
-        loop {
-            match lines.next() {
-                Some(Ok(l)) if l.contains("listening on") => break,
-                Some(Ok(_)) => continue,
-                other => panic!("pkm-vdrives did not start: {other:?}"),
-            }
-        }
-        std::thread::spawn(move || for _ in lines {});
-        Rig { ns, iface, child }
-    }
-}
-
-impl Drop for Rig {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        let _ = Proc::new("ip").args(["link", "del", &self.iface]).status();
-        let _ = Proc::new("ip").args(["netns", "del", &self.ns]).status();
-    }
-}
-
-fn hw() -> Hardware {
-    Hardware::load(&example()).unwrap()
-}
+mod common;
+use common::{hw, skip_reason, Rig, RATE, SERIAL};
 
 /// A PD law toward the first measurement, a few N·m.
 fn torque(q0: &Vector<4>, m: &pkm_rt::Measurement<4>) -> Vector<4> {
@@ -363,4 +243,102 @@ fn a_hardware_file_naming_a_missing_subdevice_is_refused_before_enabling() {
         "{e}"
     );
     assert!(e.contains("3 found"), "{e}");
+}
+
+/// The sync-manager watchdog of the dead-master test (ms).
+const WATCHDOG_MS: u32 = 100;
+
+/// The master of [`a_dead_master_leaves_the_drives_without_power`], in a child process (this
+/// test binary again, with `PKM_DEAD_MASTER_IFACE` set; without it, it does nothing): the
+/// drives enabled, torque applied, `dead-master-child: running` printed after 100 cycles, then cycles until it
+/// is killed.
+#[test]
+#[ignore = "the master process of a_dead_master_leaves_the_drives_without_power"]
+fn dead_master_child() {
+    let Ok(iface) = std::env::var("PKM_DEAD_MASTER_IFACE") else {
+        return;
+    };
+    let mut hw = hw();
+    hw.watchdog_ms = WATCHDOG_MS;
+    let mut robot = EthercatRobot::<4>::open(&iface, &hw).expect("bus to OP");
+    let mut m = robot.start(Duration::from_secs(20)).expect("enable");
+    let q0 = m.state.q;
+    for k in 0u64.. {
+        let t = torque(&q0, &m).add_scalar(1.0);
+        let cmd = Command {
+            cycle: k,
+            torque: t,
+            ack_tick: m.tick,
+            safe: false,
+        };
+        robot.write(&cmd).expect("exchange");
+        if let Some(next) = robot.read(k + 1).unwrap() {
+            m = next;
+        }
+        if k == 100 {
+            println!("dead-master-child: running");
+        }
+    }
+}
+
+#[test]
+fn a_dead_master_leaves_the_drives_without_power() {
+    if let Some(r) = skip_reason() {
+        eprintln!("skipped: {r}");
+        return;
+    }
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let rig = Rig::new("dog", &["--duration", "60"]);
+    let mut master = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--ignored",
+            "--exact",
+            "dead_master_child",
+            "--nocapture",
+            "--test-threads",
+            "1",
+        ])
+        .env("PKM_DEAD_MASTER_IFACE", &rig.iface)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("the master process");
+    let out = std::io::BufReader::new(master.stdout.take().unwrap());
+    let running = std::io::BufRead::lines(out)
+        .map_while(Result::ok)
+        .any(|l| l.contains("dead-master-child: running"));
+    assert!(running, "the master did not run: {:?}", master.wait());
+    // the master dies mid-run, the drives enabled and under torque
+    master.kill().unwrap();
+    master.wait().unwrap();
+    let line = rig
+        .wait_for_line("watchdog expired", Duration::from_secs(30))
+        .expect("the drives' watchdog did not expire");
+    assert!(
+        line.contains("(watchdog 100.0 ms): SAFE-OP (AL status code 0x001b), switch on disabled, torque 0"),
+        "{line}"
+    );
+    let quiet: f64 = line
+        .split("expired after ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    // it expires once the watchdog time has passed without process data, not before; the
+    // check runs every 2 ms between frames (the bound is loose for a busy machine)
+    assert!(
+        (f64::from(WATCHDOG_MS)..f64::from(WATCHDOG_MS) + 2000.0).contains(&quiet),
+        "{line}"
+    );
+    eprintln!("{line}");
+    // every drive, not only the first
+    for k in 0..4 {
+        let l = rig
+            .wait_for_line(
+                &format!("SubDevice {k}: sync-manager watchdog expired"),
+                Duration::from_secs(5),
+            )
+            .unwrap_or_else(|| panic!("SubDevice {k}: {:?}", rig.log.lock().unwrap()));
+        assert!(l.contains("switch on disabled, torque 0"), "{l}");
+    }
 }

@@ -3,22 +3,15 @@
 //! the CiA 402 drive behind them. Frame processing ([`Esc::datagram`]) touches only memory
 //! allocated at construction.
 
+use std::time::{Duration, Instant};
+
+use super::sii::sii_image;
+pub use super::sii::{Identity, MBX_IN, MBX_LEN, MBX_OUT, PD_IN, PD_OUT};
 use crate::cia402::{DriveCommand, State};
 use crate::sdo::{self, Inputs, RXPDO, RX_BYTES, TXPDO, TX_BYTES};
 
 /// Bytes of ESC memory (registers 0x0000-0x0FFF, process RAM from 0x1000).
 const MEM: usize = 0x2000;
-/// Receive mailbox (master → SubDevice): SM0.
-pub const MBX_OUT: u16 = 0x1000;
-/// Send mailbox (SubDevice → master): SM1.
-pub const MBX_IN: u16 = 0x1080;
-/// Mailbox size.
-pub const MBX_LEN: u16 = 128;
-/// Outputs (SM2).
-pub const PD_OUT: u16 = 0x1100;
-/// Inputs (SM3).
-pub const PD_IN: u16 = 0x1180;
-
 /// AL states.
 pub const AL_INIT: u8 = 1;
 /// PRE-OP.
@@ -29,21 +22,6 @@ pub const AL_BOOT: u8 = 3;
 pub const AL_SAFEOP: u8 = 4;
 /// OP.
 pub const AL_OP: u8 = 8;
-
-/// The identity a virtual drive reports.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Identity {
-    /// Vendor id.
-    pub vendor: u32,
-    /// Product code.
-    pub product: u32,
-    /// Revision.
-    pub revision: u32,
-    /// Serial number.
-    pub serial: u32,
-    /// Station alias (SII word 4).
-    pub alias: u16,
-}
 
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Access {
@@ -83,6 +61,8 @@ pub struct Esc {
     pub drop_wkc: bool,
     /// Local clock (ns), advanced by the bus per frame.
     pub local_time: u64,
+    /// When process data last reached the outputs (the sync-manager watchdog's trigger).
+    last_pd: Option<Instant>,
 }
 
 /// Frames a quick stop lasts before the drive is in switch on disabled.
@@ -115,6 +95,7 @@ impl Esc {
             pd_written: false,
             drop_wkc: false,
             local_time: 0,
+            last_pd: None,
         };
         use Access::*;
         let mut od = vec![
@@ -167,6 +148,9 @@ impl Esc {
         e.set_al(AL_INIT, false, 0);
         // SII: 8-byte reads
         e.mem[0x0502] = 1 << 6;
+        // watchdog divider (100 µs) and process data watchdog time (100 ms), as at power-on
+        e.mem[0x0400..0x0402].copy_from_slice(&2498u16.to_le_bytes());
+        e.mem[0x0420..0x0422].copy_from_slice(&1000u16.to_le_bytes());
         e.set_inputs(&Inputs::default());
         e
     }
@@ -195,6 +179,31 @@ impl Esc {
     /// manager watchdog).
     pub fn force_al(&mut self, state: u8, code: u16) {
         self.set_al(state, true, code);
+    }
+
+    /// The process data watchdog time: 0x0420 × (divider 0x0400 + 2) × 40 ns; `None` when it
+    /// is off (SM2's watchdog bit clear, or a time of 0).
+    pub fn watchdog_time(&self) -> Option<Duration> {
+        let sm2_control = self.mem[0x0810 + 4];
+        let divider = u16::from_le_bytes([self.mem[0x0400], self.mem[0x0401]]) as u64;
+        let time = u16::from_le_bytes([self.mem[0x0420], self.mem[0x0421]]) as u64;
+        (sm2_control & 0x40 != 0 && time > 0).then(|| Duration::from_nanos(time * (divider + 2) * 40))
+    }
+
+    /// The sync-manager watchdog at `now`: when process data has not reached the outputs for
+    /// longer than [`Esc::watchdog_time`] in OP, the outputs are cleared and the SubDevice
+    /// drops to SAFE-OP with AL status code 0x001B, which takes the power off the motor.
+    /// Returns how long the outputs went without process data when it expires now.
+    pub fn check_watchdog(&mut self, now: Instant) -> Option<Duration> {
+        let limit = self.watchdog_time()?;
+        let quiet = now.saturating_duration_since(self.last_pd?);
+        if self.al_state() != AL_OP || quiet <= limit {
+            return None;
+        }
+        self.last_pd = None;
+        self.mem[PD_OUT as usize..PD_OUT as usize + RX_BYTES].fill(0);
+        self.force_al(AL_SAFEOP, 0x001B);
+        Some(quiet)
     }
 
     /// Fault injection: the drive raises a fault with `code` (0x603F).
@@ -468,6 +477,7 @@ impl Esc {
         }
         if wrote {
             self.pd_written = true;
+            self.last_pd = Some(Instant::now());
         }
         if self.drop_wkc {
             return;
@@ -643,240 +653,6 @@ impl Esc {
     }
 }
 
-/// The SII EEPROM image (ETG.2010 layout): identity, the standard mailbox, and the strings,
-/// general, FMMU and sync manager categories.
-fn sii_image(id: &Identity) -> Vec<u16> {
-    let mut w = vec![0u16; 0x40];
-    w[0x04] = id.alias;
-    let put32 = |w: &mut Vec<u16>, at: usize, v: u32| {
-        w[at] = v as u16;
-        w[at + 1] = (v >> 16) as u16;
-    };
-    put32(&mut w, 0x08, id.vendor);
-    put32(&mut w, 0x0A, id.product);
-    put32(&mut w, 0x0C, id.revision);
-    put32(&mut w, 0x0E, id.serial);
-    for base in [0x14, 0x18] {
-        w[base] = MBX_OUT;
-        w[base + 1] = MBX_LEN;
-        w[base + 2] = MBX_IN;
-        w[base + 3] = MBX_LEN;
-    }
-    w[0x1C] = 0x0004; // CoE
-    w[0x3E] = 0; // 1 KiB... (size in KiB - 1)
-    w[0x3F] = 1;
-    let cat = |w: &mut Vec<u16>, ty: u16, bytes: &[u8]| {
-        let mut b = bytes.to_vec();
-        if b.len() % 2 == 1 {
-            b.push(0);
-        }
-        w.push(ty);
-        w.push((b.len() / 2) as u16);
-        for c in b.chunks(2) {
-            w.push(u16::from_le_bytes([c[0], c[1]]));
-        }
-    };
-    let mut strings = vec![2u8];
-    for s in ["PKM-VDRIVE", "pkm virtual CiA 402 drive (test double)"] {
-        strings.push(s.len() as u8);
-        strings.extend_from_slice(s.as_bytes());
-    }
-    cat(&mut w, 10, &strings);
-    let mut general = [0u8; 32];
-    general[2] = 2; // order: the description
-    general[3] = 1; // name
-    general[5] = 0x01 | 0x04 | 0x08; // SDO, PDO assignment, PDO configuration
-    cat(&mut w, 30, &general);
-    cat(&mut w, 40, &[1, 2, 3, 0xFF]);
-    let sm = |start: u16, len: u16, control: u8, ty: u8| {
-        let s = start.to_le_bytes();
-        let l = len.to_le_bytes();
-        [s[0], s[1], l[0], l[1], control, 0, 1, ty]
-    };
-    let mut sms = Vec::new();
-    sms.extend_from_slice(&sm(MBX_OUT, MBX_LEN, 0x26, 1));
-    sms.extend_from_slice(&sm(MBX_IN, MBX_LEN, 0x22, 2));
-    sms.extend_from_slice(&sm(PD_OUT, RX_BYTES as u16, 0x64, 3));
-    sms.extend_from_slice(&sm(PD_IN, TX_BYTES as u16, 0x20, 4));
-    cat(&mut w, 41, &sms);
-    w.push(0xFFFF);
-    w
-}
-
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn esc() -> Esc {
-        Esc::new(
-            Identity {
-                vendor: 0x504B4D00,
-                product: 0x402,
-                revision: 1,
-                serial: 7,
-                alias: 0x1234,
-            },
-            true,
-        )
-    }
-
-    fn wr(e: &mut Esc, ado: u16, data: &[u8]) -> u16 {
-        let mut d = data.to_vec();
-        let mut wkc = 0;
-        let mut adp = 0;
-        e.datagram(2, &mut adp, ado, 0, &mut d, &mut wkc);
-        assert_eq!(adp, 1, "auto-increment");
-        wkc
-    }
-
-    fn rd(e: &mut Esc, ado: u16, n: usize) -> Vec<u8> {
-        let mut d = vec![0; n];
-        let mut wkc = 0;
-        let mut adp = 0;
-        e.datagram(1, &mut adp, ado, 0, &mut d, &mut wkc);
-        assert_eq!(wkc, 1);
-        d
-    }
-
-    #[test]
-    fn sii_reads_give_the_identity() {
-        let mut e = esc();
-        // read words 8..11: vendor and product
-        wr(&mut e, 0x0502, &[0x00, 0x01, 0x08, 0, 0, 0]);
-        let ctl = rd(&mut e, 0x0502, 2);
-        assert_eq!(ctl[1] & 0x80, 0, "not busy");
-        assert_ne!(ctl[0] & 0x40, 0, "8-byte reads");
-        let d = rd(&mut e, 0x0508, 8);
-        assert_eq!(u32::from_le_bytes([d[0], d[1], d[2], d[3]]), 0x504B4D00);
-        assert_eq!(u32::from_le_bytes([d[4], d[5], d[6], d[7]]), 0x402);
-        assert_eq!(
-            u16::from_le_bytes([rd(&mut e, 0x0012, 2)[0], rd(&mut e, 0x0012, 2)[1]]),
-            0x1234
-        );
-    }
-
-    fn configure_mailbox(e: &mut Esc) {
-        wr(e, 0x0800, &[0x00, 0x10, 128, 0, 0x26, 0, 1, 0]);
-        wr(e, 0x0808, &[0x80, 0x10, 128, 0, 0x22, 0, 1, 0]);
-    }
-
-    fn sdo(e: &mut Esc, cmd: u8, index: u16, sub: u8, data: u32) -> [u8; 16] {
-        let mut m = vec![0u8; 128];
-        m[0] = 10;
-        m[5] = 0x03 | 0x10;
-        m[7] = 0x20;
-        m[8] = cmd;
-        m[9..11].copy_from_slice(&index.to_le_bytes());
-        m[11] = sub;
-        m[12..16].copy_from_slice(&data.to_le_bytes());
-        wr(e, MBX_OUT, &m);
-        assert_ne!(rd(e, 0x080D, 1)[0] & 0x08, 0, "response waiting");
-        let r = rd(e, MBX_IN, 128);
-        assert_eq!(rd(e, 0x080D, 1)[0] & 0x08, 0, "read clears it");
-        let mut out = [0u8; 16];
-        out.copy_from_slice(&r[..16]);
-        out
-    }
-
-    #[test]
-    fn al_states_and_the_sdo_mailbox() {
-        let mut e = esc();
-        assert_eq!(e.al_state(), AL_INIT);
-        // PRE-OP needs the mailboxes
-        wr(&mut e, 0x0120, &[AL_PREOP, 0]);
-        assert_eq!(e.al_state(), AL_INIT);
-        assert_eq!(e.al_code(), 0x0016);
-        assert_ne!(rd(&mut e, 0x0130, 1)[0] & 0x10, 0);
-        configure_mailbox(&mut e);
-        wr(&mut e, 0x0120, &[AL_PREOP | 0x10, 0]);
-        assert_eq!(e.al_state(), AL_PREOP);
-        assert_eq!(e.al_code(), 0);
-        // read the vendor id
-        let r = sdo(&mut e, 0x40, 0x1018, 1, 0);
-        assert_eq!(r[7] >> 4, 3);
-        assert_eq!(r[8], 0x43);
-        assert_eq!(u32::from_le_bytes([r[12], r[13], r[14], r[15]]), 0x504B4D00);
-        // write the mode (1 byte, expedited) and read it back
-        let r = sdo(&mut e, 0x2F, 0x6060, 0, 10);
-        assert_eq!(r[8], 0x60);
-        assert_eq!(e.od_value(0x6060, 0), Some(10));
-        // a wrong length, a read-only object, a missing object and subindex are aborted
-        let code = |r: [u8; 16]| (r[8], u32::from_le_bytes([r[12], r[13], r[14], r[15]]));
-        assert_eq!(code(sdo(&mut e, 0x2B, 0x6060, 0, 10)), (0x80, 0x0607_0010));
-        assert_eq!(code(sdo(&mut e, 0x2B, 0x6041, 0, 1)), (0x80, 0x0601_0002));
-        assert_eq!(code(sdo(&mut e, 0x40, 0x7777, 0, 0)), (0x80, 0x0602_0000));
-        assert_eq!(code(sdo(&mut e, 0x40, 0x1018, 9, 0)), (0x80, 0x0609_0011));
-        // SAFE-OP needs the process data sync managers as mapped
-        wr(&mut e, 0x0120, &[AL_SAFEOP, 0]);
-        assert_eq!((e.al_state(), e.al_code()), (AL_PREOP, 0x001D));
-        wr(&mut e, 0x0810, &[0x00, 0x11, 4, 0, 0x64, 0, 1, 0]);
-        wr(&mut e, 0x0818, &[0x80, 0x11, 12, 0, 0x20, 0, 1, 0]);
-        wr(&mut e, 0x0120, &[AL_SAFEOP | 0x10, 0]);
-        assert_eq!((e.al_state(), e.al_code()), (AL_SAFEOP, 0));
-        // mapping objects are not writable outside PRE-OP
-        assert_eq!(code(sdo(&mut e, 0x2F, 0x1C12, 0, 0)), (0x80, 0x0800_0022));
-        wr(&mut e, 0x0120, &[AL_OP, 0]);
-        assert_eq!(e.al_state(), AL_OP);
-        // bootstrap is refused
-        wr(&mut e, 0x0120, &[AL_BOOT, 0]);
-        assert_eq!((e.al_state(), e.al_code()), (AL_OP, 0x0013));
-    }
-
-    #[test]
-    fn process_data_over_lrw_drives_the_state_machine() {
-        let mut e = esc();
-        configure_mailbox(&mut e);
-        wr(&mut e, 0x0120, &[AL_PREOP, 0]);
-        sdo(&mut e, 0x2F, 0x6060, 0, 10);
-        wr(&mut e, 0x0810, &[0x00, 0x11, 4, 0, 0x64, 0, 1, 0]);
-        wr(&mut e, 0x0818, &[0x80, 0x11, 12, 0, 0x20, 0, 1, 0]);
-        // FMMU0: logical 0..4 → outputs (write), FMMU1: logical 4..16 ← inputs (read)
-        wr(&mut e, 0x0600, &[0, 0, 0, 0, 4, 0, 0, 7, 0x00, 0x11, 0, 2, 1, 0, 0, 0]);
-        wr(&mut e, 0x0610, &[4, 0, 0, 0, 12, 0, 0, 7, 0x80, 0x11, 0, 1, 1, 0, 0, 0]);
-        wr(&mut e, 0x0120, &[AL_SAFEOP, 0]);
-        wr(&mut e, 0x0120, &[AL_OP, 0]);
-        assert_eq!(e.al_state(), AL_OP);
-        let lrw = |e: &mut Esc, cw: u16, t: i16| {
-            let mut d = [0u8; 16];
-            d[0..2].copy_from_slice(&cw.to_le_bytes());
-            d[2..4].copy_from_slice(&t.to_le_bytes());
-            let mut wkc = 0;
-            let mut adp = 0;
-            e.datagram(12, &mut adp, 0, 0, &mut d, &mut wkc);
-            assert_eq!(wkc, 3);
-            e.after_frame();
-            let i = Inputs {
-                statusword: e.statusword(),
-                ..Default::default()
-            };
-            e.set_inputs(&i);
-            Inputs::unpack(&d[4..16])
-        };
-        lrw(&mut e, 0x06, 0);
-        assert_eq!(e.drive, State::ReadyToSwitchOn);
-        lrw(&mut e, 0x07, 0);
-        lrw(&mut e, 0x0F, 0);
-        assert_eq!(e.drive, State::OperationEnabled);
-        let i = lrw(&mut e, 0x0F, 55);
-        assert_eq!(State::from_statusword(i.statusword), Some(State::OperationEnabled));
-        assert_eq!(e.outputs(), (0x0F, 55));
-        // a fault, then its reset
-        e.raise_fault(0x7300);
-        e.after_frame();
-        assert_eq!(e.drive, State::Fault);
-        lrw(&mut e, 0x80, 0);
-        assert_eq!(e.drive, State::SwitchOnDisabled);
-        assert_eq!(e.error_code, 0);
-        // leaving OP takes the power off
-        lrw(&mut e, 0x06, 0);
-        lrw(&mut e, 0x0F, 0);
-        assert_eq!(e.drive, State::OperationEnabled);
-        e.force_al(AL_SAFEOP, 0x001B);
-        assert_eq!(e.drive, State::SwitchOnDisabled);
-        // in SAFE-OP the outputs are not written: the working counter shows it
-        let mut d = [0u8; 16];
-        let (mut wkc, mut adp) = (0, 0);
-        e.datagram(12, &mut adp, 0, 0, &mut d, &mut wkc);
-        assert_eq!(wkc, 1);
-    }
-}
+#[path = "esc_tests.rs"]
+mod tests;

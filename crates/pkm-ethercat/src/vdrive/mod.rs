@@ -7,7 +7,7 @@
 //! SubDevice dropping to SAFE-OP, a wrong working counter, the link going down).
 
 pub mod esc;
-mod socket;
+mod sii;
 
 use pkm_control::JointState;
 use pkm_plant::SimPlant;
@@ -16,8 +16,8 @@ use pkm_rt::{Command, Measurement, RobotInterface};
 use crate::cia402::State;
 use crate::hw::{Axis, Hardware, SubDeviceAddr};
 use crate::sdo::Inputs;
+pub use crate::socket::RawSocket;
 pub use esc::{Esc, Identity};
-pub use socket::RawSocket;
 
 /// A fault to inject at plant step `at`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -294,6 +294,22 @@ impl<const N: usize> VirtualBus<N> {
         Some(out)
     }
 
+    /// The sync-manager watchdogs at `now` ([`Esc::check_watchdog`]): each SubDevice whose
+    /// watchdog expired now, with how long it went without process data, written into
+    /// `expired` (cleared first).
+    pub fn check_watchdogs(&mut self, now: std::time::Instant, expired: &mut Vec<(usize, std::time::Duration)>) {
+        expired.clear();
+        for (k, e) in self.escs.iter_mut().enumerate() {
+            if let Some(quiet) = e.check_watchdog(now) {
+                expired.push((k, quiet));
+            }
+        }
+        if !expired.is_empty() {
+            self.applied = [0; N];
+            self.publish();
+        }
+    }
+
     fn all_enabled(&self) -> bool {
         !self.escs.is_empty()
             && self
@@ -323,12 +339,14 @@ pub fn serve<const N: usize>(
     max_steps: u64,
 ) -> Result<ServeSummary, String> {
     let sock = RawSocket::open(iface).map_err(|e| format!("{iface}: cannot open a raw EtherCAT socket: {e}"))?;
-    sock.set_timeout(std::time::Duration::from_millis(200))
+    // short: the sync-manager watchdogs are checked between frames
+    sock.set_timeout(std::time::Duration::from_millis(2))
         .map_err(|e| format!("{iface}: {e}"))?;
     eprintln!("pkm-vdrives: listening on {iface}");
     let mut buf = vec![0u8; 2048];
     let mut last_frame = std::time::Instant::now();
     let mut summary = ServeSummary::default();
+    let mut expired = Vec::with_capacity(bus.escs.len());
     loop {
         match sock.recv(&mut buf) {
             Ok(Some(n)) => {
@@ -345,6 +363,19 @@ pub fn serve<const N: usize>(
             }
             Ok(None) => {}
             Err(e) => return Err(format!("{iface}: receive: {e}")),
+        }
+        bus.check_watchdogs(std::time::Instant::now(), &mut expired);
+        for &(k, quiet) in &expired {
+            let e = &bus.escs[k];
+            eprintln!(
+                "pkm-vdrives: SubDevice {k}: sync-manager watchdog expired after {:.1} ms without process data (watchdog {:.1} ms): {} (AL status code {:#06x}), {}, torque {}",
+                quiet.as_secs_f64() * 1e3,
+                e.watchdog_time().unwrap_or_default().as_secs_f64() * 1e3,
+                if e.al_state() == esc::AL_SAFEOP { "SAFE-OP" } else { "not SAFE-OP" },
+                e.al_code(),
+                e.drive.name(),
+                bus.applied[k]
+            );
         }
         if bus.step >= max_steps || last_frame.elapsed() > idle {
             break;

@@ -1,5 +1,5 @@
-//! A raw AF_PACKET socket for EtherCAT frames (EtherType 0x88A4) on one interface, for the
-//! virtual drives (Linux; needs CAP_NET_RAW).
+//! A raw AF_PACKET socket for EtherCAT frames (EtherType 0x88A4) on one interface (Linux;
+//! needs CAP_NET_RAW): the master's transport ([`crate::txrx`]) and the virtual drives'.
 #![allow(unsafe_code)]
 
 use std::io;
@@ -69,8 +69,23 @@ impl RawSocket {
         Ok(())
     }
 
+    /// The file descriptor (for `poll`).
+    pub fn fd(&self) -> libc::c_int {
+        self.fd
+    }
+
     /// Receives one incoming frame (frames this host sent are skipped); `None` on timeout.
     pub fn recv(&self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        self.recv_flags(buf, 0)
+    }
+
+    /// Receives one incoming frame if one is waiting (frames this host sent are skipped);
+    /// `None` if none is.
+    pub fn try_recv(&self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        self.recv_flags(buf, libc::MSG_DONTWAIT)
+    }
+
+    fn recv_flags(&self, buf: &mut [u8], flags: libc::c_int) -> io::Result<Option<usize>> {
         loop {
             // SAFETY: as above.
             let mut from: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
@@ -81,7 +96,7 @@ impl RawSocket {
                     self.fd,
                     buf.as_mut_ptr() as *mut libc::c_void,
                     buf.len(),
-                    0,
+                    flags,
                     &mut from as *mut libc::sockaddr_ll as *mut libc::sockaddr,
                     &mut len,
                 )
@@ -135,4 +150,73 @@ impl Drop for RawSocket {
             libc::close(self.fd);
         }
     }
+}
+
+/// An eventfd: one thread's wake-up call to another blocked in [`wait`].
+pub struct EventFd {
+    fd: libc::c_int,
+}
+
+impl EventFd {
+    /// A new, non-blocking eventfd.
+    pub fn new() -> io::Result<EventFd> {
+        // SAFETY: eventfd(2) with constant arguments.
+        let fd = unsafe { libc::eventfd(0, libc::EFD_NONBLOCK | libc::EFD_CLOEXEC) };
+        if fd < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(EventFd { fd })
+    }
+
+    /// Signals it (never blocks, never allocates).
+    pub fn signal(&self) {
+        let one: u64 = 1;
+        // SAFETY: writes 8 bytes from a valid u64; a full counter (EAGAIN) already signals.
+        let _ = unsafe { libc::write(self.fd, &one as *const u64 as *const libc::c_void, 8) };
+    }
+
+    /// Clears it.
+    pub fn clear(&self) {
+        let mut v: u64 = 0;
+        // SAFETY: reads 8 bytes into a valid u64; EAGAIN (not signalled) is fine.
+        let _ = unsafe { libc::read(self.fd, &mut v as *mut u64 as *mut libc::c_void, 8) };
+    }
+}
+
+impl Drop for EventFd {
+    fn drop(&mut self) {
+        // SAFETY: fd is ours and closed once.
+        unsafe {
+            libc::close(self.fd);
+        }
+    }
+}
+
+/// Waits until `sock` has a frame (or an error) to read or `event` is signalled, at most
+/// `timeout`: (socket readable, event signalled).
+pub fn wait(sock: &RawSocket, event: &EventFd, timeout: Duration) -> io::Result<(bool, bool)> {
+    let mut fds = [
+        libc::pollfd {
+            fd: sock.fd,
+            events: libc::POLLIN,
+            revents: 0,
+        },
+        libc::pollfd {
+            fd: event.fd,
+            events: libc::POLLIN,
+            revents: 0,
+        },
+    ];
+    let ms = timeout.as_millis().min(i32::MAX as u128) as libc::c_int;
+    // SAFETY: fds is a valid array of two pollfd.
+    let r = unsafe { libc::poll(fds.as_mut_ptr(), 2, ms) };
+    if r < 0 {
+        let e = io::Error::last_os_error();
+        if e.kind() == io::ErrorKind::Interrupted {
+            return Ok((false, false));
+        }
+        return Err(e);
+    }
+    let readable = libc::POLLIN | libc::POLLERR | libc::POLLHUP;
+    Ok((fds[0].revents & readable != 0, fds[1].revents & libc::POLLIN != 0))
 }
