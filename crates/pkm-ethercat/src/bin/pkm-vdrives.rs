@@ -4,8 +4,11 @@
 //! ```text
 //! pkm-vdrives --iface IFACE --hw HW.toml --scenario paper-s1 [--rate HZ] [--duration S]
 //!             [--drives K] [--fault drive:STEP:AXIS:CODE|safeop:STEP:AXIS|wkc:STEP:AXIS|linkdown:STEP]...
-//!             [--idle-s S]
+//!             [--idle-s S] [--counts-per-rev C]
 //! ```
+//!
+//! `--counts-per-rev` sets the simulated robot's encoder (the scenario's
+//! `sensors.counts_per_rev`), for a plant whose encoder is the hardware file's.
 //!
 //! Exit codes: 0 after `--idle-s` seconds without a frame (or a link-down fault), 2 bad input,
 //! 1 a socket failure.
@@ -27,6 +30,7 @@ struct Args {
     drives: Option<usize>,
     faults: Vec<Fault>,
     idle_s: f64,
+    counts_per_rev: Option<f64>,
 }
 
 fn parse() -> Result<Args, String> {
@@ -39,6 +43,7 @@ fn parse() -> Result<Args, String> {
         drives: None,
         faults: Vec::new(),
         idle_s: 10.0,
+        counts_per_rev: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -53,6 +58,7 @@ fn parse() -> Result<Args, String> {
             "--drives" => a.drives = Some(num(v()?)? as usize),
             "--fault" => a.faults.push(Fault::parse(&v()?)?),
             "--idle-s" => a.idle_s = num(v()?)?,
+            "--counts-per-rev" => a.counts_per_rev = Some(num(v()?)?),
             _ => return Err(format!("unknown argument `{k}`")),
         }
     }
@@ -107,6 +113,9 @@ fn main() -> ExitCode {
         }
         if let Some(d) = a.duration {
             sc.duration = d;
+        }
+        if let Some(c) = a.counts_per_rev {
+            sc.sensors.counts_per_rev = c;
         }
         match load_robot(&sc, base.as_deref()).map_err(|e| (2, e.to_string()))? {
             AnyRobot::Three(r) => run_n::<3>(*r, &sc, base.as_deref(), &hw, &a),
