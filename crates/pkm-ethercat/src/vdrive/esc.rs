@@ -105,6 +105,12 @@ impl Esc {
             obj(0x1018, 2, 4, id.product, Ro),
             obj(0x1018, 3, 4, id.revision, Ro),
             obj(0x1018, 4, 4, id.serial, Ro),
+            // sync manager communication types: mailbox out, in, process data out, in
+            obj(0x1C00, 0, 1, 4, Ro),
+            obj(0x1C00, 1, 1, 1, Ro),
+            obj(0x1C00, 2, 1, 2, Ro),
+            obj(0x1C00, 3, 1, 3, Ro),
+            obj(0x1C00, 4, 1, 4, Ro),
             obj(sdo::SM2_ASSIGN, 0, 1, 1, RwPreOp),
             obj(sdo::SM2_ASSIGN, 1, 2, sdo::RXPDO_MAPPING as u32, RwPreOp),
             obj(sdo::SM3_ASSIGN, 0, 1, 1, RwPreOp),
@@ -593,6 +599,8 @@ impl Esc {
         resp[9..11].copy_from_slice(&index.to_le_bytes());
         resp[11] = sub;
         let abort = |resp: &mut [u8; 16], code: u32| {
+            // an abort is an SDO request (ETG.1000.6), not a response
+            resp[7] = 2 << 4;
             resp[8] = 0x80;
             resp[12..16].copy_from_slice(&code.to_le_bytes());
         };

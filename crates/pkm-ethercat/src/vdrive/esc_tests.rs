@@ -99,11 +99,11 @@ fn al_states_and_the_sdo_mailbox() {
     assert_eq!(r[8], 0x60);
     assert_eq!(e.od_value(0x6060, 0), Some(10));
     // a wrong length, a read-only object, a missing object and subindex are aborted
-    let code = |r: [u8; 16]| (r[8], u32::from_le_bytes([r[12], r[13], r[14], r[15]]));
-    assert_eq!(code(sdo(&mut e, 0x2B, 0x6060, 0, 10)), (0x80, 0x0607_0010));
-    assert_eq!(code(sdo(&mut e, 0x2B, 0x6041, 0, 1)), (0x80, 0x0601_0002));
-    assert_eq!(code(sdo(&mut e, 0x40, 0x7777, 0, 0)), (0x80, 0x0602_0000));
-    assert_eq!(code(sdo(&mut e, 0x40, 0x1018, 9, 0)), (0x80, 0x0609_0011));
+    let code = |r: [u8; 16]| (r[7] >> 4, r[8], u32::from_le_bytes([r[12], r[13], r[14], r[15]]));
+    assert_eq!(code(sdo(&mut e, 0x2B, 0x6060, 0, 10)), (2, 0x80, 0x0607_0010));
+    assert_eq!(code(sdo(&mut e, 0x2B, 0x6041, 0, 1)), (2, 0x80, 0x0601_0002));
+    assert_eq!(code(sdo(&mut e, 0x40, 0x7777, 0, 0)), (2, 0x80, 0x0602_0000));
+    assert_eq!(code(sdo(&mut e, 0x40, 0x1018, 9, 0)), (2, 0x80, 0x0609_0011));
     // SAFE-OP needs the process data sync managers as mapped
     wr(&mut e, 0x0120, &[AL_SAFEOP, 0]);
     assert_eq!((e.al_state(), e.al_code()), (AL_PREOP, 0x001D));
@@ -112,7 +112,7 @@ fn al_states_and_the_sdo_mailbox() {
     wr(&mut e, 0x0120, &[AL_SAFEOP | 0x10, 0]);
     assert_eq!((e.al_state(), e.al_code()), (AL_SAFEOP, 0));
     // mapping objects are not writable outside PRE-OP
-    assert_eq!(code(sdo(&mut e, 0x2F, 0x1C12, 0, 0)), (0x80, 0x0800_0022));
+    assert_eq!(code(sdo(&mut e, 0x2F, 0x1C12, 0, 0)), (2, 0x80, 0x0800_0022));
     wr(&mut e, 0x0120, &[AL_OP, 0]);
     assert_eq!(e.al_state(), AL_OP);
     // bootstrap is refused
