@@ -239,7 +239,7 @@ fn a_hardware_file_naming_a_missing_subdevice_is_refused_before_enabling() {
         Ok(_) => panic!("a 4-axis file against 3 drives was accepted"),
     };
     assert!(
-        e.contains("veloce-example.toml:49: invalid value for `axis[3].position`: 3"),
+        e.contains("veloce-example.toml:52: invalid value for `axis[3].position`: 3"),
         "{e}"
     );
     assert!(e.contains("3 found"), "{e}");

@@ -5,7 +5,8 @@ exchanges process data that moves the simulated robot.
 
 Needs root (a network namespace and a veth pair), `ip`, pysoem, and the `pkm-vdrives` binary
 (`cargo build -p pkm-ethercat`; its path in PKM_VDRIVES, default target/debug/pkm-vdrives).
-Skipped with the reason otherwise. Run from anywhere:
+Skipped with the reason otherwise, unless PKM_SOEM_REQUIRED=1 (CI), which makes a missing
+requirement a failure. Run from anywhere:
 
     python -m pytest crates/pkm-ethercat/tests/soem -q
 """
@@ -19,7 +20,11 @@ from pathlib import Path
 
 import pytest
 
-pysoem = pytest.importorskip("pysoem")
+REQUIRED = os.environ.get("PKM_SOEM_REQUIRED") == "1"
+if REQUIRED:
+    import pysoem
+else:
+    pysoem = pytest.importorskip("pysoem")
 
 ROOT = Path(__file__).resolve().parents[4]
 HW = ROOT / "examples" / "hw" / "veloce-example.toml"
@@ -53,6 +58,8 @@ def ip(*args):
 def rig():
     """The virtual drives in their own namespace; the master's end of the veth pair here."""
     reason = skip_reason()
+    if reason and REQUIRED:
+        pytest.fail(f"PKM_SOEM_REQUIRED=1: {reason}")
     if reason:
         pytest.skip(reason)
     ns, iface, peer = f"pkmsoem-{os.getpid()}", "pkmsoemm", "pkmsoemd"
