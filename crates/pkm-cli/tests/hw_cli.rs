@@ -16,6 +16,7 @@ fn the_example_hardware_file_checks() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(s.contains("4 axes"), "{s}");
+    assert!(s.contains("the drives' sync-manager watchdog 100 ms"), "{s}");
     assert!(s.contains("q4: position 3 (vendor 0x504b4d00"), "{s}");
 }
 
@@ -29,7 +30,7 @@ fn a_bad_hardware_file_is_exit_2_with_a_located_line() {
     assert_eq!(o.status.code(), Some(2));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
-        e.contains("HW.toml:21: invalid value for `axis[0].torque_limit`: 0 (allowed:"),
+        e.contains("HW.toml:24: invalid value for `axis[0].torque_limit`: 0 (allowed:"),
         "{e}"
     );
     assert_eq!(e.trim_end().lines().count(), 1, "{e}");
