@@ -51,15 +51,17 @@
 
 pub mod digits;
 pub mod filter;
+pub mod fit;
 pub mod identify;
 pub mod log;
 pub mod lsq;
 pub mod report;
 pub mod signals;
 
+pub use fit::{identify, plant_signals};
 pub use identify::{
-    identify, plant_signals, Columns, DetectedOffset, Estimate, Excitation, FitSeries, FitStats, FrictionModel,
-    Identification, Settings, Unidentifiable,
+    Columns, DetectedOffset, Estimate, Excitation, FitSeries, FitStats, FrictionModel, Identification, Settings,
+    Unidentifiable,
 };
 pub use log::{parse_log, JointLog, LogError};
 pub use report::{Comparison, ReportContext};

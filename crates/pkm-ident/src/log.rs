@@ -266,7 +266,14 @@ pub fn parse_log<const N: usize>(text: &str, origin: &str) -> Result<JointLog<N>
             samples: n,
         });
     }
-    let tcol = found[0].expect("checked") + 1;
+    check_rate(&log, found[0].expect("checked") + 1)?;
+    Ok(log)
+}
+
+/// The times of a log: increasing at a fixed rate (every step within 1 % of the median one);
+/// `tcol` is the time's column, for the error.
+fn check_rate<const N: usize>(log: &JointLog<N>, tcol: usize) -> Result<(), LogError> {
+    let n = log.len();
     // the reference step is the median one, so that one gap cannot hide behind the mean
     let mut steps: Vec<f64> = log.t.windows(2).map(|w| w[1] - w[0]).collect();
     steps.sort_by(f64::total_cmp);
@@ -275,7 +282,7 @@ pub fn parse_log<const N: usize>(text: &str, origin: &str) -> Result<JointLog<N>
         let step = log.t[k] - log.t[k - 1];
         if !(step > 0.0) || (step - h).abs() > 0.01 * h {
             return Err(LogError::Value {
-                file: file(),
+                file: log.origin.clone(),
                 line: log.lines[k],
                 column: tcol,
                 name: "t".into(),
@@ -284,7 +291,7 @@ pub fn parse_log<const N: usize>(text: &str, origin: &str) -> Result<JointLog<N>
             });
         }
     }
-    Ok(log)
+    Ok(())
 }
 
 #[cfg(test)]

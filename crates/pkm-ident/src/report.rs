@@ -206,7 +206,6 @@ fn stats_row(name: &str, s: &FitStats) -> String {
 
 /// The Markdown report; `figures` are `(title, file)` pairs to embed.
 pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, String)]) -> String {
-    let p = &ctx.preprocessing;
     let n = id.dof;
     let mut s = format!("# pkm identify: {}\n\n", ctx.log);
     s.push_str(&format!(
@@ -218,6 +217,26 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         ctx.log_span[0],
         ctx.log_span[1]
     ));
+    s.push_str(&signals_section(ctx));
+    s.push_str(&parameters_section(id, ctx));
+    s.push_str(&identifiability_section(id));
+    s.push_str(&prediction_section(id));
+    s.push_str("## What the model can and cannot represent\n\n");
+    s.push_str("The identified model is the controllers' nominal model (docs/model.md §3) with friction. Its structure is fixed: the share ρ of the translating mass carried by plate part B, and the forearms as two point masses at their ends. A robot with another share (a payload on part A changes it) or with forearm rotational inertia is fitted by the Θ that best explains its torques; that Θ is what a model-based law can use, and it differs from the robot's physical \"equivalent\" parameters by a structural bias that no log removes.\n\n");
+    if !figures.is_empty() {
+        s.push_str("## Figures\n\n");
+        for (title, file) in figures {
+            s.push_str(&format!("### {title}\n\n![{title}]({file})\n\n"));
+        }
+    }
+    s
+}
+
+/// How the signals were made: the filter, the derivatives, the torque's re-timing, the
+/// samples kept, the friction model.
+fn signals_section(ctx: &ReportContext) -> String {
+    let p = &ctx.preprocessing;
+    let mut s = String::new();
     s.push_str("## Signals\n\n");
     s.push_str(&format!(
         "- Zero-phase Butterworth low-pass (order {} forward and backward, order {} overall), cut-off {} Hz (gain ½ there), on positions and torques alike.\n",
@@ -258,6 +277,12 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         },
         100.0 * ctx.settings.holdout
     ));
+    s
+}
+
+/// The estimates beside the nominal values (and the comparisons), with their verdicts.
+fn parameters_section(id: &Identification, ctx: &ReportContext) -> String {
+    let mut s = String::new();
     s.push_str("## Parameters\n\n");
     s.push_str(&format!(
         "\"Determined\" means: identifiable (the log's directions), excited (a parameter of Θ carries at least {} % of the torque at its nominal value; a joint's friction needs the joint moving faster than {} rad/s on at least {} % of the samples), a standard error at most {} % of the estimate, and a physical value.\n\n",
@@ -310,6 +335,12 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         "\nΘ for the model-based laws: `theta = {}` (see `identified.toml`).\n\n",
         list(&id.theta, 6)
     ));
+    s
+}
+
+/// The regressor's condition, the undetermined directions and the warnings.
+fn identifiability_section(id: &Identification) -> String {
+    let mut s = String::new();
     s.push_str("## Identifiability\n\n");
     s.push_str(&format!(
         "Condition number of the weighted, column-normalized regressor: **{:.2}** ({} unknowns, {} determined; directions with a singular value ≤ {:e} × the largest count as undetermined and keep the nominal values).\n\nSingular values relative to the largest: {}.\n\n",
@@ -364,6 +395,13 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
             poor.join(", ")
         ));
     }
+    s
+}
+
+/// The torque prediction on the fitted and the held-out samples.
+fn prediction_section(id: &Identification) -> String {
+    let n = id.dof;
+    let mut s = String::new();
     s.push_str("## Torque prediction\n\n");
     let head: Vec<String> = (1..=n).map(|i| format!("RMSE τ{i} [N·m]")).collect();
     s.push_str(&format!(
@@ -383,14 +421,6 @@ pub fn markdown(id: &Identification, ctx: &ReportContext, figures: &[(String, St
         id.residual_autocorrelation,
         ((1.0 + id.residual_autocorrelation) / (1.0 - id.residual_autocorrelation).max(1e-12)).sqrt()
     ));
-    s.push_str("## What the model can and cannot represent\n\n");
-    s.push_str("The identified model is the controllers' nominal model (docs/model.md §3) with friction. Its structure is fixed: the share ρ of the translating mass carried by plate part B, and the forearms as two point masses at their ends. A robot with another share (a payload on part A changes it) or with forearm rotational inertia is fitted by the Θ that best explains its torques; that Θ is what a model-based law can use, and it differs from the robot's physical \"equivalent\" parameters by a structural bias that no log removes.\n\n");
-    if !figures.is_empty() {
-        s.push_str("## Figures\n\n");
-        for (title, file) in figures {
-            s.push_str(&format!("### {title}\n\n![{title}]({file})\n\n"));
-        }
-    }
     s
 }
 
