@@ -335,247 +335,209 @@ impl FmuSpec {
             description: "simulation time".into(),
             role: Role::Time,
         }];
-        let joint = |i: usize| i + 1;
-        let signal = |v: &mut Vec<Var>, s: Signal, prefix: &str, k: usize, unit, variability, what: &str, exact| {
-            let names = ["x", "y", "z", "alpha"];
-            for i in 0..k {
-                let name = if s == Signal::TruePose {
-                    format!("{prefix}{}", names[i])
-                } else if s == Signal::Estimate {
-                    format!("{prefix}{}", pkm_model::PARAM_NAMES[i])
-                } else {
-                    format!("{prefix}{}", joint(i))
-                };
-                let description = if s == Signal::Estimate || s == Signal::TruePose {
-                    format!("{what}: {}", &name[prefix.len()..])
-                } else {
-                    format!("{what} of joint {}", joint(i))
-                };
-                v.push(Var {
-                    description,
-                    name,
-                    vr: signal_base(s) + 1 + i as u32,
-                    causality: Causality::Output,
-                    variability,
-                    start: 0.0,
-                    exact,
-                    unit,
-                    role: Role::Output(s, i),
-                });
-            }
-        };
         match &self.kind {
-            FmuKind::Controller { .. } => {
-                for i in 0..n {
-                    v.push(Var {
-                        name: format!("q_meas_{}", joint(i)),
-                        vr: 1 + i as u32,
-                        causality: Causality::Input,
-                        variability: "discrete",
-                        start: q0.get(i).copied().unwrap_or(0.0),
-                        exact: true,
-                        unit: Some("rad"),
-                        description: format!("measured position of joint {} (the encoder's)", joint(i)),
-                        role: Role::Input(i),
-                    });
-                }
-                signal(
-                    &mut v,
-                    Signal::Torque,
-                    "tau_",
-                    n,
-                    Some("N.m"),
-                    "discrete",
-                    "commanded torque",
-                    true,
-                );
-                if slides {
-                    signal(
-                        &mut v,
-                        Signal::Sliding,
-                        "s_",
-                        n,
-                        None,
-                        "discrete",
-                        "sliding variable",
-                        true,
-                    );
-                }
-                if adapts {
-                    signal(
-                        &mut v,
-                        Signal::Estimate,
-                        "theta_hat_",
-                        4,
-                        None,
-                        "discrete",
-                        "estimate",
-                        true,
-                    );
-                }
-                signal(
-                    &mut v,
-                    Signal::Desired,
-                    "q_d_",
-                    n,
-                    Some("rad"),
-                    "discrete",
-                    "desired position",
-                    true,
-                );
-                let cfg = self.controller_config().expect("a controller FMU has a configuration");
-                let value = serde_json::to_value(cfg).expect("configurations serialize");
-                let mut leaves = Vec::new();
-                numeric_leaves(&value, &mut Vec::new(), &mut leaves);
-                let mut vr = PARAM_BASE + 1;
-                for (path, x) in leaves {
-                    let head = match &path[0] {
-                        Seg::Key(k) => k.clone(),
-                        Seg::Index(_) => String::new(),
-                    };
-                    v.push(Var {
-                        name: path_name(&path),
-                        vr,
-                        causality: Causality::Parameter,
-                        variability: "fixed",
-                        start: x,
-                        exact: true,
-                        unit: None,
-                        description: format!(
-                            "{} `{}`: {}",
-                            cfg.law(),
-                            path_name(&path),
-                            pkm_control::gains::meaning(&head).unwrap_or("gain of the law (see docs/controllers.md)")
-                        ),
-                        role: Role::Param(Target::Controller, path),
-                    });
-                    vr += 1;
-                }
-                v.push(Var {
-                    name: "velocity_cutoff_hz".into(),
-                    vr,
-                    causality: Causality::Parameter,
-                    variability: "fixed",
-                    start: self.scenario.sensors.velocity_cutoff_hz,
-                    exact: true,
-                    unit: Some("Hz"),
-                    description:
-                        "cut-off of the velocity filter (backward difference + first-order low-pass; 0 = none)".into(),
-                    role: Role::Param(
-                        Target::Scenario,
-                        vec![Seg::Key("sensors".into()), Seg::Key("velocity_cutoff_hz".into())],
-                    ),
-                });
-            }
-            FmuKind::Plant => {
-                for i in 0..n {
-                    v.push(Var {
-                        name: format!("tau_{}", joint(i)),
-                        vr: 1 + i as u32,
-                        causality: Causality::Input,
-                        variability: "discrete",
-                        start: 0.0,
-                        exact: true,
-                        unit: Some("N.m"),
-                        description: format!(
-                            "torque command of joint {} (saturated and delayed by the actuators)",
-                            joint(i)
-                        ),
-                        role: Role::Input(i),
-                    });
-                }
-                signal(
-                    &mut v,
-                    Signal::MeasuredJoint,
-                    "q_meas_",
-                    n,
-                    Some("rad"),
-                    "discrete",
-                    "measured position",
-                    false,
-                );
-                signal(
-                    &mut v,
-                    Signal::MeasuredVelocity,
-                    "qd_meas_",
-                    n,
-                    Some("rad/s"),
-                    "discrete",
-                    "estimated velocity",
-                    false,
-                );
-                signal(
-                    &mut v,
-                    Signal::TrueJoint,
-                    "q_",
-                    n,
-                    Some("rad"),
-                    "continuous",
-                    "true position",
-                    false,
-                );
-                signal(
-                    &mut v,
-                    Signal::TruePose,
-                    "x_",
-                    n,
-                    None,
-                    "continuous",
-                    "true tool pose (m; alpha in rad)",
-                    false,
-                );
-                signal(
-                    &mut v,
-                    Signal::AppliedTorque,
-                    "tau_applied_",
-                    n,
-                    Some("N.m"),
-                    "discrete",
-                    "torque accepted by the actuator",
-                    true,
-                );
-                let sc = &self.scenario;
-                let params: [(&str, &str, f64, &'static str, &str); 3] = [
-                    (
-                        "payload_mass",
-                        "payload.mass",
-                        sc.plant.payload.mass,
-                        "kg",
-                        "payload mass on the tool (unknown to the controllers)",
-                    ),
-                    (
-                        "friction_viscous",
-                        "friction.viscous",
-                        sc.plant.friction.viscous,
-                        "N.m.s/rad",
-                        "viscous friction coefficient of each actuator",
-                    ),
-                    (
-                        "friction_coulomb",
-                        "friction.coulomb",
-                        sc.plant.friction.coulomb,
-                        "N.m",
-                        "Coulomb friction level of each actuator",
-                    ),
-                ];
-                for (i, (name, key, x, unit, what)) in params.into_iter().enumerate() {
-                    let mut path = vec![Seg::Key("plant".into())];
-                    path.extend(key.split('.').map(|k| Seg::Key(k.into())));
-                    v.push(Var {
-                        name: name.into(),
-                        vr: PARAM_BASE + 1 + i as u32,
-                        causality: Causality::Parameter,
-                        variability: "fixed",
-                        start: x,
-                        exact: true,
-                        unit: Some(unit),
-                        description: format!("{what} (scenario key plant.{key})"),
-                        role: Role::Param(Target::Scenario, path),
-                    });
-                }
-            }
+            FmuKind::Controller { .. } => self.controller_variables(&mut v, n, q0, adapts, slides),
+            FmuKind::Plant => self.plant_variables(&mut v, n),
         }
         v
+    }
+
+    /// A controller's variables: the measured joints in, the torques, sliding variables,
+    /// estimates and desired joints out, the law's gains and the velocity filter as parameters.
+    fn controller_variables(&self, v: &mut Vec<Var>, n: usize, q0: &[f64], adapts: bool, slides: bool) {
+        let joint = |i: usize| i + 1;
+        for i in 0..n {
+            v.push(Var {
+                name: format!("q_meas_{}", joint(i)),
+                vr: 1 + i as u32,
+                causality: Causality::Input,
+                variability: "discrete",
+                start: q0.get(i).copied().unwrap_or(0.0),
+                exact: true,
+                unit: Some("rad"),
+                description: format!("measured position of joint {} (the encoder's)", joint(i)),
+                role: Role::Input(i),
+            });
+        }
+        push_signals(
+            v,
+            Signal::Torque,
+            "tau_",
+            n,
+            Some("N.m"),
+            "discrete",
+            "commanded torque",
+            true,
+        );
+        if slides {
+            push_signals(v, Signal::Sliding, "s_", n, None, "discrete", "sliding variable", true);
+        }
+        if adapts {
+            push_signals(v, Signal::Estimate, "theta_hat_", 4, None, "discrete", "estimate", true);
+        }
+        push_signals(
+            v,
+            Signal::Desired,
+            "q_d_",
+            n,
+            Some("rad"),
+            "discrete",
+            "desired position",
+            true,
+        );
+        let cfg = self.controller_config().expect("a controller FMU has a configuration");
+        let value = serde_json::to_value(cfg).expect("configurations serialize");
+        let mut leaves = Vec::new();
+        numeric_leaves(&value, &mut Vec::new(), &mut leaves);
+        let mut vr = PARAM_BASE + 1;
+        for (path, x) in leaves {
+            let head = match &path[0] {
+                Seg::Key(k) => k.clone(),
+                Seg::Index(_) => String::new(),
+            };
+            v.push(Var {
+                name: path_name(&path),
+                vr,
+                causality: Causality::Parameter,
+                variability: "fixed",
+                start: x,
+                exact: true,
+                unit: None,
+                description: format!(
+                    "{} `{}`: {}",
+                    cfg.law(),
+                    path_name(&path),
+                    pkm_control::gains::meaning(&head).unwrap_or("gain of the law (see docs/controllers.md)")
+                ),
+                role: Role::Param(Target::Controller, path),
+            });
+            vr += 1;
+        }
+        v.push(Var {
+            name: "velocity_cutoff_hz".into(),
+            vr,
+            causality: Causality::Parameter,
+            variability: "fixed",
+            start: self.scenario.sensors.velocity_cutoff_hz,
+            exact: true,
+            unit: Some("Hz"),
+            description: "cut-off of the velocity filter (backward difference + first-order low-pass; 0 = none)".into(),
+            role: Role::Param(
+                Target::Scenario,
+                vec![Seg::Key("sensors".into()), Seg::Key("velocity_cutoff_hz".into())],
+            ),
+        });
+    }
+
+    /// The plant's variables: the torques in, its measurements, true state and applied
+    /// torques out, its payload and friction as parameters.
+    fn plant_variables(&self, v: &mut Vec<Var>, n: usize) {
+        let joint = |i: usize| i + 1;
+        for i in 0..n {
+            v.push(Var {
+                name: format!("tau_{}", joint(i)),
+                vr: 1 + i as u32,
+                causality: Causality::Input,
+                variability: "discrete",
+                start: 0.0,
+                exact: true,
+                unit: Some("N.m"),
+                description: format!(
+                    "torque command of joint {} (saturated and delayed by the actuators)",
+                    joint(i)
+                ),
+                role: Role::Input(i),
+            });
+        }
+        push_signals(
+            v,
+            Signal::MeasuredJoint,
+            "q_meas_",
+            n,
+            Some("rad"),
+            "discrete",
+            "measured position",
+            false,
+        );
+        push_signals(
+            v,
+            Signal::MeasuredVelocity,
+            "qd_meas_",
+            n,
+            Some("rad/s"),
+            "discrete",
+            "estimated velocity",
+            false,
+        );
+        push_signals(
+            v,
+            Signal::TrueJoint,
+            "q_",
+            n,
+            Some("rad"),
+            "continuous",
+            "true position",
+            false,
+        );
+        push_signals(
+            v,
+            Signal::TruePose,
+            "x_",
+            n,
+            None,
+            "continuous",
+            "true tool pose (m; alpha in rad)",
+            false,
+        );
+        push_signals(
+            v,
+            Signal::AppliedTorque,
+            "tau_applied_",
+            n,
+            Some("N.m"),
+            "discrete",
+            "torque accepted by the actuator",
+            true,
+        );
+        let sc = &self.scenario;
+        let params: [(&str, &str, f64, &'static str, &str); 3] = [
+            (
+                "payload_mass",
+                "payload.mass",
+                sc.plant.payload.mass,
+                "kg",
+                "payload mass on the tool (unknown to the controllers)",
+            ),
+            (
+                "friction_viscous",
+                "friction.viscous",
+                sc.plant.friction.viscous,
+                "N.m.s/rad",
+                "viscous friction coefficient of each actuator",
+            ),
+            (
+                "friction_coulomb",
+                "friction.coulomb",
+                sc.plant.friction.coulomb,
+                "N.m",
+                "Coulomb friction level of each actuator",
+            ),
+        ];
+        for (i, (name, key, x, unit, what)) in params.into_iter().enumerate() {
+            let mut path = vec![Seg::Key("plant".into())];
+            path.extend(key.split('.').map(|k| Seg::Key(k.into())));
+            v.push(Var {
+                name: name.into(),
+                vr: PARAM_BASE + 1 + i as u32,
+                causality: Causality::Parameter,
+                variability: "fixed",
+                start: x,
+                exact: true,
+                unit: Some(unit),
+                description: format!("{what} (scenario key plant.{key})"),
+                role: Role::Param(Target::Scenario, path),
+            });
+        }
     }
 
     /// Prepares the scenario with the parameters' values applied (`edits`: target, path,
@@ -615,6 +577,47 @@ impl FmuSpec {
             None => None,
         };
         Ok((sc, cfg))
+    }
+}
+
+/// The `k` outputs of signal `s`, named `prefix` + the joint's number (or the pose's or the
+/// parameter's name).
+#[allow(clippy::too_many_arguments)]
+fn push_signals(
+    v: &mut Vec<Var>,
+    s: Signal,
+    prefix: &str,
+    k: usize,
+    unit: Option<&'static str>,
+    variability: &'static str,
+    what: &str,
+    exact: bool,
+) {
+    let names = ["x", "y", "z", "alpha"];
+    for i in 0..k {
+        let name = if s == Signal::TruePose {
+            format!("{prefix}{}", names[i])
+        } else if s == Signal::Estimate {
+            format!("{prefix}{}", pkm_model::PARAM_NAMES[i])
+        } else {
+            format!("{prefix}{}", i + 1)
+        };
+        let description = if s == Signal::Estimate || s == Signal::TruePose {
+            format!("{what}: {}", &name[prefix.len()..])
+        } else {
+            format!("{what} of joint {}", i + 1)
+        };
+        v.push(Var {
+            description,
+            name,
+            vr: signal_base(s) + 1 + i as u32,
+            causality: Causality::Output,
+            variability,
+            start: 0.0,
+            exact,
+            unit,
+            role: Role::Output(s, i),
+        });
     }
 }
 

@@ -181,10 +181,20 @@ impl<const N: usize> Robot<N> {
         let alpha = Self::alpha(&home);
         let screw = N == 4;
         let lift = self.h0 + self.k * alpha;
-        let ez = Vector3::z();
 
         let mut x = String::new();
         let w = &mut x;
+        self.mjcf_head(w, o, screw);
+        self.mjcf_plate(w, &p, lift, screw);
+        let closures = self.mjcf_legs(w, o, &q_home, &home, armature, arm_inertia, screw)?;
+        mjcf_tail(w, o, &closures, screw, self.k, self.h0);
+        Ok(x)
+    }
+}
+
+impl<const N: usize> Robot<N> {
+    /// The MJCF's comment, compiler, options, defaults and the base.
+    fn mjcf_head(&self, w: &mut String, o: &MjcfOptions, screw: bool) {
         let _ = writeln!(
             w,
             "<!-- {}: the pkm plant as a MuJoCo model (pkm robot export). Joint values are pkm's: q1..q{N} the actuated joints (rad){}. -->",
@@ -224,7 +234,11 @@ impl<const N: usize> Robot<N> {
             "    <geom name=\"base\" type=\"cylinder\" size=\"{} 0.005\" pos=\"0 0 0.01\" rgba=\"0.5 0.5 0.5 0.4\"/>",
             num(reach + 0.05)
         );
+    }
 
+    /// The plate: part A on three slides at `p`, part B on the lift `lift` above it (4 DOF).
+    fn mjcf_plate(&self, w: &mut String, p: &Vector3<f64>, lift: f64, screw: bool) {
+        let inr = &self.inertia;
         // the plate
         let r_plate = self.legs.iter().map(|g| g.attach.norm()).fold(0.0, f64::max).max(1e-3);
         let disc = |m: f64| {
@@ -233,7 +247,7 @@ impl<const N: usize> Robot<N> {
         };
         let m_a = inr.plate_a_mass.max(MASS_FLOOR);
         let m_plate = m_a;
-        let _ = writeln!(w, "    <body name=\"plate_a\" pos=\"{}\">", v3(&p));
+        let _ = writeln!(w, "    <body name=\"plate_a\" pos=\"{}\">", v3(p));
         for (c, name) in ["x", "y", "z"].iter().enumerate() {
             let mut axis = Vector3::zeros();
             axis[c] = 1.0;
@@ -279,7 +293,23 @@ impl<const N: usize> Robot<N> {
             let _ = writeln!(w, "      </body>");
         }
         let _ = writeln!(w, "    </body>");
+    }
 
+    /// The legs: each rear arm on its actuated hinge (the rotor as armature), its forearm on a
+    /// universal joint at the elbow; returns the closures of the forearms to the plate.
+    #[allow(clippy::too_many_arguments)]
+    fn mjcf_legs(
+        &self,
+        w: &mut String,
+        o: &MjcfOptions,
+        q_home: &crate::Vector<N>,
+        home: &crate::Vector<N>,
+        armature: f64,
+        arm_inertia: f64,
+        screw: bool,
+    ) -> Result<Vec<String>, ModelError> {
+        let inr = &self.inertia;
+        let ez = Vector3::z();
         // the legs
         let m_ra = inr.rear_arm_mass.max(MASS_FLOOR);
         let m_fa = inr.forearm_mass.max(MASS_FLOOR);
@@ -300,7 +330,7 @@ impl<const N: usize> Robot<N> {
             let (c, s) = (q_home[i].cos(), q_home[i].sin());
             let u = leg.dir * c - ez * s;
             let elbow = leg.pivot + u * self.l;
-            let plate_point = self.plate_point(i, &home);
+            let plate_point = self.plate_point(i, home);
             let rod = plate_point - elbow;
             let len = rod.norm();
             let r = rod / len;
@@ -373,32 +403,36 @@ impl<const N: usize> Robot<N> {
                 v3(&rod)
             ));
         }
-        let _ = writeln!(w, "  </worldbody>");
-        let _ = writeln!(w, "  <equality>");
-        for c in &closures {
-            let _ = writeln!(w, "{c}");
-        }
-        let _ = writeln!(w, "  </equality>");
-        let _ = writeln!(w, "  <actuator>");
-        for n in 1..=N {
-            let _ = writeln!(
-                w,
-                "    <motor name=\"motor{n}\" joint=\"q{n}\" gear=\"1\" ctrlrange=\"{} {}\"/>",
-                num(-o.torque_limit),
-                num(o.torque_limit)
-            );
-        }
-        let _ = writeln!(w, "  </actuator>");
-        if screw {
-            // the screw's constants, for α = (lift − h0)/k
-            let _ = writeln!(w, "  <custom>");
-            let _ = writeln!(w, "    <numeric name=\"screw_k\" data=\"{}\"/>", num(self.k));
-            let _ = writeln!(w, "    <numeric name=\"screw_h0\" data=\"{}\"/>", num(self.h0));
-            let _ = writeln!(w, "  </custom>");
-        }
-        let _ = writeln!(w, "</mujoco>");
-        Ok(x)
+        Ok(closures)
     }
+}
+
+/// The closures, the motors and the screw's constants, and the end of the document.
+fn mjcf_tail(w: &mut String, o: &MjcfOptions, closures: &[String], screw: bool, k: f64, h0: f64) {
+    let _ = writeln!(w, "  </worldbody>");
+    let _ = writeln!(w, "  <equality>");
+    for c in closures {
+        let _ = writeln!(w, "{c}");
+    }
+    let _ = writeln!(w, "  </equality>");
+    let _ = writeln!(w, "  <actuator>");
+    for n in 1..=closures.len() {
+        let _ = writeln!(
+            w,
+            "    <motor name=\"motor{n}\" joint=\"q{n}\" gear=\"1\" ctrlrange=\"{} {}\"/>",
+            num(-o.torque_limit),
+            num(o.torque_limit)
+        );
+    }
+    let _ = writeln!(w, "  </actuator>");
+    if screw {
+        // the screw's constants, for α = (lift − h0)/k
+        let _ = writeln!(w, "  <custom>");
+        let _ = writeln!(w, "    <numeric name=\"screw_k\" data=\"{}\"/>", num(k));
+        let _ = writeln!(w, "    <numeric name=\"screw_h0\" data=\"{}\"/>", num(h0));
+        let _ = writeln!(w, "  </custom>");
+    }
+    let _ = writeln!(w, "</mujoco>");
 }
 
 fn xml_escape(s: &str) -> String {

@@ -362,127 +362,11 @@ impl<const N: usize> Robot<N> {
         }
         positive("rear_arm", desc.rear_arm)?;
         positive("forearm", desc.forearm)?;
-        let (k, h0) = match (&desc.plate, N) {
-            (PlateDescription::Rigid, 3) => (0.0, 0.0),
-            (PlateDescription::Screw { lead, h0 }, 4) => {
-                finite("plate.lead", *lead)?;
-                if *lead == 0.0 {
-                    return Err(ModelError::invalid(
-                        "plate.lead",
-                        *lead,
-                        "a non-zero finite lead (m/rev)",
-                    ));
-                }
-                finite("plate.h0", *h0)?;
-                (lead / (2.0 * std::f64::consts::PI), *h0)
-            }
-            (p, _) => {
-                return Err(ModelError::Invalid {
-                    field: "plate.kind".into(),
-                    value: match p {
-                        PlateDescription::Rigid => "rigid".into(),
-                        PlateDescription::Screw { .. } => "screw".into(),
-                    },
-                    allowed: format!(
-                        "{} (3 legs: rigid plate, X = (x, y, z); 4 legs: screw plate, X = (x, y, z, α))",
-                        if N == 3 { "rigid" } else { "screw" }
-                    ),
-                })
-            }
-        };
+        let (k, h0) = screw_constants::<N>(&desc.plate)?;
         let inert = &desc.inertia;
-        non_negative("inertia.actuator_inertia", inert.actuator_inertia)?;
-        non_negative("inertia.rear_arm_mass", inert.rear_arm_mass)?;
-        non_negative("inertia.rear_arm_com", inert.rear_arm_com)?;
-        non_negative("inertia.rear_arm_inertia", inert.rear_arm_inertia)?;
-        non_negative("inertia.forearm_mass", inert.forearm_mass)?;
-        positive("inertia.plate_a_mass", inert.plate_a_mass)?;
-        non_negative("inertia.plate_b_mass", inert.plate_b_mass)?;
-        non_negative("inertia.tool_inertia", inert.tool_inertia)?;
-        if N == 4 {
-            positive("inertia.tool_inertia", inert.tool_inertia)?;
-        } else if inert.plate_b_mass != 0.0 {
-            return Err(ModelError::invalid(
-                "inertia.plate_b_mass",
-                inert.plate_b_mass,
-                "0 for a rigid plate",
-            ));
-        }
-        if inert.actuator_inertia + inert.rear_arm_inertia <= 0.0 {
-            return Err(ModelError::invalid(
-                "inertia.actuator_inertia",
-                inert.actuator_inertia,
-                "actuator_inertia + rear_arm_inertia > 0 (the arms need inertia)",
-            ));
-        }
-        let mut legs = [Leg {
-            pivot: Vector3::zeros(),
-            dir: Vector3::x(),
-            attach: Vector3::zeros(),
-            sigma: 0.0,
-        }; N];
-        let mut n_b = 0usize;
-        for (i, ld) in desc.legs.iter().enumerate() {
-            leg_vec("pivot", i, &ld.pivot)?;
-            leg_vec("attach", i, &ld.attach)?;
-            if !ld.azimuth_deg.is_finite() {
-                return Err(ModelError::Invalid {
-                    field: "leg.azimuth_deg".into(),
-                    value: format!("{} for leg {}", ld.azimuth_deg, i + 1),
-                    allowed: "a finite number (deg)".into(),
-                });
-            }
-            let az = ld.azimuth_deg.to_radians();
-            let sigma = match (ld.part, N) {
-                (PlatePart::A, _) => 0.0,
-                (PlatePart::B, 4) => {
-                    n_b += 1;
-                    1.0
-                }
-                (PlatePart::B, _) => {
-                    return Err(ModelError::Invalid {
-                        field: "leg.part".into(),
-                        value: format!("B for leg {}", i + 1),
-                        allowed: "A (a rigid plate has one part)".into(),
-                    })
-                }
-            };
-            legs[i] = Leg {
-                pivot: Vector3::from(ld.pivot),
-                dir: Vector3::new(az.cos(), az.sin(), 0.0),
-                attach: Vector3::from(ld.attach),
-                sigma,
-            };
-        }
-        if N == 4 && (n_b == 0 || n_b == 4) {
-            return Err(ModelError::Invalid {
-                field: "leg.part".into(),
-                value: format!("{n_b} legs on part B"),
-                allowed: "both parts driven (1 to 3 legs on part B)".into(),
-            });
-        }
-        let home = pose_vec::<N>("home", &desc.home)?;
-        let wmin = pose_vec::<N>("workspace_min", &desc.workspace_min)?;
-        let wmax = pose_vec::<N>("workspace_max", &desc.workspace_max)?;
-        for i in 0..N {
-            if wmin[i] > wmax[i] {
-                return Err(ModelError::Invalid {
-                    field: "workspace_min".into(),
-                    value: format!("{} in {}", wmin[i], POSE_NAMES[i]),
-                    allowed: format!("≤ workspace_max's {} = {}", POSE_NAMES[i], wmax[i]),
-                });
-            }
-            if !(home[i] >= wmin[i] && home[i] <= wmax[i]) {
-                return Err(ModelError::Invalid {
-                    field: "home".into(),
-                    value: format!("{} in {}", home[i], POSE_NAMES[i]),
-                    allowed: format!(
-                        "a pose inside the working box: {} in [{}, {}]",
-                        POSE_NAMES[i], wmin[i], wmax[i]
-                    ),
-                });
-            }
-        }
+        check_inertia::<N>(inert)?;
+        let (legs, n_b) = legs_of::<N>(&desc)?;
+        let (home, wmin, wmax) = working_box::<N>(&desc)?;
         let l = desc.rear_arm;
         let m_fa = inert.forearm_mass;
         let m_p = inert.plate_a_mass + inert.plate_b_mass + N as f64 * m_fa / 2.0;
@@ -618,4 +502,142 @@ impl AnyRobot {
             Self::Four(r) => &r.description,
         }
     }
+}
+
+/// The screw's `k` (m/rad) and `h0` (m) of the plate (0 for a rigid plate), which must match
+/// the number of legs.
+fn screw_constants<const N: usize>(plate: &PlateDescription) -> Result<(f64, f64), ModelError> {
+    match (plate, N) {
+        (PlateDescription::Rigid, 3) => Ok((0.0, 0.0)),
+        (PlateDescription::Screw { lead, h0 }, 4) => {
+            finite("plate.lead", *lead)?;
+            if *lead == 0.0 {
+                return Err(ModelError::invalid(
+                    "plate.lead",
+                    *lead,
+                    "a non-zero finite lead (m/rev)",
+                ));
+            }
+            finite("plate.h0", *h0)?;
+            Ok((lead / (2.0 * std::f64::consts::PI), *h0))
+        }
+        (p, _) => Err(ModelError::Invalid {
+            field: "plate.kind".into(),
+            value: match p {
+                PlateDescription::Rigid => "rigid".into(),
+                PlateDescription::Screw { .. } => "screw".into(),
+            },
+            allowed: format!(
+                "{} (3 legs: rigid plate, X = (x, y, z); 4 legs: screw plate, X = (x, y, z, α))",
+                if N == 3 { "rigid" } else { "screw" }
+            ),
+        }),
+    }
+}
+
+/// The inertial parameters: non-negative, the plate's positive, the tool's for a screw plate.
+fn check_inertia<const N: usize>(inert: &InertiaDescription) -> Result<(), ModelError> {
+    non_negative("inertia.actuator_inertia", inert.actuator_inertia)?;
+    non_negative("inertia.rear_arm_mass", inert.rear_arm_mass)?;
+    non_negative("inertia.rear_arm_com", inert.rear_arm_com)?;
+    non_negative("inertia.rear_arm_inertia", inert.rear_arm_inertia)?;
+    non_negative("inertia.forearm_mass", inert.forearm_mass)?;
+    positive("inertia.plate_a_mass", inert.plate_a_mass)?;
+    non_negative("inertia.plate_b_mass", inert.plate_b_mass)?;
+    non_negative("inertia.tool_inertia", inert.tool_inertia)?;
+    if N == 4 {
+        positive("inertia.tool_inertia", inert.tool_inertia)?;
+    } else if inert.plate_b_mass != 0.0 {
+        return Err(ModelError::invalid(
+            "inertia.plate_b_mass",
+            inert.plate_b_mass,
+            "0 for a rigid plate",
+        ));
+    }
+    if inert.actuator_inertia + inert.rear_arm_inertia <= 0.0 {
+        return Err(ModelError::invalid(
+            "inertia.actuator_inertia",
+            inert.actuator_inertia,
+            "actuator_inertia + rear_arm_inertia > 0 (the arms need inertia)",
+        ));
+    }
+    Ok(())
+}
+
+/// The legs of a description, and how many drive plate part B.
+fn legs_of<const N: usize>(desc: &RobotDescription) -> Result<([Leg; N], usize), ModelError> {
+    let mut legs = [Leg {
+        pivot: Vector3::zeros(),
+        dir: Vector3::x(),
+        attach: Vector3::zeros(),
+        sigma: 0.0,
+    }; N];
+    let mut n_b = 0usize;
+    for (i, ld) in desc.legs.iter().enumerate() {
+        leg_vec("pivot", i, &ld.pivot)?;
+        leg_vec("attach", i, &ld.attach)?;
+        if !ld.azimuth_deg.is_finite() {
+            return Err(ModelError::Invalid {
+                field: "leg.azimuth_deg".into(),
+                value: format!("{} for leg {}", ld.azimuth_deg, i + 1),
+                allowed: "a finite number (deg)".into(),
+            });
+        }
+        let az = ld.azimuth_deg.to_radians();
+        let sigma = match (ld.part, N) {
+            (PlatePart::A, _) => 0.0,
+            (PlatePart::B, 4) => {
+                n_b += 1;
+                1.0
+            }
+            (PlatePart::B, _) => {
+                return Err(ModelError::Invalid {
+                    field: "leg.part".into(),
+                    value: format!("B for leg {}", i + 1),
+                    allowed: "A (a rigid plate has one part)".into(),
+                })
+            }
+        };
+        legs[i] = Leg {
+            pivot: Vector3::from(ld.pivot),
+            dir: Vector3::new(az.cos(), az.sin(), 0.0),
+            attach: Vector3::from(ld.attach),
+            sigma,
+        };
+    }
+    if N == 4 && (n_b == 0 || n_b == 4) {
+        return Err(ModelError::Invalid {
+            field: "leg.part".into(),
+            value: format!("{n_b} legs on part B"),
+            allowed: "both parts driven (1 to 3 legs on part B)".into(),
+        });
+    }
+    Ok((legs, n_b))
+}
+
+/// The home pose and the working box, home inside it.
+fn working_box<const N: usize>(desc: &RobotDescription) -> Result<(Vector<N>, Vector<N>, Vector<N>), ModelError> {
+    let home = pose_vec::<N>("home", &desc.home)?;
+    let wmin = pose_vec::<N>("workspace_min", &desc.workspace_min)?;
+    let wmax = pose_vec::<N>("workspace_max", &desc.workspace_max)?;
+    for i in 0..N {
+        if wmin[i] > wmax[i] {
+            return Err(ModelError::Invalid {
+                field: "workspace_min".into(),
+                value: format!("{} in {}", wmin[i], POSE_NAMES[i]),
+                allowed: format!("≤ workspace_max's {} = {}", POSE_NAMES[i], wmax[i]),
+            });
+        }
+        if !(home[i] >= wmin[i] && home[i] <= wmax[i]) {
+            return Err(ModelError::Invalid {
+                field: "home".into(),
+                value: format!("{} in {}", home[i], POSE_NAMES[i]),
+                allowed: format!(
+                    "a pose inside the working box: {} in [{}, {}]",
+                    POSE_NAMES[i], wmin[i], wmax[i]
+                ),
+            });
+        }
+    }
+    Ok((home, wmin, wmax))
 }

@@ -1,0 +1,312 @@
+//! `pkm reproduce`, `pkm simulate` and `pkm check`: the simulator's commands and how their
+//! outcome becomes the exit status.
+
+use std::path::{Path, PathBuf};
+
+use pkm_sim::experiment::{
+    any_interrupted, incomplete_runs, prepare_scenarios, PreparedBatch, RunOptions, ScenarioReport,
+};
+use pkm_sim::output::{self, write_atomic};
+use pkm_sim::scenario;
+
+#[allow(clippy::wildcard_imports)]
+use crate::*;
+
+/// Warns about runs that would write a lot.
+pub(crate) fn warn_large_outputs(batch: &PreparedBatch) {
+    for plan in batch.plan(false) {
+        if plan.outputs.total_bytes > output::LARGE_OUTPUT_BYTES {
+            eprintln!(
+                "warning: {} will write about {} ({} series files); set outputs.csv = false or lower metrics.record_rate to write less (`pkm scenario check` lists the files)",
+                plan.name,
+                output::human_bytes(plan.outputs.total_bytes),
+                plan.controllers.len()
+            );
+        }
+    }
+}
+
+/// The exit status of finished runs: interrupted (130), runs that did not complete or files
+/// that could not be written (1), or success; warnings about saturation on stderr.
+pub(crate) fn report_status(reports: &[ScenarioReport], extra_failures: &[(String, String)]) -> Result<(), CliError> {
+    for rep in reports {
+        for r in &rep.results {
+            for w in r.saturation.warnings() {
+                eprintln!("warning: {} / {}: {w}", rep.scenario.name, r.label);
+            }
+            if let Some(e) = &r.series_error {
+                eprintln!("error: {} / {}: time series: {e}", rep.scenario.name, r.label);
+            }
+        }
+    }
+    let mut write_failures: Vec<String> = Vec::new();
+    for rep in reports {
+        if !rep.write_failures.is_empty() {
+            write_failures.push(format!(
+                "could not write {} (kept in {}: {})",
+                rep.write_failures
+                    .iter()
+                    .map(|(p, m)| format!("{p}: {m}"))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+                rep.dir.display(),
+                output::kept_files(&rep.dir).join(", ")
+            ));
+        }
+    }
+    for (p, m) in extra_failures {
+        write_failures.push(format!("could not write {p}: {m}"));
+    }
+    let series_failed = reports
+        .iter()
+        .any(|rep| rep.results.iter().any(|r| r.series_error.is_some()));
+    let failed = incomplete_runs(reports);
+    if any_interrupted(reports) {
+        return Err(CliError::Interrupted(format!(
+            "interrupted; the outputs of what ran are written:\n  {}",
+            failed.join("\n  ")
+        )));
+    }
+    if interrupted() {
+        // the interrupt came after the last run had ended, while the outputs were written
+        return Err(CliError::Interrupted(
+            "interrupted after every run had ended; every output is written".into(),
+        ));
+    }
+    let mut msgs = Vec::new();
+    if !failed.is_empty() {
+        msgs.push(format!(
+            "{} run(s) did not complete:\n  {}",
+            failed.len(),
+            failed.join("\n  ")
+        ));
+    }
+    msgs.extend(write_failures);
+    if series_failed && msgs.is_empty() {
+        msgs.push("some time series could not be written (see above)".into());
+    }
+    if msgs.is_empty() {
+        Ok(())
+    } else {
+        Err(CliError::Failed(msgs.join("\n")))
+    }
+}
+
+/// Applies `--replay` to a scenario's outputs.
+pub(crate) fn set_replay(sc: &mut scenario::Scenario, replay: Option<&str>) -> Result<(), CliError> {
+    if let Some(r) = replay {
+        sc.outputs.replay = r
+            .parse()
+            .map_err(|e: String| CliError::Input(format!("--replay: {e}")))?;
+    }
+    Ok(())
+}
+
+/// The rate of `pkm reproduce`'s CSV series unless `--series-rate` says otherwise (Hz): 18
+/// runs of 100 s at 50 Hz write about 60 MB of CSV, at the 1 kHz record rate 1.2 GB.
+pub(crate) const REPRODUCE_SERIES_RATE_HZ: f64 = 50.0;
+
+/// What the CSV series of a command are: none, or at a rate (`None`: the record rate).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SeriesChoice {
+    pub(crate) write: bool,
+    pub(crate) rate_hz: Option<f64>,
+}
+
+/// Applies `--series-rate` (checked by the library: a divisor of each scenario's record rate).
+pub(crate) fn set_series(batch: &mut PreparedBatch, series: SeriesChoice) -> Result<(), CliError> {
+    batch
+        .set_series_rate(series.rate_hz)
+        .map_err(|e| CliError::Input(format!("--series-rate: {e}")))
+}
+
+pub(crate) fn reproduce(
+    out: Option<PathBuf>,
+    duration: Option<f64>,
+    controllers: Vec<String>,
+    quiet: bool,
+    replay: Option<&str>,
+    series: SeriesChoice,
+) -> Result<(), CliError> {
+    let names = ["paper-s1", "paper-s2"];
+    let mut items = Vec::new();
+    for name in names {
+        let (mut sc, base) = scenario::load(name).map_err(|e| CliError::Input(e.to_string()))?;
+        set_replay(&mut sc, replay)?;
+        sc.outputs.csv &= series.write;
+        items.push((sc, base, PathBuf::from(name)));
+    }
+    let opts = RunOptions {
+        controllers,
+        duration,
+        quiet,
+        stop: Some(stop_flag()),
+        keep_series: false,
+    };
+    // everything is checked before the output directory is made
+    let mut batch = prepare_scenarios(&items, &opts).map_err(sim_err)?;
+    set_series(&mut batch, series)?;
+    if interrupted() {
+        return Err(interrupted_before_start());
+    }
+    warn_large_outputs(&batch);
+    let root = match out {
+        Some(o) => o,
+        None => output::new_run_dir(Path::new("runs"), "reproduce").map_err(sim_err)?,
+    };
+    let _claim = output::claim_run_dir(&root).map_err(sim_err)?;
+    for (i, name) in names.iter().enumerate() {
+        batch.set_dir(i, root.join(name));
+    }
+    let reports = batch.run().map_err(sim_err)?;
+    let mut md = String::from("# pkm reproduce: the paper's Tables III and IV\n\n");
+    md.push_str("Table III is scenario paper-s1 (nominal), Table IV is paper-s2 (0.5 kg payload). Each scenario's directory holds its report with the figures (the paper's Fig. 3-5 for paper-s1, Fig. 6-8 for paper-s2), the CSV series and summary.json.\n\n");
+    md.push_str(&match (series.write, series.rate_hz) {
+        (false, _) => "No CSV series were written (`--no-series`).\n\n".to_string(),
+        (true, Some(hz)) => format!("The CSV series `series-LABEL.csv` hold a row every {} ms ({hz} Hz); the metrics, tables, plots and replays use every sample of the 1 kHz record (`--series-rate 1000` writes them all).\n\n", 1e3 / hz),
+        (true, None) => "The CSV series `series-LABEL.csv` hold every recorded sample (the record rate).\n\n".to_string(),
+    });
+    for (rep, table) in reports.iter().zip(["Table III", "Table IV"]) {
+        let t = rep.tables_markdown();
+        out!("{table} ({}):\n", rep.scenario.name);
+        out!("{t}");
+        md.push_str(&format!(
+            "## {table}\n\n{t}\n{}[full report]({}/report.md)\n\n",
+            rep.paper_comparison_markdown(),
+            rep.scenario.name
+        ));
+    }
+    let mut extra = Vec::new();
+    let report = root.join("report.md");
+    if let Err(pkm_sim::run::SimError::Write { failures, .. }) = write_atomic(&report, md.as_bytes()) {
+        extra.extend(failures);
+    }
+    for rep in &reports {
+        let wall: f64 = rep.results.iter().map(|r| r.wall_s).sum();
+        eprintln!(
+            "{}: {} runs, {:.2} s of run loops in total",
+            rep.scenario.name,
+            rep.results.len(),
+            wall
+        );
+    }
+    out!("report: {}", report.display());
+    report_status(&reports, &extra)
+}
+
+pub(crate) fn simulate(
+    spec: &str,
+    controllers: Vec<String>,
+    duration: Option<f64>,
+    out: Option<PathBuf>,
+    json: bool,
+    quiet: bool,
+    replay: Option<&str>,
+    series: SeriesChoice,
+) -> Result<(), CliError> {
+    let (mut sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
+    set_replay(&mut sc, replay)?;
+    sc.outputs.csv &= series.write;
+    let name = sc.name.clone();
+    let opts = RunOptions {
+        controllers,
+        duration,
+        quiet,
+        stop: Some(stop_flag()),
+        keep_series: false,
+    };
+    let placeholder = out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&name));
+    // everything is checked before the output directory is made
+    let mut batch = prepare_scenarios(&[(sc, base, placeholder)], &opts).map_err(sim_err)?;
+    set_series(&mut batch, series)?;
+    if interrupted() {
+        return Err(interrupted_before_start());
+    }
+    warn_large_outputs(&batch);
+    let dir = match out {
+        Some(o) => o,
+        None => output::new_run_dir(Path::new("runs"), &output::slug(&name)).map_err(sim_err)?,
+    };
+    batch.set_dir(0, dir.clone());
+    let reports = batch.run().map_err(sim_err)?;
+    let rep = &reports[0];
+    if json {
+        out!("{}", pkm_sim::output::summary_json(rep));
+    } else {
+        out!("{}", rep.tables_markdown());
+        out!("report: {}", Path::new(&dir).join("report.md").display());
+        let replay = Path::new(&dir).join("replay.html");
+        if replay.exists() {
+            out!("replay: {}", replay.display());
+        }
+    }
+    report_status(&reports, &[])
+}
+
+pub(crate) fn check(
+    spec: &str,
+    duration: Option<f64>,
+    controllers: Vec<String>,
+    no_trial: bool,
+    json: bool,
+) -> Result<(), CliError> {
+    let (sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
+    let name = sc.name.clone();
+    let opts = RunOptions {
+        controllers,
+        duration,
+        quiet: true,
+        stop: None,
+        keep_series: false,
+    };
+    let batch = prepare_scenarios(&[(sc, base, PathBuf::from("runs").join(&name))], &opts).map_err(sim_err)?;
+    let plans = batch.plan(!no_trial);
+    if json {
+        out!("{}", serde_json::to_string_pretty(&plans).unwrap_or_default());
+        return Ok(());
+    }
+    for p in &plans {
+        out!("{}: valid.", p.name);
+        out!(
+            "  robot {} ({} DOF); {} s at {} Hz = {} control steps per run, {} recorded samples",
+            p.robot,
+            p.dof,
+            p.duration_s,
+            p.control_rate_hz,
+            p.steps,
+            p.recorded_samples
+        );
+        out!("  controllers:");
+        for (i, (label, law)) in p.controllers.iter().enumerate() {
+            let cost = match p.step_cost_us[i] {
+                Some(us) => format!("{us:.2} µs per step, ≈ {:.1} s for the run", us * 1e-6 * p.steps as f64),
+                None => "not timed".into(),
+            };
+            out!("    {label} ({law}): {cost}");
+        }
+        if let Some(cpu) = p.cpu_time_s() {
+            let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+            let par = p.controllers.len().min(cores).max(1);
+            out!(
+                "  estimated run time: ≈ {:.1} s of CPU, ≈ {:.1} s on {par} core(s), plus writing the files (from a 1 s trial of each controller on this machine)",
+                cpu,
+                cpu / par as f64
+            );
+        }
+        out!(
+            "  outputs (estimated), in a new directory such as runs/{}-YYYYMMDD-HHMMSS:",
+            output::slug(&p.name)
+        );
+        for (f, b) in &p.outputs.files {
+            out!("    {f}: {}", output::human_bytes(*b));
+        }
+        out!("    total: {}", output::human_bytes(p.outputs.total_bytes));
+        if p.outputs.total_bytes > output::LARGE_OUTPUT_BYTES {
+            out!(
+                "  warning: more than {}: set outputs.csv = false or lower metrics.record_rate to write less",
+                output::human_bytes(output::LARGE_OUTPUT_BYTES)
+            );
+        }
+    }
+    Ok(())
+}
