@@ -184,90 +184,7 @@ impl Hardware {
         };
         let mut axes = Vec::with_capacity(f.axis.len());
         for (i, a) in f.axis.into_iter().enumerate() {
-            let at = format!("axis[{i}]");
-            let k = |key: &'static str| [at.as_str(), key];
-            let u16_of = |key: &'static str, v: i64| {
-                u16::try_from(v).map_err(|_| bad(&k(key), &v, "an integer from 0 to 65535"))
-            };
-            let subdevice = match (a.position, a.alias) {
-                (Some(p), None) => SubDeviceAddr::Position(u16_of("position", p)?),
-                (None, Some(al)) => SubDeviceAddr::Alias(u16_of("alias", al)?),
-                (Some(p), Some(_)) => return Err(bad(&k("alias"), &p, "one of `position` or `alias`, not both")),
-                (None, None) => {
-                    return Err(bad(
-                        &[at.as_str()],
-                        &"no SubDevice",
-                        "a `position` (from 0) or an `alias`",
-                    ))
-                }
-            };
-            let u32_of = |key: &'static str, v: i64| {
-                u32::try_from(v).map_err(|_| bad(&k(key), &v, "an integer from 0 to 0xFFFFFFFF"))
-            };
-            let vendor = u32_of("vendor", a.vendor)?;
-            let product = u32_of("product", a.product)?;
-            let counts_per_rev = match u32::try_from(a.counts_per_rev) {
-                Ok(c) if c > 0 && c <= 1 << 30 => c,
-                _ => {
-                    return Err(bad(
-                        &k("counts_per_rev"),
-                        &a.counts_per_rev,
-                        "an integer from 1 to 2^30",
-                    ))
-                }
-            };
-            if !(a.gear_ratio.is_finite() && a.gear_ratio > 0.0 && a.gear_ratio <= 1e4) {
-                return Err(bad(&k("gear_ratio"), &a.gear_ratio, "a finite value > 0 and ≤ 10000"));
-            }
-            let sign = match a.sign {
-                1 => 1,
-                -1 => -1,
-                v => return Err(bad(&k("sign"), &v, "1 or -1")),
-            };
-            if a.zero_offset < i32::MIN as i64 || a.zero_offset > i32::MAX as i64 {
-                return Err(bad(
-                    &k("zero_offset"),
-                    &a.zero_offset,
-                    "an integer in the 32-bit range of 0x6064",
-                ));
-            }
-            // 0x6076 is u32 in mN·m
-            if !(a.rated_torque.is_finite() && a.rated_torque >= 0.001 && a.rated_torque <= 4.0e6) {
-                return Err(bad(
-                    &k("rated_torque"),
-                    &a.rated_torque,
-                    "a value from 0.001 to 4e6 N·m",
-                ));
-            }
-            // 0x6072 is u16 in per mille of the rated torque, and a limit of 0 would hold the
-            // joint torque-free: refuse it
-            let max_limit = a.rated_torque * 32.767;
-            if !(a.torque_limit.is_finite() && a.torque_limit > 0.0 && a.torque_limit <= max_limit) {
-                return Err(bad(
-                    &k("torque_limit"),
-                    &a.torque_limit,
-                    &format!("a value > 0 and ≤ 32.767 × rated_torque ({max_limit} N·m)"),
-                ));
-            }
-            if a.torque_limit * 1000.0 / a.rated_torque < 0.5 {
-                return Err(bad(
-                    &k("torque_limit"),
-                    &a.torque_limit,
-                    &format!("at least 1 ‰ of rated_torque ({} N·m)", a.rated_torque / 1000.0),
-                ));
-            }
-            axes.push(Axis {
-                name: a.name.unwrap_or_else(|| format!("axis {}", i + 1)),
-                subdevice,
-                vendor,
-                product,
-                counts_per_rev,
-                gear_ratio: a.gear_ratio,
-                sign,
-                zero_offset: a.zero_offset,
-                rated_torque: a.rated_torque,
-                torque_limit: a.torque_limit,
-            });
+            axes.push(axis_of(i, a, &bad)?);
         }
         // two axes on one SubDevice
         for i in 0..axes.len() {
@@ -429,6 +346,95 @@ impl Axis {
     pub fn permille_to_torque(&self, permille: i16) -> f64 {
         self.sign as f64 * self.gear_ratio * permille as f64 * self.rated_torque / 1000.0
     }
+}
+
+/// A located error of the hardware file: (key path, value, what is allowed).
+type Bad<'b> = &'b dyn Fn(&[&str], &dyn std::fmt::Display, &str) -> HwError;
+
+/// The checked axis `i` of the file.
+fn axis_of(i: usize, a: AxisEntry, bad: Bad) -> Result<Axis, HwError> {
+    let at = format!("axis[{i}]");
+    let k = |key: &'static str| [at.as_str(), key];
+    let u16_of =
+        |key: &'static str, v: i64| u16::try_from(v).map_err(|_| bad(&k(key), &v, "an integer from 0 to 65535"));
+    let subdevice = match (a.position, a.alias) {
+        (Some(p), None) => SubDeviceAddr::Position(u16_of("position", p)?),
+        (None, Some(al)) => SubDeviceAddr::Alias(u16_of("alias", al)?),
+        (Some(p), Some(_)) => return Err(bad(&k("alias"), &p, "one of `position` or `alias`, not both")),
+        (None, None) => {
+            return Err(bad(
+                &[at.as_str()],
+                &"no SubDevice",
+                "a `position` (from 0) or an `alias`",
+            ))
+        }
+    };
+    let u32_of =
+        |key: &'static str, v: i64| u32::try_from(v).map_err(|_| bad(&k(key), &v, "an integer from 0 to 0xFFFFFFFF"));
+    let vendor = u32_of("vendor", a.vendor)?;
+    let product = u32_of("product", a.product)?;
+    let counts_per_rev = match u32::try_from(a.counts_per_rev) {
+        Ok(c) if c > 0 && c <= 1 << 30 => c,
+        _ => {
+            return Err(bad(
+                &k("counts_per_rev"),
+                &a.counts_per_rev,
+                "an integer from 1 to 2^30",
+            ))
+        }
+    };
+    if !(a.gear_ratio.is_finite() && a.gear_ratio > 0.0 && a.gear_ratio <= 1e4) {
+        return Err(bad(&k("gear_ratio"), &a.gear_ratio, "a finite value > 0 and ≤ 10000"));
+    }
+    let sign = match a.sign {
+        1 => 1,
+        -1 => -1,
+        v => return Err(bad(&k("sign"), &v, "1 or -1")),
+    };
+    if a.zero_offset < i32::MIN as i64 || a.zero_offset > i32::MAX as i64 {
+        return Err(bad(
+            &k("zero_offset"),
+            &a.zero_offset,
+            "an integer in the 32-bit range of 0x6064",
+        ));
+    }
+    // 0x6076 is u32 in mN·m
+    if !(a.rated_torque.is_finite() && a.rated_torque >= 0.001 && a.rated_torque <= 4.0e6) {
+        return Err(bad(
+            &k("rated_torque"),
+            &a.rated_torque,
+            "a value from 0.001 to 4e6 N·m",
+        ));
+    }
+    // 0x6072 is u16 in per mille of the rated torque, and a limit of 0 would hold the
+    // joint torque-free: refuse it
+    let max_limit = a.rated_torque * 32.767;
+    if !(a.torque_limit.is_finite() && a.torque_limit > 0.0 && a.torque_limit <= max_limit) {
+        return Err(bad(
+            &k("torque_limit"),
+            &a.torque_limit,
+            &format!("a value > 0 and ≤ 32.767 × rated_torque ({max_limit} N·m)"),
+        ));
+    }
+    if a.torque_limit * 1000.0 / a.rated_torque < 0.5 {
+        return Err(bad(
+            &k("torque_limit"),
+            &a.torque_limit,
+            &format!("at least 1 ‰ of rated_torque ({} N·m)", a.rated_torque / 1000.0),
+        ));
+    }
+    Ok(Axis {
+        name: a.name.unwrap_or_else(|| format!("axis {}", i + 1)),
+        subdevice,
+        vendor,
+        product,
+        counts_per_rev,
+        gear_ratio: a.gear_ratio,
+        sign,
+        zero_offset: a.zero_offset,
+        rated_torque: a.rated_torque,
+        torque_limit: a.torque_limit,
+    })
 }
 
 #[cfg(test)]
