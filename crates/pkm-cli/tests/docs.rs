@@ -65,6 +65,14 @@ enum Treat {
 /// lines joined with one space).
 const LINES: &[(&str, Treat)] = &[
     (
+        "python3 scripts/import-circles.py",
+        Treat::Skip("the house's import check: .ci/run runs it on the source tree"),
+    ),
+    (
+        "python3 scripts/house-sizes.py",
+        Treat::Skip("the house's size check: .ci/run runs it on the source tree"),
+    ),
+    (
         ".venv/bin/python -m pytest -q -s crates/pkm-model/tests/mujoco",
         Treat::Skip("the MuJoCo tests: .ci/run runs them in its venv"),
     ),
