@@ -336,14 +336,7 @@ impl PyPlant {
     /// ``yd`` (``Y(q_d, q̇_d, q̈_d)``, shape ``(n, 4)``) and ``carrying`` (pick-and-place).
     fn reference<'py>(&self, py: Python<'py>, k: i64) -> PyResult<Bound<'py, PyDict>> {
         guarded(|| {
-            if k < 0 || k as u64 >= self.steps as u64 {
-                return Err(input_err(format!(
-                    "k = {k}: the reference has {} samples (0 to {})",
-                    self.steps,
-                    self.steps.saturating_sub(1)
-                )));
-            }
-            let k = k as usize;
+            let k = sample_index(k, self.steps)?;
             let d = PyDict::new(py);
             d.set_item("t", k as f64 * self.ts)?;
             macro_rules! fill {
@@ -434,13 +427,7 @@ impl PyPlant {
         torque: &Bound<'py, PyAny>,
     ) -> PyResult<(Array<'py>, Array<'py>, Array<'py>)> {
         guarded(|| {
-            if k < 0 || k as u64 >= self.steps as u64 {
-                return Err(input_err(format!(
-                    "k = {k}: the reference has {} samples (0 to {})",
-                    self.steps,
-                    self.steps.saturating_sub(1)
-                )));
-            }
+            let k = sample_index(k, self.steps)?;
             let t = k as f64 * self.ts;
             let mut inner = self.inner.lock().unwrap_or_else(|p| p.into_inner());
             let n = match &*inner {
@@ -513,4 +500,14 @@ impl PyPlant {
             Ok((slf.get_type().into_any(), (sc,)))
         })
     }
+}
+
+/// Sample `k` of a reference of `steps` samples, or the error a user reads.
+fn sample_index(k: i64, steps: usize) -> PyResult<usize> {
+    usize::try_from(k).ok().filter(|&k| k < steps).ok_or_else(|| {
+        input_err(format!(
+            "k = {k}: the reference has {steps} samples (0 to {})",
+            steps.saturating_sub(1)
+        ))
+    })
 }
