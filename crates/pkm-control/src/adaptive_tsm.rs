@@ -105,6 +105,17 @@ pub struct AdaptiveTsm<const N: usize> {
 }
 
 impl<const N: usize> AdaptiveTsm<N> {
+    /// The tunable gain `name` ([`crate::tunable`]), to be set between two steps.
+    pub(crate) fn tunable_mut(&mut self, name: &str) -> Option<&mut Vector<N>> {
+        match name {
+            "k1" => Some(&mut self.surf.k1),
+            "k2" => Some(&mut self.surf.k2),
+            "k3" => Some(&mut self.k3),
+            "k4" => Some(&mut self.k4),
+            _ => None,
+        }
+    }
+
     /// Validates the gains and builds the law for sample time `ts` (s).
     pub fn new(robot: &Robot<N>, g: &AdaptiveTsmGains, ts: f64) -> Result<Self, ConfigError> {
         let surf = Surface::new(&g.beta, g.gamma, g.rho, &g.k1, &g.k2)?;

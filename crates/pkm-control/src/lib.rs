@@ -47,6 +47,7 @@ pub mod pid;
 pub mod slotine_li;
 pub mod standard_tsm;
 pub mod tsm;
+pub mod tunable;
 
 /// The non-singular TSM under its former module name; the module is now [`tsm`], after the
 /// law's configuration name `"tsm"`.
@@ -67,6 +68,7 @@ pub use pid::{Pid, PidGains};
 pub use slotine_li::{SlotineLi, SlotineLiGains};
 pub use standard_tsm::{StandardTsm, StandardTsmGains};
 pub use tsm::{NonsingularTsm, TsmGains};
+pub use tunable::{build_tunable, Tunable, TunableController, TuningSection};
 
 /// The measured joint state handed to a controller.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -51,6 +51,15 @@ pub struct Pd<const N: usize> {
 }
 
 impl<const N: usize> Pd<N> {
+    /// The tunable gain `name` ([`crate::tunable`]), to be set between two steps.
+    pub(crate) fn tunable_mut(&mut self, name: &str) -> Option<&mut Vector<N>> {
+        match name {
+            "kp" => Some(&mut self.kp),
+            "kd" => Some(&mut self.kd),
+            _ => None,
+        }
+    }
+
     /// Validates the gains and builds the law.
     pub fn new(robot: &Robot<N>, g: &PdGains) -> Result<Self, ConfigError> {
         Ok(Self {

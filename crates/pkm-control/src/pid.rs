@@ -64,6 +64,16 @@ pub struct Pid<const N: usize> {
 }
 
 impl<const N: usize> Pid<N> {
+    /// The tunable gain `name` ([`crate::tunable`]), to be set between two steps.
+    pub(crate) fn tunable_mut(&mut self, name: &str) -> Option<&mut Vector<N>> {
+        match name {
+            "kp" => Some(&mut self.kp),
+            "ki" => Some(&mut self.ki),
+            "kd" => Some(&mut self.kd),
+            _ => None,
+        }
+    }
+
     /// Validates the gains and builds the law for sample time `ts` (s).
     pub fn new(_robot: &Robot<N>, g: &PidGains, ts: f64) -> Result<Self, ConfigError> {
         Ok(Self {

@@ -120,6 +120,15 @@ pub struct NonsingularTsm<const N: usize> {
 }
 
 impl<const N: usize> NonsingularTsm<N> {
+    /// The tunable gain `name` ([`crate::tunable`]), to be set between two steps.
+    pub(crate) fn tunable_mut(&mut self, name: &str) -> Option<&mut Vector<N>> {
+        match name {
+            "k1" => Some(&mut self.surf.k1),
+            "k2" => Some(&mut self.surf.k2),
+            _ => None,
+        }
+    }
+
     /// Validates the gains and builds the law.
     pub fn new(robot: &Robot<N>, g: &TsmGains) -> Result<Self, ConfigError> {
         let surf = Surface::<N>::new(&g.beta, g.gamma, g.rho, &g.k1, &g.k2)?;

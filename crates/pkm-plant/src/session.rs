@@ -18,10 +18,12 @@
 use std::path::Path;
 use std::time::Duration;
 
+use pkm_control::tunable::{build_tunable, TuningBounds};
 use pkm_control::{build, ControllerConfig};
 use pkm_rt::config::{self as rtconfig, ConfigError};
 use pkm_rt::frames::FrameSink;
 use pkm_rt::rt_setup::{RtEnvironment, RtItem, RtRequest};
+use pkm_rt::tuning::TuningRx;
 use pkm_rt::{
     Limits, MonotonicClock, OverrunAction, OverrunPolicy, RobotError, RobotInterface, RtReport, RunOutcome, RunStatus,
     Runner, RunnerConfig, SafeTorque, Supervisor, TrackingReport, UdpClient, UdpClientConfig, WaitChoice, WaitMode,
@@ -509,10 +511,38 @@ impl<'p, const N: usize> Session<'p, N> {
         setup: SetupRecord,
         frames: Option<FrameSink<N>>,
     ) -> Result<SessionRun<N>, SessionError> {
+        self.run_live(robot, setup, frames, None)
+    }
+
+    /// The resolved `[tuning]` of the scenario for this session's controller (its ranges,
+    /// steps and ramp: [`pkm_control::tunable::TuningBounds`]); an error is located in the
+    /// scenario's file (`tuning.gains.k1` at its line).
+    pub fn tuning_bounds(&self) -> Result<TuningBounds<N>, SessionError> {
+        let sc = &self.prepared.scenario;
+        sc.tuning.bounds::<N>(&self.config).map_err(|e| {
+            let (field, value, allowed) = match e {
+                pkm_control::ConfigError::Invalid { field, value, allowed } => (field, value, allowed),
+                pkm_control::ConfigError::UnknownLaw { name, allowed } => ("controller".into(), name, allowed.into()),
+            };
+            let mut path = vec!["tuning"];
+            path.extend(field.split('.'));
+            SessionError::Scenario(sc.located(pkm_sim::invalid::inv_path(&path, value, &allowed)))
+        })
+    }
+
+    /// [`Session::run_with_frames`], with the controller's tunable gains set while it runs
+    /// from the changes that arrive through `tuning` ([`pkm_rt::tuning`]).
+    pub fn run_live<R: RobotInterface<N>>(
+        self,
+        robot: R,
+        setup: SetupRecord,
+        frames: Option<FrameSink<N>>,
+        tuning: Option<TuningRx<N>>,
+    ) -> Result<SessionRun<N>, SessionError> {
         let prepared = self.prepared;
         let ts = 1.0 / self.rate as f64;
         let reply_wait_ns = self.reply_wait_ns();
-        let mut ctrl = build(&self.config, &prepared.robot, ts).map_err(|source| SessionError::Controller {
+        let mut ctrl = build_tunable(&self.config, &prepared.robot, ts).map_err(|source| SessionError::Controller {
             label: self.label.clone(),
             source,
         })?;
@@ -521,14 +551,25 @@ impl<'p, const N: usize> Session<'p, N> {
             ctrl.estimates().map(|_| self.config.adapted()),
             self.runner.record_every,
         );
-        let runner = Runner::new(
-            self.runner,
-            ctrl.as_mut(),
-            robot,
-            MonotonicClock,
-            prepared.table.as_ref(),
-            self.supervisor,
-        )
+        let runner = match tuning {
+            Some(t) => Runner::new_tunable(
+                self.runner,
+                ctrl.as_mut(),
+                robot,
+                MonotonicClock,
+                prepared.table.as_ref(),
+                self.supervisor,
+                t,
+            ),
+            None => Runner::new(
+                self.runner,
+                ctrl.as_mut(),
+                robot,
+                MonotonicClock,
+                prepared.table.as_ref(),
+                self.supervisor,
+            ),
+        }
         .map_err(SessionError::of)?
         .with_tracking(&prepared.robot, recorder);
         let mut runner = match frames {

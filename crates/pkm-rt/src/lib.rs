@@ -19,6 +19,9 @@
 //! * [`frames`]: one fixed-size [`Frame`] per cycle into a wait-free ring
 //!   ([`Runner::with_frames`]; a full ring drops and counts), for a reader on another thread
 //!   (the `pkm-live` crate: the live view and the MCAP recording).
+//! * [`tuning`]: gain changes into a running loop through a second wait-free ring
+//!   ([`Runner::new_tunable`]), applied at a cycle boundary and ramped, acknowledged with the
+//!   cycle.
 //! * [`rt_setup`]: memory locking, SCHED_FIFO, CPU affinity and timer slack, each reported as
 //!   applied or refused; [`report`]: the JSON report and the exit summary; [`config`]: the
 //!   checks every configuration goes through.
@@ -65,6 +68,7 @@ pub mod rt_setup;
 pub mod runner;
 pub mod supervisor;
 pub mod sys;
+pub mod tuning;
 pub mod udp;
 pub mod wait;
 
@@ -80,6 +84,7 @@ pub use runner::{
     RunnerConfig, StopEvent, Telemetry,
 };
 pub use supervisor::{Limits, PlantFault, SafeTorque, StopCause, Supervisor};
+pub use tuning::{tuning_ring, Applied, GainChange, TuningRx, TuningTx};
 pub use udp::{UdpClient, UdpClientConfig};
 pub use wait::{WaitChoice, WaitMode, WaitRequest};
 

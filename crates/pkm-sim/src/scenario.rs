@@ -358,6 +358,9 @@ pub struct Scenario {
     pub outputs: OutputConfig,
     /// Controllers to compare, by label, in order.
     pub controllers: IndexMap<String, ControllerConfig>,
+    /// What `pkm rt --tune` lets a live client change (docs/live.md).
+    #[serde(default, skip_serializing_if = "pkm_control::TuningSection::is_default")]
+    pub tuning: pkm_control::TuningSection,
     /// Where the scenario came from (for line numbers in later errors); not part of the data.
     #[serde(skip)]
     pub source: Source,
@@ -505,6 +508,9 @@ impl Scenario {
         };
         pos("duration", self.duration)?;
         pos("control_rate", self.control_rate)?;
+        if let Err(pkm_control::ConfigError::Invalid { field, value, allowed }) = self.tuning.validate() {
+            return Err(inv(&format!("tuning.{field}"), value, &allowed));
+        }
         if self.duration * self.control_rate > 1e9 {
             return Err(inv(
                 "duration",
