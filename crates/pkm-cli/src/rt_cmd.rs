@@ -652,13 +652,30 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         rate_hz: session.rate_hz(),
         plant: a.plant.clone(),
     };
-    let (frames, live) = match a
+    let tune = if a.live.tune {
+        // the scenario's [tuning] for this law, its errors located in the file
+        session.tuning_bounds().map_err(session_error)?;
+        let (resolved, label) = (sc.resolved(base).map_err(input)?, label.clone());
+        let saver: pkm_live::tune::Saver = Box::new(move |c: &pkm_control::ControllerConfig| {
+            let mut s = resolved.clone();
+            s.controllers.insert(label.clone(), c.clone());
+            Ok(s.to_toml())
+        });
+        Some(pkm_live::cli::TuneContext {
+            config: &config,
+            section: &sc.tuning,
+            saver,
+        })
+    } else {
+        None
+    };
+    let (frames, live, tuning, tuner) = match a
         .live
-        .start(&prepared.robot, &live_info, a.lockstep)
+        .start(&prepared.robot, &live_info, a.lockstep, tune)
         .map_err(live_error)?
     {
-        Some((k, s)) => (Some(k), Some(s)),
-        None => (None, None),
+        Some(s) => (Some(s.frames), Some(s.session), s.tuning, s.tuner),
+        None => (None, None, None, None),
     };
 
     // real-time setup (the environment is read before it, so that it shows every CPU), then
@@ -735,19 +752,23 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         environment: Some(environment),
         wait: choice,
     };
-    let run = session.run_with_frames(robot_if, setup, frames);
+    let run = session.run_live(robot_if, setup, frames, tuning);
     rt_setup::relax();
     let mut run = run.map_err(|e| match e {
         SessionError::Robot { .. } => CliError::Failed(e.to_string()),
         e => session_error(e),
     })?;
     // a recording that could not be completed is reported after the report is safe
-    let (live_summary, live_failure) = match pkm_live::cli::finish(live) {
+    let save = a.live.tune_save.is_some();
+    let (live_summary, live_failure) = match pkm_live::cli::finish(live, tuner.as_ref(), save) {
         Ok(s) => (s, None),
         Err(e) => (None, Some(e)),
     };
     if let Some(l) = &live_summary {
         run.report.settings["live"] = serde_json::to_value(l).unwrap_or_default();
+        if let Some(t) = &l.tuning {
+            run.report.settings["tuning"] = serde_json::to_value(t).unwrap_or_default();
+        }
     }
 
     // the report, and the 3D replay beside it (a failure to write the replay is reported

@@ -5,9 +5,14 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::{Args, Subcommand};
+use std::sync::{Arc, Mutex};
+
+use pkm_control::{ControllerConfig, TuningSection};
 use pkm_model::Robot;
+use pkm_rt::tuning::{tuning_ring, TuningRx};
 use pkm_rt::FrameSink;
 
+use crate::tune::{Saver, SharedTuner, Tuner};
 use crate::{show, LiveConfig, LiveError, LiveSession, LiveSummary, RunInfo, DEFAULT_ADDR};
 
 /// Live view and recording options.
@@ -31,6 +36,38 @@ pub struct LiveArgs {
     /// with the scenario and the gains.
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// Let live clients set the controller's tunable gains (Foxglove `setParameters`), within
+    /// the scenario's `[tuning]` bounds, ramped, logged; needs --live.
+    #[arg(long)]
+    pub tune: bool,
+    /// With --tune: where the parameter `/tuning/save` writes the current gains (a scenario
+    /// file `pkm rt` and `pkm simulate` accept); also written at the end of the run.
+    #[arg(long, value_name = "FILE")]
+    pub tune_save: Option<PathBuf>,
+}
+
+/// What `--tune` needs from the run: the controller, the scenario's bounds, and how to write
+/// the current set as a scenario file.
+pub struct TuneContext<'a> {
+    /// The controller's configuration at the start.
+    pub config: &'a ControllerConfig,
+    /// The scenario's `[tuning]` (checked for this law by the caller, with its location).
+    pub section: &'a TuningSection,
+    /// The scenario file's text with a configuration in place of the controller's.
+    pub saver: Saver,
+}
+
+/// A started live session: the frames' sink for the loop, the session, and with `--tune` the
+/// tuning ring's receiver for the loop.
+pub struct Started<const N: usize> {
+    /// For [`pkm_rt::Runner::with_frames`].
+    pub frames: FrameSink<N>,
+    /// The session (end it with [`finish`]).
+    pub session: LiveSession,
+    /// For [`pkm_rt::Runner::new_tunable`], with `--tune`.
+    pub tuning: Option<TuningRx<N>>,
+    /// The tuner, with `--tune`.
+    pub tuner: Option<SharedTuner>,
 }
 
 impl LiveArgs {
@@ -47,10 +84,33 @@ impl LiveArgs {
         robot: &Robot<N>,
         info: &RunInfo,
         lockstep: bool,
-    ) -> Result<Option<(FrameSink<N>, LiveSession)>, LiveError> {
+        tune: Option<TuneContext<'_>>,
+    ) -> Result<Option<Started<N>>, LiveError> {
+        if (self.tune || self.tune_save.is_some()) && self.live.is_none() {
+            return Err(LiveError::Input(
+                "--tune: needs --live (the gains are set by live clients)".into(),
+            ));
+        }
+        if self.tune_save.is_some() && !self.tune {
+            return Err(LiveError::Input("--tune-save: needs --tune".into()));
+        }
         if !self.enabled() {
             return Ok(None);
         }
+        let (tuning, tuner) = match (self.tune, tune) {
+            (true, Some(ctx)) => {
+                let (tx, rx) = tuning_ring::<N>(256);
+                let mut t = Tuner::new(robot, ctx.config, ctx.section, info.rate_hz, Some(tx))
+                    .map_err(|e| LiveError::Input(format!("[tuning]: {e}")))?;
+                if let Some(p) = &self.tune_save {
+                    t = t.save_to(p.clone(), ctx.saver);
+                }
+                let shared: SharedTuner = Arc::new(Mutex::new(t));
+                (Some(rx), Some(shared))
+            }
+            (true, None) => return Err(LiveError::Input("--tune: this run has no tunable controller".into())),
+            _ => (None, None),
+        };
         let wait = match self.live_wait {
             None => None,
             Some(s) if s.is_finite() && (0.0..=600.0).contains(&s) && self.live.is_some() => {
@@ -70,12 +130,13 @@ impl LiveArgs {
             lossless: lockstep,
             ..LiveConfig::default()
         };
-        let (sink, session) = LiveSession::start(&cfg, robot, info)?;
+        let (sink, session) = LiveSession::start_tuned(&cfg, robot, info, tuner.clone())?;
         if let Some(a) = session.address() {
             eprintln!(
-                "live: ws://{a}/ (Foxglove WebSocket, {} Hz{})",
+                "live: ws://{a}/ (Foxglove WebSocket, {} Hz{}{})",
                 self.live_rate,
-                if self.token.is_some() { ", token required" } else { "" }
+                if self.token.is_some() { ", token required" } else { "" },
+                if self.tune { ", gains tunable" } else { "" }
             );
         }
         if let Some(w) = wait {
@@ -86,15 +147,33 @@ impl LiveArgs {
                 );
             }
         }
-        Ok(Some((sink, session)))
+        Ok(Some(Started {
+            frames: sink,
+            session,
+            tuning,
+            tuner,
+        }))
     }
 }
 
-/// Ends a session started by [`LiveArgs::start`] (if any) and prints its summary on stderr.
-pub fn finish(session: Option<LiveSession>) -> Result<Option<LiveSummary>, LiveError> {
+/// Ends a session started by [`LiveArgs::start`] (if any) and prints its summary on stderr;
+/// with `--tune-save`, writes the gains at the end.
+pub fn finish(
+    session: Option<LiveSession>,
+    tuner: Option<&SharedTuner>,
+    save: bool,
+) -> Result<Option<LiveSummary>, LiveError> {
     let Some(s) = session else { return Ok(None) };
     let summary = s.finish()?;
     eprintln!("{summary}");
+    if let (Some(t), true) = (tuner, save) {
+        let p = t
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .save()
+            .map_err(|e| LiveError::Record(format!("--tune-save: {e}")))?;
+        eprintln!("tuning: the gains at the end saved to {}", p.display());
+    }
     Ok(Some(summary))
 }
 

@@ -37,9 +37,11 @@ pub mod channels;
 pub mod cli;
 pub mod record;
 pub mod server;
+pub mod tune;
 
 pub use record::{show, RecordingSummary, RunInfo};
 pub use server::{Disconnects, Parameter, ServerLimits, ServerStats};
+pub use tune::{GainChangeEntry, SharedTuner, TuneHandler, Tuner, TuningSummary};
 
 /// The default address of the live server.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
@@ -146,6 +148,10 @@ pub struct LiveSummary {
     pub recording: Option<(String, u64)>,
     /// The server's counters.
     pub server: Option<ServerStats>,
+    /// The tuning: bounds, the changes applied (time, cycle, gain, old, new, client), the
+    /// refused requests, the gains at the end.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tuning: Option<TuningSummary>,
 }
 
 /// A live session: the pump and the server threads.
@@ -156,6 +162,7 @@ pub struct LiveSession {
     pump: Option<JoinHandle<Result<PumpStats, LiveError>>>,
     server: Option<JoinHandle<ServerStats>>,
     served_dropped: Arc<AtomicU64>,
+    tuner: Option<SharedTuner>,
 }
 
 struct PumpStats {
@@ -199,6 +206,18 @@ impl LiveSession {
         robot: &Robot<N>,
         info: &RunInfo,
     ) -> Result<(FrameSink<N>, LiveSession), LiveError> {
+        Self::start_tuned(cfg, robot, info, None)
+    }
+
+    /// [`LiveSession::start`], the parameters served by `tuner` ([`tune`]): the gains a
+    /// client may set with `--tune`; the changes it applied go into the recording (channel
+    /// `/pkm/tuning`) and the summary.
+    pub fn start_tuned<const N: usize>(
+        cfg: &LiveConfig,
+        robot: &Robot<N>,
+        info: &RunInfo,
+        tuner: Option<SharedTuner>,
+    ) -> Result<(FrameSink<N>, LiveSession), LiveError> {
         let rate = info.rate_hz.max(1);
         let addr = cfg.validate(rate)?;
         let recorder = match &cfg.record {
@@ -229,6 +248,10 @@ impl LiveSession {
                     gain_parameters(&info.gains),
                 )
                 .map_err(|e| LiveError::Server(format!("--live {a}: {e}")))?;
+                let srv = match &tuner {
+                    Some(t) => srv.with_tuner(t.clone()),
+                    None => srv,
+                };
                 let (tx, rx) = sync_channel(4096);
                 let s = subscribed.clone();
                 let h = std::thread::Builder::new()
@@ -242,6 +265,7 @@ impl LiveSession {
 
         let robot = robot.clone();
         let (d, sd) = (done.clone(), served_dropped.clone());
+        let pump_tuner = tuner.clone();
         let pump = std::thread::Builder::new()
             .name("pkm-live-pump".into())
             .spawn(move || {
@@ -294,7 +318,12 @@ impl LiveSession {
                 }
                 stats.dropped_in_loop = source.dropped();
                 drop(tx);
-                if let Some(r) = recorder {
+                if let Some(mut r) = recorder {
+                    if let Some(t) = &pump_tuner {
+                        // the session took the loop's last acknowledgements before `done`
+                        let s = t.lock().unwrap_or_else(|e| e.into_inner()).summary();
+                        r.write_tuning(&s)?;
+                    }
                     let path = r.path().display().to_string();
                     let n = r.finish()?;
                     stats.recording = Some((path, n));
@@ -314,6 +343,7 @@ impl LiveSession {
                 pump: Some(pump),
                 server,
                 served_dropped,
+                tuner,
             },
         ))
     }
@@ -338,6 +368,10 @@ impl LiveSession {
     /// After the run: drains the frames, completes the recording, sends the last frames and
     /// closes the clients.
     pub fn finish(mut self) -> Result<LiveSummary, LiveError> {
+        // the loop is done: its acknowledgements are all in the ring
+        if let Some(t) = &self.tuner {
+            t.lock().unwrap_or_else(|e| e.into_inner()).poll();
+        }
         self.done.store(true, Ordering::Release);
         let pump = self.pump.take().map(|h| {
             h.join()
@@ -353,6 +387,10 @@ impl LiveSession {
             frames_dropped_for_clients: self.served_dropped.load(Ordering::Relaxed),
             recording: p.and_then(|p| p.recording),
             server,
+            tuning: self
+                .tuner
+                .as_ref()
+                .map(|t| t.lock().unwrap_or_else(|e| e.into_inner()).summary()),
         })
     }
 }
@@ -382,6 +420,21 @@ impl std::fmt::Display for LiveSummary {
         }
         if let Some((p, n)) = &self.recording {
             write!(f, "; recorded {n} messages to {p}")?;
+        }
+        if let Some(t) = &self.tuning {
+            write!(
+                f,
+                "; tuning: {} change(s) applied, {} refused",
+                t.changes.len(),
+                t.refused.len()
+            )?;
+            for c in &t.changes {
+                write!(
+                    f,
+                    "\n  t = {:.4} s (cycle {}): {} {} -> {} ({})",
+                    c.t_s, c.cycle, c.gain, c.old, c.new, c.client
+                )?;
+            }
         }
         Ok(())
     }

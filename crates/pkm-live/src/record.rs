@@ -145,6 +145,63 @@ impl Recorder {
         Ok(())
     }
 
+    /// The gain changes of the run: one message per change on `/pkm/tuning` at the log time
+    /// of the cycle its ramp started (the entry as JSON), and the metadata `tuning` (the ramp,
+    /// the bounds, the refused requests, the gains at the end).
+    pub fn write_tuning(&mut self, s: &crate::TuningSummary) -> Result<(), LiveError> {
+        let schema = serde_json::json!({
+            "type": "object",
+            "properties": {
+                "t_s": { "type": "number" }, "cycle": { "type": "integer" },
+                "gain": { "type": "string" }, "old": {}, "new": {},
+                "ramp_cycles": { "type": "integer" }, "client": { "type": "string" },
+            },
+        })
+        .to_string();
+        if !s.changes.is_empty() {
+            let sid = self
+                .w
+                .add_schema("pkm.GainChange", "jsonschema", schema.as_bytes())
+                .map_err(|e| failed(&self.partial, e))?;
+            let ch = self
+                .w
+                .add_channel(sid, "/pkm/tuning", "json", &BTreeMap::new())
+                .map_err(|e| failed(&self.partial, e))?;
+            for (seq, c) in s.changes.iter().enumerate() {
+                let payload = serde_json::to_vec(c).map_err(|e| failed(&self.partial, e))?;
+                let t = (c.t_s * 1e9).round() as u64;
+                self.w
+                    .write_to_known_channel(
+                        &mcap::records::MessageHeader {
+                            channel_id: ch,
+                            sequence: seq as u32,
+                            log_time: t,
+                            publish_time: t,
+                        },
+                        &payload,
+                    )
+                    .map_err(|e| failed(&self.partial, e))?;
+                self.messages += 1;
+            }
+        }
+        let mut meta = BTreeMap::new();
+        meta.insert("enabled".to_string(), s.enabled.to_string());
+        meta.insert("ramp_s".to_string(), s.ramp_s.to_string());
+        meta.insert("bounds".to_string(), s.bounds.to_string());
+        meta.insert("changes".to_string(), s.changes.len().to_string());
+        meta.insert(
+            "refused".to_string(),
+            serde_json::to_string(&s.refused).unwrap_or_default(),
+        );
+        meta.insert("final_gains".to_string(), s.final_gains.to_string());
+        self.w
+            .write_metadata(&mcap::records::Metadata {
+                name: "tuning".to_string(),
+                metadata: meta,
+            })
+            .map_err(|e| failed(&self.partial, e))
+    }
+
     /// Completes the file and renames it into place; returns the messages written.
     pub fn finish(mut self) -> Result<u64, LiveError> {
         self.w.finish().map_err(|e| failed(&self.partial, e))?;

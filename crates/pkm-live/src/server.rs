@@ -3,8 +3,12 @@
 //! One thread serves every client with non-blocking sockets: the handshake (the subprotocol,
 //! and the token when one is set), `serverInfo` and `advertise` on connection, `subscribe` /
 //! `unsubscribe`, binary message data for the subscribed channels, and the parameters
-//! capability (the controller's gains: `getParameters`, `setParameters` — refused, the
-//! parameters are read-only — `subscribeParameterUpdates`, `unsubscribeParameterUpdates`).
+//! capability (the controller's gains: `getParameters`, `setParameters`,
+//! `subscribeParameterUpdates`, `unsubscribeParameterUpdates`). `setParameters` is refused
+//! unless the run tunes ([`crate::tune`], `--tune`); a client from another machine may tune
+//! only through a server that has a token (it then presented it at the handshake). Each
+//! request is answered with a `status` (the change accepted, or why not) and the parameters'
+//! values.
 //!
 //! A client that sends garbage (not JSON, an unknown op, binary data), a message larger than
 //! [`ServerLimits::max_message_bytes`], more than [`ServerLimits::max_subscriptions`]
@@ -29,6 +33,7 @@ use tungstenite::protocol::WebSocketConfig;
 use tungstenite::{Error as WsError, Message, WebSocket};
 
 use crate::channels::{schema, Encoded, CHANNELS};
+use crate::tune::SharedTuner;
 
 /// The subprotocol.
 pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
@@ -111,12 +116,17 @@ pub struct Parameter {
 
 struct Client {
     ws: WebSocket<TcpStream>,
+    /// The peer's address, as the audit log names it.
+    peer: String,
+    /// Whether the peer is this machine.
+    loopback: bool,
     /// subscription id → channel id
     subs: BTreeMap<u32, u32>,
     param_subs: bool,
 }
 
 struct Pending {
+    peer: Option<std::net::SocketAddr>,
     mid: Option<tungstenite::handshake::MidHandshake<tungstenite::ServerHandshake<TcpStream, Check>>>,
     since: Instant,
     refusal: Arc<Mutex<Option<Refusal>>>,
@@ -199,6 +209,7 @@ pub struct Server {
     name: String,
     n_joints: usize,
     params: Vec<Parameter>,
+    tuner: Option<SharedTuner>,
     clients: Vec<Client>,
     pending: Vec<Pending>,
     stats: ServerStats,
@@ -250,11 +261,18 @@ impl Server {
             name,
             n_joints,
             params,
+            tuner: None,
             clients: Vec::new(),
             pending: Vec::new(),
             stats: ServerStats::default(),
             ws_config,
         })
+    }
+
+    /// Takes the parameters from `tuner` (and their changes to it) instead of the fixed list.
+    pub fn with_tuner(mut self, tuner: SharedTuner) -> Self {
+        self.tuner = Some(tuner);
+        self
     }
 
     /// Serves until the queue `rx` is closed (its sender dropped: the pump is done) and
@@ -281,6 +299,9 @@ impl Server {
             busy |= self.accept();
             busy |= self.handshakes();
             busy |= self.read_all();
+            if let Some(t) = &self.tuner {
+                busy |= t.lock().unwrap_or_else(|e| e.into_inner()).poll() > 0;
+            }
             while let Some(e) = queue.pop_front() {
                 self.send_data(&e);
             }
@@ -303,7 +324,7 @@ impl Server {
         let mut any = false;
         loop {
             match self.listener.accept() {
-                Ok((stream, _)) => {
+                Ok((stream, peer)) => {
                     any = true;
                     if self.clients.len() + self.pending.len() >= self.limits.max_clients {
                         self.stats.disconnects.too_many_clients += 1;
@@ -321,8 +342,9 @@ impl Server {
                     };
                     let since = Instant::now();
                     match tungstenite::accept_hdr_with_config(stream, check, Some(self.ws_config)) {
-                        Ok(ws) => self.connected(ws),
+                        Ok(ws) => self.connected(ws, Some(peer)),
                         Err(HandshakeError::Interrupted(mid)) => self.pending.push(Pending {
+                            peer: Some(peer),
                             mid: Some(mid),
                             since,
                             refusal,
@@ -354,7 +376,7 @@ impl Server {
             match mid.handshake() {
                 Ok(ws) => {
                     any = true;
-                    self.connected(ws)
+                    self.connected(ws, p.peer)
                 }
                 Err(HandshakeError::Interrupted(mid)) => {
                     if p.since.elapsed() > self.limits.handshake_timeout {
@@ -373,10 +395,12 @@ impl Server {
         any
     }
 
-    fn connected(&mut self, ws: WebSocket<TcpStream>) {
+    fn connected(&mut self, ws: WebSocket<TcpStream>, peer: Option<std::net::SocketAddr>) {
         self.stats.clients += 1;
         let mut c = Client {
             ws,
+            peer: peer.map_or_else(|| "unknown".to_string(), |p| p.to_string()),
+            loopback: peer.is_some_and(|p| p.ip().is_loopback()),
             subs: BTreeMap::new(),
             param_subs: false,
         };
@@ -480,8 +504,11 @@ impl Server {
 
     fn param_values(&self, names: Option<&Vec<Value>>, id: Option<&Value>) -> Value {
         let wanted: Option<Vec<&str>> = names.map(|n| n.iter().filter_map(Value::as_str).collect());
-        let params: Vec<Value> = self
-            .params
+        let all = match &self.tuner {
+            Some(t) => t.lock().unwrap_or_else(|e| e.into_inner()).parameters(),
+            None => self.params.clone(),
+        };
+        let params: Vec<Value> = all
             .iter()
             .filter(|p| {
                 wanted
@@ -489,7 +516,13 @@ impl Server {
                     .is_none_or(|w| w.is_empty() || w.contains(&p.name.as_str()))
             })
             .map(|p| {
-                let ty = if p.value.is_array() { "float64_array" } else { "float64" };
+                let ty = if p.value.is_array() {
+                    "float64_array"
+                } else if p.value.is_boolean() {
+                    "boolean"
+                } else {
+                    "float64"
+                };
                 json!({ "name": p.name, "value": p.value, "type": ty })
             })
             .collect();
@@ -562,21 +595,21 @@ impl Server {
                 self.reply(i, r)
             }
             "setParameters" => {
-                let names: Vec<Value> = v
-                    .get("parameters")
-                    .and_then(Value::as_array)
-                    .ok_or(Drop::Malformed)?
-                    .iter()
-                    .filter_map(|p| p.get("name").cloned())
-                    .collect();
-                self.status(
-                    i,
-                    2,
-                    "the gains are read-only in this run: parameters were not changed",
-                    id,
-                )?;
+                let params = v.get("parameters").and_then(Value::as_array).ok_or(Drop::Malformed)?;
+                if params.len() > 64 {
+                    return Err(Drop::Malformed);
+                }
+                let mut names = Vec::new();
+                for p in params {
+                    let name = p.get("name").and_then(Value::as_str).ok_or(Drop::Malformed)?;
+                    let value = p.get("value").cloned().unwrap_or(Value::Null);
+                    names.push(Value::from(name));
+                    let (level, message) = self.set_parameter(i, name, &value);
+                    self.status(i, level, &message, id)?;
+                }
                 let r = self.param_values(Some(&names), id);
-                self.reply(i, r)
+                self.reply(i, r)?;
+                self.parameter_update(i, &names)
             }
             "subscribeParameterUpdates" => {
                 self.clients[i].param_subs = true;
@@ -591,6 +624,50 @@ impl Server {
                 self.status(i, 2, &m, None)
             }
         }
+    }
+
+    /// One parameter of a `setParameters` from client `i`: the status level (0 info, 2
+    /// error) and the message it is answered with.
+    fn set_parameter(&mut self, i: usize, name: &str, value: &Value) -> (u8, String) {
+        let name: String = name.chars().take(128).collect();
+        let Some(t) = &self.tuner else {
+            return (
+                2,
+                format!("{name}: the gains are read-only in this run (start it with --tune)"),
+            );
+        };
+        let mut t = t.lock().unwrap_or_else(|e| e.into_inner());
+        let c = &self.clients[i];
+        if t.enabled() && !c.loopback && self.token.is_none() {
+            return (
+                2,
+                format!("{name}: tuning from another machine needs a server started with --token"),
+            );
+        }
+        match t.set(&name, value, &c.peer) {
+            Ok(m) => (0, m),
+            Err(m) => (2, m),
+        }
+    }
+
+    /// After a change: the new values to every other client that subscribed to parameter
+    /// updates.
+    fn parameter_update(&mut self, from: usize, names: &[Value]) -> Result<(), Drop> {
+        let update = self.param_values(Some(&names.to_vec()), None);
+        let text = update.to_string();
+        let mut result = Ok(());
+        for j in 0..self.clients.len() {
+            if self.clients[j].param_subs {
+                let r = match self.clients[j].ws.write(Message::text(text.clone())) {
+                    Ok(()) => Ok(()),
+                    Err(e) => ws_error(&e).map_or(Ok(()), Err),
+                };
+                if j == from {
+                    result = r;
+                }
+            }
+        }
+        result
     }
 
     fn send_data(&mut self, e: &Encoded) {

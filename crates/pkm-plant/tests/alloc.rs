@@ -4,7 +4,8 @@
 //! stop cause, then the safe-torque hold and the session's end — allocates nothing either
 //! (the report is built after it). With telemetry frames on (a ring the reader never empties,
 //! so that both the push and the drop-and-count paths run), the cycle allocates nothing
-//! either.
+//! either; with online tuning on (gain changes taken from their ring at a cycle boundary,
+//! ramped over many cycles, acknowledged), the cycle allocates nothing either.
 //!
 //! `pkm_testkit::CountingAllocator` counts this thread's allocations while
 //! `pkm_testkit::allocations` runs a closure. Everything measured runs in one `#[test]`, in
@@ -113,6 +114,61 @@ fn count_cycles_with<R: RobotInterface<4>>(p: &Prepared<4>, robot: R, lockstep: 
     assert_eq!(n, 0, "{what}: the safe stop allocated {n} times");
 }
 
+/// 3000 counted cycles of a tunable controller with gain changes due inside them: one ramped
+/// over 1000 cycles (from cycle 150), one at once (cycle 1200), one of a gain ramping already
+/// (cycle 600); each taken, ramped and acknowledged without allocating.
+fn count_tuned_cycles(p: &Prepared<4>, lockstep: bool, what: &str) {
+    use pkm_model::Vector;
+    use pkm_rt::tuning::{tuning_ring, GainChange};
+    let config = &p.scenario.controllers[LABEL];
+    let mut ctrl = pkm_control::build_tunable(config, &p.robot, 1e-4).unwrap();
+    let mut cfg = RunnerConfig::new(10_000, p.table.steps as u64);
+    cfg.lockstep = lockstep;
+    cfg.overrun.grace_cycles = 0;
+    let (mut tx, rx) = tuning_ring::<4>(8);
+    let change = |seq, index, v: f64, ramp_cycles, not_before| GainChange {
+        seq,
+        index,
+        value: Vector::<4>::repeat(v),
+        ramp_cycles,
+        not_before,
+    };
+    tx.push(change(1, 0, 1100.0, 1_000, 150)).unwrap();
+    tx.push(change(2, 0, 1200.0, 1_000, 600)).unwrap();
+    tx.push(change(3, 1, 40.0, 1, 1_200)).unwrap();
+    {
+        let mut runner = Runner::new_tunable(
+            cfg,
+            ctrl.as_mut(),
+            SimPlant::new(p).unwrap(),
+            NoSleepClock,
+            p.table.as_ref(),
+            supervisor(p, 127.0),
+            rx,
+        )
+        .unwrap();
+        runner.start().unwrap();
+        for _ in 0..100 {
+            assert_eq!(runner.cycle(), None);
+        }
+        let mut stops = 0;
+        let n = allocations(|| {
+            for _ in 0..3_000 {
+                if black_box(runner.cycle()).is_some() {
+                    stops += 1;
+                }
+            }
+        });
+        assert_eq!(stops, 0, "{what}: the run stopped");
+        assert_eq!(n, 0, "{what}: {n} allocations in 3000 cycles");
+    }
+    let acks: Vec<(u64, u64)> = std::iter::from_fn(|| tx.applied()).map(|a| (a.seq, a.cycle)).collect();
+    assert_eq!(acks, vec![(1, 150), (2, 600), (3, 1_200)], "{what}");
+    // the ramp of gain 0 restarted at 600 from where it was, and ended at 1599
+    assert_eq!(*ctrl.gain_mut(0).unwrap(), Vector::<4>::repeat(1200.0), "{what}");
+    assert_eq!(*ctrl.gain_mut(1).unwrap(), Vector::<4>::repeat(40.0), "{what}");
+}
+
 #[test]
 fn real_time_cycles_and_the_safe_stop_allocate_nothing() {
     // the counter counts: a Vec allocates
@@ -136,6 +192,9 @@ fn real_time_cycles_and_the_safe_stop_allocate_nothing() {
         true,
         "in-process plant, real time, frames",
     );
+
+    count_tuned_cycles(&p, true, "in-process plant, lockstep, tuning");
+    count_tuned_cycles(&p, false, "in-process plant, real time, tuning");
 
     // UDP client against the plant server in another thread
     let cfg = ServerConfig {
