@@ -27,16 +27,17 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use serde_json::{json, Value};
-use tungstenite::handshake::server::{ErrorResponse, Request, Response};
 use tungstenite::handshake::HandshakeError;
 use tungstenite::protocol::WebSocketConfig;
 use tungstenite::{Error as WsError, Message, WebSocket};
 
-use crate::channels::{schema, Encoded, CHANNELS};
-use crate::tune::SharedTuner;
+mod handshake;
 
-/// The subprotocol.
-pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
+use crate::channels::{schema, Encoded, CHANNELS};
+pub use crate::tune::Parameter;
+use crate::tune::SharedTuner;
+pub use handshake::SUBPROTOCOL;
+use handshake::{Check, Refusal};
 
 /// What the server allows a client.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -105,15 +106,6 @@ pub struct ServerStats {
     pub disconnects: Disconnects,
 }
 
-/// A parameter (a controller gain): name and value.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Parameter {
-    /// Name (`/gains/<field>`).
-    pub name: String,
-    /// A number or an array of numbers.
-    pub value: Value,
-}
-
 struct Client {
     ws: WebSocket<TcpStream>,
     /// The peer's address, as the audit log names it.
@@ -130,75 +122,6 @@ struct Pending {
     mid: Option<tungstenite::handshake::MidHandshake<tungstenite::ServerHandshake<TcpStream, Check>>>,
     since: Instant,
     refusal: Arc<Mutex<Option<Refusal>>>,
-}
-
-#[derive(Clone, Copy, Debug)]
-enum Refusal {
-    Unauthorized,
-    Subprotocol,
-}
-
-/// The handshake's check: the subprotocol, and the token when one is set.
-struct Check {
-    token: Option<String>,
-    refusal: Arc<Mutex<Option<Refusal>>>,
-}
-
-fn token_of(req: &Request) -> Option<String> {
-    if let Some(v) = req.headers().get("authorization").and_then(|v| v.to_str().ok()) {
-        if let Some(t) = v.strip_prefix("Bearer ") {
-            return Some(t.trim().to_string());
-        }
-    }
-    req.uri()
-        .query()
-        .and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("token=")))
-        .map(str::to_string)
-}
-
-/// Equal strings, in a time that does not depend on where they differ.
-fn same(a: &str, b: &str) -> bool {
-    let (a, b) = (a.as_bytes(), b.as_bytes());
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
-}
-
-impl tungstenite::handshake::server::Callback for Check {
-    fn on_request(self, req: &Request, mut resp: Response) -> Result<Response, ErrorResponse> {
-        let refuse = |why: Refusal, status: u16, text: &str| {
-            *self.refusal.lock().unwrap_or_else(|e| e.into_inner()) = Some(why);
-            let mut r = ErrorResponse::new(Some(text.to_string()));
-            *r.status_mut() = tungstenite::http::StatusCode::from_u16(status).unwrap_or_default();
-            r
-        };
-        if let Some(expected) = &self.token {
-            if !token_of(req).is_some_and(|t| same(&t, expected)) {
-                return Err(refuse(
-                    Refusal::Unauthorized,
-                    401,
-                    "a token is required: ws://HOST:PORT/?token=TOKEN or `Authorization: Bearer TOKEN`",
-                ));
-            }
-        }
-        let offered = req
-            .headers()
-            .get_all("sec-websocket-protocol")
-            .iter()
-            .filter_map(|v| v.to_str().ok())
-            .flat_map(|v| v.split(','))
-            .any(|p| p.trim() == SUBPROTOCOL);
-        if !offered {
-            return Err(refuse(
-                Refusal::Subprotocol,
-                400,
-                "this server speaks the foxglove.websocket.v1 subprotocol only",
-            ));
-        }
-        resp.headers_mut().insert(
-            "sec-websocket-protocol",
-            tungstenite::http::HeaderValue::from_static(SUBPROTOCOL),
-        );
-        Ok(resp)
-    }
 }
 
 /// The server's state, run by [`Server::serve`] on its own thread.

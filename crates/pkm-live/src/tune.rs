@@ -22,7 +22,14 @@ use pkm_rt::tuning::{GainChange, TuningTx};
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::server::Parameter;
+/// A parameter (a controller gain): name and value.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Parameter {
+    /// Name (`/gains/<field>`).
+    pub name: String,
+    /// A number or an array of numbers.
+    pub value: Value,
+}
 
 /// The parameter that reverts the gains.
 pub const REVERT: &str = "/tuning/revert";

@@ -338,3 +338,22 @@ fn without_tune_the_gains_are_read_only_and_bad_bounds_are_refused() {
     let e = s.validate().unwrap_err();
     assert!(e.to_string().contains("ramp_s"), "{e}");
 }
+
+#[test]
+fn the_tuning_section_of_the_docs_is_a_scenario_section_that_fits_adaptive_tsm() {
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/live.md")).unwrap();
+    let block = doc
+        .split("```toml\n")
+        .nth(1)
+        .and_then(|b| b.split("```").next())
+        .unwrap();
+    assert!(block.starts_with("[tuning]"), "{block}");
+    let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenarios/paper-s1.toml")).unwrap();
+    let sc = pkm_sim::scenario::load_str(&format!("{base}\n{block}"), "live.md").unwrap();
+    let bounds = sc.tuning.bounds::<4>(&sc.controllers[LABEL]).unwrap();
+    assert_eq!(bounds.ramp_s, 0.05);
+    let k1 = &bounds.gains[0];
+    assert_eq!((k1.min[0], k1.max[0], k1.max_step[0]), (500.0, 3000.0, 500.0));
+    let k2 = &bounds.gains[1];
+    assert_eq!((k2.min[0], k2.max[0], k2.max_step[0]), (17.5, 60.0, 8.75));
+}

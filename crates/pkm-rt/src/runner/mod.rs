@@ -9,6 +9,8 @@
 //!    it is an overrun, handled by the overrun policy); a braking or faulted plant stops it
 //!    at once;
 //! 3. supervisor checks on a fresh measurement (position window, speed, tracking error);
+//!    then, with [`Runner::new_tunable`], the gain changes due are taken from their ring and
+//!    the gains being ramped set for this cycle ([`crate::tuning`]);
 //! 4. [`Controller::step`] on the reference of cycle `k` (timed: compute time), when there is
 //!    a measurement the controller has not used yet; otherwise the previous command is held
 //!    and sent again (a missing sample is held, not extrapolated: stepping the controller on

@@ -7,6 +7,7 @@ use crate::supervisor::{Limits, SafeTorque};
 use pkm_control::{ControlError, JointState, Snapshot};
 use pkm_model::Theta;
 use std::sync::Arc;
+use std::time::Duration;
 
 struct Fixed {
     tau: f64,
