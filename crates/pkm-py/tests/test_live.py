@@ -218,3 +218,23 @@ def test_a_gain_change_through_the_protocol_is_applied_and_a_refused_one_changes
     assert_recording_holds_the_csv(rows, joints, controller)
     untuned = simulate_csv(pkm_cli, "paper-s1", tmp_path / "sim-untuned")
     assert untuned[0]["tau1"] != rows[0]["tau1"]
+
+
+def test_tuning_options_and_bounds_are_checked_with_their_location(tmp_path, pkm_cli):
+    args = ["rt", "--scenario", "paper-s1", "--controller", LABEL, "--lockstep", "--duration", "0.01",
+            "--out", str(tmp_path / "r.json"), "--quiet"]
+    code, _, err = pkm_cli(*args, "--tune")
+    assert code == 2 and "--tune: needs --live" in err, err
+    code, text, err = pkm_cli("scenario", "show", "paper-s1")
+    assert code == 0, err
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + "\n[tuning.gains]\ngamma = { max = 1.5 }\n")
+    args[2] = str(bad)
+    code, _, err = pkm_cli(*args, "--live", "127.0.0.1:0", "--tune")
+    line = len(text.splitlines()) + 3
+    assert code == 2, err
+    assert f"bad.toml:{line}: invalid value for `tuning.gains.gamma`" in err, err
+    assert "a tunable gain of `adaptive-tsm`: k1, k2, k3, k4" in err, err
+    bad.write_text(text + "\n[tuning]\nramp_s = 20.0\n")
+    code, _, err = pkm_cli(*args)
+    assert code == 2 and "`tuning.ramp_s`: 20 (allowed: 0 to 10 s)" in err, err
