@@ -150,7 +150,8 @@ pub struct LiveSummary {
     pub server: Option<ServerStats>,
     /// The tuning: bounds, the changes applied (time, cycle, gain, old, new, client), the
     /// refused requests, the gains at the end.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// (Written in a report as `settings.tuning`, beside `settings.live`.)
+    #[serde(skip)]
     pub tuning: Option<TuningSummary>,
 }
 

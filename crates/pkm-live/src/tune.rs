@@ -31,6 +31,10 @@ pub struct Parameter {
     pub value: Value,
 }
 
+/// Refused requests logged with their value and reason; later ones are only counted (a
+/// client that keeps sending bad requests costs no memory).
+pub const MAX_REFUSED_LOGGED: usize = 1000;
+
 /// The parameter that reverts the gains.
 pub const REVERT: &str = "/tuning/revert";
 /// The parameter that saves the current gains.
@@ -81,8 +85,10 @@ pub struct TuningSummary {
     pub changes: Vec<GainChangeEntry>,
     /// Accepted changes the loop had not taken when the run ended (not applied).
     pub not_applied: usize,
-    /// Refused requests, in order.
+    /// Refused requests, in order (the first [`MAX_REFUSED_LOGGED`]).
     pub refused: Vec<RefusedEntry>,
+    /// Refused requests past the first [`MAX_REFUSED_LOGGED`] (counted, not logged).
+    pub refused_not_logged: u64,
     /// The gains at the end.
     pub final_gains: Value,
 }
@@ -344,11 +350,19 @@ impl<const N: usize> TuneHandler for Tuner<N> {
             },
         };
         if let Err(reason) = &r {
+            if self.summary.refused.len() >= MAX_REFUSED_LOGGED {
+                self.summary.refused_not_logged += 1;
+                return r;
+            }
             self.summary.refused.push(RefusedEntry {
                 parameter: name.chars().take(128).collect(),
-                value: value.clone(),
+                value: if value.to_string().len() > 256 {
+                    Value::from("(a value of more than 256 characters)")
+                } else {
+                    value.clone()
+                },
                 client: client.to_string(),
-                reason: reason.clone(),
+                reason: reason.chars().take(512).collect(),
             });
         }
         r
