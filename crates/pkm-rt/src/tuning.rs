@@ -175,3 +175,109 @@ impl<const N: usize> TuningRx<N> {
         self.lost_acks
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pkm_control::tunable::Tunable;
+    use pkm_control::{ControlError, Controller, JointState, Reference, Snapshot};
+    use pkm_model::Theta;
+
+    /// A controller with one tunable gain, `k`.
+    struct OneGain {
+        k: Vector<2>,
+    }
+
+    impl Controller<2> for OneGain {
+        fn law(&self) -> &'static str {
+            "one-gain"
+        }
+        fn step(&mut self, _: f64, _: &JointState<2>, _: &Reference<2>, t: &mut Vector<2>) -> Result<(), ControlError> {
+            *t = self.k;
+            Ok(())
+        }
+        fn reset(&mut self) {}
+        fn snapshot(&self) -> Snapshot<2> {
+            Snapshot {
+                law: "one-gain",
+                steps: 0,
+                integral: Vector::<2>::zeros(),
+                theta: Theta::zeros(),
+                x_guess: None,
+                warm_start: None,
+            }
+        }
+        fn restore(&mut self, _: &Snapshot<2>) -> Result<(), ControlError> {
+            Ok(())
+        }
+    }
+
+    impl Tunable<2> for OneGain {
+        fn tunable(&self) -> &'static [&'static str] {
+            &["k"]
+        }
+        fn gain_mut(&mut self, index: usize) -> Option<&mut Vector<2>> {
+            (index == 0).then_some(&mut self.k)
+        }
+    }
+
+    fn change(seq: u64, index: usize, v: f64, ramp_cycles: u64, not_before: u64) -> GainChange<2> {
+        GainChange {
+            seq,
+            index,
+            value: Vector::<2>::repeat(v),
+            ramp_cycles,
+            not_before,
+        }
+    }
+
+    #[test]
+    fn a_change_is_taken_when_due_and_ramped_linearly_to_its_value() {
+        let mut c = OneGain {
+            k: Vector::<2>::repeat(1000.0),
+        };
+        let (mut tx, mut rx) = tuning_ring::<2>(4);
+        tx.push(change(1, 0, 2000.0, 4, 10)).unwrap();
+        let mut seen = Vec::new();
+        for k in 0..16 {
+            rx.apply(k, &mut c);
+            seen.push(c.k[0]);
+        }
+        // nothing before cycle 10; then a quarter of the way per cycle, exactly the value at 13
+        assert_eq!(&seen[..10], &[1000.0; 10]);
+        assert_eq!(&seen[10..], &[1250.0, 1500.0, 1750.0, 2000.0, 2000.0, 2000.0]);
+        assert_eq!(
+            tx.applied(),
+            Some(Applied {
+                seq: 1,
+                cycle: 10,
+                known: true
+            })
+        );
+
+        // a change of a gain still ramping starts from where it is; one of a gain the law does
+        // not have is acknowledged as unknown and changes nothing
+        tx.push(change(2, 0, 1000.0, 2, 0)).unwrap();
+        tx.push(change(3, 5, 1.0, 1, 0)).unwrap();
+        rx.apply(20, &mut c);
+        assert_eq!(c.k[0], 1500.0);
+        tx.push(change(4, 0, 3000.0, 2, 0)).unwrap();
+        rx.apply(21, &mut c);
+        assert_eq!(c.k[0], 2250.0, "halfway from 1500 to 3000");
+        rx.apply(22, &mut c);
+        assert_eq!(c.k, Vector::<2>::repeat(3000.0));
+        let acks: Vec<(u64, u64, bool)> = std::iter::from_fn(|| tx.applied())
+            .map(|a| (a.seq, a.cycle, a.known))
+            .collect();
+        assert_eq!(acks, [(2, 20, true), (3, 20, false), (4, 21, true)]);
+
+        // a full ring gives the change back; no ramp: at once
+        for s in 0..4 {
+            tx.push(change(10 + s, 0, 500.0, 0, 100)).unwrap();
+        }
+        assert_eq!(tx.push(change(99, 0, 1.0, 0, 0)).unwrap_err().seq, 99);
+        rx.apply(100, &mut c);
+        assert_eq!(c.k[0], 500.0);
+        assert_eq!(rx.lost_acks(), 0);
+    }
+}

@@ -97,7 +97,7 @@ pub struct RunnerConfig {
     pub stop_hold_cycles: u64,
     /// Record the tracking sample every this many cycles.
     pub record_every: u64,
-    /// How long [`RobotInterface::start`] may take.
+    /// How long [`RobotInterface::start`](crate::RobotInterface::start) may take.
     pub start_timeout: Duration,
     /// Stop on SIGINT / SIGTERM (needs [`crate::install_stop_signals`]).
     pub watch_signals: bool,
@@ -185,7 +185,7 @@ pub struct Telemetry {
     /// Longest run of cycles without a fresh measurement.
     pub max_missing_run: u64,
     /// With a spin margin under SCHED_FIFO: the margin it started with, the smallest the
-    /// [`SpinBudget`] brought it to, and the highest running share of a 100 ms window (ns, ns,
+    /// [`SpinBudget`](crate::wait::SpinBudget) brought it to, and the highest running share of a 100 ms window (ns, ns,
     /// share).
     pub spin_budget: Option<(u64, u64, f64)>,
 }
@@ -250,12 +250,12 @@ pub struct RunOutcome<const N: usize> {
     pub link: Option<LinkStats>,
     /// The safe torque of the stop hold.
     pub stop_torque: Vector<N>,
-    /// The tracking metrics over the metric window (with [`Runner::with_tracking`]; `None`
+    /// The tracking metrics over the metric window (with [`Runner::with_tracking`](crate::Runner::with_tracking); `None`
     /// without it, or when no sample was recorded in the window); the true-state fields are NaN
     /// (the controller does not see the true state).
     pub metrics: Option<Metrics>,
     /// The same over the steady window, if the recorder has one and it holds samples.
     pub steady_metrics: Option<Metrics>,
-    /// How the adaptive estimates converged (adaptive laws, with [`Runner::with_tracking`]).
+    /// How the adaptive estimates converged (adaptive laws, with [`Runner::with_tracking`](crate::Runner::with_tracking)).
     pub estimates: Option<EstimateSummary>,
 }
