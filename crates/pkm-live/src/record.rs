@@ -272,6 +272,16 @@ impl std::fmt::Display for RecordingSummary {
                 if list.is_empty() { "n/a".into() } else { list.join(", ") }
             )?;
         }
+        if let Some(t) = self.metadata.get("tuning") {
+            let get = |k: &str| t.get(k).map(String::as_str).unwrap_or("n/a");
+            writeln!(
+                f,
+                "tuning: {} change(s) on /pkm/tuning (ramp {} s, tunable: {})",
+                get("changes"),
+                get("ramp_s"),
+                if get("enabled") == "true" { "yes" } else { "no" }
+            )?;
+        }
         let att = if self.attachments.is_empty() {
             "none".to_string()
         } else {

@@ -301,6 +301,11 @@ fn a_change_from_a_client_changes_the_run_as_the_same_change_scheduled_at_its_cy
     assert_eq!(msgs[0].1["new"], json!(1500.0));
     let shown = pkm_live::show(&mcap_path).unwrap();
     assert_eq!(shown.metadata["tuning"]["changes"], "5");
+    let words = shown.to_string();
+    assert!(
+        words.contains("tuning: 5 change(s) on /pkm/tuning (ramp 0.01 s, tunable: yes)"),
+        "{words}"
+    );
 
     // the saved set is a scenario that loads, with the gains in force when it was saved
     let text = std::fs::read_to_string(&saved).unwrap();
