@@ -24,13 +24,13 @@
 use std::net::{SocketAddr, TcpListener, ToSocketAddrs};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, TrySendError};
+use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use pkm_model::Robot;
-use pkm_rt::frames::{frame_ring, FrameSink};
+use pkm_rt::frames::{frame_ring, FrameSink, FrameSource};
 use serde::Serialize;
 
 pub mod channels;
@@ -199,6 +199,99 @@ pub fn gain_parameters(gains: &serde_json::Value) -> Vec<Parameter> {
     out
 }
 
+/// The pump's thread: reads every frame, encodes it, records it, passes the decimated ones to
+/// the server.
+struct Pump<const N: usize> {
+    robot: Robot<N>,
+    source: FrameSource<N>,
+    recorder: Option<record::Recorder>,
+    tx: Option<SyncSender<Arc<channels::Encoded>>>,
+    every: u64,
+    period_ns: u64,
+    done: Arc<AtomicBool>,
+    served_dropped: Arc<AtomicU64>,
+    tuner: Option<SharedTuner>,
+}
+
+impl<const N: usize> Pump<N> {
+    fn run(self) -> Result<PumpStats, LiveError> {
+        let Pump {
+            robot,
+            mut source,
+            recorder,
+            mut tx,
+            every,
+            period_ns,
+            done: d,
+            served_dropped: sd,
+            tuner: pump_tuner,
+        } = self;
+        let mut enc = channels::Encoder::new(robot);
+        let mut recorder = recorder;
+        let mut stats = PumpStats {
+            frames: 0,
+            served: 0,
+            dropped_in_loop: 0,
+            recording: None,
+        };
+        let mut next_live = 0u64;
+        let mut error = None;
+        loop {
+            let mut got = false;
+            while let Some(f) = source.pop() {
+                got = true;
+                stats.frames += 1;
+                let serve = tx.is_some() && f.cycle >= next_live;
+                if recorder.is_none() && !serve {
+                    continue;
+                }
+                let e = Arc::new(enc.encode(&f, period_ns));
+                if let Some(r) = recorder.as_mut() {
+                    if let Err(err) = r.write(&e) {
+                        // the recording stops; the run and the live view go on
+                        error = Some(err);
+                        recorder = None;
+                    }
+                }
+                if serve {
+                    next_live = (f.cycle / every + 1) * every;
+                    if let Some(t) = tx.as_mut() {
+                        match t.try_send(e) {
+                            Ok(()) => stats.served += 1,
+                            Err(TrySendError::Full(_)) => {
+                                sd.fetch_add(1, Ordering::Relaxed);
+                            }
+                            Err(TrySendError::Disconnected(_)) => tx = None,
+                        }
+                    }
+                }
+            }
+            if !got {
+                if (d.load(Ordering::Acquire) || source.is_abandoned()) && source.is_empty() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        }
+        stats.dropped_in_loop = source.dropped();
+        drop(tx);
+        if let Some(mut r) = recorder {
+            if let Some(t) = &pump_tuner {
+                // the session took the loop's last acknowledgements before `done`
+                let s = t.lock().unwrap_or_else(|e| e.into_inner()).summary();
+                r.write_tuning(&s)?;
+            }
+            let path = r.path().display().to_string();
+            let n = r.finish()?;
+            stats.recording = Some((path, n));
+        }
+        match error {
+            Some(e) => Err(e),
+            None => Ok(stats),
+        }
+    }
+}
+
 impl LiveSession {
     /// Starts the session for a loop at `info.rate_hz` on `robot`: checks `cfg`, binds the
     /// server, creates the recording, and returns the sink the runner pushes frames into.
@@ -225,7 +318,7 @@ impl LiveSession {
             Some(p) => Some(record::Recorder::create(p, N, info)?),
             None => None,
         };
-        let (mut sink, mut source) = frame_ring::<N>(cfg.ring);
+        let (mut sink, source) = frame_ring::<N>(cfg.ring);
         sink.set_lossless(cfg.lossless);
         let done = Arc::new(AtomicBool::new(false));
         let subscribed = Arc::new(AtomicBool::new(false));
@@ -233,7 +326,7 @@ impl LiveSession {
         let period_ns = 1_000_000_000 / rate as u64;
         let every = ((rate as f64 / cfg.live_rate_hz).round() as u64).max(1);
 
-        let (mut tx, server, address) = match addr {
+        let (tx, server, address) = match addr {
             Some(a) => {
                 let listener =
                     TcpListener::bind(a).map_err(|e| LiveError::Server(format!("--live {a}: cannot listen: {e}")))?;
@@ -264,76 +357,20 @@ impl LiveSession {
             None => (None, None, None),
         };
 
-        let robot = robot.clone();
-        let (d, sd) = (done.clone(), served_dropped.clone());
-        let pump_tuner = tuner.clone();
+        let pump = Pump {
+            robot: robot.clone(),
+            source,
+            recorder,
+            tx,
+            every,
+            period_ns,
+            done: done.clone(),
+            served_dropped: served_dropped.clone(),
+            tuner: tuner.clone(),
+        };
         let pump = std::thread::Builder::new()
             .name("pkm-live-pump".into())
-            .spawn(move || {
-                let mut enc = channels::Encoder::new(robot);
-                let mut recorder = recorder;
-                let mut stats = PumpStats {
-                    frames: 0,
-                    served: 0,
-                    dropped_in_loop: 0,
-                    recording: None,
-                };
-                let mut next_live = 0u64;
-                let mut error = None;
-                loop {
-                    let mut got = false;
-                    while let Some(f) = source.pop() {
-                        got = true;
-                        stats.frames += 1;
-                        let serve = tx.is_some() && f.cycle >= next_live;
-                        if recorder.is_none() && !serve {
-                            continue;
-                        }
-                        let e = Arc::new(enc.encode(&f, period_ns));
-                        if let Some(r) = recorder.as_mut() {
-                            if let Err(err) = r.write(&e) {
-                                // the recording stops; the run and the live view go on
-                                error = Some(err);
-                                recorder = None;
-                            }
-                        }
-                        if serve {
-                            next_live = (f.cycle / every + 1) * every;
-                            if let Some(t) = tx.as_mut() {
-                                match t.try_send(e) {
-                                    Ok(()) => stats.served += 1,
-                                    Err(TrySendError::Full(_)) => {
-                                        sd.fetch_add(1, Ordering::Relaxed);
-                                    }
-                                    Err(TrySendError::Disconnected(_)) => tx = None,
-                                }
-                            }
-                        }
-                    }
-                    if !got {
-                        if (d.load(Ordering::Acquire) || source.is_abandoned()) && source.is_empty() {
-                            break;
-                        }
-                        std::thread::sleep(Duration::from_micros(500));
-                    }
-                }
-                stats.dropped_in_loop = source.dropped();
-                drop(tx);
-                if let Some(mut r) = recorder {
-                    if let Some(t) = &pump_tuner {
-                        // the session took the loop's last acknowledgements before `done`
-                        let s = t.lock().unwrap_or_else(|e| e.into_inner()).summary();
-                        r.write_tuning(&s)?;
-                    }
-                    let path = r.path().display().to_string();
-                    let n = r.finish()?;
-                    stats.recording = Some((path, n));
-                }
-                match error {
-                    Some(e) => Err(e),
-                    None => Ok(stats),
-                }
-            })
+            .spawn(move || pump.run())
             .map_err(|e| LiveError::Server(format!("cannot start the pump thread: {e}")))?;
         Ok((
             sink,
