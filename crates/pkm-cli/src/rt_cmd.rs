@@ -266,6 +266,89 @@ fn plant_target(plant: &str) -> Result<PlantTarget<'_>, CliError> {
     }
 }
 
+/// What a live session gives the run: the frames' sink, the session, the tuning ring's
+/// receiver and the tuner (each `None` when not asked for).
+type LiveParts<const N: usize> = (
+    Option<pkm_rt::FrameSink<N>>,
+    Option<pkm_live::LiveSession>,
+    Option<pkm_rt::TuningRx<N>>,
+    Option<pkm_live::SharedTuner>,
+);
+
+/// Starts `--live` / `--record` / `--tune` when asked for; with `--tune`, the scenario's
+/// `[tuning]` is checked for this law first (its errors located in the file).
+fn start_live<const N: usize>(
+    session: &Session<N>,
+    prepared: &Prepared<N>,
+    (sc, base): (&Scenario, Option<&Path>),
+    label: &str,
+    config: &pkm_control::ControllerConfig,
+    a: &RtArgs,
+) -> Result<LiveParts<N>, CliError> {
+    let live_info = pkm_live::RunInfo {
+        scenario: sc.name.clone(),
+        scenario_toml: pkm_live::scenario_toml(sc),
+        controller: label.to_string(),
+        law: config.law().to_string(),
+        gains: serde_json::to_value(config).unwrap_or_default(),
+        rate_hz: session.rate_hz(),
+        plant: a.plant.clone(),
+    };
+    let tune = if a.live.tune {
+        // the scenario's [tuning] for this law, its errors located in the file
+        session.tuning_bounds().map_err(session_error)?;
+        let (resolved, label) = (sc.resolved(base).map_err(input)?, label.to_string());
+        let saver: pkm_live::tune::Saver = Box::new(move |c: &pkm_control::ControllerConfig| {
+            let mut s = resolved.clone();
+            s.controllers.insert(label.clone(), c.clone());
+            Ok(s.to_toml())
+        });
+        Some(pkm_live::cli::TuneContext {
+            config,
+            section: &sc.tuning,
+            saver,
+        })
+    } else {
+        None
+    };
+    Ok(
+        match a
+            .live
+            .start(&prepared.robot, &live_info, a.lockstep, tune)
+            .map_err(live_error)?
+        {
+            Some(s) => (Some(s.frames), Some(s.session), s.tuning, s.tuner),
+            None => (None, None, None, None),
+        },
+    )
+}
+
+/// `--require-rt`: every real-time setup item applied, or the run does not start (the setup is
+/// undone).
+fn check_require_rt(a: &RtArgs, items: &[rt_setup::RtItem]) -> Result<(), CliError> {
+    if !a.require_rt {
+        return Ok(());
+    }
+    let refused: Vec<String> = items
+        .iter()
+        .filter(|i| !i.applied)
+        .map(|i| format!("{}: {}", i.item, i.detail))
+        .collect();
+    if a.rt.no_rt {
+        rt_setup::relax();
+        return Err(CliError::Failed("--require-rt with --no-rt: nothing was set up".into()));
+    }
+    if !refused.is_empty() {
+        rt_setup::relax();
+        return Err(CliError::Failed(format!(
+            "--require-rt: {} item(s) refused:\n  {}",
+            refused.len(),
+            refused.join("\n  ")
+        )));
+    }
+    Ok(())
+}
+
 fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: &RtArgs) -> Result<(), CliError> {
     let (label, config) = select_controller(sc, &a.controller)
         .map_err(|e| CliError::Input(format!("--controller {}: {e}", a.controller)))?;
@@ -285,40 +368,7 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
 
     // the live view and the recording, on threads started before the real-time setup (so that
     // they inherit neither its priority nor its CPU)
-    let live_info = pkm_live::RunInfo {
-        scenario: sc.name.clone(),
-        scenario_toml: pkm_live::scenario_toml(sc),
-        controller: label.clone(),
-        law: config.law().to_string(),
-        gains: serde_json::to_value(&config).unwrap_or_default(),
-        rate_hz: session.rate_hz(),
-        plant: a.plant.clone(),
-    };
-    let tune = if a.live.tune {
-        // the scenario's [tuning] for this law, its errors located in the file
-        session.tuning_bounds().map_err(session_error)?;
-        let (resolved, label) = (sc.resolved(base).map_err(input)?, label.clone());
-        let saver: pkm_live::tune::Saver = Box::new(move |c: &pkm_control::ControllerConfig| {
-            let mut s = resolved.clone();
-            s.controllers.insert(label.clone(), c.clone());
-            Ok(s.to_toml())
-        });
-        Some(pkm_live::cli::TuneContext {
-            config: &config,
-            section: &sc.tuning,
-            saver,
-        })
-    } else {
-        None
-    };
-    let (frames, live, tuning, tuner) = match a
-        .live
-        .start(&prepared.robot, &live_info, a.lockstep, tune)
-        .map_err(live_error)?
-    {
-        Some(s) => (Some(s.frames), Some(s.session), s.tuning, s.tuner),
-        None => (None, None, None, None),
-    };
+    let (frames, live, tuning, tuner) = start_live(&session, &prepared, (sc, base), &label, &config, a)?;
 
     // real-time setup (the environment is read before it, so that it shows every CPU), then
     // the calibration on this thread; the robot after it (its waiting depends on the choice)
@@ -358,25 +408,7 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
     if !a.quiet {
         print_rt_items(&items, choice.as_ref(), a.lockstep, "rt");
     }
-    if a.require_rt {
-        let refused: Vec<String> = items
-            .iter()
-            .filter(|i| !i.applied)
-            .map(|i| format!("{}: {}", i.item, i.detail))
-            .collect();
-        if a.rt.no_rt {
-            rt_setup::relax();
-            return Err(CliError::Failed("--require-rt with --no-rt: nothing was set up".into()));
-        }
-        if !refused.is_empty() {
-            rt_setup::relax();
-            return Err(CliError::Failed(format!(
-                "--require-rt: {} item(s) refused:\n  {}",
-                refused.len(),
-                refused.join("\n  ")
-            )));
-        }
-    }
+    check_require_rt(a, &items)?;
     pkm_rt::install_stop_signals();
     if !a.quiet {
         eprintln!(
