@@ -325,26 +325,8 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
             Err(e) => return Some(cause_of(e)),
         };
         let t_read = self.clock.now_ns();
-        if fresh {
-            self.fresh_cycle = k;
-            self.missing_run = 0;
-            self.gap_since_fresh = 0;
-        } else if k > self.fresh_cycle {
-            self.tel.missing_measurements += 1;
-            self.missing_run += 1;
-            if self.missing_run > self.tel.max_missing_run {
-                self.tel.max_missing_run = self.missing_run;
-            }
-            // counted in executed cycles: a stall of the loop itself is an overrun, not a
-            // silent plant
-            if self.missing_run > self.cfg.watchdog_periods as u64 {
-                return Some(StopCause::Watchdog {
-                    periods: self.missing_run,
-                    budget: self.cfg.watchdog_periods,
-                    last_fresh_cycle: self.fresh_cycle,
-                    own_stall_ns: self.own_stall(),
-                });
-            }
+        if let Some(c) = self.note_freshness(k, fresh) {
+            return Some(c);
         }
 
         // 2. supervision of the measurement
@@ -395,6 +377,58 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
         let end = self.clock.now_ns();
 
         // 5. bookkeeping
+        self.bookkeep(k, t, &reference);
+        if self.frames.is_some() {
+            self.push_frame(k, wake, period, (stepped, t_ctrl - t_read), fresh, &reference);
+        }
+        if timed {
+            if stepped {
+                self.tel.compute.record(t_ctrl - t_read);
+            }
+            self.tel.io.record((t_read - wake) + (end - t_ctrl));
+            self.tel.busy.record(end - wake);
+        }
+
+        // 6. overruns (real time only)
+        if lockstep {
+            self.k = k + 1;
+            return None;
+        }
+        self.overrun(k, end, timed)
+    }
+
+    /// The watchdog's bookkeeping of cycle `k`: a fresh measurement resets it, a missing one
+    /// counts, and more than `watchdog_periods` executed cycles in a row without one stop.
+    #[inline]
+    fn note_freshness(&mut self, k: u64, fresh: bool) -> Option<StopCause> {
+        if fresh {
+            self.fresh_cycle = k;
+            self.missing_run = 0;
+            self.gap_since_fresh = 0;
+        } else if k > self.fresh_cycle {
+            self.tel.missing_measurements += 1;
+            self.missing_run += 1;
+            if self.missing_run > self.tel.max_missing_run {
+                self.tel.max_missing_run = self.missing_run;
+            }
+            // counted in executed cycles: a stall of the loop itself is an overrun, not a
+            // silent plant
+            if self.missing_run > self.cfg.watchdog_periods as u64 {
+                return Some(StopCause::Watchdog {
+                    periods: self.missing_run,
+                    budget: self.cfg.watchdog_periods,
+                    last_fresh_cycle: self.fresh_cycle,
+                    own_stall_ns: self.own_stall(),
+                });
+            }
+        }
+        None
+    }
+
+    /// Step 5 of cycle `k` (time `t`): the torque's total variation, the metrics recorder, and
+    /// at each record cycle the tracking sample.
+    #[inline]
+    fn bookkeep(&mut self, k: u64, t: f64, reference: &Reference<N>) {
         if let Some(p) = &self.prev_tau {
             self.tv += (self.tau - p).abs().sum();
         }
@@ -432,22 +466,12 @@ impl<'a, const N: usize, R: RobotInterface<N>, C: Clock> Runner<'a, N, R, C> {
                 });
             }
         }
-        if self.frames.is_some() {
-            self.push_frame(k, wake, period, (stepped, t_ctrl - t_read), fresh, &reference);
-        }
-        if timed {
-            if stepped {
-                self.tel.compute.record(t_ctrl - t_read);
-            }
-            self.tel.io.record((t_read - wake) + (end - t_ctrl));
-            self.tel.busy.record(end - wake);
-        }
+    }
 
-        // 6. overruns (real time only)
-        if lockstep {
-            self.k = k + 1;
-            return None;
-        }
+    /// Step 6 of cycle `k` in real time: the deadline miss of a cycle that ended at `end`,
+    /// the overrun policy, the skip over lost periods; sets the next cycle's index.
+    #[inline]
+    fn overrun(&mut self, k: u64, end: u64, timed: bool) -> Option<StopCause> {
         let next = self.sched.deadline(k + 1);
         if end > next {
             if !timed {
