@@ -2,184 +2,28 @@
 //! and the control loop against it (or against the in-process simulation). Every value is
 //! checked by the library type it configures (`Limits`, `RunnerConfig`, `ServerConfig`, the
 //! conversions of `pkm_rt::config`); this file maps the options onto them and names the option
-//! in the error.
+//! in the error. The plant's command is in `rt_cmd/serve.rs`, what both share in
+//! `rt_cmd/common.rs`.
 
-use std::io::Write;
+mod common;
+mod serve;
+
 use std::path::{Path, PathBuf};
 
-use clap::{Args, Subcommand, ValueEnum};
+use clap::{Args, ValueEnum};
 use pkm_model::{AnyRobot, Robot};
 use pkm_plant::session::select_controller;
-use pkm_plant::{
-    BrakeMode, PlantServer, ServerConfig, Session, SessionError, SessionOption, SessionOptions, SetupRecord,
-};
-use pkm_rt::config::{self as rtconfig, ConfigError};
-use pkm_rt::rt_setup::{self, RtItem, RtRequest};
-use pkm_rt::wait::{self, WaitChoice, WaitMode, WaitRequest};
+use pkm_plant::{Session, SessionError, SessionOption, SessionOptions, SetupRecord};
+use pkm_rt::config as rtconfig;
+use pkm_rt::rt_setup;
+use pkm_rt::wait::WaitRequest;
 use pkm_rt::{OverrunAction, RobotInterface, SafeTorque};
 use pkm_sim::run::{load_robot, Prepared};
-use pkm_sim::scenario::{self, Scenario};
+use pkm_sim::scenario::Scenario;
 
 use crate::CliError;
-
-/// `pkm plant …`.
-#[derive(Subcommand, Debug)]
-pub enum PlantCmd {
-    /// Serve a scenario's simulated robot over UDP, in real time or in lockstep, answering
-    /// each command with a measurement (protocol: docs/protocol.md).
-    Serve(ServeArgs),
-}
-
-/// Brake behaviour of the plant when commands stop arriving or the session ends.
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum BrakeArg {
-    /// Zero torque: the arms fall under gravity (motors without brakes) until the simulation
-    /// cannot go on.
-    Zero,
-    /// Damping torque −D q̇ (see --damping): the arms sink.
-    Damping,
-    /// Holding brakes: joints locked where they are, as the robot's drives do when disabled.
-    Hold,
-}
-
-/// Options of the real-time setup and of the waiting, shared by both commands.
-#[derive(Args, Debug, Clone)]
-pub struct RtSetupArgs {
-    /// Skip the real-time setup entirely (no memory lock, no SCHED_FIFO, no affinity, default
-    /// timer slack).
-    #[arg(long)]
-    pub no_rt: bool,
-    /// SCHED_FIFO priority (1-99).
-    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=99))]
-    pub priority: i32,
-    /// CPU to pin the loop to (default: the last allowed CPU for `rt`, the first for `plant
-    /// serve`).
-    #[arg(long)]
-    pub cpu: Option<usize>,
-    /// How to wait between periods: `auto` (measure this machine's wake-up lateness at
-    /// start-up and choose), `sleep`, `spin=US` (sleep until US µs before each deadline, then
-    /// busy-wait) or `poll` (busy-wait all the time).
-    #[arg(long, default_value = "auto")]
-    pub wait: String,
-    /// Length of the start-up calibration of `--wait auto` (ms).
-    #[arg(long, default_value_t = 200.0)]
-    pub calibration_ms: f64,
-}
-
-impl RtSetupArgs {
-    fn request(&self, default_cpu_last: bool) -> RtRequest {
-        if self.no_rt {
-            return RtRequest::none();
-        }
-        let cpus = rt_setup::environment().cpus;
-        let cpu = self.cpu.or_else(|| {
-            if default_cpu_last {
-                cpus.last().copied()
-            } else {
-                cpus.first().copied()
-            }
-        });
-        // lockstep too: it does not depend on timing, but SCHED_FIFO keeps other tasks from
-        // taking the CPU of a busy-polling exchange (the kernel's RT throttling costs it 50 ms
-        // a second; a normal thread loses far more to a busy machine)
-        RtRequest {
-            lock_memory: true,
-            fifo_priority: Some(self.priority),
-            cpu,
-            timer_slack_ns: Some(1),
-        }
-    }
-
-    fn wait_request(&self, spin_us: f64) -> Result<WaitRequest, CliError> {
-        rtconfig::to_ns("--calibration-ms", self.calibration_ms, 1e6, false).map_err(input)?;
-        if spin_us != 0.0 {
-            let ns = rtconfig::to_ns("--spin-us", spin_us, 1e3, false).map_err(input)?;
-            return Ok(WaitRequest::Forced(WaitMode::Spin { margin_ns: ns }));
-        }
-        WaitRequest::parse(&self.wait)
-            .map_err(|e| CliError::Input(format!("--wait {}: allowed {}", self.wait, e.allowed)))
-    }
-
-    /// The RT setup, then (real time) the calibration and the choice of the wait mode; a
-    /// busy-polling thread leaves SCHED_FIFO. Returns the items and the choice.
-    fn apply(
-        &self,
-        default_cpu_last: bool,
-        lockstep: bool,
-        period_ns: u64,
-        request: WaitRequest,
-    ) -> Result<(RtRequest, Vec<RtItem>, Option<WaitChoice>), CliError> {
-        let req = self.request(default_cpu_last);
-        let mut items = rt_setup::apply(&req);
-        if lockstep {
-            return Ok((req, items, None));
-        }
-        let cal_ns = rtconfig::to_ns("--calibration-ms", self.calibration_ms, 1e6, false).map_err(input)?;
-        let calibration = match request {
-            WaitRequest::Auto => Some(wait::calibrate(period_ns, cal_ns)),
-            WaitRequest::Forced(_) => None,
-        };
-        let fifo = items.iter().any(|i| i.applied && i.item.starts_with("SCHED_FIFO"));
-        let choice = wait::choose(request, calibration, period_ns, fifo);
-        if choice.mode == WaitMode::Poll {
-            items.extend(rt_setup::relax_for_polling(&items));
-        }
-        Ok((req, items, Some(choice)))
-    }
-}
-
-/// `pkm plant serve`.
-#[derive(Args, Debug)]
-pub struct ServeArgs {
-    /// Scenario: a built-in name or a TOML file (robot, plant, sensors, initial pose).
-    #[arg(long)]
-    pub scenario: String,
-    /// Address to listen on (port 0: any free port; the chosen one is printed).
-    #[arg(long, default_value = "127.0.0.1:5500")]
-    pub bind: String,
-    /// Lockstep: no clock; the plant advances exactly one period per applied command (with
-    /// the scenario's computation delay, as `pkm simulate`). For `pkm rt --lockstep`.
-    #[arg(long)]
-    pub lockstep: bool,
-    /// What the plant does when commands stop arriving (or the session ends).
-    #[arg(long, value_enum, default_value = "hold")]
-    pub brake: BrakeArg,
-    /// Damping gain of `--brake damping` (N·m·s/rad).
-    #[arg(long, default_value_t = 2.0)]
-    pub damping: f64,
-    /// Plant rate (Hz); default the scenario's control_rate.
-    #[arg(long)]
-    pub rate: Option<u32>,
-    /// End the session after this long without a valid command (ms); default 10 (real time:
-    /// then the brake engages) or 1000 (lockstep).
-    #[arg(long)]
-    pub command_timeout_ms: Option<f64>,
-    /// Commands computed from a measurement older than this are stale: answered with the
-    /// STALE flag, not applied (ms).
-    #[arg(long, default_value_t = 10.0)]
-    pub stale_ms: f64,
-    /// Exit when the first session ends (controller STOP or command timeout).
-    #[arg(long)]
-    pub once: bool,
-    /// Exit after this many seconds in any case.
-    #[arg(long)]
-    pub max_run: Option<f64>,
-    /// Print the final counters and the session reports as JSON on stdout.
-    #[arg(long)]
-    pub json: bool,
-    /// Fault injection: drop every N-th reply.
-    #[arg(long, default_value_t = 0)]
-    pub drop_every: u64,
-    /// Fault injection: delay every N-th reply by --delay-us.
-    #[arg(long, default_value_t = 0)]
-    pub delay_every: u64,
-    /// Delay of the delayed replies (µs).
-    #[arg(long, default_value_t = 0.0)]
-    pub delay_us: f64,
-    /// Real-time setup.
-    #[command(flatten)]
-    pub rt: RtSetupArgs,
-}
+use common::{apply_rate, input, load, print_rt_items, RtSetupArgs};
+pub use serve::{plant, PlantCmd};
 
 /// Overrun action after the grace period.
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -312,208 +156,6 @@ pub fn live_error(e: pkm_live::LiveError) -> CliError {
     }
 }
 
-fn input(e: impl std::fmt::Display) -> CliError {
-    CliError::Input(e.to_string())
-}
-
-/// A configuration error of the library, named by the option it came from.
-fn option_error(e: ConfigError, options: &[(&str, &str)]) -> CliError {
-    match options
-        .iter()
-        .find(|(f, _)| e.field == *f || e.field.starts_with(&format!("{f}.")))
-    {
-        Some((_, flag)) => CliError::Input(format!("{flag}: {e}")),
-        None => CliError::Input(e.to_string()),
-    }
-}
-
-fn load(spec: &str) -> Result<(Scenario, Option<PathBuf>), CliError> {
-    scenario::load(spec).map_err(input)
-}
-
-fn apply_rate(sc: &mut Scenario, rate: Option<u32>, duration: Option<f64>) -> Result<u32, CliError> {
-    if let Some(r) = rate {
-        rtconfig::check_rate("--rate", r).map_err(input)?;
-        sc.control_rate = r as f64;
-        sc.metrics.record_rate = sc.metrics.record_rate.min(r as f64);
-    }
-    if let Some(d) = duration {
-        sc.duration = d;
-    }
-    sc.validate()
-        .map_err(|e| CliError::Input(format!("{}: {} (allowed: {})", e.key, e.value, e.allowed)))?;
-    rtconfig::whole_rate("control_rate", sc.control_rate).map_err(|e| {
-        CliError::Input(format!(
-            "{e} (the real-time loop needs a whole number of Hz: use --rate)"
-        ))
-    })
-}
-
-fn print_rt_items(items: &[RtItem], choice: Option<&WaitChoice>, lockstep: bool, who: &str) {
-    if items.is_empty() {
-        eprintln!("{who}: real-time setup skipped (--no-rt)");
-    } else {
-        eprintln!("{who}: real-time setup:");
-        for i in items {
-            eprintln!("  {:<40} {}", i.item, i.detail);
-        }
-    }
-    if lockstep {
-        eprintln!("  {:<40} lockstep: no clock, no waiting for deadlines", "wait");
-    }
-    if let Some(c) = choice {
-        if let Some(cal) = &c.calibration {
-            eprintln!("  {:<40} {}", "calibration", cal.line());
-        }
-        eprintln!("  {:<40} {} ({}): {}", "wait", c.chosen, c.requested, c.reason);
-    }
-}
-
-// ---------------------------------------------------------------- plant serve
-
-/// `pkm plant …`.
-pub fn plant(cmd: &PlantCmd) -> Result<(), CliError> {
-    match cmd {
-        PlantCmd::Serve(a) => serve(a),
-    }
-}
-
-fn serve(a: &ServeArgs) -> Result<(), CliError> {
-    let (mut sc, base) = load(&a.scenario)?;
-    apply_rate(&mut sc, a.rate, None)?;
-    match load_robot(&sc, base.as_deref()).map_err(input)? {
-        AnyRobot::Three(r) => serve_n::<3>(*r, &sc, base.as_deref(), a),
-        AnyRobot::Four(r) => serve_n::<4>(*r, &sc, base.as_deref(), a),
-    }
-}
-
-const SERVE_OPTIONS: &[(&str, &str)] = &[
-    ("rate_hz", "--rate"),
-    ("command_timeout_ns", "--command-timeout-ms"),
-    ("stale_ns", "--stale-ms"),
-    ("brake", "--damping"),
-    ("delay_ns", "--delay-us"),
-    ("max_run_s", "--max-run"),
-    ("wait", "--wait"),
-];
-
-fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: &ServeArgs) -> Result<(), CliError> {
-    let rate = rtconfig::whole_rate("control_rate", sc.control_rate).map_err(input)?;
-    let timeout_ms = a.command_timeout_ms.unwrap_or(if a.lockstep { 1000.0 } else { 10.0 });
-    let wait_request = a.rt.wait_request(0.0)?;
-    let cfg = ServerConfig {
-        bind: a.bind.clone(),
-        rate_hz: rate,
-        brake: match a.brake {
-            BrakeArg::Zero => BrakeMode::Zero,
-            BrakeArg::Damping => BrakeMode::Damping { gain: a.damping },
-            BrakeArg::Hold => BrakeMode::Hold,
-        },
-        command_timeout_ns: rtconfig::to_ns("--command-timeout-ms", timeout_ms, 1e6, false).map_err(input)?,
-        stale_ns: rtconfig::to_ns("--stale-ms", a.stale_ms, 1e6, false).map_err(input)?,
-        drop_every: a.drop_every,
-        delay_every: a.delay_every,
-        delay_ns: rtconfig::to_ns("--delay-us", a.delay_us, 1e3, true).map_err(input)?,
-        once: a.once,
-        max_run_s: a.max_run,
-        lockstep: a.lockstep,
-        wait: WaitMode::Sleep,
-    };
-    cfg.validate().map_err(|e| option_error(e, SERVE_OPTIONS))?;
-    let prepared = Prepared::<N>::new(robot, sc, base).map_err(input)?;
-    let brake = cfg.brake.describe();
-    let period_ns = 1_000_000_000 / rate as u64;
-
-    // the socket first (a busy port is bad input), then the RT setup, the calibration and
-    // the choice of the wait mode on the serving thread
-    let mut server = PlantServer::bind(&prepared, cfg).map_err(input)?;
-    let (_, items, choice) = a.rt.apply(false, a.lockstep, period_ns, wait_request)?;
-    if let Some(c) = &choice {
-        server.set_wait(c.mode).map_err(|e| option_error(e, SERVE_OPTIONS))?;
-    }
-    pkm_rt::install_stop_signals();
-    print_rt_items(&items, choice.as_ref(), a.lockstep, "plant");
-    let addr = server.local_addr();
-    if a.json {
-        // stdout is the JSON document only
-        eprintln!("listening on udp://{addr}");
-    } else {
-        out!("listening on udp://{addr}");
-        let _ = std::io::stdout().flush();
-    }
-    eprintln!(
-        "plant: {} ({}) at {} Hz, {}; brake behaviour: {brake}; command timeout {timeout_ms} ms; Ctrl-C to stop",
-        sc.name,
-        sc.robot,
-        sc.control_rate,
-        if a.lockstep {
-            "lockstep (one period per command)"
-        } else {
-            "real time"
-        }
-    );
-    let t0 = pkm_rt::monotonic_ns();
-    let mut log = |m: &str| eprintln!("[plant +{:.3} s] {m}", (pkm_rt::monotonic_ns() - t0) as f64 * 1e-9);
-    let summary = server.run(&mut log);
-    rt_setup::relax();
-    eprintln!(
-        "plant: {} sessions, {} ticks ({} late, {} resyncs), {} datagrams received, {} commands applied, {} replies ({} dropped, {} delayed by fault injection), {} brake events, {} faults, {} falls after the brake; rejected: {}",
-        summary.sessions,
-        summary.ticks,
-        summary.late_ticks,
-        summary.resyncs,
-        summary.received,
-        summary.applied,
-        summary.replies,
-        summary.dropped,
-        summary.delayed,
-        summary.brake_events,
-        summary.faults,
-        summary.falls_after_brake,
-        summary.rejected.describe()
-    );
-    if !a.lockstep {
-        eprintln!("plant: tick lateness {}", summary.tick_lateness.line());
-    }
-    if let Some(b) = &summary.spin_budget {
-        eprintln!(
-            "plant: spin margin {:.0} µs, down to {:.0} µs to stay in the real-time budget (highest running share {:.0} %)",
-            b.margin_us,
-            b.min_margin_us,
-            100.0 * b.max_running_share
-        );
-    }
-    for s in &summary.session_reports {
-        let tracking = match &s.metrics {
-            Some(m) => format!(
-                "RMSE_q {:.4} deg, RMSE_c {:.4} mm (true {:.4} mm) over {} samples",
-                m.rmse_q_deg, m.rmse_c_mm, m.rmse_c_true_mm, m.samples
-            ),
-            None => "tracking n/a (no sample recorded)".to_string(),
-        };
-        eprintln!(
-            "plant: session {} ({}): {} ticks, {} commands applied, {}; {}{}",
-            s.session,
-            s.client,
-            s.ticks,
-            s.applied,
-            s.end,
-            tracking,
-            s.diverged_at_s
-                .map(|t| format!("; diverged at t = {t:.4} s"))
-                .unwrap_or_default()
-        );
-    }
-    if a.json {
-        out!(
-            "{}",
-            serde_json::to_string(&serde_json::json!({ "plant_server": summary, "wait": choice }))
-                .map_err(|e| CliError::Failed(format!("the plant summary could not be written as JSON: {e}")))?
-        );
-    }
-    Ok(())
-}
-
 // ---------------------------------------------------------------- rt
 
 /// `pkm rt`.
@@ -624,6 +266,129 @@ fn plant_target(plant: &str) -> Result<PlantTarget<'_>, CliError> {
     }
 }
 
+/// What a live session gives the run: the frames' sink, the session, the tuning ring's
+/// receiver and the tuner (each `None` when not asked for).
+type LiveParts<const N: usize> = (
+    Option<pkm_rt::FrameSink<N>>,
+    Option<pkm_live::LiveSession>,
+    Option<pkm_rt::TuningRx<N>>,
+    Option<pkm_live::SharedTuner>,
+);
+
+/// Starts `--live` / `--record` / `--tune` when asked for; with `--tune`, the scenario's
+/// `[tuning]` is checked for this law first (its errors located in the file).
+fn start_live<const N: usize>(
+    session: &Session<N>,
+    prepared: &Prepared<N>,
+    (sc, base): (&Scenario, Option<&Path>),
+    label: &str,
+    config: &pkm_control::ControllerConfig,
+    a: &RtArgs,
+) -> Result<LiveParts<N>, CliError> {
+    let live_info = pkm_live::RunInfo {
+        scenario: sc.name.clone(),
+        scenario_toml: pkm_live::scenario_toml(sc),
+        controller: label.to_string(),
+        law: config.law().to_string(),
+        gains: serde_json::to_value(config).unwrap_or_default(),
+        rate_hz: session.rate_hz(),
+        plant: a.plant.clone(),
+    };
+    let tune = if a.live.tune {
+        // the scenario's [tuning] for this law, its errors located in the file
+        session.tuning_bounds().map_err(session_error)?;
+        let (resolved, label) = (sc.resolved(base).map_err(input)?, label.to_string());
+        let saver: pkm_live::tune::Saver = Box::new(move |c: &pkm_control::ControllerConfig| {
+            let mut s = resolved.clone();
+            s.controllers.insert(label.clone(), c.clone());
+            Ok(s.to_toml())
+        });
+        Some(pkm_live::cli::TuneContext {
+            config,
+            section: &sc.tuning,
+            saver,
+        })
+    } else {
+        None
+    };
+    Ok(
+        match a
+            .live
+            .start(&prepared.robot, &live_info, a.lockstep, tune)
+            .map_err(live_error)?
+        {
+            Some(s) => (Some(s.frames), Some(s.session), s.tuning, s.tuner),
+            None => (None, None, None, None),
+        },
+    )
+}
+
+/// `--require-rt`: every real-time setup item applied, or the run does not start (the setup is
+/// undone).
+fn check_require_rt(a: &RtArgs, items: &[rt_setup::RtItem]) -> Result<(), CliError> {
+    if !a.require_rt {
+        return Ok(());
+    }
+    let refused: Vec<String> = items
+        .iter()
+        .filter(|i| !i.applied)
+        .map(|i| format!("{}: {}", i.item, i.detail))
+        .collect();
+    if a.rt.no_rt {
+        rt_setup::relax();
+        return Err(CliError::Failed("--require-rt with --no-rt: nothing was set up".into()));
+    }
+    if !refused.is_empty() {
+        rt_setup::relax();
+        return Err(CliError::Failed(format!(
+            "--require-rt: {} item(s) refused:\n  {}",
+            refused.len(),
+            refused.join("\n  ")
+        )));
+    }
+    Ok(())
+}
+
+/// The robot interface the session runs against: the in-process plant, the UDP plant, or the
+/// EtherCAT drives (the bus up to OP and configured; enabled by the run). On an error the
+/// real-time setup is undone.
+fn open_robot_interface<const N: usize>(
+    session: &mut Session<'_, N>,
+    target: &PlantTarget,
+    choice: Option<&pkm_rt::wait::WaitChoice>,
+    a: &RtArgs,
+) -> Result<Box<dyn RobotInterface<N>>, CliError> {
+    let robot_if: Result<Option<Box<dyn RobotInterface<N>>>, SessionError> = choice
+        .map_or(Ok(()), |c| session.set_wait(c.mode))
+        .and_then(|_| match target {
+            PlantTarget::Sim => Ok(Some(Box::new(session.sim_plant()?) as Box<dyn RobotInterface<N>>)),
+            PlantTarget::Udp(hp) => Ok(Some(Box::new(session.udp_plant(hp)?) as Box<dyn RobotInterface<N>>)),
+            PlantTarget::Ethercat => Ok(None),
+        });
+    match robot_if {
+        Ok(Some(r)) => Ok(r),
+        // CiA 402 drives over EtherCAT: the bus up to OP and configured (enabled by the run)
+        Ok(None) => match pkm_ethercat::open_robot::<N>(&a.plant, a.hw.as_deref()) {
+            Ok(r) => Ok(r),
+            Err(e) => {
+                rt_setup::relax();
+                Err(match e {
+                    pkm_ethercat::OpenError::Input(m) => CliError::Input(m),
+                    pkm_ethercat::OpenError::Failed(m) => CliError::Failed(m),
+                })
+            }
+        },
+        Err(SessionError::Robot { source, .. }) => {
+            rt_setup::relax();
+            Err(CliError::Input(format!("--plant {}: {source}", a.plant)))
+        }
+        Err(e) => {
+            rt_setup::relax();
+            Err(session_error(e))
+        }
+    }
+}
+
 fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: &RtArgs) -> Result<(), CliError> {
     let (label, config) = select_controller(sc, &a.controller)
         .map_err(|e| CliError::Input(format!("--controller {}: {e}", a.controller)))?;
@@ -643,81 +408,18 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
 
     // the live view and the recording, on threads started before the real-time setup (so that
     // they inherit neither its priority nor its CPU)
-    let live_info = pkm_live::RunInfo {
-        scenario: sc.name.clone(),
-        scenario_toml: pkm_live::scenario_toml(sc),
-        controller: label.clone(),
-        law: config.law().to_string(),
-        gains: serde_json::to_value(&config).unwrap_or_default(),
-        rate_hz: session.rate_hz(),
-        plant: a.plant.clone(),
-    };
-    let (frames, live) = match a
-        .live
-        .start(&prepared.robot, &live_info, a.lockstep)
-        .map_err(live_error)?
-    {
-        Some((k, s)) => (Some(k), Some(s)),
-        None => (None, None),
-    };
+    let (frames, live, tuning, tuner) = start_live(&session, &prepared, (sc, base), &label, &config, a)?;
 
     // real-time setup (the environment is read before it, so that it shows every CPU), then
     // the calibration on this thread; the robot after it (its waiting depends on the choice)
     let environment = rt_setup::environment();
     let (request, items, choice) = a.rt.apply(true, a.lockstep, session.period_ns(), wait_request)?;
-    let robot_if: Result<Option<Box<dyn RobotInterface<N>>>, SessionError> = choice
-        .as_ref()
-        .map_or(Ok(()), |c| session.set_wait(c.mode))
-        .and_then(|_| match target {
-            PlantTarget::Sim => Ok(Some(Box::new(session.sim_plant()?) as Box<dyn RobotInterface<N>>)),
-            PlantTarget::Udp(hp) => Ok(Some(Box::new(session.udp_plant(hp)?) as Box<dyn RobotInterface<N>>)),
-            PlantTarget::Ethercat => Ok(None),
-        });
-    let robot_if = match robot_if {
-        Ok(Some(r)) => r,
-        // CiA 402 drives over EtherCAT: the bus up to OP and configured (enabled by the run)
-        Ok(None) => match pkm_ethercat::open_robot::<N>(&a.plant, a.hw.as_deref()) {
-            Ok(r) => r,
-            Err(e) => {
-                rt_setup::relax();
-                return Err(match e {
-                    pkm_ethercat::OpenError::Input(m) => CliError::Input(m),
-                    pkm_ethercat::OpenError::Failed(m) => CliError::Failed(m),
-                });
-            }
-        },
-        Err(SessionError::Robot { source, .. }) => {
-            rt_setup::relax();
-            return Err(CliError::Input(format!("--plant {}: {source}", a.plant)));
-        }
-        Err(e) => {
-            rt_setup::relax();
-            return Err(session_error(e));
-        }
-    };
+    let robot_if = open_robot_interface(&mut session, &target, choice.as_ref(), a)?;
     let plant_name = robot_if.describe();
     if !a.quiet {
         print_rt_items(&items, choice.as_ref(), a.lockstep, "rt");
     }
-    if a.require_rt {
-        let refused: Vec<String> = items
-            .iter()
-            .filter(|i| !i.applied)
-            .map(|i| format!("{}: {}", i.item, i.detail))
-            .collect();
-        if a.rt.no_rt {
-            rt_setup::relax();
-            return Err(CliError::Failed("--require-rt with --no-rt: nothing was set up".into()));
-        }
-        if !refused.is_empty() {
-            rt_setup::relax();
-            return Err(CliError::Failed(format!(
-                "--require-rt: {} item(s) refused:\n  {}",
-                refused.len(),
-                refused.join("\n  ")
-            )));
-        }
-    }
+    check_require_rt(a, &items)?;
     pkm_rt::install_stop_signals();
     if !a.quiet {
         eprintln!(
@@ -735,19 +437,23 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         environment: Some(environment),
         wait: choice,
     };
-    let run = session.run_with_frames(robot_if, setup, frames);
+    let run = session.run_live(robot_if, setup, frames, tuning);
     rt_setup::relax();
     let mut run = run.map_err(|e| match e {
         SessionError::Robot { .. } => CliError::Failed(e.to_string()),
         e => session_error(e),
     })?;
     // a recording that could not be completed is reported after the report is safe
-    let (live_summary, live_failure) = match pkm_live::cli::finish(live) {
+    let save = a.live.tune_save.is_some();
+    let (live_summary, live_failure) = match pkm_live::cli::finish(live, tuner.as_ref(), save) {
         Ok(s) => (s, None),
         Err(e) => (None, Some(e)),
     };
     if let Some(l) = &live_summary {
         run.report.settings["live"] = serde_json::to_value(l).unwrap_or_default();
+        if let Some(t) = &l.tuning {
+            run.report.settings["tuning"] = serde_json::to_value(t).unwrap_or_default();
+        }
     }
 
     // the report, and the 3D replay beside it (a failure to write the replay is reported

@@ -50,6 +50,7 @@ pub mod pid;
 pub mod slotine_li;
 pub mod standard_tsm;
 pub mod tsm;
+pub mod tunable;
 
 /// The non-singular TSM under its former module name; the module is now [`tsm`], after the
 /// law's configuration name `"tsm"`.
@@ -70,6 +71,7 @@ pub use pid::{Pid, PidGains};
 pub use slotine_li::{SlotineLi, SlotineLiGains};
 pub use standard_tsm::{StandardTsm, StandardTsmGains};
 pub use tsm::{NonsingularTsm, TsmGains};
+pub use tunable::{build_tunable, Tunable, TunableController, TuningSection};
 
 /// The measured joint state handed to a controller.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -335,6 +337,23 @@ laws! {
 fn law_list() -> &'static str {
     static LIST: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| LAW_NAMES.join(", "));
     &LIST
+}
+
+impl ConfigError {
+    /// The error as `(field, value, allowed)`, for an error located at a key of a file: the
+    /// gain's field for a gain, `controller` for the law's name or a configuration that does
+    /// not parse.
+    pub fn into_parts(self) -> (String, String, String) {
+        match self {
+            Self::Invalid { field, value, allowed } => (field, value, allowed),
+            Self::UnknownLaw { name, allowed } => ("controller".to_string(), name, allowed.to_string()),
+            Self::Toml { message, .. } => (
+                "controller".to_string(),
+                message,
+                "a controller configuration".to_string(),
+            ),
+        }
+    }
 }
 
 impl ControllerConfig {

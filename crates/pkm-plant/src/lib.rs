@@ -23,6 +23,7 @@ mod server_init;
 mod server_state;
 mod server_timing;
 pub mod session;
+pub mod session_options;
 pub mod sim_plant;
 
 pub use server::{BindError, BrakeMode, PlantServer, ServerConfig, ServerSummary, SessionReport};

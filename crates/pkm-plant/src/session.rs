@@ -18,194 +18,22 @@
 use std::path::Path;
 use std::time::Duration;
 
+use pkm_control::tunable::{build_tunable, TuningBounds};
 use pkm_control::{build, ControllerConfig};
 use pkm_rt::config::{self as rtconfig, ConfigError};
 use pkm_rt::frames::FrameSink;
 use pkm_rt::rt_setup::{RtEnvironment, RtItem, RtRequest};
+use pkm_rt::tuning::TuningRx;
 use pkm_rt::{
-    Limits, MonotonicClock, OverrunAction, OverrunPolicy, RobotError, RobotInterface, RtReport, RunOutcome, RunStatus,
-    Runner, RunnerConfig, SafeTorque, Supervisor, TrackingReport, UdpClient, UdpClientConfig, WaitChoice, WaitMode,
+    Limits, MonotonicClock, OverrunPolicy, RobotError, RobotInterface, RtReport, RunOutcome, RunStatus, Runner,
+    RunnerConfig, Supervisor, TrackingReport, UdpClient, UdpClientConfig, WaitChoice, WaitMode,
 };
 use pkm_sim::replay::{write_replay, ReplayError, ReplayFormat, ReplayMeta, ReplayRun};
 use pkm_sim::run::{Prepared, SimError};
 use pkm_sim::scenario::{Scenario, ScenarioError};
 
+pub use crate::session_options::{SessionOption, SessionOptions};
 use crate::sim_plant::SimPlant;
-
-/// The options of a real-time session, each with its default (see [`Default`]). Times are in
-/// seconds, limits in SI units; `None` takes the scenario's value where the field says so.
-#[derive(Clone, Debug, PartialEq)]
-pub struct SessionOptions {
-    /// Lockstep: no clock, each command sent once the previous period's measurement has
-    /// arrived; gives the numbers of `pkm simulate` bit for bit. Default `false`.
-    pub lockstep: bool,
-    /// Start-up grace period (s): misses are counted, not acted on, and timing statistics
-    /// start after it. Default 0.2 s.
-    pub grace_s: f64,
-    /// What to do after the grace period when cycles overrun. Default: stop after 10
-    /// consecutive misses.
-    pub overrun: OverrunAction,
-    /// Watchdog: executed periods in a row without a fresh measurement before a safe stop.
-    /// Default 100 (10 ms at 10 kHz).
-    pub watchdog_periods: u32,
-    /// UDP: a measurement answering a command more than this many commands old is stale.
-    /// Default 10.
-    pub stale_after: u32,
-    /// UDP, real time: how long each write waits for the answer (s). Default `None`: half a
-    /// period, or with a spin margin what the margin leaves of the period less 5 %.
-    pub reply_wait_s: Option<f64>,
-    /// Torque after a safe stop. Default damping −2 N·m·s/rad · q̇.
-    pub safe_torque: SafeTorque,
-    /// How long the safe torque is sent before the session ends (s). Default 0.05 s.
-    pub stop_hold_s: f64,
-    /// Torque limit (N·m). Default `None`: the scenario's actuator torque limit.
-    pub torque_limit: Option<f64>,
-    /// Torque-rate limit (N·m/s). Default `None`: the whole torque limit in 0.1 ms (1.27e6
-    /// N·m/s for 127 N·m), which trips on violent jumps only.
-    pub torque_rate_limit: Option<f64>,
-    /// Joint speed limit (rad/s). Default `None`: the scenario's actuator speed limit.
-    pub velocity_limit: Option<f64>,
-    /// Joint position window: the reference's range widened by this much (rad). Default 0.3.
-    pub position_margin: f64,
-    /// Joint tracking error limit (rad). Default `None`: the scenario's divergence threshold.
-    pub tracking_limit: Option<f64>,
-    /// How long to wait for the plant's first answer (s) and, in lockstep, for every answer.
-    /// Default 2 s.
-    pub connect_timeout_s: f64,
-    /// A waiting strategy forced by the caller; default `None` (the real-time setup's
-    /// calibration chooses, [`Session::set_wait`]).
-    pub wait: Option<WaitMode>,
-    /// Stop safely on SIGINT / SIGTERM (after [`pkm_rt::install_stop_signals`]). Default true.
-    pub watch_signals: bool,
-}
-
-impl Default for SessionOptions {
-    fn default() -> Self {
-        Self {
-            lockstep: false,
-            grace_s: 0.2,
-            overrun: OverrunAction::Stop { consecutive: 10 },
-            watchdog_periods: 100,
-            stale_after: 10,
-            reply_wait_s: None,
-            safe_torque: SafeTorque::Damping { gain: 2.0 },
-            stop_hold_s: 0.05,
-            torque_limit: None,
-            torque_rate_limit: None,
-            velocity_limit: None,
-            position_margin: 0.3,
-            tracking_limit: None,
-            connect_timeout_s: 2.0,
-            wait: None,
-            watch_signals: true,
-        }
-    }
-}
-
-/// The options a session can refuse, and the scenario values it depends on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum SessionOption {
-    /// The scenario's control rate (the loop's rate).
-    Rate,
-    /// The scenario's `metrics.record_rate`.
-    RecordRate,
-    /// [`SessionOptions::grace_s`].
-    Grace,
-    /// [`SessionOptions::overrun`].
-    Overrun,
-    /// [`SessionOptions::watchdog_periods`].
-    Watchdog,
-    /// [`SessionOptions::stale_after`].
-    StaleAfter,
-    /// [`SessionOptions::reply_wait_s`].
-    ReplyWait,
-    /// [`SessionOptions::safe_torque`].
-    SafeTorque,
-    /// [`SessionOptions::stop_hold_s`].
-    StopHold,
-    /// [`SessionOptions::torque_limit`].
-    TorqueLimit,
-    /// [`SessionOptions::torque_rate_limit`].
-    TorqueRateLimit,
-    /// [`SessionOptions::velocity_limit`].
-    VelocityLimit,
-    /// [`SessionOptions::position_margin`].
-    PositionMargin,
-    /// [`SessionOptions::tracking_limit`].
-    TrackingLimit,
-    /// [`SessionOptions::connect_timeout_s`].
-    ConnectTimeout,
-    /// [`SessionOptions::wait`] or the chosen wait mode.
-    Wait,
-}
-
-impl SessionOption {
-    /// Every option, once.
-    pub const ALL: [SessionOption; 16] = [
-        SessionOption::Rate,
-        SessionOption::RecordRate,
-        SessionOption::Grace,
-        SessionOption::Overrun,
-        SessionOption::Watchdog,
-        SessionOption::StaleAfter,
-        SessionOption::ReplyWait,
-        SessionOption::SafeTorque,
-        SessionOption::StopHold,
-        SessionOption::TorqueLimit,
-        SessionOption::TorqueRateLimit,
-        SessionOption::VelocityLimit,
-        SessionOption::PositionMargin,
-        SessionOption::TrackingLimit,
-        SessionOption::ConnectTimeout,
-        SessionOption::Wait,
-    ];
-
-    /// The option's name: its field in [`SessionOptions`], or the scenario key.
-    pub fn name(self) -> &'static str {
-        match self {
-            SessionOption::Rate => "control_rate",
-            SessionOption::RecordRate => "metrics.record_rate",
-            SessionOption::Grace => "grace_s",
-            SessionOption::Overrun => "overrun",
-            SessionOption::Watchdog => "watchdog_periods",
-            SessionOption::StaleAfter => "stale_after",
-            SessionOption::ReplyWait => "reply_wait_s",
-            SessionOption::SafeTorque => "safe_torque",
-            SessionOption::StopHold => "stop_hold_s",
-            SessionOption::TorqueLimit => "torque_limit",
-            SessionOption::TorqueRateLimit => "torque_rate_limit",
-            SessionOption::VelocityLimit => "velocity_limit",
-            SessionOption::PositionMargin => "position_margin",
-            SessionOption::TrackingLimit => "tracking_limit",
-            SessionOption::ConnectTimeout => "connect_timeout_s",
-            SessionOption::Wait => "wait",
-        }
-    }
-
-    /// The option behind a setting of the runtime's types ([`RunnerConfig`], [`Limits`],
-    /// [`Supervisor`], [`UdpClientConfig`]) as their checks name it: the one map from their
-    /// fields to the session's options (a unit test provokes every one of them).
-    fn of_field(field: &str) -> Option<SessionOption> {
-        let root = field.split('.').next().unwrap_or(field);
-        Some(match root {
-            "rate_hz" => SessionOption::Rate,
-            "record_every" => SessionOption::RecordRate,
-            "watchdog_periods" => SessionOption::Watchdog,
-            "overrun" => SessionOption::Overrun,
-            "start_timeout" | "reply_wait_ns" => SessionOption::ConnectTimeout,
-            "wait" => SessionOption::Wait,
-            "position_margin" => SessionOption::PositionMargin,
-            "qd_max" => SessionOption::VelocityLimit,
-            "torque_max" => SessionOption::TorqueLimit,
-            "torque_rate_max" => SessionOption::TorqueRateLimit,
-            "tracking_max" => SessionOption::TrackingLimit,
-            "safe_torque" => SessionOption::SafeTorque,
-            // the window is the reference's range widened by the margin
-            f if f.starts_with("joint ") && f.ends_with(" position window") => SessionOption::PositionMargin,
-            _ => return None,
-        })
-    }
-}
 
 /// Why a session could not be set up or run.
 #[derive(Debug, thiserror::Error)]
@@ -509,10 +337,35 @@ impl<'p, const N: usize> Session<'p, N> {
         setup: SetupRecord,
         frames: Option<FrameSink<N>>,
     ) -> Result<SessionRun<N>, SessionError> {
+        self.run_live(robot, setup, frames, None)
+    }
+
+    /// The resolved `[tuning]` of the scenario for this session's controller (its ranges,
+    /// steps and ramp: [`pkm_control::tunable::TuningBounds`]); an error is located in the
+    /// scenario's file (`tuning.gains.k1` at its line).
+    pub fn tuning_bounds(&self) -> Result<TuningBounds<N>, SessionError> {
+        let sc = &self.prepared.scenario;
+        sc.tuning.bounds::<N>(&self.config).map_err(|e| {
+            let (field, value, allowed) = e.into_parts();
+            let mut path = vec!["tuning"];
+            path.extend(field.split('.'));
+            SessionError::Scenario(sc.located(pkm_sim::invalid::inv_path(&path, value, &allowed)))
+        })
+    }
+
+    /// [`Session::run_with_frames`], with the controller's tunable gains set while it runs
+    /// from the changes that arrive through `tuning` ([`pkm_rt::tuning`]).
+    pub fn run_live<R: RobotInterface<N>>(
+        self,
+        robot: R,
+        setup: SetupRecord,
+        frames: Option<FrameSink<N>>,
+        tuning: Option<TuningRx<N>>,
+    ) -> Result<SessionRun<N>, SessionError> {
         let prepared = self.prepared;
         let ts = 1.0 / self.rate as f64;
         let reply_wait_ns = self.reply_wait_ns();
-        let mut ctrl = build(&self.config, &prepared.robot, ts).map_err(|source| SessionError::Controller {
+        let mut ctrl = build_tunable(&self.config, &prepared.robot, ts).map_err(|source| SessionError::Controller {
             label: self.label.clone(),
             source,
         })?;
@@ -521,14 +374,25 @@ impl<'p, const N: usize> Session<'p, N> {
             ctrl.estimates().map(|_| self.config.adapted()),
             self.runner.record_every,
         );
-        let runner = Runner::new(
-            self.runner,
-            ctrl.as_mut(),
-            robot,
-            MonotonicClock,
-            prepared.table.as_ref(),
-            self.supervisor,
-        )
+        let runner = match tuning {
+            Some(t) => Runner::new_tunable(
+                self.runner,
+                ctrl.as_mut(),
+                robot,
+                MonotonicClock,
+                prepared.table.as_ref(),
+                self.supervisor,
+                t,
+            ),
+            None => Runner::new(
+                self.runner,
+                ctrl.as_mut(),
+                robot,
+                MonotonicClock,
+                prepared.table.as_ref(),
+                self.supervisor,
+            ),
+        }
         .map_err(SessionError::of)?
         .with_tracking(&prepared.robot, recorder);
         let mut runner = match frames {
@@ -672,200 +536,4 @@ impl<const N: usize> SessionRun<N> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn prepared() -> Prepared<4> {
-        let (mut sc, base) = pkm_sim::scenario::load("paper-s1").unwrap();
-        sc.duration = 0.01;
-        let robot = match pkm_sim::run::load_robot(&sc, base.as_deref()).unwrap() {
-            pkm_model::AnyRobot::Four(r) => *r,
-            _ => unreachable!(),
-        };
-        Prepared::new(robot, &sc, base.as_deref()).unwrap()
-    }
-
-    fn refused(p: &Prepared<4>, opts: SessionOptions) -> SessionError {
-        let (label, cfg) = select_controller(&p.scenario, "tsm").unwrap();
-        match Session::new(p, &label, &cfg, opts) {
-            Err(e) => e,
-            Ok(_) => panic!("accepted"),
-        }
-    }
-
-    #[test]
-    fn every_refused_option_is_named_by_its_variant_not_by_text() {
-        let p = prepared();
-        let d = SessionOptions::default;
-        let cases: Vec<(SessionOptions, SessionOption)> = vec![
-            (SessionOptions { grace_s: -1.0, ..d() }, SessionOption::Grace),
-            (
-                SessionOptions {
-                    stop_hold_s: f64::INFINITY,
-                    ..d()
-                },
-                SessionOption::StopHold,
-            ),
-            (
-                SessionOptions {
-                    connect_timeout_s: 0.0,
-                    ..d()
-                },
-                SessionOption::ConnectTimeout,
-            ),
-            (
-                SessionOptions {
-                    reply_wait_s: Some(-1.0),
-                    ..d()
-                },
-                SessionOption::ReplyWait,
-            ),
-            (
-                SessionOptions {
-                    watchdog_periods: 0,
-                    ..d()
-                },
-                SessionOption::Watchdog,
-            ),
-            (
-                SessionOptions {
-                    overrun: OverrunAction::Stop { consecutive: 0 },
-                    ..d()
-                },
-                SessionOption::Overrun,
-            ),
-            (
-                SessionOptions {
-                    position_margin: -0.1,
-                    ..d()
-                },
-                SessionOption::PositionMargin,
-            ),
-            // a margin that turns the window inside out: refused by the window's own check
-            (
-                SessionOptions {
-                    position_margin: -2.0,
-                    ..d()
-                },
-                SessionOption::PositionMargin,
-            ),
-            (
-                SessionOptions {
-                    velocity_limit: Some(0.0),
-                    ..d()
-                },
-                SessionOption::VelocityLimit,
-            ),
-            (
-                SessionOptions {
-                    torque_limit: Some(-1.0),
-                    ..d()
-                },
-                SessionOption::TorqueLimit,
-            ),
-            (
-                SessionOptions {
-                    torque_rate_limit: Some(0.0),
-                    ..d()
-                },
-                SessionOption::TorqueRateLimit,
-            ),
-            (
-                SessionOptions {
-                    tracking_limit: Some(-0.1),
-                    ..d()
-                },
-                SessionOption::TrackingLimit,
-            ),
-            (
-                SessionOptions {
-                    safe_torque: SafeTorque::Damping { gain: -2.0 },
-                    ..d()
-                },
-                SessionOption::SafeTorque,
-            ),
-            (
-                SessionOptions {
-                    wait: Some(WaitMode::Spin { margin_ns: 0 }),
-                    ..d()
-                },
-                SessionOption::Wait,
-            ),
-        ];
-        for (opts, want) in cases {
-            match refused(&p, opts.clone()) {
-                SessionError::Invalid { option, .. } => assert_eq!(option, want, "{opts:?}"),
-                e => panic!("{opts:?}: {e}"),
-            }
-        }
-    }
-
-    #[test]
-    fn errors_are_worded_with_the_callers_names() {
-        let p = prepared();
-        let e = refused(
-            &p,
-            SessionOptions {
-                grace_s: -1.0,
-                ..SessionOptions::default()
-            },
-        );
-        assert_eq!(e.to_string(), "grace_s = -1: allowed a finite duration ≥ 0 s");
-        assert_eq!(
-            e.describe_with(|_| "--grace".into()),
-            "--grace = -1: allowed a finite duration ≥ 0 s"
-        );
-        let e = refused(
-            &p,
-            SessionOptions {
-                torque_limit: Some(-1.0),
-                ..SessionOptions::default()
-            },
-        );
-        assert!(
-            e.describe_with(|_| "--torque-limit".into())
-                .starts_with("--torque-limit: torque_max = -1"),
-            "{e}"
-        );
-    }
-
-    #[test]
-    fn the_defaults_make_a_session_that_runs_in_lockstep_as_the_simulator() {
-        let p = prepared();
-        let (label, cfg) = select_controller(&p.scenario, "Adaptive TSM").unwrap();
-        let s = Session::new(
-            &p,
-            &label,
-            &cfg,
-            SessionOptions {
-                lockstep: true,
-                watch_signals: false,
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        assert_eq!(s.rate_hz(), 10_000);
-        assert_eq!(s.runner_config().watchdog_periods, 100);
-        assert_eq!(s.runner_config().overrun.grace_cycles, 2000);
-        let plant = s.sim_plant().unwrap();
-        let run = s.run(plant, SetupRecord::default()).unwrap();
-        assert!(run.stop_words().is_none(), "{:?}", run.stop_words());
-        assert_eq!(run.report.controller, "Adaptive TSM");
-        assert_eq!(run.report.cycles_run, 100);
-        let sim = p.run(&label, &cfg, None, &|_| {}).unwrap();
-        let (a, b) = (run.outcome.metrics.unwrap(), sim.metrics.unwrap());
-        assert_eq!(a.rmse_q_deg.to_bits(), b.rmse_q_deg.to_bits());
-        assert_eq!(a.e_tau.to_bits(), b.e_tau.to_bits());
-    }
-
-    #[test]
-    fn a_name_that_is_neither_label_nor_law_lists_what_the_scenario_has() {
-        let p = prepared();
-        let e = select_controller(&p.scenario, "nope").unwrap_err();
-        assert!(
-            e.contains("not in scenario paper-s1") && e.contains("adaptive-tsm"),
-            "{e}"
-        );
-        assert_eq!(select_controller(&p.scenario, "pd").unwrap().1.law(), "pd");
-    }
-}
+mod tests;

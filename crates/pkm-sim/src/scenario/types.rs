@@ -354,6 +354,9 @@ pub struct Scenario {
     pub outputs: OutputConfig,
     /// Controllers to compare, by label, in order.
     pub controllers: IndexMap<String, ControllerConfig>,
+    /// What `pkm rt --tune` lets a live client change (docs/live.md).
+    #[serde(default, skip_serializing_if = "pkm_control::TuningSection::is_default")]
+    pub tuning: pkm_control::TuningSection,
     /// Where the scenario came from (for line numbers in later errors); not part of the data.
     #[serde(skip)]
     pub source: Source,

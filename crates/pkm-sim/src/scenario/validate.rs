@@ -9,6 +9,9 @@ impl Scenario {
     pub fn validate(&self) -> Result<(), Invalid> {
         pos("duration", self.duration)?;
         pos("control_rate", self.control_rate)?;
+        if let Err(pkm_control::ConfigError::Invalid { field, value, allowed }) = self.tuning.validate() {
+            return Err(inv(&format!("tuning.{field}"), value, &allowed));
+        }
         if self.duration * self.control_rate > 1e9 {
             return Err(inv(
                 "duration",
@@ -211,18 +214,7 @@ impl Scenario {
 
     /// A controller configuration error, located at its key in this scenario's source.
     pub fn controller_error(&self, label: &str, e: pkm_control::ConfigError) -> ScenarioError {
-        let (field, value, allowed) = match e {
-            pkm_control::ConfigError::Invalid { field, value, allowed } => (field, value, allowed),
-            pkm_control::ConfigError::UnknownLaw { name, allowed } => {
-                ("controller".to_string(), name, allowed.to_string())
-            }
-            // not a validation error, but located like one if it is given here
-            pkm_control::ConfigError::Toml { message, .. } => (
-                "controller".to_string(),
-                message,
-                "a controller configuration".to_string(),
-            ),
-        };
+        let (field, value, allowed) = e.into_parts();
         let mut path = vec!["controllers", label];
         path.extend(field.split('.'));
         self.located(inv_path(&path, value, &allowed))
