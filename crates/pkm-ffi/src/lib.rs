@@ -10,8 +10,8 @@
 //!
 //! | C | Rust |
 //! |---|---|
-//! | `pkm_robot_builtin`, `pkm_robot_from_toml` | [`AnyRobot::builtin`]; a [`RobotDescription`] from its TOML (as `pkm_sim::robot_file::parse` reads it) + [`AnyRobot::from_description`] |
-//! | `pkm_robot_ik`, `pkm_robot_fk`, `pkm_robot_inverse_models`, `pkm_robot_regressor` | [`Robot::ik`], [`Robot::fk`] / [`Robot::fk_cold`], [`Robot::inverse_models`], [`Robot::regressor`] |
+//! | `pkm_robot_builtin`, `pkm_robot_from_toml` | [`AnyRobot::builtin`]; a [`RobotDescription`](pkm_model::RobotDescription) from its TOML (as `pkm_sim::robot_file::parse` reads it) + [`AnyRobot::from_description`] |
+//! | `pkm_robot_ik`, `pkm_robot_fk`, `pkm_robot_inverse_models`, `pkm_robot_regressor` | [`Robot::ik`](pkm_model::Robot::ik), [`Robot::fk`](pkm_model::Robot::fk) / [`Robot::fk_cold`](pkm_model::Robot::fk_cold), [`Robot::inverse_models`](pkm_model::Robot::inverse_models), [`Robot::regressor`](pkm_model::Robot::regressor) |
 //! | `pkm_controller_new` | a `[controllers.*]` table of a scenario parsed as [`ControllerConfig`], then [`pkm_control::build`] |
 //! | `pkm_controller_step`, `_reset`, `_estimates` | [`Controller::step`], [`Controller::reset`], [`Controller::estimates`] |
 //! | `pkm_trajectory_t2`, `pkm_trajectory_sample` | [`pkm_traj::trajectory::T2`] and [`pkm_traj::trajectory::Trajectory::sample`] |

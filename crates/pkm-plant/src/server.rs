@@ -35,7 +35,7 @@
 //! gets a fresh measurement.
 //!
 //! Per session the server records the tracking metrics of the true plant with the
-//! [`TrackingRecorder`] (the same recorder as the simulator's), from the session's start to
+//! [`TrackingRecorder`](pkm_traj::recorder::TrackingRecorder) (the same recorder as the simulator's), from the session's start to
 //! its end or the controller's first SAFE command (its safe stop): [`SessionReport`].
 
 use std::convert::Infallible;

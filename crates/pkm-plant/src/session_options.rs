@@ -44,7 +44,7 @@ pub struct SessionOptions {
     /// Default 2 s.
     pub connect_timeout_s: f64,
     /// A waiting strategy forced by the caller; default `None` (the real-time setup's
-    /// calibration chooses, [`Session::set_wait`]).
+    /// calibration chooses, [`Session::set_wait`](crate::session::Session::set_wait)).
     pub wait: Option<WaitMode>,
     /// Stop safely on SIGINT / SIGTERM (after [`pkm_rt::install_stop_signals`]). Default true.
     pub watch_signals: bool,

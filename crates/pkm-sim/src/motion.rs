@@ -13,7 +13,7 @@ pub enum JointSource {
     True,
 }
 
-/// A run's motion, recorded for display (typically at [`DISPLAY_RATE_HZ`]).
+/// A run's motion, recorded for display (typically at [`DISPLAY_RATE_HZ`](crate::replay::DISPLAY_RATE_HZ)).
 ///
 /// Poses are `X = (x, y, z[, α])` in m and rad, joints in rad, torques in N·m. Samples are
 /// stored flat, `dof` values per frame. Created with the capacity of the whole run, so that

@@ -227,7 +227,7 @@ impl ScenarioReport {
     }
 
     /// The consistency of RMSE_c with RMSE_q: the bound `RMSE_c ≤ σ̄ RMSE_q` (see
-    /// [`PositionSensitivity`]) beside the ratio of each completed run and, for a scenario
+    /// [`PositionSensitivity`](crate::report::PositionSensitivity)) beside the ratio of each completed run and, for a scenario
     /// that reproduces a paper table, of the paper's rows. Empty when the bound is unknown.
     pub fn consistency_markdown(&self) -> String {
         let Some(ps) = self.position_sensitivity else {

@@ -247,7 +247,7 @@ impl<const N: usize> Prepared<N> {
     /// Runs one controller as `control` says (see [`Prepared::run_until`] for the files and the
     /// stop flag). The loop: the controller's step on the last measurement, the saturation
     /// count, then one period of the simulated robot ([`SimRobot::period`]) observed by the
-    /// run's [`Recording`].
+    /// run's recording (metrics, plots, replay motion, series).
     pub fn run_with(
         &self,
         label: &str,
