@@ -359,7 +359,8 @@ impl ConfigError {
 impl ControllerConfig {
     /// A configuration from the TOML of a scenario's `[controllers.*]` table
     /// (`controller = "adaptive-tsm"` and the law's gains); the gains are not validated yet
-    /// (see [`ControllerConfig::validate`]).
+    /// (see [`ControllerConfig::validate`]). With the `toml` feature.
+    #[cfg(feature = "toml")]
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         toml::from_str::<Self>(text).map_err(|e| ConfigError::Toml {
             line: e

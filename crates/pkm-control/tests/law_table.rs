@@ -53,6 +53,7 @@ fn every_gain_of_every_law_has_words_and_a_row_in_the_docs() {
     assert!(seen > 20, "only {seen} gains seen");
 }
 
+#[cfg(feature = "toml")]
 #[test]
 fn a_configuration_parses_from_toml_and_its_errors_say_where() {
     let cfg = ControllerConfig::from_toml("controller = \"adaptive-tsm\"\nk1 = 900.0\n").unwrap();
