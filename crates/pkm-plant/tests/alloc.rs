@@ -16,7 +16,7 @@ use std::hint::black_box;
 use pkm_model::AnyRobot;
 use pkm_plant::{PlantServer, ServerConfig, SimPlant};
 use pkm_rt::{
-    frame_ring, Limits, NoSleepClock, RobotInterface, RunStatus, Runner, RunnerConfig, SafeTorque, StopCause,
+    frame_ring, Clock, Limits, NoSleepClock, RobotInterface, RunStatus, Runner, RunnerConfig, SafeTorque, StopCause,
     StopEvent, Supervisor, UdpClient, UdpClientConfig,
 };
 use pkm_sim::run::{load_robot, Prepared};
@@ -84,19 +84,7 @@ fn count_cycles_with<R: RobotInterface<4>>(p: &Prepared<4>, robot: R, lockstep: 
     if frames {
         runner = runner.with_frames(sink);
     }
-    runner.start().unwrap();
-    for _ in 0..100 {
-        assert_eq!(runner.cycle(), None);
-    }
-    let mut stops = 0;
-    let n = allocations(|| {
-        for _ in 0..3_000 {
-            if black_box(runner.cycle()).is_some() {
-                stops += 1;
-            }
-        }
-    });
-    assert_eq!(stops, 0, "{what}: the run stopped");
+    let n = warm_then_count(&mut runner, what);
     assert_eq!(runner.cycle_index(), 3_100);
     assert_eq!(n, 0, "{what}: {n} allocations in 3000 cycles");
     if frames {
@@ -147,19 +135,7 @@ fn count_tuned_cycles(p: &Prepared<4>, lockstep: bool, what: &str) {
             rx,
         )
         .unwrap();
-        runner.start().unwrap();
-        for _ in 0..100 {
-            assert_eq!(runner.cycle(), None);
-        }
-        let mut stops = 0;
-        let n = allocations(|| {
-            for _ in 0..3_000 {
-                if black_box(runner.cycle()).is_some() {
-                    stops += 1;
-                }
-            }
-        });
-        assert_eq!(stops, 0, "{what}: the run stopped");
+        let n = warm_then_count(&mut runner, what);
         assert_eq!(n, 0, "{what}: {n} allocations in 3000 cycles");
     }
     let acks: Vec<(u64, u64)> = std::iter::from_fn(|| tx.applied()).map(|a| (a.seq, a.cycle)).collect();
@@ -252,4 +228,23 @@ fn real_time_cycles_and_the_safe_stop_allocate_nothing() {
     );
     // the words come afterwards, when reporting
     assert!(cause.unwrap().describe(1e-4).contains("torque limit"));
+}
+
+/// Starts `runner`, runs 100 cycles to warm it up, then counts the allocations of 3000 more
+/// (none of which may stop the run).
+fn warm_then_count<R: RobotInterface<4>, C: Clock>(runner: &mut Runner<'_, 4, R, C>, what: &str) -> usize {
+    runner.start().unwrap();
+    for _ in 0..100 {
+        assert_eq!(runner.cycle(), None);
+    }
+    let mut stops = 0;
+    let n = allocations(|| {
+        for _ in 0..3_000 {
+            if black_box(runner.cycle()).is_some() {
+                stops += 1;
+            }
+        }
+    });
+    assert_eq!(stops, 0, "{what}: the run stopped");
+    n
 }
