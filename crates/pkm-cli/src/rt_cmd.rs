@@ -275,6 +275,22 @@ type LiveParts<const N: usize> = (
     Option<pkm_live::SharedTuner>,
 );
 
+/// The live page of a run (served with `--live`), or none if the robot cannot be drawn
+/// (said on stderr; the protocol is served all the same).
+pub fn live_page<const N: usize>(
+    info: &pkm_live::RunInfo,
+    robot: &pkm_model::Robot<N>,
+) -> Option<std::sync::Arc<[u8]>> {
+    let title = format!("{} / {}", info.scenario, info.controller);
+    match pkm_sim::live_page::live_page_html(&title, &robot.description) {
+        Ok(html) => Some(std::sync::Arc::from(html.into_bytes())),
+        Err(e) => {
+            eprintln!("live: no live page ({e}); Foxglove clients can still connect");
+            None
+        }
+    }
+}
+
 /// Starts `--live` / `--record` / `--tune` when asked for; with `--tune`, the scenario's
 /// `[tuning]` is checked for this law first (its errors located in the file).
 fn start_live<const N: usize>(
@@ -311,10 +327,15 @@ fn start_live<const N: usize>(
     } else {
         None
     };
+    let page = a
+        .live
+        .live
+        .as_ref()
+        .and_then(|_| live_page(&live_info, &prepared.robot));
     Ok(
         match a
             .live
-            .start(&prepared.robot, &live_info, a.lockstep, tune)
+            .start(&prepared.robot, &live_info, a.lockstep, tune, page)
             .map_err(live_error)?
         {
             Some(s) => (Some(s.frames), Some(s.session), s.tuning, s.tuner),

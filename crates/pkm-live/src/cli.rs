@@ -78,13 +78,15 @@ impl LiveArgs {
 
     /// Starts the session when asked for (`None` otherwise): prints where it serves, and waits
     /// for a subscriber with `--live-wait`. A `lockstep` run records every frame (the loop
-    /// waits for the recorder; no deadline is kept anyway).
+    /// waits for the recorder; no deadline is kept anyway). `page` is the live page served at
+    /// the address (`pkm_sim::live_page::live_page_html`).
     pub fn start<const N: usize>(
         &self,
         robot: &Robot<N>,
         info: &RunInfo,
         lockstep: bool,
         tune: Option<TuneContext<'_>>,
+        page: Option<Arc<[u8]>>,
     ) -> Result<Option<Started<N>>, LiveError> {
         if (self.tune || self.tune_save.is_some()) && self.live.is_none() {
             return Err(LiveError::Input(
@@ -128,15 +130,21 @@ impl LiveArgs {
             live_rate_hz: self.live_rate,
             record: self.record.clone(),
             lossless: lockstep,
+            page,
             ..LiveConfig::default()
         };
         let (sink, session) = LiveSession::start_tuned(&cfg, robot, info, tuner.clone())?;
         if let Some(a) = session.address() {
             eprintln!(
-                "live: ws://{a}/ (Foxglove WebSocket, {} Hz{}{})",
+                "live: ws://{a}/ (Foxglove WebSocket, {} Hz{}{}){}",
                 self.live_rate,
                 if self.token.is_some() { ", token required" } else { "" },
-                if self.tune { ", gains tunable" } else { "" }
+                if self.tune { ", gains tunable" } else { "" },
+                if cfg.page.is_some() {
+                    format!("; the live page: http://{a}/")
+                } else {
+                    String::new()
+                }
             );
         }
         if let Some(w) = wait {

@@ -78,6 +78,9 @@ pub struct LiveConfig {
     /// The loop waits for room in the ring instead of dropping frames (lockstep runs only:
     /// see [`FrameSink::set_lossless`]).
     pub lossless: bool,
+    /// The live page (an HTML document, `pkm_sim::live_page`), served to plain HTTP
+    /// requests for `/` at the live address; none: such requests get 404.
+    pub page: Option<Arc<[u8]>>,
 }
 
 impl Default for LiveConfig {
@@ -90,6 +93,7 @@ impl Default for LiveConfig {
             ring: 1 << 16,
             limits: ServerLimits::default(),
             lossless: false,
+            page: None,
         }
     }
 }
@@ -344,6 +348,10 @@ impl LiveSession {
                 .map_err(|e| LiveError::Server(format!("--live {a}: {e}")))?;
                 let srv = match &tuner {
                     Some(t) => srv.with_tuner(t.clone()),
+                    None => srv,
+                };
+                let srv = match &cfg.page {
+                    Some(p) => srv.with_page(p.clone()),
                     None => srv,
                 };
                 let (tx, rx) = sync_channel(4096);

@@ -27,17 +27,19 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use serde_json::{json, Value};
-use tungstenite::handshake::HandshakeError;
 use tungstenite::protocol::WebSocketConfig;
 use tungstenite::{Error as WsError, Message, WebSocket};
 
+mod connect;
 mod handshake;
+mod http;
 
 use crate::channels::{schema, Encoded, CHANNELS};
 pub use crate::tune::Parameter;
 use crate::tune::SharedTuner;
 pub use handshake::SUBPROTOCOL;
 use handshake::{Check, Refusal};
+use http::{Answer, Sniffing};
 
 /// What the server allows a client.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -100,6 +102,11 @@ pub struct ServerStats {
     pub clients: u64,
     /// Message data frames sent (all clients).
     pub messages_sent: u64,
+    /// Plain HTTP requests answered with the live page.
+    pub pages_served: u64,
+    /// Plain HTTP requests answered with an error (404 not found, 405 not GET; 401 is
+    /// counted as `unauthorized`).
+    pub http_refused: u64,
     /// Encoded frames the server did not get because its queue was full.
     pub frames_dropped: u64,
     /// Disconnections by reason.
@@ -135,6 +142,9 @@ pub struct Server {
     tuner: Option<SharedTuner>,
     clients: Vec<Client>,
     pending: Vec<Pending>,
+    sniffing: Vec<Sniffing>,
+    answers: Vec<Answer>,
+    page: Option<Arc<[u8]>>,
     stats: ServerStats,
     ws_config: WebSocketConfig,
 }
@@ -187,6 +197,9 @@ impl Server {
             tuner: None,
             clients: Vec::new(),
             pending: Vec::new(),
+            sniffing: Vec::new(),
+            answers: Vec::new(),
+            page: None,
             stats: ServerStats::default(),
             ws_config,
         })
@@ -195,6 +208,12 @@ impl Server {
     /// Takes the parameters from `tuner` (and their changes to it) instead of the fixed list.
     pub fn with_tuner(mut self, tuner: SharedTuner) -> Self {
         self.tuner = Some(tuner);
+        self
+    }
+
+    /// Serves `page` (an HTML document) to plain HTTP requests for `/` (the live page).
+    pub fn with_page(mut self, page: Arc<[u8]>) -> Self {
+        self.page = Some(page);
         self
     }
 
@@ -220,6 +239,7 @@ impl Server {
                 }
             }
             busy |= self.accept();
+            busy |= self.sniff_all();
             busy |= self.handshakes();
             busy |= self.read_all();
             if let Some(t) = &self.tuner {
@@ -243,81 +263,6 @@ impl Server {
         self.stats
     }
 
-    fn accept(&mut self) -> bool {
-        let mut any = false;
-        loop {
-            match self.listener.accept() {
-                Ok((stream, peer)) => {
-                    any = true;
-                    if self.clients.len() + self.pending.len() >= self.limits.max_clients {
-                        self.stats.disconnects.too_many_clients += 1;
-                        continue;
-                    }
-                    if stream.set_nonblocking(true).is_err() {
-                        self.stats.disconnects.io_error += 1;
-                        continue;
-                    }
-                    let _ = stream.set_nodelay(true);
-                    let refusal = Arc::new(Mutex::new(None));
-                    let check = Check {
-                        token: self.token.clone(),
-                        refusal: refusal.clone(),
-                    };
-                    let since = Instant::now();
-                    match tungstenite::accept_hdr_with_config(stream, check, Some(self.ws_config)) {
-                        Ok(ws) => self.connected(ws, Some(peer)),
-                        Err(HandshakeError::Interrupted(mid)) => self.pending.push(Pending {
-                            peer: Some(peer),
-                            mid: Some(mid),
-                            since,
-                            refusal,
-                        }),
-                        Err(HandshakeError::Failure(_)) => self.refused(&refusal),
-                    }
-                }
-                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                Err(_) => break,
-            }
-        }
-        any
-    }
-
-    fn refused(&mut self, refusal: &Arc<Mutex<Option<Refusal>>>) {
-        let why = *refusal.lock().unwrap_or_else(|e| e.into_inner());
-        match why {
-            Some(Refusal::Unauthorized) => self.stats.disconnects.unauthorized += 1,
-            Some(Refusal::Subprotocol) => self.stats.disconnects.wrong_subprotocol += 1,
-            None => self.stats.disconnects.bad_handshake += 1,
-        }
-    }
-
-    fn handshakes(&mut self) -> bool {
-        let mut any = false;
-        let pending = std::mem::take(&mut self.pending);
-        for mut p in pending {
-            let Some(mid) = p.mid.take() else { continue };
-            match mid.handshake() {
-                Ok(ws) => {
-                    any = true;
-                    self.connected(ws, p.peer)
-                }
-                Err(HandshakeError::Interrupted(mid)) => {
-                    if p.since.elapsed() > self.limits.handshake_timeout {
-                        self.stats.disconnects.bad_handshake += 1;
-                    } else {
-                        p.mid = Some(mid);
-                        self.pending.push(p);
-                    }
-                }
-                Err(HandshakeError::Failure(_)) => {
-                    any = true;
-                    self.refused(&p.refusal)
-                }
-            }
-        }
-        any
-    }
-
     fn connected(&mut self, ws: WebSocket<TcpStream>, peer: Option<std::net::SocketAddr>) {
         self.stats.clients += 1;
         let mut c = Client {
@@ -327,12 +272,24 @@ impl Server {
             subs: BTreeMap::new(),
             param_subs: false,
         };
+        // the tuning's state and bounds, for clients that draw gain controls (the live page)
+        let (tune, bounds) = match &self.tuner {
+            Some(t) => {
+                let t = t.lock().unwrap_or_else(|e| e.into_inner());
+                (t.enabled(), t.summary().bounds.to_string())
+            }
+            None => (false, "{}".to_string()),
+        };
         let info = json!({
             "op": "serverInfo",
             "name": self.name,
             "capabilities": ["parameters", "parametersSubscribe"],
             "supportedEncodings": [],
-            "metadata": { "joints": self.n_joints.to_string() },
+            "metadata": {
+                "joints": self.n_joints.to_string(),
+                "tune": if tune { "on" } else { "off" },
+                "tuning_bounds": bounds,
+            },
             "sessionId": std::process::id().to_string(),
         });
         let channels: Vec<Value> = CHANNELS

@@ -22,6 +22,7 @@ pub mod error;
 pub mod experiment;
 pub mod files;
 pub mod invalid;
+pub mod live_page;
 pub mod model_report;
 pub mod motion;
 pub mod naming;

@@ -406,25 +406,61 @@ pub fn replay_html(meta: &ReplayMeta, robot: &RobotDescription, runs: &[ReplayRu
     };
     let json = serde_json::to_string(&header).map_err(|e| ReplayError::Decode(e.to_string()))?;
     let b64 = base64::engine::general_purpose::STANDARD.encode(&packed);
-    let mut html = String::with_capacity(b64.len() + VIEWER_JS.len() + json.len() + 4096);
+    Ok(html_page(&PageParts {
+        kind: "replay",
+        noun: "replay",
+        title: meta.title,
+        header_json: &json,
+        data_base64: Some(&b64),
+        script: VIEWER_JS,
+    }))
+}
+
+/// The parts of one of pkm's pages (the replay, the live page).
+pub(crate) struct PageParts<'a> {
+    /// `replay` or `live`: the element ids `pkm-KIND`, `pkm-KIND-header`, `pkm-KIND-data`.
+    pub(crate) kind: &'a str,
+    /// What the page's own words call it (`replay`, `live page`).
+    pub(crate) noun: &'a str,
+    pub(crate) title: &'a str,
+    pub(crate) header_json: &'a str,
+    pub(crate) data_base64: Option<&'a str>,
+    /// The bundled script (three.js and the page's code).
+    pub(crate) script: &'a str,
+}
+
+/// One self-contained HTML page: the header (JSON) and data in script elements, then the
+/// bundled script, everything escaped for where it goes.
+pub(crate) fn html_page(p: &PageParts) -> String {
+    let kind = p.kind;
+    let data_len = p.data_base64.map_or(0, str::len);
+    let mut html = String::with_capacity(data_len + p.script.len() + p.header_json.len() + 4096);
     html.push_str("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n");
     html.push_str("<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n");
     html.push_str(&format!(
-        "<meta name=\"generator\" content=\"pkm {}\">\n<title>{} — pkm replay</title>\n</head>\n<body>\n",
+        "<meta name=\"generator\" content=\"pkm {}\">\n<title>{} — pkm {kind}</title>\n</head>\n<body>\n",
         env!("CARGO_PKG_VERSION"),
-        escape_html(meta.title)
+        escape_html(p.title)
     ));
-    html.push_str("<noscript>This replay is drawn by JavaScript: enable it to see the robot.</noscript>\n");
-    html.push_str("<div id=\"pkm-replay\">Loading the replay…</div>\n");
-    html.push_str("<script type=\"application/json\" id=\"pkm-replay-header\">");
-    html.push_str(&escape_script_json(&json));
-    html.push_str("</script>\n<script type=\"application/octet-stream\" id=\"pkm-replay-data\">");
-    html.push_str(&b64);
+    let noun = p.noun;
+    html.push_str(&format!(
+        "<noscript>This {noun} is drawn by JavaScript: enable it to see the robot.</noscript>\n"
+    ));
+    html.push_str(&format!("<div id=\"pkm-{kind}\">Loading the {noun}…</div>\n"));
+    html.push_str(&format!("<script type=\"application/json\" id=\"pkm-{kind}-header\">"));
+    html.push_str(&escape_script_json(p.header_json));
     html.push_str("</script>\n");
+    if let Some(b64) = p.data_base64 {
+        html.push_str(&format!(
+            "<script type=\"application/octet-stream\" id=\"pkm-{kind}-data\">"
+        ));
+        html.push_str(b64);
+        html.push_str("</script>\n");
+    }
     html.push_str("<!-- The viewer bundles three.js (https://threejs.org), MIT License, Copyright © 2010-2026 three.js authors. -->\n<script>");
-    html.push_str(&escape_script_js(VIEWER_JS));
+    html.push_str(&escape_script_js(p.script));
     html.push_str("</script>\n</body>\n</html>\n");
-    Ok(html)
+    html
 }
 
 /// Writes the page to `path` atomically (temporary file, then rename); returns its size in
