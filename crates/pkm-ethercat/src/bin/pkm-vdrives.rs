@@ -4,8 +4,14 @@
 //! ```text
 //! pkm-vdrives --iface IFACE --hw HW.toml --scenario paper-s1 [--rate HZ] [--duration S]
 //!             [--drives K] [--fault drive:STEP:AXIS:CODE|safeop:STEP:AXIS|wkc:STEP:AXIS|linkdown:STEP]...
-//!             [--idle-s S] [--counts-per-rev C]
+//!             [--idle-s S] [--counts-per-rev C] [--dc optional|required|none] [--period-ns NS]
 //! ```
+//!
+//! `--dc`: the drives' distributed clock: `optional` (the default) accepts SAFE-OP with or
+//! without SYNC0, `required` refuses SAFE-OP unless SYNC0 is active (AL status code 0x0030),
+//! `none` has no distributed clock at all. `--period-ns` is the drives' period (default the
+//! control period): an active SYNC0 with another cycle is refused at SAFE-OP (AL status code
+//! 0x0036). When it stops, each drive's AL state and SYNC0 configuration is printed.
 //!
 //! `--counts-per-rev` sets the simulated robot's encoder (the scenario's
 //! `sensors.counts_per_rev`), for a plant whose encoder is the hardware file's.
@@ -31,6 +37,8 @@ struct Args {
     faults: Vec<Fault>,
     idle_s: f64,
     counts_per_rev: Option<f64>,
+    dc: Option<String>,
+    period_ns: Option<f64>,
 }
 
 fn parse() -> Result<Args, String> {
@@ -44,6 +52,8 @@ fn parse() -> Result<Args, String> {
         faults: Vec::new(),
         idle_s: 10.0,
         counts_per_rev: None,
+        dc: None,
+        period_ns: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -59,6 +69,20 @@ fn parse() -> Result<Args, String> {
             "--fault" => a.faults.push(Fault::parse(&v()?)?),
             "--idle-s" => a.idle_s = num(v()?)?,
             "--counts-per-rev" => a.counts_per_rev = Some(num(v()?)?),
+            "--dc" => match v()?.as_str() {
+                d @ ("optional" | "required" | "none") => a.dc = Some(d.into()),
+                d => return Err(format!("--dc {d}: allowed optional, required, none")),
+            },
+            "--period-ns" => {
+                let p = num(v()?)?;
+                if !(p.fract() == 0.0 && (1.0..=u32::MAX as f64).contains(&p)) {
+                    return Err(format!(
+                        "--period-ns {p}: allowed a whole number of ns, 1 to {}",
+                        u32::MAX
+                    ));
+                }
+                a.period_ns = Some(p);
+            }
             _ => return Err(format!("unknown argument `{k}`")),
         }
     }
@@ -82,6 +106,18 @@ fn run_n<const N: usize>(
     let plant = pkm_plant::SimPlant::new(&prepared).map_err(|e| (2, e.to_string()))?;
     let drives = a.drives.unwrap_or(N);
     let mut bus = VirtualBus::<N>::new(hw, drives, plant, prepared.table.ts, a.faults.clone()).map_err(|e| (2, e))?;
+    if let Some(first) = bus.escs.first() {
+        let mut dc = first.dc();
+        match a.dc.as_deref() {
+            Some("required") => dc.required = true,
+            Some("none") => dc.supported = false,
+            _ => {}
+        }
+        if let Some(p) = a.period_ns {
+            dc.period_ns = p as u32;
+        }
+        bus.set_dc(dc);
+    }
     eprintln!(
         "pkm-vdrives: {drives} virtual drives on {} ({} at {} Hz)",
         a.iface, sc.name, sc.control_rate
@@ -93,6 +129,9 @@ fn run_n<const N: usize>(
         s.steps,
         if s.link_down { ", link taken down" } else { "" }
     );
+    for l in bus.dc_lines() {
+        eprintln!("pkm-vdrives: {l}");
+    }
     Ok(())
 }
 

@@ -5,6 +5,7 @@
 
 use std::time::{Duration, Instant};
 
+pub use self::dc::{DcConfig, Sync0};
 use super::sii::sii_image;
 pub use super::sii::{Identity, MBX_IN, MBX_LEN, MBX_OUT, PD_IN, PD_OUT};
 use crate::cia402::{DriveCommand, State};
@@ -63,6 +64,7 @@ pub struct Esc {
     pub local_time: u64,
     /// When process data last reached the outputs (the sync-manager watchdog's trigger).
     last_pd: Option<Instant>,
+    dc: DcConfig,
 }
 
 /// Frames a quick stop lasts before the drive is in switch on disabled.
@@ -96,6 +98,7 @@ impl Esc {
             drop_wkc: false,
             local_time: 0,
             last_pd: None,
+            dc: DcConfig::default(),
         };
         use Access::*;
         let mut od = vec![
@@ -158,6 +161,7 @@ impl Esc {
         e.mem[0x0400..0x0402].copy_from_slice(&2498u16.to_le_bytes());
         e.mem[0x0420..0x0422].copy_from_slice(&1000u16.to_le_bytes());
         e.set_inputs(&Inputs::default());
+        e.set_dc(DcConfig::default());
         e
     }
 
@@ -353,6 +357,9 @@ impl Esc {
     /// 1 read, 2 write, 3 read-write.
     fn physical(&mut self, op: u8, ado: u16, data: &mut [u8], wkc: &mut u16) {
         let a = ado as usize;
+        if self.dc_absent(a) {
+            return; // no distributed clock: its registers are not there (no working counter)
+        }
         let n = data.len().min(self.scratch.len());
         match op {
             1 => {
@@ -384,11 +391,15 @@ impl Esc {
         if (0x0805..0x0805 + 4 * 8).contains(&a) && (a - 0x0805).is_multiple_of(8) {
             return self.sm_status[(a - 0x0805) / 8];
         }
+        if let Some(b) = self.dc_read_byte(a) {
+            return b;
+        }
         self.mem.get(a).copied().unwrap_or(0)
     }
 
-    fn writable(a: usize) -> bool {
+    fn writable(&self, a: usize) -> bool {
         !(a < 0x0010
+            || self.dc_read_only(a)
             || (0x0110..0x0120).contains(&a)
             || (0x0130..0x0140).contains(&a)
             || ((0x0800..0x0820).contains(&a) && (a - 0x0800) % 8 == 5)
@@ -398,7 +409,7 @@ impl Esc {
     fn write(&mut self, ado: u16, data: &[u8]) {
         let a = ado as usize;
         for (k, &d) in data.iter().enumerate() {
-            if Self::writable(a + k) {
+            if self.writable(a + k) {
                 self.mem[a + k] = d;
             }
         }
@@ -417,6 +428,7 @@ impl Esc {
             self.mem[0x0904..0x0908].copy_from_slice(&((t + 100) as u32).to_le_bytes());
             self.mem[0x0918..0x0920].copy_from_slice(&t.to_le_bytes());
         }
+        self.dc_after_write(a, end);
         if let Some((start, len)) = self.sm_area(0) {
             if covers(start + len - 1) {
                 self.sm_status[0] |= 1 << 3;
@@ -520,7 +532,7 @@ impl Esc {
                 }
             }
             (AL_PREOP | AL_SAFEOP | AL_OP, AL_PREOP) => ok(self, AL_PREOP),
-            (AL_PREOP, AL_SAFEOP) => match self.pdo_config_error() {
+            (AL_PREOP, AL_SAFEOP) => match self.pdo_config_error().or_else(|| self.dc_config_error()) {
                 None => ok(self, AL_SAFEOP),
                 Some(code) => self.set_al(cur, true, code),
             },
@@ -660,6 +672,10 @@ impl Esc {
         }
     }
 }
+
+/// The distributed clock's registers.
+#[path = "esc_dc.rs"]
+pub mod dc;
 
 #[cfg(test)]
 #[path = "esc_tests.rs"]

@@ -224,3 +224,143 @@ fn the_sync_manager_watchdog_takes_the_power_off_a_drive_without_process_data() 
     wr(&mut e, 0x0814, &[0x24]);
     assert_eq!(e.watchdog_time(), None);
 }
+
+fn safe_op_ready(e: &mut Esc) {
+    configure_mailbox(e);
+    wr(e, 0x0120, &[AL_PREOP, 0]);
+    wr(e, 0x0810, &[0x00, 0x11, 4, 0, 0x64, 0, 1, 0]);
+    wr(e, 0x0818, &[0x80, 0x11, 12, 0, 0x20, 0, 1, 0]);
+    assert_eq!(e.al_state(), AL_PREOP);
+}
+
+fn u64_at(e: &mut Esc, a: u16) -> u64 {
+    u64::from_le_bytes(rd(e, a, 8).try_into().unwrap())
+}
+
+#[test]
+fn the_distributed_clock_registers() {
+    let mut e = esc();
+    // 0x0008: DC supported, 64 bit, enhanced sync
+    let f = u16::from_le_bytes(rd(&mut e, 0x0008, 2).try_into().unwrap());
+    assert_eq!(f & 0x010C, 0x010C, "{f:#06x}");
+    // receive times latched by a write to 0x0900 (a broadcast in practice)
+    e.local_time = 5_000;
+    let mut d = [0u8; 4];
+    let (mut wkc, mut adp) = (0, 0);
+    e.datagram(8, &mut adp, 0x0900, 0, &mut d, &mut wkc);
+    assert_eq!(wkc, 1);
+    assert_eq!(u64_at(&mut e, 0x0918), 5_000);
+    // the system time: the local time plus the offset, 64 bit
+    assert_eq!(u64_at(&mut e, 0x0910), 5_000);
+    wr(&mut e, 0x0920, &(1u64 << 40).to_le_bytes());
+    e.local_time = 6_000;
+    assert_eq!(u64_at(&mut e, 0x0910), (1 << 40) + 6_000);
+    assert_eq!(e.system_time(), (1 << 40) + 6_000);
+    // the receive time and the difference are read only
+    wr(&mut e, 0x0918, &[0xFF; 8]);
+    assert_eq!(u64_at(&mut e, 0x0918), 5_000);
+    // delay, filters: plain registers
+    wr(&mut e, 0x0928, &250u32.to_le_bytes());
+    assert_eq!(rd(&mut e, 0x0928, 4), 250u32.to_le_bytes());
+    assert_eq!(rd(&mut e, 0x0930, 2), 0x1000u16.to_le_bytes(), "speed counter start");
+    // FRMW: the reference (station 0x1001) reads its system time, the others write it
+    wr(&mut e, 0x0010, &0x1001u16.to_le_bytes());
+    let mut t = [0u8; 8];
+    let (mut wkc, mut adp) = (0, 0x1001);
+    e.datagram(14, &mut adp, 0x0910, 0, &mut t, &mut wkc);
+    assert_eq!((u64::from_le_bytes(t), wkc), ((1 << 40) + 6_000, 1));
+    // another's time 400 ns ahead of this clock (delay 250 included): difference +400
+    let mut t = ((1u64 << 40) + 6_000 - 250 + 400).to_le_bytes();
+    let (mut wkc, mut adp) = (0, 0x1000);
+    e.datagram(14, &mut adp, 0x0910, 0, &mut t, &mut wkc);
+    assert_eq!(wkc, 1);
+    assert_eq!(e.system_time_difference(), 400);
+    assert_eq!(
+        rd(&mut e, 0x092C, 4),
+        (0x8000_0000u32 | 400).to_le_bytes(),
+        "sign and magnitude"
+    );
+    assert_eq!(
+        e.system_time(),
+        (1 << 40) + 6_000,
+        "a received time does not set the clock"
+    );
+    let mut t = ((1u64 << 40) + 6_000 - 250 - 30).to_le_bytes();
+    e.datagram(14, &mut adp, 0x0910, 0, &mut t, &mut wkc);
+    assert_eq!(e.system_time_difference(), -30);
+    wr(&mut e, 0x092C, &[0; 4]);
+    assert_eq!(e.system_time_difference(), -30, "read only");
+}
+
+#[test]
+fn sync0_at_another_period_or_missing_when_required_is_refused_at_safe_op() {
+    let sync0 = |e: &mut Esc, act: u8, cycle: u32| {
+        wr(e, 0x0981, &[0]);
+        wr(e, 0x0990, &123_000u64.to_le_bytes());
+        wr(e, 0x09A0, &cycle.to_le_bytes());
+        wr(e, 0x0981, &[act]);
+    };
+    // the drive's period is 1 ms (the default): 2 ms is refused with 0x0036
+    let mut e = esc();
+    safe_op_ready(&mut e);
+    sync0(&mut e, 0x03, 2_000_000);
+    assert_eq!(
+        e.sync0(),
+        Sync0 {
+            active: true,
+            cycle_ns: 2_000_000,
+            start_ns: 123_000
+        }
+    );
+    wr(&mut e, 0x0120, &[AL_SAFEOP, 0]);
+    assert_eq!((e.al_state(), e.al_code()), (AL_PREOP, 0x0036));
+    assert_ne!(rd(&mut e, 0x0130, 1)[0] & 0x10, 0, "error flag");
+    // its period: accepted
+    sync0(&mut e, 0x03, 1_000_000);
+    wr(&mut e, 0x0120, &[AL_SAFEOP | 0x10, 0]);
+    assert_eq!((e.al_state(), e.al_code()), (AL_SAFEOP, 0));
+    // not required: SAFE-OP without SYNC0 too
+    let mut e = esc();
+    safe_op_ready(&mut e);
+    wr(&mut e, 0x0120, &[AL_SAFEOP, 0]);
+    assert_eq!((e.al_state(), e.al_code()), (AL_SAFEOP, 0));
+    // required: without SYNC0 (or cyclic operation alone) refused with 0x0030
+    let mut e = esc();
+    e.set_dc(DcConfig {
+        required: true,
+        period_ns: 100_000,
+        ..DcConfig::default()
+    });
+    safe_op_ready(&mut e);
+    wr(&mut e, 0x0120, &[AL_SAFEOP, 0]);
+    assert_eq!((e.al_state(), e.al_code()), (AL_PREOP, 0x0030));
+    sync0(&mut e, 0x01, 100_000);
+    wr(&mut e, 0x0120, &[AL_SAFEOP | 0x10, 0]);
+    assert_eq!((e.al_state(), e.al_code()), (AL_PREOP, 0x0030));
+    sync0(&mut e, 0x03, 100_000);
+    wr(&mut e, 0x0120, &[AL_SAFEOP | 0x10, 0]);
+    assert_eq!((e.al_state(), e.al_code()), (AL_SAFEOP, 0));
+}
+
+#[test]
+fn an_esc_without_a_distributed_clock_has_no_dc_registers() {
+    let mut e = esc();
+    e.set_dc(DcConfig {
+        supported: false,
+        ..DcConfig::default()
+    });
+    assert_eq!(rd(&mut e, 0x0008, 2)[0] & 0x0C, 0);
+    e.local_time = 7_000;
+    // reads and writes of 0x0900-0x09AF do not count the working counter
+    for (cmd, a) in [(1u8, 0x0910u16), (2, 0x0900), (2, 0x0981)] {
+        let mut d = [0u8; 8];
+        let (mut wkc, mut adp) = (0, 0);
+        e.datagram(cmd, &mut adp, a, 0, &mut d, &mut wkc);
+        assert_eq!(wkc, 0, "{cmd} {a:#06x}");
+        assert_eq!(d, [0; 8]);
+    }
+    // SYNC0 cannot be configured, and SAFE-OP is not refused for it
+    safe_op_ready(&mut e);
+    wr(&mut e, 0x0120, &[AL_SAFEOP, 0]);
+    assert_eq!((e.al_state(), e.al_code()), (AL_SAFEOP, 0));
+}

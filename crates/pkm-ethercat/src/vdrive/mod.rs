@@ -17,7 +17,7 @@ use crate::cia402::State;
 use crate::hw::{Axis, Hardware, SubDeviceAddr};
 use crate::sdo::Inputs;
 pub use crate::socket::RawSocket;
-pub use esc::{Esc, Identity};
+pub use esc::{DcConfig, Esc, Identity, Sync0};
 
 /// A fault to inject at plant step `at`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -144,8 +144,17 @@ impl<const N: usize> VirtualBus<N> {
         if drives > N {
             return Err(format!("{drives} drives for a robot with {N} joints"));
         }
+        let ts_ns = (ts * 1e9).round() as u64;
+        let dc = DcConfig {
+            period_ns: u32::try_from(ts_ns).map_err(|_| format!("a period of {ts} s: allowed up to 4.29 s"))?,
+            ..DcConfig::default()
+        };
         let escs = (0..drives)
-            .map(|i| Esc::new(identity(&hw.axes[i], i), i + 1 == drives))
+            .map(|i| {
+                let mut e = Esc::new(identity(&hw.axes[i], i), i + 1 == drives);
+                e.set_dc(dc);
+                e
+            })
             .collect();
         let first = plant
             .start(std::time::Duration::from_secs(1))
@@ -159,10 +168,51 @@ impl<const N: usize> VirtualBus<N> {
             faults,
             last: Some(first),
             applied: [0; N],
-            ts_ns: (ts * 1e9).round() as u64,
+            ts_ns,
         };
         bus.publish();
         Ok(bus)
+    }
+
+    /// Gives every drive the distributed clock `dc` (by default: supported, not required, the
+    /// control period).
+    pub fn set_dc(&mut self, dc: DcConfig) {
+        for e in self.escs.iter_mut() {
+            e.set_dc(dc);
+        }
+    }
+
+    /// One line per drive: its AL state and SYNC0 as configured (`pkm-vdrives` prints them
+    /// when it stops).
+    pub fn dc_lines(&self) -> Vec<String> {
+        self.escs
+            .iter()
+            .enumerate()
+            .map(|(k, e)| {
+                let dc = e.dc();
+                let s = e.sync0();
+                let al = match e.al_state() {
+                    esc::AL_INIT => "INIT",
+                    esc::AL_PREOP => "PRE-OP",
+                    esc::AL_SAFEOP => "SAFE-OP",
+                    esc::AL_OP => "OP",
+                    _ => "BOOT",
+                };
+                let sync = if !dc.supported {
+                    "no distributed clock".to_string()
+                } else if s.active {
+                    format!(
+                        "SYNC0 active, cycle {} ns (the drive's period {} ns), system time difference {} ns",
+                        s.cycle_ns,
+                        dc.period_ns,
+                        e.system_time_difference()
+                    )
+                } else {
+                    format!("SYNC0 not active (the drive's period {} ns)", dc.period_ns)
+                };
+                format!("SubDevice {k}: {al} (AL status code {:#06x}), {sync}", e.al_code())
+            })
+            .collect()
     }
 
     /// The last measurement of the simulated robot.

@@ -1,7 +1,9 @@
 """SOEM (through PyPI's pysoem) against pkm's virtual drives: an EtherCAT master that pkm did
 not write brings them to OP, reads their identity, configures cyclic synchronous torque over
-CoE, sets and reads back their sync-manager watchdog, enables them through CiA 402 and
-exchanges process data that moves the simulated robot.
+CoE, sets and reads back their sync-manager watchdog, configures their distributed clocks
+(SOEM's own DC configuration, SYNC0 at the drives' period), enables them through CiA 402 and
+exchanges process data that moves the simulated robot; a SYNC0 cycle that is not the drives'
+period is refused at SAFE-OP with AL status code 0x0036.
 
 Needs root (a network namespace and a veth pair), `ip`, pysoem, and the `pkm-vdrives` binary
 (`cargo build -p pkm-ethercat`; its path in PKM_VDRIVES, default target/debug/pkm-vdrives).
@@ -118,6 +120,12 @@ def test_soem_brings_the_virtual_drives_to_op_and_exchanges_process_data(rig):
             # an object that is not there is an SDO abort
             with pytest.raises(pysoem.SdoError):
                 s.sdo_read(0x7777, 0)
+        # SOEM's distributed clock configuration: the drives report a distributed clock (0x0008)
+        # and take SYNC0 at their period (1 ms: --rate 1000), configured before the mapping
+        # (which requests SAFE-OP)
+        assert master.config_dc()
+        for s in master.slaves:
+            s.dc_sync(True, 1_000_000)
         # SOEM reads the PDO assignment and mapping over CoE: 4 bytes out, 12 in per drive
         assert master.config_map() == 4 * (4 + 12)
         for s in master.slaves:
@@ -158,5 +166,26 @@ def test_soem_brings_the_virtual_drives_to_op_and_exchanges_process_data(rig):
         master.state = pysoem.INIT_STATE
         master.write_state()
         assert master.state_check(pysoem.INIT_STATE, 5_000_000) == pysoem.INIT_STATE
+    finally:
+        master.close()
+
+
+def test_soem_sync0_at_another_period_is_refused_at_safe_op(rig):
+    master = pysoem.Master()
+    master.open(rig)
+    try:
+        assert master.config_init() == 4
+        for s in master.slaves:
+            s.sdo_write(0x6060, 0, bytes([10]))
+        assert master.config_dc()
+        for k, s in enumerate(master.slaves):
+            s.dc_sync(True, 2_000_000 if k == 1 else 1_000_000)
+        master.config_map()
+        assert master.state_check(pysoem.SAFEOP_STATE, 500_000) != pysoem.SAFEOP_STATE
+        master.read_state()
+        s = master.slaves[1]
+        assert s.state & 0x0F == pysoem.PREOP_STATE and s.state & 0x10, hex(s.state)
+        assert s.al_status == 0x0036, hex(s.al_status)
+        assert master.slaves[0].state == pysoem.SAFEOP_STATE, hex(master.slaves[0].state)
     finally:
         master.close()
