@@ -6,6 +6,7 @@
 //! [bus]
 //! lost_frames = 2          # consecutive cycles without an answer tolerated (default 2)
 //! watchdog_ms = 100        # the drives' sync-manager watchdog (default 100 ms)
+//! dc = "sync0"             # distributed clocks, SYNC0 at the loop's period ("off": none)
 //!
 //! [[axis]]
 //! name = "q1"
@@ -100,7 +101,20 @@ pub struct Hardware {
     /// The drives' sync-manager (process data) watchdog (ms): a drive that receives no
     /// process data for this long leaves OP and takes the power off its motor by itself.
     pub watchdog_ms: u32,
+    /// How the drives are synchronised (`bus.dc`).
+    pub dc: DcMode,
     text: String,
+}
+
+/// How the drives are synchronised (`bus.dc`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DcMode {
+    /// `"sync0"` (the default): distributed clocks, SYNC0 on every drive at the loop's period,
+    /// the system time distributed with every exchange; a drive without a distributed clock
+    /// is refused.
+    Sync0,
+    /// `"off"`: no SYNC0, the drives run sync-manager-synchronous (free run).
+    Off,
 }
 
 #[derive(Deserialize)]
@@ -117,6 +131,7 @@ struct File {
 struct BusSection {
     lost_frames: Option<i64>,
     watchdog_ms: Option<i64>,
+    dc: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -137,6 +152,9 @@ struct AxisEntry {
 
 /// The largest number of axes a file may describe.
 pub const MAX_AXES: usize = 16;
+/// What `bus.dc` allows.
+pub const DC_ALLOWED: &str =
+    "\"sync0\" (distributed clocks, SYNC0 at the loop's period) or \"off\" (sync-manager-synchronous)";
 /// The largest `lost_frames`.
 pub const MAX_LOST_FRAMES: i64 = 1000;
 /// The largest `watchdog_ms` (the ESC's 16-bit watchdog time in 100 µs units).
@@ -182,6 +200,11 @@ impl Hardware {
             Some(v) if (1..=MAX_WATCHDOG_MS).contains(&v) => v as u32,
             Some(v) => return Err(bad(&["bus", "watchdog_ms"], &v, &format!("1 to {MAX_WATCHDOG_MS}"))),
         };
+        let dc = match f.bus.dc.as_deref() {
+            None | Some("sync0") => DcMode::Sync0,
+            Some("off") => DcMode::Off,
+            Some(v) => return Err(bad(&["bus", "dc"], &format!("\"{v}\""), DC_ALLOWED)),
+        };
         let mut axes = Vec::with_capacity(f.axis.len());
         for (i, a) in f.axis.into_iter().enumerate() {
             axes.push(axis_of(i, a, &bad)?);
@@ -208,6 +231,7 @@ impl Hardware {
             axes,
             lost_frames,
             watchdog_ms,
+            dc,
             text: text.into(),
         })
     }
@@ -224,6 +248,18 @@ impl Hardware {
             value: format!("{} axes", self.axes.len()),
             allowed: format!("{n} axes, one per joint of the robot"),
         }))
+    }
+
+    /// A one-line located error about the bus' `key` (its line, or the file's when the key
+    /// is not written): a check against the bus.
+    pub fn bus_error(&self, key: &str, value: impl std::fmt::Display, allowed: &str) -> HwError {
+        HwError::Located(ScenarioError::Invalid {
+            file: self.origin.clone(),
+            line: line_of(&self.text, &["bus", key]),
+            key: format!("bus.{key}"),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        })
     }
 
     /// A one-line located error about axis `i`'s key (for checks against the bus: a missing
@@ -479,6 +515,7 @@ torque_limit = 5.0
         assert_eq!(hw.axes.len(), 2);
         assert_eq!(hw.lost_frames, 3);
         assert_eq!(hw.watchdog_ms, 100, "the default");
+        assert_eq!(hw.dc, DcMode::Sync0, "the default");
         assert_eq!(hw.axes[0].subdevice, SubDeviceAddr::Position(0));
         assert_eq!(hw.axes[1].subdevice, SubDeviceAddr::Alias(0x1002));
         assert_eq!(hw.axes[1].name, "axis 2");
@@ -528,6 +565,11 @@ torque_limit = 5.0
         );
         let hw = Hardware::from_str(&GOOD.replace("lost_frames = 3", "watchdog_ms = 250"), "HW.toml").unwrap();
         assert_eq!((hw.lost_frames, hw.watchdog_ms), (2, 250));
+        let hw = Hardware::from_str(&GOOD.replace("lost_frames = 3", "dc = \"off\""), "HW.toml").unwrap();
+        assert_eq!(hw.dc, DcMode::Off);
+        let e = err(&GOOD.replace("lost_frames = 3", "dc = \"sync1\""));
+        assert!(e.starts_with("HW.toml:3: invalid value for `bus.dc`: \"sync1\""), "{e}");
+        assert!(e.contains("\"sync0\""), "{e}");
         let e = err(&GOOD.replace("alias = 0x1002", "position = 0"));
         assert!(
             e.starts_with("HW.toml:18: invalid value for `axis[1].position`: position 0"),

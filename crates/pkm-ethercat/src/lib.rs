@@ -4,6 +4,7 @@
 //!   code.
 //! - [`hw`]: the hardware description (`HW.toml`): which SubDevice drives which joint, its
 //!   expected identity, encoder and torque units.
+//! - [`dc`]: distributed clocks (SYNC0 at the loop's period) and the way to OP.
 //! - [`master`]: the bus brought up with ethercrab and [`master::EthercatRobot`], the
 //!   robot interface (one process-data exchange per cycle).
 //! - [`sdo`]: the object dictionary entries pkm configures (cyclic synchronous torque, the
@@ -14,6 +15,7 @@
 
 pub mod cia402;
 pub mod clock;
+pub mod dc;
 pub mod hw;
 pub mod master;
 pub mod sdo;
@@ -22,7 +24,7 @@ pub mod txrx;
 #[cfg(feature = "virtual")]
 pub mod vdrive;
 
-pub use hw::{Axis, Hardware, HwError, SubDeviceAddr};
+pub use hw::{Axis, DcMode, Hardware, HwError, SubDeviceAddr};
 pub use master::{parse_plant, BusError, EthercatRobot};
 
 /// Why [`open_robot`] failed: bad input (a hardware file that cannot be read or is invalid,
@@ -36,19 +38,22 @@ pub enum OpenError {
 }
 
 /// The robot interface for `pkm rt --plant ethercat://IFACE --hw HW.toml`: the hardware file
-/// read and checked, the bus up to OP with every drive configured (nothing enabled yet; the
-/// interface's `start` enables the drives).
+/// read and checked, the bus up to OP with every drive configured, SYNC0 at `period` (the
+/// loop's) unless the file says `bus.dc = "off"` (nothing enabled yet; the interface's `start`
+/// enables the drives).
 pub fn open_robot<const N: usize>(
     plant: &str,
     hw: Option<&std::path::Path>,
+    period: std::time::Duration,
 ) -> Result<Box<dyn pkm_rt::RobotInterface<N>>, OpenError> {
     let iface = parse_plant(plant).map_err(OpenError::Input)?;
     let path =
         hw.ok_or_else(|| OpenError::Input(format!("--plant {plant} needs --hw HW.toml (the hardware description)")))?;
     let hw = Hardware::load(path).map_err(|e| OpenError::Input(e.to_string()))?;
     hw.check_joints(N).map_err(|e| OpenError::Input(e.to_string()))?;
-    match EthercatRobot::<N>::open(iface, &hw) {
+    match EthercatRobot::<N>::open(iface, &hw, period) {
         Ok(r) => Ok(Box::new(r)),
+        Err(e @ master::BusError::Period(_)) => Err(OpenError::Input(format!("{plant}: {e}"))),
         Err(e) => Err(OpenError::Failed(format!("{plant}: {e}"))),
     }
 }

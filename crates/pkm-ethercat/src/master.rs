@@ -4,19 +4,18 @@
 
 use std::time::{Duration, Instant};
 
-use ethercrab::subdevice_group::{Op, PreOp};
-use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, SubDeviceGroup, SubDeviceState, Timeouts};
+use ethercrab::subdevice_group::{CycleInfo, PreOp};
+use ethercrab::{DcSupport, MainDevice, MainDeviceConfig, PduStorage, SubDeviceState, Timeouts};
 use futures_lite::future::block_on;
 use pkm_control::JointState;
 use pkm_model::Vector;
 use pkm_rt::{BusFault, Command, Measurement, RobotError, RobotInterface};
 
 use crate::cia402::{self, controlword_toward, Goal, State};
-use crate::hw::{Hardware, HwError, SubDeviceAddr};
+use crate::dc::{self, Group, OpGroup, UpError, MAX_PDI, MAX_SUBDEVICES};
+use crate::hw::{DcMode, Hardware, HwError, SubDeviceAddr};
 use crate::sdo::{self, Inputs, Value};
 
-const MAX_SUBDEVICES: usize = 16;
-const MAX_PDI: usize = 512;
 const MAX_FRAMES: usize = 16;
 const MAX_PDU_DATA: usize = PduStorage::element_size(1100);
 
@@ -24,8 +23,6 @@ const MAX_PDU_DATA: usize = PduStorage::element_size(1100);
 const WATCHDOG_DIVIDER: u16 = 0x0400;
 /// ESC register: the process data (sync manager 2) watchdog time, in watchdog units.
 const WATCHDOG_TIME_PD: u16 = 0x0420;
-
-type Group<S> = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, ethercrab::DefaultLock, S>;
 
 /// A failure to bring the bus up (before anything is enabled).
 #[derive(Debug, thiserror::Error)]
@@ -37,6 +34,19 @@ pub enum BusError {
     /// The interface could not be opened (permissions: CAP_NET_RAW).
     #[error("cannot open the interface: {0} (raw sockets need root or CAP_NET_RAW)")]
     Open(std::io::Error),
+    /// A drive refused a state (its AL status code): before OP, nothing enabled.
+    #[error("{axis}: refused {state}: AL status code {code:#06x} ({})", dc::al_code_words(*code))]
+    Refused {
+        /// The axis (or the SubDevice, when no axis has it).
+        axis: String,
+        /// The state requested.
+        state: &'static str,
+        /// The AL status code.
+        code: u16,
+    },
+    /// A loop period SYNC0 cannot have.
+    #[error("the loop's period {0:?}: allowed 1 µs to 4.29 s (SYNC0's cycle is 32-bit ns)")]
+    Period(Duration),
     /// An EtherCAT step failed.
     #[error("{step}: {error}")]
     Ethercat {
@@ -77,6 +87,8 @@ struct Bus {
     group: Group<PreOp>,
     /// Group index of each axis' SubDevice.
     map: Vec<usize>,
+    /// Each SubDevice's distributed clock (group order).
+    dc: Vec<DcSupport>,
 }
 
 fn timeouts() -> Timeouts {
@@ -121,11 +133,17 @@ fn connect(iface: &str, hw: &Hardware, pdu_timeout: Duration) -> Result<Bus, Bus
         .map_err(BusError::Open)?;
     let group = block_on(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(crate::clock::now_ns))
         .map_err(ecat("finding the SubDevices"))?;
-    let found: Vec<(u16, u32, u32, String)> = group
+    let found: Vec<(u16, u32, u32, String, DcSupport)> = group
         .iter(md)
         .map(|s| {
             let id = s.identity();
-            (s.alias_address(), id.vendor_id, id.product_id, s.name().to_string())
+            (
+                s.alias_address(),
+                id.vendor_id,
+                id.product_id,
+                s.name().to_string(),
+                s.dc_support(),
+            )
         })
         .collect();
     let mut map = Vec::with_capacity(hw.axes.len());
@@ -158,7 +176,7 @@ fn connect(iface: &str, hw: &Hardware, pdu_timeout: Duration) -> Result<Bus, Bus
                 )
                 .into());
         };
-        let (_, vendor, product, ref name) = found[idx];
+        let (_, vendor, product, ref name, _) = found[idx];
         if vendor != a.vendor {
             return Err(hw
                 .axis_error(
@@ -181,7 +199,8 @@ fn connect(iface: &str, hw: &Hardware, pdu_timeout: Duration) -> Result<Bus, Bus
         }
         map.push(idx);
     }
-    Ok(Bus { md, group, map })
+    let dc = found.iter().map(|f| f.4).collect();
+    Ok(Bus { md, group, map, dc })
 }
 
 fn al_name(s: SubDeviceState) -> &'static str {
@@ -195,6 +214,35 @@ fn al_name(s: SubDeviceState) -> &'static str {
     }
 }
 
+/// With `bus.dc = "sync0"`, every axis' SubDevice must have SYNC0: the file's located error
+/// otherwise, before anything is configured.
+fn check_sync0(bus: &Bus, hw: &Hardware) -> Result<(), BusError> {
+    if hw.dc != DcMode::Sync0 {
+        return Ok(());
+    }
+    for (a, &idx) in hw.axes.iter().zip(&bus.map) {
+        if !dc::has_sync0(bus.dc[idx]) {
+            let name = bus
+                .group
+                .subdevice(bus.md, idx)
+                .map(|s| s.name().to_string())
+                .unwrap_or_default();
+            return Err(hw
+                .bus_error(
+                    "dc",
+                    "\"sync0\"",
+                    &format!(
+                        "drives with SYNC0, axis {} is on SubDevice {idx} ({name}): {}; \"off\" runs the drives sync-manager-synchronous",
+                        a.name,
+                        dc::support_words(bus.dc[idx])
+                    ),
+                )
+                .into());
+        }
+    }
+    Ok(())
+}
+
 /// `pkm hw status`: the SubDevices found, their identity, AL state, CiA 402 state, error code
 /// and joint angle, read by SDO at PRE-OP (nothing is enabled).
 pub fn status(iface: &str, hw: &Hardware, timeout: Duration) -> Result<Vec<String>, BusError> {
@@ -205,7 +253,7 @@ pub fn status(iface: &str, hw: &Hardware, timeout: Duration) -> Result<Vec<Strin
         let axis = bus.map.iter().position(|&m| m == k);
         let (al, code) = block_on(s.status()).map_err(ecat(format!("SubDevice {k}: AL status")))?;
         let mut l = format!(
-            "  {k}: {} vendor {:#010x} product {:#010x} revision {} serial {} alias {:#06x}, {} (AL status code {:#06x})",
+            "  {k}: {} vendor {:#010x} product {:#010x} revision {} serial {} alias {:#06x}, {} (AL status code {:#06x}), {}",
             s.name(),
             id.vendor_id,
             id.product_id,
@@ -213,7 +261,8 @@ pub fn status(iface: &str, hw: &Hardware, timeout: Duration) -> Result<Vec<Strin
             id.serial,
             s.alias_address(),
             al_name(al),
-            u16::from(code)
+            u16::from(code),
+            dc::support_words(bus.dc[k])
         );
         if let Some(i) = axis {
             let a = &hw.axes[i];
@@ -244,7 +293,9 @@ pub fn status(iface: &str, hw: &Hardware, timeout: Duration) -> Result<Vec<Strin
 /// The robot over EtherCAT: one process-data exchange per cycle.
 pub struct EthercatRobot<const N: usize> {
     md: &'static MainDevice<'static>,
-    group: Group<Op>,
+    group: OpGroup,
+    states: [SubDeviceState; MAX_SUBDEVICES],
+    cycle_info: Option<CycleInfo>,
     map: [usize; N],
     hw: Hardware,
     names: [&'static str; N],
@@ -263,10 +314,17 @@ impl<const N: usize> EthercatRobot<N> {
     /// configures every drive at PRE-OP over CoE (cyclic synchronous torque, torque limit,
     /// rated torque, the process data mapping) and its sync-manager watchdog (the file's
     /// `bus.watchdog_ms`: a drive that receives no process data for that long leaves OP and
-    /// takes the power off its motor by itself), and takes them to OP. Nothing is enabled.
-    pub fn open(iface: &str, hw: &Hardware) -> Result<Self, BusError> {
+    /// takes the power off its motor by itself), and takes them to OP. With `bus.dc =
+    /// "sync0"` (the default), SYNC0 is selected on every axis' drive at PRE-OP with
+    /// `period`, the loop's period, and every exchange distributes the system time. A drive
+    /// that refuses SAFE-OP or OP is named with its AL status code. Nothing is enabled.
+    pub fn open(iface: &str, hw: &Hardware, period: Duration) -> Result<Self, BusError> {
         hw.check_joints(N)?;
+        if period < Duration::from_micros(1) || period.as_nanos() > u128::from(u32::MAX) {
+            return Err(BusError::Period(period));
+        }
         let bus = connect(iface, hw, Duration::from_millis(100))?;
+        check_sync0(&bus, hw)?;
         for (i, a) in hw.axes.iter().enumerate() {
             let s = bus.group.subdevice(bus.md, bus.map[i]).map_err(ecat(a.name.clone()))?;
             for (index, sub, v) in sdo::pre_op_writes(a) {
@@ -285,7 +343,19 @@ impl<const N: usize> EthercatRobot<N> {
             block_on(s.register_write(WATCHDOG_TIME_PD, units))
                 .map_err(ecat(format!("{}: writing the process data watchdog 0x0420", a.name)))?;
         }
-        let group = block_on(bus.group.into_op(bus.md)).map_err(ecat("PRE-OP → SAFE-OP → OP"))?;
+        let sync0 = (hw.dc == DcMode::Sync0).then_some(period);
+        let group =
+            dc::to_op(bus.md, bus.group, &bus.map, sync0, timeouts().state_transition).map_err(|e| match e {
+                UpError::Ethercat(step, error) => BusError::Ethercat { step, error },
+                UpError::Refused { sub, state, code } => BusError::Refused {
+                    axis: match bus.map.iter().position(|&m| m == sub) {
+                        Some(i) => hw.axes[i].name.clone(),
+                        None => format!("SubDevice {sub}"),
+                    },
+                    state,
+                    code,
+                },
+            })?;
         let mut map = [0usize; N];
         map.copy_from_slice(&bus.map);
         let names: [&'static str; N] = std::array::from_fn(|i| &*Box::leak(hw.axes[i].name.clone().into_boxed_str()));
@@ -293,6 +363,8 @@ impl<const N: usize> EthercatRobot<N> {
         Ok(Self {
             md: bus.md,
             group,
+            states: [SubDeviceState::Op; MAX_SUBDEVICES],
+            cycle_info: None,
             map,
             hw: hw.clone(),
             names,
@@ -332,8 +404,8 @@ impl<const N: usize> EthercatRobot<N> {
             sdo::pack_outputs(&mut s.outputs_raw_mut(), cw, p);
             self.last_cw[i] = cw;
         }
-        let r = block_on(self.group.tx_rx(self.md));
-        let resp = match r {
+        let r = self.group.exchange(self.md, &mut self.states);
+        let (wkc, cycle) = match r {
             Ok(r) => r,
             Err(ethercrab::error::Error::Timeout(_)) => {
                 self.lost_in_a_row += 1;
@@ -351,9 +423,10 @@ impl<const N: usize> EthercatRobot<N> {
             Err(_) => return Err(self.link_err()),
         };
         self.lost_in_a_row = 0;
+        self.cycle_info = cycle.or(self.cycle_info);
         // a SubDevice that left OP, then the working counter
         for i in 0..N {
-            if let Some(&st) = resp.subdevice_states.get(self.map[i]) {
+            if let Some(&st) = self.states.get(self.map[i]) {
                 if st != SubDeviceState::Op {
                     let code = self
                         .group
@@ -371,11 +444,11 @@ impl<const N: usize> EthercatRobot<N> {
                 }
             }
         }
-        if resp.working_counter != self.expected_wkc {
+        if wkc != self.expected_wkc {
             return Err(RobotError::Bus {
                 axis: None,
                 fault: BusFault::WorkingCounter {
-                    got: resp.working_counter,
+                    got: wkc,
                     expected: self.expected_wkc,
                 },
             });
@@ -389,6 +462,26 @@ impl<const N: usize> EthercatRobot<N> {
             out[i] = Inputs::unpack(&s.inputs_raw());
         }
         Ok(Some(out))
+    }
+
+    /// The distributed clock's information of the last exchange (system time, offset into
+    /// the SYNC0 cycle), with SYNC0.
+    pub fn cycle_info(&self) -> Option<CycleInfo> {
+        self.cycle_info
+    }
+
+    /// Each axis' SYNC0 as its drive has it, read back (0x0981, 0x09A0): activated (cyclic
+    /// operation and SYNC0) and its cycle (ns).
+    pub fn sync0(&self) -> Result<[(bool, u32); N], BusError> {
+        let mut out = [(false, 0); N];
+        for (i, o) in out.iter_mut().enumerate() {
+            let s = self
+                .group
+                .subdevice(self.md, self.map[i])
+                .map_err(ecat(self.names[i]))?;
+            *o = dc::sync0_of(&s).map_err(ecat(format!("{}: reading 0x0981 / 0x09A0", self.names[i])))?;
+        }
+        Ok(out)
     }
 
     fn link_err(&self) -> RobotError {
@@ -459,8 +552,13 @@ impl<const N: usize> EthercatRobot<N> {
 impl<const N: usize> RobotInterface<N> for EthercatRobot<N> {
     fn describe(&self) -> String {
         format!(
-            "ethercat://{} ({} CiA 402 drives, cyclic synchronous torque)",
-            self.iface, N
+            "ethercat://{} ({} CiA 402 drives, cyclic synchronous torque, {})",
+            self.iface,
+            N,
+            match &self.group {
+                OpGroup::Dc(_) => "SYNC0",
+                OpGroup::Free(_) => "sync-manager-synchronous",
+            }
         )
     }
 

@@ -15,11 +15,11 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use pkm_ethercat::EthercatRobot;
 use pkm_model::AnyRobot;
-use pkm_rt::{Limits, NoSleepClock, RunStatus, Runner, RunnerConfig, SafeTorque, Supervisor};
+use pkm_rt::{Limits, NoSleepClock, RobotInterface, RunStatus, Runner, RunnerConfig, SafeTorque, Supervisor};
 use pkm_sim::run::{load_robot, Prepared};
 
 mod common;
-use common::{hw, skip_reason, Rig, SERIAL};
+use common::{hw, skip_reason, Rig, PERIOD, SERIAL};
 
 /// Counts every thread's allocations while `ON`.
 struct AllThreads;
@@ -107,7 +107,9 @@ fn the_ethercat_cycle_and_the_safe_stop_allocate_nothing() {
         AnyRobot::Four(r) => Prepared::<4>::new(*r, &sc, base.as_deref()).unwrap(),
         _ => unreachable!(),
     };
-    let robot = EthercatRobot::<4>::open(&rig.iface, &hw()).expect("bus to OP");
+    let robot = EthercatRobot::<4>::open(&rig.iface, &hw(), PERIOD).expect("bus to OP");
+    // with distributed clocks (the example's default): the exchange carries the system time
+    assert!(robot.describe().ends_with(", SYNC0)"), "{}", robot.describe());
     let ts = 1e-3;
     let mut ctrl = pkm_control::build(&p.scenario.controllers[LABEL], &p.robot, ts).unwrap();
     let mut cfg = RunnerConfig::new(1000, p.table.steps as u64);

@@ -28,6 +28,8 @@ mod common;
 use common::{hw, skip_reason, Rig, SERIAL};
 
 const RATE: f64 = 10_000.0;
+/// The loop's period at [`RATE`] (SYNC0's cycle).
+const PERIOD: std::time::Duration = std::time::Duration::from_micros(100);
 const DURATION: f64 = 10.0;
 const LABEL: &str = "Adaptive TSM";
 
@@ -95,7 +97,9 @@ fn a_10_s_adaptive_tsm_run_over_ethercat_matches_pkm_simulate() {
         ..SessionOptions::default()
     };
     let session = Session::new(&p, &label, &config, opts).unwrap();
-    let robot = EthercatRobot::<4>::open(&rig.iface, &hw).expect("bus to OP");
+    let robot = EthercatRobot::<4>::open(&rig.iface, &hw, PERIOD).expect("bus to OP");
+    // distributed clocks (the example's default): SYNC0 at 100 µs on every drive
+    assert_eq!(robot.sync0().unwrap(), [(true, 100_000); 4]);
     let t0 = Instant::now();
     let run = session.run(robot, SetupRecord::default()).expect("the run");
     let wall = t0.elapsed();

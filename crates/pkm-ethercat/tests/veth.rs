@@ -6,12 +6,12 @@
 use std::time::Duration;
 
 use pkm_ethercat::master::BusError;
-use pkm_ethercat::EthercatRobot;
+use pkm_ethercat::{DcMode, EthercatRobot, OpenError};
 use pkm_model::Vector;
 use pkm_rt::{BusFault, Command, RobotError, RobotInterface};
 
 mod common;
-use common::{hw, skip_reason, Rig, RATE, SERIAL};
+use common::{hw, skip_reason, Rig, PERIOD, RATE, SERIAL};
 
 /// A PD law toward the first measurement, a few N·m.
 fn torque(q0: &Vector<4>, m: &pkm_rt::Measurement<4>) -> Vector<4> {
@@ -67,10 +67,18 @@ fn drives_reach_op_in_cst_and_a_run_matches_the_simulated_robot() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let rig = Rig::new("ok", &[]);
     let hw = hw();
-    let mut robot = EthercatRobot::<4>::open(&rig.iface, &hw).expect("bus to OP");
+    assert_eq!(hw.dc, DcMode::Sync0, "the example's default");
+    let mut robot = EthercatRobot::<4>::open(&rig.iface, &hw, PERIOD).expect("bus to OP");
+    assert!(robot.describe().ends_with(", SYNC0)"), "{}", robot.describe());
     let (err, log) = run(&mut robot, 200);
     assert!(err.is_none(), "{err:?}");
     assert_eq!(log.len(), 200);
+    // every drive ends with SYNC0 active at the loop's period, read back from the drive, and
+    // the exchanges carried the system time (the reference's, distributed by FRMW)
+    assert_eq!(robot.sync0().unwrap(), [(true, 1_000_000); 4]);
+    let info = robot.cycle_info().expect("the DC exchange's cycle information");
+    // (the virtual clocks advance one period per frame: 200 cycles at least 200 ms)
+    assert!(info.dc_system_time >= 200_000_000, "{info:?}");
 
     // the same torques, as the drives quantise them, on the simulated robot: the first frame
     // with every drive enabled applies zero torque, then command k is applied at step k + 1
@@ -136,10 +144,12 @@ fn drives_reach_op_in_cst_and_a_run_matches_the_simulated_robot() {
     assert!(moved > 20.0 * std::f64::consts::TAU / 20000.0, "moved {moved} rad");
 }
 
-fn fault_case(tag: &str, fault: &str) -> RobotError {
+fn fault_case(tag: &str, fault: &str, dc: DcMode) -> RobotError {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let rig = Rig::new(tag, &["--fault", fault]);
-    let mut robot = EthercatRobot::<4>::open(&rig.iface, &hw()).expect("bus to OP");
+    let mut hw = hw();
+    hw.dc = dc;
+    let mut robot = EthercatRobot::<4>::open(&rig.iface, &hw, PERIOD).expect("bus to OP");
     let (err, log) = run(&mut robot, 150);
     let err = err.unwrap_or_else(|| panic!("{fault}: the run did not stop"));
     // the fault is due at plant step 50: the run stops there, not before
@@ -157,7 +167,7 @@ fn a_drive_fault_stops_the_run_with_its_code_in_words() {
         eprintln!("skipped: {r}");
         return;
     }
-    let e = fault_case("flt", "drive:50:2:0x7300");
+    let e = fault_case("flt", "drive:50:2:0x7300", DcMode::Sync0);
     assert_eq!(
         e,
         RobotError::Bus {
@@ -180,7 +190,7 @@ fn a_subdevice_dropping_to_safe_op_stops_the_run() {
         eprintln!("skipped: {r}");
         return;
     }
-    let e = fault_case("sop", "safeop:50:1");
+    let e = fault_case("sop", "safeop:50:1", DcMode::Sync0);
     assert_eq!(
         e,
         RobotError::Bus {
@@ -199,7 +209,8 @@ fn a_wrong_working_counter_stops_the_run() {
         eprintln!("skipped: {r}");
         return;
     }
-    let e = fault_case("wkc", "wkc:50:0");
+    // without distributed clocks: the exchange without the system time
+    let e = fault_case("wkc", "wkc:50:0", DcMode::Off);
     assert_eq!(
         e,
         RobotError::Bus {
@@ -215,7 +226,7 @@ fn the_link_going_down_mid_run_stops_it_as_lost_frames() {
         eprintln!("skipped: {r}");
         return;
     }
-    let e = fault_case("lnk", "linkdown:50");
+    let e = fault_case("lnk", "linkdown:50", DcMode::Sync0);
     assert_eq!(
         e,
         RobotError::Bus {
@@ -233,7 +244,7 @@ fn a_hardware_file_naming_a_missing_subdevice_is_refused_before_enabling() {
     }
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let rig = Rig::new("mis", &["--drives", "3"]);
-    let e = match EthercatRobot::<4>::open(&rig.iface, &hw()) {
+    let e = match EthercatRobot::<4>::open(&rig.iface, &hw(), PERIOD) {
         Err(BusError::Hw(e)) => e.to_string(),
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("a 4-axis file against 3 drives was accepted"),
@@ -243,6 +254,65 @@ fn a_hardware_file_naming_a_missing_subdevice_is_refused_before_enabling() {
         "{e}"
     );
     assert!(e.contains("3 found"), "{e}");
+}
+
+/// `open_robot` as `pkm rt` calls it against drives started with `extra`, the example file
+/// with `bus.dc` set to `dc`: its error (exit 1 for `Failed`, 2 for `Input`).
+fn refused(tag: &str, extra: &[&str], dc: &str) -> OpenError {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let rig = Rig::new(tag, extra);
+    let text = std::fs::read_to_string(common::example()).unwrap();
+    let text = text.replace("watchdog_ms = 100", &format!("watchdog_ms = 100\ndc = \"{dc}\""));
+    let path = std::env::temp_dir().join(format!("pkm-dc-{tag}-{}.toml", std::process::id()));
+    std::fs::write(&path, text).unwrap();
+    let r = pkm_ethercat::open_robot::<4>(&format!("ethercat://{}", rig.iface), Some(&path), PERIOD);
+    let _ = std::fs::remove_file(&path);
+    match r {
+        Err(e) => e,
+        Ok(_) => panic!("{extra:?} with bus.dc = {dc}: the bus reached OP"),
+    }
+}
+
+#[test]
+fn drives_configured_for_another_period_refuse_safe_op_with_the_cause_named() {
+    if let Some(r) = skip_reason() {
+        eprintln!("skipped: {r}");
+        return;
+    }
+    // the drives' period 2 ms, the loop's 1 ms: SYNC0's cycle is refused at SAFE-OP
+    match refused("per", &["--period-ns", "2000000"], "sync0") {
+        OpenError::Failed(m) => assert!(
+            m.ends_with(": q1: refused SAFE-OP: AL status code 0x0036 (invalid SYNC0 cycle time (not the drive's))"),
+            "{m}"
+        ),
+        OpenError::Input(m) => panic!("{m}"),
+    }
+    // drives that need SYNC0 on a bus without it
+    match refused("req", &["--dc", "required"], "off") {
+        OpenError::Failed(m) => assert!(
+            m.ends_with(
+                ": q1: refused SAFE-OP: AL status code 0x0030 (invalid DC SYNC configuration (the drive needs SYNC0))"
+            ),
+            "{m}"
+        ),
+        OpenError::Input(m) => panic!("{m}"),
+    }
+}
+
+#[test]
+fn drives_without_a_distributed_clock_are_refused_with_the_files_line() {
+    if let Some(r) = skip_reason() {
+        eprintln!("skipped: {r}");
+        return;
+    }
+    match refused("ndc", &["--dc", "none"], "sync0") {
+        OpenError::Failed(m) => {
+            assert!(m.contains(".toml:13: invalid value for `bus.dc`: \"sync0\""), "{m}");
+            assert!(m.contains("axis q1 is on SubDevice 0"), "{m}");
+            assert!(m.contains("no distributed clock"), "{m}");
+        }
+        OpenError::Input(m) => panic!("{m}"),
+    }
 }
 
 /// The sync-manager watchdog of the dead-master test (ms).
@@ -260,7 +330,7 @@ fn dead_master_child() {
     };
     let mut hw = hw();
     hw.watchdog_ms = WATCHDOG_MS;
-    let mut robot = EthercatRobot::<4>::open(&iface, &hw).expect("bus to OP");
+    let mut robot = EthercatRobot::<4>::open(&iface, &hw, PERIOD).expect("bus to OP");
     let mut m = robot.start(Duration::from_secs(20)).expect("enable");
     let q0 = m.state.q;
     for k in 0u64.. {

@@ -14,6 +14,8 @@ use pkm_ethercat::Hardware;
 pub static SERIAL: Mutex<()> = Mutex::new(());
 
 pub const RATE: f64 = 1000.0;
+/// The loop's period at [`RATE`].
+pub const PERIOD: std::time::Duration = std::time::Duration::from_millis(1);
 
 pub fn example() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/hw/veloce-example.toml")
