@@ -154,7 +154,7 @@ impl super::Esc {
     /// After a write of `[a, end)`: a system time received (0x0910, 32 or 64 bit) is compared
     /// with the local system time plus the transmission delay (0x0928).
     pub(super) fn dc_after_write(&mut self, a: usize, end: usize) {
-        if !self.dc.supported || !(a <= SYSTEM_TIME && SYSTEM_TIME < end) {
+        if !(self.dc.supported && a <= SYSTEM_TIME && SYSTEM_TIME < end) {
             return;
         }
         let received = if end >= SYSTEM_TIME + 8 {
