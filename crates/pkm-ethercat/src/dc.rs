@@ -64,7 +64,7 @@ impl OpGroup {
         }
     }
 
-    /// Always false: a group has its SubDevices.
+    /// The group has no SubDevices.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
