@@ -358,6 +358,8 @@ fn open_robot_interface<const N: usize>(
     choice: Option<&pkm_rt::wait::WaitChoice>,
     a: &RtArgs,
 ) -> Result<Box<dyn RobotInterface<N>>, CliError> {
+    // the loop's period: the drives' SYNC0 cycle
+    let period = std::time::Duration::from_nanos(session.period_ns());
     let robot_if: Result<Option<Box<dyn RobotInterface<N>>>, SessionError> = choice
         .map_or(Ok(()), |c| session.set_wait(c.mode))
         .and_then(|_| match target {
@@ -368,19 +370,16 @@ fn open_robot_interface<const N: usize>(
     match robot_if {
         Ok(Some(r)) => Ok(r),
         // CiA 402 drives over EtherCAT: the bus up to OP and configured (enabled by the run)
-        Ok(None) => {
-            let period = std::time::Duration::from_nanos(session.period_ns());
-            match pkm_ethercat::open_robot::<N>(&a.plant, a.hw.as_deref(), period) {
-                Ok(r) => Ok(r),
-                Err(e) => {
-                    rt_setup::relax();
-                    Err(match e {
-                        pkm_ethercat::OpenError::Input(m) => CliError::Input(m),
-                        pkm_ethercat::OpenError::Failed(m) => CliError::Failed(m),
-                    })
-                }
+        Ok(None) => match pkm_ethercat::open_robot::<N>(&a.plant, a.hw.as_deref(), period) {
+            Ok(r) => Ok(r),
+            Err(e) => {
+                rt_setup::relax();
+                Err(match e {
+                    pkm_ethercat::OpenError::Input(m) => CliError::Input(m),
+                    pkm_ethercat::OpenError::Failed(m) => CliError::Failed(m),
+                })
             }
-        }
+        },
         Err(SessionError::Robot { source, .. }) => {
             rt_setup::relax();
             Err(CliError::Input(format!("--plant {}: {source}", a.plant)))
