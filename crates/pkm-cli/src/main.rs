@@ -107,6 +107,9 @@ enum Cmd {
         /// Write no CSV series at all (the scenario's `outputs.csv = false`).
         #[arg(long, conflicts_with = "series_rate")]
         no_series: bool,
+        /// Live view, recording and pace (docs/live.md).
+        #[command(flatten)]
+        view: pkm_live::cli::SimViewArgs,
     },
     /// Built-in scenarios.
     Scenario {
@@ -294,6 +297,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             replay,
             series_rate,
             no_series,
+            view,
         } => simulate(
             &scenario,
             controllers,
@@ -306,6 +310,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 write: !no_series,
                 rate_hz: series_rate,
             },
+            &view,
         ),
         Cmd::Scenario { cmd } => match cmd {
             ScenarioCmd::List => {

@@ -8,6 +8,7 @@ use pkm_sim::experiment::{
 };
 use pkm_sim::output::{self, write_atomic};
 use pkm_sim::scenario;
+use pkm_sim::telemetry::Telemetry;
 
 #[allow(clippy::wildcard_imports)]
 use crate::*;
@@ -194,6 +195,69 @@ pub(crate) fn reproduce(
     report_status(&reports, &extra)
 }
 
+/// Starts `--live` / `--record` of a simulation when asked for: one session per run (`--live`:
+/// exactly one run), the recordings named as [`pkm_live::cli::SimViewArgs::record_path`] says.
+fn start_view(
+    batch: &PreparedBatch,
+    base: Option<&Path>,
+    v: &pkm_live::cli::SimViewArgs,
+) -> Result<Option<pkm_live::sim::SimTelemetry>, CliError> {
+    let live_error = crate::rt_cmd::live_error;
+    let pace = v.pace().map_err(live_error)?;
+    if !v.view.enabled() {
+        if v.pace.is_some() {
+            return Err(CliError::Input("--pace: needs --live or --record".into()));
+        }
+        return v.view.wait().map(|_| None).map_err(live_error);
+    }
+    v.view.wait().map_err(live_error)?;
+    let Some((sc, _)) = batch.scenarios().next() else {
+        return Ok(None);
+    };
+    let n = sc.controllers.len();
+    if v.view.live.is_some() && n != 1 {
+        let labels: Vec<&str> = sc.controllers.keys().map(String::as_str).collect();
+        return Err(CliError::Input(format!(
+            "--live: shows one run, and {} has {n} ({}): choose one with --controller",
+            sc.name,
+            labels.join(", ")
+        )));
+    }
+    let rate = sc.control_rate.round().max(1.0) as u32;
+    let toml = pkm_live::scenario_toml(sc);
+    let runs = sc
+        .controllers
+        .iter()
+        .map(|(label, c)| {
+            let info = pkm_live::RunInfo {
+                scenario: sc.name.clone(),
+                scenario_toml: toml.clone(),
+                controller: label.clone(),
+                law: c.law().to_string(),
+                gains: serde_json::to_value(c).unwrap_or_default(),
+                rate_hz: rate,
+                plant: "simulated (pkm simulate)".into(),
+            };
+            let record = v.record_path(&output::slug(label), n);
+            (label.clone(), info, v.view.config(record, true))
+        })
+        .collect();
+    let t = match pkm_sim::run::load_robot(sc, base).map_err(sim_err)? {
+        pkm_model::AnyRobot::Three(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace),
+        pkm_model::AnyRobot::Four(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace),
+    }
+    .map_err(live_error)?;
+    for (label, s) in t.sessions() {
+        let what = match pace {
+            pkm_live::sim::Pace::Max => format!("{} / {label}, as fast as it runs", sc.name),
+            pkm_live::sim::Pace::Speed(x) => format!("{} / {label}, at {x} × real time", sc.name),
+        };
+        v.view.announce(s, &what).map_err(live_error)?;
+    }
+    Ok(Some(t))
+}
+
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn simulate(
     spec: &str,
     controllers: Vec<String>,
@@ -203,6 +267,7 @@ pub(crate) fn simulate(
     quiet: bool,
     replay: Option<&str>,
     series: SeriesChoice,
+    view: &pkm_live::cli::SimViewArgs,
 ) -> Result<(), CliError> {
     let (mut sc, base) = scenario::load(spec).map_err(|e| CliError::Input(e.to_string()))?;
     set_replay(&mut sc, replay)?;
@@ -217,8 +282,9 @@ pub(crate) fn simulate(
     };
     let placeholder = out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&name));
     // everything is checked before the output directory is made
-    let mut batch = prepare_scenarios(&[(sc, base, placeholder)], &opts).map_err(sim_err)?;
+    let mut batch = prepare_scenarios(&[(sc, base.clone(), placeholder)], &opts).map_err(sim_err)?;
     set_series(&mut batch, series)?;
+    let tele = start_view(&batch, base.as_deref(), view)?;
     if interrupted() {
         return Err(interrupted_before_start());
     }
@@ -228,7 +294,19 @@ pub(crate) fn simulate(
         None => output::new_run_dir(Path::new("runs"), &output::slug(&name)).map_err(sim_err)?,
     };
     batch.set_dir(0, dir.clone());
-    let reports = batch.run().map_err(sim_err)?;
+    let reports = batch.run_observed(tele.as_ref().map(|t| t as &dyn Telemetry));
+    let mut live_failure = None;
+    if let Some(t) = tele {
+        match t.finish() {
+            Ok(sums) => {
+                for (label, s) in sums {
+                    eprintln!("{name} / {label}: {s}");
+                }
+            }
+            Err(e) => live_failure = Some(e),
+        }
+    }
+    let reports = reports.map_err(sim_err)?;
     let rep = &reports[0];
     if json {
         out!("{}", pkm_sim::output::summary_json(rep));
@@ -240,7 +318,11 @@ pub(crate) fn simulate(
             out!("replay: {}", replay.display());
         }
     }
-    report_status(&reports, &[])
+    report_status(&reports, &[])?;
+    match live_failure {
+        Some(e) => Err(CliError::Failed(format!("live: {e}"))),
+        None => Ok(()),
+    }
 }
 
 pub(crate) fn check(

@@ -23,7 +23,7 @@ pub struct ChannelDef {
     pub describe: &'static str,
 }
 
-/// The channels, in id order.
+/// The channels of a loop (`pkm rt`), in id order.
 pub const CHANNELS: [ChannelDef; 4] = [
     ChannelDef {
         id: 1,
@@ -48,6 +48,33 @@ pub const CHANNELS: [ChannelDef; 4] = [
         topic: "/pkm/timing",
         schema_name: "pkm.Timing",
         describe: "lateness, period, compute, round trip (µs), supervisor state, counters",
+    },
+];
+
+/// The simulated robot's true state (`pkm simulate`).
+pub const TRUTH: ChannelDef = ChannelDef {
+    id: 5,
+    topic: "/pkm/truth",
+    schema_name: "pkm.Truth",
+    describe: "q the true joints, x the true pose, e_q = q − q_d, e_c = x − x_d (rad; m, m, m, rad)",
+};
+
+/// The channels of a simulation (`pkm simulate`): the loop's and the true state.
+pub const SIM_CHANNELS: [ChannelDef; 5] = [CHANNELS[0], CHANNELS[1], CHANNELS[2], CHANNELS[3], TRUTH];
+
+/// The channels of the plant server (`pkm plant serve`): its true state and its timing.
+pub const PLANT_CHANNELS: [ChannelDef; 2] = [
+    ChannelDef {
+        id: 11,
+        topic: "/plant/state",
+        schema_name: "pkm.PlantState",
+        describe: "session, tick, q and qd the true joints (rad, rad/s), x the true pose (m, m, m, rad), tau the torque applied (N·m), mode",
+    },
+    ChannelDef {
+        id: 12,
+        topic: "/plant/timing",
+        schema_name: "pkm.PlantTiming",
+        describe: "lateness, period, step (µs), dropped frames",
     },
 ];
 
@@ -101,26 +128,52 @@ pub fn schema(id: u32, n: usize) -> Option<Value> {
             "skipped_cycles": { "type": "integer" },
             "dropped_frames": { "type": "integer" },
         })),
+        5 => head(json!({
+            "q": vector_schema(n, "true joints (rad)"),
+            "x": vector_schema(n, "true pose (m, m, m, rad)"),
+            "e_q": vector_schema(n, "true joint error q − q_d (rad)"),
+            "e_c": vector_schema(n, "true pose error x − x_d (m, m, m, rad)"),
+        })),
+        11 => head(json!({
+            "session": { "type": "string", "description": "session id (hex)" },
+            "tick": { "type": "integer", "description": "the session's plant period" },
+            "mode": { "type": "string", "enum": ["active", "braking"] },
+            "q": vector_schema(n, "true joints (rad)"),
+            "qd": vector_schema(n, "true joint velocities (rad/s)"),
+            "x": vector_schema(n, "true pose (m, m, m, rad)"),
+            "tau": vector_schema(n, "torque applied over the period (N·m)"),
+        })),
+        12 => head(json!({
+            "lateness_us": { "type": "number", "description": "tick lateness (µs; 0 in lockstep)" },
+            "period_us": { "type": "number", "description": "tick to tick (µs; 0 in lockstep and at a session's first tick)" },
+            "step_us": { "type": "number", "description": "the plant's integration of the period (µs)" },
+            "dropped_frames": { "type": "integer" },
+        })),
         _ => return None,
     })
 }
 
-fn arr<const N: usize>(v: &Vector<N>) -> Value {
+pub(crate) fn arr<const N: usize>(v: &Vector<N>) -> Value {
     Value::Array(v.iter().map(|&x| num(x)).collect())
 }
 
-fn num(x: f64) -> Value {
+pub(crate) fn num(x: f64) -> Value {
     serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number)
 }
 
-/// The messages of one frame, one per channel, in [`CHANNELS`] order.
+/// The messages of one frame, one per channel, in the order of its channel set
+/// ([`CHANNELS`], [`SIM_CHANNELS`], [`PLANT_CHANNELS`]).
 pub struct Encoded {
     /// Cycle.
     pub cycle: u64,
     /// Log time (ns): the control time.
     pub log_time_ns: u64,
     /// The JSON payload per channel.
-    pub payloads: [Vec<u8>; 4],
+    pub payloads: Vec<Vec<u8>>,
+}
+
+pub(crate) fn to_bytes(v: &Value) -> Vec<u8> {
+    serde_json::to_vec(v).unwrap_or_default()
 }
 
 /// Encodes frames, with the forward model of the measured joints (warm-started from the last
@@ -139,13 +192,25 @@ impl<const N: usize> Encoder<N> {
 
     /// The messages of `f`; `period_ns` is the control period (for the log time).
     pub fn encode(&mut self, f: &Frame<N>, period_ns: u64) -> Encoded {
+        self.encode_with_pose(f, None, period_ns)
+    }
+
+    /// [`Encoder::encode`], with the measured pose `x` when the loop computed it (the
+    /// simulator's own forward model, at its record steps), else the forward model here.
+    pub fn encode_with_pose(&mut self, f: &Frame<N>, x: Option<Vector<N>>, period_ns: u64) -> Encoded {
         let t = f.t;
-        let x = match self.robot.fk(&f.q, &self.x_guess) {
-            Ok(k) => {
-                self.x_guess = k.x;
-                Some(k.x)
+        let x = match x {
+            Some(x) => {
+                self.x_guess = x;
+                Some(x)
             }
-            Err(_) => None,
+            None => match self.robot.fk(&f.q, &self.x_guess) {
+                Ok(k) => {
+                    self.x_guess = k.x;
+                    Some(k.x)
+                }
+                Err(_) => None,
+            },
         };
         let joints = json!({
             "cycle": f.cycle, "t": t,
@@ -174,11 +239,10 @@ impl<const N: usize> Encoder<N> {
             "skipped_cycles": f.skipped_cycles,
             "dropped_frames": f.dropped_frames,
         });
-        let enc = |v: &Value| serde_json::to_vec(v).unwrap_or_default();
         Encoded {
             cycle: f.cycle,
             log_time_ns: f.cycle.saturating_mul(period_ns),
-            payloads: [enc(&joints), enc(&pose), enc(&ctrl), enc(&timing)],
+            payloads: vec![to_bytes(&joints), to_bytes(&pose), to_bytes(&ctrl), to_bytes(&timing)],
         }
     }
 }

@@ -46,6 +46,125 @@ pub struct LiveArgs {
     pub tune_save: Option<PathBuf>,
 }
 
+/// Live view and recording of a simulation or a plant server (`pkm simulate`, `pkm plant
+/// serve`): the options of [`LiveArgs`] without the tuning.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ViewArgs {
+    /// Serve the run live over the Foxglove WebSocket protocol (Foxglove, PlotJuggler) on
+    /// ADDR (default 127.0.0.1:8765; a non-loopback address needs --token).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = DEFAULT_ADDR)]
+    pub live: Option<String>,
+    /// Frames per second sent to live clients (1 Hz to the control rate).
+    #[arg(long, value_name = "HZ", default_value_t = 500.0)]
+    pub live_rate: f64,
+    /// The token live clients present (`ws://HOST:PORT/?token=TOKEN`); required off loopback.
+    #[arg(long)]
+    pub token: Option<String>,
+    /// Before the run starts, wait up to SECONDS (at most 600) for a live client to subscribe.
+    #[arg(long, value_name = "SECONDS")]
+    pub live_wait: Option<f64>,
+    /// Record every channel at the full rate to this MCAP file (zstd-compressed), with the
+    /// scenario and the gains.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+}
+
+/// `pkm simulate`'s live options: [`ViewArgs`] and the pace.
+#[derive(Args, Debug, Clone, Default)]
+pub struct SimViewArgs {
+    /// Live view and recording.
+    #[command(flatten)]
+    pub view: ViewArgs,
+    /// How fast the run goes with --live: simulated seconds per second of wall time (1: real
+    /// time, the default with --live) or `max` (as fast as it runs; the default without).
+    #[arg(long, value_name = "SPEED|max")]
+    pub pace: Option<String>,
+}
+
+impl ViewArgs {
+    /// Whether anything is asked for.
+    pub fn enabled(&self) -> bool {
+        self.live.is_some() || self.record.is_some()
+    }
+
+    /// The session's settings, recording to `record` (this run's file), lossless or not.
+    pub fn config(&self, record: Option<PathBuf>, lossless: bool) -> LiveConfig {
+        LiveConfig {
+            live: self.live.clone(),
+            token: self.token.clone(),
+            live_rate_hz: self.live_rate,
+            record,
+            lossless,
+            ..LiveConfig::default()
+        }
+    }
+
+    /// `--live-wait`, checked.
+    pub fn wait(&self) -> Result<Option<Duration>, LiveError> {
+        match self.live_wait {
+            None => Ok(None),
+            Some(s) if s.is_finite() && (0.0..=600.0).contains(&s) && self.live.is_some() => {
+                Ok(Some(Duration::from_secs_f64(s)))
+            }
+            Some(s) => Err(LiveError::Input(format!(
+                "--live-wait {s}: allowed 0 to 600 s, with --live"
+            ))),
+        }
+    }
+
+    /// Prints where `session` serves (`what`: the run), and waits for a subscriber with
+    /// `--live-wait`.
+    pub fn announce(&self, session: &LiveSession, what: &str) -> Result<(), LiveError> {
+        if let Some(a) = session.address() {
+            eprintln!(
+                "live: ws://{a}/ (Foxglove WebSocket, {} Hz{}): {what}",
+                self.live_rate,
+                if self.token.is_some() { ", token required" } else { "" },
+            );
+        }
+        if let Some(w) = self.wait()? {
+            if !session.wait_for_subscriber(w) {
+                eprintln!(
+                    "live: no client subscribed within {} s; starting anyway",
+                    w.as_secs_f64()
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+impl SimViewArgs {
+    /// `--pace`, checked: its value, or the default (real time with `--live`, else as fast
+    /// as it runs).
+    pub fn pace(&self) -> Result<crate::sim::Pace, LiveError> {
+        match &self.pace {
+            None if self.view.live.is_some() => Ok(crate::sim::Pace::Speed(1.0)),
+            None => Ok(crate::sim::Pace::Max),
+            Some(p) => p.parse().map_err(|e: String| LiveError::Input(format!("--pace {e}"))),
+        }
+    }
+
+    /// The recording of each run when `runs` runs are recorded: `--record FILE` itself for
+    /// one run; for several, `FILE` with the run's label (as a file name) before its
+    /// extension (`runs/s1.mcap` → `runs/s1-adaptive-tsm.mcap`).
+    pub fn record_path(&self, label_slug: &str, runs: usize) -> Option<PathBuf> {
+        let f = self.view.record.as_ref()?;
+        if runs <= 1 {
+            return Some(f.clone());
+        }
+        let stem = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let name = match f.extension() {
+            Some(e) => format!("{stem}-{label_slug}.{}", e.to_string_lossy()),
+            None => format!("{stem}-{label_slug}"),
+        };
+        Some(f.with_file_name(name))
+    }
+}
+
 /// What `--tune` needs from the run: the controller, the scenario's bounds, and how to write
 /// the current set as a scenario file.
 pub struct TuneContext<'a> {

@@ -35,8 +35,11 @@ use serde::Serialize;
 
 pub mod channels;
 pub mod cli;
+pub mod plant;
 pub mod record;
+pub mod ring;
 pub mod server;
+pub mod sim;
 pub mod tune;
 
 pub use record::{show, RecordingSummary, RunInfo};
@@ -199,34 +202,76 @@ pub fn gain_parameters(gains: &serde_json::Value) -> Vec<Parameter> {
     out
 }
 
+/// Where a pump's frames come from and how each becomes its channels' messages.
+pub(crate) trait Feed: Send + 'static {
+    /// The frame.
+    type Frame;
+    /// The oldest frame not read yet.
+    fn pop(&mut self) -> Option<Self::Frame>;
+    /// Its cycle (the decimation counts cycles).
+    fn cycle(f: &Self::Frame) -> u64;
+    /// Its messages.
+    fn encode(&mut self, f: &Self::Frame) -> channels::Encoded;
+    /// Frames the producer dropped.
+    fn dropped(&self) -> u64;
+    /// The producer is gone.
+    fn abandoned(&self) -> bool;
+    /// No frame is waiting.
+    fn is_empty(&self) -> bool;
+}
+
+/// The loop's frames (`pkm rt`).
+struct RtFeed<const N: usize> {
+    source: FrameSource<N>,
+    enc: channels::Encoder<N>,
+    period_ns: u64,
+}
+
+impl<const N: usize> Feed for RtFeed<N> {
+    type Frame = pkm_rt::Frame<N>;
+    fn pop(&mut self) -> Option<Self::Frame> {
+        self.source.pop()
+    }
+    fn cycle(f: &Self::Frame) -> u64 {
+        f.cycle
+    }
+    fn encode(&mut self, f: &Self::Frame) -> channels::Encoded {
+        self.enc.encode(f, self.period_ns)
+    }
+    fn dropped(&self) -> u64 {
+        self.source.dropped()
+    }
+    fn abandoned(&self) -> bool {
+        self.source.is_abandoned()
+    }
+    fn is_empty(&self) -> bool {
+        self.source.is_empty()
+    }
+}
+
 /// The pump's thread: reads every frame, encodes it, records it, passes the decimated ones to
 /// the server.
-struct Pump<const N: usize> {
-    robot: Robot<N>,
-    source: FrameSource<N>,
+struct Pump<F: Feed> {
+    feed: F,
     recorder: Option<record::Recorder>,
     tx: Option<SyncSender<Arc<channels::Encoded>>>,
     every: u64,
-    period_ns: u64,
     done: Arc<AtomicBool>,
     served_dropped: Arc<AtomicU64>,
     tuner: Option<SharedTuner>,
 }
 
-impl<const N: usize> Pump<N> {
+impl<F: Feed> Pump<F> {
     fn run(self) -> Result<PumpStats, LiveError> {
         let Pump {
-            robot,
-            mut source,
+            mut feed,
             recorder,
             mut tx,
             every,
-            period_ns,
             done: d,
             served_dropped: sd,
             tuner: pump_tuner,
         } = self;
-        let mut enc = channels::Encoder::new(robot);
         let mut recorder = recorder;
         let mut stats = PumpStats {
             frames: 0,
@@ -238,14 +283,15 @@ impl<const N: usize> Pump<N> {
         let mut error = None;
         loop {
             let mut got = false;
-            while let Some(f) = source.pop() {
+            while let Some(f) = feed.pop() {
                 got = true;
                 stats.frames += 1;
-                let serve = tx.is_some() && f.cycle >= next_live;
+                let cycle = F::cycle(&f);
+                let serve = tx.is_some() && cycle >= next_live;
                 if recorder.is_none() && !serve {
                     continue;
                 }
-                let e = Arc::new(enc.encode(&f, period_ns));
+                let e = Arc::new(feed.encode(&f));
                 if let Some(r) = recorder.as_mut() {
                     if let Err(err) = r.write(&e) {
                         // the recording stops; the run and the live view go on
@@ -254,7 +300,7 @@ impl<const N: usize> Pump<N> {
                     }
                 }
                 if serve {
-                    next_live = (f.cycle / every + 1) * every;
+                    next_live = (cycle / every + 1) * every;
                     if let Some(t) = tx.as_mut() {
                         match t.try_send(e) {
                             Ok(()) => stats.served += 1,
@@ -267,13 +313,13 @@ impl<const N: usize> Pump<N> {
                 }
             }
             if !got {
-                if (d.load(Ordering::Acquire) || source.is_abandoned()) && source.is_empty() {
+                if (d.load(Ordering::Acquire) || feed.abandoned()) && feed.is_empty() {
                     break;
                 }
                 std::thread::sleep(Duration::from_micros(500));
             }
         }
-        stats.dropped_in_loop = source.dropped();
+        stats.dropped_in_loop = feed.dropped();
         drop(tx);
         if let Some(mut r) = recorder {
             if let Some(t) = &pump_tuner {
@@ -313,17 +359,35 @@ impl LiveSession {
         tuner: Option<SharedTuner>,
     ) -> Result<(FrameSink<N>, LiveSession), LiveError> {
         let rate = info.rate_hz.max(1);
-        let addr = cfg.validate(rate)?;
-        let recorder = match &cfg.record {
-            Some(p) => Some(record::Recorder::create(p, N, info)?),
-            None => None,
-        };
         let (mut sink, source) = frame_ring::<N>(cfg.ring);
         sink.set_lossless(cfg.lossless);
+        let feed = RtFeed {
+            source,
+            enc: channels::Encoder::new(robot.clone()),
+            period_ns: 1_000_000_000 / rate as u64,
+        };
+        let session = Self::start_feed(cfg, &channels::CHANNELS, N, info, feed, tuner)?;
+        Ok((sink, session))
+    }
+
+    /// Starts a session on `feed`'s frames, served and recorded as `channels`.
+    pub(crate) fn start_feed<F: Feed>(
+        cfg: &LiveConfig,
+        channel_set: &'static [channels::ChannelDef],
+        n_joints: usize,
+        info: &RunInfo,
+        feed: F,
+        tuner: Option<SharedTuner>,
+    ) -> Result<LiveSession, LiveError> {
+        let rate = info.rate_hz.max(1);
+        let addr = cfg.validate(rate)?;
+        let recorder = match &cfg.record {
+            Some(p) => Some(record::Recorder::create_with(p, channel_set, n_joints, info)?),
+            None => None,
+        };
         let done = Arc::new(AtomicBool::new(false));
         let subscribed = Arc::new(AtomicBool::new(false));
         let served_dropped = Arc::new(AtomicU64::new(0));
-        let period_ns = 1_000_000_000 / rate as u64;
         let every = ((rate as f64 / cfg.live_rate_hz).round() as u64).max(1);
 
         let (tx, server, address) = match addr {
@@ -338,10 +402,11 @@ impl LiveSession {
                     cfg.token.clone(),
                     cfg.limits,
                     format!("pkm {} / {}", info.scenario, info.controller),
-                    N,
+                    n_joints,
                     gain_parameters(&info.gains),
                 )
-                .map_err(|e| LiveError::Server(format!("--live {a}: {e}")))?;
+                .map_err(|e| LiveError::Server(format!("--live {a}: {e}")))?
+                .with_channels(channel_set);
                 let srv = match &tuner {
                     Some(t) => srv.with_tuner(t.clone()),
                     None => srv,
@@ -358,12 +423,10 @@ impl LiveSession {
         };
 
         let pump = Pump {
-            robot: robot.clone(),
-            source,
+            feed,
             recorder,
             tx,
             every,
-            period_ns,
             done: done.clone(),
             served_dropped: served_dropped.clone(),
             tuner: tuner.clone(),
@@ -372,18 +435,15 @@ impl LiveSession {
             .name("pkm-live-pump".into())
             .spawn(move || pump.run())
             .map_err(|e| LiveError::Server(format!("cannot start the pump thread: {e}")))?;
-        Ok((
-            sink,
-            LiveSession {
-                address,
-                done,
-                subscribed,
-                pump: Some(pump),
-                server,
-                served_dropped,
-                tuner,
-            },
-        ))
+        Ok(LiveSession {
+            address,
+            done,
+            subscribed,
+            pump: Some(pump),
+            server,
+            served_dropped,
+            tuner,
+        })
     }
 
     /// The address the server listens on (with the port it got).

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::channels::{schema, Encoded, CHANNELS};
+use crate::channels::{schema, ChannelDef, Encoded, CHANNELS};
 use crate::LiveError;
 
 /// The run's description stored in the recording.
@@ -38,7 +38,7 @@ pub struct RunInfo {
 /// Writes the recording.
 pub struct Recorder {
     w: mcap::Writer<BufWriter<File>>,
-    ids: [u16; 4],
+    ids: Vec<u16>,
     seq: u32,
     partial: PathBuf,
     path: PathBuf,
@@ -50,8 +50,19 @@ fn failed(path: &Path, e: impl std::fmt::Display) -> LiveError {
 }
 
 impl Recorder {
-    /// Creates `path` (as `path.partial` until [`Recorder::finish`]) with the run's description.
+    /// Creates `path` (as `path.partial` until [`Recorder::finish`]) with the run's description
+    /// and the loop's channels ([`CHANNELS`]).
     pub fn create(path: &Path, n_joints: usize, info: &RunInfo) -> Result<Self, LiveError> {
+        Self::create_with(path, &CHANNELS, n_joints, info)
+    }
+
+    /// [`Recorder::create`] with a channel set of its own (the simulator's, the plant's).
+    pub fn create_with(
+        path: &Path,
+        channels: &[ChannelDef],
+        n_joints: usize,
+        info: &RunInfo,
+    ) -> Result<Self, LiveError> {
         if let Some(dir) = path.parent() {
             if !dir.as_os_str().is_empty() {
                 std::fs::create_dir_all(dir).map_err(|e| failed(dir, e))?;
@@ -66,15 +77,16 @@ impl Recorder {
             .profile("")
             .create(BufWriter::new(file))
             .map_err(|e| failed(&partial, e))?;
-        let mut ids = [0u16; 4];
-        for (slot, ch) in ids.iter_mut().zip(CHANNELS.iter()) {
+        let mut ids = Vec::with_capacity(channels.len());
+        for ch in channels {
             let s = schema(ch.id, n_joints).map(|s| s.to_string()).unwrap_or_default();
             let sid = w
                 .add_schema(ch.schema_name, "jsonschema", s.as_bytes())
                 .map_err(|e| failed(&partial, e))?;
-            *slot = w
-                .add_channel(sid, ch.topic, "json", &BTreeMap::new())
-                .map_err(|e| failed(&partial, e))?;
+            ids.push(
+                w.add_channel(sid, ch.topic, "json", &BTreeMap::new())
+                    .map_err(|e| failed(&partial, e))?,
+            );
         }
         let mut run = BTreeMap::new();
         run.insert("scenario".to_string(), info.scenario.clone());

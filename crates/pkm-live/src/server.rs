@@ -33,7 +33,7 @@ use tungstenite::{Error as WsError, Message, WebSocket};
 
 mod handshake;
 
-use crate::channels::{schema, Encoded, CHANNELS};
+use crate::channels::{schema, ChannelDef, Encoded, CHANNELS};
 pub use crate::tune::Parameter;
 use crate::tune::SharedTuner;
 pub use handshake::SUBPROTOCOL;
@@ -132,6 +132,7 @@ pub struct Server {
     name: String,
     n_joints: usize,
     params: Vec<Parameter>,
+    channels: &'static [ChannelDef],
     tuner: Option<SharedTuner>,
     clients: Vec<Client>,
     pending: Vec<Pending>,
@@ -184,12 +185,19 @@ impl Server {
             name,
             n_joints,
             params,
+            channels: &CHANNELS,
             tuner: None,
             clients: Vec::new(),
             pending: Vec::new(),
             stats: ServerStats::default(),
             ws_config,
         })
+    }
+
+    /// Serves `channels` instead of the loop's ([`CHANNELS`]).
+    pub fn with_channels(mut self, channels: &'static [ChannelDef]) -> Self {
+        self.channels = channels;
+        self
     }
 
     /// Takes the parameters from `tuner` (and their changes to it) instead of the fixed list.
@@ -335,7 +343,8 @@ impl Server {
             "metadata": { "joints": self.n_joints.to_string() },
             "sessionId": std::process::id().to_string(),
         });
-        let channels: Vec<Value> = CHANNELS
+        let channels: Vec<Value> = self
+            .channels
             .iter()
             .map(|ch| {
                 json!({
@@ -481,7 +490,7 @@ impl Server {
                     let (Ok(sid), Ok(ch)) = (u32::try_from(sid), u32::try_from(ch)) else {
                         return Err(Drop::Malformed);
                     };
-                    if !CHANNELS.iter().any(|c| c.id == ch) {
+                    if !self.channels.iter().any(|c| c.id == ch) {
                         self.status(i, 2, &format!("no channel {ch}"), None)?;
                         continue;
                     }
@@ -599,7 +608,14 @@ impl Server {
             let mut failed = None;
             let c = &mut self.clients[i];
             for (&sid, &ch) in &c.subs {
-                let payload = &e.payloads[(ch - 1) as usize];
+                let Some(payload) = self
+                    .channels
+                    .iter()
+                    .position(|d| d.id == ch)
+                    .and_then(|p| e.payloads.get(p))
+                else {
+                    continue;
+                };
                 let mut buf = Vec::with_capacity(13 + payload.len());
                 buf.push(0x01);
                 buf.extend_from_slice(&sid.to_le_bytes());

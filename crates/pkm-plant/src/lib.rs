@@ -20,12 +20,15 @@ pub mod replay;
 pub mod server;
 pub mod server_config;
 mod server_init;
+pub mod server_observer;
 mod server_state;
 mod server_timing;
 pub mod session;
 pub mod session_options;
 pub mod sim_plant;
 
-pub use server::{BindError, BrakeMode, PlantServer, ServerConfig, ServerSummary, SessionReport};
+pub use server::{
+    BindError, BrakeMode, PlantServer, PlantTick, ServerConfig, ServerSummary, SessionReport, TickObserver,
+};
 pub use session::{Session, SessionError, SessionOption, SessionOptions, SessionRun, SetupRecord};
 pub use sim_plant::SimPlant;

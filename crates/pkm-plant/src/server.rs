@@ -49,6 +49,7 @@ use pkm_sim::robot::{PeriodEnd, SimRobot};
 use pkm_sim::run::Prepared;
 
 pub use crate::server_config::{BindError, BrakeMode, ServerConfig, ServerSummary, SessionReport};
+pub use crate::server_observer::{PlantTick, TickObserver};
 use crate::server_state::{Mode, State};
 use crate::server_timing::{wait_plan, PhaseTracker};
 use pkm_rt::clock::Scheduler;
@@ -67,6 +68,7 @@ pub struct PlantServer<'p, const N: usize> {
     pub(crate) cfg: ServerConfig,
     sock: UdpSocket,
     pub(crate) addr: SocketAddr,
+    pub(crate) observer: Option<Box<dyn TickObserver<N>>>,
 }
 
 /// One log line of the server (events, not per-datagram traffic).
@@ -97,6 +99,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             cfg,
             sock,
             addr,
+            observer: None,
         })
     }
 
@@ -129,6 +132,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         let mut sum = self.new_summary();
         let mut lateness = LogHistogram::new();
         let mut st = self.new_state();
+        st.observer = self.observer.take();
         let t_start = sys::monotonic_ns();
         let mut sched = Scheduler::new(t_start, self.cfg.rate_hz, 0);
         let mut k: u64 = 1;
@@ -291,6 +295,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             self.end_session(&mut st, &mut sum, "the server stopped");
         }
         sum.tick_lateness = lateness.summary();
+        self.observer = st.observer.take();
         sum
     }
 
@@ -320,6 +325,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         if timeouts {
             self.check_timeout(st, sum, now, log);
         }
+        st.tick_late_ns = late;
         self.tick(st, sum, log);
         *k += 1;
     }
@@ -380,7 +386,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
 
     /// One plant period: the held torque (or the brake's) over `[t_k, t_{k+1}]`, then the
     /// measurement of `t_{k+1}`.
-    fn tick(&self, st: &mut State<N>, sum: &mut ServerSummary, log: Log<'_>) {
+    pub(crate) fn tick(&self, st: &mut State<N>, sum: &mut ServerSummary, log: Log<'_>) {
         let t = st.tick as f64 * self.period_s();
         if st.mode == Mode::Braking && self.cfg.brake == BrakeMode::Hold {
             // joints locked: nothing moves any more (and the plant stops ticking)
@@ -400,9 +406,14 @@ impl<'p, const N: usize> PlantServer<'p, N> {
         let period_s = self.period_s();
         let div = self.prepared.scenario.metrics.divergence_joint_error;
         let recording = st.mode == Mode::Active && st.recording;
+        let watch = st.observer.is_some();
+        let mut seen = None;
         let (rec, rec_until, diverged_at, meas) = (&mut st.rec, &mut st.rec_until, &mut st.diverged_at, &st.meas);
         let mut diverged_now = false;
         let observe = |sim: &SimRobot<N>, applied: &Vector<N>| {
+            if watch {
+                seen = Some((sim.q, sim.qd, sim.true_pose(), *applied));
+            }
             if recording {
                 // the metrics of the session, exactly as the simulator records them
                 rec.control_step(t, applied);
@@ -427,7 +438,11 @@ impl<'p, const N: usize> PlantServer<'p, N> {
             }
             ControlFlow::<Infallible>::Continue(())
         };
+        let t0 = if watch { sys::monotonic_ns() } else { 0 };
         let end = st.sim.period(t, rs.carrying, &torque, observe);
+        if watch && end.is_ok() {
+            self.notify(st, sum.ticks, t, t0, seen);
+        }
         if diverged_now {
             log(&format!(
                 "session {:08x}: the true joint error exceeds the divergence threshold ({div} rad) at plant t = {t:.4} s",
@@ -583,7 +598,7 @@ impl<'p, const N: usize> PlantServer<'p, N> {
     }
 
     /// A new session: the plant back at its start, the session's counters and recorder reset.
-    fn start_session(
+    pub(crate) fn start_session(
         &self,
         st: &mut State<N>,
         sum: &mut ServerSummary,

@@ -72,6 +72,9 @@ impl<const N: usize> PlantServer<'_, N> {
             session_applied: 0,
             diverged_at: None,
             recording: false,
+            observer: None,
+            tick_late_ns: 0,
+            last_tick_ns: 0,
         }
     }
 }

@@ -47,4 +47,10 @@ pub(crate) struct State<const N: usize> {
     pub(crate) diverged_at: Option<f64>,
     /// The session's metrics are being recorded (until the controller's safe stop).
     pub(crate) recording: bool,
+    /// Where every period goes (`--live` / `--record`), if anywhere.
+    pub(crate) observer: Option<Box<dyn crate::server_observer::TickObserver<N>>>,
+    /// The lateness of the tick being processed (ns).
+    pub(crate) tick_late_ns: u64,
+    /// When the last period observed started (monotonic ns; 0: none yet).
+    pub(crate) last_tick_ns: u64,
 }

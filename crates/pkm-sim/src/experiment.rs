@@ -20,6 +20,7 @@ use crate::output;
 pub use crate::report::{position_sensitivity, PositionSensitivity, ScenarioReport};
 use crate::run::{load_robot, Prepared, RunControl, RunResult, SimError};
 use crate::scenario::Scenario;
+use crate::telemetry::Telemetry;
 
 enum AnyPrepared {
     Three(Box<Prepared<3>>),
@@ -230,11 +231,17 @@ impl PreparedBatch {
     /// pool and writes each scenario's outputs into its directory. A write that fails does not
     /// lose the others: see [`ScenarioReport::write_failures`].
     pub fn run(self) -> Result<Vec<ScenarioReport>, SimError> {
+        self.run_observed(None)
+    }
+
+    /// [`PreparedBatch::run`], every step of every run given to `telemetry`'s observers
+    /// ([`crate::telemetry`]).
+    pub fn run_observed(self, telemetry: Option<&dyn Telemetry>) -> Result<Vec<ScenarioReport>, SimError> {
         let mut claims = Vec::new();
         for (_, _, _, dir) in &self.items {
             claims.push(output::claim_run_dir(dir)?);
         }
-        let mut reports = self.execute(true)?;
+        let mut reports = self.execute(true, telemetry)?;
         for rep in &mut reports {
             rep.write_failures = output::write_scenario_outputs(rep);
         }
@@ -246,14 +253,14 @@ impl PreparedBatch {
     /// nothing: no run directory, no CSV series, no outputs (what the Python package's
     /// `simulate` does; ask for the series in memory with [`RunOptions::keep_series`]).
     pub fn run_in_memory(self) -> Result<Vec<ScenarioReport>, SimError> {
-        self.execute(false)
+        self.execute(false, None)
     }
 
     fn stride(&self, i: usize) -> usize {
         self.series_strides.get(i).copied().unwrap_or(1)
     }
 
-    fn execute(&self, write: bool) -> Result<Vec<ScenarioReport>, SimError> {
+    fn execute(&self, write: bool, telemetry: Option<&dyn Telemetry>) -> Result<Vec<ScenarioReport>, SimError> {
         let mp = MultiProgress::with_draw_target(if self.opts.quiet {
             ProgressDrawTarget::hidden()
         } else {
@@ -289,6 +296,7 @@ impl PreparedBatch {
                     stop,
                     keep_series: self.opts.keep_series,
                     series_stride: self.stride(*si),
+                    telemetry,
                 };
                 let r = self.items[*si].2.run(label, c, &control);
                 pb.finish();

@@ -40,6 +40,7 @@ pub mod scenario;
 pub mod scene;
 pub mod series;
 pub mod status;
+pub mod telemetry;
 
 // Shared with the real-time runner; re-exported at their historical paths.
 pub use pkm_traj::{metrics, reference, trajectory};

@@ -20,6 +20,7 @@ use crate::robot::{PeriodEnd, SimRobot};
 use crate::series::{csv_header, SeriesError, SeriesWriter};
 pub use crate::status::RunStatus;
 use crate::status::{Divergence, PlantCause};
+use crate::telemetry::{RunStart, StepObserver, StepView, Telemetry};
 use pkm_traj::recorder::TrackingRecorder;
 use pkm_traj::reference::RefSample;
 
@@ -107,6 +108,9 @@ pub struct RunControl<'a> {
     /// and the series kept in memory use every recorded sample regardless. Ignored with
     /// `outputs.full_rate` (every control step); 0 counts as 1.
     pub series_stride: usize,
+    /// Every step to an observer ([`crate::telemetry`]: `pkm simulate --live` / `--record`);
+    /// none by default.
+    pub telemetry: Option<&'a dyn Telemetry>,
 }
 
 fn no_progress(_: u64) {}
@@ -119,6 +123,7 @@ impl Default for RunControl<'_> {
             stop: None,
             keep_series: false,
             series_stride: 1,
+            telemetry: None,
         }
     }
 }
@@ -265,6 +270,14 @@ impl<const N: usize> Prepared<N> {
         let mut sim = self.sim_robot(None)?;
         let adaptive = ctrl.estimates().is_some();
         let (mut recording, mut series_error) = Recording::new(self, config, control, adaptive);
+        recording.observer = control.telemetry.and_then(|tm| {
+            tm.observer(&RunStart {
+                scenario: sc,
+                label,
+                config,
+                dof: N,
+            })
+        });
         let mut torque = Vector::<N>::zeros();
         let mut status = RunStatus::Completed;
         let torque_limit = sc.actuators.torque_limit;
@@ -326,8 +339,12 @@ impl<const N: usize> Prepared<N> {
             plots,
             motion,
             kept,
+            observer,
             ..
         } = recording;
+        if let Some(o) = observer {
+            o.finish(k as u64);
+        }
         let recorded = rec.finish(t_end);
         let mut series_path = None;
         if let Some(w) = writer {
@@ -411,6 +428,7 @@ struct Recording<const N: usize> {
     bucket_every: usize,
     zoom: (f64, f64),
     divergence: f64,
+    observer: Option<Box<dyn StepObserver>>,
 }
 
 impl<const N: usize> Recording<N> {
@@ -471,6 +489,7 @@ impl<const N: usize> Recording<N> {
             bucket_every,
             zoom: (z0, z1),
             divergence: sc.metrics.divergence_joint_error,
+            observer: None,
         };
         (recording, series_error)
     }
@@ -510,6 +529,9 @@ impl<const N: usize> Recording<N> {
         let record = k.is_multiple_of(self.rec_every);
         let log = self.writer.is_some() && k.is_multiple_of(self.log_every);
         if !(record || log || k.is_multiple_of(self.bucket_every)) {
+            if self.observer.is_some() {
+                self.notify(k, t, (rs, q, None), sim, applied, ctrl, theta.as_ref());
+            }
             return ControlFlow::Continue(());
         }
         let xm = match self.rec.measured_pose(robot, q) {
@@ -548,7 +570,41 @@ impl<const N: usize> Recording<N> {
                 });
             }
         }
+        if self.observer.is_some() {
+            self.notify(k, t, (rs, q, Some(&xm)), sim, applied, ctrl, theta.as_ref());
+        }
         ControlFlow::Continue(())
+    }
+
+    /// Step `k` to the observer (with the measured pose `x` when this step computed it).
+    #[allow(clippy::too_many_arguments)]
+    #[cold]
+    fn notify(
+        &mut self,
+        k: usize,
+        t: f64,
+        (rs, q, x): (&RefSample<N>, &Vector<N>, Option<&Vector<N>>),
+        sim: &SimRobot<N>,
+        applied: &Vector<N>,
+        ctrl: &dyn Controller<N>,
+        theta: Option<&Theta>,
+    ) {
+        let Some(o) = self.observer.as_mut() else { return };
+        let s = ctrl.sliding_variable();
+        let xt = sim.true_pose();
+        o.step(&StepView {
+            cycle: k as u64,
+            t,
+            q: q.as_slice(),
+            q_true: sim.q.as_slice(),
+            q_d: rs.q.as_slice(),
+            x_d: rs.x.as_slice(),
+            x: x.map(|v| v.as_slice()),
+            x_true: xt.as_slice(),
+            tau: applied.as_slice(),
+            s: s.as_ref().map(|v| v.as_slice()),
+            theta: theta.map(|v| v.as_slice()),
+        });
     }
 
     /// A record step: the kept series, the metrics' errors, the zoom window (or the ring

@@ -86,6 +86,9 @@ pub struct ServeArgs {
     /// Real-time setup.
     #[command(flatten)]
     pub rt: RtSetupArgs,
+    /// Live view and recording of the plant's true state (docs/live.md).
+    #[command(flatten)]
+    pub view: pkm_live::cli::ViewArgs,
 }
 
 // ---------------------------------------------------------------- plant serve
@@ -115,6 +118,36 @@ const SERVE_OPTIONS: &[(&str, &str)] = &[
     ("max_run_s", "--max-run"),
     ("wait", "--wait"),
 ];
+
+/// Starts `--live` / `--record` of the plant server when asked for (lossless in lockstep;
+/// real time: a full ring drops and counts).
+fn start_view<const N: usize>(
+    server: &mut PlantServer<'_, N>,
+    sc: &Scenario,
+    rate: u32,
+    a: &ServeArgs,
+) -> Result<Option<pkm_live::LiveSession>, CliError> {
+    a.view.wait().map_err(super::live_error)?;
+    if !a.view.enabled() {
+        return Ok(None);
+    }
+    let info = pkm_live::RunInfo {
+        scenario: sc.name.clone(),
+        scenario_toml: pkm_live::scenario_toml(sc),
+        controller: "none (the plant server: its client is the controller)".into(),
+        law: "none".into(),
+        gains: serde_json::Value::Null,
+        rate_hz: rate,
+        plant: format!("plant server udp://{}", server.local_addr()),
+    };
+    let cfg = a.view.config(a.view.record.clone(), a.lockstep);
+    let (obs, session) = pkm_live::plant::start::<N>(&cfg, &info, a.lockstep).map_err(super::live_error)?;
+    server.set_observer(Box::new(obs));
+    a.view
+        .announce(&session, &format!("plant {}, its true state", sc.name))
+        .map_err(super::live_error)?;
+    Ok(Some(session))
+}
 
 fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: &ServeArgs) -> Result<(), CliError> {
     let rate = rtconfig::whole_rate("control_rate", sc.control_rate).map_err(input)?;
@@ -146,6 +179,7 @@ fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, 
     // the socket first (a busy port is bad input), then the RT setup, the calibration and
     // the choice of the wait mode on the serving thread
     let mut server = PlantServer::bind(&prepared, cfg).map_err(input)?;
+    let live = start_view::<N>(&mut server, sc, rate, a)?;
     let (_, items, choice) = a.rt.apply(false, a.lockstep, period_ns, wait_request)?;
     if let Some(c) = &choice {
         server.set_wait(c.mode).map_err(|e| option_error(e, SERVE_OPTIONS))?;
@@ -175,6 +209,14 @@ fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, 
     let mut log = |m: &str| eprintln!("[plant +{:.3} s] {m}", (pkm_rt::monotonic_ns() - t0) as f64 * 1e-9);
     let summary = server.run(&mut log);
     rt_setup::relax();
+    drop(server);
+    let live = match live.map(pkm_live::LiveSession::finish).transpose() {
+        Ok(s) => s,
+        Err(e) => return Err(super::live_error(e)),
+    };
+    if let Some(s) = &live {
+        eprintln!("plant: {s}");
+    }
     eprintln!(
         "plant: {} sessions, {} ticks ({} late, {} resyncs), {} datagrams received, {} commands applied, {} replies ({} dropped, {} delayed by fault injection), {} brake events, {} faults, {} falls after the brake; rejected: {}",
         summary.sessions,
@@ -226,7 +268,7 @@ fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, 
     if a.json {
         out!(
             "{}",
-            serde_json::to_string(&serde_json::json!({ "plant_server": summary, "wait": choice }))
+            serde_json::to_string(&serde_json::json!({ "plant_server": summary, "wait": choice, "live": live }))
                 .map_err(|e| CliError::Failed(format!("the plant summary could not be written as JSON: {e}")))?
         );
     }

@@ -1,0 +1,484 @@
+//! `pkm simulate --record / --live` and `pkm plant serve --record`, end to end through the
+//! binary: the simulation's recording holds every control step, and at the rows of the run's
+//! CSV series the same values to the last digit (read with the `mcap` crate); a live
+//! simulation serves its frames to a Foxglove-protocol client (tungstenite); a lockstep plant
+//! server's recording holds one message per period; bad combinations are refused with one
+//! line and exit 2. Nothing here asserts wall-clock timing.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read};
+use std::net::TcpStream;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use serde_json::{json, Value};
+use tungstenite::client::IntoClientRequest;
+use tungstenite::Message;
+
+fn pkm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_pkm"))
+}
+
+/// Every message of the recording: topic → cycle → payload.
+fn read_mcap(path: &Path) -> BTreeMap<String, BTreeMap<u64, Value>> {
+    let buf = std::fs::read(path).unwrap();
+    let mut out: BTreeMap<String, BTreeMap<u64, Value>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&buf).unwrap() {
+        let m = m.unwrap();
+        let v: Value = serde_json::from_slice(&m.data).unwrap();
+        let cycle = v["cycle"].as_u64().unwrap();
+        assert_eq!(m.log_time, cycle * 100_000, "log time of cycle {cycle} (10 kHz)");
+        let prev = out.entry(m.channel.topic.clone()).or_default().insert(cycle, v);
+        assert!(prev.is_none(), "{} cycle {cycle} twice", m.channel.topic);
+    }
+    out
+}
+
+fn num(v: &Value) -> f64 {
+    // null is what the CSV writes as NaN
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+fn same(a: f64, b: f64) -> bool {
+    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+}
+
+#[test]
+fn a_recorded_simulation_holds_every_step_and_equals_its_csv_series() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("sim.mcap");
+    let out = pkm()
+        .args([
+            "simulate",
+            "paper-s1",
+            "--controller",
+            "Adaptive TSM",
+            "--duration",
+            "0.2",
+            "--quiet",
+        ])
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .arg("--record")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("recorded 10000 messages"), "{stderr}");
+    let m = read_mcap(&rec);
+    let topics: Vec<&str> = m.keys().map(String::as_str).collect();
+    assert_eq!(
+        topics,
+        [
+            "/pkm/controller",
+            "/pkm/joints",
+            "/pkm/pose",
+            "/pkm/timing",
+            "/pkm/truth"
+        ]
+    );
+    // every control step: 0.2 s at 10 kHz
+    for (topic, msgs) in &m {
+        assert_eq!(msgs.len(), 2_000, "{topic}");
+        assert_eq!(
+            msgs.keys().copied().collect::<Vec<_>>(),
+            (0..2_000).collect::<Vec<u64>>(),
+            "{topic}"
+        );
+    }
+    let csv = std::fs::read_to_string(dir.path().join("run/series-adaptive-tsm.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("{name} in {header:?}"))
+    };
+    // CSV columns → (topic, field, index)
+    let mut map: Vec<(usize, &str, &str, usize)> = Vec::new();
+    let pose = ["x", "y", "z", "alpha"];
+    for i in 0..4 {
+        map.push((col(&format!("qd{}", i + 1)), "/pkm/joints", "q_d", i));
+        map.push((col(&format!("q{}", i + 1)), "/pkm/joints", "q", i));
+        map.push((col(&format!("eq{}", i + 1)), "/pkm/joints", "e_q", i));
+        map.push((col(&format!("tau{}", i + 1)), "/pkm/joints", "tau", i));
+        map.push((col(&format!("Xd_{}", pose[i])), "/pkm/pose", "x_d", i));
+        map.push((col(&format!("X_{}", pose[i])), "/pkm/pose", "x", i));
+        map.push((col(&format!("eX_{}", pose[i])), "/pkm/pose", "e_c", i));
+        map.push((col(&format!("s{}", i + 1)), "/pkm/controller", "s", i));
+    }
+    for (i, n) in pkm_model::PARAM_NAMES.iter().enumerate() {
+        map.push((col(&format!("theta_{n}")), "/pkm/controller", "theta", i));
+    }
+    assert_eq!(map.len() + 1, header.len(), "every column compared");
+    let mut rows = 0;
+    for line in lines {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        let cycle = (v[0] * 1e4).round() as u64;
+        assert!(same(num(&m["/pkm/joints"][&cycle]["t"]), v[0]), "t at cycle {cycle}");
+        for &(c, topic, field, i) in &map {
+            let got = num(&m[topic][&cycle][field][i]);
+            assert!(
+                same(got, v[c]),
+                "{} at cycle {cycle}: CSV {} vs MCAP {topic}.{field}[{i}] {got}",
+                header[c],
+                v[c]
+            );
+        }
+        rows += 1;
+    }
+    assert_eq!(rows, 200, "the CSV holds the 1 kHz record rate");
+    // the run's description inside it
+    let show = pkm().args(["log", "show", "--json"]).arg(&rec).output().unwrap();
+    assert!(show.status.success(), "{}", String::from_utf8_lossy(&show.stderr));
+    let s: Value = serde_json::from_slice(&show.stdout).unwrap();
+    assert_eq!(s["messages"], 10_000);
+    assert_eq!(s["metadata"]["run"]["controller"], "Adaptive TSM");
+    assert_eq!(s["metadata"]["run"]["plant"], "simulated (pkm simulate)");
+    assert!(s["metadata"]["gains"]["k1"].is_string(), "{s}");
+    assert_eq!(s["attachments"], json!(["scenario.toml"]));
+}
+
+#[test]
+fn a_recording_of_several_runs_is_one_file_per_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("s1.mcap");
+    let out = pkm()
+        .args([
+            "simulate",
+            "paper-s1",
+            "--controller",
+            "pd",
+            "--controller",
+            "tsm",
+            "--duration",
+            "0.05",
+            "--quiet",
+        ])
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .arg("--record")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut files: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|f| f.ends_with(".mcap"))
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 2, "{files:?}");
+    for f in &files {
+        assert!(f.starts_with("s1-"), "{f}");
+        let m = read_mcap(&dir.path().join(f));
+        assert_eq!(m["/pkm/joints"].len(), 500, "{f}");
+    }
+}
+
+#[test]
+fn a_live_simulation_serves_its_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = pkm()
+        .args([
+            "simulate",
+            "paper-s1",
+            "--controller",
+            "Adaptive TSM",
+            "--duration",
+            "0.3",
+            "--quiet",
+        ])
+        .args([
+            "--live",
+            "127.0.0.1:0",
+            "--live-wait",
+            "120",
+            "--pace",
+            "max",
+            "--live-rate",
+            "1000",
+        ])
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    let addr = loop {
+        line.clear();
+        assert!(err.read_line(&mut line).unwrap() > 0, "no live line");
+        if let Some(rest) = line.strip_prefix("live: ws://") {
+            break rest.split('/').next().unwrap().to_string();
+        }
+    };
+    let rest = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+        s
+    });
+    let mut req = format!("ws://{addr}/").into_client_request().unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
+    let stream = TcpStream::connect(&addr).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
+    let (mut ws, _) = tungstenite::client(req, stream).unwrap();
+    let mut topics = BTreeMap::new();
+    while topics.is_empty() {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                for ch in v["channels"].as_array().unwrap() {
+                    topics.insert(ch["id"].as_u64().unwrap(), ch["topic"].as_str().unwrap().to_string());
+                }
+            }
+        }
+    }
+    assert_eq!(
+        topics.values().map(String::as_str).collect::<Vec<_>>(),
+        [
+            "/pkm/joints",
+            "/pkm/pose",
+            "/pkm/controller",
+            "/pkm/timing",
+            "/pkm/truth"
+        ]
+    );
+    let subs: Vec<Value> = topics
+        .keys()
+        .map(|id| json!({ "id": 100 + id, "channelId": id }))
+        .collect();
+    ws.send(Message::text(
+        json!({ "op": "subscribe", "subscriptions": subs }).to_string(),
+    ))
+    .unwrap();
+    let mut cycles: BTreeMap<u64, Vec<u64>> = BTreeMap::new();
+    loop {
+        match ws.read() {
+            Ok(Message::Binary(b)) => {
+                assert_eq!(b[0], 1, "message data");
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as u64;
+                let v: Value = serde_json::from_slice(&b[13..]).unwrap();
+                let truth = &v["q"];
+                if sub == 105 {
+                    assert_eq!(truth.as_array().unwrap().len(), 4);
+                }
+                cycles.entry(sub).or_default().push(v["cycle"].as_u64().unwrap());
+            }
+            Ok(_) => {}
+            Err(_) => break, // the run ended: the server closed
+        }
+    }
+    let status = child.wait().unwrap();
+    let log = rest.join().unwrap();
+    assert!(status.success(), "{log}");
+    // the run started once the client subscribed, so it saw every decimated frame (1 kHz of
+    // 10 kHz: every 10th cycle), in order, on every channel
+    for id in 1..=5u64 {
+        let c = &cycles[&(100 + id)];
+        assert_eq!(c.len(), 300, "channel {id}: {log}");
+        assert!(c.iter().enumerate().all(|(i, &k)| k == 10 * i as u64), "channel {id}");
+    }
+}
+
+fn one_line_refusal(args: &[&str], what: &str) {
+    let out = pkm().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+    assert!(err.contains(what), "{args:?}: {err}");
+}
+
+#[test]
+fn bad_combinations_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never");
+    let o = out.to_str().unwrap();
+    one_line_refusal(
+        &[
+            "simulate",
+            "paper-s1",
+            "--duration",
+            "0.1",
+            "--out",
+            o,
+            "--live",
+            "127.0.0.1:0",
+        ],
+        "--live: shows one run",
+    );
+    one_line_refusal(
+        &[
+            "simulate",
+            "paper-s1",
+            "--controller",
+            "pd",
+            "--duration",
+            "0.1",
+            "--out",
+            o,
+            "--pace",
+            "2",
+        ],
+        "--pace: needs --live or --record",
+    );
+    one_line_refusal(
+        &[
+            "simulate",
+            "paper-s1",
+            "--controller",
+            "pd",
+            "--duration",
+            "0.1",
+            "--out",
+            o,
+            "--live",
+            "127.0.0.1:0",
+            "--pace",
+            "0",
+        ],
+        "--pace 0",
+    );
+    one_line_refusal(
+        &[
+            "simulate",
+            "paper-s1",
+            "--controller",
+            "pd",
+            "--duration",
+            "0.1",
+            "--out",
+            o,
+            "--live-wait",
+            "3",
+        ],
+        "--live-wait",
+    );
+    one_line_refusal(
+        &[
+            "simulate",
+            "paper-s1",
+            "--controller",
+            "pd",
+            "--duration",
+            "0.1",
+            "--out",
+            o,
+            "--record",
+            "x.mcap",
+            "--live-rate",
+            "0",
+        ],
+        "--live-rate 0",
+    );
+    one_line_refusal(
+        &[
+            "plant",
+            "serve",
+            "--scenario",
+            "paper-s1",
+            "--bind",
+            "127.0.0.1:0",
+            "--no-rt",
+            "--live-wait",
+            "3",
+        ],
+        "--live-wait",
+    );
+    one_line_refusal(
+        &[
+            "plant",
+            "serve",
+            "--scenario",
+            "paper-s1",
+            "--bind",
+            "127.0.0.1:0",
+            "--no-rt",
+            "--live",
+            "10.1.2.3:8765",
+        ],
+        "--token is required",
+    );
+    assert!(!out.exists(), "nothing written");
+    assert!(!Path::new("x.mcap").exists() && !Path::new("x.mcap.partial").exists());
+}
+
+#[test]
+fn a_lockstep_plant_records_one_message_per_period() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("plant.mcap");
+    let mut plant = pkm()
+        .args(["plant", "serve", "--scenario", "paper-s1", "--bind", "127.0.0.1:0"])
+        .args(["--lockstep", "--no-rt", "--once", "--json", "--record"])
+        .arg(&rec)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(plant.stderr.take().unwrap());
+    let mut line = String::new();
+    let addr = loop {
+        line.clear();
+        assert!(err.read_line(&mut line).unwrap() > 0, "the plant did not start");
+        if let Some(a) = line.trim().strip_prefix("listening on udp://") {
+            break a.to_string();
+        }
+    };
+    let rest = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+        s
+    });
+    let rt = pkm()
+        .args([
+            "rt",
+            "--scenario",
+            "paper-s1",
+            "--controller",
+            "Adaptive TSM",
+            "--plant",
+        ])
+        .arg(format!("udp://{addr}"))
+        .args(["--lockstep", "--no-rt", "--duration", "0.2", "--quiet", "--out"])
+        .arg(dir.path().join("rt.json"))
+        .output()
+        .unwrap();
+    assert!(rt.status.success(), "{}", String::from_utf8_lossy(&rt.stderr));
+    let mut stdout = String::new();
+    plant.stdout.take().unwrap().read_to_string(&mut stdout).unwrap();
+    let status = plant.wait().unwrap();
+    let log = rest.join().unwrap();
+    assert!(status.success(), "{log}");
+    let summary: Value = serde_json::from_str(&stdout).unwrap();
+    let ticks = summary["plant_server"]["ticks"].as_u64().unwrap();
+    // the run and its safe-stop hold, one period per command in lockstep
+    assert_eq!(ticks, summary["plant_server"]["applied"].as_u64().unwrap());
+    assert!(ticks >= 2_000, "{ticks}");
+    assert_eq!(summary["live"]["frames"], ticks, "{summary}");
+    assert_eq!(summary["live"]["frames_dropped_in_loop"], 0);
+    let m = read_mcap(&rec);
+    let topics: Vec<&str> = m.keys().map(String::as_str).collect();
+    assert_eq!(topics, ["/plant/state", "/plant/timing"]);
+    for (topic, msgs) in &m {
+        assert_eq!(msgs.len() as u64, ticks, "{topic}");
+        assert_eq!(*msgs.keys().last().unwrap(), ticks - 1, "{topic}");
+    }
+    let first = &m["/plant/state"][&0];
+    assert_eq!(first["tick"], 0);
+    assert_eq!(first["mode"], "active");
+    assert_eq!(first["q"].as_array().unwrap().len(), 4);
+    // the periods of a session are consecutive
+    assert!(m["/plant/state"]
+        .values()
+        .enumerate()
+        .all(|(i, v)| v["tick"].as_u64() == Some(i as u64)));
+    let show = pkm().args(["log", "show"]).arg(&rec).output().unwrap();
+    let text = String::from_utf8_lossy(&show.stdout);
+    assert!(show.status.success(), "{text}");
+    assert!(text.contains("/plant/state"), "{text}");
+}
