@@ -49,8 +49,8 @@ use pkm_sim::robot::{PeriodEnd, SimRobot};
 use pkm_sim::run::Prepared;
 
 pub use crate::server_config::{BindError, BrakeMode, ServerConfig, ServerSummary, SessionReport};
-pub use crate::server_observer::{PlantTick, TickObserver};
 use crate::server_state::{Mode, State};
+pub use crate::server_state::{PlantTick, TickObserver};
 use crate::server_timing::{wait_plan, PhaseTracker};
 use pkm_rt::clock::Scheduler;
 use pkm_rt::config::ConfigError;

@@ -10,42 +10,7 @@ use pkm_rt::sys;
 
 use crate::server::PlantServer;
 use crate::server_state::{Mode, State};
-
-/// One period of the plant, as it integrated it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PlantTick<const N: usize> {
-    /// Periods integrated by the server so far, every session (this one's index).
-    pub cycle: u64,
-    /// The session's id (0: none).
-    pub session: u32,
-    /// The period's index in its session.
-    pub tick: u64,
-    /// Its plant time `tick · T` (s).
-    pub t: f64,
-    /// Whether the brake behaviour drives it (else the controller's command).
-    pub braking: bool,
-    /// True joints at the period's start (rad).
-    pub q: Vector<N>,
-    /// True joint velocities at the period's start (rad/s).
-    pub qd: Vector<N>,
-    /// True pose at the period's start (m, m, m, rad).
-    pub x: Vector<N>,
-    /// The torque applied over the period (N·m).
-    pub tau: Vector<N>,
-    /// How late the tick was processed (ns; 0 in lockstep).
-    pub lateness_ns: u64,
-    /// From the previous period's processing to this one's (ns; 0 in lockstep and at a
-    /// session's first period).
-    pub period_ns: u64,
-    /// The integration of the period (ns).
-    pub step_ns: u64,
-}
-
-/// Receives every period of the plant (on the server's thread: never block, never allocate).
-pub trait TickObserver<const N: usize>: Send {
-    /// One period.
-    fn tick(&mut self, t: &PlantTick<N>);
-}
+pub use crate::server_state::{PlantTick, TickObserver};
 
 /// The true state at a period's start and the torque applied, as the period saw them.
 pub(crate) type Seen<const N: usize> = (Vector<N>, Vector<N>, Vector<N>, Vector<N>);

@@ -48,9 +48,45 @@ pub(crate) struct State<const N: usize> {
     /// The session's metrics are being recorded (until the controller's safe stop).
     pub(crate) recording: bool,
     /// Where every period goes (`--live` / `--record`), if anywhere.
-    pub(crate) observer: Option<Box<dyn crate::server_observer::TickObserver<N>>>,
+    pub(crate) observer: Option<Box<dyn TickObserver<N>>>,
     /// The lateness of the tick being processed (ns).
     pub(crate) tick_late_ns: u64,
     /// When the last period observed started (monotonic ns; 0: none yet).
     pub(crate) last_tick_ns: u64,
+}
+
+/// One period of the plant, as it integrated it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlantTick<const N: usize> {
+    /// Periods integrated by the server so far, every session (this one's index).
+    pub cycle: u64,
+    /// The session's id (0: none).
+    pub session: u32,
+    /// The period's index in its session.
+    pub tick: u64,
+    /// Its plant time `tick · T` (s).
+    pub t: f64,
+    /// Whether the brake behaviour drives it (else the controller's command).
+    pub braking: bool,
+    /// True joints at the period's start (rad).
+    pub q: Vector<N>,
+    /// True joint velocities at the period's start (rad/s).
+    pub qd: Vector<N>,
+    /// True pose at the period's start (m, m, m, rad).
+    pub x: Vector<N>,
+    /// The torque applied over the period (N·m).
+    pub tau: Vector<N>,
+    /// How late the tick was processed (ns; 0 in lockstep).
+    pub lateness_ns: u64,
+    /// From the previous period's processing to this one's (ns; 0 in lockstep and at a
+    /// session's first period).
+    pub period_ns: u64,
+    /// The integration of the period (ns).
+    pub step_ns: u64,
+}
+
+/// Receives every period of the plant (on the server's thread: never block, never allocate).
+pub trait TickObserver<const N: usize>: Send {
+    /// One period.
+    fn tick(&mut self, t: &PlantTick<N>);
 }

@@ -238,3 +238,29 @@ def test_tuning_options_and_bounds_are_checked_with_their_location(tmp_path, pkm
     bad.write_text(text + "\n[tuning]\nramp_s = 20.0\n")
     code, _, err = pkm_cli(*args)
     assert code == 2 and "`tuning.ramp_s`: 20 (allowed: 0 to 10 s)" in err, err
+
+
+def test_a_recorded_simulation_holds_every_step_and_its_csv(tmp_path, pkm_cli):
+    """`pkm simulate --record`: every control step on every channel, and at the rows of the
+    run's CSV series the same values to the last digit, poses included."""
+    mcap_path = tmp_path / "sim.mcap"
+    code, _, err = pkm_cli(
+        "simulate", "paper-s1", "--controller", LABEL, "--duration", DURATION, "--quiet",
+        "--replay", "none", "--out", str(tmp_path / "sim"), "--record", str(mcap_path),
+    )
+    assert code == 0, err
+    joints = recording(mcap_path, "/pkm/joints")
+    controller = recording(mcap_path, "/pkm/controller")
+    pose = recording(mcap_path, "/pkm/pose")
+    truth = recording(mcap_path, "/pkm/truth")
+    steps = round(float(DURATION) * 10_000)
+    for ch in (joints, controller, pose, truth):
+        assert sorted(ch) == [k * PERIOD_NS for k in range(steps)], "every control step"
+    rows = csv_rows(tmp_path / "sim" / "series-adaptive-tsm.csv")
+    assert_recording_holds_the_csv(rows, joints, controller)
+    for row in rows:
+        p = pose[round(float(row["t"]) * 10_000) * PERIOD_NS]
+        for i, c in enumerate(["x", "y", "z", "alpha"]):
+            assert p["x"][i] == float(row[f"X_{c}"]), (row["t"], "x", i)
+            assert p["x_d"][i] == float(row[f"Xd_{c}"]), (row["t"], "x_d", i)
+            assert p["e_c"][i] == float(row[f"eX_{c}"]), (row["t"], "e_c", i)

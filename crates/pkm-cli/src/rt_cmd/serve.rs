@@ -149,6 +149,18 @@ fn start_view<const N: usize>(
     Ok(Some(session))
 }
 
+/// Ends the session of `--live` / `--record` (if any) and prints its summary.
+fn finish_view(live: Option<pkm_live::LiveSession>) -> Result<Option<pkm_live::LiveSummary>, CliError> {
+    let live = live
+        .map(pkm_live::LiveSession::finish)
+        .transpose()
+        .map_err(super::live_error)?;
+    if let Some(s) = &live {
+        eprintln!("plant: {s}");
+    }
+    Ok(live)
+}
+
 fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: &ServeArgs) -> Result<(), CliError> {
     let rate = rtconfig::whole_rate("control_rate", sc.control_rate).map_err(input)?;
     let timeout_ms = a.command_timeout_ms.unwrap_or(if a.lockstep { 1000.0 } else { 10.0 });
@@ -210,13 +222,7 @@ fn serve_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, 
     let summary = server.run(&mut log);
     rt_setup::relax();
     drop(server);
-    let live = match live.map(pkm_live::LiveSession::finish).transpose() {
-        Ok(s) => s,
-        Err(e) => return Err(super::live_error(e)),
-    };
-    if let Some(s) = &live {
-        eprintln!("plant: {s}");
-    }
+    let live = finish_view(live)?;
     eprintln!(
         "plant: {} sessions, {} ticks ({} late, {} resyncs), {} datagrams received, {} commands applied, {} replies ({} dropped, {} delayed by fault injection), {} brake events, {} faults, {} falls after the brake; rejected: {}",
         summary.sessions,
