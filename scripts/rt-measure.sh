@@ -13,7 +13,11 @@
 #             estimates compared with `pkm simulate paper-s1 --controller adaptive-tsm`, bit for
 #             bit
 #
-# Usage: scripts/rt-measure.sh [realtime|garbage|plug|lockstep|all]   (default all)
+#   live      TRIES pairs of runs at 10 kHz over UDP, alternating: without, then with --live
+#             (500 Hz), headless chromium on the live page and --record: compute time,
+#             deadline misses, lateness and round trip of each (not part of `all`)
+#
+# Usage: scripts/rt-measure.sh [realtime|garbage|plug|lockstep|live|all]   (default all)
 # Environment: TRIES (10), DURATION (10 s), OUT (runs/rt-measure-DATE).
 # The machine should be otherwise idle: the script prints `uptime` before each part.
 set -euo pipefail
@@ -204,12 +208,82 @@ print("metrics and estimates vs pkm simulate: %s" % ("all %d values equal, bit f
 EOF
 }
 
+live() {
+  echo "## the cost of watching: $TRIES pairs of $DURATION s at 10 kHz over UDP, without and with --live (500 Hz) + a browser on the live page + --record"
+  load
+  local chromium
+  chromium=${CHROMIUM:-$(command -v chromium || command -v chromium-browser || true)}
+  [ -n "$chromium" ] || { echo "live: needs chromium (apt-get install chromium, or set CHROMIUM)"; exit 1; }
+  for i in $(seq "$TRIES"); do
+    for mode in off on; do
+      plant_start "live-plant-$mode-$i" --once --json
+      set +e
+      if [ "$mode" = off ]; then
+        "$PKM" rt --scenario paper-s1 --controller "Adaptive TSM" --plant "$ADDR" --duration "$DURATION" \
+          --quiet --replay none --out "$OUT/live-$mode-$i.json" >/dev/null 2>"$OUT/live-$mode-$i.err"
+        echo "$?" >"$OUT/live-$mode-$i.code"
+      else
+        "$PKM" rt --scenario paper-s1 --controller "Adaptive TSM" --plant "$ADDR" --duration "$DURATION" \
+          --quiet --replay none --out "$OUT/live-$mode-$i.json" --live 127.0.0.1:0 --live-wait 60 \
+          --record "$OUT/live-$i.mcap" >/dev/null 2>"$OUT/live-$mode-$i.err" &
+        local rt_pid=$! url=
+        for _ in $(seq 200); do
+          url=$(sed -n 's/.*the live page: \(http:[^ ]*\).*/\1/p' "$OUT/live-$mode-$i.err" | head -1)
+          [ -n "$url" ] && break
+          sleep 0.05
+        done
+        local profile
+        profile=$(mktemp -d)
+        setsid "$chromium" --headless --no-sandbox --disable-gpu --use-angle=swiftshader --enable-unsafe-swiftshader \
+          --remote-debugging-port=0 --user-data-dir="$profile" --window-size=1400,1000 "$url" >/dev/null 2>&1 &
+        local browser=$!
+        wait "$rt_pid"
+        echo "$?" >"$OUT/live-$mode-$i.code"
+        kill -9 -- "-$browser" 2>/dev/null || true
+        wait "$browser" 2>/dev/null || true
+        rm -rf "$profile" "$OUT/live-$i.mcap"
+      fi
+      set -e
+      wait "$PLANT_PID" || true
+    done
+  done
+  load
+  python3 - "$OUT" "$TRIES" <<'EOF'
+import json, os, sys
+out, tries = sys.argv[1], int(sys.argv[2])
+print("| try | watched | status | misses | compute p50 / p99 / max µs | lateness p99 / max µs | round trip p50 / p99 µs | served, recorded, dropped in the loop |")
+print("|---:|---|---|---:|---|---|---|---|")
+for i in range(1, tries + 1):
+    for mode in ("off", "on"):
+        p = os.path.join(out, "live-%s-%d.json" % (mode, i))
+        if not os.path.exists(p):
+            print("| %d | %s | no report: %s |" % (i, mode, open(p.replace(".json", ".err")).read().strip()[-200:]))
+            continue
+        r = json.load(open(p))
+        st, t = r["status"], r["timing"]
+        c, lat, rtt = t["compute"], t["lateness"], t.get("round_trip") or {}
+        live = r["settings"].get("live") or {}
+        extra = "–"
+        if live:
+            rec = live.get("recording") or [None, 0]
+            srv = live.get("server") or {}
+            extra = "%d frames to %d client(s), %d messages recorded, %d dropped" % (
+                live.get("frames_served", 0), srv.get("clients", 0), rec[1], live.get("frames_dropped_in_loop", 0))
+        print("| %d | %s | %s | %d | %.3f / %.3f / %.0f | %.1f / %.0f | %.1f / %.1f | %s |" % (
+            i, "yes" if mode == "on" else "no",
+            "completed" if st["status"] == "completed" else "stopped at %.3f s: %s" % (st["t_s"], st["cause_kind"]),
+            r["deadlines"]["misses"], c["p50_us"], c["p99_us"], c["max_us"], lat["p99_us"], lat["max_us"],
+            rtt.get("p50_us", float("nan")), rtt.get("p99_us", float("nan")), extra))
+EOF
+}
+
 case "$WHAT" in
   realtime) realtime ;;
   garbage) garbage ;;
   plug) plug ;;
   lockstep) lockstep ;;
+  live) live ;;
   all) realtime; garbage; plug; lockstep ;;
-  *) echo "usage: $0 [realtime|garbage|plug|lockstep|all]" >&2; exit 2 ;;
+  *) echo "usage: $0 [realtime|garbage|plug|lockstep|live|all]" >&2; exit 2 ;;
 esac
 echo "files: $OUT"

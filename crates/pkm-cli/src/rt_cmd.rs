@@ -277,12 +277,9 @@ type LiveParts<const N: usize> = (
 
 /// The live page of a run (served with `--live`), or none if the robot cannot be drawn
 /// (said on stderr; the protocol is served all the same).
-pub fn live_page<const N: usize>(
-    info: &pkm_live::RunInfo,
-    robot: &pkm_model::Robot<N>,
-) -> Option<std::sync::Arc<[u8]>> {
+pub fn live_page(info: &pkm_live::RunInfo, robot: &pkm_model::RobotDescription) -> Option<std::sync::Arc<[u8]>> {
     let title = format!("{} / {}", info.scenario, info.controller);
-    match pkm_sim::live_page::live_page_html(&title, &robot.description) {
+    match pkm_sim::live_page::live_page_html(&title, robot) {
         Ok(html) => Some(std::sync::Arc::from(html.into_bytes())),
         Err(e) => {
             eprintln!("live: no live page ({e}); Foxglove clients can still connect");
@@ -331,7 +328,7 @@ fn start_live<const N: usize>(
         .live
         .live
         .as_ref()
-        .and_then(|_| live_page(&live_info, &prepared.robot));
+        .and_then(|_| live_page(&live_info, &prepared.robot.description));
     Ok(
         match a
             .live
