@@ -104,7 +104,7 @@ const LINES: &[(&str, Treat)] = &[
         "python examples/python/fmu_cosim.py atsm.fmu veloce.fmu --duration 2 --k1 900",
         Treat::Skip("needs PyPI's fmpy: crates/pkm-py/tests/test_fmu.py runs the example"),
     ),
-    ("cargo test --workspace", Treat::Skip("the test suite this test is part of")),
+    ("cargo test --release --workspace", Treat::Skip("the test suite this test is part of")),
     (
         "pip install ./crates/pkm-py",
         Treat::Skip("the Python package: .ci/run installs it and runs its tests, docs' Python blocks included"),
