@@ -4,14 +4,14 @@
 // text in an element below the canvas (textContent), so that it never covers the data and
 // names every series however many there are.
 
-function niceStep(range, target) {
+export function niceStep(range, target) {
   const raw = range / Math.max(1, target);
   const mag = Math.pow(10, Math.floor(Math.log10(raw)));
   const n = raw / mag;
   return (n < 1.5 ? 1 : n < 3 ? 2 : n < 7 ? 5 : 10) * mag;
 }
 
-function fmt(v, step) {
+export function fmt(v, step) {
   if (Math.abs(v) < step * 1e-6) v = 0;
   const digits = Math.max(0, Math.min(6, -Math.floor(Math.log10(step) + 1e-9)));
   return v.toFixed(digits);

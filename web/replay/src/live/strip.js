@@ -3,18 +3,7 @@
 // fixed ring (no growth however long the run); text is drawn with fillText and the legend is
 // text below the canvas, so that it never covers the data.
 
-function niceStep(range, target) {
-  const raw = range / Math.max(1, target);
-  const mag = Math.pow(10, Math.floor(Math.log10(raw)));
-  const n = raw / mag;
-  return (n < 1.5 ? 1 : n < 3 ? 2 : n < 7 ? 5 : 10) * mag;
-}
-
-function fmt(v, step) {
-  if (Math.abs(v) < step * 1e-6) v = 0;
-  const digits = Math.max(0, Math.min(6, -Math.floor(Math.log10(step) + 1e-9)));
-  return v.toFixed(digits);
-}
+import { fmt, niceStep } from '../plots.js';
 
 export class StripChart {
   /**
