@@ -480,7 +480,31 @@ impl<const N: usize> SimRobot<N> {
     /// task-space dynamics of [`Plant`]; `q` is recovered at the end of the period from the
     /// legs' geometry there, which the next period's first stage reuses, and `q̇` at the start
     /// of the period from its first stage.
+    ///
+    /// On x86-64 processors with AVX2 the period runs as code compiled for them (see
+    /// `advance_avx2`): the same operations in the same order, so the same bits.
     pub fn advance(&mut self, t: f64) -> Result<(), PlantError> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor has AVX2 (detected at run time just above).
+            #[allow(unsafe_code)]
+            return unsafe { self.advance_avx2(t) };
+        }
+        self.advance_period(t)
+    }
+
+    /// [`SimRobot::advance`] compiled with AVX2 enabled: every inlined operation of the
+    /// period (the legs' SIMD lanes, the task-space terms, the solve) is encoded with VEX
+    /// instructions. No FMA is enabled, so no multiply and add are fused: the arithmetic and
+    /// its rounding are those of the baseline code, bit for bit (checked by the tests).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn advance_avx2(&mut self, t: f64) -> Result<(), PlantError> {
+        self.advance_period(t)
+    }
+
+    #[inline(always)]
+    fn advance_period(&mut self, t: f64) -> Result<(), PlantError> {
         let h = self.ts / self.substeps as f64;
         let tau0 = self.lagged;
         for sub in 0..self.substeps {
@@ -604,6 +628,55 @@ pub enum PeriodEnd<const N: usize, B> {
 #[cfg(test)]
 mod tests {
     use super::round_half_away;
+
+    /// The dispatched period (AVX2 where the processor has it) gives the baseline code's
+    /// state to the last bit over a moving run with friction and quantized sensors.
+    #[test]
+    fn dispatched_period_is_bit_identical_to_the_baseline() {
+        use super::*;
+        use pkm_model::{PlantConfig, Robot, RobotDescription};
+        let r = Robot::<4>::new(RobotDescription::veloce()).unwrap();
+        let home = r.home;
+        let q0 = r.ik(&home).unwrap();
+        let plant = Plant::new(&r, &PlantConfig::default()).unwrap();
+        let mut a = SimRobot::new(
+            plant,
+            None,
+            q0,
+            home,
+            1e-4,
+            SensorConfig::default(),
+            ActuatorConfig::default(),
+            IntegratorConfig::default(),
+            &DisturbanceConfig::default(),
+            3,
+        )
+        .unwrap();
+        let mut b = a.clone();
+        #[cfg(target_arch = "x86_64")]
+        eprintln!("AVX2 detected: {}", std::arch::is_x86_feature_detected!("avx2"));
+        let mut moved = 0.0f64;
+        for k in 0..4000 {
+            let t = k as f64 * 1e-4;
+            let tau = Vector::<4>::from_fn(|i, _| 1.5 * (7.0 * t + i as f64).sin() + 0.3 * (i as f64 - 1.5));
+            a.command(&tau);
+            b.command(&tau);
+            let ra = a.advance_period(t);
+            let rb = b.advance(t);
+            assert_eq!(ra.is_ok(), rb.is_ok(), "k = {k}");
+            for (va, vb) in
+                a.x.iter()
+                    .chain(a.xd.iter())
+                    .chain(a.q.iter())
+                    .chain(a.qd.iter())
+                    .zip(b.x.iter().chain(b.xd.iter()).chain(b.q.iter()).chain(b.qd.iter()))
+            {
+                assert_eq!(va.to_bits(), vb.to_bits(), "k = {k}: {va:e} against {vb:e}");
+            }
+            moved = moved.max((a.x - home).norm());
+        }
+        assert!(moved > 1e-3, "the plate moved {moved} m only");
+    }
 
     #[test]
     fn round_half_away_is_f64_round_bit_for_bit() {
