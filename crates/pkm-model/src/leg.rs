@@ -16,7 +16,7 @@
 //!   `J̇_q,ii = −(ḋ_i·∂B_i/∂q_i + d_i·∂²B_i/∂q_i² q̇_i)` ([`rates`]).
 //!
 //! The primitives are generic over the number type [`Lane`]: `f64` for one leg at a time (the
-//! joint-space routines) and `wide::f64x4` for all the legs at once, one SIMD lane per leg (the
+//! joint-space routines) and `F64x4` (`lanes.rs`) for all the legs at once, one SIMD lane per leg (the
 //! task-space plant, [`PoseGeometry`](crate::PoseGeometry)). Both run the same operations in
 //! the same order, so a leg's values are bit for bit the same either way; unused lanes of a
 //! 3-leg robot repeat leg 1 and are never read.
@@ -31,8 +31,8 @@
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
+use crate::lanes::F64x4;
 use nalgebra::Vector3;
-use wide::f64x4;
 
 /// Per-leg constants precomputed from the description.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -47,7 +47,7 @@ pub struct Leg {
     pub sigma: f64,
 }
 
-/// A number the leg primitives compute with: one leg (`f64`) or four legs at once (`f64x4`).
+/// A number the leg primitives compute with: one leg (`f64`) or four legs at once (`F64x4`).
 pub(crate) trait Lane:
     Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Div<Output = Self> + Neg<Output = Self>
 {
@@ -68,18 +68,18 @@ impl Lane for f64 {
     }
 }
 
-impl Lane for f64x4 {
+impl Lane for F64x4 {
     #[inline(always)]
     fn splat(v: f64) -> Self {
-        f64x4::splat(v)
+        F64x4::splat(v)
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
-        f64x4::sqrt(self)
+        F64x4::sqrt(self)
     }
 }
 
-/// The constants of one leg (`T = f64`) or of all the legs (`T = f64x4`).
+/// The constants of one leg (`T = f64`) or of all the legs (`T = F64x4`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct LegConsts<T> {
     /// Plate attachment `c_i` (m).
@@ -104,7 +104,7 @@ pub(crate) struct LegConsts<T> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct LegLanes<const N: usize> {
     pub legs: [LegConsts<f64>; N],
-    pub packed: LegConsts<f64x4>,
+    pub packed: LegConsts<F64x4>,
     /// `l` (m).
     pub l: f64,
     /// `l²` and `L²` (m²).
@@ -116,11 +116,11 @@ pub(crate) struct LegLanes<const N: usize> {
 
 /// `v[i]` in lane `i < N`, `v[0]` in the unused lanes.
 #[inline(always)]
-pub(crate) fn pack(v: &[f64]) -> f64x4 {
+pub(crate) fn pack(v: &[f64]) -> F64x4 {
     let n = v.len().min(4);
     let mut a = [v[0]; 4];
     a[..n].copy_from_slice(&v[..n]);
-    f64x4::new(a)
+    F64x4::new(a)
 }
 
 impl<const N: usize> LegLanes<N> {

@@ -51,6 +51,7 @@ pub mod checks;
 pub mod dynamics;
 pub mod error;
 pub mod kinematics;
+mod lanes;
 mod leg;
 pub mod linalg;
 pub mod markdown;

@@ -79,7 +79,11 @@ pub fn timing_json(rep: &ScenarioReport) -> serde_json::Value {
             })
         })
         .collect();
-    json!({ "scenario": rep.scenario.name, "runs": runs })
+    json!({
+        "scenario": rep.scenario.name,
+        "plant_period_code": if crate::robot::avx2_period() { "avx2" } else { "baseline" },
+        "runs": runs,
+    })
 }
 
 /// Writes summary, timing, tables, scenario, plots and report of a scenario into its

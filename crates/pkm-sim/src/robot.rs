@@ -259,6 +259,23 @@ pub struct SimRobot<const N: usize> {
     /// First time the speed limit was exceeded.
     pub first_speed_violation: Option<f64>,
     speed_limit: f64,
+    /// The plant period runs as code compiled for AVX2 ([`avx2_period`]).
+    avx2: bool,
+}
+
+/// Whether the simulated robot's plant period runs as code compiled for AVX2: the processor
+/// has AVX2 and the environment variable `PKM_SIMD` is not `baseline` (which keeps the
+/// baseline x86-64 code, for comparing the two; both give the same bits). Decided once per
+/// process.
+pub fn avx2_period() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        let has = std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let has = false;
+        has && std::env::var_os("PKM_SIMD").is_none_or(|v| v != "baseline")
+    })
 }
 
 /// The legs' geometry at `x` written into `slot` (in place when it already holds one).
@@ -357,6 +374,7 @@ impl<const N: usize> SimRobot<N> {
             speed_violations: 0,
             first_speed_violation: None,
             speed_limit: actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0,
+            avx2: avx2_period(),
         };
         let q_meas = s.measure_positions();
         s.vel = VelocityEstimator::new(q_meas, ts, sensors.velocity_cutoff_hz);
@@ -482,11 +500,11 @@ impl<const N: usize> SimRobot<N> {
     /// of the period from its first stage.
     ///
     /// On x86-64 processors with AVX2 the period runs as code compiled for them (see
-    /// `advance_avx2`): the same operations in the same order, so the same bits.
+    /// [`avx2_period`]): the same operations in the same order, so the same bits.
     pub fn advance(&mut self, t: f64) -> Result<(), PlantError> {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the processor has AVX2 (detected at run time just above).
+        if self.avx2 {
+            // SAFETY: the processor has AVX2 (detected at run time by `avx2_period`).
             #[allow(unsafe_code)]
             return unsafe { self.advance_avx2(t) };
         }
@@ -653,8 +671,7 @@ mod tests {
         )
         .unwrap();
         let mut b = a.clone();
-        #[cfg(target_arch = "x86_64")]
-        eprintln!("AVX2 detected: {}", std::arch::is_x86_feature_detected!("avx2"));
+        eprintln!("plant period compiled for AVX2: {}", avx2_period());
         let mut moved = 0.0f64;
         for k in 0..4000 {
             let t = k as f64 * 1e-4;

@@ -9,12 +9,12 @@
 
 use crate::error::{pad, KinematicsError, SingularityKind};
 use crate::kinematics::KinState;
+use crate::lanes::F64x4;
 use crate::leg;
 use crate::robot::Robot;
 use crate::Vector;
-use wide::f64x4;
 
-/// The legs' geometry at one pose, one SIMD lane per leg (`wide::f64x4`; the unused lane of
+/// The legs' geometry at one pose, one SIMD lane per leg (`F64x4`; the unused lane of
 /// a 3-leg robot repeats leg 1): what the task-space plant needs from the inverse model,
 /// without `J` or any factorization (see [`Robot::pose_geometry`]).
 ///
@@ -26,17 +26,17 @@ pub struct PoseGeometry<const N: usize> {
     /// The pose `X`.
     pub x: Vector<N>,
     /// `r_i² cos q_i` and `r_i² sin q_i` (the unscaled elbow-out branch).
-    pub(crate) cs_r2: [f64x4; 2],
+    pub(crate) cs_r2: [F64x4; 2],
     /// `cos q_i`.
-    pub(crate) cos_q: f64x4,
+    pub(crate) cos_q: F64x4,
     /// `d_i = C_i − B_i`, by coordinate.
-    pub(crate) d: [f64x4; 3],
+    pub(crate) d: [F64x4; 3],
     /// `∂B_i/∂q_i`, by coordinate.
-    pub(crate) db: [f64x4; 3],
+    pub(crate) db: [F64x4; 3],
     /// `B_i − A_i` (`= −∂²B_i/∂q_i²`), by coordinate.
-    pub(crate) arm: [f64x4; 3],
+    pub(crate) arm: [F64x4; 3],
     /// `1 / J_q,ii`.
-    pub(crate) inv_jq: f64x4,
+    pub(crate) inv_jq: F64x4,
 }
 
 impl<const N: usize> PoseGeometry<N> {
@@ -61,7 +61,7 @@ impl<const N: usize> PoseGeometry<N> {
 
 /// The first `N` lanes.
 #[inline(always)]
-pub(crate) fn lanes<const N: usize>(v: f64x4) -> Vector<N> {
+pub(crate) fn lanes<const N: usize>(v: F64x4) -> Vector<N> {
     let a = v.to_array();
     Vector::<N>::from_fn(|i, _| a[i])
 }
@@ -137,7 +137,7 @@ impl<const N: usize> Robot<N> {
     /// leg cannot reach the pose or is at a serial singularity.
     #[inline]
     pub fn pose_geometry(&self, x: &Vector<N>) -> Result<PoseGeometry<N>, KinematicsError> {
-        let z = f64x4::ZERO;
+        let z = F64x4::ZERO;
         let mut geo = PoseGeometry {
             x: *x,
             cs_r2: [z; 2],
@@ -157,7 +157,7 @@ impl<const N: usize> Robot<N> {
     pub fn pose_geometry_into(&self, x: &Vector<N>, geo: &mut PoseGeometry<N>) -> Result<(), KinematicsError> {
         check_finite(x)?;
         let g = &self.lanes.packed;
-        let sp = f64x4::splat;
+        let sp = F64x4::splat;
         let c = g.plate_point(sp(x[0]), sp(x[1]), sp(x[2]), sp(Self::alpha(x)));
         let cl = g.closure(&self.lanes, &g.offset(&c));
         let (k, r2) = (cl.k.to_array(), cl.r2.to_array());
@@ -188,7 +188,7 @@ impl<const N: usize> Robot<N> {
             d,
             db: arm.rate,
             arm: arm.offset,
-            inv_jq: f64x4::ONE / jq,
+            inv_jq: F64x4::ONE / jq,
         };
         Ok(())
     }

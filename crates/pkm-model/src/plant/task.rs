@@ -21,7 +21,7 @@
 //! `g_i = (A/2) β_i + c ∂B_i/∂q_i`: six lane sums for the `(x, y, z)` block, and the α row is
 //! `σ_i k` times the z row of the same terms. Then one 4×4 Cholesky solve.
 
-use wide::{f64x4, CmpGe, CmpLe};
+use crate::lanes::F64x4;
 
 use crate::kinematics::inverse::lanes;
 use crate::kinematics::PoseGeometry;
@@ -58,7 +58,7 @@ impl<const N: usize> Plant<N> {
         disturbance: &Vector<N>,
     ) -> Result<(Vector<N>, Vector<N>), PlantError> {
         let g = &self.robot.lanes.packed;
-        let sp = f64x4::splat;
+        let sp = F64x4::splat;
         let (d, db, arm, ijq) = (&geo.d, &geo.db, &geo.arm, geo.inv_jq);
         // β_i = −d_i / J_q,ii (row i of B = J⁻¹ is E_iᵀ β_i)
         let b = [-d[0] * ijq, -d[1] * ijq, -d[2] * ijq];
@@ -77,10 +77,10 @@ impl<const N: usize> Plant<N> {
         // (∂²B_i = −(B_i − A_i)); its α entry is σ_i k ρ_i,z
         let c6 = sp(self.forearm_mass / 6.0);
         let q2 = qd * qd;
-        let rho: [f64x4; 3] = std::array::from_fn(|k| b[k] * w + c6 * (db[k] * rate + arm[k] * q2));
+        let rho: [F64x4; 3] = std::array::from_fn(|k| b[k] * w + c6 * (db[k] * rate + arm[k] * q2));
         // Λ: S_i = g_i β_iᵀ + β_i g_iᵀ, g_i = (A/2) β_i + c ∂B_i
         let half_a = sp(0.5 * self.arm_inertia);
-        let gv: [f64x4; 3] = std::array::from_fn(|k| half_a * b[k] + c6 * db[k]);
+        let gv: [F64x4; 3] = std::array::from_fn(|k| half_a * b[k] + c6 * db[k]);
         let two = sp(2.0);
         let s_xx = two * gv[0] * b[0];
         let s_yx = gv[1] * b[0] + b[1] * gv[0];
@@ -88,7 +88,7 @@ impl<const N: usize> Plant<N> {
         let s_zx = gv[2] * b[0] + b[2] * gv[0];
         let s_zy = gv[2] * b[1] + b[2] * gv[1];
         let s_zz = two * gv[2] * b[2];
-        let sum = |v: f64x4| -> f64 {
+        let sum = |v: F64x4| -> f64 {
             let a = v.to_array();
             let mut s = a[0];
             for x in &a[1..N] {
@@ -125,19 +125,18 @@ impl<const N: usize> Plant<N> {
     /// Friction `f_v q̇ + f_c tanh(q̇ / v_s)` of every leg; `tanh` is ±1 where it rounds to it
     /// (see `tanh_fast`), evaluated lane by lane only when some joint is that slow.
     #[inline(always)]
-    fn friction_lanes(&self, qd: f64x4) -> f64x4 {
+    fn friction_lanes(&self, qd: F64x4) -> F64x4 {
         let f = &self.friction;
         if f.viscous == 0.0 && f.coulomb == 0.0 {
-            return f64x4::ZERO;
+            return F64x4::ZERO;
         }
-        let t = qd * f64x4::splat(1.0 / f.smoothing_velocity);
-        let hi = t.cmp_ge(f64x4::splat(19.1));
-        let lo = t.cmp_le(f64x4::splat(-19.1));
-        let th = if (hi | lo).all() {
-            hi.blend(f64x4::ONE, -f64x4::ONE)
+        let t = qd * F64x4::splat(1.0 / f.smoothing_velocity);
+        // every lane saturated (|t| ≥ 19.1, never a NaN): ±1 without a branch per lane
+        let th = if t.0.iter().all(|v| v.abs() >= 19.1) {
+            t.map(|v| if v >= 0.0 { 1.0 } else { -1.0 })
         } else {
-            f64x4::new(t.to_array().map(tanh_fast))
+            t.map(tanh_fast)
         };
-        f64x4::splat(f.viscous) * qd + f64x4::splat(f.coulomb) * th
+        F64x4::splat(f.viscous) * qd + F64x4::splat(f.coulomb) * th
     }
 }
