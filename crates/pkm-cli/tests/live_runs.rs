@@ -482,3 +482,124 @@ fn a_lockstep_plant_records_one_message_per_period() {
     assert!(show.status.success(), "{text}");
     assert!(text.contains("/plant/state"), "{text}");
 }
+
+/// `plant serve --live`: a Foxglove client subscribed before the session sees the plant's
+/// true state of every decimated period, in order, and the summary counts what it was sent.
+#[test]
+fn a_live_plant_serves_its_true_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut plant = pkm()
+        .args(["plant", "serve", "--scenario", "paper-s1", "--bind", "127.0.0.1:0"])
+        .args(["--lockstep", "--no-rt", "--once", "--json"])
+        .args(["--live", "127.0.0.1:0", "--live-rate", "1000"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(plant.stderr.take().unwrap());
+    let mut line = String::new();
+    let (mut udp, mut ws_addr) = (None, None);
+    while udp.is_none() || ws_addr.is_none() {
+        line.clear();
+        assert!(err.read_line(&mut line).unwrap() > 0, "the plant did not start: {line}");
+        if let Some(a) = line.trim().strip_prefix("listening on udp://") {
+            udp = Some(a.to_string());
+        }
+        if let Some(rest) = line.strip_prefix("live: ws://") {
+            ws_addr = Some(rest.split('/').next().unwrap().to_string());
+        }
+    }
+    let (udp, ws_addr) = (udp.unwrap(), ws_addr.unwrap());
+    let rest = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+        s
+    });
+    let mut req = format!("ws://{ws_addr}/").into_client_request().unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
+    let stream = TcpStream::connect(&ws_addr).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
+    let (mut ws, _) = tungstenite::client(req, stream).unwrap();
+    let mut topics = BTreeMap::new();
+    while topics.is_empty() {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                for ch in v["channels"].as_array().unwrap() {
+                    topics.insert(ch["id"].as_u64().unwrap(), ch["topic"].as_str().unwrap().to_string());
+                }
+            }
+        }
+    }
+    assert_eq!(
+        topics.values().map(String::as_str).collect::<Vec<_>>(),
+        ["/plant/state", "/plant/timing"]
+    );
+    let subs: Vec<Value> = topics
+        .keys()
+        .map(|id| json!({ "id": 100 + id, "channelId": id }))
+        .collect();
+    ws.send(Message::text(
+        json!({ "op": "subscribe", "subscriptions": subs }).to_string(),
+    ))
+    .unwrap();
+    // the subscription is in place before the first period: the server answers a ping-like
+    // request only after reading it, so a round trip through the socket orders the two
+    ws.send(Message::text(
+        json!({ "op": "getParameters", "parameterNames": [], "id": "sync" }).to_string(),
+    ))
+    .unwrap();
+    loop {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "parameterValues" {
+                break;
+            }
+        }
+    }
+    let rt = pkm()
+        .args([
+            "rt",
+            "--scenario",
+            "paper-s1",
+            "--controller",
+            "Adaptive TSM",
+            "--plant",
+        ])
+        .arg(format!("udp://{udp}"))
+        .args(["--lockstep", "--no-rt", "--duration", "0.2", "--quiet", "--out"])
+        .arg(dir.path().join("rt.json"))
+        .output()
+        .unwrap();
+    assert!(rt.status.success(), "{}", String::from_utf8_lossy(&rt.stderr));
+    let state_id = 100 + topics.iter().find(|(_, t)| *t == "/plant/state").unwrap().0;
+    let mut ticks_seen = Vec::new();
+    loop {
+        match ws.read() {
+            Ok(Message::Binary(b)) => {
+                assert_eq!(b[0], 1, "message data");
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as u64;
+                let v: Value = serde_json::from_slice(&b[13..]).unwrap();
+                if sub == state_id {
+                    assert_eq!(v["q"].as_array().unwrap().len(), 4, "{v}");
+                    ticks_seen.push(v["tick"].as_u64().unwrap());
+                }
+            }
+            Ok(_) => {}
+            Err(_) => break, // the session ended: the server closed
+        }
+    }
+    let mut stdout = String::new();
+    plant.stdout.take().unwrap().read_to_string(&mut stdout).unwrap();
+    let status = plant.wait().unwrap();
+    let log = rest.join().unwrap();
+    assert!(status.success(), "{log}");
+    let summary: Value = serde_json::from_str(&stdout).unwrap();
+    let ticks = summary["plant_server"]["ticks"].as_u64().unwrap();
+    assert!(ticks >= 2_000, "{ticks}");
+    assert_eq!(summary["live"]["frames_dropped_in_loop"], 0, "{summary}");
+    // 1 kHz of 10 kHz: every 10th period, in order, none missing
+    let expected: Vec<u64> = (0..ticks).step_by(10).collect();
+    assert_eq!(ticks_seen, expected, "{log}");
+}

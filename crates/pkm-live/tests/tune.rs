@@ -362,3 +362,59 @@ fn the_tuning_section_of_the_docs_is_a_scenario_section_that_fits_adaptive_tsm()
     let k2 = &bounds.gains[1];
     assert_eq!((k2.min[0], k2.max[0], k2.max_step[0]), (17.5, 60.0, 8.75));
 }
+
+/// This machine's address on its default route (no packet is sent: a UDP socket only picks
+/// the interface), when it has one that is not a loopback address.
+fn non_loopback_address() -> Option<std::net::IpAddr> {
+    let s = std::net::UdpSocket::bind("0.0.0.0:0").ok()?;
+    s.connect("192.0.2.1:9").ok()?;
+    let ip = s.local_addr().ok()?.ip();
+    (!ip.is_loopback() && !ip.is_unspecified()).then_some(ip)
+}
+
+#[test]
+fn a_client_on_another_address_tunes_only_with_the_token() {
+    let Some(ip) = non_loopback_address() else {
+        eprintln!("skipped: this machine has no non-loopback address to connect from");
+        return;
+    };
+    let p = prepared();
+    let (tx, _rx) = tuning_ring::<4>(64);
+    let tuner = Tuner::new(&p.robot, &config(&p), &p.scenario.tuning, 10_000, Some(tx)).unwrap();
+    let shared: SharedTuner = Arc::new(Mutex::new(tuner));
+    let cfg = LiveConfig {
+        live: Some("0.0.0.0:0".into()),
+        token: Some("s3cret-token".into()),
+        ..LiveConfig::default()
+    };
+    let (_sink, live) = LiveSession::start_tuned(&cfg, &p.robot, &info(&p), Some(shared)).unwrap();
+    let addr = SocketAddr::new(ip, live.address().unwrap().port());
+    let open = |path: &str| {
+        let mut req = format!("ws://{addr}{path}").into_client_request().unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
+        let stream = TcpStream::connect(addr).unwrap();
+        stream.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+        tungstenite::client(req, stream).map(|(ws, _)| ws)
+    };
+    // the server sees this client at a non-loopback address: without the token it is refused
+    let e = open("/").err().unwrap().to_string();
+    assert!(e.contains("401"), "{e}");
+    // with it, the client may tune: the change is checked and accepted like a local one
+    let mut ws = open("/?token=s3cret-token").unwrap();
+    next_op(&mut ws, "serverInfo");
+    let (level, message, value) = set(&mut ws, "/gains/k1", json!(1500.0));
+    assert_eq!(level, 0, "{message}");
+    assert_eq!(value, json!(1500.0));
+    let (level, message, _) = set(&mut ws, "/gains/k1", json!(2500.0));
+    assert_eq!(level, 2, "{message}");
+    drop(ws);
+    let summary = live.finish().unwrap();
+    // no loop ran: the accepted change is counted as not applied, the refusal is logged with
+    // the client's non-loopback address
+    let t = summary.tuning.unwrap();
+    assert_eq!(t.not_applied, 1, "{t:?}");
+    assert_eq!(t.refused.len(), 1, "{t:?}");
+    assert!(t.refused[0].client.starts_with(&ip.to_string()), "{:?}", t.refused[0]);
+    assert_eq!(summary.server.unwrap().disconnects.unauthorized, 1);
+}
