@@ -395,10 +395,10 @@ fn a_client_on_another_address_tunes_only_with_the_token() {
             .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
         let stream = TcpStream::connect(addr).unwrap();
         stream.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
-        tungstenite::client(req, stream).map(|(ws, _)| ws)
+        tungstenite::client(req, stream).map(|(ws, _)| ws).map_err(|e| e.to_string())
     };
     // the server sees this client at a non-loopback address: without the token it is refused
-    let e = open("/").err().unwrap().to_string();
+    let e = open("/").err().unwrap();
     assert!(e.contains("401"), "{e}");
     // with it, the client may tune: the change is checked and accepted like a local one
     let mut ws = open("/?token=s3cret-token").unwrap();
