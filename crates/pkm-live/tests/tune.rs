@@ -395,7 +395,9 @@ fn a_client_on_another_address_tunes_only_with_the_token() {
             .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
         let stream = TcpStream::connect(addr).unwrap();
         stream.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
-        tungstenite::client(req, stream).map(|(ws, _)| ws).map_err(|e| e.to_string())
+        tungstenite::client(req, stream)
+            .map(|(ws, _)| ws)
+            .map_err(|e| e.to_string())
     };
     // the server sees this client at a non-loopback address: without the token it is refused
     let e = open("/").err().unwrap();
