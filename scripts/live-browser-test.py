@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """The live page in a real browser, headless (not part of `cargo test`; .ci/run runs it).
 
-Starts a lockstep `pkm rt` of paper-s1 with adaptive TSM, `--live` on a free port (at 50 Hz: a
-lockstep loop runs faster than real time, and a headless browser drawing in software cannot
-read 500 frames per simulated second at that pace; the server would drop it as not reading),
+Starts a lockstep `pkm rt` of paper-s1 with adaptive TSM, `--live` on a free port (at 10 Hz: a
+lockstep loop runs hundreds of times faster than real time, and a headless browser drawing in
+software on a busy 2-core machine cannot read 500 frames per simulated second at that pace,
+nor 50 once the simulator's plant period got faster: the server dropped it as not reading),
 `--tune` and `--live-wait` (the loop starts when a client subscribes), opens the page the server
 serves at its address in headless chromium driven over the DevTools protocol, and checks:
 
@@ -164,7 +165,7 @@ def main():
     report = ART / "live-run.json"
     rt = subprocess.Popen(
         [PKM, "rt", "--scenario", "paper-s1", "--controller", "Adaptive TSM", "--lockstep", "--duration", "600",
-         "--live", "127.0.0.1:0", "--live-rate", "50", "--live-wait", "120", "--tune", "--no-rt", "--out", str(report), "--replay", "none"],
+         "--live", "127.0.0.1:0", "--live-rate", "10", "--live-wait", "120", "--tune", "--no-rt", "--out", str(report), "--replay", "none"],
         stdout=subprocess.DEVNULL, stderr=open(ART / "rt.stderr", "w"))
     global RT
     RT = rt
