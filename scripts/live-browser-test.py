@@ -46,10 +46,18 @@ CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or shutil.whic
 
 
 RT = None
+BROWSER = None
 
 
 def fail(msg):
     print(f"FAIL: {msg}", file=sys.stderr)
+    # os._exit skips main's `finally`: the browser's process group goes here (a headless
+    # chromium left behind keeps a core busy for the rest of the CI run)
+    if BROWSER is not None:
+        try:
+            os.killpg(BROWSER.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
     if RT is not None:
         if RT.poll() is None:
             RT.send_signal(signal.SIGINT)
@@ -185,6 +193,8 @@ def main():
         [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
          "--remote-debugging-port=0", f"--user-data-dir={profile}", "--window-size=1400,1000", "about:blank"],
         stdout=subprocess.DEVNULL, stderr=open(ART / "chromium.log", "w"), start_new_session=True)
+    global BROWSER
+    BROWSER = browser
     try:
         port_file = Path(profile) / "DevToolsActivePort"
         t0 = time.time()
