@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use serde_json::{json, Value};
 use tungstenite::client::IntoClientRequest;
-use tungstenite::Message;
+use tungstenite::{Message, WebSocket};
 
 fn pkm() -> Command {
     Command::new(env!("CARGO_BIN_EXE_pkm"))
@@ -33,6 +33,73 @@ fn read_mcap(path: &Path) -> BTreeMap<String, BTreeMap<u64, Value>> {
         assert!(prev.is_none(), "{} cycle {cycle} twice", m.channel.topic);
     }
     out
+}
+
+/// The rest of a child's stderr, read on a thread (so that the child never blocks on it).
+fn read_rest(mut err: BufReader<std::process::ChildStderr>) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+        s
+    })
+}
+
+/// A Foxglove WebSocket client of the live server at `addr`, subscribed to every channel it
+/// advertises (subscription `100 + channel id`); returns it and the topics by channel id.
+fn subscribe_all(addr: &str) -> (WebSocket<TcpStream>, BTreeMap<u64, String>) {
+    let mut req = format!("ws://{addr}/").into_client_request().unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
+    let stream = TcpStream::connect(addr).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
+    let (mut ws, _) = tungstenite::client(req, stream).unwrap();
+    let mut topics = BTreeMap::new();
+    while topics.is_empty() {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                for ch in v["channels"].as_array().unwrap() {
+                    topics.insert(ch["id"].as_u64().unwrap(), ch["topic"].as_str().unwrap().to_string());
+                }
+            }
+        }
+    }
+    let subs: Vec<Value> = topics
+        .keys()
+        .map(|id| json!({ "id": 100 + id, "channelId": id }))
+        .collect();
+    ws.send(Message::text(
+        json!({ "op": "subscribe", "subscriptions": subs }).to_string(),
+    ))
+    .unwrap();
+    (ws, topics)
+}
+
+/// The subscription and the JSON payload of a binary message-data frame.
+fn message_data(b: &[u8]) -> (u64, Value) {
+    assert_eq!(b[0], 1, "message data");
+    let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as u64;
+    (sub, serde_json::from_slice(&b[13..]).unwrap())
+}
+
+/// A lockstep `pkm rt` of 0.2 s of paper-s1 with adaptive TSM against the plant server at
+/// `udp`, its report in `out`; it must succeed.
+fn rt_against_plant(udp: &str, out: &Path) {
+    let rt = pkm()
+        .args([
+            "rt",
+            "--scenario",
+            "paper-s1",
+            "--controller",
+            "Adaptive TSM",
+            "--plant",
+        ])
+        .arg(format!("udp://{udp}"))
+        .args(["--lockstep", "--no-rt", "--duration", "0.2", "--quiet", "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(rt.status.success(), "{}", String::from_utf8_lossy(&rt.stderr));
 }
 
 fn num(v: &Value) -> f64 {
@@ -217,28 +284,8 @@ fn a_live_simulation_serves_its_frames() {
             break rest.split('/').next().unwrap().to_string();
         }
     };
-    let rest = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = err.read_to_string(&mut s);
-        s
-    });
-    let mut req = format!("ws://{addr}/").into_client_request().unwrap();
-    req.headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
-    let stream = TcpStream::connect(&addr).unwrap();
-    stream.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
-    let (mut ws, _) = tungstenite::client(req, stream).unwrap();
-    let mut topics = BTreeMap::new();
-    while topics.is_empty() {
-        if let Message::Text(t) = ws.read().unwrap() {
-            let v: Value = serde_json::from_str(&t).unwrap();
-            if v["op"] == "advertise" {
-                for ch in v["channels"].as_array().unwrap() {
-                    topics.insert(ch["id"].as_u64().unwrap(), ch["topic"].as_str().unwrap().to_string());
-                }
-            }
-        }
-    }
+    let rest = read_rest(err);
+    let (mut ws, topics) = subscribe_all(&addr);
     assert_eq!(
         topics.values().map(String::as_str).collect::<Vec<_>>(),
         [
@@ -249,21 +296,11 @@ fn a_live_simulation_serves_its_frames() {
             "/pkm/truth"
         ]
     );
-    let subs: Vec<Value> = topics
-        .keys()
-        .map(|id| json!({ "id": 100 + id, "channelId": id }))
-        .collect();
-    ws.send(Message::text(
-        json!({ "op": "subscribe", "subscriptions": subs }).to_string(),
-    ))
-    .unwrap();
     let mut cycles: BTreeMap<u64, Vec<u64>> = BTreeMap::new();
     loop {
         match ws.read() {
             Ok(Message::Binary(b)) => {
-                assert_eq!(b[0], 1, "message data");
-                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as u64;
-                let v: Value = serde_json::from_slice(&b[13..]).unwrap();
+                let (sub, v) = message_data(&b);
                 let truth = &v["q"];
                 if sub == 105 {
                     assert_eq!(truth.as_array().unwrap().len(), 4);
@@ -429,26 +466,8 @@ fn a_lockstep_plant_records_one_message_per_period() {
             break a.to_string();
         }
     };
-    let rest = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = err.read_to_string(&mut s);
-        s
-    });
-    let rt = pkm()
-        .args([
-            "rt",
-            "--scenario",
-            "paper-s1",
-            "--controller",
-            "Adaptive TSM",
-            "--plant",
-        ])
-        .arg(format!("udp://{addr}"))
-        .args(["--lockstep", "--no-rt", "--duration", "0.2", "--quiet", "--out"])
-        .arg(dir.path().join("rt.json"))
-        .output()
-        .unwrap();
-    assert!(rt.status.success(), "{}", String::from_utf8_lossy(&rt.stderr));
+    let rest = read_rest(err);
+    rt_against_plant(&addr, &dir.path().join("rt.json"));
     let mut stdout = String::new();
     plant.stdout.take().unwrap().read_to_string(&mut stdout).unwrap();
     let status = plant.wait().unwrap();
@@ -510,40 +529,12 @@ fn a_live_plant_serves_its_true_state() {
         }
     }
     let (udp, ws_addr) = (udp.unwrap(), ws_addr.unwrap());
-    let rest = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = err.read_to_string(&mut s);
-        s
-    });
-    let mut req = format!("ws://{ws_addr}/").into_client_request().unwrap();
-    req.headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
-    let stream = TcpStream::connect(&ws_addr).unwrap();
-    stream.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
-    let (mut ws, _) = tungstenite::client(req, stream).unwrap();
-    let mut topics = BTreeMap::new();
-    while topics.is_empty() {
-        if let Message::Text(t) = ws.read().unwrap() {
-            let v: Value = serde_json::from_str(&t).unwrap();
-            if v["op"] == "advertise" {
-                for ch in v["channels"].as_array().unwrap() {
-                    topics.insert(ch["id"].as_u64().unwrap(), ch["topic"].as_str().unwrap().to_string());
-                }
-            }
-        }
-    }
+    let rest = read_rest(err);
+    let (mut ws, topics) = subscribe_all(&ws_addr);
     assert_eq!(
         topics.values().map(String::as_str).collect::<Vec<_>>(),
         ["/plant/state", "/plant/timing"]
     );
-    let subs: Vec<Value> = topics
-        .keys()
-        .map(|id| json!({ "id": 100 + id, "channelId": id }))
-        .collect();
-    ws.send(Message::text(
-        json!({ "op": "subscribe", "subscriptions": subs }).to_string(),
-    ))
-    .unwrap();
     // the subscription is in place before the first period: the server answers a ping-like
     // request only after reading it, so a round trip through the socket orders the two
     ws.send(Message::text(
@@ -558,29 +549,13 @@ fn a_live_plant_serves_its_true_state() {
             }
         }
     }
-    let rt = pkm()
-        .args([
-            "rt",
-            "--scenario",
-            "paper-s1",
-            "--controller",
-            "Adaptive TSM",
-            "--plant",
-        ])
-        .arg(format!("udp://{udp}"))
-        .args(["--lockstep", "--no-rt", "--duration", "0.2", "--quiet", "--out"])
-        .arg(dir.path().join("rt.json"))
-        .output()
-        .unwrap();
-    assert!(rt.status.success(), "{}", String::from_utf8_lossy(&rt.stderr));
+    rt_against_plant(&udp, &dir.path().join("rt.json"));
     let state_id = 100 + topics.iter().find(|(_, t)| *t == "/plant/state").unwrap().0;
     let mut ticks_seen = Vec::new();
     loop {
         match ws.read() {
             Ok(Message::Binary(b)) => {
-                assert_eq!(b[0], 1, "message data");
-                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as u64;
-                let v: Value = serde_json::from_slice(&b[13..]).unwrap();
+                let (sub, v) = message_data(&b);
                 if sub == state_id {
                     assert_eq!(v["q"].as_array().unwrap().len(), 4, "{v}");
                     ticks_seen.push(v["tick"].as_u64().unwrap());
