@@ -259,8 +259,6 @@ pub struct SimRobot<const N: usize> {
     /// First time the speed limit was exceeded.
     pub first_speed_violation: Option<f64>,
     speed_limit: f64,
-    /// The plant period runs as code compiled for AVX2 ([`avx2_period`]).
-    avx2: bool,
 }
 
 /// Whether the simulated robot's plant period runs as code compiled for AVX2: the processor
@@ -374,7 +372,6 @@ impl<const N: usize> SimRobot<N> {
             speed_violations: 0,
             first_speed_violation: None,
             speed_limit: actuators.speed_limit_rpm * 2.0 * std::f64::consts::PI / 60.0,
-            avx2: avx2_period(),
         };
         let q_meas = s.measure_positions();
         s.vel = VelocityEstimator::new(q_meas, ts, sensors.velocity_cutoff_hz);
@@ -503,7 +500,7 @@ impl<const N: usize> SimRobot<N> {
     /// [`avx2_period`]): the same operations in the same order, so the same bits.
     pub fn advance(&mut self, t: f64) -> Result<(), PlantError> {
         #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
+        if avx2_period() {
             // SAFETY: the processor has AVX2 (detected at run time by `avx2_period`).
             #[allow(unsafe_code)]
             return unsafe { self.advance_avx2(t) };
