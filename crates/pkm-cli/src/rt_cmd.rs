@@ -307,7 +307,7 @@ fn start_live<const N: usize>(
         rate_hz: session.rate_hz(),
         plant: a.plant.clone(),
     };
-    let tune = if a.live.tune {
+    let tune = if a.live.tuning.tune {
         // the scenario's [tuning] for this law, its errors located in the file
         session.tuning_bounds().map_err(session_error)?;
         let (resolved, label) = (sc.resolved(base).map_err(input)?, label.to_string());
@@ -326,6 +326,7 @@ fn start_live<const N: usize>(
     };
     let page = a
         .live
+        .view
         .live
         .as_ref()
         .and_then(|_| live_page(&live_info, &prepared.robot.description));
@@ -464,7 +465,7 @@ fn rt_n<const N: usize>(robot: Robot<N>, sc: &Scenario, base: Option<&Path>, a: 
         e => session_error(e),
     })?;
     // a recording that could not be completed is reported after the report is safe
-    let save = a.live.tune_save.is_some();
+    let save = a.live.tuning.tune_save.is_some();
     let (live_summary, live_failure) = match pkm_live::cli::finish(live, tuner.as_ref(), save) {
         Ok(s) => (s, None),
         Err(e) => (None, Some(e)),

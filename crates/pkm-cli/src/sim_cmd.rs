@@ -204,6 +204,7 @@ fn start_view(
 ) -> Result<Option<pkm_live::sim::SimTelemetry>, CliError> {
     let live_error = crate::rt_cmd::live_error;
     let pace = v.pace().map_err(live_error)?;
+    v.tuning.check(&v.view).map_err(live_error)?;
     if !v.view.enabled() {
         if v.pace.is_some() {
             return Err(CliError::Input("--pace: needs --live or --record".into()));
@@ -230,10 +231,37 @@ fn start_view(
         pkm_model::AnyRobot::Three(r) => r.description.clone(),
         pkm_model::AnyRobot::Four(r) => r.description.clone(),
     };
+    // with --tune (one run, served live): the scenario's [tuning] for its law, its errors
+    // located in the file, and the scenario file `/tuning/save` writes
+    let resolved = match v.tuning.tune {
+        true => Some(sc.resolved(base).map_err(|e| CliError::Input(e.to_string()))?),
+        false => None,
+    };
     let runs = sc
         .controllers
         .iter()
         .map(|(label, c)| {
+            let tune = match &resolved {
+                Some(resolved) => {
+                    match &robot {
+                        pkm_model::AnyRobot::Three(_) => sc.tuning_bounds::<3>(c).map(|_| ()),
+                        pkm_model::AnyRobot::Four(_) => sc.tuning_bounds::<4>(c).map(|_| ()),
+                    }
+                    .map_err(|e| CliError::Input(e.to_string()))?;
+                    let (resolved, label) = (resolved.clone(), label.clone());
+                    let saver: pkm_live::tune::Saver = Box::new(move |c: &pkm_control::ControllerConfig| {
+                        let mut s = resolved.clone();
+                        s.controllers.insert(label.clone(), c.clone());
+                        Ok(s.to_toml())
+                    });
+                    Some(pkm_live::cli::TuneContext {
+                        config: c,
+                        section: &sc.tuning,
+                        saver,
+                    })
+                }
+                None => None,
+            };
             let info = pkm_live::RunInfo {
                 scenario: sc.name.clone(),
                 scenario_toml: toml.clone(),
@@ -248,12 +276,17 @@ fn start_view(
             if cfg.live.is_some() {
                 cfg.page = crate::rt_cmd::live_page(&info, &description);
             }
-            (label.clone(), info, cfg)
+            Ok(pkm_live::sim::SimRun {
+                label: label.clone(),
+                info,
+                config: cfg,
+                tune,
+            })
         })
-        .collect();
+        .collect::<Result<Vec<_>, CliError>>()?;
     let t = match robot {
-        pkm_model::AnyRobot::Three(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace),
-        pkm_model::AnyRobot::Four(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace),
+        pkm_model::AnyRobot::Three(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace, &v.tuning),
+        pkm_model::AnyRobot::Four(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace, &v.tuning),
     }
     .map_err(live_error)?;
     for (label, s) in t.sessions() {
@@ -261,7 +294,7 @@ fn start_view(
             pkm_live::sim::Pace::Max => format!("{} / {label}, as fast as it runs", sc.name),
             pkm_live::sim::Pace::Speed(x) => format!("{} / {label}, at {x} × real time", sc.name),
         };
-        v.view.announce(s, &what).map_err(live_error)?;
+        v.view.announce(s, Some(&what), v.tuning.tune).map_err(live_error)?;
     }
     Ok(Some(t))
 }
@@ -305,17 +338,26 @@ pub(crate) fn simulate(
     batch.set_dir(0, dir.clone());
     let reports = batch.run_observed(tele.as_ref().map(|t| t as &dyn Telemetry));
     let mut live_failure = None;
+    let mut tuned = Vec::new();
     if let Some(t) = tele {
-        match t.finish() {
-            Ok(sums) => {
-                for (label, s) in sums {
-                    eprintln!("{name} / {label}: {s}");
-                }
+        let (sums, failure) = t.finish();
+        live_failure = failure;
+        for s in sums {
+            eprintln!("{name} / {}: {}", s.label, s.summary);
+            if let Some(p) = &s.saved {
+                eprintln!("tuning: the gains at the end saved to {}", p.display());
             }
-            Err(e) => live_failure = Some(e),
+            if let Some(tu) = s.summary.tuning.filter(|t| t.enabled) {
+                tuned.push((s.label, tu));
+            }
         }
     }
     let reports = reports.map_err(sim_err)?;
+    for (label, tu) in &tuned {
+        if let Err(e) = write_tuning(&dir, label, tu) {
+            live_failure.get_or_insert(pkm_live::LiveError::Record(e));
+        }
+    }
     let rep = &reports[0];
     if json {
         out!("{}", pkm_sim::output::summary_json(rep));
@@ -332,6 +374,41 @@ pub(crate) fn simulate(
         Some(e) => Err(CliError::Failed(format!("live: {e}"))),
         None => Ok(()),
     }
+}
+
+/// The audit of a run tuned live (`--tune`) beside its report: `tuning.json` (the ramp, the
+/// bounds, every applied change and refused request, the gains at the end), and a section of
+/// `report.md` that says the run's gains changed while it ran.
+fn write_tuning(dir: &Path, label: &str, tu: &pkm_live::TuningSummary) -> Result<(), String> {
+    let json = serde_json::to_string_pretty(tu).map_err(|e| e.to_string())? + "\n";
+    let file = dir.join("tuning.json");
+    write_atomic(&file, json.as_bytes()).map_err(|e| format!("{}: {e}", file.display()))?;
+    let report = dir.join("report.md");
+    let Ok(mut md) = std::fs::read_to_string(&report) else {
+        return Ok(()); // no report was written (its failure is reported with the outputs')
+    };
+    md.push_str(&format!(
+        "\n## Gains tuned while the run went (`--tune`)\n\n{label}'s gains were changed by live clients: the figures above are of the run as it went, not of the scenario's gains alone. Every change, ramped over {} s, and every refused request are in [tuning.json](tuning.json).\n\n",
+        tu.ramp_s
+    ));
+    if tu.changes.is_empty() {
+        md.push_str("No change was applied.\n");
+    } else {
+        md.push_str("| t (s) | cycle | gain | old | new | client |\n| --- | --- | --- | --- | --- | --- |\n");
+        for c in &tu.changes {
+            md.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {} |\n",
+                c.t_s, c.cycle, c.gain, c.old, c.new, c.client
+            ));
+        }
+    }
+    if !tu.refused.is_empty() || tu.refused_not_logged > 0 {
+        md.push_str(&format!(
+            "\n{} request(s) refused (in tuning.json, with the reasons).\n",
+            tu.refused.len() as u64 + tu.refused_not_logged
+        ));
+    }
+    write_atomic(&report, md.as_bytes()).map_err(|e| format!("{}: {e}", report.display()))
 }
 
 pub(crate) fn check(

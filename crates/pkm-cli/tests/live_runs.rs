@@ -47,6 +47,14 @@ fn read_rest(mut err: BufReader<std::process::ChildStderr>) -> std::thread::Join
 /// A Foxglove WebSocket client of the live server at `addr`, subscribed to every channel it
 /// advertises (subscription `100 + channel id`); returns it and the topics by channel id.
 fn subscribe_all(addr: &str) -> (WebSocket<TcpStream>, BTreeMap<u64, String>) {
+    let (mut ws, topics) = advertised(addr);
+    subscribe(&mut ws, &topics);
+    (ws, topics)
+}
+
+/// A Foxglove WebSocket client of the live server at `addr`, once the server advertised its
+/// channels (not subscribed yet); the topics by channel id.
+fn advertised(addr: &str) -> (WebSocket<TcpStream>, BTreeMap<u64, String>) {
     let mut req = format!("ws://{addr}/").into_client_request().unwrap();
     req.headers_mut()
         .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
@@ -64,6 +72,11 @@ fn subscribe_all(addr: &str) -> (WebSocket<TcpStream>, BTreeMap<u64, String>) {
             }
         }
     }
+    (ws, topics)
+}
+
+/// Subscribes to every channel of `topics` (subscription `100 + channel id`).
+fn subscribe(ws: &mut WebSocket<TcpStream>, topics: &BTreeMap<u64, String>) {
     let subs: Vec<Value> = topics
         .keys()
         .map(|id| json!({ "id": 100 + id, "channelId": id }))
@@ -72,7 +85,6 @@ fn subscribe_all(addr: &str) -> (WebSocket<TcpStream>, BTreeMap<u64, String>) {
         json!({ "op": "subscribe", "subscriptions": subs }).to_string(),
     ))
     .unwrap();
-    (ws, topics)
 }
 
 /// The subscription and the JSON payload of a binary message-data frame.
@@ -275,16 +287,7 @@ fn a_live_simulation_serves_its_frames() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut err = BufReader::new(child.stderr.take().unwrap());
-    let mut line = String::new();
-    let addr = loop {
-        line.clear();
-        assert!(err.read_line(&mut line).unwrap() > 0, "no live line");
-        if let Some(rest) = line.strip_prefix("live: ws://") {
-            break rest.split('/').next().unwrap().to_string();
-        }
-    };
-    let rest = read_rest(err);
+    let (_, addr, rest) = live_address(&mut child);
     let (mut ws, topics) = subscribe_all(&addr);
     assert_eq!(
         topics.values().map(String::as_str).collect::<Vec<_>>(),
@@ -323,6 +326,127 @@ fn a_live_simulation_serves_its_frames() {
     }
 }
 
+/// The `live: ws://…` line a child prints, the address on it, and a reader of the rest of its
+/// stderr.
+fn live_address(child: &mut std::process::Child) -> (String, String, std::thread::JoinHandle<String>) {
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    let addr = loop {
+        line.clear();
+        assert!(err.read_line(&mut line).unwrap() > 0, "no live line");
+        if let Some(rest) = line.strip_prefix("live: ws://") {
+            break rest.split('/').next().unwrap().to_string();
+        }
+    };
+    (line, addr, read_rest(err))
+}
+
+/// The status a `setParameters` of `name` to `value` is answered with: level, message.
+fn set_parameter(ws: &mut WebSocket<TcpStream>, name: &str, value: Value) -> (u64, String) {
+    ws.send(Message::text(
+        json!({ "op": "setParameters", "id": "t", "parameters": [{ "name": name, "value": value }] }).to_string(),
+    ))
+    .unwrap();
+    loop {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "status" {
+                return (v["level"].as_u64().unwrap(), v["message"].as_str().unwrap().to_string());
+            }
+        }
+    }
+}
+
+#[test]
+fn a_simulation_tuned_live_equals_the_simulation_of_its_saved_gains() {
+    let dir = tempfile::tempdir().unwrap();
+    let show = pkm().args(["scenario", "show", "paper-s1"]).output().unwrap();
+    assert!(show.status.success());
+    // no ramp: a change is applied whole at the step the audit log names
+    let scenario = dir.path().join("tunable.toml");
+    let mut text = String::from_utf8(show.stdout).unwrap();
+    text.push_str("\n[tuning]\nramp_s = 0.0\n[tuning.gains]\nk1 = { min = 500.0, max = 2000.0 }\n");
+    std::fs::write(&scenario, text).unwrap();
+    let saved = dir.path().join("saved.toml");
+    let simulate = |file: &Path, out: &str| {
+        let mut c = pkm();
+        c.arg("simulate")
+            .arg(file)
+            .args([
+                "--controller",
+                "Adaptive TSM",
+                "--duration",
+                "0.2",
+                "--quiet",
+                "--replay",
+                "none",
+            ])
+            .arg("--out")
+            .arg(dir.path().join(out));
+        c
+    };
+    let mut child = simulate(&scenario, "tuned")
+        .args([
+            "--live",
+            "127.0.0.1:0",
+            "--live-wait",
+            "120",
+            "--pace",
+            "max",
+            "--tune",
+            "--tune-save",
+        ])
+        .arg(&saved)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (line, addr, rest) = live_address(&mut child);
+    let (mut ws, topics) = advertised(&addr);
+    // before subscribing: the run waits for a subscriber, so these come before its first step
+    let refused = set_parameter(&mut ws, "/gains/k1", json!(5000.0));
+    let accepted = set_parameter(&mut ws, "/gains/k1", json!(1200.0));
+    subscribe(&mut ws, &topics);
+    while ws.read().is_ok() {} // until the run ends
+    let status = child.wait().unwrap();
+    let log = rest.join().unwrap();
+    assert!(status.success(), "{log}");
+    assert!(line.contains("gains tunable"), "{line}");
+    assert_eq!(refused.0, 2, "{refused:?}");
+    assert!(refused.1.contains("500 to 2000"), "{refused:?}");
+    assert_eq!(accepted.0, 0, "{accepted:?}");
+
+    // the audit beside the report, and the report says the gains changed
+    let tuned = dir.path().join("tuned");
+    let audit: Value = serde_json::from_slice(&std::fs::read(tuned.join("tuning.json")).unwrap()).unwrap();
+    let changes = audit["changes"].as_array().unwrap();
+    assert_eq!(changes.len(), 1, "{audit}");
+    let c = &changes[0];
+    assert_eq!(
+        (&c["cycle"], &c["gain"], &c["old"], &c["new"]),
+        (&json!(0), &json!("k1"), &json!(1000.0), &json!(1200.0))
+    );
+    assert!(c["client"].as_str().unwrap().starts_with("127.0.0.1:"), "{c}");
+    assert_eq!(audit["refused"][0]["value"], json!(5000.0));
+    let report = std::fs::read_to_string(tuned.join("report.md")).unwrap();
+    assert!(
+        report.contains("Gains tuned while the run went") && report.contains("| 0 | 0 | k1 | 1000.0 | 1200.0 |"),
+        "{report}"
+    );
+
+    // the run equals `pkm simulate` of the gains saved at its end, and not the untuned one
+    let csv = |d: &str| std::fs::read(dir.path().join(d).join("series-adaptive-tsm.csv")).unwrap();
+    let again = simulate(&saved, "saved").output().unwrap();
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(
+        csv("tuned") == csv("saved"),
+        "the tuned run differs from the simulation of its saved gains"
+    );
+    let plain = simulate(&scenario, "plain").output().unwrap();
+    assert!(plain.status.success());
+    assert!(csv("tuned") != csv("plain"), "the change made no difference");
+}
+
 fn one_line_refusal(args: &[&str], what: &str) {
     let out = pkm().args(args).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -336,6 +460,32 @@ fn bad_combinations_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("never");
     let o = out.to_str().unwrap();
+    let sim = [
+        "simulate",
+        "paper-s1",
+        "--controller",
+        "Adaptive TSM",
+        "--duration",
+        "0.1",
+        "--out",
+        o,
+    ];
+    one_line_refusal(&[&sim[..], &["--tune"]].concat(), "--tune: needs --live");
+    one_line_refusal(
+        &[&sim[..], &["--live", "127.0.0.1:0", "--tune-save", "x.toml"]].concat(),
+        "--tune-save: needs --tune",
+    );
+    let show = pkm().args(["scenario", "show", "paper-s1"]).output().unwrap();
+    let bad = dir.path().join("bad.toml");
+    let text = String::from_utf8(show.stdout).unwrap();
+    std::fs::write(&bad, format!("{text}\n[tuning.gains]\ngamma = {{ max = 1.5 }}\n")).unwrap();
+    let line = format!(
+        "bad.toml:{}: invalid value for `tuning.gains.gamma`",
+        text.lines().count() + 3
+    );
+    let bad_sim = [&["simulate", bad.to_str().unwrap()], &sim[2..]].concat();
+    one_line_refusal(&[&bad_sim[..], &["--live", "127.0.0.1:0", "--tune"]].concat(), &line);
+    assert!(!out.exists(), "nothing is written for a refused run");
     one_line_refusal(
         &[
             "simulate",

@@ -15,27 +15,9 @@ use pkm_rt::FrameSink;
 use crate::tune::{Saver, SharedTuner, Tuner};
 use crate::{show, LiveConfig, LiveError, LiveSession, LiveSummary, RunInfo, DEFAULT_ADDR};
 
-/// Live view and recording options.
+/// Online tuning options (`pkm rt`, `pkm simulate`).
 #[derive(Args, Debug, Clone, Default)]
-pub struct LiveArgs {
-    /// Serve the run live over the Foxglove WebSocket protocol (Foxglove, PlotJuggler) on
-    /// ADDR (default 127.0.0.1:8765; a non-loopback address needs --token).
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = DEFAULT_ADDR)]
-    pub live: Option<String>,
-    /// Frames per second sent to live clients (1 Hz to the control rate).
-    #[arg(long, value_name = "HZ", default_value_t = 500.0)]
-    pub live_rate: f64,
-    /// The token live clients present (`ws://HOST:PORT/?token=TOKEN`); required off loopback.
-    #[arg(long)]
-    pub token: Option<String>,
-    /// Before the loop starts, wait up to SECONDS (at most 600) for a live client to subscribe
-    /// (for scripted clients; the run starts anyway when the time is up).
-    #[arg(long, value_name = "SECONDS")]
-    pub live_wait: Option<f64>,
-    /// Record every channel at the full control rate to this MCAP file (zstd-compressed),
-    /// with the scenario and the gains.
-    #[arg(long, value_name = "FILE")]
-    pub record: Option<PathBuf>,
+pub struct TuneArgs {
     /// Let live clients set the controller's tunable gains (Foxglove `setParameters`), within
     /// the scenario's `[tuning]` bounds, ramped, logged; needs --live.
     #[arg(long)]
@@ -46,8 +28,58 @@ pub struct LiveArgs {
     pub tune_save: Option<PathBuf>,
 }
 
-/// Live view and recording of a simulation or a plant server (`pkm simulate`, `pkm plant
-/// serve`): the options of [`LiveArgs`] without the tuning.
+impl TuneArgs {
+    /// The options checked against the view's: `--tune` needs `--live`, `--tune-save` needs
+    /// `--tune`.
+    pub fn check(&self, view: &ViewArgs) -> Result<(), LiveError> {
+        if (self.tune || self.tune_save.is_some()) && view.live.is_none() {
+            return Err(LiveError::Input(
+                "--tune: needs --live (the gains are set by live clients)".into(),
+            ));
+        }
+        if self.tune_save.is_some() && !self.tune {
+            return Err(LiveError::Input("--tune-save: needs --tune".into()));
+        }
+        Ok(())
+    }
+
+    /// With `--tune`: the tuner of `ctx` on `robot` at `rate_hz` (saving to `--tune-save`),
+    /// shared with the live server, and the tuning ring's receiver for the loop.
+    pub fn tuner<const N: usize>(
+        &self,
+        robot: &Robot<N>,
+        rate_hz: u32,
+        ctx: Option<TuneContext<'_>>,
+    ) -> Result<(Option<TuningRx<N>>, Option<SharedTuner>), LiveError> {
+        match (self.tune, ctx) {
+            (true, Some(ctx)) => {
+                let (tx, rx) = tuning_ring::<N>(256);
+                let mut t = Tuner::new(robot, ctx.config, ctx.section, rate_hz, Some(tx))
+                    .map_err(|e| LiveError::Input(format!("[tuning]: {e}")))?;
+                if let Some(p) = &self.tune_save {
+                    t = t.save_to(p.clone(), ctx.saver);
+                }
+                let shared: SharedTuner = Arc::new(Mutex::new(t));
+                Ok((Some(rx), Some(shared)))
+            }
+            (true, None) => Err(LiveError::Input("--tune: this run has no tunable controller".into())),
+            _ => Ok((None, None)),
+        }
+    }
+}
+
+/// Live view, recording and tuning options of a real-time run (`pkm rt`).
+#[derive(Args, Debug, Clone, Default)]
+pub struct LiveArgs {
+    /// Live view and recording.
+    #[command(flatten)]
+    pub view: ViewArgs,
+    /// Online tuning.
+    #[command(flatten)]
+    pub tuning: TuneArgs,
+}
+
+/// Live view and recording options (`pkm rt`, `pkm simulate`, `pkm plant serve`).
 #[derive(Args, Debug, Clone, Default)]
 pub struct ViewArgs {
     /// Serve the run live over the Foxglove WebSocket protocol (Foxglove, PlotJuggler) on
@@ -69,12 +101,15 @@ pub struct ViewArgs {
     pub record: Option<PathBuf>,
 }
 
-/// `pkm simulate`'s live options: [`ViewArgs`] and the pace.
+/// `pkm simulate`'s live options: [`ViewArgs`], [`TuneArgs`] and the pace.
 #[derive(Args, Debug, Clone, Default)]
 pub struct SimViewArgs {
     /// Live view and recording.
     #[command(flatten)]
     pub view: ViewArgs,
+    /// Online tuning.
+    #[command(flatten)]
+    pub tuning: TuneArgs,
     /// How fast the run goes with --live: simulated seconds per second of wall time (1: real
     /// time, the default with --live) or `max` (as fast as it runs; the default without).
     #[arg(long, value_name = "SPEED|max")]
@@ -112,14 +147,16 @@ impl ViewArgs {
         }
     }
 
-    /// Prints where `session` serves (`what`: the run), and waits for a subscriber with
-    /// `--live-wait`.
-    pub fn announce(&self, session: &LiveSession, what: &str) -> Result<(), LiveError> {
+    /// Prints where `session` serves (`what`: the run, if said; `tunable`: whether clients may
+    /// set its gains), and waits for a subscriber with `--live-wait`.
+    pub fn announce(&self, session: &LiveSession, what: Option<&str>, tunable: bool) -> Result<(), LiveError> {
         if let Some(a) = session.address() {
             eprintln!(
-                "live: ws://{a}/ (Foxglove WebSocket, {} Hz{}): {what}{}",
+                "live: ws://{a}/ (Foxglove WebSocket, {} Hz{}{}){}{}",
                 self.live_rate,
                 if self.token.is_some() { ", token required" } else { "" },
+                if tunable { ", gains tunable" } else { "" },
+                what.map(|w| format!(": {w}")).unwrap_or_default(),
                 if session.serves_page() {
                     format!("; the live page: http://{a}/")
                 } else {
@@ -197,7 +234,7 @@ pub struct Started<const N: usize> {
 impl LiveArgs {
     /// Whether anything is asked for.
     pub fn enabled(&self) -> bool {
-        self.live.is_some() || self.record.is_some()
+        self.view.enabled()
     }
 
     /// Starts the session when asked for (`None` otherwise): prints where it serves, and waits
@@ -212,73 +249,18 @@ impl LiveArgs {
         tune: Option<TuneContext<'_>>,
         page: Option<Arc<[u8]>>,
     ) -> Result<Option<Started<N>>, LiveError> {
-        if (self.tune || self.tune_save.is_some()) && self.live.is_none() {
-            return Err(LiveError::Input(
-                "--tune: needs --live (the gains are set by live clients)".into(),
-            ));
-        }
-        if self.tune_save.is_some() && !self.tune {
-            return Err(LiveError::Input("--tune-save: needs --tune".into()));
-        }
+        self.tuning.check(&self.view)?;
         if !self.enabled() {
             return Ok(None);
         }
-        let (tuning, tuner) = match (self.tune, tune) {
-            (true, Some(ctx)) => {
-                let (tx, rx) = tuning_ring::<N>(256);
-                let mut t = Tuner::new(robot, ctx.config, ctx.section, info.rate_hz, Some(tx))
-                    .map_err(|e| LiveError::Input(format!("[tuning]: {e}")))?;
-                if let Some(p) = &self.tune_save {
-                    t = t.save_to(p.clone(), ctx.saver);
-                }
-                let shared: SharedTuner = Arc::new(Mutex::new(t));
-                (Some(rx), Some(shared))
-            }
-            (true, None) => return Err(LiveError::Input("--tune: this run has no tunable controller".into())),
-            _ => (None, None),
-        };
-        let wait = match self.live_wait {
-            None => None,
-            Some(s) if s.is_finite() && (0.0..=600.0).contains(&s) && self.live.is_some() => {
-                Some(Duration::from_secs_f64(s))
-            }
-            Some(s) => {
-                return Err(LiveError::Input(format!(
-                    "--live-wait {s}: allowed 0 to 600 s, with --live"
-                )))
-            }
-        };
+        let (tuning, tuner) = self.tuning.tuner(robot, info.rate_hz, tune)?;
+        self.view.wait()?;
         let cfg = LiveConfig {
-            live: self.live.clone(),
-            token: self.token.clone(),
-            live_rate_hz: self.live_rate,
-            record: self.record.clone(),
-            lossless: lockstep,
             page,
-            ..LiveConfig::default()
+            ..self.view.config(self.view.record.clone(), lockstep)
         };
         let (sink, session) = LiveSession::start_tuned(&cfg, robot, info, tuner.clone())?;
-        if let Some(a) = session.address() {
-            eprintln!(
-                "live: ws://{a}/ (Foxglove WebSocket, {} Hz{}{}){}",
-                self.live_rate,
-                if self.token.is_some() { ", token required" } else { "" },
-                if self.tune { ", gains tunable" } else { "" },
-                if cfg.page.is_some() {
-                    format!("; the live page: http://{a}/")
-                } else {
-                    String::new()
-                }
-            );
-        }
-        if let Some(w) = wait {
-            if !session.wait_for_subscriber(w) {
-                eprintln!(
-                    "live: no client subscribed within {} s; starting anyway",
-                    w.as_secs_f64()
-                );
-            }
-        }
+        self.view.announce(&session, None, self.tuning.tune)?;
         Ok(Some(Started {
             frames: sink,
             session,

@@ -7,18 +7,28 @@
 //! run is paced (by default at real time, a viewer can follow it; [`Pace`]); a recording
 //! alone runs as fast as it can. The timing channel has what a simulation has: lateness,
 //! period and compute 0, no round trip, the state `running`, the counters 0.
+//!
+//! With `--tune` a client sets the controller's tunable gains as in a real-time run
+//! ([`crate::tune`]): the same checks, the same ring, the same ramp, applied at the boundary of
+//! the step the audit log names ([`StepObserver::tune`]), so that a simulation tuned live
+//! equals, to the last bit, one whose change is scheduled at that step.
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use pkm_control::tunable::Tunable;
 use pkm_model::{Robot, Theta, Vector};
+use pkm_rt::tuning::{TuningRx, MAX_TUNABLE};
 use pkm_rt::Frame;
-use pkm_sim::telemetry::{RunStart, StepObserver, StepView, Telemetry};
+use pkm_sim::telemetry::{GainAccess, RunStart, StepObserver, StepView, Telemetry};
 use serde_json::json;
 
 use crate::channels::{arr, to_bytes, Encoded, Encoder, SIM_CHANNELS};
+use crate::cli::{TuneArgs, TuneContext};
 use crate::ring::{ring, Sink, Source};
+use crate::tune::SharedTuner;
 use crate::{Feed, LiveConfig, LiveError, LiveSession, LiveSummary, RunInfo};
 
 /// How fast a simulation with a live view runs.
@@ -120,14 +130,68 @@ impl<const N: usize> Feed for SimFeed<N> {
     }
 }
 
-/// The observer of one run: pushes its frames (waiting for room), paces the run.
+/// The simulator's gains as a [`Tunable`] for the tuning ring: copied in before the ring's
+/// step, copied back after it (bit for bit; nothing allocates).
+struct Copied<const N: usize> {
+    names: &'static [&'static str],
+    gains: [Option<Vector<N>>; MAX_TUNABLE],
+}
+
+impl<const N: usize> Copied<N> {
+    fn load(access: &mut dyn GainAccess) -> Self {
+        let mut gains = [None; MAX_TUNABLE];
+        for (i, g) in gains.iter_mut().enumerate() {
+            *g = access
+                .gain(i)
+                .filter(|v| v.len() == N)
+                .map(|v| Vector::<N>::from_fn(|j, _| v[j]));
+        }
+        Self {
+            names: access.names(),
+            gains,
+        }
+    }
+
+    fn store(&self, access: &mut dyn GainAccess) {
+        for (i, g) in self.gains.iter().enumerate() {
+            if let (Some(g), Some(v)) = (g, access.gain(i)) {
+                v.copy_from_slice(g.as_slice());
+            }
+        }
+    }
+}
+
+impl<const N: usize> Tunable<N> for Copied<N> {
+    fn tunable(&self) -> &'static [&'static str] {
+        self.names
+    }
+    fn gain_mut(&mut self, index: usize) -> Option<&mut Vector<N>> {
+        self.gains.get_mut(index)?.as_mut()
+    }
+}
+
+/// The observer of one run: pushes its frames (waiting for room), paces the run, and with
+/// `--tune` takes the gain changes at each step's boundary.
 struct SimObserver<const N: usize> {
     sink: Sink<SimFrame<N>>,
     pace: Pace,
     start: Option<Instant>,
+    tuning: Option<TuningRx<N>>,
 }
 
 impl<const N: usize> StepObserver for SimObserver<N> {
+    fn tunes(&self) -> bool {
+        self.tuning.is_some()
+    }
+
+    fn tune(&mut self, cycle: u64, gains: &mut dyn GainAccess) {
+        if let Some(rx) = self.tuning.as_mut() {
+            let mut copied = Copied::<N>::load(gains);
+            rx.apply(cycle, &mut copied);
+            copied.store(gains);
+        }
+    }
+
     fn step(&mut self, v: &StepView<'_>) {
         self.sink.push(SimFrame::of(v));
         if let Pace::Speed(speed) = self.pace {
@@ -146,11 +210,41 @@ impl<const N: usize> StepObserver for SimObserver<N> {
     }
 }
 
+/// One run of a `pkm simulate` to serve or record.
+pub struct SimRun<'a> {
+    /// The controller's label.
+    pub label: String,
+    /// What the run is.
+    pub info: RunInfo,
+    /// Where to serve, what to record.
+    pub config: LiveConfig,
+    /// With `--tune`: its controller and bounds (a run served live, alone).
+    pub tune: Option<TuneContext<'a>>,
+}
+
+/// A run's session, and its tuner with `--tune`.
+struct SimSession {
+    label: String,
+    session: LiveSession,
+    tuner: Option<SharedTuner>,
+}
+
 /// The live sessions of a `pkm simulate` (one per run), handed to the runs as observers.
 pub struct SimTelemetry {
     dof: usize,
     observers: Mutex<BTreeMap<String, Box<dyn StepObserver>>>,
-    sessions: Vec<(String, LiveSession)>,
+    sessions: Vec<SimSession>,
+    save: bool,
+}
+
+/// What a run's session did: its summary, and where `--tune-save` wrote the gains at the end.
+pub struct SimSummary {
+    /// The run's label.
+    pub label: String,
+    /// The session's summary (with the tuning's audit log).
+    pub summary: LiveSummary,
+    /// The scenario file of the gains at the end (`--tune-save`).
+    pub saved: Option<PathBuf>,
 }
 
 impl Telemetry for SimTelemetry {
@@ -166,17 +260,23 @@ impl Telemetry for SimTelemetry {
 }
 
 impl SimTelemetry {
-    /// Starts one session per run (`runs`: the controller's label, the run's description and
-    /// its settings: where to serve, what to record), on `robot` (the forward model of the
-    /// measured joints where the simulator did not compute it). Every ring is lossless.
+    /// Starts one session per run, on `robot` (the forward model of the measured joints where
+    /// the simulator did not compute it), the gains tunable as `tuning` says. Every ring is
+    /// lossless.
     pub fn start<const N: usize>(
         robot: &Robot<N>,
-        runs: Vec<(String, RunInfo, LiveConfig)>,
+        runs: Vec<SimRun<'_>>,
         pace: Pace,
+        tuning: &TuneArgs,
     ) -> Result<Self, LiveError> {
         let mut observers: BTreeMap<String, Box<dyn StepObserver>> = BTreeMap::new();
         let mut sessions = Vec::new();
-        for (label, info, cfg) in runs {
+        for run in runs {
+            let (label, info, cfg) = (run.label, run.info, run.config);
+            let (rx, tuner) = match run.tune {
+                Some(ctx) => tuning.tuner(robot, info.rate_hz, Some(ctx))?,
+                None => (None, None),
+            };
             let (mut sink, source) = ring::<SimFrame<N>>(cfg.ring);
             sink.set_lossless(true);
             let rate = info.rate_hz.max(1);
@@ -185,47 +285,64 @@ impl SimTelemetry {
                 enc: Encoder::new(robot.clone()),
                 period_ns: 1_000_000_000 / rate as u64,
             };
-            let session = LiveSession::start_feed(&cfg, &SIM_CHANNELS, N, &info, feed, None)?;
+            let session = LiveSession::start_feed(&cfg, &SIM_CHANNELS, N, &info, feed, tuner.clone())?;
             observers.insert(
                 label.clone(),
                 Box::new(SimObserver {
                     sink,
                     pace,
                     start: None,
+                    tuning: rx,
                 }),
             );
-            sessions.push((label, session));
+            sessions.push(SimSession { label, session, tuner });
         }
         Ok(Self {
             dof: N,
             observers: Mutex::new(observers),
             sessions,
+            save: tuning.tune_save.is_some(),
         })
     }
 
     /// The sessions (label, session), e.g. for their addresses.
-    pub fn sessions(&self) -> &[(String, LiveSession)] {
-        &self.sessions
+    pub fn sessions(&self) -> impl Iterator<Item = (&str, &LiveSession)> {
+        self.sessions.iter().map(|s| (s.label.as_str(), &s.session))
     }
 
     /// After the runs: ends every session (a run that did not start has no frame), completes
-    /// the recordings; the summaries by label.
-    pub fn finish(self) -> Result<Vec<(String, LiveSummary)>, LiveError> {
+    /// the recordings, writes the gains at the end with `--tune-save`; the summaries of the
+    /// sessions that ended well, and the first failure (a recording not completed, the gains
+    /// not saved), if any.
+    pub fn finish(self) -> (Vec<SimSummary>, Option<LiveError>) {
         // observers of runs that never started: their sinks go, their pumps end
         drop(self.observers);
         let mut out = Vec::new();
         let mut first_error = None;
-        for (label, s) in self.sessions {
-            match s.finish() {
-                Ok(sum) => out.push((label, sum)),
+        for s in self.sessions {
+            match s.session.finish() {
+                Ok(summary) => {
+                    let saved = match (&s.tuner, self.save) {
+                        (Some(t), true) => match t.lock().unwrap_or_else(|e| e.into_inner()).save() {
+                            Ok(p) => Some(p),
+                            Err(e) => {
+                                first_error.get_or_insert(LiveError::Record(format!("--tune-save: {e}")));
+                                None
+                            }
+                        },
+                        _ => None,
+                    };
+                    out.push(SimSummary {
+                        label: s.label,
+                        summary,
+                        saved,
+                    });
+                }
                 Err(e) => {
                     first_error.get_or_insert(e);
                 }
             }
         }
-        match first_error {
-            Some(e) => Err(e),
-            None => Ok(out),
-        }
+        (out, first_error)
     }
 }

@@ -344,13 +344,7 @@ impl<'p, const N: usize> Session<'p, N> {
     /// steps and ramp: [`pkm_control::tunable::TuningBounds`]); an error is located in the
     /// scenario's file (`tuning.gains.k1` at its line).
     pub fn tuning_bounds(&self) -> Result<TuningBounds<N>, SessionError> {
-        let sc = &self.prepared.scenario;
-        sc.tuning.bounds::<N>(&self.config).map_err(|e| {
-            let (field, value, allowed) = e.into_parts();
-            let mut path = vec!["tuning"];
-            path.extend(field.split('.'));
-            SessionError::Scenario(sc.located(pkm_sim::invalid::inv_path(&path, value, &allowed)))
-        })
+        Ok(self.prepared.scenario.tuning_bounds::<N>(&self.config)?)
     }
 
     /// [`Session::run_with_frames`], with the controller's tunable gains set while it runs

@@ -24,7 +24,7 @@
 //! assert!(tx.applied().is_none()); // no loop ran it yet
 //! ```
 
-use pkm_control::tunable::TunableController;
+use pkm_control::tunable::Tunable;
 use pkm_model::Vector;
 
 /// The most tunable gains a law may have.
@@ -122,9 +122,11 @@ impl<const N: usize> TuningTx<N> {
 
 impl<const N: usize> TuningRx<N> {
     /// At the start of cycle `k`: takes the changes due, then sets every ramping gain of
-    /// `ctrl` to its value for the cycle. Wait-free, allocation-free.
+    /// `ctrl` to its value for the cycle. Wait-free, allocation-free. `ctrl` is the loop's
+    /// controller (a [`pkm_control::TunableController`]) or any other holder of its gains (the
+    /// simulator's: `pkm_live::sim`).
     #[inline]
-    pub fn apply(&mut self, k: u64, ctrl: &mut dyn TunableController<N>) {
+    pub fn apply<T: Tunable<N> + ?Sized>(&mut self, k: u64, ctrl: &mut T) {
         while let Ok(c) = self.rx.peek() {
             if c.not_before > k {
                 break;

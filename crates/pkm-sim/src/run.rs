@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use pkm_control::{build, Controller, ControllerConfig, Reference};
+use pkm_control::{build_tunable, Controller, ControllerConfig, Reference, TunableController};
 use pkm_model::{Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
 
@@ -20,7 +20,7 @@ use crate::robot::{PeriodEnd, SimRobot};
 use crate::series::{csv_header, SeriesError, SeriesWriter};
 pub use crate::status::RunStatus;
 use crate::status::{Divergence, PlantCause};
-use crate::telemetry::{RunStart, StepObserver, StepView, Telemetry};
+use crate::telemetry::{GainAccess, RunStart, StepObserver, StepView, Telemetry};
 use pkm_traj::recorder::TrackingRecorder;
 use pkm_traj::reference::RefSample;
 
@@ -263,21 +263,15 @@ impl<const N: usize> Prepared<N> {
         let sc = &self.scenario;
         let ts = 1.0 / sc.control_rate;
         let steps = sc.steps();
-        let mut ctrl = build(config, &self.robot, ts).map_err(|source| sc.controller_error(label, source))?;
+        // the factory's controller, whose tunable gains an observer may set between two steps
+        let mut ctrl = build_tunable(config, &self.robot, ts).map_err(|source| sc.controller_error(label, source))?;
         if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
             return Ok(self.not_started(label, config));
         }
         let mut sim = self.sim_robot(None)?;
         let adaptive = ctrl.estimates().is_some();
-        let (mut recording, mut series_error) = Recording::new(self, config, control, adaptive);
-        recording.observer = control.telemetry.and_then(|tm| {
-            tm.observer(&RunStart {
-                scenario: sc,
-                label,
-                config,
-                dof: N,
-            })
-        });
+        let (mut recording, mut series_error) = Recording::new(self, (label, config), control, adaptive);
+        let tunes = recording.observer.as_ref().is_some_and(|o| o.tunes());
         let mut torque = Vector::<N>::zeros();
         let mut status = RunStatus::Completed;
         let torque_limit = sc.actuators.torque_limit;
@@ -300,6 +294,12 @@ impl<const N: usize> Prepared<N> {
                 x: rs.x,
                 yd: Some(rs.yd),
             };
+            if tunes {
+                if let Some(o) = recording.observer.as_mut() {
+                    // gain changes at the step's boundary, before the controller's step
+                    o.tune(k as u64, &mut Gains(&mut *ctrl));
+                }
+            }
             if let Err(e) = ctrl.step(t, &meas, &reference, &mut torque) {
                 status = RunStatus::ControllerError { t, cause: e };
                 break;
@@ -308,7 +308,7 @@ impl<const N: usize> Prepared<N> {
                 sat.torque_steps += 1;
                 sat.torque_first_s.get_or_insert(t);
             }
-            let ctrl = &*ctrl;
+            let ctrl: &dyn Controller<N> = &*ctrl;
             let observe = |sim: &SimRobot<N>, applied: &Vector<N>| {
                 recording.observe(&self.robot, k, rs, &meas.q, sim, applied, ctrl)
             };
@@ -394,6 +394,18 @@ impl<const N: usize> Prepared<N> {
     }
 }
 
+/// The controller's tunable gains, for an observer that sets them ([`StepObserver::tune`]).
+struct Gains<'a, const N: usize>(&'a mut dyn TunableController<N>);
+
+impl<const N: usize> GainAccess for Gains<'_, N> {
+    fn names(&self) -> &'static [&'static str] {
+        self.0.tunable()
+    }
+    fn gain(&mut self, index: usize) -> Option<&mut [f64]> {
+        self.0.gain_mut(index).map(|g| g.as_mut_slice())
+    }
+}
+
 impl Saturation {
     /// The shares of the `k` steps run, and the speed violations the simulated robot counted.
     fn finish<const N: usize>(&mut self, k: usize, sim: &SimRobot<N>) {
@@ -432,11 +444,12 @@ struct Recording<const N: usize> {
 }
 
 impl<const N: usize> Recording<N> {
-    /// The recording of a run of `config` on `p` (and the series file's creation error, if
-    /// any: the run goes on without it).
+    /// The recording of the run `label` of `config` on `p`, with its observer if the
+    /// telemetry has one (and the series file's creation error, if any: the run goes on
+    /// without it).
     fn new(
         p: &Prepared<N>,
-        config: &ControllerConfig,
+        (label, config): (&str, &ControllerConfig),
         control: &RunControl,
         adaptive: bool,
     ) -> (Self, Option<SeriesError>) {
@@ -489,7 +502,14 @@ impl<const N: usize> Recording<N> {
             bucket_every,
             zoom: (z0, z1),
             divergence: sc.metrics.divergence_joint_error,
-            observer: None,
+            observer: control.telemetry.and_then(|tm| {
+                tm.observer(&RunStart {
+                    scenario: sc,
+                    label,
+                    config,
+                    dof: N,
+                })
+            }),
         };
         (recording, series_error)
     }

@@ -2,7 +2,8 @@
 //! the simulator ran it, given to an observer that the caller supplies ([`Telemetry`]). The
 //! simulator does not encode, serve or record anything itself (the `pkm-live` crate does);
 //! without a [`Telemetry`] in [`crate::run::RunControl`] the loop does nothing more than
-//! before.
+//! before. An observer may also set the controller's tunable gains at a step's boundary
+//! ([`StepObserver::tune`]: `pkm simulate --tune`), as a real-time loop's tuning does.
 
 use pkm_control::ControllerConfig;
 
@@ -38,12 +39,30 @@ pub struct StepView<'a> {
     pub theta: Option<&'a [f64]>,
 }
 
+/// The controller's tunable gains between two steps ([`StepObserver::tune`]): each one's
+/// per-joint values, by its index among the law's tunable gains
+/// ([`pkm_control::tunable::tunable_gains`]).
+pub trait GainAccess {
+    /// The law's tunable gains, in index order.
+    fn names(&self) -> &'static [&'static str];
+    /// The values of gain `index` (one per joint), to read or write; `None` past the last.
+    fn gain(&mut self, index: usize) -> Option<&mut [f64]>;
+}
+
 /// Receives every step of one run.
 pub trait StepObserver: Send {
     /// One step (called from the run's loop: what it does, the loop waits for).
     fn step(&mut self, v: &StepView<'_>);
     /// After the run's last step, with the number of steps done.
     fn finish(self: Box<Self>, steps: u64);
+    /// Whether this observer changes the controller's gains while the run goes
+    /// (`pkm simulate --tune`); then [`StepObserver::tune`] is called before every step.
+    fn tunes(&self) -> bool {
+        false
+    }
+    /// Before the controller's step `cycle`: may set its tunable gains (a value written must
+    /// have been checked: [`pkm_control::tunable::TuningBounds::check`]).
+    fn tune(&mut self, _cycle: u64, _gains: &mut dyn GainAccess) {}
 }
 
 /// What a run is, for its observer.

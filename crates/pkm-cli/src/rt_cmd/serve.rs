@@ -144,7 +144,7 @@ fn start_view<const N: usize>(
     let (obs, session) = pkm_live::plant::start::<N>(&cfg, &info, a.lockstep).map_err(super::live_error)?;
     server.set_observer(Box::new(obs));
     a.view
-        .announce(&session, &format!("plant {}, its true state", sc.name))
+        .announce(&session, Some(&format!("plant {}, its true state", sc.name)), false)
         .map_err(super::live_error)?;
     Ok(Some(session))
 }

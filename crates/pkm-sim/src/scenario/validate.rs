@@ -219,6 +219,20 @@ impl Scenario {
         path.extend(field.split('.'));
         self.located(inv_path(&path, value, &allowed))
     }
+
+    /// The scenario's `[tuning]` bounds for `config` (a live run's `--tune`), an error located
+    /// at its key in this scenario's source (`tuning.gains.k1`).
+    pub fn tuning_bounds<const N: usize>(
+        &self,
+        config: &pkm_control::ControllerConfig,
+    ) -> Result<pkm_control::tunable::TuningBounds<N>, ScenarioError> {
+        self.tuning.bounds::<N>(config).map_err(|e| {
+            let (field, value, allowed) = e.into_parts();
+            let mut path = vec!["tuning"];
+            path.extend(field.split('.'));
+            self.located(inv_path(&path, value, &allowed))
+        })
+    }
 }
 
 /// `v` finite and > 0.
