@@ -307,13 +307,58 @@ fn bad(path: &Path, e: impl std::fmt::Display) -> LiveError {
     LiveError::Input(format!("{}: not a readable MCAP recording: {e}", path.display()))
 }
 
+/// The longest record of a summary section [`show`] reads (64 MiB).
+const MAX_SUMMARY_RECORD: usize = 64 << 20;
+
 /// Reads the summary of the recording at `path` (channels, message counts, time span,
-/// attachments, metadata) from its summary section, without decompressing the messages.
+/// attachments, metadata): the footer at the file's end, the summary section it points at and
+/// the metadata records, nothing else (the messages are neither read nor decompressed, so the
+/// time and memory do not grow with the recording).
 pub fn show(path: &Path) -> Result<RecordingSummary, LiveError> {
-    let buf = std::fs::read(path).map_err(|e| LiveError::Input(format!("{}: {e}", path.display())))?;
-    let summary = mcap::Summary::read(&buf)
-        .map_err(|e| bad(path, e))?
+    use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    use std::io::{Read, Seek, SeekFrom};
+    let open_error = |e: std::io::Error| LiveError::Input(format!("{}: {e}", path.display()));
+    let mut file = std::fs::File::open(path).map_err(open_error)?;
+    let bytes = file.metadata().map_err(open_error)?.len();
+    // the footer at the end points at the summary section: only those records are read (a
+    // record longer than MAX_SUMMARY_RECORD is refused, not allocated)
+    let mut reader = SummaryReader::new_with_options(
+        SummaryReaderOptions::default()
+            .with_file_size(bytes)
+            .with_record_length_limit(MAX_SUMMARY_RECORD),
+    );
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| bad(path, e))? {
+            SummaryReadEvent::ReadRequest(n) => {
+                let read = file.read(reader.insert(n)).map_err(|e| bad(path, e))?;
+                reader.notify_read(read);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let pos = file.seek(to).map_err(|e| bad(path, e))?;
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    let summary = reader
+        .finish()
         .ok_or_else(|| bad(path, "no summary section (an incomplete file?)"))?;
+    // each metadata record, where its index says
+    let mut read_metadata = |idx: &mcap::records::MetadataIndex| -> Result<mcap::records::Metadata, LiveError> {
+        if idx.length > MAX_SUMMARY_RECORD as u64 || idx.offset.saturating_add(idx.length) > bytes {
+            return Err(bad(
+                path,
+                format!("metadata `{}` out of the file or too large", idx.name),
+            ));
+        }
+        let mut buf = vec![0u8; idx.length as usize];
+        file.seek(SeekFrom::Start(idx.offset)).map_err(|e| bad(path, e))?;
+        file.read_exact(&mut buf).map_err(|e| bad(path, e))?;
+        match mcap::read::LinearReader::sans_magic(&buf).next() {
+            Some(Ok(mcap::records::Record::Metadata(m))) => Ok(m),
+            Some(Err(e)) => Err(bad(path, e)),
+            _ => Err(bad(path, format!("metadata `{}`: not a metadata record", idx.name))),
+        }
+    };
     let stats = summary
         .stats
         .as_ref()
@@ -330,13 +375,13 @@ pub fn show(path: &Path) -> Result<RecordingSummary, LiveError> {
     channels.sort_by(|a, b| a.topic.cmp(&b.topic));
     let mut metadata = BTreeMap::new();
     for idx in &summary.metadata_indexes {
-        let m = mcap::read::metadata(&buf, idx).map_err(|e| bad(path, e))?;
+        let m = read_metadata(idx)?;
         metadata.insert(m.name, m.metadata);
     }
     let attachments = summary.attachment_indexes.iter().map(|a| a.name.clone()).collect();
     Ok(RecordingSummary {
         path: path.display().to_string(),
-        bytes: buf.len() as u64,
+        bytes,
         channels,
         messages: stats.message_count,
         span_s: (stats.message_count > 0).then_some((

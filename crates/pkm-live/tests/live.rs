@@ -275,6 +275,28 @@ fn a_client_receives_the_runs_values_and_the_recording_holds_every_cycle() {
     );
     // no partial file left
     assert!(!dir.path().join("run.mcap.partial").exists());
+
+    // `show` reads the footer, the summary and the metadata, not the messages: with bytes of
+    // the messages' chunks overwritten (the middle of the file: the metadata and the
+    // attachment come first, the summary last) the summary is the same, while reading the
+    // messages fails
+    let mut bytes = std::fs::read(&mcap_path).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid..mid + 2000].fill(0xA5);
+    let broken = dir.path().join("broken.mcap");
+    std::fs::write(&broken, &bytes).unwrap();
+    assert_eq!(
+        record::show(&broken)
+            .unwrap()
+            .to_string()
+            .replace("broken.mcap", "run.mcap"),
+        shown
+    );
+    assert!(record::messages(&broken, "/pkm/joints").is_err());
+    // a file cut short has no footer: refused with a reason
+    std::fs::write(&broken, &bytes[..bytes.len() / 2]).unwrap();
+    let e = record::show(&broken).unwrap_err().to_string();
+    assert!(e.contains("broken.mcap: not a readable MCAP recording"), "{e}");
 }
 
 fn session(limits: ServerLimits, token: Option<&str>) -> (pkm_rt::FrameSink<4>, LiveSession, Prepared<4>) {
