@@ -40,7 +40,10 @@ from pathlib import Path
 import websockets
 
 ROOT = Path(__file__).resolve().parent.parent
-ART = ROOT / "target" / "live-artifacts"
+# `simulate` (the first argument): the same checks against `pkm simulate --live --tune`, paced
+# at real time, instead of a lockstep `pkm rt`
+SIMULATE = sys.argv[1:] == ["simulate"]
+ART = ROOT / "target" / ("live-artifacts-simulate" if SIMULATE else "live-artifacts")
 PKM = os.environ.get("PKM", str(ROOT / "target" / "debug" / "pkm"))
 CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 
@@ -66,7 +69,7 @@ def fail(msg):
             except subprocess.TimeoutExpired:
                 RT.kill()
         err = (ART / "rt.stderr").read_text(errors="replace")
-        print(f"pkm rt's stderr (target/live-artifacts/rt.stderr):\n{err[-3000:]}", file=sys.stderr)
+        print(f"pkm's stderr ({ART / 'rt.stderr'}):\n{err[-3000:]}", file=sys.stderr)
         report = ART / "live-run.json"
         if report.exists():
             live = json.loads(report.read_text()).get("settings", {}).get("live", {})
@@ -171,10 +174,15 @@ def main():
     shutil.rmtree(ART, ignore_errors=True)
     ART.mkdir(parents=True)
     report = ART / "live-run.json"
-    rt = subprocess.Popen(
-        [PKM, "rt", "--scenario", "paper-s1", "--controller", "Adaptive TSM", "--lockstep", "--duration", "600",
-         "--live", "127.0.0.1:0", "--live-rate", "10", "--live-wait", "120", "--tune", "--no-rt", "--out", str(report), "--replay", "none"],
-        stdout=subprocess.DEVNULL, stderr=open(ART / "rt.stderr", "w"))
+    live = ["--live", "127.0.0.1:0", "--live-rate", "10", "--live-wait", "120", "--tune", "--replay", "none"]
+    if SIMULATE:
+        # a simulation paced at real time: the page follows it as it follows a real-time run
+        cmd = [PKM, "simulate", "paper-s1", "--controller", "Adaptive TSM", "--duration", "600", "--quiet",
+               "--no-series", "--pace", "1", "--out", str(ART / "sim-run"), *live]
+    else:
+        cmd = [PKM, "rt", "--scenario", "paper-s1", "--controller", "Adaptive TSM", "--lockstep", "--duration", "600",
+               "--no-rt", "--out", str(report), *live]
+    rt = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(ART / "rt.stderr", "w"))
     global RT
     RT = rt
     live_url = None
@@ -186,8 +194,8 @@ def main():
             break
         time.sleep(0.1)
     if not live_url:
-        fail("pkm rt did not print the live page's address")
-    print(f"ok: pkm rt serves the live page at {live_url}")
+        fail(f"{cmd[1]} did not print the live page's address")
+    print(f"ok: pkm {cmd[1]} serves the live page at {live_url}")
     profile = tempfile.mkdtemp(prefix="pkm-live-chromium-")
     browser = subprocess.Popen(
         [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -220,19 +228,24 @@ def main():
     except subprocess.TimeoutExpired:
         rt.kill()
         fail("pkm rt did not stop within 120 s of Ctrl-C")
+    if SIMULATE:
+        # the audit of a tuned simulation is beside its report (an interrupted run keeps it)
+        report = ART / "sim-run" / "tuning.json"
     if not report.exists():
-        fail(f"no report written (exit {rt.returncode}); see target/live-artifacts/rt.stderr")
+        fail(f"no report written (exit {rt.returncode}); see {ART / 'rt.stderr'}")
     r = json.loads(report.read_text())
-    changes = r["settings"]["tuning"]["changes"]
+    changes = (r if SIMULATE else r["settings"]["tuning"])["changes"]
     mine = [c for c in changes if c["gain"] == "k1"]
     if not mine:
-        fail(f"the loop did not take the change: {r['settings']['tuning']}")
+        fail(f"the loop did not take the change: {r if SIMULATE else r['settings']['tuning']}")
     c = mine[0]
     value = c["new"][0] if isinstance(c["new"], list) else c["new"]
     if abs(value - new) > 1e-9 * abs(new) or not str(c["client"]).startswith("127.0.0.1:"):
         fail(f"the change in the report is not the page's: {c} (slider value {new})")
     print(f"ok: the loop applied k1 = {value:.6g} at cycle {c['cycle']} (t = {c['t_s']} s), from {c['client']}; "
           f"the run stopped on Ctrl-C with exit {rt.returncode}")
+    if SIMULATE and "Gains tuned while the run went" not in (ART / "sim-run" / "report.md").read_text():
+        fail("the simulation's report.md does not say its gains were tuned")
     print("live-browser-test: all checks passed")
 
 
