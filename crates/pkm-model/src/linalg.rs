@@ -1,13 +1,15 @@
 //! Small dense linear algebra on fixed-size matrices, generic over the size `N`.
 //!
 //! The mass matrices are solved with `nalgebra::Cholesky`, which works for a generic
-//! `Const<N>` and never allocates. Two routines stay here, each for a reason:
+//! `Const<N>` and never allocates. These routines stay here, each for a reason:
 //!
 //! * [`Lu`]: nalgebra's `LU` needs the bound `Const<N>: DimMin<Const<N>>`, which a generic
 //!   `const N: usize` does not satisfy, so every function generic over the number of legs would
 //!   have to carry it. This LU with partial pivoting (for `J_x`) needs no bound, stores its
 //!   factors row-major in plain arrays and multiplies by the pivots' reciprocals, which makes a
 //!   4×4 factorization, its determinant and its inverse cost tens of nanoseconds.
+//! * [`Ldlt`] and [`solve_spd4_blocks`]: the task-space plant's solve, where the latency of the
+//!   dependency chain is what a simulated step waits for (see each).
 //! * [`symmetric_eigenvalues`] (cyclic Jacobi): nalgebra's `SymmetricEigen` and `SVD` need
 //!   `DimSub<U1>` (and `DimMin`) bounds that a generic `Const<N>` does not satisfy either. The
 //!   singular values and condition numbers of the singularity measures come from it.
@@ -201,10 +203,11 @@ impl<const N: usize> Lu<N> {
 /// pivots' reciprocals kept: a solve is multiplications and additions only.
 ///
 /// Why not `nalgebra::Cholesky` (which the joint-space routes use): the simulator's RK4 stages
-/// wait for each other's `Ẍ`, so what a stage's 4×4 solve costs is its latency, and
+/// wait for each other's `Ẍ`, so what a stage's solve costs is its latency, and
 /// `nalgebra::Cholesky` has a square root and a division on the critical path of every column
 /// and a division in every step of both substitutions (twelve divisions and four square roots
-/// for 4×4). This factorization has four divisions and no square root.
+/// for 4×4). This factorization has four divisions and no square root; the task-space plant
+/// uses it for three legs, and [`solve_spd4_blocks`] (two divisions) for four.
 #[derive(Clone, Copy, Debug)]
 pub struct Ldlt<const N: usize> {
     l: [[f64; N]; N],
@@ -271,6 +274,55 @@ impl<const N: usize> Ldlt<N> {
         }
         SVector::<f64, N>::from(x)
     }
+}
+
+/// Solves `A x = b` for a symmetric positive definite 4×4 `A` (only its lower triangle is
+/// read) by 2×2 blocks: `A = [P Q; Qᵀ R]`, `P⁻¹` and the Schur complement
+/// `S = R − Qᵀ P⁻¹ Q` inverted in closed form. Two divisions on the dependency chain where
+/// [`Ldlt`] has four, and the rest in independent products; `None` when `det P` or `det S`
+/// is not positive and finite (`A` not numerically positive definite).
+///
+/// Not the same rounding as [`Ldlt`]: the results agree to a few units in the last place for
+/// well-conditioned matrices (the tests bound the residual and the difference over the
+/// working space).
+#[inline(always)]
+pub fn solve_spd4_blocks<const N: usize>(a: &SMatrix<f64, N, N>, b: &SVector<f64, N>) -> Option<SVector<f64, N>> {
+    debug_assert_eq!(N, 4);
+    let (p00, p10, p11) = (a[(0, 0)], a[(1, 0)], a[(1, 1)]);
+    // Q = A[0..2, 2..4], from the lower triangle
+    let (q00, q01, q10, q11) = (a[(2, 0)], a[(3, 0)], a[(2, 1)], a[(3, 1)]);
+    let (r00, r10, r11) = (a[(2, 2)], a[(3, 2)], a[(3, 3)]);
+    let det_p = p00 * p11 - p10 * p10;
+    if !(det_p > 0.0 && det_p < f64::INFINITY) {
+        return None;
+    }
+    let ip = 1.0 / det_p;
+    // W = P⁻¹ Q, y = P⁻¹ b_top
+    let w00 = (p11 * q00 - p10 * q10) * ip;
+    let w01 = (p11 * q01 - p10 * q11) * ip;
+    let w10 = (p00 * q10 - p10 * q00) * ip;
+    let w11 = (p00 * q11 - p10 * q01) * ip;
+    let y0 = (p11 * b[0] - p10 * b[1]) * ip;
+    let y1 = (p00 * b[1] - p10 * b[0]) * ip;
+    // S = R − Qᵀ W (symmetric), the reduced right-hand side b_bottom − Qᵀ y
+    let s00 = r00 - (q00 * w00 + q10 * w10);
+    let s10 = r10 - (q01 * w00 + q11 * w10);
+    let s11 = r11 - (q01 * w01 + q11 * w11);
+    let c0 = b[2] - (q00 * y0 + q10 * y1);
+    let c1 = b[3] - (q01 * y0 + q11 * y1);
+    let det_s = s00 * s11 - s10 * s10;
+    if !(det_s > 0.0 && det_s < f64::INFINITY) {
+        return None;
+    }
+    let is = 1.0 / det_s;
+    let x2 = (s11 * c0 - s10 * c1) * is;
+    let x3 = (s00 * c1 - s10 * c0) * is;
+    let mut x = SVector::<f64, N>::zeros();
+    x[0] = y0 - (w00 * x2 + w01 * x3);
+    x[1] = y1 - (w10 * x2 + w11 * x3);
+    x[2] = x2;
+    x[3] = x3;
+    Some(x)
 }
 
 /// Eigenvalues of a symmetric matrix by cyclic Jacobi rotations, in ascending order.
@@ -403,6 +455,64 @@ mod tests {
         let mut nan = spd;
         nan[(1, 1)] = f64::NAN;
         assert!(Ldlt::new(&nan).is_none());
+    }
+
+    /// The block solve of the plant against the factorization it replaced: SPD matrices of
+    /// condition numbers up to about 10⁶, the same answer to the rounding the condition number
+    /// allows, and a residual at the rounding level.
+    #[test]
+    fn block_solve_matches_ldlt_on_spd_matrices() {
+        use proptest::prelude::*;
+        let entry = -1.0..1.0f64;
+        let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig::with_cases(4000));
+        runner
+            .run(
+                &(
+                    proptest::array::uniform16(entry.clone()),
+                    proptest::array::uniform4(entry),
+                    -6.0..0.0f64,
+                ),
+                |(m, b, shift)| {
+                    let m = Matrix4::from_row_slice(&m);
+                    let a = m.transpose() * m + Matrix4::identity() * 10f64.powf(shift);
+                    let b = Vector4::from_row_slice(&b);
+                    let x = solve_spd4_blocks(&a, &b).expect("positive definite");
+                    let x_ref = Ldlt::new(&a).expect("positive definite").solve(&b);
+                    let cond = condition_number(&a);
+                    let scale = a.norm() * x.norm() + b.norm();
+                    prop_assert!((a * x - b).norm() <= 1e-15 * cond * scale, "residual, cond {cond:e}");
+                    prop_assert!(
+                        (x - x_ref).norm() <= 1e-14 * cond * x_ref.norm(),
+                        "against L D Lᵀ, cond {cond:e}"
+                    );
+                    Ok(())
+                },
+            )
+            .unwrap();
+    }
+
+    #[test]
+    fn block_solve_rejects_what_is_not_positive_definite() {
+        let a = sample();
+        let spd = a.transpose() * a + Matrix4::identity();
+        let b = Vector4::new(1.0, 2.0, 3.0, 4.0);
+        assert!(solve_spd4_blocks(&spd, &b).is_some());
+        for (i, j, v) in [
+            (0, 0, -1.0),
+            (1, 1, 0.0),
+            (2, 2, -30.0),
+            (3, 3, f64::NAN),
+            (3, 2, f64::INFINITY),
+        ] {
+            let mut bad = spd;
+            bad[(i, j)] = v;
+            assert!(solve_spd4_blocks(&bad, &b).is_none(), "({i}, {j}) = {v}");
+            assert_eq!(
+                Ldlt::new(&bad).is_none(),
+                solve_spd4_blocks(&bad, &b).is_none(),
+                "({i}, {j}) = {v}"
+            );
+        }
     }
 
     #[test]

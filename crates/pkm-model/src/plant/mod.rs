@@ -131,11 +131,52 @@ mod lane_tests {
         }
         let d = Robot::<3>::new(RobotDescription::delta()).unwrap();
         let p = Plant::new(&d, &PlantConfig::default()).unwrap();
+        // (Delta: three legs, the L D Lᵀ solve; Veloce above: the 2×2-block solve)
         let x = Vector::<3>::new(0.02, -0.01, -0.25);
         let xd = Vector::<3>::new(0.1, 0.05, -0.1);
         let tau = Vector::<3>::new(0.1, 0.2, -0.1);
         let (a1, _, _) = p.pose_dynamics(&x, &xd, &tau, &Vector::<3>::zeros()).unwrap();
         let (a2, _) = p.pose_acceleration_lanes(&x, &xd, &tau, &Vector::<3>::zeros()).unwrap();
         assert!((a1 - a2).norm() < 1e-11 * (1.0 + a1.norm()));
+    }
+
+    /// Over the working space (poses around home, velocities, torques): the task-space plant,
+    /// whose 4×4 solve goes by 2×2 blocks, against the joint-space route (its own mass matrix
+    /// and Cholesky), to 1e-11.
+    #[test]
+    fn lane_form_matches_the_joint_space_route_over_the_working_space() {
+        use proptest::prelude::*;
+        let r = Robot::<4>::new(RobotDescription::veloce()).unwrap();
+        let p = Plant::new(&r, &PlantConfig::default()).unwrap();
+        let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig::with_cases(500));
+        let span = |h: f64| -h..h;
+        let reached = std::sync::atomic::AtomicUsize::new(0);
+        runner
+            .run(
+                &(
+                    (span(0.1), span(0.1), span(0.05), span(1.2)),
+                    (span(1.0), span(1.0), span(0.5), span(3.0)),
+                    (span(3.0), span(3.0), span(3.0), span(3.0)),
+                ),
+                |((dx, dy, dz, da), (vx, vy, vz, va), (t0, t1, t2, t3))| {
+                    let x = r.home + Vector::<4>::new(dx, dy, dz, da);
+                    let xd = Vector::<4>::new(vx, vy, vz, va);
+                    let tau = Vector::<4>::new(t0, t1, t2, t3);
+                    let z = Vector::<4>::zeros();
+                    let Ok((a1, _, _)) = p.pose_dynamics(&x, &xd, &tau, &z) else {
+                        return Ok(()); // outside the reachable space
+                    };
+                    let (a2, _) = p.pose_acceleration_lanes(&x, &xd, &tau, &z).unwrap();
+                    reached.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    prop_assert!(
+                        (a1 - a2).norm() < 1e-11 * (1.0 + a1.norm()),
+                        "{a1:?} vs {a2:?} at {x:?}"
+                    );
+                    Ok(())
+                },
+            )
+            .unwrap();
+        let n = reached.into_inner();
+        assert!(n >= 400, "only {n} of 500 states were reachable");
     }
 }

@@ -19,14 +19,15 @@
 //! `E_i = [1₃ | σ_i k e_z]`: its α entry is `σ_i k v_z`. So each leg adds
 //! `E_iᵀ S_i E_i` to `Λ`, with the 3×3 `S_i = g_i β_iᵀ + β_i g_iᵀ`, `β_i = −d_i / J_q,ii`,
 //! `g_i = (A/2) β_i + c ∂B_i/∂q_i`: six lane sums for the `(x, y, z)` block, and the α row is
-//! `σ_i k` times the z row of the same terms. Then one 4×4 Cholesky solve.
+//! `σ_i k` times the z row of the same terms. Then one solve of `Λ Ẍ = rhs`: by 2×2 blocks for
+//! four legs ([`crate::linalg::solve_spd4_blocks`]), `L D Lᵀ` for three ([`Ldlt`]).
 
 use crate::lanes::F64x4;
 
 use crate::kinematics::inverse::lanes;
 use crate::kinematics::PoseGeometry;
 use crate::leg::{self, pack};
-use crate::linalg::Ldlt;
+use crate::linalg::{solve_spd4_blocks, Ldlt};
 use crate::robot::Robot;
 use crate::{Matrix, Vector};
 
@@ -115,7 +116,12 @@ impl<const N: usize> Plant<N> {
             lam[(3, 2)] += sum(sk * s_zz);
             lam[(3, 3)] += sum(sk * sk * s_zz);
         }
-        let xdd = Ldlt::new(&lam).ok_or(PlantError::MassMatrix)?.solve(&rhs);
+        let xdd = if N == 4 {
+            solve_spd4_blocks(&lam, &rhs)
+        } else {
+            Ldlt::new(&lam).map(|f| f.solve(&rhs))
+        }
+        .ok_or(PlantError::MassMatrix)?;
         if !xdd.iter().all(|v| v.is_finite()) {
             return Err(PlantError::NonFinite { what: "acceleration" });
         }
