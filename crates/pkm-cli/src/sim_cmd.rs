@@ -285,8 +285,8 @@ fn start_view(
         })
         .collect::<Result<Vec<_>, CliError>>()?;
     let t = match robot {
-        pkm_model::AnyRobot::Three(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace, &v.tuning),
-        pkm_model::AnyRobot::Four(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace, &v.tuning),
+        pkm_model::AnyRobot::Three(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace, v.tuning.tune_save.clone()),
+        pkm_model::AnyRobot::Four(r) => pkm_live::sim::SimTelemetry::start(&r, runs, pace, v.tuning.tune_save.clone()),
     }
     .map_err(live_error)?;
     for (label, s) in t.sessions() {
@@ -387,13 +387,16 @@ fn write_tuning(dir: &Path, label: &str, tu: &pkm_live::TuningSummary) -> Result
     let Ok(mut md) = std::fs::read_to_string(&report) else {
         return Ok(()); // no report was written (its failure is reported with the outputs')
     };
-    md.push_str(&format!(
-        "\n## Gains tuned while the run went (`--tune`)\n\n{label}'s gains were changed by live clients: the figures above are of the run as it went, not of the scenario's gains alone. Every change, ramped over {} s, and every refused request are in [tuning.json](tuning.json).\n\n",
-        tu.ramp_s
-    ));
+    md.push_str("\n## Gains tuned while the run went (`--tune`)\n\n");
     if tu.changes.is_empty() {
-        md.push_str("No change was applied.\n");
+        md.push_str(&format!(
+            "Live clients could set {label}'s gains; no change was applied: the figures above are of the scenario's gains. Every refused request is in [tuning.json](tuning.json).\n"
+        ));
     } else {
+        md.push_str(&format!(
+            "{label}'s gains were changed by live clients: the figures above are of the run as it went, not of the scenario's gains alone. Every change, ramped over {} s, and every refused request are in [tuning.json](tuning.json).\n\n",
+            tu.ramp_s
+        ));
         md.push_str("| t (s) | cycle | gain | old | new | client |\n| --- | --- | --- | --- | --- | --- |\n");
         for c in &tu.changes {
             md.push_str(&format!(

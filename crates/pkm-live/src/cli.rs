@@ -5,14 +5,14 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::{Args, Subcommand};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
-use pkm_control::{ControllerConfig, TuningSection};
 use pkm_model::Robot;
-use pkm_rt::tuning::{tuning_ring, TuningRx};
+use pkm_rt::tuning::TuningRx;
 use pkm_rt::FrameSink;
 
-use crate::tune::{Saver, SharedTuner, Tuner};
+pub use crate::tune::TuneContext;
+use crate::tune::{start_tuning, SharedTuner};
 use crate::{show, LiveConfig, LiveError, LiveSession, LiveSummary, RunInfo, DEFAULT_ADDR};
 
 /// Online tuning options (`pkm rt`, `pkm simulate`).
@@ -53,13 +53,7 @@ impl TuneArgs {
     ) -> Result<(Option<TuningRx<N>>, Option<SharedTuner>), LiveError> {
         match (self.tune, ctx) {
             (true, Some(ctx)) => {
-                let (tx, rx) = tuning_ring::<N>(256);
-                let mut t = Tuner::new(robot, ctx.config, ctx.section, rate_hz, Some(tx))
-                    .map_err(|e| LiveError::Input(format!("[tuning]: {e}")))?;
-                if let Some(p) = &self.tune_save {
-                    t = t.save_to(p.clone(), ctx.saver);
-                }
-                let shared: SharedTuner = Arc::new(Mutex::new(t));
+                let (rx, shared) = start_tuning(robot, rate_hz, ctx, self.tune_save.clone())?;
                 Ok((Some(rx), Some(shared)))
             }
             (true, None) => Err(LiveError::Input("--tune: this run has no tunable controller".into())),
@@ -205,17 +199,6 @@ impl SimViewArgs {
         };
         Some(f.with_file_name(name))
     }
-}
-
-/// What `--tune` needs from the run: the controller, the scenario's bounds, and how to write
-/// the current set as a scenario file.
-pub struct TuneContext<'a> {
-    /// The controller's configuration at the start.
-    pub config: &'a ControllerConfig,
-    /// The scenario's `[tuning]` (checked for this law by the caller, with its location).
-    pub section: &'a TuningSection,
-    /// The scenario file's text with a configuration in place of the controller's.
-    pub saver: Saver,
 }
 
 /// A started live session: the frames' sink for the loop, the session, and with `--tune` the

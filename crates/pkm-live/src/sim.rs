@@ -26,9 +26,8 @@ use pkm_sim::telemetry::{GainAccess, RunStart, StepObserver, StepView, Telemetry
 use serde_json::json;
 
 use crate::channels::{arr, to_bytes, Encoded, Encoder, SIM_CHANNELS};
-use crate::cli::{TuneArgs, TuneContext};
 use crate::ring::{ring, Sink, Source};
-use crate::tune::SharedTuner;
+use crate::tune::{start_tuning, SharedTuner, TuneContext};
 use crate::{Feed, LiveConfig, LiveError, LiveSession, LiveSummary, RunInfo};
 
 /// How fast a simulation with a live view runs.
@@ -261,20 +260,23 @@ impl Telemetry for SimTelemetry {
 
 impl SimTelemetry {
     /// Starts one session per run, on `robot` (the forward model of the measured joints where
-    /// the simulator did not compute it), the gains tunable as `tuning` says. Every ring is
-    /// lossless.
+    /// the simulator did not compute it); the runs with a [`SimRun::tune`] tunable, their
+    /// gains at the end saved to `tune_save` (`--tune-save`). Every ring is lossless.
     pub fn start<const N: usize>(
         robot: &Robot<N>,
         runs: Vec<SimRun<'_>>,
         pace: Pace,
-        tuning: &TuneArgs,
+        tune_save: Option<PathBuf>,
     ) -> Result<Self, LiveError> {
         let mut observers: BTreeMap<String, Box<dyn StepObserver>> = BTreeMap::new();
         let mut sessions = Vec::new();
         for run in runs {
             let (label, info, cfg) = (run.label, run.info, run.config);
             let (rx, tuner) = match run.tune {
-                Some(ctx) => tuning.tuner(robot, info.rate_hz, Some(ctx))?,
+                Some(ctx) => {
+                    let (rx, tuner) = start_tuning(robot, info.rate_hz, ctx, tune_save.clone())?;
+                    (Some(rx), Some(tuner))
+                }
                 None => (None, None),
             };
             let (mut sink, source) = ring::<SimFrame<N>>(cfg.ring);
@@ -301,7 +303,7 @@ impl SimTelemetry {
             dof: N,
             observers: Mutex::new(observers),
             sessions,
-            save: tuning.tune_save.is_some(),
+            save: tune_save.is_some(),
         })
     }
 

@@ -18,7 +18,7 @@ use std::sync::{Arc, Mutex};
 use pkm_control::tunable::{TuningBounds, TuningSection};
 use pkm_control::{ControllerConfig, Diag};
 use pkm_model::{Robot, Vector};
-use pkm_rt::tuning::{GainChange, TuningTx};
+use pkm_rt::tuning::{tuning_ring, GainChange, TuningRx, TuningTx};
 use serde::Serialize;
 use serde_json::Value;
 
@@ -302,6 +302,35 @@ impl<const N: usize> Tuner<N> {
         self.current = start;
         Ok(format!("{n} gain(s) back to their starting values"))
     }
+}
+
+/// What `--tune` needs from the run: the controller, the scenario's bounds, and how to write
+/// the current set as a scenario file.
+pub struct TuneContext<'a> {
+    /// The controller's configuration at the start.
+    pub config: &'a ControllerConfig,
+    /// The scenario's `[tuning]` (checked for this law by the caller, with its location).
+    pub section: &'a TuningSection,
+    /// The scenario file's text with a configuration in place of the controller's.
+    pub saver: Saver,
+}
+
+/// Starts the tuning of a run (`--tune`): the tuner of `ctx` on `robot` at `rate_hz`, saving
+/// to `save` (`--tune-save`), shared with the live server, and the tuning ring's receiver for
+/// the loop.
+pub fn start_tuning<const N: usize>(
+    robot: &Robot<N>,
+    rate_hz: u32,
+    ctx: TuneContext<'_>,
+    save: Option<PathBuf>,
+) -> Result<(TuningRx<N>, SharedTuner), crate::LiveError> {
+    let (tx, rx) = tuning_ring::<N>(256);
+    let mut t = Tuner::new(robot, ctx.config, ctx.section, rate_hz, Some(tx))
+        .map_err(|e| crate::LiveError::Input(format!("[tuning]: {e}")))?;
+    if let Some(p) = save {
+        t = t.save_to(p, ctx.saver);
+    }
+    Ok((rx, Arc::new(Mutex::new(t))))
 }
 
 /// `bytes` into `path` through a temporary file beside it, renamed into place.

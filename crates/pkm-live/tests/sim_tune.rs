@@ -13,8 +13,8 @@ use std::time::Duration;
 
 use pkm_control::tunable::{GainBounds, TuningSection};
 use pkm_control::ControllerConfig;
-use pkm_live::cli::{TuneArgs, TuneContext};
 use pkm_live::sim::{Pace, SimRun, SimTelemetry};
+use pkm_live::tune::TuneContext;
 use pkm_live::{LiveConfig, RunInfo};
 use pkm_model::AnyRobot;
 use pkm_sim::run::{load_robot, Prepared, RunControl, SeriesData};
@@ -216,11 +216,7 @@ fn a_simulation_tuned_live_equals_the_same_change_written_at_its_step() {
             saver: Box::new(|_| Err("not saved".into())),
         }),
     };
-    let tuning = TuneArgs {
-        tune: true,
-        tune_save: None,
-    };
-    let tele = SimTelemetry::start(&p.robot, vec![run], Pace::Max, &tuning).unwrap();
+    let tele = SimTelemetry::start(&p.robot, vec![run], Pace::Max, None).unwrap();
     let addr = tele.sessions().next().unwrap().1.address().unwrap();
     let (held_tx, held_rx) = mpsc::channel();
     let (go_tx, go_rx) = mpsc::channel();
