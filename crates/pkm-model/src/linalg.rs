@@ -199,6 +199,13 @@ impl<const N: usize> Lu<N> {
     }
 }
 
+/// A pivot (or a block's determinant) of a positive definite matrix: above 0 and finite
+/// (false for NaN).
+#[inline(always)]
+fn positive_finite(v: f64) -> bool {
+    v > 0.0 && v < f64::INFINITY
+}
+
 /// `A = L D Lᵀ` of a symmetric positive definite matrix, `L` unit lower triangular, with the
 /// pivots' reciprocals kept: a solve is multiplications and additions only.
 ///
@@ -228,7 +235,7 @@ impl<const N: usize> Ldlt<N> {
             for k in 0..j {
                 djj -= l[j][k] * l[j][k] * inv_d[k];
             }
-            if !(djj > 0.0 && djj < f64::INFINITY) {
+            if !positive_finite(djj) {
                 return None;
             }
             d[j] = djj;
@@ -293,7 +300,7 @@ pub fn solve_spd4_blocks<const N: usize>(a: &SMatrix<f64, N, N>, b: &SVector<f64
     let (q00, q01, q10, q11) = (a[(2, 0)], a[(3, 0)], a[(2, 1)], a[(3, 1)]);
     let (r00, r10, r11) = (a[(2, 2)], a[(3, 2)], a[(3, 3)]);
     let det_p = p00 * p11 - p10 * p10;
-    if !(det_p > 0.0 && det_p < f64::INFINITY) {
+    if !positive_finite(det_p) {
         return None;
     }
     let ip = 1.0 / det_p;
@@ -311,7 +318,7 @@ pub fn solve_spd4_blocks<const N: usize>(a: &SMatrix<f64, N, N>, b: &SVector<f64
     let c0 = b[2] - (q00 * y0 + q10 * y1);
     let c1 = b[3] - (q01 * y0 + q11 * y1);
     let det_s = s00 * s11 - s10 * s10;
-    if !(det_s > 0.0 && det_s < f64::INFINITY) {
+    if !positive_finite(det_s) {
         return None;
     }
     let is = 1.0 / det_s;
