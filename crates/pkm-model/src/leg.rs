@@ -232,6 +232,14 @@ pub(crate) fn reaches(k: f64, r2: f64) -> bool {
     k * k <= r2 && r2 > 0.0 && r2 < f64::INFINITY
 }
 
+/// [`reaches`] of every lane at once (the unused lanes of a robot with fewer than four legs
+/// repeat leg 1): the same comparisons, combined without a branch per lane so that the
+/// compiler can evaluate them as vector comparisons.
+#[inline(always)]
+pub(crate) fn all_reach(k: F64x4, r2: F64x4) -> bool {
+    ((k * k).le(r2) & r2.gt(F64x4::ZERO) & r2.lt(F64x4::splat(f64::INFINITY))).all()
+}
+
 impl<T: Lane> Closure<T> {
     /// The elbow-out branch as `(r² cos q, r² sin q) = (a K + b w, b K − a w)`,
     /// `w = √(r² − K²)`; only meaningful where the leg reaches.

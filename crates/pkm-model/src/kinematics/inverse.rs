@@ -157,29 +157,26 @@ impl<const N: usize> Robot<N> {
     pub fn pose_geometry_into(&self, x: &Vector<N>, geo: &mut PoseGeometry<N>) -> Result<(), KinematicsError> {
         check_finite(x)?;
         let g = &self.lanes.packed;
-        let sp = F64x4::splat;
+        let (sp, z) = (F64x4::splat, F64x4::ZERO);
         let c = g.plate_point(sp(x[0]), sp(x[1]), sp(x[2]), sp(Self::alpha(x)));
         let cl = g.closure(&self.lanes, &g.offset(&c));
-        let (k, r2) = (cl.k.to_array(), cl.r2.to_array());
-        for i in 0..N {
-            if !leg::reaches(k[i], r2[i]) {
-                return Err(self.unreachable(i, x));
-            }
+        if !leg::all_reach(cl.k, cl.r2) {
+            let (k, r2) = (cl.k.to_array(), cl.r2.to_array());
+            let i = (0..N).find(|&i| !leg::reaches(k[i], r2[i])).unwrap_or(0);
+            return Err(self.unreachable(i, x));
         }
         let cs_r2 = cl.elbow_out();
         let (cos_q, sin_q) = cl.cos_sin(cs_r2);
         let arm = g.arm(self.l, cos_q, sin_q);
         let d = leg::forearm(&c, &arm);
         let jq = leg::jq(&d, &arm);
-        let jqa = jq.to_array();
-        for v in &jqa[..N] {
-            if !(*v != 0.0 && v.is_finite()) {
-                return Err(KinematicsError::Singular {
-                    x: pad(x),
-                    dof: N,
-                    kind: SingularityKind::Serial,
-                });
-            }
+        // J_q,ii ≠ 0 and finite in every lane (the unused lanes repeat leg 1)
+        if !(jq.ne(z) & jq.abs().lt(F64x4::splat(f64::INFINITY))).all() {
+            return Err(KinematicsError::Singular {
+                x: pad(x),
+                dof: N,
+                kind: SingularityKind::Serial,
+            });
         }
         *geo = PoseGeometry {
             x: *x,
