@@ -220,7 +220,8 @@ mod tests {
         let nan = f64::NAN;
         let u = F64x4::new([1.0, nan, -0.0, f64::INFINITY]);
         let v = F64x4::new([1.0, 2.0, 0.0, f64::INFINITY]);
-        let cases: [(fn(F64x4, F64x4) -> super::Mask4, fn(f64, f64) -> bool); 4] = [
+        type Pair = (fn(F64x4, F64x4) -> super::Mask4, fn(f64, f64) -> bool);
+        let cases: [Pair; 4] = [
             (F64x4::le, |p, q| p <= q),
             (F64x4::lt, |p, q| p < q),
             (F64x4::gt, |p, q| p > q),
