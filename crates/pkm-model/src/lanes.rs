@@ -52,6 +52,61 @@ impl F64x4 {
         self.map(f64::sqrt)
     }
 
+    /// `tanh` of every lane, by lane operations only (no libm call, no fused operation), so
+    /// the same bits on every machine and in both codes of the plant period.
+    ///
+    /// `tanh|x| = −t / (t + 2)` with `t = expm1(−2|x|)`, the sign put back; `|x|` is clamped
+    /// at 19.1, where `tanh` rounds to 1 (so ±1 exactly beyond it); NaN stays NaN. `expm1(y)`
+    /// for `y ≤ 0`: `y = k ln 2 + r` (`k` the nearest integer, `ln 2` split in a high part
+    /// whose products by `k` are exact and a low part), `expm1(r)` by its Taylor series to
+    /// `r¹³` (`|r| ≤ ln 2 / 2`: the remainder is below 0.05 units in the last place), then
+    /// `2ᵏ expm1(r) + (2ᵏ − 1)`. Within 3 units in the last place of libm's `tanh` (the tests
+    /// sweep it); libm's own result depends on the machine (glibc picks an FMA build of its
+    /// `expm1` where the processor has FMA).
+    #[inline(always)]
+    pub fn tanh(self) -> Self {
+        const SIGN: u64 = 1 << 63;
+        const INV_LN2: f64 = std::f64::consts::LOG2_E;
+        // ln 2 = LN2_HI + LN2_LO, LN2_HI with its 21 low bits zero (k LN2_HI exact for |k| < 2²⁰)
+        const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
+        const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
+        // 1.5 · 2⁵²: adding it rounds to an integer, held in the low bits of the sum
+        const ROUND: f64 = 6_755_399_441_055_744.0;
+        const C: [f64; 12] = {
+            let mut c = [0.0; 12];
+            let mut f = 1.0;
+            let mut n = 2;
+            while n <= 13 {
+                f *= n as f64;
+                c[n - 2] = 1.0 / f;
+                n += 1;
+            }
+            c
+        };
+        let bits = |v: Self| v.0.map(f64::to_bits);
+        let from = |b: [u64; 4]| Self(b.map(f64::from_bits));
+        let sp = Self::splat;
+        let a = self.abs();
+        // clamp |x| at 19.1 (NaN, which compares false, stays)
+        let a = Self(a.0.map(|v| if v > 19.1 { 19.1 } else { v }));
+        let y = sp(-2.0) * a;
+        let kr = y * sp(INV_LN2) + sp(ROUND);
+        let k = kr - sp(ROUND);
+        let r = (y - k * sp(LN2_HI)) - k * sp(LN2_LO);
+        // 2ᵏ from the integer in kr's low bits (k ≥ −56 here: a normal number)
+        let (kb, rb) = (bits(kr), ROUND.to_bits());
+        let scale = from([0, 1, 2, 3].map(|i| kb[i].wrapping_sub(rb).wrapping_add(1023) << 52));
+        let mut s = sp(C[11]);
+        for &c in C[..11].iter().rev() {
+            s = sp(c) + r * s;
+        }
+        let p = r + (r * r) * s;
+        let t = scale * p + (scale - Self::ONE);
+        let th = -t / (t + sp(2.0));
+        let (tb, xb) = (bits(th), bits(self));
+        from([0, 1, 2, 3].map(|i| (tb[i] & !SIGN) | (xb[i] & SIGN)))
+    }
+
     /// `atan2(self, x)` of every lane, by `wide`'s vectorized `atan2` (within 2 ulp of libm's).
     #[inline]
     pub fn atan2(self, x: Self) -> Self {
@@ -247,5 +302,50 @@ mod tests {
         let w = wide::f64x4::new(b).atan2(wide::f64x4::new(a)).to_array();
         assert_eq!(y.atan2(x).to_array(), w);
         assert_eq!(std::mem::align_of::<F64x4>(), 32);
+    }
+
+    /// Units in the last place between two finite numbers of the same sign.
+    fn ulps(a: f64, b: f64) -> u64 {
+        assert_eq!(a.is_sign_negative(), b.is_sign_negative(), "{a} {b}");
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    #[test]
+    fn tanh_is_within_3_ulp_of_libm_and_exact_where_it_must_be() {
+        // a dense sweep of the range where tanh is neither ±1 nor x, and every binade below
+        let (mut worst, mut n, mut same) = (0, 0u64, 0u64);
+        let mut x = 1e-6f64;
+        while x < 19.2 {
+            for v in [x, -x] {
+                let t = F64x4::splat(v).tanh().0;
+                assert!(t.iter().all(|w| w.to_bits() == t[0].to_bits()));
+                let u = ulps(t[0], v.tanh());
+                worst = worst.max(u);
+                same += u64::from(u == 0);
+                n += 1;
+            }
+            x *= 1.0 + 1.0 / 4096.0;
+        }
+        let mut x = 1e-300f64;
+        while x < 1e-6 {
+            worst = worst.max(ulps(F64x4::splat(x).tanh().0[0], x.tanh()));
+            x *= 1.37;
+        }
+        assert!(n > 50_000, "{n}");
+        eprintln!("tanh against libm's: {same} of {n} the same bits, at most {worst} ulp apart");
+        assert!(worst <= 3, "worst {worst} ulp");
+        // exact: ±0, ±1 from 19.1 on (and at the infinities), NaN
+        let t = F64x4::new([0.0, -0.0, 19.1, f64::NEG_INFINITY]).tanh().0;
+        assert_eq!(t.map(f64::to_bits), [0.0f64, -0.0, 1.0, -1.0].map(f64::to_bits));
+        let t = F64x4::new([f64::NAN, 1e300, -19.1, 19.0999]).tanh().0;
+        assert!(t[0].is_nan());
+        assert_eq!([t[1], t[2]], [1.0, -1.0]);
+        assert!(t[3] <= 1.0);
+        // each lane on its own
+        let v = [0.3, -2.5, 1e-9, -11.0];
+        let t = F64x4::new(v).tanh().0;
+        for i in 0..4 {
+            assert_eq!(t[i].to_bits(), F64x4::splat(v[i]).tanh().0[0].to_bits());
+        }
     }
 }

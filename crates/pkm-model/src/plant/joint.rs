@@ -4,12 +4,13 @@
 //! This is the plant written the way its derivation reads (see the module doc of
 //! [`plant`](super)); the task-space route of `task.rs` is checked against it.
 
+use crate::kinematics::inverse::lanes;
 use crate::kinematics::KinState;
-use crate::leg;
+use crate::leg::{self, pack};
 use crate::robot::{Robot, GRAVITY};
 use crate::Vector;
 
-use super::{tanh_fast, Plant, PlantError, PlantTerms};
+use super::{Plant, PlantError, PlantTerms};
 
 impl<const N: usize> Plant<N> {
     /// `M_t(q)` and `h_t(q, q̇)`, given the kinematic state and `J̇ q̇`.
@@ -50,12 +51,7 @@ impl<const N: usize> Plant<N> {
     /// Friction torque `Γ_f(q̇)`.
     #[inline]
     pub fn friction_torque(&self, qd: &Vector<N>) -> Vector<N> {
-        let f = &self.friction;
-        if f.viscous == 0.0 && f.coulomb == 0.0 {
-            return Vector::<N>::zeros();
-        }
-        let inv_vs = 1.0 / f.smoothing_velocity;
-        qd.map(|v| f.viscous * v + f.coulomb * tanh_fast(v * inv_vs))
+        lanes(self.friction_lanes(pack(qd.as_slice())))
     }
 
     /// Inverse dynamics of the plant: `M_t q̈ + h_t + Γ_f(q̇)`, the torque that produces `q̈`.

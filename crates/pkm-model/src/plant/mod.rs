@@ -41,19 +41,6 @@ pub use config::{Adjust, Friction, InertiaAdjust, Payload, PlantConfig, PlantErr
 use crate::robot::{Inertia, Robot};
 use crate::{Matrix, Vector};
 
-/// `tanh`, returning ±1 without calling libm where `tanh` already rounds to ±1 in f64
-/// (|x| ≥ 19.1 gives 1 − tanh|x| < 2⁻⁵³). Bit-identical to `f64::tanh` for every input.
-#[inline(always)]
-fn tanh_fast(x: f64) -> f64 {
-    if x >= 19.1 {
-        1.0
-    } else if x <= -19.1 {
-        -1.0
-    } else {
-        x.tanh()
-    }
-}
-
 /// The simulated robot's dynamics, precomputed for one configuration of deviations.
 #[derive(Clone, Debug)]
 pub struct Plant<const N: usize> {
@@ -84,21 +71,6 @@ pub struct PlantTerms<const N: usize> {
     pub m: Matrix<N>,
     /// Bias `h_t(q, q̇)` (velocity products and gravity).
     pub h: Vector<N>,
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn tanh_fast_is_bit_identical_to_tanh() {
-        let mut x = -40.0f64;
-        while x <= 40.0 {
-            assert_eq!(super::tanh_fast(x).to_bits(), x.tanh().to_bits(), "x = {x}");
-            x += 0.0137;
-        }
-        for x in [19.1, -19.1, 19.0999999, 1e300, -1e300, 0.0, -0.0] {
-            assert_eq!(super::tanh_fast(x).to_bits(), x.tanh().to_bits(), "x = {x}");
-        }
-    }
 }
 
 #[cfg(test)]

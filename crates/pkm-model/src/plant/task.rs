@@ -31,7 +31,7 @@ use crate::linalg::{solve_spd4_blocks, Ldlt};
 use crate::robot::Robot;
 use crate::{Matrix, Vector};
 
-use super::{tanh_fast, Plant, PlantError};
+use super::{Plant, PlantError};
 
 impl<const N: usize> Plant<N> {
     /// `Ẍ` and `q̇` from `(X, Ẋ)` in task space: [`Robot::pose_geometry`] at `x`, then
@@ -128,10 +128,11 @@ impl<const N: usize> Plant<N> {
         Ok((xdd, lanes(qd)))
     }
 
-    /// Friction `f_v q̇ + f_c tanh(q̇ / v_s)` of every leg; `tanh` is ±1 where it rounds to it
-    /// (see `tanh_fast`), evaluated lane by lane only when some joint is that slow.
+    /// Friction `f_v q̇ + f_c tanh(q̇ / v_s)` of every leg (both routes: the joint-space one
+    /// packs its `q̇` in lanes): [`F64x4::tanh`], or ±1 without it when every joint is fast
+    /// enough for `tanh` to round to ±1 (`|q̇ / v_s| ≥ 19.1`; the same bits either way).
     #[inline(always)]
-    fn friction_lanes(&self, qd: F64x4) -> F64x4 {
+    pub(super) fn friction_lanes(&self, qd: F64x4) -> F64x4 {
         let f = &self.friction;
         if f.viscous == 0.0 && f.coulomb == 0.0 {
             return F64x4::ZERO;
@@ -141,7 +142,7 @@ impl<const N: usize> Plant<N> {
         let th = if t.0.iter().all(|v| v.abs() >= 19.1) {
             t.map(|v| if v >= 0.0 { 1.0 } else { -1.0 })
         } else {
-            t.map(tanh_fast)
+            t.tanh()
         };
         F64x4::splat(f.viscous) * qd + F64x4::splat(f.coulomb) * th
     }
