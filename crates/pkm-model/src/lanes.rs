@@ -59,8 +59,9 @@ impl F64x4 {
     /// at 19.1, where `tanh` rounds to 1 (so ±1 exactly beyond it); NaN stays NaN. `expm1(y)`
     /// for `y ≤ 0`: `y = k ln 2 + r` (`k` the nearest integer, `ln 2` split in a high part
     /// whose products by `k` are exact and a low part), `expm1(r)` by its Taylor series to
-    /// `r¹³` (`|r| ≤ ln 2 / 2`: the remainder is below 0.05 units in the last place), then
-    /// `2ᵏ expm1(r) + (2ᵏ − 1)`. Within 3 units in the last place of libm's `tanh` (the tests
+    /// `r¹³` (`|r| ≤ ln 2 / 2`: the remainder is below 0.05 units in the last place),
+    /// evaluated by Estrin's scheme (a short dependency chain: the plant's stages wait on it),
+    /// then `2ᵏ expm1(r) + (2ᵏ − 1)`. Within 3 units in the last place of libm's `tanh` (the tests
     /// sweep it); libm's own result depends on the machine (glibc picks an FMA build of its
     /// `expm1` where the processor has FMA).
     #[inline(always)]
@@ -96,11 +97,13 @@ impl F64x4 {
         // 2ᵏ from the integer in kr's low bits (k ≥ −56 here: a normal number)
         let (kb, rb) = (bits(kr), ROUND.to_bits());
         let scale = from([0, 1, 2, 3].map(|i| kb[i].wrapping_sub(rb).wrapping_add(1023) << 52));
-        let mut s = sp(C[11]);
-        for &c in C[..11].iter().rev() {
-            s = sp(c) + r * s;
-        }
-        let p = r + (r * r) * s;
+        // s = Σ C[i] rⁱ by Estrin's scheme (pairs, then r², r⁴): a chain of six operations
+        // where Horner's has twenty-two
+        let (r2, pair) = (r * r, |i: usize| sp(C[i]) + r * sp(C[i + 1]));
+        let r4 = r2 * r2;
+        let (q0, q1, q2) = (pair(0) + r2 * pair(2), pair(4) + r2 * pair(6), pair(8) + r2 * pair(10));
+        let s = q0 + r4 * (q1 + r4 * q2);
+        let p = r + r2 * s;
         let t = scale * p + (scale - Self::ONE);
         let th = -t / (t + sp(2.0));
         let (tb, xb) = (bits(th), bits(self));

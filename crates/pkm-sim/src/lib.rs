@@ -17,6 +17,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod cadence;
 pub mod envelope;
 pub mod error;
 pub mod experiment;

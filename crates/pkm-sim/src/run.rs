@@ -11,6 +11,7 @@ use pkm_control::{build_tunable, Controller, ControllerConfig, Reference, Tunabl
 use pkm_model::{Robot, Theta, Vector};
 use serde::{Deserialize, Serialize};
 
+use crate::cadence::Cadence;
 pub use crate::envelope::Envelope;
 pub use crate::error::SimError;
 use crate::metrics::{EstimateSummary, Metrics};
@@ -435,9 +436,9 @@ struct Recording<const N: usize> {
     ring_len: usize,
     kept: Option<SeriesData>,
     ts: f64,
-    rec_every: usize,
-    log_every: usize,
-    bucket_every: usize,
+    /// The periods (in steps) of the plot buckets, the records and the series rows.
+    every: [usize; 3],
+    cadence: Cadence,
     zoom: (f64, f64),
     divergence: f64,
     observer: Option<Box<dyn StepObserver>>,
@@ -497,9 +498,8 @@ impl<const N: usize> Recording<N> {
             ring_len,
             kept,
             ts: 1.0 / sc.control_rate,
-            rec_every,
-            log_every,
-            bucket_every,
+            every: [bucket_every, rec_every, log_every],
+            cadence: Cadence::default(),
             zoom: (z0, z1),
             divergence: sc.metrics.divergence_joint_error,
             observer: control.telemetry.and_then(|tm| {
@@ -540,15 +540,16 @@ impl<const N: usize> Recording<N> {
             return ControlFlow::Break(RunStatus::Diverged { t, cause });
         }
         let eq = q - rs.q;
-        let bucket_t = (k - k % self.bucket_every) as f64 * self.ts;
-        self.plots.slow_eq.push(bucket_t, eq.iter().map(|v| v.to_degrees()));
+        let due = self.cadence.at(k, self.every);
+        let bucket_t = due.bucket_start as f64 * self.ts;
+        self.plots.slow_eq.push_array(bucket_t, &eq.map(f64::to_degrees).into());
         let theta = ctrl.estimates();
         if let Some(th) = &theta {
-            self.plots.slow_theta.push(bucket_t, th.iter().copied());
+            self.plots.slow_theta.push_array(bucket_t, &(*th).into());
         }
-        let record = k.is_multiple_of(self.rec_every);
-        let log = self.writer.is_some() && k.is_multiple_of(self.log_every);
-        if !(record || log || k.is_multiple_of(self.bucket_every)) {
+        let (record, new_bucket) = (due.record, due.bucket_start == k);
+        let log = self.writer.is_some() && due.log;
+        if !(record || log || new_bucket) {
             if self.observer.is_some() {
                 self.notify(k, t, (rs, q, None), sim, applied, ctrl, theta.as_ref());
             }
@@ -569,7 +570,7 @@ impl<const N: usize> Recording<N> {
         if record {
             self.record(t, rs, q, &xm, &ex, &ext, &eq, applied, theta);
         }
-        if k.is_multiple_of(self.bucket_every) {
+        if new_bucket {
             self.motion.push(t, &rs.x, Some(&xt), &xm, q, applied);
         }
         if log {

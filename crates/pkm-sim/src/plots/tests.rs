@@ -81,7 +81,7 @@ fn envelope_reduction_keeps_every_extreme() {
     for k in 0..100_000 {
         let t = k as f64 * 1e-4;
         let bucket = (k - k % 100) as f64 * 1e-4;
-        env.push(bucket, std::iter::once((2.0 * std::f64::consts::PI * 58.0 * t).sin()));
+        env.push(bucket, &[(2.0 * std::f64::consts::PI * 58.0 * t).sin()]);
     }
     assert_eq!(env.len(), 1000);
     let (_, lo, hi) = reduce(&env, 0, 300, 1.0);
