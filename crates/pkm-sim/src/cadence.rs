@@ -4,13 +4,14 @@
 /// Which records step `k` is due for, counted rather than divided: the loop observes its
 /// steps in order, one at a time, so each cadence's next step is known; a step out of that
 /// order (none in a run) is answered by division, the same answer.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 pub(crate) struct Cadence {
+    /// The periods (in steps, each ≥ 1) of the plot buckets, the records and the series rows.
+    every: [usize; 3],
     /// The step expected next.
     next_k: usize,
-    /// The first step of the current plot bucket.
-    bucket_start: usize,
-    /// The next step that opens a plot bucket, is recorded, is logged to the series.
+    /// The next step that opens a plot bucket, is recorded, is logged to the series (so the
+    /// current bucket starts at `next[0] − every[0]`).
     next: [usize; 3],
 }
 
@@ -22,15 +23,23 @@ pub(crate) struct Due {
 }
 
 impl Cadence {
-    /// Step `k` against the periods `[bucket, record, log]` (each ≥ 1): the start of its
-    /// bucket (`k` rounded down to a multiple of the bucket period) and whether `k` is a
-    /// multiple of the record and log periods.
+    /// The cadences of periods `[bucket, record, log]` (each ≥ 1), from step 0.
+    pub(crate) fn new(every: [usize; 3]) -> Self {
+        Self {
+            every,
+            next_k: 0,
+            next: [0; 3],
+        }
+    }
+
+    /// Step `k`: the start of its bucket (`k` rounded down to a multiple of the bucket
+    /// period) and whether `k` is a multiple of the record and log periods.
     #[inline]
-    pub(crate) fn at(&mut self, k: usize, every: [usize; 3]) -> Due {
+    pub(crate) fn at(&mut self, k: usize) -> Due {
+        let every = self.every;
         if k != self.next_k {
             // resynchronize: the multiples of each period at or after k
             self.next = every.map(|e| k.div_ceil(e) * e);
-            self.bucket_start = k - k % every[0];
         }
         self.next_k = k + 1;
         let hit = [0, 1, 2].map(|i| k == self.next[i]);
@@ -39,11 +48,8 @@ impl Cadence {
                 self.next[i] += every[i];
             }
         }
-        if hit[0] {
-            self.bucket_start = k;
-        }
         Due {
-            bucket_start: self.bucket_start,
+            bucket_start: self.next[0] - every[0],
             record: hit[1],
             log: hit[2],
         }
@@ -57,13 +63,13 @@ mod tests {
     #[test]
     fn counted_cadence_is_the_division_in_order_and_out_of_it() {
         for every in [[1, 1, 1], [100, 10, 200], [7, 3, 9], [100, 10, 10]] {
-            let mut c = Cadence::default();
+            let mut c = Cadence::new(every);
             let ks: Vec<usize> = (0..2000)
                 .chain([5000, 5001, 4999, 0, 1, 7777])
                 .chain(7778..8100)
                 .collect();
             for k in ks {
-                let d = c.at(k, every);
+                let d = c.at(k);
                 assert_eq!(d.bucket_start, k - k % every[0], "k {k} {every:?}");
                 assert_eq!(d.record, k.is_multiple_of(every[1]), "k {k} {every:?}");
                 assert_eq!(d.log, k.is_multiple_of(every[2]), "k {k} {every:?}");

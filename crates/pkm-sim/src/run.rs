@@ -436,8 +436,7 @@ struct Recording<const N: usize> {
     ring_len: usize,
     kept: Option<SeriesData>,
     ts: f64,
-    /// The periods (in steps) of the plot buckets, the records and the series rows.
-    every: [usize; 3],
+    /// The plot buckets', records' and series rows' steps.
     cadence: Cadence,
     zoom: (f64, f64),
     divergence: f64,
@@ -498,8 +497,7 @@ impl<const N: usize> Recording<N> {
             ring_len,
             kept,
             ts: 1.0 / sc.control_rate,
-            every: [bucket_every, rec_every, log_every],
-            cadence: Cadence::default(),
+            cadence: Cadence::new([bucket_every, rec_every, log_every]),
             zoom: (z0, z1),
             divergence: sc.metrics.divergence_joint_error,
             observer: control.telemetry.and_then(|tm| {
@@ -540,7 +538,7 @@ impl<const N: usize> Recording<N> {
             return ControlFlow::Break(RunStatus::Diverged { t, cause });
         }
         let eq = q - rs.q;
-        let due = self.cadence.at(k, self.every);
+        let due = self.cadence.at(k);
         let bucket_t = due.bucket_start as f64 * self.ts;
         self.plots.slow_eq.push_array(bucket_t, &eq.map(f64::to_degrees).into());
         let theta = ctrl.estimates();
