@@ -6,8 +6,9 @@
 //! operations of two lanes in baseline x86-64 code, one AVX operation of four lanes in code
 //! compiled for AVX2 (the simulator's plant period, `pkm_sim::SimRobot::advance`, where the
 //! processor has it). Each lane is one correctly rounded IEEE operation either way — no
-//! multiply and add are ever fused — so both give the same bits. The one function that is not
-//! a lane-by-lane operation, [`F64x4::atan2`], is `wide`'s vectorized `atan2`.
+//! multiply and add are ever fused — so both give the same bits. The two transcendental
+//! functions the plant needs, [`F64x4::tanh`] and [`F64x4::atan2`], are written in the same
+//! lane operations (no libm call), so they inline too.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -110,10 +111,102 @@ impl F64x4 {
         from([0, 1, 2, 3].map(|i| (tb[i] & !SIGN) | (xb[i] & SIGN)))
     }
 
-    /// `atan2(self, x)` of every lane, by `wide`'s vectorized `atan2` (within 2 ulp of libm's).
-    #[inline]
+    /// `f` of every lane index.
+    #[inline(always)]
+    fn by_lane(f: impl Fn(usize) -> f64) -> Self {
+        Self([f(0), f(1), f(2), f(3)])
+    }
+
+    /// `atan2(self, x)` of every lane, `(−π, π]`, by lane operations only (no call, no fused
+    /// operation), so that it inlines into the plant period's AVX2 code.
+    ///
+    /// The classic vector form of Cephes' `atan` (S. L. Moshier's rational approximation of
+    /// degree 4/5 in `z²` on `|z| ≤ 0.66`): `|y|, |x|` ordered so that `t = min/max ∈ [0, 1]`
+    /// (then `atan2 = π/2 − atan t` where `|y| > |x|`), `t` reduced to `z = t` below 0.66,
+    /// `z = (t − 1)/(t + 1)` (plus `π/4`) up to `1 + √2` and `z = −1/t` (plus `π/2`) above,
+    /// the quadrant put back from the signs of `x` and `y`. Each operation and its order are the
+    /// ones of `wide`'s `f64x4::atan2` in its baseline (SSE2, unfused) build, so the two give the
+    /// same bits but for the sign of a zero result (`wide` gives +0 for `atan2(−0, x > 0)`, this
+    /// one C's −0), and within 1 unit in the last place of libm's `atan2` over the tests' sweep
+    /// (asserted ≤ 2). `atan2(±0, ±0)`, the infinities and NaN follow C's `atan2`.
+    #[inline(always)]
     pub fn atan2(self, x: Self) -> Self {
-        Self(wide::f64x4::new(self.0).atan2(wide::f64x4::new(x.0)).to_array())
+        use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, SQRT_2};
+        // π/2 − fl(π/2): the bits that the reduced ranges' offsets lack
+        const MORE_BITS: f64 = 6.123233995736766e-17;
+        const P: [f64; 5] = [
+            -64.85021904942025,
+            -122.88666844901361,
+            -75.00855792314705,
+            -16.157537187333652,
+            -0.8750608600031904,
+        ];
+        const Q: [f64; 5] = [
+            194.5506571482614,
+            485.3903996359137,
+            432.88106049129027,
+            165.02700983169885,
+            24.858464901423062,
+        ];
+        let (y, sp) = (self, Self::splat);
+        let (ax, ay) = (x.abs().0, y.abs().0);
+        let swap = [ay[0] > ax[0], ay[1] > ax[1], ay[2] > ax[2], ay[3] > ax[3]];
+        let inf = f64::INFINITY;
+        let both_inf = |i: usize| ax[i] == inf && ay[i] == inf;
+        // t = min(|x|, |y|) / max(|x|, |y|); 1 when both are infinite
+        let num = Self::by_lane(|i| {
+            if both_inf(i) {
+                1.0
+            } else if swap[i] {
+                ax[i]
+            } else {
+                ay[i]
+            }
+        });
+        let den = Self::by_lane(|i| {
+            if both_inf(i) {
+                1.0
+            } else if swap[i] {
+                ay[i]
+            } else {
+                ax[i]
+            }
+        });
+        let t = (num / den).0;
+        // the range of t: small (< 0.66), medium (≤ 1 + √2) or big; NaN is small
+        let small = |i: usize| !(t[i] >= 0.66);
+        let big = |i: usize| !(t[i] <= SQRT_2 + 1.0);
+        let pick = |i: usize, s: f64, m: f64, b: f64| {
+            if small(i) {
+                s
+            } else if big(i) {
+                b
+            } else {
+                m
+            }
+        };
+        let offset = Self::by_lane(|i| pick(i, 0.0, FRAC_PI_4, FRAC_PI_2));
+        let more = Self::by_lane(|i| pick(i, 0.0, MORE_BITS * 0.5, MORE_BITS));
+        let a = Self::by_lane(|i| pick(i, t[i], t[i] - 1.0, -1.0));
+        let b = Self::by_lane(|i| pick(i, 1.0, 1.0 + t[i], t[i]));
+        let z = a / b;
+        let zz = z * z;
+        let z2 = zz * zz;
+        let z4 = z2 * z2;
+        let p = (sp(P[3]) * zz + sp(P[2])) * z2 + (sp(P[1]) * zz + sp(P[0])) + sp(P[4]) * z4;
+        let q = z2 * (zz * sp(Q[3]) + sp(Q[2])) + (z4 * (sp(Q[4]) + zz) + (zz * sp(Q[1]) + sp(Q[0])));
+        let re = (p / q * (z * zz) + z) + (offset + more);
+        let (re, xs, ys) = (re.0, x.0, y.0);
+        Self::by_lane(|i| {
+            let r = if swap[i] { FRAC_PI_2 - re[i] } else { re[i] };
+            let r = if xs[i] == 0.0 && ys[i] == 0.0 { 0.0 } else { r };
+            let r = if xs[i].is_sign_negative() { PI - r } else { r };
+            if ys[i].is_sign_negative() {
+                -r
+            } else {
+                r
+            }
+        })
     }
 }
 
@@ -302,9 +395,84 @@ mod tests {
         let (t, f) = (x.le(x), x.lt(x));
         assert!(t.all() && !f.all() && !(t & f).all() && (t & t).all());
         assert_eq!(u.abs().0[2].to_bits(), 0.0f64.to_bits());
-        let w = wide::f64x4::new(b).atan2(wide::f64x4::new(a)).to_array();
-        assert_eq!(y.atan2(x).to_array(), w);
         assert_eq!(std::mem::align_of::<F64x4>(), 32);
+    }
+
+    /// `wide`'s `atan2` (its baseline build) of four lanes.
+    fn wide_atan2(y: [f64; 4], x: [f64; 4]) -> [f64; 4] {
+        wide::f64x4::new(y).atan2(wide::f64x4::new(x)).to_array()
+    }
+
+    #[test]
+    fn atan2_is_wide_s_to_the_bit_and_within_2_ulp_of_libm() {
+        // every quadrant, both orders of |y| and |x|, all three reduced ranges and their
+        // borders (0.66, 1 + √2), ratios from 1e-300 to 1e300, and the special values
+        let mut mags = vec![
+            0.0,
+            5e-324,
+            1e-300,
+            1e-20,
+            0.4,
+            0.66,
+            1.0,
+            1.5,
+            2.414213562373095,
+            3.0,
+            1e20,
+            1e300,
+        ];
+        let mut v = 1e-3f64;
+        while v < 1e3 {
+            mags.push(v);
+            v *= 1.0 + 1.0 / 512.0;
+        }
+        let special = [f64::INFINITY, f64::NAN, f64::MAX, f64::MIN_POSITIVE];
+        let (mut n, mut worst) = (0u64, 0u64);
+        let mut check = |y: [f64; 4], x: [f64; 4]| {
+            let got = F64x4::new(y).atan2(F64x4::new(x)).0;
+            let want = wide_atan2(y, x);
+            for i in 0..4 {
+                let (g, w, l) = (got[i], want[i], y[i].atan2(x[i]));
+                // the same bits, but for the sign of a zero result (wide's negation is 0 − r)
+                let same = g.to_bits() == w.to_bits() || (g == 0.0 && w == 0.0) || (g.is_nan() && w.is_nan());
+                assert!(same, "atan2({}, {}): {g} vs wide's {w}", y[i], x[i]);
+                if l.is_nan() {
+                    assert!(g.is_nan(), "atan2({}, {}) = {g}, not NaN", y[i], x[i]);
+                } else if l == 0.0 || l.abs() == std::f64::consts::PI {
+                    assert_eq!(g.to_bits(), l.to_bits(), "atan2({}, {})", y[i], x[i]);
+                } else {
+                    worst = worst.max(ulps(g, l));
+                }
+                n += 1;
+            }
+        };
+        for &my in mags.iter().chain(&special) {
+            // x sweeps against a fixed y, one lane per quadrant
+            for &mx in [1.0, 0.7, 1e-8, 123.0].iter().chain(&special) {
+                check([my, my, -my, -my], [mx, -mx, mx, -mx]);
+                check([mx, -mx, mx, -mx], [my, my, -my, -my]);
+            }
+            check([my, -my, my, 0.0], [-0.0, 0.0, my, my]);
+        }
+        assert!(n > 100_000, "{n}");
+        eprintln!("atan2: {n} lanes the same bits as wide's, at most {worst} ulp from libm's");
+        assert!(worst <= 2, "worst {worst} ulp");
+        // C's special cases
+        let pi = std::f64::consts::PI;
+        let y = [0.0, -0.0, 0.0, -0.0];
+        let x = [0.0, 0.0, -0.0, -0.0];
+        assert_eq!(
+            F64x4::new(y).atan2(F64x4::new(x)).0.map(f64::to_bits),
+            [0.0, -0.0, pi, -pi].map(f64::to_bits)
+        );
+        let inf = f64::INFINITY;
+        let r = F64x4::new([inf, -inf, inf, 1.0])
+            .atan2(F64x4::new([inf, inf, -inf, -inf]))
+            .0;
+        let want = [pi / 4.0, -pi / 4.0, 3.0 * pi / 4.0, pi];
+        for i in 0..4 {
+            assert!((r[i] - want[i]).abs() <= 4.0 * f64::EPSILON, "{r:?}");
+        }
     }
 
     /// Units in the last place between two finite numbers of the same sign.

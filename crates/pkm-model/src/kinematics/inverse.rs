@@ -40,10 +40,10 @@ pub struct PoseGeometry<const N: usize> {
 }
 
 impl<const N: usize> PoseGeometry<N> {
-    /// The joint angles `q_i ∈ (−π, π]`, all legs in one vectorized `atan2` (`wide`'s, within
-    /// 2 ulp of the scalar one): the values of [`Robot::ik`] at this pose to the last bit or
-    /// two (`ik` keeps libm's `atan2`, so that the reference trajectories do not change).
-    #[inline]
+    /// The joint angles `q_i ∈ (−π, π]`, all legs in one vectorized `atan2` (`F64x4::atan2`,
+    /// within 1-2 ulp of the scalar one): the values of [`Robot::ik`] at this pose to the last
+    /// bit or two (`ik` keeps libm's `atan2`, so that the reference trajectories do not change).
+    #[inline(always)]
     pub fn joint_angles(&self) -> Vector<N> {
         lanes(self.cs_r2[1].atan2(self.cs_r2[0]))
     }
