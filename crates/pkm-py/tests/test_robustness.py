@@ -72,15 +72,19 @@ def test_numpy_is_bound_at_import_not_inside_a_later_call():
     assert p.stdout.strip() == "(4,) (4, 4)"
 
 
+# numpy is imported before the clock starts: numpy's own import turns a Ctrl-C that lands in
+# it into an ImportError ("PyCapsule_Import could not import module ...") and is not pkm's
+# code; from there on (`import pkm`, its loading of numpy's C API, the runs) every Ctrl-C must
+# be a KeyboardInterrupt.
 SIGINT_SCRIPT = """
 import os, signal, sys, threading, time
+import numpy
 delay = float(sys.argv[1])
 def fire():
     time.sleep(delay)
     os.kill(os.getpid(), signal.SIGINT)
 threading.Thread(target=fire, daemon=True).start()
 try:
-    import numpy
     import pkm
     for _ in range(200):
         sim = pkm.simulate("paper-s1", controllers="PD", duration=0.01)
@@ -94,9 +98,9 @@ except KeyboardInterrupt:
 
 def test_ctrl_c_during_simulate_is_a_keyboard_interrupt_whenever_it_arrives():
     rng = random.Random(18)
-    tries = 8
-    for i in range(tries):
-        delay = rng.uniform(0.0, 1.5)
+    # during `import pkm` (a few hundredths of a second), then anywhere in the runs
+    delays = [0.0, 0.005, 0.015, 0.03] + [rng.uniform(0.0, 1.5) for _ in range(8)]
+    for delay in delays:
         p = subprocess.run(
             [sys.executable, "-c", SIGINT_SCRIPT, str(delay)], capture_output=True, text=True, timeout=120
         )
