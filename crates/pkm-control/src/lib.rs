@@ -392,8 +392,31 @@ fn check_ts(ts: f64) -> Result<(), ConfigError> {
 }
 
 /// Checks that every entry of the inputs is finite.
+///
+/// The common case in one pass without a branch per entry: `x − x` is 0 for a finite `x` and
+/// NaN for ±∞ and NaN, so the lanes' sums of these differences are finite exactly when every
+/// input is (a sum of zeros cannot overflow). Only when they are not does the check look for
+/// the input to name.
 #[inline(always)]
+#[allow(clippy::eq_op)] // `v - v` on purpose: 0 for a finite entry, NaN for ±∞ and NaN
 pub(crate) fn check_inputs<const N: usize>(m: &JointState<N>, r: &Reference<N>) -> Result<(), ControlError> {
+    let zero = |v: &Vector<N>| v - v;
+    let mut acc = zero(&m.q) + zero(&m.qd) + zero(&r.q) + zero(&r.qd) + zero(&r.qdd) + zero(&r.x);
+    if let Some(y) = &r.yd {
+        for c in y.column_iter() {
+            acc += c - c;
+        }
+    }
+    if acc.iter().all(|x| x.is_finite()) {
+        return Ok(());
+    }
+    name_non_finite_input(m, r)
+}
+
+/// The error of [`check_inputs`] when some input is not finite: which one.
+#[cold]
+#[inline(never)]
+fn name_non_finite_input<const N: usize>(m: &JointState<N>, r: &Reference<N>) -> Result<(), ControlError> {
     let fin = |v: &Vector<N>| v.iter().all(|x| x.is_finite());
     if !fin(&m.q) {
         return Err(ControlError::NonFiniteInput { what: "measured q" });
@@ -434,5 +457,63 @@ pub(crate) fn check_snapshot<const N: usize>(law: &'static str, s: &Snapshot<N>)
             expected: law,
             found: s.law,
         })
+    }
+}
+
+#[cfg(test)]
+mod input_check_tests {
+    use super::{check_inputs, ControlError, JointState, Reference};
+    use pkm_model::{Regressor, Vector};
+
+    /// Every entry of every input, each of NaN, +∞ and −∞: the one-pass check refuses it and
+    /// names the input; extreme finite values (the largest, the smallest subnormal, −0) pass.
+    #[test]
+    fn the_one_pass_check_refuses_every_non_finite_entry_and_names_its_input() {
+        let m0 = JointState {
+            q: Vector::<4>::new(0.1, -0.2, 0.3, -0.4),
+            qd: Vector::<4>::new(f64::MAX, -f64::MAX, 5e-324, -0.0),
+        };
+        let r0 = Reference {
+            q: Vector::<4>::repeat(1e300),
+            qd: Vector::<4>::repeat(-1e-300),
+            qdd: Vector::<4>::zeros(),
+            x: Vector::<4>::new(0.0, 0.0, -0.5, 0.0),
+            yd: Some(Regressor::<4>::from_fn(|i, j| (i * 4 + j) as f64 - 7.5)),
+        };
+        assert_eq!(check_inputs(&m0, &r0), Ok(()));
+        assert_eq!(check_inputs(&m0, &Reference { yd: None, ..r0 }), Ok(()));
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            for i in 0..4 {
+                for (field, what) in [
+                    (0, "measured q"),
+                    (1, "measured q̇"),
+                    (2, "reference"),
+                    (3, "reference"),
+                    (4, "reference"),
+                    (5, "reference"),
+                ] {
+                    let (mut m, mut r) = (m0, r0);
+                    [&mut m.q, &mut m.qd, &mut r.q, &mut r.qd, &mut r.qdd, &mut r.x][field][i] = bad;
+                    assert_eq!(
+                        check_inputs(&m, &r),
+                        Err(ControlError::NonFiniteInput { what }),
+                        "{what}[{i}] = {bad}"
+                    );
+                }
+                for j in 0..4 {
+                    let mut r = r0;
+                    if let Some(y) = r.yd.as_mut() {
+                        y[(i, j)] = bad;
+                    }
+                    assert_eq!(
+                        check_inputs(&m0, &r),
+                        Err(ControlError::NonFiniteInput {
+                            what: "reference regressor Y_d"
+                        }),
+                        "Y_d[{i}, {j}] = {bad}"
+                    );
+                }
+            }
+        }
     }
 }

@@ -69,6 +69,32 @@ impl Envelope {
         self.push(bucket_t, v);
     }
 
+    /// Adds a bucket that starts at `bucket_t` with the minima `lo` and maxima `hi` of its
+    /// samples (merged into the current one when it starts at the same time). Values beyond
+    /// the width are ignored; short rows leave the rest of a new bucket NaN, as in
+    /// [`push`](Self::push).
+    pub fn push_bucket(&mut self, bucket_t: f64, lo: &[f64], hi: &[f64]) {
+        let w = self.width;
+        let (lo, hi) = (&lo[..lo.len().min(w)], &hi[..hi.len().min(w)]);
+        if self.open && self.t.last() == Some(&bucket_t) {
+            let base = self.min.len() - w;
+            for (m, &x) in self.min[base..].iter_mut().zip(lo) {
+                *m = m.min(x);
+            }
+            for (m, &x) in self.max[base..].iter_mut().zip(hi) {
+                *m = m.max(x);
+            }
+        } else {
+            self.open = true;
+            self.t.push(bucket_t);
+            let end = self.min.len() + w;
+            self.min.extend_from_slice(lo);
+            self.max.extend_from_slice(hi);
+            self.min.resize(end, f64::NAN);
+            self.max.resize(end, f64::NAN);
+        }
+    }
+
     /// Number of buckets.
     pub fn len(&self) -> usize {
         self.t.len()
@@ -102,9 +128,120 @@ impl Envelope {
     }
 }
 
+/// The open bucket of an [`Envelope`] of `W` signals, kept in fixed arrays: a sample into it
+/// is `W` minima and `W` maxima, with no look-up in the envelope's vectors. The envelope gets
+/// the bucket when the next one opens, or at [`close`](Self::close), which must be called
+/// before the envelope is read. Bit for bit the envelope that [`Envelope::push_array`] of the
+/// same samples builds (the same minima and maxima, taken in the same order).
+#[derive(Clone, Copy, Debug)]
+pub struct OpenBucket<const W: usize> {
+    t: f64,
+    lo: [f64; W],
+    hi: [f64; W],
+    open: bool,
+}
+
+impl<const W: usize> Default for OpenBucket<W> {
+    fn default() -> Self {
+        Self {
+            t: 0.0,
+            lo: [f64::NAN; W],
+            hi: [f64::NAN; W],
+            open: false,
+        }
+    }
+}
+
+impl<const W: usize> OpenBucket<W> {
+    /// Adds a sample into the bucket that starts at `bucket_t`; a different start hands the
+    /// open bucket to `env` and opens a new one.
+    #[inline]
+    pub fn push(&mut self, env: &mut Envelope, bucket_t: f64, v: &[f64; W]) {
+        if self.open && self.t == bucket_t {
+            for i in 0..W {
+                self.lo[i] = self.lo[i].min(v[i]);
+                self.hi[i] = self.hi[i].max(v[i]);
+            }
+        } else {
+            self.close(env);
+            *self = Self {
+                t: bucket_t,
+                lo: *v,
+                hi: *v,
+                open: true,
+            };
+        }
+    }
+
+    /// Hands the open bucket, if any, to `env`.
+    #[cold]
+    pub fn close(&mut self, env: &mut Envelope) {
+        if std::mem::take(&mut self.open) {
+            env.push_bucket(self.t, &self.lo, &self.hi);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::Envelope;
+    use super::{Envelope, OpenBucket};
+
+    /// Samples with repeated bucket starts, NaNs (first in a bucket and later), signed zeros
+    /// and infinities: the open bucket builds the envelope `push_array` does, to the bit.
+    #[test]
+    fn an_open_bucket_builds_push_array_s_envelope_to_the_bit() {
+        let specials = [f64::NAN, 0.0, -0.0, f64::INFINITY, f64::NEG_INFINITY, 1e-300, -2.5];
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let (mut a, mut b) = (Envelope::with_capacity(3, 8), Envelope::with_capacity(3, 8));
+        let mut open = OpenBucket::<3>::default();
+        let mut t = 0.0;
+        for _ in 0..20_000 {
+            if next() % 7 == 0 {
+                t += 0.01;
+            }
+            let mut v = [0.0; 3];
+            for x in &mut v {
+                let r = next();
+                *x = if r % 5 == 0 {
+                    specials[(r >> 8) as usize % specials.len()]
+                } else {
+                    ((r >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 10.0
+                };
+            }
+            a.push_array(t, &v);
+            open.push(&mut b, t, &v);
+        }
+        open.close(&mut b);
+        open.close(&mut b); // a second close adds nothing
+        assert_eq!(a.times(), b.times());
+        assert!(a.len() > 2000);
+        for k in 0..a.len() {
+            for j in 0..3 {
+                let ((l1, h1), (l2, h2)) = (a.get(k, j), b.get(k, j));
+                assert_eq!(
+                    (l1.to_bits(), h1.to_bits()),
+                    (l2.to_bits(), h2.to_bits()),
+                    "bucket {k}, signal {j}"
+                );
+            }
+        }
+        // a narrower envelope keeps its width; a bucket handed over at the same start merges
+        let mut c = Envelope::with_capacity(2, 2);
+        let mut open = OpenBucket::<3>::default();
+        open.push(&mut c, 0.0, &[1.0, 2.0, 3.0]);
+        open.close(&mut c);
+        c.push_bucket(0.0, &[-1.0, 5.0], &[0.5, 6.0]);
+        assert_eq!(
+            (c.len(), c.width(), c.get(0, 0), c.get(0, 1)),
+            (1, 2, (-1.0, 1.0), (2.0, 6.0))
+        );
+    }
 
     #[test]
     fn buckets_keep_every_extreme_and_short_or_long_samples_are_bounded() {

@@ -31,6 +31,7 @@ pub mod output;
 pub mod palette;
 pub mod plots;
 pub mod prepare;
+mod recording;
 pub mod replay;
 pub mod report;
 mod report_paper;

@@ -205,19 +205,23 @@ pub fn quantize(v: f64, step: f64) -> f64 {
 }
 
 /// `f64::round` (halves away from zero), bit for bit, without the libm call it compiles to on
-/// the baseline x86-64 target (which has no rounding instruction): below 2⁵², truncation
-/// through an integer conversion and the fractional part are exact.
+/// the baseline x86-64 target (which has no rounding instruction), and without a branch or an
+/// integer conversion, so that the four joints' roundings can share vector instructions. Below
+/// 2⁵², `(|y| + 2⁵²) − 2⁵²` is `|y|` rounded to the nearest integer, ties to even; the
+/// difference `r − |y|` is exact, and is −½ exactly for a tie rounded down, which is then moved
+/// up (away from zero); the sign is put back. From 2⁵² on `y` is already an integer; NaN and
+/// ±∞ are returned as they are.
 #[inline(always)]
 fn round_half_away(y: f64) -> f64 {
-    if y.is_nan() || y.abs() >= 4_503_599_627_370_496.0 {
-        return y; // |y| ≥ 2⁵² is already an integer; NaN and ±∞ stay as they are
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    let a = y.abs();
+    let r = (a + TWO_52) - TWO_52;
+    let r = r + if r - a == -0.5 { 1.0 } else { 0.0 };
+    if a < TWO_52 {
+        r.copysign(y)
+    } else {
+        y
     }
-    let t = (y as i64) as f64;
-    let f = y - t;
-    // branch-free: the fractional part is ≥ ½ or ≤ −½ as often as not
-    let up = if f >= 0.5 { 1.0 } else { 0.0 };
-    let down = if f <= -0.5 { 1.0 } else { 0.0 };
-    (t + up - down).copysign(y)
 }
 
 /// The simulated robot.
