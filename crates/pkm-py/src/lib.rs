@@ -30,15 +30,15 @@ use pyo3::prelude::*;
 /// to access NumPy array API capsule"). Here a failed import is an ordinary exception of
 /// `import pkm` (a `KeyboardInterrupt` stays one), and once loaded the API is never imported
 /// again.
+///
+/// The only Python code the numpy crate runs while it loads the API is its choice of the core
+/// module (`numpy.lib.NumpyVersion`); [`numpy::get_array_module`] makes that choice and returns
+/// its error, so a Ctrl-C landing there is the `KeyboardInterrupt` it raised, not a panic
+/// turned into an `ImportError`. What runs after it is C only (the module is imported by then),
+/// where Python does not look at its signals.
 fn load_numpy_api(py: Python<'_>) -> PyResult<()> {
-    let np = py.import("numpy")?;
-    let version: String = np.getattr("__version__")?.extract()?;
-    let core = if version.starts_with("1.") {
-        "numpy.core.multiarray"
-    } else {
-        "numpy._core.multiarray"
-    };
-    py.import(core)?;
+    let version: String = py.import("numpy")?.getattr("__version__")?.extract()?;
+    numpy::get_array_module(py)?;
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         // the array API, and the borrow-checking API a read-only view takes
         let a = numpy::PyArray1::<f64>::zeros(py, 0, false);

@@ -75,7 +75,8 @@ def test_numpy_is_bound_at_import_not_inside_a_later_call():
 # numpy is imported before the clock starts: numpy's own import turns a Ctrl-C that lands in
 # it into an ImportError ("PyCapsule_Import could not import module ...") and is not pkm's
 # code; from there on (`import pkm`, its loading of numpy's C API, the runs) every Ctrl-C must
-# be a KeyboardInterrupt.
+# be a KeyboardInterrupt. The thread that sends it starts inside the `try`: a Ctrl-C landing in
+# `Thread.start()` itself (a delay of 0) is one too.
 SIGINT_SCRIPT = """
 import os, signal, sys, threading, time
 import numpy
@@ -83,8 +84,8 @@ delay = float(sys.argv[1])
 def fire():
     time.sleep(delay)
     os.kill(os.getpid(), signal.SIGINT)
-threading.Thread(target=fire, daemon=True).start()
 try:
+    threading.Thread(target=fire, daemon=True).start()
     import pkm
     for _ in range(200):
         sim = pkm.simulate("paper-s1", controllers="PD", duration=0.01)
