@@ -76,9 +76,13 @@ def test_numpy_is_bound_at_import_not_inside_a_later_call():
 # it into an ImportError ("PyCapsule_Import could not import module ...") and is not pkm's
 # code; from there on (`import pkm`, its loading of numpy's C API, the runs) every Ctrl-C must
 # be a KeyboardInterrupt. The thread that sends it starts inside the `try`: a Ctrl-C landing in
-# `Thread.start()` itself (a delay of 0) is one too.
+# `Thread.start()` itself (a delay of 0) is one too. The script installs Python's own SIGINT
+# handler first: a suite started as a background job of a non-interactive shell (`cmd &`)
+# inherits SIGINT ignored, and Python then installs none, so every run would end "not
+# interrupted" whatever pkm does.
 SIGINT_SCRIPT = """
 import os, signal, sys, threading, time
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import numpy
 delay = float(sys.argv[1])
 def fire():
