@@ -27,52 +27,17 @@ impl Envelope {
 
     /// Adds a sample into the bucket that starts at `bucket_t` (a new bucket when it differs
     /// from the current one's start). Values beyond the width are ignored; a short sample
-    /// leaves the rest of a new bucket's row NaN.
+    /// leaves the rest of a new bucket's row NaN. A sample is a bucket whose minima and maxima
+    /// are its values: [`push_bucket`](Self::push_bucket) of `v` and `v`.
     #[inline]
     pub fn push(&mut self, bucket_t: f64, v: &[f64]) {
-        let w = self.width;
-        let v = &v[..v.len().min(w)];
-        if self.open && self.t.last() == Some(&bucket_t) {
-            let base = self.min.len() - w;
-            let (lo, hi) = (&mut self.min[base..], &mut self.max[base..]);
-            for ((lo, hi), &x) in lo.iter_mut().zip(hi.iter_mut()).zip(v) {
-                *lo = lo.min(x);
-                *hi = hi.max(x);
-            }
-        } else {
-            self.open = true;
-            self.t.push(bucket_t);
-            let end = self.min.len() + w;
-            self.min.extend_from_slice(v);
-            self.max.extend_from_slice(v);
-            self.min.resize(end, f64::NAN);
-            self.max.resize(end, f64::NAN);
-        }
-    }
-
-    /// [`push`](Self::push) of a fixed-size sample: the same result, with the running min/max
-    /// on arrays the compiler can unroll and vectorize when `W` is the envelope's width.
-    #[inline]
-    pub fn push_array<const W: usize>(&mut self, bucket_t: f64, v: &[f64; W]) {
-        if W == self.width && self.open && self.t.last() == Some(&bucket_t) {
-            let base = self.min.len() - W;
-            let lo: Result<&mut [f64; W], _> = (&mut self.min[base..]).try_into();
-            let hi: Result<&mut [f64; W], _> = (&mut self.max[base..]).try_into();
-            if let (Ok(lo), Ok(hi)) = (lo, hi) {
-                for i in 0..W {
-                    lo[i] = lo[i].min(v[i]);
-                    hi[i] = hi[i].max(v[i]);
-                }
-                return;
-            }
-        }
-        self.push(bucket_t, v);
+        self.push_bucket(bucket_t, v, v);
     }
 
     /// Adds a bucket that starts at `bucket_t` with the minima `lo` and maxima `hi` of its
     /// samples (merged into the current one when it starts at the same time). Values beyond
-    /// the width are ignored; short rows leave the rest of a new bucket NaN, as in
-    /// [`push`](Self::push).
+    /// the width are ignored; short rows leave the rest of a new bucket NaN.
+    #[inline]
     pub fn push_bucket(&mut self, bucket_t: f64, lo: &[f64], hi: &[f64]) {
         let w = self.width;
         let (lo, hi) = (&lo[..lo.len().min(w)], &hi[..hi.len().min(w)]);
@@ -131,7 +96,7 @@ impl Envelope {
 /// The open bucket of an [`Envelope`] of `W` signals, kept in fixed arrays: a sample into it
 /// is `W` minima and `W` maxima, with no look-up in the envelope's vectors. The envelope gets
 /// the bucket when the next one opens, or at [`close`](Self::close), which must be called
-/// before the envelope is read. Bit for bit the envelope that [`Envelope::push_array`] of the
+/// before the envelope is read. Bit for bit the envelope that [`Envelope::push`] of the
 /// same samples builds (the same minima and maxima, taken in the same order).
 #[derive(Clone, Copy, Debug)]
 pub struct OpenBucket<const W: usize> {
@@ -187,9 +152,9 @@ mod tests {
     use super::{Envelope, OpenBucket};
 
     /// Samples with repeated bucket starts, NaNs (first in a bucket and later), signed zeros
-    /// and infinities: the open bucket builds the envelope `push_array` does, to the bit.
+    /// and infinities: the open bucket builds the envelope `push` does, to the bit.
     #[test]
-    fn an_open_bucket_builds_push_array_s_envelope_to_the_bit() {
+    fn an_open_bucket_builds_push_s_envelope_to_the_bit() {
         let specials = [f64::NAN, 0.0, -0.0, f64::INFINITY, f64::NEG_INFINITY, 1e-300, -2.5];
         let mut seed = 0x2545_f491_4f6c_dd1du64;
         let mut next = move || {
@@ -214,7 +179,7 @@ mod tests {
                     ((r >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 10.0
                 };
             }
-            a.push_array(t, &v);
+            a.push(t, &v);
             open.push(&mut b, t, &v);
         }
         open.close(&mut b);
@@ -257,18 +222,6 @@ mod tests {
         assert_eq!(e.get(1, 0), (6.0, 7.0));
         // min/max against NaN keep the number: the second signal's first value was missing
         assert_eq!(e.get(1, 1), (2.0, 2.0));
-        // the fixed-size form gives the same envelope
-        let mut f = Envelope::with_capacity(2, 4);
-        f.push_array(0.0, &[1.0, -1.0]);
-        f.push_array(0.0, &[3.0, -4.0]);
-        f.push(0.0, &[-2.0, 5.0, 99.0]);
-        f.push_array(0.5, &[7.0]);
-        f.push_array(0.5, &[6.0, 2.0]);
-        for b in 0..2 {
-            for j in 0..2 {
-                assert_eq!(f.get(b, j), e.get(b, j));
-            }
-        }
         let (t, lo, hi) = e.signal(0);
         assert_eq!((t, lo, hi), (vec![0.0, 0.5], vec![-2.0, 6.0], vec![3.0, 7.0]));
     }
